@@ -1,0 +1,442 @@
+"""Scenario configuration: the scene, the controller gains and the simulation settings.
+
+Everything geometric here is in **map pixels** (origin top-left, x right, y down,
+points (x, y)); see :mod:`sourceseek.units` for the one conversion to controller
+units. A scenario is a tree of frozen dataclasses, validated on construction, and
+can be read from / written to TOML::
+
+    [map]        width = 100  height = 60
+    [robot]      start = [25, 5]
+    [obstacle]   center = [50, 30]  radius = 5
+    [source]     center = [90, 30]  radius = 7
+    [controller] a = 0.05  k = 0.05  omega = 80  chi = 1.1  lam = 0.09
+    [sim]        t_final = 60  dt = 0.001
+
+Unknown sections or keys are rejected (a typo must not silently fall back to a
+default). Every error is a :class:`ScenarioError` whose message names the field
+(``section.key``) and says how to fix it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import numpy as np
+
+__all__ = [
+    "ScenarioError",
+    "MapSpec",
+    "RobotSpec",
+    "DiscSpec",
+    "ControllerSpec",
+    "FieldSpec",
+    "SimSpec",
+    "WorldSpec",
+    "CameraSpec",
+    "Scenario",
+    "paper_scenario",
+    "load_scenario",
+    "diamond_vertices_px",
+    "point_to_diamond_distance_px",
+]
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario. The message names the offending field and the fix."""
+
+    def __init__(self, field_name: str, problem: str, fix: str):
+        self.field_name = field_name
+        self.problem = problem
+        self.fix = fix
+        super().__init__(f"{field_name}: {problem}. Fix: {fix}")
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ScenarioError(name, f"expected a number, got {value!r}", "write a plain number") from None
+    if not math.isfinite(v):
+        raise ScenarioError(name, f"must be finite, got {value!r}", "replace NaN/inf with a finite number")
+    return v
+
+
+def _positive(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v <= 0:
+        raise ScenarioError(name, f"must be > 0, got {v:g}", "use a strictly positive value")
+    return v
+
+
+def _nonneg(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v < 0:
+        raise ScenarioError(name, f"must be >= 0, got {v:g}", "use zero or a positive value")
+    return v
+
+
+def _point(name: str, value: Any) -> tuple[float, float]:
+    try:
+        seq = list(value)
+    except TypeError:
+        raise ScenarioError(name, f"expected a point [x, y], got {value!r}", "write it as [x, y] in pixels") from None
+    if len(seq) != 2:
+        raise ScenarioError(name, f"expected 2 coordinates, got {len(seq)}", "write it as [x, y] in pixels")
+    return (_finite(f"{name}[0]", seq[0]), _finite(f"{name}[1]", seq[1]))
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """The map, in pixels. ``width`` is along x, ``height`` along y (y points down)."""
+
+    width: float = 100.0
+    height: float = 60.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "width", _positive("map.width", self.width))
+        object.__setattr__(self, "height", _positive("map.height", self.height))
+
+    def contains(self, p) -> bool:
+        x, y = float(p[0]), float(p[1])
+        return 0.0 <= x <= self.width and 0.0 <= y <= self.height
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The robot's start position (px) and its drawn size in the camera image (px across)."""
+
+    start: tuple[float, float] = (25.0, 5.0)
+    size_px: float = 4.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "start", _point("robot.start", self.start))
+        object.__setattr__(self, "size_px", _positive("robot.size_px", self.size_px))
+
+
+@dataclass(frozen=True)
+class DiscSpec:
+    """A disc in pixels: the obstacle or the source region."""
+
+    center: tuple[float, float]
+    radius: float
+    _section: str = field(default="disc", repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _point(f"{self._section}.center", self.center))
+        object.__setattr__(self, "radius", _positive(f"{self._section}.radius", self.radius))
+
+    def contains(self, p) -> bool:
+        return math.hypot(float(p[0]) - self.center[0], float(p[1]) - self.center[1]) <= self.radius
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Gains of the hybrid extremum seeker, in **controller units** (1 unit = 100 px).
+
+    a: dither amplitude (units; 0.05 = 5 px). k: gradient gain (1/s). omega: dither
+    frequency (rad/s). chi, lam: hysteresis of the switching sets, chi - lam > 1.
+    rho_b: barrier parameter of B(s) = (s - rho_b)^2 log(rho_b / s)-type barrier
+    (units^2), barrier_gain: its weight. covering_margin_px: extra clearance added to
+    the L1 diamond's radius rho*sqrt(2) (pixels). priority: which wins where C and D
+    overlap ("jump" is the HDS convention; "flow" widens the effective band).
+    v_floor: V is shifted to stay >= v_floor > 0 so that the ratio tests are meaningful.
+    """
+
+    a: float = 0.05
+    k: float = 0.05
+    omega: float = 80.0
+    chi: float = 1.1
+    lam: float = 0.09
+    rho_b: float = 0.1
+    barrier_gain: float = 1.0
+    covering_margin_px: float = 1.0
+    priority: Literal["jump", "flow"] = "jump"
+    v_floor: float = 1e-3
+
+    def __post_init__(self):
+        for name in ("a", "k", "omega", "rho_b", "barrier_gain", "v_floor"):
+            object.__setattr__(self, name, _positive(f"controller.{name}", getattr(self, name)))
+        object.__setattr__(self, "chi", _positive("controller.chi", self.chi))
+        object.__setattr__(self, "lam", _positive("controller.lam", self.lam))
+        object.__setattr__(
+            self, "covering_margin_px", _nonneg("controller.covering_margin_px", self.covering_margin_px)
+        )
+        if self.chi - self.lam <= 1.0:
+            raise ScenarioError(
+                "controller.chi",
+                f"chi - lam must be > 1 for the hysteresis to prevent Zeno behaviour, got "
+                f"chi - lam = {self.chi - self.lam:g}",
+                "raise chi or lower lam (the paper uses chi = 1.1, lam = 0.09)",
+            )
+        if self.priority not in ("jump", "flow"):
+            raise ScenarioError("controller.priority", f"unknown rule {self.priority!r}", 'use "jump" or "flow"')
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """The signal field J that the robot seeks (measured values only, never its gradient).
+
+    kind: "quadratic" (J = -|p - p*|^2, maximum 0 at the source centre) or "gaussian"
+    (a plume, J = exp(-|p - p*|^2 / (2 sigma^2)) - 1, also maximum 0 at the source).
+    sigma_px: plume width (pixels), for "gaussian" only.
+    """
+
+    kind: Literal["quadratic", "gaussian"] = "quadratic"
+    sigma_px: float = 40.0
+
+    def __post_init__(self):
+        if self.kind not in ("quadratic", "gaussian"):
+            raise ScenarioError("field.kind", f"unknown field {self.kind!r}", 'use "quadratic" or "gaussian"')
+        object.__setattr__(self, "sigma_px", _positive("field.sigma_px", self.sigma_px))
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """Integration settings: horizon t_final (s), fixed RK4 step dt (s), jump budget, seed."""
+
+    t_final: float = 60.0
+    dt: float = 1e-3
+    max_jumps: int = 10_000
+    seed: int = 0
+
+    def __post_init__(self):
+        object.__setattr__(self, "t_final", _positive("sim.t_final", self.t_final))
+        object.__setattr__(self, "dt", _positive("sim.dt", self.dt))
+        if self.dt > self.t_final:
+            raise ScenarioError("sim.dt", f"dt = {self.dt:g} s exceeds t_final = {self.t_final:g} s",
+                                "use dt <= t_final (1e-3 s works for the paper's gains)")
+        if int(self.max_jumps) != self.max_jumps or self.max_jumps < 0:
+            raise ScenarioError("sim.max_jumps", f"must be a non-negative integer, got {self.max_jumps!r}",
+                                "write an integer such as 10000")
+        object.__setattr__(self, "max_jumps", int(self.max_jumps))
+        if int(self.seed) != self.seed:
+            raise ScenarioError("sim.seed", f"must be an integer, got {self.seed!r}", "write an integer")
+        object.__setattr__(self, "seed", int(self.seed))
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """What the camera sees: background (a shipped name or an image file path), and
+    test-time disturbances. Filled in by :mod:`sourceseek.world`; here only stored."""
+
+    background: str = "grassland"
+    occlusion: bool = False
+    noise_std: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.background, str) or not self.background:
+            raise ScenarioError("world.background", f"expected a name or a file path, got {self.background!r}",
+                                "write a shipped background name (e.g. \"grassland\") or an image path")
+        object.__setattr__(self, "noise_std", _nonneg("world.noise_std", self.noise_std))
+        if not isinstance(self.occlusion, bool):
+            raise ScenarioError("world.occlusion", f"expected true/false, got {self.occlusion!r}", "write true or false")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """The camera in the loop: frame rate (Hz; 0 = a frame every integration step),
+    what happens between frames ("zoh" or "dead_reckoning"), and the detector."""
+
+    rate_hz: float = 50.0
+    between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning"
+    detector: Literal["yolo", "rtdetr", "hybrid", "oracle", "exact"] = "hybrid"
+
+    def __post_init__(self):
+        object.__setattr__(self, "rate_hz", _nonneg("camera.rate_hz", self.rate_hz))
+        if self.between_frames not in ("zoh", "dead_reckoning"):
+            raise ScenarioError("camera.between_frames", f"unknown mode {self.between_frames!r}",
+                                'use "zoh" or "dead_reckoning"')
+        if self.detector not in ("yolo", "rtdetr", "hybrid", "oracle", "exact"):
+            raise ScenarioError("camera.detector", f"unknown detector {self.detector!r}",
+                                'use one of "yolo", "rtdetr", "hybrid", "oracle", "exact"')
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def diamond_vertices_px(center, radius_px: float) -> np.ndarray:
+    """Vertices (4, 2) of the L1 ball {|x - x0| + |y - y0| <= radius_px}, in pixels."""
+    x0, y0 = float(center[0]), float(center[1])
+    r = float(radius_px)
+    return np.array([[x0 + r, y0], [x0, y0 + r], [x0 - r, y0], [x0, y0 - r]])
+
+
+def point_to_diamond_distance_px(point, center, radius_px: float) -> float:
+    """Euclidean distance (px) from ``point`` to the closed L1 diamond; 0 inside it."""
+    px, py = float(point[0]), float(point[1])
+    dx, dy = abs(px - float(center[0])), abs(py - float(center[1]))
+    r = float(radius_px)
+    if dx + dy <= r:
+        return 0.0
+    # Fold into the first quadrant: the edge from (r, 0) to (0, r).
+    # Project onto the segment and clamp.
+    t = ((dx - r) * (-r) + dy * r) / (2 * r * r)
+    t = min(1.0, max(0.0, t))
+    qx, qy = r - t * r, t * r
+    return math.hypot(dx - qx, dy - qy)
+
+
+# --------------------------------------------------------------------------- scenario
+
+
+_SECTIONS = {
+    "map": MapSpec,
+    "robot": RobotSpec,
+    "obstacle": DiscSpec,
+    "source": DiscSpec,
+    "controller": ControllerSpec,
+    "field": FieldSpec,
+    "sim": SimSpec,
+    "world": WorldSpec,
+    "camera": CameraSpec,
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated scene. Geometry in pixels; controller gains in controller units."""
+
+    map: MapSpec = field(default_factory=MapSpec)
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    obstacle: DiscSpec = field(default_factory=lambda: DiscSpec((50.0, 30.0), 5.0, "obstacle"))
+    source: DiscSpec = field(default_factory=lambda: DiscSpec((90.0, 30.0), 7.0, "source"))
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    field: FieldSpec = field(default_factory=FieldSpec)
+    sim: SimSpec = field(default_factory=SimSpec)
+    world: WorldSpec = field(default_factory=WorldSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+
+    def __post_init__(self):
+        self.validate_start(self.robot.start, "robot.start")
+        if not self.map.contains(self.source.center):
+            raise ScenarioError("source.center", f"{self.source.center} is outside the "
+                                f"{self.map.width:g} x {self.map.height:g} px map", "move the source inside the map")
+        if not self.map.contains(self.obstacle.center):
+            raise ScenarioError("obstacle.center", f"{self.obstacle.center} is outside the "
+                                f"{self.map.width:g} x {self.map.height:g} px map", "move the obstacle inside the map")
+        gap = point_to_diamond_distance_px(self.source.center, self.obstacle.center, self.diamond_radius_px)
+        if gap <= self.source.radius:
+            raise ScenarioError(
+                "source",
+                f"the obstacle's covering diamond (L1 radius {self.diamond_radius_px:.2f} px around "
+                f"{self.obstacle.center}) comes within {gap:.2f} px of the source centre, inside the source "
+                f"radius {self.source.radius:g} px (Assumption 2: the covering must not touch the source region)",
+                "move the source or the obstacle apart, or shrink obstacle.radius / source.radius / "
+                "controller.covering_margin_px",
+            )
+
+    # -- geometry ---------------------------------------------------------------------
+    @property
+    def diamond_radius_px(self) -> float:
+        """L1 radius of the covering diamond: rho*sqrt(2) plus the covering margin (px)."""
+        return self.obstacle.radius * math.sqrt(2.0) + self.controller.covering_margin_px
+
+    def validate_start(self, start, field_name: str = "robot.start") -> tuple[float, float]:
+        """Check a start position (px) against this scene; returns it as a float tuple."""
+        p = _point(field_name, start)
+        if not self.map.contains(p):
+            raise ScenarioError(field_name, f"{p} is outside the {self.map.width:g} x {self.map.height:g} px map",
+                                "choose a start with 0 <= x <= map.width and 0 <= y <= map.height")
+        if self.obstacle.contains(p):
+            raise ScenarioError(field_name, f"{p} is inside the obstacle disc (centre {self.obstacle.center}, "
+                                f"radius {self.obstacle.radius:g} px)", "start the robot outside the obstacle")
+        if point_to_diamond_distance_px(p, self.obstacle.center, self.diamond_radius_px) <= 0.0:
+            raise ScenarioError(field_name, f"{p} is inside the obstacle's covering diamond (L1 radius "
+                                f"{self.diamond_radius_px:.2f} px), where both localisation functions are infinite",
+                                "start the robot outside the diamond |x-x0|+|y-y0| <= rho*sqrt(2)+margin")
+        return p
+
+    def with_start(self, start) -> "Scenario":
+        """A copy with another start position (validated)."""
+        return dataclasses.replace(self, robot=dataclasses.replace(self.robot, start=tuple(start)))
+
+    def replace(self, **sections) -> "Scenario":
+        """A copy with whole sections replaced, e.g. ``s.replace(sim=SimSpec(t_final=10))``."""
+        return dataclasses.replace(self, **sections)
+
+    # -- TOML -------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, origin: str = "<dict>") -> "Scenario":
+        unknown = set(data) - set(_SECTIONS)
+        if unknown:
+            raise ScenarioError(sorted(unknown)[0], f"unknown section in {origin}",
+                                f"use only the sections {', '.join(_SECTIONS)}")
+        kwargs = {}
+        for section, klass in _SECTIONS.items():
+            if section not in data:
+                continue
+            values = data[section]
+            if not isinstance(values, Mapping):
+                raise ScenarioError(section, f"expected a table [{section}]", f"write it as a [{section}] table")
+            allowed = {f.name for f in fields(klass) if not f.name.startswith("_")}
+            bad = set(values) - allowed
+            if bad:
+                raise ScenarioError(f"{section}.{sorted(bad)[0]}", f"unknown key in {origin}",
+                                    f"use only the keys {', '.join(sorted(allowed))}")
+            vals = dict(values)
+            if klass is DiscSpec:
+                base = {"obstacle": ((50.0, 30.0), 5.0), "source": ((90.0, 30.0), 7.0)}[section]
+                vals.setdefault("center", base[0])
+                vals.setdefault("radius", base[1])
+                vals["_section"] = section
+            kwargs[section] = klass(**vals)
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for section in _SECTIONS:
+            spec = getattr(self, section)
+            out[section] = {
+                f.name: (list(v) if isinstance(v, tuple) else v)
+                for f in fields(spec)
+                if not f.name.startswith("_")
+                for v in [getattr(spec, f.name)]
+            }
+        return out
+
+    def to_toml(self) -> str:
+        lines = []
+        for section, values in self.to_dict().items():
+            lines.append(f"[{section}]")
+            for k, v in values.items():
+                if isinstance(v, bool):
+                    lines.append(f"{k} = {'true' if v else 'false'}")
+                elif isinstance(v, str):
+                    lines.append(f"{k} = {v!r}".replace("'", '"'))
+                elif isinstance(v, list):
+                    lines.append(f"{k} = [{', '.join(repr(float(x)) for x in v)}]")
+                else:
+                    lines.append(f"{k} = {v!r}")
+            lines.append("")
+        return "\n".join(lines)
+
+
+def paper_scenario() -> Scenario:
+    """The paper's scene: 100 x 60 px map, start (25, 5), obstacle (50, 30) r 5,
+    source (90, 30) r 7, lambda 0.09, chi 1.1, a 0.05, k 0.05, omega 80."""
+    return Scenario()
+
+
+def load_scenario(path: str | Path | None) -> Scenario:
+    """Read and validate a scenario TOML; ``None`` gives :func:`paper_scenario`."""
+    if path is None:
+        return paper_scenario()
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError("--scenario", f"no such file: {path}", "pass the path of an existing .toml file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError("--scenario", f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
+    return Scenario.from_dict(data, origin=str(path))
