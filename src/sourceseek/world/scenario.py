@@ -22,7 +22,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
+from dataclasses import field as dc_field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
@@ -130,7 +131,7 @@ class DiscSpec:
 
     center: tuple[float, float]
     radius: float
-    _section: str = field(default="disc", repr=False, compare=False)
+    _section: str = dc_field(default="disc", repr=False, compare=False)
 
     def __post_init__(self):
         object.__setattr__(self, "center", _point(f"{self._section}.center", self.center))
@@ -307,15 +308,15 @@ _SECTIONS = {
 class Scenario:
     """A complete, validated scene. Geometry in pixels; controller gains in controller units."""
 
-    map: MapSpec = field(default_factory=MapSpec)
-    robot: RobotSpec = field(default_factory=RobotSpec)
-    obstacle: DiscSpec = field(default_factory=lambda: DiscSpec((50.0, 30.0), 5.0, "obstacle"))
-    source: DiscSpec = field(default_factory=lambda: DiscSpec((90.0, 30.0), 7.0, "source"))
-    controller: ControllerSpec = field(default_factory=ControllerSpec)
-    field: FieldSpec = field(default_factory=FieldSpec)
-    sim: SimSpec = field(default_factory=SimSpec)
-    world: WorldSpec = field(default_factory=WorldSpec)
-    camera: CameraSpec = field(default_factory=CameraSpec)
+    map: MapSpec = dc_field(default_factory=MapSpec)
+    robot: RobotSpec = dc_field(default_factory=RobotSpec)
+    obstacle: DiscSpec = dc_field(default_factory=lambda: DiscSpec((50.0, 30.0), 5.0, "obstacle"))
+    source: DiscSpec = dc_field(default_factory=lambda: DiscSpec((90.0, 30.0), 7.0, "source"))
+    controller: ControllerSpec = dc_field(default_factory=ControllerSpec)
+    field: FieldSpec = dc_field(default_factory=FieldSpec)
+    sim: SimSpec = dc_field(default_factory=SimSpec)
+    world: WorldSpec = dc_field(default_factory=WorldSpec)
+    camera: CameraSpec = dc_field(default_factory=CameraSpec)
 
     def __post_init__(self):
         self.validate_start(self.robot.start, "robot.start")
