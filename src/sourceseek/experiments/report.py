@@ -1,0 +1,139 @@
+"""A small report document that renders to Markdown and to one self-contained HTML page.
+
+The report is a list of blocks (headings, paragraphs, tables, figures). Markdown refers to
+figures by relative path; the HTML page embeds them as base64 data URIs so that it can be
+mailed or archived as a single file. Both files are written atomically.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import mimetypes
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from sourceseek.io import atomic_write_text
+
+__all__ = ["Report"]
+
+
+@dataclass
+class _Heading:
+    text: str
+    level: int
+
+
+@dataclass
+class _Paragraph:
+    text: str
+
+
+@dataclass
+class _Table:
+    header: Sequence[str]
+    rows: Sequence[Sequence[object]]
+    caption: str = ""
+
+
+@dataclass
+class _Figure:
+    path: Path  # relative to the report's folder
+    caption: str
+
+
+def _cell(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.3g}" if abs(value) < 1e4 else f"{value:.0f}"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return "" if value is None else str(value)
+
+
+@dataclass
+class Report:
+    """Blocks of a report; ``write(folder)`` makes ``report.md`` and ``report.html`` there."""
+
+    title: str
+    blocks: list = field(default_factory=list)
+
+    def heading(self, text: str, level: int = 2) -> "Report":
+        self.blocks.append(_Heading(text, level))
+        return self
+
+    def paragraph(self, text: str) -> "Report":
+        self.blocks.append(_Paragraph(text))
+        return self
+
+    def table(self, header: Sequence[str], rows: Sequence[Sequence[object]], caption: str = "") -> "Report":
+        self.blocks.append(_Table(list(header), [list(r) for r in rows], caption))
+        return self
+
+    def figure(self, path: str | Path, caption: str) -> "Report":
+        self.blocks.append(_Figure(Path(path), caption))
+        return self
+
+    # ------------------------------------------------------------------ rendering
+    def to_markdown(self) -> str:
+        out = [f"# {self.title}", ""]
+        for b in self.blocks:
+            if isinstance(b, _Heading):
+                out += [f"{'#' * b.level} {b.text}", ""]
+            elif isinstance(b, _Paragraph):
+                out += [b.text, ""]
+            elif isinstance(b, _Table):
+                if b.caption:
+                    out += [f"*{b.caption}*", ""]
+                out.append("| " + " | ".join(b.header) + " |")
+                out.append("|" + "|".join("---" for _ in b.header) + "|")
+                out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in b.rows]
+                out.append("")
+            elif isinstance(b, _Figure):
+                out += [f"![{b.caption}]({b.path.as_posix()})", "", f"*{b.caption}*", ""]
+        return "\n".join(out)
+
+    def to_html(self, folder: Path) -> str:
+        parts = [
+            "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+            f"<title>{html.escape(self.title)}</title>",
+            "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
+            "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;"
+            "text-align:right}th{background:#eee}img{max-width:100%}figcaption{font-style:italic}</style>",
+            "</head><body>",
+            f"<h1>{html.escape(self.title)}</h1>",
+        ]
+        for b in self.blocks:
+            if isinstance(b, _Heading):
+                parts.append(f"<h{b.level}>{html.escape(b.text)}</h{b.level}>")
+            elif isinstance(b, _Paragraph):
+                parts.append(f"<p>{html.escape(b.text)}</p>")
+            elif isinstance(b, _Table):
+                rows = "".join(
+                    "<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in row) + "</tr>" for row in b.rows
+                )
+                head = "".join(f"<th>{html.escape(h)}</th>" for h in b.header)
+                cap = f"<caption>{html.escape(b.caption)}</caption>" if b.caption else ""
+                parts.append(f"<table>{cap}<tr>{head}</tr>{rows}</table>")
+            elif isinstance(b, _Figure):
+                file = folder / b.path
+                if file.is_file():
+                    mime = mimetypes.guess_type(file.name)[0] or "application/octet-stream"
+                    data = base64.b64encode(file.read_bytes()).decode("ascii")
+                    parts.append(
+                        f"<figure><img src='data:{mime};base64,{data}' alt='{html.escape(b.caption)}'>"
+                        f"<figcaption>{html.escape(b.caption)}</figcaption></figure>"
+                    )
+                else:
+                    parts.append(f"<p><em>missing figure: {html.escape(str(b.path))}</em></p>")
+        parts.append("</body></html>")
+        return "\n".join(parts)
+
+    def write(self, folder: str | Path) -> tuple[Path, Path]:
+        """Write ``report.md`` and ``report.html`` into ``folder``; returns both paths."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        md, page = folder / "report.md", folder / "report.html"
+        atomic_write_text(md, self.to_markdown())
+        atomic_write_text(page, self.to_html(folder))
+        return md, page
