@@ -1,0 +1,129 @@
+"""Resumable, parallel execution of independent experiment runs.
+
+A *job* is a picklable, frozen description plus a module-level function that executes it
+and writes its files into a folder of its own. The runner
+
+- gives each job the folder ``<root>/<job.name>/``;
+- skips a job whose folder already holds a ``done.json`` whose ``spec`` equals the job's
+  (so an interrupted sweep resumes without recomputing finished runs, and a changed job is
+  recomputed rather than silently reused);
+- runs the rest in parallel worker processes (``concurrent.futures``), or on a
+  ``dask.distributed`` cluster when one is given (for sweeps that outgrow one machine);
+- writes ``done.json`` last and atomically, after the job function returned, so a job that
+  was killed half-way is simply run again.
+
+The job function must write its own outputs atomically too (see :mod:`sourceseek.io`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+from sourceseek.io import atomic_write_json, read_json_or_none
+
+__all__ = ["JobOutcome", "job_spec", "is_done", "run_jobs"]
+
+
+def job_spec(job: Any) -> dict:
+    """The JSON-able description of a job (its dataclass fields)."""
+    if dataclasses.is_dataclass(job):
+        return json.loads(json.dumps(dataclasses.asdict(job), default=str))
+    raise TypeError(f"a job must be a dataclass instance, got {type(job).__name__}")
+
+
+def is_done(job: Any, root: Path) -> bool:
+    """True when ``root/<job.name>/done.json`` exists and records this exact job spec."""
+    done = read_json_or_none(Path(root) / job.name / "done.json")
+    return bool(done) and done.get("spec") == job_spec(job) and done.get("status") == "ok"
+
+
+@dataclasses.dataclass(frozen=True)
+class JobOutcome:
+    """What happened to one job: ``status`` is "ok", "skipped" (already done) or "failed"."""
+
+    name: str
+    status: str
+    wall_s: float
+    result: dict | None = None
+    error: str | None = None
+
+
+def _execute(fn: Callable[[Any, Path], dict], job: Any, root: str) -> JobOutcome:
+    folder = Path(root) / job.name
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        result = fn(job, folder) or {}
+    except Exception:  # a failed run must not take the sweep down; it is reported
+        return JobOutcome(job.name, "failed", time.perf_counter() - t0, error=traceback.format_exc())
+    wall = time.perf_counter() - t0
+    atomic_write_json(folder / "done.json", {"status": "ok", "spec": job_spec(job), "wall_s": wall,
+                                             "result": result})
+    return JobOutcome(job.name, "ok", wall, result=result)
+
+
+def run_jobs(
+    fn: Callable[[Any, Path], dict],
+    jobs: Sequence[Any],
+    root: str | Path,
+    *,
+    workers: int | None = None,
+    dask_address: str | None = None,
+    on_outcome: Callable[[JobOutcome], None] | None = None,
+) -> list[JobOutcome]:
+    """Run every job not yet done, ``workers`` processes at a time (default: the CPU count).
+
+    ``fn(job, folder) -> dict`` must be a module-level function (it is pickled). Returns one
+    :class:`JobOutcome` per job, in the order of ``jobs``. With ``dask_address`` (e.g.
+    ``"tcp://host:8786"``) the jobs are submitted to that ``dask.distributed`` scheduler.
+    """
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    names = [j.name for j in jobs]
+    if len(set(names)) != len(names):
+        raise ValueError("run_jobs: job names must be unique (each one names its output folder)")
+    outcomes: dict[str, JobOutcome] = {}
+    todo = []
+    for job in jobs:
+        if is_done(job, root):
+            done = read_json_or_none(root / job.name / "done.json") or {}
+            outcomes[job.name] = JobOutcome(job.name, "skipped", 0.0, result=done.get("result"))
+            if on_outcome:
+                on_outcome(outcomes[job.name])
+        else:
+            todo.append(job)
+    if not todo:
+        return [outcomes[n] for n in names]
+    workers = max(1, int(workers or os.cpu_count() or 1))
+    if dask_address:
+        from dask.distributed import Client, as_completed as dask_completed
+
+        with Client(dask_address) as client:
+            futures = [client.submit(_execute, fn, job, str(root), pure=False) for job in todo]
+            for fut in dask_completed(futures):
+                out = fut.result()
+                outcomes[out.name] = out
+                if on_outcome:
+                    on_outcome(out)
+    elif workers == 1 or len(todo) == 1:
+        for job in todo:
+            out = _execute(fn, job, str(root))
+            outcomes[out.name] = out
+            if on_outcome:
+                on_outcome(out)
+    else:
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+            futures = [pool.submit(_execute, fn, job, str(root)) for job in todo]
+            for fut in as_completed(futures):
+                out = fut.result()
+                outcomes[out.name] = out
+                if on_outcome:
+                    on_outcome(out)
+    return [outcomes[n] for n in names]
