@@ -1,0 +1,312 @@
+"""Labelled training datasets T = {(p_i, theta_i)} in YOLO format, ready for ultralytics.
+
+Layout written by :func:`export_dataset` under ``out_dir``::
+
+    images/{train,val,test}/NNNNNN.png   rendered frames (H*scale x W*scale RGB)
+    labels/{train,val,test}/NNNNNN.txt   "0 xc yc w h" (class 0 = robot), normalised to the image
+    data.yaml                            ultralytics dataset file (absolute ``path:``)
+    manifest.csv                         one row per image (see MANIFEST_COLUMNS)
+    config.json                          the export settings (a resumed export must match them)
+
+Labels: the box centre is the true robot position p (map px, sub-pixel) divided by the map
+size, i.e. ``xc = x / map.width``, ``yc = y / map.height``; normalised coordinates are the
+same in the rendered image at any scale. The box size is the sprite's fixed extent
+(:attr:`SpriteGeometry.box_wh`, 5 x 3 map px for the default 4 px robot). Positions are
+sampled so that the whole box lies inside the map (:mod:`.sampling`).
+
+Every image i is a pure function of (seed, i, settings): position, background, split,
+noise and frame index are drawn from a plan built from the seed, so a rerun with the same
+arguments writes byte-identical files, and an interrupted export resumes (files already
+present and decodable with the right size are kept, not rewritten). Files are written
+atomically (temp file + ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from PIL import Image
+
+from .complexity import frame_complexity
+from .disturbances import NoiseRange, NoiseSpec, OcclusionSpec, apply_noise
+from .render import Camera
+from .sampling import sample_positions
+from .scenario import Scenario, ScenarioError, paper_scenario
+
+__all__ = ["export_dataset", "read_manifest", "read_label", "DatasetSummary", "MANIFEST_COLUMNS",
+           "DEFAULT_TRAIN_NOISE", "PAPER_BACKGROUNDS"]
+
+PAPER_BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
+DEFAULT_TRAIN_NOISE = NoiseRange()
+SPLITS = ("train", "val", "test")
+
+MANIFEST_COLUMNS = [
+    "index", "file", "label_file", "split", "x_px", "y_px", "box_w_px", "box_h_px", "position_kind",
+    "background", "scale", "image_width", "image_height", "frame_index",
+    "noise_gaussian_std", "noise_salt_pepper", "noise_blur_sigma_px", "noise_brightness", "noise_contrast",
+    "occlusion", "occlusion_count", "occlusion_radius_px", "occlusion_opacity", "occlusion_intensity",
+    "n_bubbles", "occluded_fraction", "texture_energy_local", "texture_energy_global", "robot_contrast",
+    "complexity_score",
+]
+
+
+@dataclass(frozen=True)
+class DatasetSummary:
+    out_dir: Path
+    n_images: int
+    n_written: int
+    n_skipped: int
+    per_split: dict
+    data_yaml: Path
+    manifest: Path
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _png_bytes(img: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG", compress_level=3)
+    return buf.getvalue()
+
+
+def _valid_png(path: Path, shape) -> bool:
+    try:
+        with Image.open(path) as im:
+            if im.size != (shape[1], shape[0]) or im.mode != "RGB":
+                return False
+            im.load()
+        return True
+    except Exception:  # noqa: BLE001 - any failure means "rewrite it"
+        return False
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def read_label(path: str | Path, *, map_width: float, map_height: float) -> tuple[int, float, float, float, float]:
+    """Read one YOLO label file; returns (class, x_px, y_px, w_px, h_px) in map pixels."""
+    parts = Path(path).read_text(encoding="utf-8").split()
+    if len(parts) != 5:
+        raise ValueError(f"{path}: expected 'class xc yc w h', got {parts!r}")
+    c, xc, yc, w, h = int(parts[0]), *map(float, parts[1:])
+    return c, xc * map_width, yc * map_height, w * map_width, h * map_height
+
+
+def read_manifest(out_dir: str | Path) -> list[dict]:
+    """The manifest rows as dicts (numbers parsed to float/int)."""
+    path = Path(out_dir) / "manifest.csv"
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        for r in csv.DictReader(fh):
+            out = {}
+            for k, v in r.items():
+                if k in ("index", "scale", "image_width", "image_height", "frame_index", "n_bubbles",
+                         "occlusion_count"):
+                    out[k] = int(v)
+                elif k in ("file", "label_file", "split", "position_kind", "background", "occlusion"):
+                    out[k] = v
+                else:
+                    out[k] = float(v)
+            rows.append(out)
+    return rows
+
+
+def _check_splits(splits) -> tuple[float, float, float]:
+    try:
+        s = tuple(float(x) for x in splits)
+    except (TypeError, ValueError):
+        raise ScenarioError("splits", f"expected three fractions (train, val, test), got {splits!r}",
+                            "use e.g. (0.8, 0.1, 0.1)") from None
+    if len(s) != 3 or any(not math.isfinite(x) or x < 0 for x in s) or abs(sum(s) - 1.0) > 1e-6:
+        raise ScenarioError("splits", f"expected three non-negative fractions summing to 1, got {splits!r}",
+                            "use e.g. (0.8, 0.1, 0.1)")
+    return s
+
+
+def _split_of(n: int, splits, rng) -> np.ndarray:
+    counts = [int(math.floor(n * f)) for f in splits]
+    counts[0] += n - sum(counts)
+    labels = np.array(sum(([SPLITS[k]] * counts[k] for k in range(3)), []))
+    return labels[rng.permutation(n)]
+
+
+def _noise_label(noise) -> str:
+    if noise is None:
+        return "none"
+    return type(noise).__name__ + json.dumps(asdict(noise), sort_keys=True)
+
+
+def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence | None = None, scale: int = 2,
+                   occlusion: OcclusionSpec | None = None,
+                   noise: NoiseSpec | NoiseRange | None = DEFAULT_TRAIN_NOISE, seed: int = 0,
+                   trajectory_fraction: float = 0.3, trajectory_points=None,
+                   splits: Sequence[float] = (0.8, 0.1, 0.1), scenario: Scenario | None = None,
+                   progress: bool = True, frame_index_range: int = 100_000) -> DatasetSummary:
+    """Write a YOLO-format dataset of ``n`` rendered frames (see the module doc for the layout).
+
+    backgrounds: shipped names and/or image paths, cycled over the images in a seeded random
+      order (default: the paper's four, ``PAPER_BACKGROUNDS``).
+    scale: render scale (labels stay in map px, normalised).
+    occlusion: :class:`OcclusionSpec` or None (the paper's training set has none; default off).
+      Each image gets a random frame index in [0, frame_index_range), so the bubbles differ.
+    noise: a fixed :class:`NoiseSpec`, a per-image random :class:`NoiseRange` (default: mild
+      camera noise, ``DEFAULT_TRAIN_NOISE``), or None.
+    trajectory_fraction / trajectory_points: see :func:`sample_positions`.
+    splits: (train, val, test) fractions, summing to 1.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ScenarioError("n", f"the number of images must be a positive integer, got {n!r}",
+                            "ask for at least one image, e.g. --n 2000")
+    n = int(n)
+    splits = _check_splits(splits)
+    scenario = paper_scenario() if scenario is None else scenario
+    bgs = list(PAPER_BACKGROUNDS if backgrounds is None else backgrounds)
+    if not bgs:
+        raise ScenarioError("backgrounds", "the list of backgrounds is empty", "name at least one background")
+    if noise is not None and not isinstance(noise, (NoiseSpec, NoiseRange)):
+        raise ScenarioError("noise", f"expected a NoiseSpec, a NoiseRange or None, got {noise!r}",
+                            "pass NoiseSpec(...) or NoiseRange(...)")
+    out = Path(out_dir).expanduser().resolve()
+    # cameras (validates every background before anything is written)
+    cams = [Camera(scenario, background=b, scale=scale, occlusion=occlusion, noise=None, seed=seed) for b in bgs]
+    bg_names = [c.background_name for c in cams]
+    shape = cams[0].image_shape
+    box_w, box_h = cams[0].label_box_wh_px
+    W, H = scenario.map.width, scenario.map.height
+
+    config = {
+        "format": "sourceseek-dataset-1", "n": n, "backgrounds": bg_names, "scale": int(scale), "seed": int(seed),
+        "occlusion": None if occlusion is None else asdict(occlusion), "noise": _noise_label(noise),
+        "trajectory_fraction": float(trajectory_fraction),
+        "trajectory_points": None if trajectory_points is None else
+        float(np.asarray(trajectory_points, dtype=float).sum()),
+        "splits": list(splits), "scenario": scenario.to_dict(), "frame_index_range": int(frame_index_range),
+    }
+    cfg_path = out / "config.json"
+    if cfg_path.exists():
+        try:
+            old = json.loads(cfg_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            old = None
+        if old != json.loads(json.dumps(config)):
+            raise ScenarioError("--out", f"{out} already holds a dataset made with other settings",
+                                "use a new --out directory, or the same settings to resume")
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())
+
+    # ---- the plan: every per-image choice, from the seed alone
+    positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
+                                        trajectory_points=trajectory_points)
+    plan_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xDA7A])
+    split_of = _split_of(n, splits, plan_rng)
+    bg_of = plan_rng.permutation(np.arange(n) % len(bgs))
+    frame_of = plan_rng.integers(0, max(1, int(frame_index_range)), n)
+    noise_rng_plan = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9015])
+    if isinstance(noise, NoiseRange):
+        noise_of = [noise.sample(noise_rng_plan) for _ in range(n)]
+    else:
+        noise_of = [noise if noise is not None else NoiseSpec()] * n
+
+    rows = []
+    written = skipped = 0
+    per_split = {s: 0 for s in SPLITS}
+    bar = None
+    if progress:
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                   TimeRemainingColumn)
+
+        bar = Progress(TextColumn("[bold]dataset[/]"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("{task.fields[rate]:>7} img/s"), TimeElapsedColumn(), TimeRemainingColumn())
+        bar.start()
+        task = bar.add_task("render", total=n, rate="")
+    import time
+
+    t0 = time.perf_counter()
+    try:
+        for i in range(n):
+            split = str(split_of[i])
+            cam = cams[int(bg_of[i])]
+            p = (float(positions[i, 0]), float(positions[i, 1]))
+            fi = int(frame_of[i])
+            nz = noise_of[i]
+            name = f"{i:06d}"
+            img_rel = f"images/{split}/{name}.png"
+            lab_rel = f"labels/{split}/{name}.txt"
+            img_path, lab_path = out / img_rel, out / lab_rel
+            label = f"0 {p[0] / W:.12f} {p[1] / H:.12f} {box_w / W:.12f} {box_h / H:.12f}\n"
+            clean = cam.render(p, fi, disturbed=False)
+            cx = frame_complexity(cam, p, fi, noise=nz, clean_image=clean)
+            done = (img_path.exists() and lab_path.exists() and _valid_png(img_path, shape)
+                    and lab_path.read_text(encoding="utf-8") == label)
+            if done:
+                skipped += 1
+            else:
+                img = cam.render(p, fi) if cam.occlusion is not None else clean
+                if not nz.is_identity:
+                    f = apply_noise(img.astype(np.float32), nz, np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9015E, i]), cam.scale)
+                    img = (np.clip(f, 0.0, 255.0) + 0.5).astype(np.uint8)
+                _atomic_write_bytes(img_path, _png_bytes(img))
+                _atomic_write_bytes(lab_path, label.encode())
+                written += 1
+            per_split[split] += 1
+            occ = cam.occlusion
+            rows.append({
+                "index": i, "file": img_rel, "label_file": lab_rel, "split": split,
+                "x_px": _fmt(p[0]), "y_px": _fmt(p[1]), "box_w_px": _fmt(box_w), "box_h_px": _fmt(box_h),
+                "position_kind": str(kinds[i]), "background": bg_names[int(bg_of[i])], "scale": cam.scale,
+                "image_width": shape[1], "image_height": shape[0], "frame_index": fi,
+                "noise_gaussian_std": _fmt(nz.gaussian_std), "noise_salt_pepper": _fmt(nz.salt_pepper),
+                "noise_blur_sigma_px": _fmt(nz.blur_sigma_px), "noise_brightness": _fmt(nz.brightness),
+                "noise_contrast": _fmt(nz.contrast),
+                "occlusion": "on" if occ is not None else "off",
+                "occlusion_count": occ.count if occ else 0,
+                "occlusion_radius_px": _fmt(occ.radius_px if occ else 0.0),
+                "occlusion_opacity": _fmt(occ.opacity if occ else 0.0),
+                "occlusion_intensity": _fmt(occ.intensity if occ else 0.0),
+                "n_bubbles": cx.n_bubbles, "occluded_fraction": _fmt(cx.occluded_fraction),
+                "texture_energy_local": _fmt(cx.texture_energy_local),
+                "texture_energy_global": _fmt(cx.texture_energy_global),
+                "robot_contrast": _fmt(cx.robot_contrast), "complexity_score": _fmt(cx.score),
+            })
+            if bar is not None and (i % 25 == 0 or i == n - 1):
+                el = time.perf_counter() - t0
+                bar.update(task, completed=i + 1, rate=f"{(i + 1) / el:.0f}" if el > 0 else "")
+    finally:
+        if bar is not None:
+            bar.stop()
+
+    buf = io.StringIO()
+    wr = csv.DictWriter(buf, fieldnames=MANIFEST_COLUMNS, lineterminator="\n")
+    wr.writeheader()
+    wr.writerows(rows)
+    manifest = out / "manifest.csv"
+    _atomic_write_bytes(manifest, buf.getvalue().encode())
+    yaml = (f"# written by sourceseek dataset (seed {seed}, {n} images)\n"
+            f"path: {out}\ntrain: images/train\nval: images/val\ntest: images/test\n"
+            f"nc: 1\nnames:\n  0: robot\n")
+    data_yaml = out / "data.yaml"
+    _atomic_write_bytes(data_yaml, yaml.encode())
+    return DatasetSummary(out_dir=out, n_images=n, n_written=written, n_skipped=skipped, per_split=per_split,
+                          data_yaml=data_yaml, manifest=manifest)

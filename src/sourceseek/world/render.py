@@ -1,0 +1,284 @@
+"""The camera: theta = h(p), an RGB image of the map with the robot drawn sub-pixel.
+
+Coordinates: map pixels, origin at the top-left corner of the map, x right, y down; the
+render pixel (row i, column j) covers map area [j/s, (j+1)/s) x [i/s, (i+1)/s) for render
+scale s, so its centre is ((j + 0.5)/s, (i + 0.5)/s).
+
+What is drawn (see README, section "world"):
+
+* the background (shipped name, file or array; crop/resize rule in :mod:`.background`);
+* the obstacle disc, dark grey (RGB 30, 30, 34) at 90 % opacity;
+* the source region, a translucent red disc (RGB 230, 40, 40) at 35 % opacity with an
+  opaque-ish red rim (0.5 map px wide);
+* the robot: a ship seen from above, a capsule (stadium) hull of length ``robot.size_px``
+  and beam ``robot.size_px / 2`` along x, white, with a black outline 0.5 map px wide and a
+  red deck-house disc in the middle. The shape is point-symmetric about p, so the centroid of
+  its drawn footprint is p. Every edge is anti-aliased by the signed-distance ramp
+  ``alpha = clip(0.5 - d * s, 0, 1)`` (d = signed distance in map px, s = render scale), so
+  the image changes continuously with p (no snapping to the pixel grid).
+
+The static layer (background + obstacle + source) is built once per :class:`Camera`; each
+frame only composites the robot's small neighbourhood, then occlusions and noise if asked.
+``render`` is a pure function of (scenario, background, scale, specs, seed, p, frame_index).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .background import load_background
+from .disturbances import Bubble, NoiseSpec, OcclusionSpec, apply_noise, bubbles_at, noise_rng
+from .scenario import Scenario, ScenarioError
+
+__all__ = ["Camera", "SpriteGeometry", "OBSTACLE_RGB", "SOURCE_RGB"]
+
+OBSTACLE_RGB = (30.0, 30.0, 34.0)
+OBSTACLE_OPACITY = 0.9
+SOURCE_RGB = (230.0, 40.0, 40.0)
+SOURCE_OPACITY = 0.35
+SOURCE_RIM_OPACITY = 0.8
+SOURCE_RIM_PX = 0.5
+HULL_RGB = np.array([255.0, 255.0, 255.0], dtype=np.float32)
+OUTLINE_RGB = np.array([0.0, 0.0, 0.0], dtype=np.float32)
+DECK_RGB = np.array([220.0, 20.0, 20.0], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class SpriteGeometry:
+    """The robot sprite, in map pixels. The hull is a capsule: segment from (-half_len, 0) to
+    (+half_len, 0) dilated by ``beam_radius``; the outline adds ``outline`` around it."""
+
+    size_px: float
+
+    @property
+    def beam_radius(self) -> float:
+        return 0.25 * self.size_px
+
+    @property
+    def half_len(self) -> float:
+        return 0.5 * self.size_px - self.beam_radius
+
+    @property
+    def outline(self) -> float:
+        return min(0.5, 0.15 * self.size_px)
+
+    @property
+    def deck_radius(self) -> float:
+        return 0.45 * self.beam_radius
+
+    @property
+    def box_wh(self) -> tuple[float, float]:
+        """Label box (width, height) in map px: the sprite's full extent including the outline."""
+        return (self.size_px + 2 * self.outline, 2 * (self.beam_radius + self.outline))
+
+
+def _disc_alpha(xc: np.ndarray, yc: np.ndarray, cx: float, cy: float, r: float, scale: float) -> np.ndarray:
+    d = np.sqrt((xc - cx) ** 2 + (yc - cy) ** 2) - r
+    return np.clip(0.5 - d * scale, 0.0, 1.0)
+
+
+class Camera:
+    """Renders the scene for a scenario.
+
+    Parameters (keyword-only after ``scenario``):
+      background: a shipped name (see :func:`list_backgrounds`), an image path, or an array;
+        default ``scenario.world.background``.
+      scale: integer render scale (render pixels per map pixel, 1..16).
+      occlusion: :class:`OcclusionSpec` or None (off: byte-identical to the clean render).
+      noise: :class:`NoiseSpec` or None (off).
+      seed: seeds the occlusion bubbles and the noise (with ``frame_index``).
+    """
+
+    def __init__(self, scenario: Scenario, *, background=None, scale: int = 2,
+                 occlusion: OcclusionSpec | None = None, noise: NoiseSpec | None = None, seed: int = 0):
+        if not isinstance(scenario, Scenario):
+            raise ScenarioError("scenario", f"expected a Scenario, got {type(scenario).__name__}",
+                                "pass sourceseek.world.paper_scenario() or load_scenario(path)")
+        if isinstance(scale, bool) or int(scale) != scale or not 1 <= int(scale) <= 16:
+            raise ScenarioError("scale", f"must be an integer in 1..16, got {scale!r}", "use 1, 2, 3 or 4")
+        if occlusion is not None and not isinstance(occlusion, OcclusionSpec):
+            raise ScenarioError("occlusion", f"expected an OcclusionSpec or None, got {occlusion!r}",
+                                "pass OcclusionSpec(count=..., radius_px=..., opacity=...)")
+        if noise is not None and not isinstance(noise, NoiseSpec):
+            raise ScenarioError("noise", f"expected a NoiseSpec or None, got {noise!r}",
+                                "pass NoiseSpec(gaussian_std=...)")
+        if isinstance(seed, bool) or int(seed) != seed:
+            raise ScenarioError("seed", f"must be an integer, got {seed!r}", "pass an integer seed")
+        self.scenario = scenario
+        self.scale = int(scale)
+        self.seed = int(seed)
+        self.occlusion = occlusion if (occlusion is not None and occlusion.is_active) else None
+        self.noise = noise if (noise is not None and not noise.is_identity) else None
+        self.map_width = float(scenario.map.width)
+        self.map_height = float(scenario.map.height)
+        w_r, h_r = self.map_width * self.scale, self.map_height * self.scale
+        if abs(w_r - round(w_r)) > 1e-9 or abs(h_r - round(h_r)) > 1e-9:
+            raise ScenarioError("map.width", f"map {self.map_width:g} x {self.map_height:g} px times scale "
+                                f"{self.scale} is not a whole number of pixels", "use integer map sizes")
+        self.width = int(round(w_r))
+        self.height = int(round(h_r))
+        self.background = scenario.world.background if background is None else background
+        self.background_name = (self.background if isinstance(self.background, str)
+                                else str(self.background) if not isinstance(self.background, np.ndarray)
+                                else "<array>")
+        self.sprite = SpriteGeometry(float(scenario.robot.size_px))
+        bg = load_background(self.background, self.width, self.height)
+        self.background_rgb = bg  # read-only uint8, no obstacle/source
+        self._static_f = self._build_static(bg.astype(np.float32))
+        self._static_u8 = (np.clip(self._static_f, 0, 255) + 0.5).astype(np.uint8)
+        self._static_u8.setflags(write=False)
+        # pixel-centre coordinates (map px) of each render row / column
+        self._xc = (np.arange(self.width, dtype=np.float64) + 0.5) / self.scale
+        self._yc = (np.arange(self.height, dtype=np.float64) + 0.5) / self.scale
+        s = self.sprite
+        self._reach = s.half_len + s.beam_radius + s.outline + 1.0 / self.scale  # map px
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        """(H * scale, W * scale, 3)."""
+        return (self.height, self.width, 3)
+
+    @property
+    def static_layer(self) -> np.ndarray:
+        """Background + obstacle + source (uint8, read-only): the render with no robot and no disturbances."""
+        return self._static_u8
+
+    @property
+    def label_box_wh_px(self) -> tuple[float, float]:
+        """Label box (width, height) in map px (fixed: the sprite's full extent)."""
+        return self.sprite.box_wh
+
+    # ------------------------------------------------------------------ static layer
+    def _build_static(self, img: np.ndarray) -> np.ndarray:
+        sc = self.scenario
+        xc = (np.arange(self.width) + 0.5) / self.scale
+        yc = (np.arange(self.height) + 0.5) / self.scale
+        X, Y = np.meshgrid(xc, yc)
+        (ox, oy), orad = sc.obstacle.center, sc.obstacle.radius
+        a = OBSTACLE_OPACITY * _disc_alpha(X, Y, ox, oy, orad, self.scale)
+        img = img * (1 - a[..., None]) + np.asarray(OBSTACLE_RGB, np.float32) * a[..., None]
+        (sx, sy), srad = sc.source.center, sc.source.radius
+        fill = _disc_alpha(X, Y, sx, sy, srad, self.scale)
+        inner = _disc_alpha(X, Y, sx, sy, srad - SOURCE_RIM_PX, self.scale)
+        a = SOURCE_OPACITY * inner + SOURCE_RIM_OPACITY * (fill - inner)
+        img = img * (1 - a[..., None]) + np.asarray(SOURCE_RGB, np.float32) * a[..., None]
+        return img.astype(np.float32)
+
+    # ------------------------------------------------------------------ robot
+    def _check_p(self, p_px) -> tuple[float, float]:
+        try:
+            x, y = float(p_px[0]), float(p_px[1])
+        except (TypeError, ValueError, IndexError):
+            raise ScenarioError("p_px", f"expected a position (x, y) in map pixels, got {p_px!r}",
+                                "pass a pair of numbers") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ScenarioError("p_px", f"position must be finite, got ({x}, {y})", "pass a finite position")
+        if not (0.0 <= x <= self.map_width and 0.0 <= y <= self.map_height):
+            raise ScenarioError("p_px", f"robot position ({x:g}, {y:g}) is outside the "
+                                f"{self.map_width:g} x {self.map_height:g} px map",
+                                "use 0 <= x <= map.width and 0 <= y <= map.height (map pixels)")
+        return x, y
+
+    def _patch_bounds(self, x: float, y: float):
+        s = self.scale
+        r = self._reach
+        j0 = max(0, int(math.floor((x - r) * s)))
+        j1 = min(self.width, int(math.ceil((x + r) * s)) + 1)
+        i0 = max(0, int(math.floor((y - r) * s)))
+        i1 = min(self.height, int(math.ceil((y + r) * s)) + 1)
+        return i0, i1, j0, j1
+
+    def sprite_alphas(self, x: float, y: float, i0: int, i1: int, j0: int, j1: int):
+        """Coverage (outline, hull, deck) of the robot on the render-pixel patch [i0:i1, j0:j1]."""
+        g = self.sprite
+        s = self.scale
+        dx = self._xc[j0:j1][None, :] - x
+        dy = self._yc[i0:i1][:, None] - y
+        ex = np.maximum(np.abs(dx) - g.half_len, 0.0)
+        d_seg = np.sqrt(ex * ex + dy * dy)  # distance to the hull's spine segment
+        a_out = np.clip(0.5 - (d_seg - g.beam_radius - g.outline) * s, 0.0, 1.0)
+        a_hull = np.clip(0.5 - (d_seg - g.beam_radius) * s, 0.0, 1.0)
+        d_c = np.sqrt(dx * dx + dy * dy)
+        a_deck = np.clip(0.5 - (d_c - g.deck_radius) * s, 0.0, 1.0)
+        return a_out, a_hull, a_deck
+
+    def robot_coverage(self, p_px) -> np.ndarray:
+        """Full-image (H, W) float coverage of the robot footprint (outline included), 0..1."""
+        x, y = self._check_p(p_px)
+        out = np.zeros((self.height, self.width), dtype=np.float64)
+        i0, i1, j0, j1 = self._patch_bounds(x, y)
+        out[i0:i1, j0:j1] = self.sprite_alphas(x, y, i0, i1, j0, j1)[0]
+        return out
+
+    # ------------------------------------------------------------------ frame
+    def bubbles(self, frame_index: int = 0) -> list[Bubble]:
+        """Occlusion bubbles visible at this frame (map px); empty when occlusion is off."""
+        return bubbles_at(self.occlusion, self.seed, frame_index, self.map_width, self.map_height)
+
+    def occlusion_alpha(self, frame_index: int = 0) -> np.ndarray | None:
+        """Total occlusion opacity (H, W) at this frame, 1 - prod(1 - a_j); None when off."""
+        bubbles = self.bubbles(frame_index)
+        if self.occlusion is None:
+            return None
+        keep = np.ones((self.height, self.width), dtype=np.float64)
+        for b in bubbles:
+            sl, a = self._bubble_alpha(b)
+            if sl is not None:
+                keep[sl] *= 1.0 - a
+        return 1.0 - keep
+
+    def _bubble_alpha(self, b: Bubble):
+        s = self.scale
+        r = b.radius + 1.0 / s
+        j0 = max(0, int(math.floor((b.x - r) * s)))
+        j1 = min(self.width, int(math.ceil((b.x + r) * s)) + 1)
+        i0 = max(0, int(math.floor((b.y - r) * s)))
+        i1 = min(self.height, int(math.ceil((b.y + r) * s)) + 1)
+        if j0 >= j1 or i0 >= i1:
+            return None, None
+        dx = self._xc[j0:j1][None, :] - b.x
+        dy = self._yc[i0:i1][:, None] - b.y
+        a = b.opacity * np.clip(0.5 - (np.sqrt(dx * dx + dy * dy) - b.radius) * s, 0.0, 1.0)
+        return (slice(i0, i1), slice(j0, j1)), a
+
+    def render(self, p_px, frame_index: int = 0, *, disturbed: bool = True) -> np.ndarray:
+        """The camera image (H*scale, W*scale, 3) uint8 RGB with the robot at ``p_px`` (map px).
+        ``p_px=None`` renders the scene without the robot; ``disturbed=False`` skips the
+        occlusions and noise (the clean frame)."""
+        img = self._static_u8.copy()
+        if p_px is not None:
+            x, y = self._check_p(p_px)
+            i0, i1, j0, j1 = self._patch_bounds(x, y)
+            a_out, a_hull, a_deck = self.sprite_alphas(x, y, i0, i1, j0, j1)
+            patch = self._static_f[i0:i1, j0:j1]
+            a_out = a_out[..., None]
+            a_hull = a_hull[..., None]
+            a_deck = a_deck[..., None]
+            patch = patch + (OUTLINE_RGB - patch) * a_out
+            patch = patch + (HULL_RGB - patch) * a_hull
+            patch = patch + (DECK_RGB - patch) * a_deck
+            img[i0:i1, j0:j1] = (patch + 0.5).astype(np.uint8)
+        if not disturbed or (self.occlusion is None and self.noise is None):
+            return img
+        return self._disturb(img, int(frame_index))
+
+    def _disturb(self, img: np.ndarray, frame_index: int) -> np.ndarray:
+        f = img.astype(np.float32)
+        if self.occlusion is not None:
+            for b in self.bubbles(frame_index):
+                sl, a = self._bubble_alpha(b)
+                if sl is None:
+                    continue
+                a = a[..., None].astype(np.float32)
+                f[sl] = f[sl] * (1.0 - a) + np.float32(b.intensity) * a
+        if self.noise is not None:
+            f = apply_noise(f, self.noise, noise_rng(self.seed, frame_index), self.scale)
+        return (np.clip(f, 0.0, 255.0) + 0.5).astype(np.uint8)
+
+    def __repr__(self) -> str:
+        return (f"Camera(background={self.background_name!r}, scale={self.scale}, image_shape={self.image_shape}, "
+                f"occlusion={self.occlusion!r}, noise={self.noise!r}, seed={self.seed})")
