@@ -228,14 +228,36 @@ class SimSpec:
 
 @dataclass(frozen=True)
 class WorldSpec:
-    """What the camera sees: background (a shipped name or an image file path), and
-    test-time disturbances. Filled in by :mod:`sourceseek.world`; here only stored."""
+    """What the camera sees: background (a shipped name or an image file path; a relative
+    path in a TOML file is resolved against the TOML file's folder), and test-time
+    disturbances: ``occlusion`` switches the translucent bubbles on (count, mean radius in
+    map px, opacity 0..1, drift speed in map px per frame); ``noise_std`` (Gaussian, 8-bit
+    levels), ``salt_pepper`` (pixel fraction 0..1), ``blur_sigma_px`` (map px). Turned into
+    specs by :meth:`sourceseek.world.Camera.from_scenario`."""
 
     background: str = "grassland"
     occlusion: bool = False
     noise_std: float = 0.0
+    occlusion_count: int = 3
+    occlusion_radius_px: float = 8.0
+    occlusion_opacity: float = 0.6
+    occlusion_speed_px_per_frame: float = 0.3
+    salt_pepper: float = 0.0
+    blur_sigma_px: float = 0.0
 
     def __post_init__(self):
+        if int(self.occlusion_count) != self.occlusion_count or self.occlusion_count < 0:
+            raise ScenarioError("world.occlusion_count", f"must be a non-negative integer, got "
+                                f"{self.occlusion_count!r}", "write 0, 1, 2, ...")
+        object.__setattr__(self, "occlusion_count", int(self.occlusion_count))
+        object.__setattr__(self, "occlusion_radius_px", _positive("world.occlusion_radius_px",
+                                                                  self.occlusion_radius_px))
+        for name in ("occlusion_opacity", "occlusion_speed_px_per_frame", "salt_pepper", "blur_sigma_px"):
+            object.__setattr__(self, name, _nonneg(f"world.{name}", getattr(self, name)))
+        for name in ("occlusion_opacity", "salt_pepper"):
+            if getattr(self, name) > 1:
+                raise ScenarioError(f"world.{name}", f"must be <= 1, got {getattr(self, name):g}",
+                                    "use a fraction between 0 and 1")
         if not isinstance(self.background, str) or not self.background:
             raise ScenarioError("world.background", f"expected a name or a file path, got {self.background!r}",
                                 "write a shipped background name (e.g. \"grassland\") or an image path")
@@ -440,4 +462,9 @@ def load_scenario(path: str | Path | None) -> Scenario:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError("--scenario", f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
+    world = data.get("world")
+    if isinstance(world, dict) and isinstance(world.get("background"), str):
+        bg = Path(world["background"]).expanduser()
+        if (bg.suffix or "/" in world["background"]) and not bg.is_absolute():
+            data["world"] = {**world, "background": str((path.parent / bg).resolve())}
     return Scenario.from_dict(data, origin=str(path))
