@@ -1,0 +1,820 @@
+"""The Environmental Complexity Adapter (ECA): a small VGG-style CNN that picks a detector per frame.
+
+The ECA maps a camera frame to the adapter vector a = (1, 0) (YOLOv10, the fast detector) or
+a = (0, 1) (RT-DETR, the robust one). It is a stack of 3x3 convolutions with ReLU and 2x2 max
+pooling, a global average pool and one linear layer giving two logits; softmax gives
+``p_rtdetr`` and the frame goes to RT-DETR when ``p_rtdetr >= threshold``.
+
+**Labels (the oracle, :class:`OracleRule`).** For each training frame with known robot position
+p (map px), both detectors run and their Euclidean position errors e_yolo, e_rtdetr (px) are
+measured; a miss or an off-map estimate counts as an infinite error. The label is RT-DETR iff
+RT-DETR has an estimate and
+
+* YOLOv10 has none, or
+* e_yolo > tolerance_px **and** e_rtdetr < e_yolo - margin_px,
+
+i.e. the fast model is kept unless it is wrong by more than the tolerance and the slow model is
+clearly better. Both missing gives YOLOv10 (cheaper, equally useless).
+
+**Runtime.** Inference runs the exported ONNX graph with onnxruntime, no torch. The graph takes
+the raw uint8 frame (N, H, W, 3) and does the cast, the /255 scaling and an average-pool
+downscale to map resolution itself, so the Python side only adds a batch axis.
+
+Torch is imported only inside the training and export functions (the ``[train]`` extra).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
+
+__all__ = [
+    "ECA_CLASSES",
+    "EcaError",
+    "OracleRule",
+    "EcaArch",
+    "EcaModel",
+    "EcaTrainResult",
+    "oracle_labels",
+    "position_errors_px",
+    "build_torch_eca",
+    "export_eca_onnx",
+    "load_eca",
+    "default_eca_path",
+    "train_eca",
+]
+
+ECA_CLASSES: tuple[str, str] = ("yolo", "rtdetr")
+"""Index 0 of the adapter vector is YOLOv10, index 1 RT-DETR."""
+
+_REBUILD_HINT = "rebuild it with `sourceseek train eca --out DIR` (needs the [train] extra) and copy DIR/eca.onnx"
+
+
+class EcaError(ValueError):
+    """A bad ECA model file, frame or training setting. The message says how to fix it."""
+
+
+# --------------------------------------------------------------------------- oracle labels
+
+
+@dataclass(frozen=True)
+class OracleRule:
+    """The per-frame oracle that labels which detector *should* have run.
+
+    tolerance_px: YOLOv10's error (px, Euclidean) it may have before RT-DETR is considered.
+    margin_px: how much smaller RT-DETR's error must be (px) to count as "clearly better".
+    """
+
+    tolerance_px: float = 0.5
+    margin_px: float = 0.25
+
+    def __post_init__(self):
+        for name in ("tolerance_px", "margin_px"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0:
+                raise EcaError(f"OracleRule.{name}: must be a finite number >= 0, got {v!r}. "
+                               f"Fix: pass a tolerance in pixels such as 0.5")
+            object.__setattr__(self, name, v)
+
+    def describe(self) -> str:
+        return (f"RT-DETR iff it has an estimate and (YOLOv10 has none, or e_yolo > {self.tolerance_px:g} px "
+                f"and e_rtdetr < e_yolo - {self.margin_px:g} px); otherwise YOLOv10")
+
+
+def position_errors_px(estimates_px: np.ndarray, truth_px: np.ndarray) -> np.ndarray:
+    """Euclidean errors (px) of (N, 2) estimates against (N, 2) truth; NaN rows (no estimate) give +inf."""
+    est = np.asarray(estimates_px, dtype=float).reshape(-1, 2)
+    tru = np.asarray(truth_px, dtype=float).reshape(-1, 2)
+    err = np.hypot(est[:, 0] - tru[:, 0], est[:, 1] - tru[:, 1])
+    err[~np.isfinite(err)] = np.inf
+    return err
+
+
+def oracle_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: OracleRule = OracleRule()) -> np.ndarray:
+    """Oracle labels (0 = YOLOv10, 1 = RT-DETR) from both detectors' errors (px; inf = no estimate)."""
+    ey = np.asarray(err_yolo_px, dtype=float)
+    er = np.asarray(err_rtdetr_px, dtype=float)
+    if ey.shape != er.shape:
+        raise EcaError(f"oracle_labels: error arrays differ in shape {ey.shape} vs {er.shape}")
+    r_ok = np.isfinite(er)
+    y_miss = ~np.isfinite(ey)
+    clearly_better = (ey > rule.tolerance_px) & (er < ey - rule.margin_px)
+    return (r_ok & (y_miss | clearly_better)).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- architecture
+
+
+@dataclass(frozen=True)
+class EcaArch:
+    """ECA architecture. frame_hw: the camera frame (H, W) it takes (px of the rendered image);
+    pool: average-pool factor applied first (frame px per ECA px; 2 maps a scale-2 frame to map
+    resolution); widths: output channels of the 3x3 conv stages, each followed by 2x2 max pooling
+    except the last (which is followed by a global average pool); convs_per_stage: 3x3 convs per stage."""
+
+    frame_hw: tuple[int, int] = (120, 200)
+    pool: int = 2
+    widths: tuple[int, ...] = (8, 16, 32, 32)
+    convs_per_stage: tuple[int, ...] = (1, 1, 1, 1)
+
+    def __post_init__(self):
+        fh = tuple(int(v) for v in self.frame_hw)
+        if len(fh) != 2 or min(fh) <= 0:
+            raise EcaError(f"EcaArch.frame_hw: expected (H, W) > 0, got {self.frame_hw!r}")
+        object.__setattr__(self, "frame_hw", fh)
+        object.__setattr__(self, "widths", tuple(int(w) for w in self.widths))
+        object.__setattr__(self, "convs_per_stage", tuple(int(c) for c in self.convs_per_stage))
+        if len(self.widths) != len(self.convs_per_stage) or not self.widths:
+            raise EcaError("EcaArch: widths and convs_per_stage must be non-empty and of equal length")
+        if int(self.pool) < 1 or fh[0] % int(self.pool) or fh[1] % int(self.pool):
+            raise EcaError(f"EcaArch.pool: {self.pool!r} must be >= 1 and divide the frame size {fh}")
+        object.__setattr__(self, "pool", int(self.pool))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"frame_hw": list(self.frame_hw), "pool": self.pool, "widths": list(self.widths),
+                "convs_per_stage": list(self.convs_per_stage)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "EcaArch":
+        return cls(frame_hw=tuple(d["frame_hw"]), pool=int(d["pool"]), widths=tuple(d["widths"]),
+                   convs_per_stage=tuple(d["convs_per_stage"]))
+
+    def count_params(self) -> int:
+        n, c = 0, 3
+        for w, k in zip(self.widths, self.convs_per_stage):
+            for _ in range(k):
+                n += c * w * 9 + w
+                c = w
+        return n + c * 2 + 2
+
+    def count_macs(self) -> int:
+        """Multiply-accumulates of one forward pass (convolutions and the linear layer)."""
+        h, w_ = self.frame_hw[0] // self.pool, self.frame_hw[1] // self.pool
+        macs, c = 0, 3
+        for i, (w, k) in enumerate(zip(self.widths, self.convs_per_stage)):
+            for _ in range(k):
+                macs += h * w_ * c * w * 9
+                c = w
+            if i < len(self.widths) - 1:
+                h, w_ = h // 2, w_ // 2
+        return macs + c * 2
+
+
+def build_torch_eca(arch: EcaArch = EcaArch()):
+    """The torch module (needs the [train] extra). Input: uint8 or float (N, H, W, 3) frames in [0, 255]."""
+    import torch
+    from torch import nn
+
+    class EcaNet(nn.Module):
+        def __init__(self, arch: EcaArch):
+            super().__init__()
+            self.arch = arch
+            layers: list[nn.Module] = []
+            c = 3
+            for i, (w, k) in enumerate(zip(arch.widths, arch.convs_per_stage)):
+                for _ in range(k):
+                    layers += [nn.Conv2d(c, w, 3, padding=1), nn.ReLU(inplace=True)]
+                    c = w
+                if i < len(arch.widths) - 1:
+                    layers.append(nn.MaxPool2d(2))
+            self.features = nn.Sequential(*layers)
+            self.head = nn.Linear(c, 2)
+
+        def forward(self, frames):
+            x = frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
+            if self.arch.pool > 1:
+                x = nn.functional.avg_pool2d(x, self.arch.pool)
+            x = self.features(x)
+            x = x.mean(dim=(2, 3))
+            return self.head(x)  # logits; softmax is applied in the exported graph
+
+    return EcaNet(arch)
+
+
+# --------------------------------------------------------------------------- runtime (onnxruntime)
+
+
+def default_eca_path() -> Path:
+    """The shipped ECA: ``sourceseek/perception/models/eca.onnx``."""
+    return Path(__file__).resolve().parent / "models" / "eca.onnx"
+
+
+class EcaModel:
+    """The ECA served with onnxruntime (no torch). ``prob_rtdetr(frame)`` is the softmax output
+    for RT-DETR; ``choose(frame)`` applies the threshold stored in the model file."""
+
+    def __init__(self, path: str | Path, *, threads: int = 1, threshold: float | None = None):
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise EcaError(f"ECA model file not found: {self.path}. Fix: {_REBUILD_HINT}")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        try:
+            self._session = ort.InferenceSession(str(self.path), sess_options=opts,
+                                                 providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise EcaError(f"ECA model file {self.path} is not a loadable ONNX model ({exc}). "
+                           f"Fix: {_REBUILD_HINT}") from None
+        meta = self._session.get_modelmeta().custom_metadata_map
+        if "sourceseek_eca" not in meta:
+            raise EcaError(f"{self.path} is an ONNX file but not a sourceseek ECA (no 'sourceseek_eca' metadata). "
+                           f"Fix: {_REBUILD_HINT}")
+        info = json.loads(meta["sourceseek_eca"])
+        self.info: dict[str, Any] = info
+        self.arch = EcaArch.from_dict(info["arch"])
+        self.threshold = float(info.get("threshold", 0.5) if threshold is None else threshold)
+        self.classes = tuple(info.get("classes", ECA_CLASSES))
+        self._input_name = self._session.get_inputs()[0].name
+
+    @property
+    def input_shape(self) -> tuple[int, int, int]:
+        """The frame shape (H, W, 3) this ECA was exported for."""
+        return (self.arch.frame_hw[0], self.arch.frame_hw[1], 3)
+
+    def _check(self, frames: np.ndarray) -> np.ndarray:
+        frames = np.asarray(frames)
+        if frames.dtype != np.uint8:
+            raise EcaError(f"ECA input: expected dtype uint8, got {frames.dtype}. Fix: pass the camera frame as "
+                           f"rendered (uint8 {self.input_shape})")
+        if frames.shape[-3:] != self.input_shape:
+            raise EcaError(f"ECA input: expected a frame of shape {self.input_shape} (H, W, 3), got "
+                           f"{frames.shape[-3:]}; the model {self.path.name} was exported for that size. "
+                           f"Fix: render at the matching scale, or retrain the ECA for this size")
+        return frames
+
+    def prob_rtdetr_batch(self, frames: np.ndarray) -> np.ndarray:
+        """(N,) softmax probabilities of RT-DETR for uint8 frames (N, H, W, 3)."""
+        frames = self._check(frames)
+        if frames.ndim == 3:
+            frames = frames[None]
+        probs = self._session.run(None, {self._input_name: np.ascontiguousarray(frames)})[0]
+        return np.asarray(probs[:, 1], dtype=float)
+
+    def prob_rtdetr(self, frame: np.ndarray) -> float:
+        """Softmax probability of RT-DETR for one uint8 frame (H, W, 3)."""
+        return float(self.prob_rtdetr_batch(np.asarray(frame)[None])[0])
+
+    def choose(self, frame: np.ndarray) -> tuple[str, float]:
+        """("yolo" | "rtdetr", p_rtdetr) for one frame."""
+        p = self.prob_rtdetr(frame)
+        return (ECA_CLASSES[1] if p >= self.threshold else ECA_CLASSES[0]), p
+
+
+def load_eca(path: str | Path | None = None, *, threads: int = 1) -> EcaModel:
+    """Load the ECA ONNX model (the shipped one when ``path`` is None)."""
+    return EcaModel(default_eca_path() if path is None else path, threads=threads)
+
+
+def export_eca_onnx(model, path: str | Path, *, threshold: float = 0.5, extra_info: Mapping[str, Any] | None = None
+                    ) -> Path:
+    """Export a torch ECA to ONNX (softmax included, dynamic batch), with its architecture,
+    threshold and ``extra_info`` stored as JSON metadata ``sourceseek_eca``. Written atomically."""
+    import onnx
+    import torch
+
+    arch: EcaArch = model.arch
+
+    class WithSoftmax(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+
+        def forward(self, frames):
+            return torch.softmax(self.inner(frames), dim=1)
+
+    wrapped = WithSoftmax(model).eval()
+    dummy = torch.zeros((1, arch.frame_hw[0], arch.frame_hw[1], 3), dtype=torch.uint8)
+
+    def write(tmp: Path):
+        torch.onnx.export(wrapped, (dummy,), str(tmp), input_names=["frames"], output_names=["probs"],
+                          dynamic_axes={"frames": {0: "batch"}, "probs": {0: "batch"}}, opset_version=17,
+                          dynamo=False)
+        m = onnx.load(str(tmp))
+        info = {"arch": arch.to_dict(), "threshold": float(threshold), "classes": list(ECA_CLASSES),
+                "input": "uint8 frames (N, H, W, 3) as rendered", "output": "softmax (N, 2): [p_yolo, p_rtdetr]"}
+        info.update(dict(extra_info or {}))
+        entry = m.metadata_props.add()
+        entry.key = "sourceseek_eca"
+        entry.value = json.dumps(info)
+        onnx.save(m, str(tmp))
+
+    with_suffix = Path(path)
+    return atomic_write_with(with_suffix, write)
+
+
+# --------------------------------------------------------------------------- link to the world renderer
+
+PAPER_BACKGROUNDS: tuple[str, ...] = ("grassland", "cracked_land", "ocean1", "ocean2")
+"""The four backgrounds of the paper's Table 1 (shipped by sourceseek.world)."""
+
+
+def _noise_levels():
+    from sourceseek.world.disturbances import NoiseSpec
+
+    return (
+        NoiseSpec(gaussian_std=6.0),
+        NoiseSpec(gaussian_std=14.0),
+        NoiseSpec(gaussian_std=3.0, blur_sigma_px=0.6),
+        NoiseSpec(gaussian_std=8.0, salt_pepper=0.01, contrast=0.7, brightness=-20.0),
+    )
+
+
+class _LazyNoise:
+    def __getitem__(self, i):
+        return _noise_levels()[i]
+
+    def __len__(self):
+        return 4
+
+
+TRAIN_NOISE_LEVELS = _LazyNoise()
+"""Sensor disturbances drawn for the "noisy" ECA training frames: Gaussian noise (std 6 and 14
+levels), blur (0.6 map px) with light noise, and low contrast with salt-and-pepper."""
+
+
+def default_occlusion():
+    """The test-time occlusion: the world's default :class:`OcclusionSpec` (3 translucent bubbles)."""
+    from sourceseek.world.disturbances import OcclusionSpec
+
+    return OcclusionSpec()
+
+
+def paper_backgrounds() -> list[str]:
+    """The paper's four backgrounds, as far as they are shipped."""
+    from sourceseek.world.background import list_backgrounds
+
+    have = set(list_backgrounds())
+    return [b for b in PAPER_BACKGROUNDS if b in have]
+
+
+def _scenario():
+    from sourceseek.world.scenario import paper_scenario
+
+    return paper_scenario()
+
+
+def make_camera(scenario, *, background: str, scale: int, noise=None, occlusion=None, seed: int = 0):
+    """A world camera (see ``sourceseek.world``): ``render(p_px, frame_index)`` -> uint8 frame."""
+    from sourceseek.world.render import Camera
+
+    return Camera(scenario, background=background, scale=scale, occlusion=occlusion, noise=noise, seed=seed)
+
+
+# --------------------------------------------------------------------------- training data
+
+
+@dataclass(frozen=True)
+class EcaFrames:
+    """Frames for ECA training/evaluation: uint8 frames (N, H, W, 3), true positions (N, 2) map px,
+    background name and disturbance tags per frame."""
+
+    frames: np.ndarray
+    positions_px: np.ndarray
+    backgrounds: np.ndarray
+    noisy: np.ndarray
+    occluded: np.ndarray
+
+
+def render_eca_frames(n_frames: int, *, backgrounds: Sequence[str], scale: int, seed: int,
+                      noise_fraction: float = 0.5, occlusion_fraction: float = 0.0,
+                      progress: Callable[[int], None] | None = None) -> EcaFrames:
+    """Render ``n_frames`` camera frames at positions uniform over the free map (sprite inside the
+    map, clear of the obstacle: ``world.free_map_positions``), cycling through ``backgrounds``; a
+    ``noise_fraction`` of them with sensor noise/blur (one of :data:`TRAIN_NOISE_LEVELS`), an
+    ``occlusion_fraction`` with occluders. Deterministic given ``seed``."""
+    from sourceseek.world.sampling import free_map_positions
+
+    rng = np.random.default_rng(seed)
+    scen = _scenario()
+    positions = free_map_positions(scen, int(n_frames), np.random.default_rng([seed, 1]))
+    frames, pos, bgs, noisy, occl = [], [], [], [], []
+    cameras: dict[tuple[str, bool, bool], Any] = {}
+    for i in range(int(n_frames)):
+        bg = backgrounds[i % len(backgrounds)]
+        is_noisy = bool(rng.random() < noise_fraction)
+        noise_level = int(rng.integers(len(TRAIN_NOISE_LEVELS))) if is_noisy else -1
+        is_occl = bool(rng.random() < occlusion_fraction)
+        key = (bg, noise_level, is_occl)
+        if key not in cameras:
+            cameras[key] = make_camera(scen, background=bg, scale=scale,
+                                       noise=TRAIN_NOISE_LEVELS[noise_level] if is_noisy else None,
+                                       occlusion=default_occlusion() if is_occl else None,
+                                       seed=seed * 7919 + len(cameras))
+        p = positions[i]
+        frames.append(cameras[key].render(p, frame_index=i))
+        pos.append(p)
+        bgs.append(bg)
+        noisy.append(is_noisy)
+        occl.append(is_occl)
+        if progress is not None:
+            progress(1)
+    return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.array(noisy), np.array(occl))
+
+
+def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: str | Path | None = None,
+                       threads: int = 1, progress: Callable[[int], None] | None = None) -> np.ndarray:
+    """Run one detector (through the same estimator code path as the closed loop) on every frame;
+    (N, 2) estimates in map px, NaN where there is no estimate."""
+    from sourceseek.perception.hybrid import load_estimator
+
+    est = load_estimator(detector_name, models_dir=models_dir, threads=threads)
+    out = np.full((len(frames), 2), np.nan)
+    for i, f in enumerate(frames):
+        r = est.estimate(f)
+        if r.position_px is not None:
+            out[i] = r.position_px
+        if progress is not None:
+            progress(1)
+    return out
+
+
+# --------------------------------------------------------------------------- training
+
+
+@dataclass(frozen=True)
+class EcaTrainResult:
+    """What :func:`train_eca` produced: the ONNX file, the model card and the metrics."""
+
+    onnx_path: Path
+    card_path: Path
+    metrics: dict[str, Any]
+
+
+def _progress_bar(enabled: bool):
+    """A rich progress context, or a no-op one."""
+    if not enabled:
+        class _Null:
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *a):
+                return False
+
+            def add_task(self, *a, **k):
+                return 0
+
+            def update(self, *a, **k):
+                pass
+
+        return _Null()
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+
+
+def _load_dataset_dir(dataset_dir: Path, max_frames: int | None) -> EcaFrames:
+    """Frames from a ``sourceseek dataset`` export (manifest.csv with image path, x_px, y_px, background)."""
+    import csv
+
+    from PIL import Image
+
+    manifest = dataset_dir / "manifest.csv"
+    if not manifest.is_file():
+        raise EcaError(f"{dataset_dir}: no manifest.csv. Fix: pass a folder written by `sourceseek dataset`, "
+                       f"or leave dataset_dir out to render frames on the fly")
+    rows = list(csv.DictReader(manifest.open(encoding="utf-8")))
+    if not rows:
+        raise EcaError(f"{manifest} has no rows. Fix: export a non-empty dataset")
+    img_key = next((k for k in ("image", "image_path", "path", "file") if k in rows[0]), None)
+    for need in ("x_px", "y_px"):
+        if need not in rows[0]:
+            raise EcaError(f"{manifest}: column {need!r} missing (have {list(rows[0])}). Fix: re-export the dataset")
+    if img_key is None:
+        raise EcaError(f"{manifest}: no image column (image/image_path/path/file) in {list(rows[0])}")
+    if max_frames is not None:
+        rows = rows[: int(max_frames)]
+    frames, pos, bgs, noisy, occl = [], [], [], [], []
+    for r in rows:
+        p = Path(r[img_key])
+        if not p.is_absolute():
+            p = dataset_dir / p
+        frames.append(np.asarray(Image.open(p).convert("RGB"), dtype=np.uint8))
+        pos.append((float(r["x_px"]), float(r["y_px"])))
+        bgs.append(r.get("background", ""))
+        noisy.append(str(r.get("noise_std", "0")) not in ("", "0", "0.0"))
+        occl.append(str(r.get("occluded", r.get("occlusion", "0"))).lower() in ("1", "true", "yes"))
+    return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.array(noisy), np.array(occl))
+
+
+def _default_backgrounds() -> list[str]:
+    return paper_backgrounds()
+
+
+def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 30, resume: bool = True,
+              n_frames: int = 3000, backgrounds: Sequence[str] | None = None, noise_fraction: float = 0.5,
+              occlusion_fraction: float = 0.0, val_fraction: float = 0.25, rule: OracleRule = OracleRule(),
+              arch: EcaArch | None = None, models_dir: str | Path | None = None, threads: int = 1,
+              batch_size: int = 64, lr: float = 3e-3, seed: int = 0, max_steps: int | None = None,
+              ship: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> EcaTrainResult:
+    """Train the ECA on oracle labels computed with the detectors in ``models_dir`` (shipped ones by default).
+
+    Frames come from ``data`` (a ``sourceseek dataset`` export with ``manifest.csv``; note that
+    the detectors' errors on their own training images are optimistic) or, when None (recommended,
+    and how the shipped ECA was made), are rendered on the fly with a fresh seed: ``n_frames`` frames over ``backgrounds`` (default: the four paper backgrounds), a
+    ``noise_fraction`` with sensor noise/blur (complexity the ECA must recognise) and an
+    ``occlusion_fraction`` with occluders (default 0: as the paper, occlusions are test-time only).
+
+    Everything is cached in ``out`` so that an interrupted run resumes: ``frames.npz`` (frames and
+    truth), ``labels.npz`` (both detectors' estimates, errors and oracle labels), ``checkpoint.pt``
+    (epoch, weights, optimiser), then ``eca.onnx``, ``metrics.json`` and ``eca.md``. A held-out
+    ``val_fraction`` of the frames gives the ECA's accuracy against the oracle.
+    ``max_steps`` caps the optimiser steps (smoke tests). ``ship`` copies ``eca.onnx`` and ``eca.md``
+    into the package (``perception/models/``). Returns an :class:`EcaTrainResult`.
+    """
+    import torch
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if epochs < 1:
+        raise EcaError(f"train_eca: epochs must be >= 1, got {epochs}")
+    if not 0.0 < val_fraction < 1.0:
+        raise EcaError(f"train_eca: val_fraction must be in (0, 1), got {val_fraction}")
+    from sourceseek.perception.hybrid import load_estimator
+
+    probe = load_estimator("yolo", models_dir=models_dir, threads=threads)
+    frame_shape = probe.input_shape
+    scale = probe.render_scale
+    del probe
+    arch = arch or EcaArch(frame_hw=(frame_shape[0], frame_shape[1]), pool=max(1, int(scale)))
+    if arch.frame_hw != tuple(frame_shape[:2]):
+        raise EcaError(f"train_eca: arch.frame_hw {arch.frame_hw} differs from the detectors' input {frame_shape[:2]}")
+
+    # 1. frames ---------------------------------------------------------------------------
+    frames_path = out / "frames.npz"
+    dataset_dir = data
+    config = {"dataset_dir": str(dataset_dir) if dataset_dir else None, "n_frames": int(n_frames),
+              "backgrounds": list(backgrounds) if backgrounds else None, "noise_fraction": noise_fraction,
+              "occlusion_fraction": occlusion_fraction, "seed": seed, "scale": scale}
+    data = None
+    if resume and frames_path.is_file():
+        z = np.load(frames_path, allow_pickle=False)
+        if json.loads(str(z["config"])) == config:
+            data = EcaFrames(z["frames"], z["positions_px"], z["backgrounds"], z["noisy"], z["occluded"])
+            log(f"resume: {len(data.frames)} frames from {frames_path}")
+    if data is None:
+        if dataset_dir is not None:
+            data = _load_dataset_dir(Path(dataset_dir), n_frames)
+        else:
+            bgs = list(backgrounds) if backgrounds else _default_backgrounds()
+            with _progress_bar(progress) as bar:
+                task = bar.add_task("render frames", total=int(n_frames))
+                data = render_eca_frames(n_frames, backgrounds=bgs, scale=scale, seed=seed,
+                                         noise_fraction=noise_fraction, occlusion_fraction=occlusion_fraction,
+                                         progress=lambda k: bar.update(task, advance=k))
+        atomic_save_npz(frames_path, frames=data.frames, positions_px=data.positions_px,
+                        backgrounds=data.backgrounds.astype(str), noisy=data.noisy, occluded=data.occluded,
+                        config=np.array(json.dumps(config)))
+    if data.frames.shape[1:] != tuple(frame_shape):
+        raise EcaError(f"train_eca: frames have shape {data.frames.shape[1:]}, the detectors take {frame_shape}. "
+                       f"Fix: export the dataset at render scale {scale}")
+    n = len(data.frames)
+
+    # 2. oracle labels ----------------------------------------------------------------------
+    labels_path = out / "labels.npz"
+    det_ids = _detector_ids(models_dir)
+    lab = None
+    if resume and labels_path.is_file():
+        z = np.load(labels_path, allow_pickle=False)
+        if str(z["detectors"]) == json.dumps(det_ids) and len(z["est_yolo"]) == n:
+            lab = {k: z[k] for k in z.files}
+            log(f"resume: detector estimates from {labels_path}")
+    if lab is None:
+        with _progress_bar(progress) as bar:
+            ests = {}
+            for name in ECA_CLASSES:
+                task = bar.add_task(f"oracle: run {name}", total=n)
+                ests[name] = detector_positions(name, data.frames, models_dir=models_dir, threads=threads,
+                                                progress=lambda k, t=task: bar.update(t, advance=k))
+        lab = {"est_yolo": ests["yolo"], "est_rtdetr": ests["rtdetr"], "detectors": np.array(json.dumps(det_ids))}
+        atomic_save_npz(labels_path, **lab)
+    err_y = position_errors_px(lab["est_yolo"], data.positions_px)
+    err_r = position_errors_px(lab["est_rtdetr"], data.positions_px)
+    labels = oracle_labels(err_y, err_r, rule)
+
+    rng = np.random.default_rng(seed + 1)
+    order = rng.permutation(n)
+    n_val = max(1, int(round(val_fraction * n)))
+    val_idx, train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
+    if len(train_idx) == 0:
+        raise EcaError(f"train_eca: only {n} frames; need more than the validation share")
+
+    # 3. train -----------------------------------------------------------------------------
+    torch.manual_seed(seed)
+    torch.set_num_threads(max(1, int(threads)))
+    model = build_torch_eca(arch)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    n_pos = int(labels[train_idx].sum())
+    # Class weights: the RT-DETR class is rare; weight it by the inverse frequency (capped).
+    w1 = float(np.clip((len(train_idx) - n_pos) / max(n_pos, 1), 1.0, 20.0))
+    loss_fn = torch.nn.CrossEntropyLoss(weight=torch.tensor([1.0, w1]))
+    ckpt_path = out / "checkpoint.pt"
+    start_epoch, history, steps_done = 0, [], 0
+    if resume and ckpt_path.is_file():
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        if ck.get("arch") == arch.to_dict() and ck.get("detectors") == det_ids and ck.get("config") == config:
+            model.load_state_dict(ck["model"])
+            opt.load_state_dict(ck["optim"])
+            start_epoch, history, steps_done = int(ck["epoch"]), list(ck["history"]), int(ck.get("steps", 0))
+            log(f"resume: checkpoint at epoch {start_epoch}")
+    X = torch.from_numpy(data.frames)
+    Y = torch.from_numpy(labels)
+    sched_total = max(1, epochs * math.ceil(len(train_idx) / batch_size))
+
+    def lr_at(step: int) -> float:  # cosine decay
+        return lr * 0.5 * (1 + math.cos(math.pi * min(step, sched_total) / sched_total))
+
+    def predict(idx: np.ndarray) -> np.ndarray:
+        model.eval()
+        with torch.no_grad():
+            return np.concatenate([torch.softmax(model(X[idx[i:i + 256]]), 1)[:, 1].numpy()
+                                   for i in range(0, len(idx), 256)])
+
+    with _progress_bar(progress) as bar:
+        task = bar.add_task("train ECA (epochs)", total=epochs, completed=start_epoch)
+        for epoch in range(start_epoch, epochs):
+            if max_steps is not None and steps_done >= max_steps:
+                break
+            model.train()
+            perm = np.random.default_rng(seed + 100 + epoch).permutation(train_idx)
+            tot, cnt = 0.0, 0
+            for b in range(0, len(perm), batch_size):
+                if max_steps is not None and steps_done >= max_steps:
+                    break
+                idx = perm[b:b + batch_size]
+                xb = X[idx]
+                if np.random.default_rng(steps_done).random() < 0.5:  # horizontal flip: labels are symmetric
+                    xb = torch.flip(xb, dims=[2])
+                for g in opt.param_groups:
+                    g["lr"] = lr_at(steps_done)
+                loss = loss_fn(model(xb), Y[idx])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                tot += float(loss) * len(idx)
+                cnt += len(idx)
+                steps_done += 1
+            pv = predict(val_idx)
+            acc = float(np.mean((pv >= 0.5).astype(int) == labels[val_idx]))
+            history.append({"epoch": epoch + 1, "train_loss": tot / max(cnt, 1), "val_acc": acc})
+            ck = {"epoch": epoch + 1, "model": model.state_dict(), "optim": opt.state_dict(), "history": history,
+                  "arch": arch.to_dict(), "detectors": det_ids, "config": config, "steps": steps_done}
+            atomic_write_with(ckpt_path, lambda p: torch.save(ck, p))
+            bar.update(task, advance=1, description=f"train ECA: loss {tot / max(cnt, 1):.3f} val acc {acc:.3f}")
+
+    # 4. metrics on the held-out frames, threshold, export ----------------------------------
+    pv = predict(val_idx)
+    threshold = 0.5
+    yv = labels[val_idx]
+    pred = (pv >= threshold).astype(int)
+    metrics = _selection_metrics(pred, yv, err_y[val_idx], err_r[val_idx])
+    metrics.update({
+        "n_frames": n, "n_train": int(len(train_idx)), "n_val": int(len(val_idx)),
+        "oracle_rule": rule.describe(), "oracle_rtdetr_share_train": float(labels[train_idx].mean()),
+        "class_weight_rtdetr": w1, "threshold": threshold, "epochs_done": len(history), "steps": steps_done,
+        "history": history, "arch": arch.to_dict(), "params": arch.count_params(), "macs": arch.count_macs(),
+        "detectors": det_ids, "config": config, "wall_s": time.perf_counter() - t_start,
+        "backgrounds_val": _per_group(pred, yv, data.backgrounds[val_idx]),
+        "val_noisy_acc": float(np.mean(pred[data.noisy[val_idx]] == yv[data.noisy[val_idx]]))
+        if data.noisy[val_idx].any() else None,
+    })
+    onnx_path = export_eca_onnx(model, out / "eca.onnx", threshold=threshold,
+                                extra_info={"oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),
+                                            "val_accuracy_vs_oracle": metrics["accuracy_vs_oracle"]})
+    # ONNX and torch agree?
+    ort_p = EcaModel(onnx_path).prob_rtdetr_batch(data.frames[val_idx[:64]])
+    metrics["onnx_max_abs_diff"] = float(np.max(np.abs(ort_p - pv[:64])))
+    atomic_write_json(out / "metrics.json", metrics)
+    card = out / "eca.md"
+    atomic_write_text(card, eca_model_card(metrics))
+    if ship:
+        import shutil
+
+        dest = default_eca_path()
+        atomic_write_with(dest, lambda p: shutil.copyfile(onnx_path, p))
+        atomic_write_with(dest.with_name("eca.md"), lambda p: shutil.copyfile(card, p))
+        log(f"shipped {dest} and {dest.with_name('eca.md')}")
+    log(f"ECA: held-out accuracy vs oracle {metrics['accuracy_vs_oracle']:.3f} "
+        f"(RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}); "
+        f"wrote {onnx_path}")
+    return EcaTrainResult(onnx_path=onnx_path, card_path=card, metrics=metrics)
+
+
+def _rmse(e: np.ndarray) -> float:
+    e = e[np.isfinite(e)]
+    return float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
+
+
+def _selection_metrics(pred: np.ndarray, label: np.ndarray, err_y: np.ndarray, err_r: np.ndarray) -> dict[str, Any]:
+    """Accuracy of a selection against the oracle, and the RMSE/miss rate each policy would give."""
+    sel_err = np.where(pred == 1, err_r, err_y)
+    ora_err = np.where(label == 1, err_r, err_y)
+    tp = int(((pred == 1) & (label == 1)).sum())
+    return {
+        "accuracy_vs_oracle": float(np.mean(pred == label)),
+        "recall_rtdetr": float(tp / max(int(label.sum()), 1)),
+        "precision_rtdetr": float(tp / max(int(pred.sum()), 1)),
+        "oracle_rtdetr_share": float(label.mean()),
+        "eca_rtdetr_share": float(pred.mean()),
+        "rmse_px": {"yolo": _rmse(err_y), "rtdetr": _rmse(err_r), "eca": _rmse(sel_err), "oracle": _rmse(ora_err)},
+        "miss_rate": {"yolo": float(np.mean(~np.isfinite(err_y))), "rtdetr": float(np.mean(~np.isfinite(err_r))),
+                      "eca": float(np.mean(~np.isfinite(sel_err))), "oracle": float(np.mean(~np.isfinite(ora_err)))},
+    }
+
+
+def _per_group(pred: np.ndarray, label: np.ndarray, groups: np.ndarray) -> dict[str, Any]:
+    res = {}
+    for g in sorted(set(groups.tolist())):
+        m = groups == g
+        res[str(g)] = {"n": int(m.sum()), "accuracy": float(np.mean(pred[m] == label[m])),
+                       "oracle_rtdetr_share": float(label[m].mean()), "eca_rtdetr_share": float(pred[m].mean())}
+    return res
+
+
+def _detector_ids(models_dir: str | Path | None) -> dict[str, str]:
+    """Identify the detector files used for the labels (name, size, mtime), so a cache is reused only for them."""
+    from sourceseek.perception.hybrid import detector_model_path
+
+    ids = {}
+    for name in ECA_CLASSES:
+        p = detector_model_path(name, models_dir)
+        st = p.stat() if p.is_file() else None
+        ids[name] = f"{p.name}:{st.st_size if st else 0}:{int(st.st_mtime) if st else 0}"
+    return ids
+
+
+def eca_model_card(metrics: Mapping[str, Any]) -> str:
+    """The Markdown model card for a trained ECA."""
+    a = metrics["arch"]
+    cfg = metrics["config"]
+    r, m = metrics["rmse_px"], metrics["miss_rate"]
+    hist = metrics["history"]
+    lines = [
+        "# ECA (Environmental Complexity Adapter) — model card",
+        "",
+        "A VGG-style CNN that picks the detector per frame: a = (1, 0) YOLOv10, a = (0, 1) RT-DETR.",
+        "",
+        "## Architecture",
+        f"- input: the uint8 camera frame {a['frame_hw'][0]} x {a['frame_hw'][1]} x 3, average-pooled x{a['pool']} "
+        f"inside the graph (to map resolution)",
+        f"- 3x3 conv + ReLU stages of widths {a['widths']} ({a['convs_per_stage']} convs per stage), 2x2 max pool "
+        f"between stages, global average pool, linear 2, softmax",
+        f"- parameters: {metrics['params']:,}; multiply-accumulates per frame: {metrics['macs']:,}",
+        f"- decision: RT-DETR iff p_rtdetr >= {metrics['threshold']:g}",
+        "",
+        "## Labels (oracle)",
+        f"- {metrics['oracle_rule']}",
+        "- errors: Euclidean distance (px) between each detector's estimate (through the estimator code path) "
+        "and the rendered robot position; a miss or off-map estimate is an infinite error",
+        f"- detectors used: {metrics['detectors']}",
+        "",
+        "## Data",
+        f"- {metrics['n_frames']} frames ({metrics['n_train']} train, {metrics['n_val']} held out), "
+        + (f"from {cfg['dataset_dir']}" if cfg.get("dataset_dir") else
+           f"rendered on the fly over backgrounds {cfg.get('backgrounds') or 'the four paper backgrounds'}, "
+           f"noise/blur on {cfg['noise_fraction']:.0%} of frames, occlusions on {cfg['occlusion_fraction']:.0%} "
+           f"(occlusions are test-time only unless this is > 0)"),
+        f"- RT-DETR share of the oracle labels (train): {metrics['oracle_rtdetr_share_train']:.3f}; "
+        f"class weight for RT-DETR {metrics['class_weight_rtdetr']:.2f}",
+        "",
+        "## Training",
+        f"- {metrics['epochs_done']} epochs, {metrics['steps']} AdamW steps, cosine learning rate, random horizontal "
+        f"flips; wall time {metrics['wall_s']:.0f} s (including rendering and running both detectors for the "
+        f"labels) on a 2-core x86-64 CPU",
+        f"- final train loss {hist[-1]['train_loss']:.4f}" if hist else "- no epochs recorded",
+        "",
+        "## Held-out metrics (against the oracle)",
+        f"- accuracy: **{metrics['accuracy_vs_oracle']:.3f}**; RT-DETR recall {metrics['recall_rtdetr']:.3f}, "
+        f"precision {metrics['precision_rtdetr']:.3f}",
+        f"- RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}",
+        f"- position RMSE (px, over frames with an estimate): YOLOv10 {r['yolo']:.3f}, RT-DETR {r['rtdetr']:.3f}, "
+        f"ECA-selected {r['eca']:.3f}, oracle-selected {r['oracle']:.3f}",
+        f"- miss rate: YOLOv10 {m['yolo']:.3f}, RT-DETR {m['rtdetr']:.3f}, ECA-selected {m['eca']:.3f}, "
+        f"oracle-selected {m['oracle']:.3f}",
+        f"- ONNX vs torch max |p| difference: {metrics.get('onnx_max_abs_diff', float('nan')):.2e}",
+        "",
+        "Per background (held out):",
+        "",
+        "| background | n | accuracy | oracle RT-DETR share | ECA RT-DETR share |",
+        "|---|---|---|---|---|",
+    ]
+    for bg, v in metrics["backgrounds_val"].items():
+        lines.append(f"| {bg} | {v['n']} | {v['accuracy']:.3f} | {v['oracle_rtdetr_share']:.3f} | "
+                     f"{v['eca_rtdetr_share']:.3f} |")
+    lines += ["", "Rebuild: `sourceseek train eca --out DIR` (see README, perception).", ""]
+    return "\n".join(lines)

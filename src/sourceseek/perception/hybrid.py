@@ -1,0 +1,378 @@
+"""Position estimators: one detector, the ECA-driven hybrid, and the oracle selector.
+
+This is the perception step l(theta) of the closed loop: a camera frame in, a position estimate
+in **map pixels** (origin top-left, x right, y down) out. Every estimator has the same interface::
+
+    est = load_estimator("yolo" | "rtdetr" | "hybrid" | "oracle", models_dir=None, threads=1)
+    est.input_shape        # (H, W, 3): the uint8 frame it takes
+    est.render_scale       # render pixels per map pixel of that frame
+    r = est.estimate(frame)            # -> PositionEstimate; the oracle also needs true_position_px=
+
+**No detection never raises**: ``position_px`` is None and the miss is counted in
+``est.counters``. The position is the centre of the highest-confidence box; if that centre lies
+outside the map (``map_size_px``), the estimate is None with ``off_map=True`` (also counted).
+
+**The hybrid** runs the ECA on the frame, then only the detector it picks (the paper's
+mechanism). With ``fallback_on_miss=True`` it additionally runs the other detector when the
+picked one finds nothing (off by default, so that the timing is the paper's mechanism).
+
+Timings (``PositionEstimate.timings_ms``, wall-clock ms of this call): ``eca`` (ECA, 0 for single
+detectors), ``pre``/``infer``/``post`` (the detector's stages; summed over both detectors where two
+ran), ``total`` (the whole ``estimate()`` call, >= the sum of the parts).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+__all__ = [
+    "EstimatorError",
+    "PositionEstimate",
+    "DetectorEstimator",
+    "HybridEstimator",
+    "OracleEstimator",
+    "load_estimator",
+    "detector_model_path",
+    "ESTIMATOR_KINDS",
+]
+
+ESTIMATOR_KINDS = ("yolo", "rtdetr", "hybrid", "oracle")
+_STAGES = ("eca", "pre", "infer", "post", "total")
+
+
+class EstimatorError(ValueError):
+    """Bad input to an estimator (wrong frame shape or dtype, unknown kind, missing truth for the oracle)."""
+
+
+@dataclass(frozen=True)
+class PositionEstimate:
+    """One frame's position estimate.
+
+    position_px: (2,) float (x, y) in map pixels, or None (no detection, or the best box's centre is off the map).
+    model: the detector whose output this is, "yolo" or "rtdetr" (hybrid: the ECA's pick, or the
+        fallback's model when ``fallback`` is True).
+    confidence: score of the box used (0.0 when there is none).
+    n_detections: boxes the detector returned (before taking the highest-confidence one).
+    off_map: the best box's centre lies outside the map.
+    timings_ms: {"eca", "pre", "infer", "post", "total"} wall-clock milliseconds of this call.
+    eca_prob_rtdetr: the ECA's softmax output for RT-DETR (hybrid only, else None).
+    fallback: the hybrid's pick found nothing and the other detector's estimate is used.
+    """
+
+    position_px: np.ndarray | None
+    model: str
+    confidence: float
+    n_detections: int
+    off_map: bool
+    timings_ms: Mapping[str, float] = field(default_factory=dict)
+    eca_prob_rtdetr: float | None = None
+    fallback: bool = False
+
+    @property
+    def has_estimate(self) -> bool:
+        return self.position_px is not None
+
+
+def detector_model_path(kind: str, models_dir: str | Path | None = None) -> Path:
+    """The ONNX file of detector ``kind`` ("yolo" or "rtdetr"): ``models_dir/<kind>.onnx`` or the shipped one."""
+    from sourceseek.perception import detectors as _det
+
+    if models_dir is None:
+        return Path(_det.default_model_path(kind))
+    return Path(models_dir) / Path(_det.default_model_path(kind)).name
+
+
+def _eca_path(models_dir: str | Path | None, eca_path: str | Path | None) -> Path:
+    from sourceseek.perception.eca import default_eca_path
+
+    if eca_path is not None:
+        return Path(eca_path)
+    if models_dir is not None:
+        return Path(models_dir) / "eca.onnx"
+    return default_eca_path()
+
+
+class _Base:
+    """Shared frame checks, counters and result assembly."""
+
+    kind: str = ""
+
+    def __init__(self, *, input_shape: tuple[int, int, int], render_scale: float,
+                 map_size_px: tuple[float, float]):
+        self.input_shape = tuple(int(v) for v in input_shape)
+        self.render_scale = render_scale
+        self.map_size_px = (float(map_size_px[0]), float(map_size_px[1]))
+        self.counters: dict[str, int] = {"frames": 0, "no_detection": 0, "off_map": 0, "yolo": 0, "rtdetr": 0,
+                                         "fallback": 0}
+
+    def _check(self, image) -> np.ndarray:
+        if not isinstance(image, np.ndarray):
+            raise EstimatorError(f"{self.kind} estimator: expected a numpy uint8 array of shape {self.input_shape} "
+                                 f"(H, W, 3), got {type(image).__name__}. Fix: pass the camera frame as rendered")
+        if image.dtype != np.uint8:
+            raise EstimatorError(f"{self.kind} estimator: expected dtype uint8 (shape {self.input_shape}), got "
+                                 f"{image.dtype}. Fix: convert with np.clip(img, 0, 255).astype(np.uint8)")
+        if image.shape != self.input_shape:
+            raise EstimatorError(f"{self.kind} estimator: expected an image of shape {self.input_shape} (H, W, 3), "
+                                 f"got {image.shape}. Fix: render with world.Camera(..., scale={self.render_scale})")
+        return image
+
+    def _check_batch(self, images) -> np.ndarray:
+        if isinstance(images, (list, tuple)):
+            for im in images:
+                self._check(im)
+            images = np.stack(images) if len(images) else np.zeros((0, *self.input_shape), np.uint8)
+        if not isinstance(images, np.ndarray) or images.dtype != np.uint8 or images.ndim != 4 \
+                or images.shape[1:] != self.input_shape:
+            got = (f"{type(images).__name__} {getattr(images, 'dtype', '')} {getattr(images, 'shape', '')}").strip()
+            raise EstimatorError(f"{self.kind} estimator: estimate_batch expects a uint8 array of shape "
+                                 f"(B, {', '.join(map(str, self.input_shape))}), got {got}. Fix: stack rendered frames")
+        if images.shape[0] == 0:
+            raise EstimatorError(f"{self.kind} estimator: estimate_batch got an empty batch. Fix: pass B >= 1 frames")
+        return images
+
+    def _from_result(self, res, model: str) -> tuple[np.ndarray | None, float, int, bool]:
+        d = res.detections
+        i = d.best()
+        if i is None:
+            return None, 0.0, 0, False
+        c = np.array(d.centers_px[i], dtype=float)
+        w, h = self.map_size_px
+        off = not (0.0 <= c[0] <= w and 0.0 <= c[1] <= h)
+        return (None if off else c), float(d.confidence[i]), len(d), off
+
+    def _count(self, r: PositionEstimate) -> PositionEstimate:
+        self.counters["frames"] += 1
+        self.counters[r.model] += 1
+        if r.position_px is None:
+            self.counters["no_detection" if not r.off_map else "off_map"] += 1
+        if r.fallback:
+            self.counters["fallback"] += 1
+        return r
+
+    def reset_counters(self) -> None:
+        for k in self.counters:
+            self.counters[k] = 0
+
+
+def _stage_times(*results) -> dict[str, float]:
+    t = {s: 0.0 for s in _STAGES}
+    for res in results:
+        for s in ("pre", "infer", "post"):
+            t[s] += float(res.timings_ms.get(s, 0.0))
+    return t
+
+
+class DetectorEstimator(_Base):
+    """One detector: frame -> box -> centre. ``kind`` is "yolo" or "rtdetr"."""
+
+    def __init__(self, detector, kind: str, *, map_size_px: tuple[float, float] = (100.0, 60.0)):
+        self.kind = kind
+        self.detector = detector
+        super().__init__(input_shape=_frame_shape(detector), render_scale=detector.render_scale,
+                         map_size_px=map_size_px)
+
+    def estimate(self, image: np.ndarray) -> PositionEstimate:
+        t0 = time.perf_counter()
+        image = self._check(image)
+        res = self.detector.detect(image)
+        pos, conf, n, off = self._from_result(res, self.kind)
+        t = _stage_times(res)
+        t["total"] = (time.perf_counter() - t0) * 1e3
+        return self._count(PositionEstimate(pos, self.kind, conf, n, off, t))
+
+    def estimate_batch(self, images) -> list[PositionEstimate]:
+        """Estimates for a (B, H, W, 3) uint8 batch in one inference call (throughput for sweeps);
+        timings are per-frame shares of the batch."""
+        t0 = time.perf_counter()
+        images = self._check_batch(images)
+        results = self.detector.detect_batch(images)
+        total = (time.perf_counter() - t0) * 1e3 / len(images)
+        out = []
+        for res in results:
+            pos, conf, n, off = self._from_result(res, self.kind)
+            t = _stage_times(res)
+            t["total"] = total
+            out.append(self._count(PositionEstimate(pos, self.kind, conf, n, off, t)))
+        return out
+
+
+class HybridEstimator(_Base):
+    """The paper's hybrid perception: ECA -> the detector it picks -> estimate."""
+
+    kind = "hybrid"
+
+    def __init__(self, eca, detectors: Mapping[str, Any], *, map_size_px: tuple[float, float] = (100.0, 60.0),
+                 threshold: float | None = None, fallback_on_miss: bool = False):
+        from sourceseek.perception.eca import EcaError
+
+        missing = [k for k in ("yolo", "rtdetr") if k not in detectors]
+        if missing:
+            raise EstimatorError(f"hybrid estimator: detectors {missing} missing; pass both 'yolo' and 'rtdetr'")
+        shapes = {k: _frame_shape(d) for k, d in detectors.items()}
+        if len(set(shapes.values())) != 1:
+            raise EstimatorError(f"hybrid estimator: the detectors take different frames {shapes}. Fix: export both "
+                                 f"for the same render scale and input size")
+        shape = shapes["yolo"]
+        if tuple(eca.input_shape) != shape:
+            raise EcaError(f"the ECA ({eca.path}) was exported for frames {eca.input_shape}, the detectors take "
+                           f"{shape}. Fix: retrain the ECA with these detectors (`sourceseek train eca`)")
+        self.eca = eca
+        self.detectors = dict(detectors)
+        self.threshold = float(eca.threshold if threshold is None else threshold)
+        self.fallback_on_miss = bool(fallback_on_miss)
+        super().__init__(input_shape=shape, render_scale=detectors["yolo"].render_scale, map_size_px=map_size_px)
+
+    def estimate(self, image: np.ndarray) -> PositionEstimate:
+        t0 = time.perf_counter()
+        image = self._check(image)
+        p = self.eca.prob_rtdetr(image)
+        t_eca = (time.perf_counter() - t0) * 1e3
+        model = "rtdetr" if p >= self.threshold else "yolo"
+        res = self.detectors[model].detect(image)
+        pos, conf, n, off = self._from_result(res, model)
+        results = [res]
+        used_fallback = False
+        if pos is None and self.fallback_on_miss:
+            other = "yolo" if model == "rtdetr" else "rtdetr"
+            res2 = self.detectors[other].detect(image)
+            results.append(res2)
+            pos2, conf2, n2, off2 = self._from_result(res2, other)
+            if pos2 is not None:
+                model, pos, conf, n, off, used_fallback = other, pos2, conf2, n2, off2, True
+        t = _stage_times(*results)
+        t["eca"] = t_eca
+        t["total"] = (time.perf_counter() - t0) * 1e3
+        return self._count(PositionEstimate(pos, model, conf, n, off, t, eca_prob_rtdetr=p, fallback=used_fallback))
+
+    def estimate_batch(self, images) -> list[PositionEstimate]:
+        """Batched hybrid: the ECA on the whole batch, then each detector on its share in one call.
+        Timings are per-frame shares of the batch (eca: the ECA's batch time / B)."""
+        t0 = time.perf_counter()
+        images = self._check_batch(images)
+        b = len(images)
+        probs = self.eca.prob_rtdetr_batch(images)
+        t_eca = (time.perf_counter() - t0) * 1e3 / b
+        models = np.where(probs >= self.threshold, "rtdetr", "yolo")
+        results: list[Any] = [None] * b
+        for name in ("yolo", "rtdetr"):
+            idx = np.flatnonzero(models == name)
+            if len(idx):
+                for i, res in zip(idx, self.detectors[name].detect_batch(images[idx])):
+                    results[i] = res
+        fb: dict[int, Any] = {}
+        if self.fallback_on_miss:
+            for name, other in (("yolo", "rtdetr"), ("rtdetr", "yolo")):
+                idx = [i for i in range(b) if models[i] == name and self._from_result(results[i], name)[0] is None]
+                if idx:
+                    for i, res in zip(idx, self.detectors[other].detect_batch(images[idx])):
+                        fb[i] = res
+        total = (time.perf_counter() - t0) * 1e3 / b
+        out = []
+        for i in range(b):
+            model = str(models[i])
+            pos, conf, n, off = self._from_result(results[i], model)
+            used = False
+            parts = [results[i]]
+            if i in fb:
+                parts.append(fb[i])
+                other = "yolo" if model == "rtdetr" else "rtdetr"
+                pos2, conf2, n2, off2 = self._from_result(fb[i], other)
+                if pos2 is not None:
+                    model, pos, conf, n, off, used = other, pos2, conf2, n2, off2, True
+            t = _stage_times(*parts)
+            t["eca"] = t_eca
+            t["total"] = total
+            out.append(self._count(PositionEstimate(pos, model, conf, n, off, t, eca_prob_rtdetr=float(probs[i]),
+                                                    fallback=used)))
+        return out
+
+
+class OracleEstimator(_Base):
+    """Baseline: runs both detectors and keeps the estimate closer to the true position (needs the truth).
+
+    Its time is both detectors' time; its error is a lower bound for any per-frame selector."""
+
+    kind = "oracle"
+
+    def __init__(self, detectors: Mapping[str, Any], *, map_size_px: tuple[float, float] = (100.0, 60.0)):
+        self.detectors = dict(detectors)
+        shape = _frame_shape(self.detectors["yolo"])
+        super().__init__(input_shape=shape, render_scale=self.detectors["yolo"].render_scale,
+                         map_size_px=map_size_px)
+
+    def estimate(self, image: np.ndarray, *, true_position_px=None) -> PositionEstimate:
+        if true_position_px is None:
+            raise EstimatorError("oracle estimator: estimate(image, true_position_px=(x, y)) needs the true position "
+                                 "(map px); it is a baseline, not a deployable estimator")
+        truth = np.asarray(true_position_px, dtype=float).reshape(2)
+        t0 = time.perf_counter()
+        image = self._check(image)
+        out = {}
+        results = []
+        for name in ("yolo", "rtdetr"):
+            res = self.detectors[name].detect(image)
+            results.append(res)
+            out[name] = self._from_result(res, name)
+
+        def err(name):
+            pos = out[name][0]
+            return np.inf if pos is None else float(np.hypot(*(pos - truth)))
+
+        # ties and double misses go to the fast model
+        model = "rtdetr" if err("rtdetr") < err("yolo") else "yolo"
+        pos, conf, n, off = out[model]
+        t = _stage_times(*results)
+        t["total"] = (time.perf_counter() - t0) * 1e3
+        return self._count(PositionEstimate(pos, model, conf, n, off, t))
+
+
+def _frame_shape(detector) -> tuple[int, int, int]:
+    """The (H, W, 3) frame a detector takes."""
+    shape = getattr(detector, "frame_shape", None)
+    if shape is None:
+        shape = detector.input_shape
+    shape = tuple(int(v) for v in shape)
+    if len(shape) == 2:
+        shape = shape + (3,)
+    return shape
+
+
+def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: int = 1,
+                   map_size_px: tuple[float, float] | None = None, eca_path: str | Path | None = None,
+                   threshold: float | None = None, fallback_on_miss: bool = False):
+    """Build a position estimator from ONNX models (onnxruntime, no torch).
+
+    kind: "yolo", "rtdetr", "hybrid" (ECA + both detectors) or "oracle" (both detectors, truth-based pick).
+    models_dir: folder holding ``yolo.onnx`` / ``rtdetr.onnx`` / ``eca.onnx`` (default: the shipped models).
+    threads: onnxruntime intra-op threads per model. map_size_px: (width, height) of the map (px);
+    default: the one the detectors were exported for (100 x 60).
+    eca_path: overrides the ECA file; threshold: overrides its stored decision threshold on p_rtdetr;
+    fallback_on_miss: hybrid only, see the module docstring.
+    """
+    from sourceseek.perception.detectors import load_detector
+
+    if kind not in ESTIMATOR_KINDS:
+        raise EstimatorError(f"unknown estimator {kind!r}. Fix: use one of {', '.join(ESTIMATOR_KINDS)}")
+
+    def det(name):
+        path = None if models_dir is None else detector_model_path(name, models_dir)
+        return load_detector(name, model_path=path, threads=threads)
+
+    if kind in ("yolo", "rtdetr"):
+        d = det(kind)
+        return DetectorEstimator(d, kind, map_size_px=map_size_px or d.map_size_px)
+    detectors = {"yolo": det("yolo"), "rtdetr": det("rtdetr")}
+    map_size_px = map_size_px or detectors["yolo"].map_size_px
+    if kind == "oracle":
+        return OracleEstimator(detectors, map_size_px=map_size_px)
+    from sourceseek.perception.eca import EcaModel
+
+    eca = EcaModel(_eca_path(models_dir, eca_path), threads=threads)
+    return HybridEstimator(eca, detectors, map_size_px=map_size_px, threshold=threshold,
+                           fallback_on_miss=fallback_on_miss)

@@ -1,0 +1,205 @@
+"""Hybrid / single / oracle estimators: routing by the ECA, timings, misses, off-map, bad input.
+
+The estimator logic (routing, picking, counting) is tested with the shipped models where they
+exist; the no-detection and off-map branches are also driven deterministically by detectors that
+return exactly those outputs (the estimator, not the detector, is under test there).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sourceseek.perception.detections import DetectionResult, Detections
+from sourceseek.perception.eca import EcaError, default_eca_path
+from sourceseek.perception.hybrid import (DetectorEstimator, EstimatorError, HybridEstimator, OracleEstimator,
+                                          detector_model_path, load_estimator)
+
+SHAPE = (120, 200, 3)
+
+
+def _shipped(*names) -> bool:
+    paths = [detector_model_path(k) for k in names if k != "eca"] + ([default_eca_path()] if "eca" in names else [])
+    return all(p.is_file() for p in paths)
+
+
+needs_detectors = pytest.mark.skipif(not _shipped("yolo", "rtdetr"), reason="shipped detectors not built yet")
+needs_all = pytest.mark.skipif(not _shipped("yolo", "rtdetr", "eca"), reason="shipped detectors/ECA not built yet")
+
+
+class FixedDetector:
+    """Returns the same boxes for every frame (drives the estimator's branches deterministically)."""
+
+    render_scale = 2
+    input_shape = SHAPE[:2]
+    map_size_px = (100.0, 60.0)
+
+    def __init__(self, boxes_xyxy, conf):
+        self.dets = Detections(np.asarray(boxes_xyxy, float).reshape(-1, 4), np.asarray(conf, float),
+                               np.zeros(len(conf), np.int64))
+        self.calls = 0
+
+    def detect(self, image):
+        self.calls += 1
+        return DetectionResult(self.dets, {"pre": 0.1, "infer": 0.2, "post": 0.05})
+
+    def detect_batch(self, images):
+        return [self.detect(im) for im in images]
+
+
+class FixedEca:
+    """An ECA whose output is a fixed p_rtdetr."""
+
+    input_shape = SHAPE
+    threshold = 0.5
+    path = "fixed"
+    info: dict = {}
+
+    def __init__(self, p):
+        self.p = p
+
+    def prob_rtdetr(self, frame):
+        return self.p
+
+    def prob_rtdetr_batch(self, frames):
+        return np.full(len(frames), self.p)
+
+
+def _frame(value=90):
+    return np.full(SHAPE, value, np.uint8)
+
+
+def test_no_detection_is_counted_not_raised():
+    est = DetectorEstimator(FixedDetector(np.zeros((0, 4)), []), "yolo")
+    r = est.estimate(_frame())
+    assert r.position_px is None and not r.has_estimate
+    assert r.n_detections == 0 and r.confidence == 0.0 and not r.off_map and r.model == "yolo"
+    est.estimate(_frame())
+    assert est.counters["frames"] == 2 and est.counters["no_detection"] == 2 and est.counters["off_map"] == 0
+
+
+def test_highest_confidence_box_and_off_map():
+    boxes = [[10, 10, 14, 12], [40, 20, 44, 24]]
+    est = DetectorEstimator(FixedDetector(boxes, [0.4, 0.9]), "rtdetr")
+    r = est.estimate(_frame())
+    np.testing.assert_allclose(r.position_px, [42.0, 22.0])
+    assert r.n_detections == 2 and r.confidence == pytest.approx(0.9) and r.model == "rtdetr"
+    off = DetectorEstimator(FixedDetector([[98, 58, 106, 66]], [0.8]), "yolo")  # centre (102, 62): off the map
+    r = off.estimate(_frame())
+    assert r.position_px is None and r.off_map and off.counters["off_map"] == 1
+
+
+def test_hybrid_routes_by_eca_output_and_falls_back():
+    yolo = FixedDetector([[10, 10, 14, 12]], [0.9])
+    rtdetr = FixedDetector([[50, 40, 54, 42]], [0.8])
+    for p, want, pos in ((0.2, "yolo", [12, 11]), (0.7, "rtdetr", [52, 41])):
+        h = HybridEstimator(FixedEca(p), {"yolo": yolo, "rtdetr": rtdetr})
+        r = h.estimate(_frame())
+        assert r.model == want and r.eca_prob_rtdetr == pytest.approx(p)
+        np.testing.assert_allclose(r.position_px, pos)
+        assert set(r.timings_ms) == {"eca", "pre", "infer", "post", "total"}
+        assert r.timings_ms["pre"] == pytest.approx(0.1) and r.timings_ms["infer"] == pytest.approx(0.2)
+        assert r.timings_ms["total"] >= r.timings_ms["eca"] >= 0
+    calls = (yolo.calls, rtdetr.calls)
+    assert calls == (1, 1)  # each frame ran only the picked detector
+    # the picked detector misses: without fallback -> no estimate; with fallback -> the other one
+    empty = FixedDetector(np.zeros((0, 4)), [])
+    h = HybridEstimator(FixedEca(0.1), {"yolo": empty, "rtdetr": rtdetr})
+    r = h.estimate(_frame())
+    assert r.position_px is None and r.model == "yolo" and h.counters["no_detection"] == 1
+    h = HybridEstimator(FixedEca(0.1), {"yolo": empty, "rtdetr": rtdetr}, fallback_on_miss=True)
+    r = h.estimate(_frame())
+    assert r.fallback and r.model == "rtdetr"
+    np.testing.assert_allclose(r.position_px, [52, 41])
+    assert r.timings_ms["infer"] == pytest.approx(0.4)  # both detectors' time is counted
+    assert h.counters["fallback"] == 1
+
+
+def test_hybrid_rejects_mismatched_eca():
+    class OtherEca(FixedEca):
+        input_shape = (60, 100, 3)
+
+    det = FixedDetector([[10, 10, 14, 12]], [0.9])
+    with pytest.raises(EcaError, match=r"\(60, 100, 3\).*retrain the ECA"):
+        HybridEstimator(OtherEca(0.5), {"yolo": det, "rtdetr": det})
+
+
+def test_bad_frames_name_expected_shape():
+    est = DetectorEstimator(FixedDetector([[10, 10, 14, 12]], [0.9]), "yolo")
+    with pytest.raises(EstimatorError, match=r"\(120, 200, 3\)"):
+        est.estimate(np.zeros((60, 100, 3), np.uint8))
+    with pytest.raises(EstimatorError, match=r"uint8.*\(120, 200, 3\)"):
+        est.estimate(np.zeros(SHAPE, np.float32))
+    with pytest.raises(EstimatorError, match="numpy uint8 array"):
+        est.estimate([[0]])
+    with pytest.raises(EstimatorError, match=r"\(B, 120, 200, 3\)"):
+        est.estimate_batch(np.zeros((2, 60, 100, 3), np.uint8))
+    with pytest.raises(EstimatorError, match="unknown estimator"):
+        load_estimator("yolo11")
+
+
+def test_oracle_needs_truth_and_picks_closer():
+    yolo = FixedDetector([[10, 10, 14, 12]], [0.9])   # centre (12, 11)
+    rtdetr = FixedDetector([[50, 40, 54, 42]], [0.8])  # centre (52, 41)
+    o = OracleEstimator({"yolo": yolo, "rtdetr": rtdetr})
+    with pytest.raises(EstimatorError, match="true_position_px"):
+        o.estimate(_frame())
+    assert o.estimate(_frame(), true_position_px=(13, 11)).model == "yolo"
+    r = o.estimate(_frame(), true_position_px=(50, 40))
+    assert r.model == "rtdetr"
+    np.testing.assert_allclose(r.position_px, [52, 41])
+
+
+# ---------------------------------------------------------------------------- with the shipped models
+
+
+def _frames(n=12, seed=3):
+    from sourceseek.perception.evaluate import render_condition
+
+    out = []
+    for i, (bg, occ) in enumerate((("grassland", False), ("ocean2", True), ("cracked_land", False))):
+        f, p = render_condition(bg, occ, n_frames=n // 3, scale=2, seed=seed + i)
+        out.append((f, p))
+    return np.concatenate([f for f, _ in out]), np.concatenate([p for _, p in out])
+
+
+@needs_all
+def test_shipped_hybrid_matches_its_parts():
+    frames, _ = _frames()
+    hyb = load_estimator("hybrid")
+    singles = {k: load_estimator(k) for k in ("yolo", "rtdetr")}
+    assert hyb.input_shape == SHAPE and hyb.render_scale == 2
+    for thr in (None, 0.0, 1.01):  # stored threshold, all RT-DETR, all YOLOv10
+        h = load_estimator("hybrid", threshold=thr)
+        for f in frames:
+            r = h.estimate(f)
+            p = h.eca.prob_rtdetr(f)
+            want = "rtdetr" if p >= h.threshold else "yolo"
+            assert r.model == want and r.eca_prob_rtdetr == pytest.approx(p, abs=1e-6)
+            s = singles[want].estimate(f)
+            if s.position_px is None:
+                assert r.position_px is None
+            else:
+                np.testing.assert_allclose(r.position_px, s.position_px, atol=1e-6)
+            t = r.timings_ms
+            assert t["total"] + 1e-6 >= t["eca"] + t["pre"] + t["infer"] + t["post"] - 0.05
+        if thr == 0.0:
+            assert h.counters["rtdetr"] == len(frames)
+        if thr == 1.01:
+            assert h.counters["yolo"] == len(frames)
+    # batched path agrees with the per-frame path
+    b = hyb.estimate_batch(frames)
+    for f, rb in zip(frames, b):
+        r1 = hyb.estimate(f)
+        assert r1.model == rb.model
+        assert (r1.position_px is None) == (rb.position_px is None)
+        if r1.position_px is not None:
+            np.testing.assert_allclose(r1.position_px, rb.position_px, atol=1e-3)
+
+
+@needs_detectors
+def test_shipped_detectors_find_nothing_in_a_blank_frame():
+    for k in ("yolo", "rtdetr"):
+        est = load_estimator(k)
+        r = est.estimate(np.zeros(est.input_shape, np.uint8))
+        assert r.position_px is None and est.counters["no_detection"] == 1
