@@ -136,6 +136,21 @@ class Camera:
         s = self.sprite
         self._reach = s.half_len + s.beam_radius + s.outline + 1.0 / self.scale  # map px
 
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, *, scale: int = 2, seed: int | None = None,
+                      background=None) -> "Camera":
+        """A camera configured by the scenario's ``[world]`` section: its background, its
+        occlusion bubbles (if ``world.occlusion``) and its noise (``noise_std``,
+        ``salt_pepper``, ``blur_sigma_px``). ``seed`` defaults to ``sim.seed``."""
+        w = scenario.world
+        occ = None
+        if w.occlusion:
+            occ = OcclusionSpec(count=w.occlusion_count, radius_px=w.occlusion_radius_px,
+                                opacity=w.occlusion_opacity, speed_px_per_frame=w.occlusion_speed_px_per_frame)
+        noise = NoiseSpec(gaussian_std=w.noise_std, salt_pepper=w.salt_pepper, blur_sigma_px=w.blur_sigma_px)
+        return cls(scenario, background=background, scale=scale, occlusion=occ, noise=noise,
+                   seed=scenario.sim.seed if seed is None else seed)
+
     # ------------------------------------------------------------------ properties
     @property
     def image_shape(self) -> tuple[int, int, int]:
