@@ -1,0 +1,91 @@
+"""Table-1 evaluation: the metric definitions, and a small end-to-end run with the shipped models."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from sourceseek.perception.eca import OracleRule, default_eca_path
+from sourceseek.perception.evaluate import EvalConfig, run_evaluation, summarize
+from sourceseek.perception.hybrid import detector_model_path
+
+
+def _run(pos, model, ms, prob=None, threshold=0.5):
+    n = len(pos)
+    r = {"pos": np.asarray(pos, float), "model": np.asarray(model), "prob": np.full(n, np.nan) if prob is None
+         else np.asarray(prob, float), "ms_total": np.asarray(ms, float)}
+    for s in ("eca", "pre", "infer", "post"):
+        r[f"ms_{s}"] = np.zeros(n)
+    if prob is not None:
+        r["threshold"] = np.array([threshold])
+    return r
+
+
+def test_summarize_metric_definitions():
+    truth = np.array([[10.0, 10.0], [20.0, 20.0], [30.0, 30.0], [40.0, 40.0]])
+    nan = [np.nan, np.nan]
+    runs = {
+        # errors 0.3, 0.4, miss, 2.0
+        "yolo": _run([[10.3, 10], [20, 20.4], nan, [42, 40]], ["yolo"] * 4, [1, 2, 3, 4]),
+        # errors 0.1, 0.1, 0.2, 0.1
+        "rtdetr": _run([[10.1, 10], [20, 20.1], [30.2, 30], [40.1, 40]], ["rtdetr"] * 4, [5, 5, 5, 5]),
+        # ECA picks rtdetr on frames 2 and 3 (p >= 0.5)
+        "hybrid": _run([[10.3, 10], [20, 20.4], [30.2, 30], [40.1, 40]], ["yolo", "yolo", "rtdetr", "rtdetr"],
+                       [1, 1, 6, 6], prob=[0.1, 0.2, 0.9, 0.6]),
+    }
+    m = summarize(runs, truth, OracleRule(tolerance_px=0.5, margin_px=0.25))
+    y = m["yolo"]
+    assert y["miss_rate"] == pytest.approx(0.25) and y["n_estimates"] == 3
+    assert y["rmse_px"] == pytest.approx(np.sqrt((0.3 ** 2 + 0.4 ** 2 + 2.0 ** 2) / 3))
+    assert y["gross_rate"] == pytest.approx(1 / 3)
+    assert y["ms_mean"] == pytest.approx(2.5)
+    assert m["rtdetr"]["rmse_px"] == pytest.approx(np.sqrt((0.01 + 0.01 + 0.04 + 0.01) / 4))
+    h = m["hybrid"]
+    assert h["share"] == {"yolo": 0.5, "rtdetr": 0.5}
+    # oracle labels: frame 0, 1 YOLO (within tolerance), 2 RT-DETR (YOLO missed), 3 RT-DETR (2.0 vs 0.1)
+    assert h["oracle_share_rtdetr"] == pytest.approx(0.5)
+    assert h["eca_accuracy"] == pytest.approx(1.0)
+    o = m["oracle"]
+    assert o["rmse_px"] == pytest.approx(np.sqrt((0.09 + 0.16 + 0.04 + 0.01) / 4))
+    assert o["ms_mean"] == pytest.approx(2.5 + 5.0)
+
+
+def test_eval_config_validates():
+    with pytest.raises(ValueError, match="occlusion"):
+        EvalConfig(occlusion="sometimes")
+    with pytest.raises(ValueError, match="estimators"):
+        EvalConfig(estimators=("hybrid",))
+
+
+needs_all = pytest.mark.skipif(
+    not (all(detector_model_path(k).is_file() for k in ("yolo", "rtdetr")) and default_eca_path().is_file()),
+    reason="shipped detectors/ECA not built yet")
+
+
+@needs_all
+def test_small_evaluation_end_to_end(tmp_path):
+    cfg = EvalConfig(backgrounds=("grassland",), occlusion="both", n_frames=8, batch_size=4, warmup=1)
+    logs: list[str] = []
+    res = run_evaluation(cfg, out=tmp_path, log=logs.append)
+    for f in ("table1.md", "table1.json", "per_frame.csv", "error_vs_position.png"):
+        assert (tmp_path / f).is_file(), f
+    data = json.loads((tmp_path / "table1.json").read_text())
+    assert set(data["conditions"]) == {"grassland", "grassland+occl"}
+    agg = data["aggregates"]["clean grassland"]["metrics"]
+    h = agg["hybrid"]
+    assert h["share"]["yolo"] + h["share"]["rtdetr"] == pytest.approx(1.0)
+    assert 0.0 <= h["eca_accuracy"] <= 1.0
+    assert h["ms_mean"] > 0 and h["ms_p95"] >= h["ms_mean"] * 0.5
+    # the RMSE in the JSON is the one recomputed from the per-frame CSV
+    rows = [r for r in csv.DictReader((tmp_path / "per_frame.csv").open()) if r["condition"] == "grassland"]
+    errs = np.array([float(r["yolo_err_px"]) for r in rows if r["yolo_err_px"] != "miss"])
+    assert agg["yolo"]["rmse_px"] == pytest.approx(np.sqrt(np.mean(errs ** 2)), rel=1e-3)
+    assert "RMSE px" in (tmp_path / "table1.md").read_text()
+    assert res["throughput"]["hybrid"]["frames_per_s_batched"] > 0
+    # a rerun resumes from the cached conditions
+    logs.clear()
+    run_evaluation(cfg, out=tmp_path, log=logs.append)
+    assert sum("resumed" in line for line in logs) == 2
