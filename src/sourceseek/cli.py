@@ -29,6 +29,95 @@ def _fail(exc: Exception) -> None:
 # <<< end control >>>
 
 # <<< world commands (dataset, backgrounds) >>>
+def _split_names(values: Optional[List[str]]) -> Optional[List[str]]:
+    if not values:
+        return None
+    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+
+
+@app.command("dataset")
+def dataset_cmd(
+    out: Path = typer.Option(..., "--out", help="output folder (created; an existing one with the same settings is resumed)"),
+    backgrounds: Optional[List[str]] = typer.Option(
+        None, "--backgrounds", "-b", help="shipped name or image file; repeat or comma-separate "
+        "(default: grassland, cracked_land, ocean1, ocean2)"),
+    n: int = typer.Option(2000, "--n", help="number of images"),
+    scale: int = typer.Option(2, "--scale", help="render scale (render px per map px)"),
+    seed: int = typer.Option(0, "--seed", help="seed: same seed, same bytes"),
+    occlusion: bool = typer.Option(False, "--occlusion/--no-occlusion", help="translucent occlusion bubbles (off for training)"),
+    occlusion_count: int = typer.Option(3, "--occlusion-count", help="bubbles per frame"),
+    occlusion_radius: float = typer.Option(8.0, "--occlusion-radius", help="mean bubble radius (map px)"),
+    occlusion_opacity: float = typer.Option(0.6, "--occlusion-opacity", help="bubble opacity 0..1"),
+    noise: str = typer.Option("mild", "--noise", help="'mild' (random mild camera noise per image) or 'none'"),
+    gaussian_std: Optional[float] = typer.Option(None, "--gaussian-std", help="fixed Gaussian noise std (8-bit levels); overrides --noise"),
+    trajectory_fraction: float = typer.Option(0.3, "--trajectory-fraction", help="share of positions along trajectories"),
+    trajectory_points: Optional[Path] = typer.Option(None, "--trajectory-points", help=".npy or .csv of (x, y) px points, e.g. from closed-loop runs"),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+):
+    """Render a YOLO-format training dataset (images, labels, data.yaml, manifest.csv)."""
+    from rich.console import Console
+
+    try:
+        import numpy as np
+
+        from sourceseek.world import OcclusionSpec, ScenarioError, load_scenario
+        from sourceseek.world.dataset import DEFAULT_TRAIN_NOISE, export_dataset
+        from sourceseek.world.disturbances import NoiseSpec
+
+        sc = load_scenario(scenario)
+        occ = (OcclusionSpec(count=occlusion_count, radius_px=occlusion_radius, opacity=occlusion_opacity)
+               if occlusion else None)
+        if gaussian_std is not None:
+            nz = NoiseSpec(gaussian_std=gaussian_std)
+        elif noise == "mild":
+            nz = DEFAULT_TRAIN_NOISE
+        elif noise == "none":
+            nz = None
+        else:
+            raise ScenarioError("--noise", f"unknown noise preset {noise!r}", "use --noise mild or --noise none")
+        pts = None
+        if trajectory_points is not None:
+            if not trajectory_points.is_file():
+                raise ScenarioError("--trajectory-points", f"no such file: {trajectory_points}", "pass a .npy or .csv file")
+            pts = (np.load(trajectory_points) if trajectory_points.suffix == ".npy"
+                   else np.loadtxt(trajectory_points, delimiter=",", ndmin=2))
+        summary = export_dataset(out, n=n, backgrounds=_split_names(backgrounds), scale=scale, occlusion=occ,
+                                 noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
+                                 trajectory_points=pts, scenario=sc, progress=not quiet)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    c = Console()
+    c.print(f"[green]dataset[/] {summary.out_dir}: {summary.n_images} images "
+            f"({summary.n_written} written, {summary.n_skipped} already there) "
+            + ", ".join(f"{k} {v}" for k, v in summary.per_split.items()))
+    c.print(f"  ultralytics: data={summary.data_yaml}   manifest: {summary.manifest}")
+
+
+@app.command("backgrounds")
+def backgrounds_cmd(
+    preview: Optional[Path] = typer.Option(None, "--preview", help="write a PNG montage of every background rendered with the scene"),
+    scale: int = typer.Option(2, "--scale", help="render scale of the preview"),
+):
+    """List the shipped backgrounds (name, content, source, licence)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from sourceseek.world.background import background_info, list_backgrounds
+
+    t = Table("name", "content", "source", "licence")
+    for name in list_backgrounds():
+        info = background_info(name)
+        t.add_row(name, info.get("content", ""), info.get("source package", ""), info.get("licence", ""))
+    Console().print(t)
+    if preview is not None:
+        try:
+            from sourceseek.world.render import write_preview
+
+            write_preview(preview, scale=scale)
+        except (ValueError, OSError) as exc:
+            _fail(exc)
+        Console().print(f"preview: {preview}")
 # <<< end world >>>
 
 # <<< perception commands (train, evaluate, export) >>>

@@ -23,7 +23,7 @@ from PIL import Image, UnidentifiedImageError
 
 from .scenario import ScenarioError
 
-__all__ = ["list_backgrounds", "load_background", "background_path", "fit_to_map"]
+__all__ = ["list_backgrounds", "load_background", "background_path", "background_info", "fit_to_map"]
 
 _PACKAGE_DIR = "backgrounds"
 
@@ -144,3 +144,21 @@ def load_background(background, width_px: int, height_px: int) -> np.ndarray:
                             "pass e.g. \"grassland\" or \"/path/to/image.png\"")
     path = background_path(background)
     return _load_cached(str(path.resolve()), path.stat().st_mtime, int(width_px), int(height_px))
+
+
+def background_info(name: str) -> dict[str, str]:
+    """The PROVENANCE.md row of a shipped background (keys: name, content, source package,
+    file, crop box, licence); empty for a name that is not shipped."""
+    text = _shipped_dir().joinpath("PROVENANCE.md").read_text(encoding="utf-8")
+    header = None
+    for line in text.splitlines():
+        if not line.startswith("|") or line.startswith("|---"):
+            continue
+        cells = [c.strip().strip("`") for c in line.strip().strip("|").split("|")]
+        if header is None:
+            header = cells
+            continue
+        row = dict(zip(header, cells))
+        if row.get("name") == name:
+            return row
+    return {}

@@ -202,7 +202,9 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         "trajectory_fraction": float(trajectory_fraction),
         "trajectory_points": None if trajectory_points is None else
         float(np.asarray(trajectory_points, dtype=float).sum()),
-        "splits": list(splits), "scenario": scenario.to_dict(), "frame_index_range": int(frame_index_range),
+        "splits": list(splits),
+        "scene": {**{k: v for k, v in scenario.to_dict().items() if k in ("map", "obstacle", "source")},
+                  "robot_size_px": scenario.robot.size_px}, "frame_index_range": int(frame_index_range),
     }
     cfg_path = out / "config.json"
     if cfg_path.exists():
@@ -210,8 +212,11 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
             old = json.loads(cfg_path.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError):
             old = None
-        if old != json.loads(json.dumps(config)):
-            raise ScenarioError("--out", f"{out} already holds a dataset made with other settings",
+        new = json.loads(json.dumps(config))
+        if old != new:
+            keys = sorted(k for k in set(new) | set(old or {}) if (old or {}).get(k) != new.get(k))
+            raise ScenarioError("--out", f"{out} already holds a dataset made with other settings "
+                                f"(differing: {', '.join(keys)})",
                                 "use a new --out directory, or the same settings to resume")
     out.mkdir(parents=True, exist_ok=True)
     _atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())

@@ -33,7 +33,7 @@ from .background import load_background
 from .disturbances import Bubble, NoiseSpec, OcclusionSpec, apply_noise, bubbles_at, noise_rng
 from .scenario import Scenario, ScenarioError
 
-__all__ = ["Camera", "SpriteGeometry", "OBSTACLE_RGB", "SOURCE_RGB"]
+__all__ = ["Camera", "SpriteGeometry", "write_preview", "OBSTACLE_RGB", "SOURCE_RGB"]
 
 OBSTACLE_RGB = (30.0, 30.0, 34.0)
 OBSTACLE_OPACITY = 0.9
@@ -297,3 +297,35 @@ class Camera:
     def __repr__(self) -> str:
         return (f"Camera(background={self.background_name!r}, scale={self.scale}, image_shape={self.image_shape}, "
                 f"occlusion={self.occlusion!r}, noise={self.noise!r}, seed={self.seed})")
+
+
+def write_preview(path, *, scale: int = 2, scenario: Scenario | None = None, columns: int = 2) -> None:
+    """Write a PNG montage of every shipped background rendered with the scene and the robot at
+    the scenario's start (atomic write)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from PIL import Image
+
+    from .background import list_backgrounds
+    from .scenario import paper_scenario
+
+    sc = paper_scenario() if scenario is None else scenario
+    tiles = [Camera(sc, background=b, scale=scale).render(sc.robot.start) for b in list_backgrounds()]
+    h, w = tiles[0].shape[:2]
+    rows = -(-len(tiles) // columns)
+    mont = np.full((rows * (h + 2), columns * (w + 2), 3), 255, np.uint8)
+    for k, t in enumerate(tiles):
+        r, c = divmod(k, columns)
+        mont[r * (h + 2): r * (h + 2) + h, c * (w + 2): c * (w + 2) + w] = t
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
+    os.close(fd)
+    try:
+        Image.fromarray(mont).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
