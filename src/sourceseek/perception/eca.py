@@ -477,8 +477,11 @@ def _progress_bar(enabled: bool):
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
 
 
-def _load_dataset_dir(dataset_dir: Path, max_frames: int | None) -> EcaFrames:
-    """Frames from a ``sourceseek dataset`` export (manifest.csv with image path, x_px, y_px, background)."""
+def _load_dataset_dir(dataset_dir: Path, max_frames: int | None,
+                      splits: Sequence[str] = ("val", "test")) -> EcaFrames:
+    """Frames from a ``sourceseek dataset`` export (``manifest.csv``: file, split, x_px, y_px, background,
+    noise_*, n_bubbles). Only the rows of ``splits`` are used (default: the val/test images, which the
+    detectors did not train on, so their errors are honest)."""
     import csv
 
     from PIL import Image
@@ -486,28 +489,32 @@ def _load_dataset_dir(dataset_dir: Path, max_frames: int | None) -> EcaFrames:
     manifest = dataset_dir / "manifest.csv"
     if not manifest.is_file():
         raise EcaError(f"{dataset_dir}: no manifest.csv. Fix: pass a folder written by `sourceseek dataset`, "
-                       f"or leave dataset_dir out to render frames on the fly")
-    rows = list(csv.DictReader(manifest.open(encoding="utf-8")))
+                       f"or leave data out to render frames on the fly")
+    with manifest.open(encoding="utf-8", newline="") as fh:
+        rows = list(csv.DictReader(fh))
     if not rows:
         raise EcaError(f"{manifest} has no rows. Fix: export a non-empty dataset")
-    img_key = next((k for k in ("image", "image_path", "path", "file") if k in rows[0]), None)
-    for need in ("x_px", "y_px"):
+    for need in ("file", "x_px", "y_px"):
         if need not in rows[0]:
             raise EcaError(f"{manifest}: column {need!r} missing (have {list(rows[0])}). Fix: re-export the dataset")
-    if img_key is None:
-        raise EcaError(f"{manifest}: no image column (image/image_path/path/file) in {list(rows[0])}")
+    if "split" in rows[0] and splits:
+        rows = [r for r in rows if r["split"] in splits]
+        if not rows:
+            raise EcaError(f"{manifest}: no rows in splits {list(splits)}. Fix: export with val/test splits")
     if max_frames is not None:
         rows = rows[: int(max_frames)]
     frames, pos, bgs, noisy, occl = [], [], [], [], []
     for r in rows:
-        p = Path(r[img_key])
+        p = Path(r["file"])
         if not p.is_absolute():
             p = dataset_dir / p
-        frames.append(np.asarray(Image.open(p).convert("RGB"), dtype=np.uint8))
+        with Image.open(p) as im:
+            frames.append(np.asarray(im.convert("RGB"), dtype=np.uint8))
         pos.append((float(r["x_px"]), float(r["y_px"])))
         bgs.append(r.get("background", ""))
-        noisy.append(str(r.get("noise_std", "0")) not in ("", "0", "0.0"))
-        occl.append(str(r.get("occluded", r.get("occlusion", "0"))).lower() in ("1", "true", "yes"))
+        noisy.append(any(float(r.get(k) or 0) > 0 for k in ("noise_gaussian_std", "noise_salt_pepper",
+                                                             "noise_blur_sigma_px")))
+        occl.append(float(r.get("n_bubbles") or 0) > 0)
     return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.array(noisy), np.array(occl))
 
 
@@ -666,7 +673,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-                tot += float(loss) * len(idx)
+                tot += loss.item() * len(idx)
                 cnt += len(idx)
                 steps_done += 1
             pv = predict(val_idx)
