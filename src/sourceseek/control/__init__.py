@@ -1,1 +1,30 @@
-"""control."""
+"""The paper's obstacle-avoiding hybrid extremum-seeking controller, as an HDS on
+:mod:`sourceseek.hybrid`.
+
+- :class:`Covering`: the L1 diamond, half-planes L1a, L1b, L2a, L2b, sets O_1, O_2 (y down);
+- :func:`barrier`: B(s) = (s - rho_B)^2 log(1/s) on (0, rho_B);
+- :class:`QuadraticField`, :class:`GaussianPlume`: signal fields (values only);
+- :class:`HybridSourceSeeker`, :class:`SmoothSourceSeeker`: ``build(measurement, dt=...)``
+  gives the closed loop for :func:`sourceseek.hybrid.solve`, ``build_batch()`` the
+  vectorised one for :func:`sourceseek.hybrid.solve_batch`;
+- measurements (:mod:`sourceseek.control.measurement`): exact, noisy, sampled (ZOH or
+  dead reckoning), and a per-frame callback for camera-in-the-loop perception.
+
+Units: controller units (1 unit = 100 px) and seconds; measurements are in px.
+"""
+
+from .barrier import barrier, barrier_scalar
+from .controller import (STATE_NAMES, STATE_NAMES_SAMPLED, ExtremumSeeker, HybridESParams, HybridSourceSeeker,
+                         SeekerHDS, SeekerStats, SmoothSourceSeeker)
+from .fields import GaussianPlume, QuadraticField, SignalField
+from .geometry import Covering
+from .measurement import (CallbackMeasurement, ExactMeasurement, FrameFn, FrameLog, Measurement,
+                          NoisyMeasurement, SampledMeasurement)
+
+__all__ = [
+    "Covering", "barrier", "barrier_scalar", "SignalField", "QuadraticField", "GaussianPlume",
+    "HybridESParams", "ExtremumSeeker", "HybridSourceSeeker", "SmoothSourceSeeker", "SeekerHDS", "SeekerStats",
+    "STATE_NAMES", "STATE_NAMES_SAMPLED",
+    "Measurement", "ExactMeasurement", "CallbackMeasurement", "SampledMeasurement", "NoisyMeasurement",
+    "FrameLog", "FrameFn",
+]

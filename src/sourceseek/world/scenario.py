@@ -152,6 +152,10 @@ class ControllerSpec:
     the L1 diamond's radius rho*sqrt(2) (pixels). priority: which wins where C and D
     overlap ("jump" is the HDS convention; "flow" widens the effective band).
     v_floor: V is shifted to stay >= v_floor > 0 so that the ratio tests are meaningful.
+    v_max: V is saturated at v_max instead of +inf (saturations are counted).
+    flow_below: always flow (never switch) while V_q <= flow_below (0 = off).
+    Defaults rho_b = 0.01 (acts within 10 px), barrier_gain = 300: the printed
+    barrier (gain 1) is too weak against the 5 px dither (see the README, "control").
     """
 
     a: float = 0.05
@@ -159,20 +163,26 @@ class ControllerSpec:
     omega: float = 80.0
     chi: float = 1.1
     lam: float = 0.09
-    rho_b: float = 0.1
-    barrier_gain: float = 1.0
+    rho_b: float = 0.01
+    barrier_gain: float = 300.0
     covering_margin_px: float = 1.0
     priority: Literal["jump", "flow"] = "jump"
     v_floor: float = 1e-3
+    v_max: float = 100.0
+    flow_below: float = 0.0
 
     def __post_init__(self):
-        for name in ("a", "k", "omega", "rho_b", "barrier_gain", "v_floor"):
+        for name in ("a", "k", "omega", "rho_b", "barrier_gain", "v_floor", "v_max"):
             object.__setattr__(self, name, _positive(f"controller.{name}", getattr(self, name)))
         object.__setattr__(self, "chi", _positive("controller.chi", self.chi))
         object.__setattr__(self, "lam", _positive("controller.lam", self.lam))
         object.__setattr__(
             self, "covering_margin_px", _nonneg("controller.covering_margin_px", self.covering_margin_px)
         )
+        object.__setattr__(self, "flow_below", _nonneg("controller.flow_below", self.flow_below))
+        if self.v_max <= self.v_floor:
+            raise ScenarioError("controller.v_max", f"must exceed v_floor = {self.v_floor:g}, got {self.v_max:g}",
+                                "use a large cap such as 100")
         if self.chi - self.lam <= 1.0:
             raise ScenarioError(
                 "controller.chi",

@@ -1,0 +1,346 @@
+"""Simulate a :class:`~sourceseek.world.scenario.Scenario` with the hybrid controller
+(or the smooth baseline), with exact positions or any
+:class:`~sourceseek.control.Measurement` (camera in the loop).
+
+The scenario is in pixels; :func:`build_controller` converts it once to controller
+units with :mod:`sourceseek.units`; results are reported back in pixels.
+
+    from sourceseek.world.scenario import paper_scenario
+    from sourceseek.closedloop.simulate import simulate, write_outputs
+    res = simulate(paper_scenario())
+    res.summary()["reached"], write_outputs(res, "runs/paper")
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..control import (Covering, ExtremumSeeker, GaussianPlume, HybridESParams, HybridSourceSeeker, Measurement,
+                       QuadraticField, SeekerStats, SmoothSourceSeeker)
+from ..control.measurement import FrameLog
+from ..hybrid import Event, HybridSolution, solve
+from ..hybrid.solution import atomic_path
+from ..units import PX_PER_UNIT, px_to_units
+from ..world.scenario import Scenario, ScenarioError
+
+__all__ = [
+    "controller_params",
+    "build_controller",
+    "scene_events",
+    "SimulationResult",
+    "simulate",
+    "write_outputs",
+    "plot_trajectory",
+    "atomic_write_text",
+]
+
+BASELINES = (None, "smooth")
+
+
+def controller_params(scenario: Scenario) -> HybridESParams:
+    """The scenario's [controller] table as :class:`HybridESParams` (already in units)."""
+    c = scenario.controller
+    kw: dict[str, Any] = dict(a=c.a, k=c.k, omega=c.omega, chi=c.chi, lam=c.lam, rho_b=c.rho_b,
+                              barrier_gain=c.barrier_gain, priority=c.priority, v_floor=c.v_floor)
+    for extra in ("v_max", "flow_below"):
+        if hasattr(c, extra):
+            kw[extra] = getattr(c, extra)
+    return HybridESParams(**kw)
+
+
+def build_controller(scenario: Scenario, *, baseline: str | None = None) -> ExtremumSeeker:
+    """The controller for ``scenario`` in controller units: the hybrid seeker, or the
+    smooth baseline with ``baseline="smooth"``."""
+    if baseline not in BASELINES:
+        raise ScenarioError("--baseline", f"unknown baseline {baseline!r}", 'use "smooth" or leave it out')
+    cov = Covering(tuple(px_to_units(scenario.obstacle.center)), scenario.diamond_radius_px / PX_PER_UNIT)
+    src = tuple(px_to_units(scenario.source.center))
+    if scenario.field.kind == "quadratic":
+        fld = QuadraticField(src)
+    else:
+        fld = GaussianPlume(src, scenario.field.sigma_px / PX_PER_UNIT)
+    klass = SmoothSourceSeeker if baseline == "smooth" else HybridSourceSeeker
+    return klass(controller_params(scenario), cov, fld)
+
+
+def scene_events(scenario: Scenario, *, batched: bool = False) -> list[Event]:
+    """Terminal events on the **true** position (state entries 0, 1; units):
+    ``reached`` (inside the source disc) and ``collided`` (inside the obstacle disc)."""
+    sx, sy = px_to_units(scenario.source.center)
+    rs2 = (scenario.source.radius / PX_PER_UNIT) ** 2
+    ox, oy = px_to_units(scenario.obstacle.center)
+    ro2 = (scenario.obstacle.radius / PX_PER_UNIT) ** 2
+    sx, sy, ox, oy = float(sx), float(sy), float(ox), float(oy)
+    if batched:
+        return [Event("collided", lambda X, t, j: (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2),
+                Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2)]
+    return [Event("collided", lambda x, t, j: (x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2),
+            Event("reached", lambda x, t, j: (x[0] - sx) ** 2 + (x[1] - sy) ** 2 <= rs2)]
+
+
+@dataclass
+class SimulationResult:
+    """One simulated run. ``solution`` is the hybrid arc in controller units; the
+    properties give it in pixels. ``frames`` is the per-frame log of a sampled
+    measurement (None for exact positions)."""
+
+    scenario: Scenario
+    baseline: str | None
+    solution: HybridSolution
+    stats: SeekerStats
+    measurement: Measurement | None
+    start_px: tuple[float, float]
+    wall_s: float
+    frames: FrameLog | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.solution.t
+
+    @property
+    def position_px(self) -> np.ndarray:
+        """True robot position (K, 2), px."""
+        return self.solution.x[:, 0:2] * PX_PER_UNIT
+
+    @property
+    def p_hat_px(self) -> np.ndarray | None:
+        """The controller's position estimate (K, 2), px (None for exact positions)."""
+        return self.solution.x[:, 5:7] * PX_PER_UNIT if self.solution.x.shape[1] >= 7 else None
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.solution.x[:, 4].astype(int)
+
+    @property
+    def mu(self) -> np.ndarray:
+        return self.solution.x[:, 2:4]
+
+    @property
+    def reached(self) -> bool:
+        return self.solution.event == "reached"
+
+    @property
+    def collided(self) -> bool:
+        return self.solution.event == "collided" or self.min_clearance_px <= 0.0
+
+    @property
+    def time_to_source_s(self) -> float | None:
+        return float(self.solution.event_times["reached"]) if self.reached else None
+
+    @property
+    def clearance_px(self) -> np.ndarray:
+        """Distance (px) from the robot to the obstacle's edge at each arc point (< 0 inside)."""
+        o = np.asarray(self.scenario.obstacle.center)
+        return np.hypot(*(self.position_px - o).T) - self.scenario.obstacle.radius
+
+    @property
+    def min_clearance_px(self) -> float:
+        return float(self.clearance_px.min())
+
+    @property
+    def jumps(self) -> int:
+        """Mode switches q -> 3 - q (frames are not jumps)."""
+        return self.solution.n_jumps
+
+    @property
+    def left_map(self) -> bool:
+        P = self.position_px
+        m = self.scenario.map
+        return bool(np.any((P[:, 0] < 0) | (P[:, 0] > m.width) | (P[:, 1] < 0) | (P[:, 1] > m.height)))
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (positions px, times s)."""
+        sol = self.solution
+        out: dict[str, Any] = {
+            "reached": self.reached,
+            "collided": self.collided,
+            "time_to_source_s": self.time_to_source_s,
+            "min_clearance_px": self.min_clearance_px,
+            "jumps": self.jumps,
+            "final_position_px": [float(v) for v in self.position_px[-1]],
+            "start_px": [float(v) for v in self.start_px],
+            "controller": "smooth" if self.baseline == "smooth" else "hybrid",
+            "final_mode_q": int(self.q[-1]),
+            "termination": sol.event or sol.termination.value,
+            "termination_message": sol.message,
+            "t_end_s": sol.t_final,
+            "steps": sol.n_steps,
+            "dt_s": float(self.extra.get("dt", self.scenario.sim.dt)),
+            "max_jump_rate_per_s": sol.max_jump_rate,
+            "v_saturations": int(self.stats.v_saturated),
+            "left_map": self.left_map,
+            "warnings": list(sol.warnings),
+            "wall_time_s": self.wall_s,
+            "measurement": self.measurement.describe() if self.measurement is not None else {"kind": "exact"},
+        }
+        if self.frames is not None:
+            out["frames"] = self.frames.n_frames
+            out["frames_without_estimate"] = self.frames.n_missed
+            err = self.frames.error_px()
+            err = err[np.isfinite(err)]
+            out["measurement_rmse_px"] = float(np.sqrt(np.mean(err ** 2))) if err.size else None
+        return out
+
+
+def _rich_progress(t_end: float):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    prog = Progress(TextColumn("[bold]simulate"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
+                    TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
+    task = prog.add_task("sim", total=t_end)
+    return prog, (lambda t: prog.update(task, completed=min(t, t_end)))
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    measurement: Measurement | None = None,
+    baseline: str | None = None,
+    progress: bool | Callable[[float], None] = False,
+    start_px=None,
+    mu_angle: float = 0.0,
+    dt: float | None = None,
+    t_final: float | None = None,
+    zeno_rate: float | None = 100.0,
+) -> SimulationResult:
+    """Run ``scenario`` and return a :class:`SimulationResult`.
+
+    measurement: None for exact positions, or any :class:`~sourceseek.control.Measurement`
+    (noisy, sampled at a camera rate, or a frame callback). baseline: None (hybrid) or
+    "smooth". progress: True for a rich progress bar, or a callable ``f(t_s)``.
+    start_px, dt, t_final override the scenario (start validated against the scene).
+    The run stops when the robot reaches the source region or enters the obstacle
+    disc (true position), or at t_final.
+    """
+    if start_px is not None:
+        start_px = scenario.validate_start(start_px, "start_px")
+    else:
+        start_px = scenario.robot.start
+    dt = float(scenario.sim.dt if dt is None else dt)
+    t_final = float(scenario.sim.t_final if t_final is None else t_final)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ScenarioError("dt", f"must be > 0, got {dt!r}", "use e.g. 1e-3 s")
+    seeker = build_controller(scenario, baseline=baseline)
+    hds = seeker.build(measurement, dt=dt)
+    x0 = hds.initial_state(px_to_units(start_px), mu_angle=mu_angle)
+    prog = None
+    cb = None
+    if progress is True:
+        prog, cb = _rich_progress(t_final)
+        prog.start()
+    elif callable(progress):
+        cb = progress
+    t0 = time.perf_counter()
+    try:
+        sol = solve(hds.system, x0, t_span=(0.0, t_final), dt=dt, j_max=scenario.sim.max_jumps,
+                    priority=seeker.params.priority, events=scene_events(scenario), zeno_rate=zeno_rate,
+                    progress=cb)
+    finally:
+        if prog is not None:
+            prog.stop()
+    wall = time.perf_counter() - t0
+    meas = hds.measurement
+    frames = meas.log if (meas is not None and not meas.continuous) else None
+    return SimulationResult(scenario=scenario, baseline=baseline, solution=sol, stats=hds.stats,
+                            measurement=None if (meas is None or meas.continuous) else meas,
+                            start_px=tuple(start_px), wall_s=wall, frames=frames, extra={"dt": dt})
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temp file and os.replace."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
+    return path
+
+
+def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = None):
+    """The run on the map (px, y down): obstacle, covering diamond, source region,
+    start, and the path coloured by mode q (grey for the smooth baseline)."""
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Circle, Polygon
+
+    sc = result.scenario
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    ax.add_patch(Circle(sc.obstacle.center, sc.obstacle.radius, color="0.25", zorder=2, label="obstacle"))
+    from ..world.scenario import diamond_vertices_px
+
+    ax.add_patch(Polygon(diamond_vertices_px(sc.obstacle.center, sc.diamond_radius_px), closed=True, fill=False,
+                         ls="--", ec="k", lw=1, zorder=2, label="covering diamond"))
+    ax.add_patch(Circle(sc.source.center, sc.source.radius, color="gold", alpha=0.5, zorder=1, label="source region"))
+    P = result.position_px
+    q = result.q
+    colors = {0: "0.4", 1: "tab:blue", 2: "tab:red"}
+    segs = np.stack([P[:-1], P[1:]], axis=1)
+    lc = LineCollection(segs, colors=[colors.get(int(v), "k") for v in q[:-1]], lw=0.6, zorder=3)
+    ax.add_collection(lc)
+    for v, lab in ((1, "q = 1"), (2, "q = 2"), (0, "smooth baseline")):
+        if np.any(q == v):
+            ax.plot([], [], color=colors[v], label=lab)
+    ax.plot(*result.start_px, "k^", ms=7, zorder=4, label="start")
+    ax.plot(*P[-1], "ko", mfc="none", ms=6, zorder=4, label="end")
+    ax.set_xlim(0, sc.map.width)
+    ax.set_ylim(sc.map.height, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px, down)")
+    s = result.summary()
+    ax.set_title(title or (f"{s['controller']}: reached={s['reached']} collided={s['collided']} "
+                           f"jumps={s['jumps']} min clearance {s['min_clearance_px']:.1f} px"), fontsize=9)
+    ax.legend(loc="lower left", fontsize=7, ncol=3, framealpha=0.8)
+    return ax
+
+
+def write_outputs(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``summary.json``, ``arc.npz``, ``arc.csv`` and ``trajectory.png`` to ``out_dir``
+    (each atomically). Returns the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    summ = result.summary()
+    paths["summary"] = atomic_write_text(out / "summary.json", json.dumps(summ, indent=2) + "\n")
+    sol = result.solution
+    P = result.position_px
+    arrays: dict[str, Any] = dict(t=sol.t, j=sol.j, x=sol.x, state_names=np.array(sol.names()),
+                                  position_px=P, q=result.q, jump_times=sol.jump_times)
+    extra = {"x_px": P[:, 0], "y_px": P[:, 1]}
+    if result.p_hat_px is not None:
+        arrays["p_hat_px"] = result.p_hat_px
+        extra.update(phat_x_px=result.p_hat_px[:, 0], phat_y_px=result.p_hat_px[:, 1])
+    if result.frames is not None:
+        for k, v in result.frames.arrays().items():
+            arrays[f"frame_{k}"] = v
+    with atomic_path(out / "arc.npz", suffix=".npz") as tmp:
+        np.savez_compressed(tmp, **arrays)
+    paths["arc_npz"] = out / "arc.npz"
+    paths["arc_csv"] = sol.to_csv(out / "arc.csv", extra=extra)
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    plot_trajectory(result, ax=ax)
+    fig.tight_layout()
+    with atomic_path(out / "trajectory.png", suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=130)
+    plt.close(fig)
+    paths["trajectory"] = out / "trajectory.png"
+    return paths

@@ -1,0 +1,477 @@
+"""The obstacle-avoiding hybrid extremum seeker (and its smooth baseline) as an HDS.
+
+Everything here is in **controller units** (1 unit = 100 px, :mod:`sourceseek.units`)
+and seconds. The plant is a kinematic robot p' = u. The controller state is the logic
+mode q in {1, 2} and the dither mu in S^1; the closed loop (8) is
+
+    flow   (q, mu) in C:   p' = u = -F_q(p_hat) mu,   mu' = omega R mu,   q' = 0
+    jump   (q, mu) in D:   p+ = p,                    mu+ = mu,           q+ = 3 - q
+
+with R = [[0, 1], [-1, 0]], F_q(p) = -a omega R + (2k/a) V_q(p) I, so that
+u = a omega R mu - (2k/a) V_q(p_hat) mu, and the hysteresis sets (9)
+
+    C = {V_q(p_hat) <= chi V_{3-q}(p_hat)},   D = {V_q(p_hat) >= (chi - lam) V_{3-q}(p_hat)},
+
+chi - lam > 1. All of u, C and D use the *measured* position p_hat (eq. 12); see
+:mod:`sourceseek.control.measurement` for how p_hat is produced.
+
+Localisation functions, kept positive::
+
+    V_q(p) = (J_max - J(p)) + beta * B(s_q(p)) + v_floor   on O_q,   +inf outside,
+
+with J the signal field (only its values are used), J_max its known maximum (0 for
+the shipped fields, so J_max - J >= 0), B the barrier of
+:mod:`sourceseek.control.barrier`, s_q the squared distance to the complement of O_q
+(:class:`Covering`), beta = ``barrier_gain`` and ``v_floor`` > 0 a constant shift:
+V_q >= v_floor > 0 everywhere, so the ratio tests stay meaningful near the source
+(with V ~ 0 there, C and D would overlap and the mode would chatter). Adding a
+constant to both V_q does not change u's averaged drift (-k grad V). ``+inf`` is
+never passed to the integrator: V is **saturated** at ``v_max`` and every
+saturated evaluation is counted (``SeekerStats.v_saturated``).
+
+mu is kept on S^1 exactly: the flow step rotates it by the exact angle omega*h
+(and uses the exact rotated mu at the RK4 stages of p), instead of integrating it.
+
+The smooth baseline (:class:`SmoothSourceSeeker`) is the same extremum seeker with a
+single potential V_0 = (J_max - J) + beta B(s_0) + v_floor, s_0 the squared distance
+to the covering diamond, and no switching (D empty): the topological obstruction
+makes it stall in front of the obstacle (or collide) from starts behind it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ..hybrid import HybridSystem
+from ..units import PX_PER_UNIT
+from .barrier import barrier
+from .fields import QuadraticField, SignalField
+from .geometry import Covering
+from .measurement import ExactMeasurement, Measurement
+
+__all__ = [
+    "HybridESParams",
+    "SeekerStats",
+    "SeekerHDS",
+    "ExtremumSeeker",
+    "HybridSourceSeeker",
+    "SmoothSourceSeeker",
+    "STATE_NAMES",
+    "STATE_NAMES_SAMPLED",
+]
+
+STATE_NAMES = ("px", "py", "mu1", "mu2", "q")
+"""State layout with exact positions: position (units), dither mu, mode q (0 for the baseline)."""
+STATE_NAMES_SAMPLED = STATE_NAMES + ("phat_x", "phat_y")
+"""State layout with a sampled measurement: plus the held / dead-reckoned estimate p_hat (units)."""
+
+
+@dataclass(frozen=True)
+class HybridESParams:
+    """Gains of the hybrid extremum seeker, controller units (1 unit = 100 px), seconds.
+
+    a: dither amplitude (units; 0.05 = 5 px). k: gain (1/s). omega: dither frequency
+    (rad/s). chi, lam: hysteresis (chi - lam > 1). rho_b: barrier activation, a
+    squared distance (units^2; 0.01 acts within 10 px). barrier_gain: beta.
+    priority: "jump" or "flow" where C and D overlap. v_floor: positive shift of V.
+    v_max: saturation of V (replaces +inf). flow_below: if > 0, always flow (never
+    jump) while V_q(p_hat) <= flow_below (a relaxation near the goal; 0 = off).
+    """
+
+    a: float = 0.05
+    k: float = 0.05
+    omega: float = 80.0
+    chi: float = 1.1
+    lam: float = 0.09
+    rho_b: float = 0.01
+    barrier_gain: float = 300.0
+    priority: Literal["jump", "flow"] = "jump"
+    v_floor: float = 1e-3
+    v_max: float = 100.0
+    flow_below: float = 0.0
+
+    def __post_init__(self):
+        for name in ("a", "k", "omega", "chi", "lam", "rho_b", "barrier_gain", "v_floor", "v_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"HybridESParams.{name} must be a finite number > 0, got {v!r}")
+        if not (math.isfinite(self.flow_below) and self.flow_below >= 0):
+            raise ValueError(f"HybridESParams.flow_below must be >= 0, got {self.flow_below!r}")
+        if self.chi - self.lam <= 1.0:
+            raise ValueError(f"HybridESParams: chi - lam must be > 1 (got {self.chi - self.lam:g}); "
+                             "raise chi or lower lam")
+        if self.priority not in ("jump", "flow"):
+            raise ValueError(f"HybridESParams.priority must be 'jump' or 'flow', got {self.priority!r}")
+        if self.v_max <= self.v_floor:
+            raise ValueError("HybridESParams.v_max must exceed v_floor")
+
+
+@dataclass
+class SeekerStats:
+    """Counters filled while a system built by :meth:`ExtremumSeeker.build` runs."""
+
+    v_saturated: int = 0
+    """V evaluations that hit ``v_max`` (outside O_q, or a huge barrier/field value)."""
+
+
+@dataclass
+class SeekerHDS:
+    """A closed-loop system ready for :func:`sourceseek.hybrid.solve` (or ``solve_batch``)."""
+
+    system: HybridSystem
+    stats: SeekerStats
+    seeker: "ExtremumSeeker"
+    measurement: Measurement | None
+    state_names: tuple[str, ...]
+    batched: bool = False
+
+    @property
+    def sampled(self) -> bool:
+        return len(self.state_names) == len(STATE_NAMES_SAMPLED)
+
+    def initial_state(self, p, *, mu_angle: float = 0.0, q: int | None = None) -> np.ndarray:
+        """x0 for a start ``p`` (units; (2,) or (N, 2) for batched systems). mu starts at
+        (cos, sin)(mu_angle); q from membership of the start (see ``initial_mode``)."""
+        P = np.atleast_2d(np.asarray(p, dtype=float))
+        rows = []
+        for x, y in P:
+            qq = self.seeker.initial_mode(x, y) if q is None else int(q)
+            row = [x, y, math.cos(mu_angle), math.sin(mu_angle), float(qq)]
+            if self.sampled:
+                row += [x, y]
+            rows.append(row)
+        X = np.asarray(rows, dtype=float)
+        return X if (self.batched or np.ndim(p) == 2) else X[0]
+
+
+class ExtremumSeeker:
+    """Common machinery of the hybrid seeker and the smooth baseline."""
+
+    hybrid: bool = True
+
+    def __init__(self, params: HybridESParams, covering: Covering, field: SignalField | None = None):
+        if not isinstance(params, HybridESParams):
+            raise TypeError(f"params must be HybridESParams, got {type(params).__name__}")
+        self.params = params
+        self.covering = covering
+        self.field = field if field is not None else QuadraticField((0.0, 0.0))
+
+    # ----------------------------------------------------------------- to override
+    def _sqdist(self, q, X, Y):  # vectorised squared distance to the forbidden set of mode q
+        raise NotImplementedError
+
+    def _scalar_sqdist(self):
+        raise NotImplementedError
+
+    # ----------------------------------------------------------------- V
+    def V(self, q, X, Y, *, saturate: bool = True):
+        """Localisation function V_q at (X, Y) (units), vectorised. +inf outside O_q
+        unless ``saturate`` (then ``v_max``)."""
+        p = self.params
+        s = self._sqdist(q, X, Y)
+        v = self.field.cost(X, Y) + p.barrier_gain * barrier(s, p.rho_b) + p.v_floor
+        return np.minimum(v, p.v_max) if saturate else v
+
+    def in_O(self, q: int, x: float, y: float) -> bool:
+        return bool(self._sqdist(q, x, y) > 0.0)
+
+    def initial_mode(self, x: float, y: float) -> int:
+        """q0 from set membership: the only O_q containing (x, y), or, in O_1 ∩ O_2, the
+        mode with the smaller V (ties: 1). Raises if (x, y) is in neither (the diamond)."""
+        if not self.hybrid:
+            return 0
+        in1, in2 = self.in_O(1, x, y), self.in_O(2, x, y)
+        if in1 and not in2:
+            return 1
+        if in2 and not in1:
+            return 2
+        if not (in1 or in2):
+            raise ValueError(f"start ({x:g}, {y:g}) units is inside the covering diamond: in neither O_1 nor O_2")
+        return 1 if float(self.V(1, x, y)) <= float(self.V(2, x, y)) else 2
+
+    def scalar_V(self, stats: SeekerStats | None = None):
+        """A pure-Python, saturating ``V(q, x, y) -> float``; counts saturations in ``stats``
+        (if given; the sets use an uncounted copy, since V_{3-q} = +inf outside O_{3-q}
+        is part of their definition, not a numerical event)."""
+        p = self.params
+        cost = self.field.scalar_cost()
+        sqd = self._scalar_sqdist()
+        rho, gain, floor, vmax = p.rho_b, p.barrier_gain, p.v_floor, p.v_max
+        L = max(1.0, rho)
+        log = math.log
+        st = stats if stats is not None else SeekerStats()
+        if stats is None:
+            def V(q, x, y):
+                s = sqd(q, x, y)
+                c = cost(x, y)
+                if s < rho:
+                    if s <= 0.0:
+                        return vmax
+                    d = s - rho
+                    c += gain * d * d * log(L / s)
+                c += floor
+                return vmax if c > vmax else c
+
+            return V
+
+        def V(q, x, y):
+            s = sqd(q, x, y)
+            c = cost(x, y)
+            if s < rho:
+                if s <= 0.0:
+                    st.v_saturated += 1
+                    return vmax
+                d = s - rho
+                c += gain * d * d * log(L / s)
+            c += floor
+            if c > vmax:
+                st.v_saturated += 1
+                return vmax
+            return c
+
+        return V
+
+    # ----------------------------------------------------------------- systems
+    def build(self, measurement: Measurement | None = None, *, dt: float, t0: float = 0.0) -> SeekerHDS:
+        """The closed loop (8) as a :class:`HybridSystem` for :func:`sourceseek.hybrid.solve`,
+        with pure-Python state (a list) for speed. ``measurement`` None means exact.
+
+        ``dt`` is the step the system will be solved with (the exact mu rotation for
+        that step is cached; other step sizes are computed on demand).
+        """
+        meas = measurement if measurement is not None else ExactMeasurement()
+        p = self.params
+        stats = SeekerStats()
+        Vs = self.scalar_V(stats)   # in the control law: saturations counted
+        Vset = self.scalar_V(None)  # in the sets: uncounted
+        a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
+        aw, g = a * omega, 2.0 * k / a
+        cos, sin = math.cos, math.sin
+        rot_dt = (cos(0.5 * omega * dt), sin(0.5 * omega * dt), cos(omega * dt), sin(omega * dt))
+        hybrid = self.hybrid
+        fb = p.flow_below
+        cl = chi - lam
+        sampled = not meas.continuous
+        mode = "exact" if not sampled else ("dr" if meas.dead_reckoning else "zoh")
+
+        def rot(h):
+            if h == dt:
+                return rot_dt
+            return cos(0.5 * omega * h), sin(0.5 * omega * h), cos(omega * h), sin(omega * h)
+
+        def increments(vx, vy, moving, m1, m2, qi, h):
+            """RK4 increment of p over one step; V evaluated at (vx, vy) (+ stages if moving)."""
+            ch, sh, cf, sf = rot(h)
+            n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
+            f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
+            hh = 0.5 * h
+            v = Vs(qi, vx, vy)
+            k1x, k1y = aw * m2 - g * v * m1, -aw * m1 - g * v * m2
+            if moving:
+                v = Vs(qi, vx + hh * k1x, vy + hh * k1y)
+            gv = g * v
+            k2x, k2y = aw * n2 - gv * n1, -aw * n1 - gv * n2
+            if moving:
+                v = Vs(qi, vx + hh * k2x, vy + hh * k2y)
+                gv = g * v
+            k3x, k3y = aw * n2 - gv * n1, -aw * n1 - gv * n2
+            if moving:
+                v = Vs(qi, vx + h * k3x, vy + h * k3y)
+                gv = g * v
+            k4x, k4y = aw * f2 - gv * f1, -aw * f1 - gv * f2
+            h6 = h / 6.0
+            return (h6 * (k1x + 2.0 * (k2x + k3x) + k4x), h6 * (k1y + 2.0 * (k2y + k3y) + k4y), f1, f2)
+
+        if mode == "exact":
+            def flow_step(x, t, j, h):
+                px, py, m1, m2, q = x
+                dx, dy, f1, f2 = increments(px, py, True, m1, m2, int(q), h)
+                return [px + dx, py + dy, f1, f2, q]
+        else:
+            moving = mode == "dr"
+
+            def flow_step(x, t, j, h):
+                px, py, m1, m2, q, hx, hy = x
+                dx, dy, f1, f2 = increments(hx, hy, moving, m1, m2, int(q), h)
+                if moving:
+                    return [px + dx, py + dy, f1, f2, q, hx + dx, hy + dy]
+                return [px + dx, py + dy, f1, f2, q, hx, hy]
+
+        ix, iy = (0, 1) if mode == "exact" else (5, 6)
+
+        if hybrid:
+            def sets(x, t, j):
+                q = x[4]
+                vx, vy = x[ix], x[iy]
+                v1 = Vset(1, vx, vy)
+                v2 = Vset(2, vx, vy)
+                vq, vo = (v1, v2) if q == 1.0 else (v2, v1)
+                if vq <= fb:
+                    return True, False
+                return vq <= chi * vo, vq >= cl * vo
+        else:
+            def sets(x, t, j):
+                return True, False
+
+        def flow_set(x, t, j):
+            return sets(x, t, j)[0]
+
+        def jump_set(x, t, j):
+            return sets(x, t, j)[1]
+
+        def jump_map(x, t, j):
+            y = list(x)
+            y[4] = 3.0 - y[4]
+            return y
+
+        pre_flow = None
+        if sampled:
+            pre_flow = _FrameSampler(meas, t0=t0, dt=dt)
+            meas.reset()
+
+        names = STATE_NAMES if mode == "exact" else STATE_NAMES_SAMPLED
+        sys_ = HybridSystem(flow_map=None, jump_map=jump_map, flow_set=flow_set, jump_set=jump_set,
+                            flow_step=flow_step, pre_flow=pre_flow, sets=sets, state_names=names,
+                            name=type(self).__name__)
+        return SeekerHDS(system=sys_, stats=stats, seeker=self, measurement=meas, state_names=names)
+
+    def build_batch(self) -> SeekerHDS:
+        """Vectorised closed loop with exact positions, for :func:`sourceseek.hybrid.solve_batch`
+        (state rows laid out as :data:`STATE_NAMES`)."""
+        p = self.params
+        stats = SeekerStats()
+        a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
+        aw, g = a * omega, 2.0 * k / a
+        rho, gain, floor, vmax = p.rho_b, p.barrier_gain, p.v_floor, p.v_max
+        L = max(1.0, rho)
+        fb = p.flow_below
+        cost = self.field.cost
+        sqd = self._sqdist
+        hybrid = self.hybrid
+
+        def Vb(Q, X, Y, count=True):
+            s = sqd(Q, X, Y)
+            c = cost(X, Y) + floor
+            act = s < rho
+            if act.any():
+                sa = s[act]
+                with np.errstate(divide="ignore"):
+                    c[act] += gain * (sa - rho) ** 2 * np.log(L / sa)
+            sat = (s <= 0.0) | (c > vmax)
+            if sat.any():
+                if count:
+                    stats.v_saturated += int(np.count_nonzero(sat))
+                c[sat] = vmax
+            return c
+
+        def flow_step(Xs, t, j, h):
+            px, py, m1, m2, Q = Xs[:, 0], Xs[:, 1], Xs[:, 2], Xs[:, 3], Xs[:, 4]
+            ch, sh = math.cos(0.5 * omega * h), math.sin(0.5 * omega * h)
+            cf, sf = math.cos(omega * h), math.sin(omega * h)
+            n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
+            f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
+            hh = 0.5 * h
+            gv = g * Vb(Q, px, py)
+            k1x, k1y = aw * m2 - gv * m1, -aw * m1 - gv * m2
+            gv = g * Vb(Q, px + hh * k1x, py + hh * k1y)
+            k2x, k2y = aw * n2 - gv * n1, -aw * n1 - gv * n2
+            gv = g * Vb(Q, px + hh * k2x, py + hh * k2y)
+            k3x, k3y = aw * n2 - gv * n1, -aw * n1 - gv * n2
+            gv = g * Vb(Q, px + h * k3x, py + h * k3y)
+            k4x, k4y = aw * f2 - gv * f1, -aw * f1 - gv * f2
+            h6 = h / 6.0
+            out = np.empty_like(Xs)
+            out[:, 0] = px + h6 * (k1x + 2.0 * (k2x + k3x) + k4x)
+            out[:, 1] = py + h6 * (k1y + 2.0 * (k2y + k3y) + k4y)
+            out[:, 2] = f1
+            out[:, 3] = f2
+            out[:, 4] = Q
+            return out
+
+        def sets(Xs, t, j):
+            if not hybrid:
+                n = Xs.shape[0]
+                return np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+            px, py, Q = Xs[:, 0], Xs[:, 1], Xs[:, 4]
+            v1 = Vb(1.0, px, py, False)
+            v2 = Vb(2.0, px, py, False)
+            one = Q == 1.0
+            vq = np.where(one, v1, v2)
+            vo = np.where(one, v2, v1)
+            C = vq <= chi * vo
+            D = vq >= (chi - lam) * vo
+            if fb > 0:
+                low = vq <= fb
+                C, D = C | low, D & ~low
+            return C, D
+
+        def jump_map(Xs, t, j):
+            Y = Xs.copy()
+            Y[:, 4] = 3.0 - Y[:, 4]
+            return Y
+
+        sys_ = HybridSystem(flow_map=None, jump_map=jump_map, flow_set=lambda X, t, j: sets(X, t, j)[0],
+                            jump_set=lambda X, t, j: sets(X, t, j)[1], flow_step=flow_step, sets=sets,
+                            state_names=STATE_NAMES, name=type(self).__name__ + "[batch]")
+        return SeekerHDS(system=sys_, stats=stats, seeker=self, measurement=None, state_names=STATE_NAMES,
+                         batched=True)
+
+
+class HybridSourceSeeker(ExtremumSeeker):
+    """The paper's obstacle-avoiding hybrid extremum seeker (modes q in {1, 2})."""
+
+    hybrid = True
+
+    def _sqdist(self, q, X, Y):
+        return self.covering.sqdist_to_complement(q, X, Y)
+
+    def _scalar_sqdist(self):
+        return self.covering.scalar_sqdist_to_complement()
+
+
+class SmoothSourceSeeker(ExtremumSeeker):
+    """Baseline: one potential with a barrier around the covering diamond, no switching (q = 0)."""
+
+    hybrid = False
+
+    def _sqdist(self, q, X, Y):
+        return self.covering.sqdist_to_diamond(X, Y)
+
+    def _scalar_sqdist(self):
+        f = self.covering.scalar_sqdist_to_diamond()
+        return lambda q, x, y: f(x, y)
+
+
+class _FrameSampler:
+    """``pre_flow`` hook: takes camera frames at t0 + k / rate_hz (every step if rate is 0/None)
+    and writes the estimate into p_hat (state entries 5, 6; units)."""
+
+    def __init__(self, meas: Measurement, *, t0: float, dt: float):
+        self.meas = meas
+        self.t0 = float(t0)
+        self.rate = meas.rate_hz
+        self.eps = 1e-9 * max(1.0, dt)
+        self.k = 0
+        self.next_t = self.t0
+
+    def __call__(self, x, t, j):
+        if t < self.next_t - self.eps:
+            return x
+        k = self.k
+        est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
+        if self.rate:
+            k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
+            self.k = k_next
+            self.next_t = self.t0 + k_next / self.rate
+        else:
+            self.k = k + 1
+            self.next_t = t + 0.5 * self.eps + self.eps  # any later grid point
+        if est is None:
+            return x
+        y = list(x)
+        y[5], y[6] = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
+        return y

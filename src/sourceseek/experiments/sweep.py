@@ -1,0 +1,136 @@
+"""Sweeps of many starts with exact positions, advanced together by
+:func:`sourceseek.hybrid.solve_batch`.
+
+    from sourceseek.world.scenario import paper_scenario
+    from sourceseek.experiments.sweep import random_starts, sweep_starts
+    sc = paper_scenario()
+    res = sweep_starts(sc, random_starts(sc, 200, seed=1))
+    res.reach_fraction, res.failures()
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..closedloop.simulate import build_controller, scene_events
+from ..hybrid import BatchSolution, solve_batch
+from ..units import PX_PER_UNIT, px_to_units
+from ..world.scenario import Scenario, ScenarioError, point_to_diamond_distance_px
+
+__all__ = ["random_starts", "sweep_starts", "SweepResult"]
+
+
+def random_starts(scenario: Scenario, n: int, *, seed: int = 0, min_gap_px: float = 10.0,
+                  border_px: float = 0.0, max_tries: int = 1000) -> np.ndarray:
+    """``n`` uniform random starts (px, (n, 2)) on the map, each at least ``min_gap_px``
+    outside the covering diamond and outside the source region (and ``border_px`` from
+    the map's edge)."""
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n!r}")
+    rng = np.random.default_rng(seed)
+    m = scenario.map
+    out: list[tuple[float, float]] = []
+    for _ in range(max_tries):
+        cand = rng.uniform([border_px, border_px], [m.width - border_px, m.height - border_px], size=(4 * n, 2))
+        for x, y in cand:
+            if point_to_diamond_distance_px((x, y), scenario.obstacle.center, scenario.diamond_radius_px) < min_gap_px:
+                continue
+            if math.hypot(x - scenario.source.center[0], y - scenario.source.center[1]) < scenario.source.radius + min_gap_px:
+                continue
+            out.append((float(x), float(y)))
+            if len(out) == n:
+                return np.asarray(out)
+    raise ValueError(f"could not place {n} starts {min_gap_px} px away from the diamond and the source")
+
+
+@dataclass
+class SweepResult:
+    """Per-start outcome of a sweep (positions px, times s)."""
+
+    starts_px: np.ndarray
+    reached: np.ndarray
+    collided: np.ndarray
+    time_to_source_s: np.ndarray
+    min_clearance_px: np.ndarray
+    jumps: np.ndarray
+    final_px: np.ndarray
+    cause: list[str]
+    batch: BatchSolution
+    v_saturations: int
+    wall_s: float
+    robot_steps: int
+
+    @property
+    def n(self) -> int:
+        return int(self.reached.size)
+
+    @property
+    def reach_fraction(self) -> float:
+        return float(np.mean(self.reached))
+
+    def failures(self) -> list[dict[str, Any]]:
+        """Starts that did not reach the source, each with its cause."""
+        return [{"start_px": [float(v) for v in self.starts_px[i]], "cause": self.cause[i],
+                 "final_px": [float(v) for v in self.final_px[i]], "jumps": int(self.jumps[i]),
+                 "min_clearance_px": float(self.min_clearance_px[i])}
+                for i in np.flatnonzero(~self.reached)]
+
+    def summary(self) -> dict[str, Any]:
+        t = self.time_to_source_s[self.reached]
+        return {"starts": self.n, "reached": int(self.reached.sum()), "collided": int(self.collided.sum()),
+                "reach_fraction": self.reach_fraction,
+                "time_to_source_s_median": float(np.median(t)) if t.size else None,
+                "time_to_source_s_max": float(np.max(t)) if t.size else None,
+                "min_clearance_px": float(np.min(self.min_clearance_px)),
+                "jumps_max": int(self.jumps.max()), "v_saturations": self.v_saturations,
+                "wall_s": self.wall_s, "robot_steps": self.robot_steps, "failures": self.failures()}
+
+
+def sweep_starts(scenario: Scenario, starts_px, *, baseline: str | None = None, t_final: float | None = None,
+                 dt: float | None = None, mu_angle: float = 0.0, progress=None) -> SweepResult:
+    """Run every start in ``starts_px`` ((N, 2), px) with exact positions, in one batch."""
+    import time
+
+    S = np.asarray(starts_px, dtype=float)
+    if S.ndim != 2 or S.shape[1] != 2:
+        raise ValueError(f"starts_px must have shape (N, 2), got {S.shape}")
+    for i, p in enumerate(S):
+        scenario.validate_start(p, f"starts_px[{i}]")
+    dt = float(scenario.sim.dt if dt is None else dt)
+    t_final = float(scenario.sim.t_final if t_final is None else t_final)
+    if not (dt > 0 and t_final > 0):
+        raise ScenarioError("dt", "dt and t_final must be > 0", "use e.g. dt=1e-3, t_final=60")
+    seeker = build_controller(scenario, baseline=baseline)
+    hds = seeker.build_batch()
+    X0 = hds.initial_state(px_to_units(S), mu_angle=mu_angle)
+    ox, oy = (float(v) for v in px_to_units(scenario.obstacle.center))
+    r_obs = scenario.obstacle.radius / PX_PER_UNIT
+
+    def clearance(X):
+        return np.hypot(X[:, 0] - ox, X[:, 1] - oy) - r_obs
+
+    t0 = time.perf_counter()
+    b = solve_batch(hds.system, X0, t_span=(0.0, t_final), dt=dt, j_max=scenario.sim.max_jumps,
+                    priority=seeker.params.priority, events=scene_events(scenario, batched=True),
+                    track={"clearance": (clearance, "min")}, keep_jump_times=True, progress=progress)
+    wall = time.perf_counter() - t0
+    reached = b.event == "reached"
+    collided = (b.event == "collided") | (b.tracked["clearance"] <= 0)
+    tts = np.where(reached, b.event_time, np.nan)
+    causes = []
+    for i in range(b.n):
+        if reached[i]:
+            causes.append("reached")
+        elif b.event[i]:
+            causes.append(str(b.event[i]))
+        else:
+            term = b.termination_of(i)
+            causes.append("timeout (did not reach by t_final)" if term.value == "t_horizon" else term.value)
+    return SweepResult(starts_px=S, reached=reached, collided=collided, time_to_source_s=tts,
+                       min_clearance_px=b.tracked["clearance"] * PX_PER_UNIT, jumps=b.j_final.copy(),
+                       final_px=b.x_final[:, :2] * PX_PER_UNIT, cause=causes, batch=b,
+                       v_saturations=int(hds.stats.v_saturated), wall_s=wall, robot_steps=int(b.n_steps.sum()))
