@@ -26,6 +26,39 @@ def _fail(exc: Exception) -> None:
 # ---- commands are registered below by section; keep each one thin ----
 
 # <<< control commands (simulate) >>>
+@app.command("simulate")
+def simulate_cmd(
+    out: Path = typer.Option(..., "--out", help="output folder: summary.json, arc.npz, arc.csv, trajectory.png"),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": single potential, no switching'),
+    start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+) -> None:
+    """Simulate the hybrid controller with exact positions and write the results to --out."""
+    import json
+
+    from rich.console import Console
+
+    from sourceseek.closedloop.simulate import simulate, write_outputs
+    from sourceseek.world.scenario import ScenarioError, load_scenario
+
+    try:
+        sc = load_scenario(scenario)
+        start_px = None
+        if start is not None:
+            try:
+                start_px = tuple(float(v) for v in start.split(","))
+            except ValueError:
+                raise ScenarioError("--start", f"expected x,y in px, got {start!r}", 'write e.g. --start 10,30') from None
+        res = simulate(sc, baseline=baseline, progress=progress, start_px=start_px)
+        write_outputs(res, out)
+    except (ScenarioError, ValueError, OSError) as exc:
+        _fail(exc)
+    s = res.summary()
+    keys = ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "final_position_px",
+            "v_saturations", "termination", "wall_time_s")
+    Console().print_json(json.dumps({k: s[k] for k in keys}))
+    Console().print(f"wrote {out}/summary.json, arc.npz, arc.csv, trajectory.png")
 # <<< end control >>>
 
 # <<< world commands (dataset, backgrounds) >>>
@@ -121,6 +154,39 @@ def backgrounds_cmd(
 # <<< end world >>>
 
 # <<< perception commands (train, evaluate, export) >>>
+@app.command("train")
+def train_cmd(
+    kind: str = typer.Argument(..., help="yolo | rtdetr | eca"),
+    data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder made by `sourceseek dataset` (has "
+                                        "data.yaml); required for yolo/rtdetr, optional for eca."),
+    out: Path = typer.Option(..., "--out", help="Run folder (checkpoints, logs, the exported ONNX)."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="Epochs (default: the recipe's)."),
+    time_hours: Optional[float] = typer.Option(None, "--time-hours", help="Wall-time cap in hours (detectors; "
+                                               "ultralytics re-plans epochs and LR schedule to fit)."),
+    batch: Optional[int] = typer.Option(None, "--batch", help="Batch size (default: the recipe's)."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (default: all cores)."),
+    seed: int = typer.Option(0, "--seed", help="Training seed."),
+    no_resume: bool = typer.Option(False, "--no-resume", help="Refuse to continue an existing run in --out."),
+    ship: bool = typer.Option(False, "--ship", help="Copy the exported model into the package's models/."),
+) -> None:
+    """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
+    from rich.console import Console
+
+    from sourceseek.perception.training import train
+
+    options = {k: v for k, v in (("time_hours", time_hours), ("batch", batch)) if v is not None}
+    if kind == "eca" and "batch" in options:
+        options["batch_size"] = options.pop("batch")
+    try:
+        if data is None and kind != "eca":
+            raise ValueError(f"--data is required for {kind}: make a dataset with `sourceseek dataset --out DIR`")
+        result = train(kind, data=data, out=out, epochs=epochs, resume=not no_resume, threads=threads, seed=seed,
+                       ship=ship, **options)
+    except (ValueError, RuntimeError, FileNotFoundError, ImportError) as exc:
+        _fail(exc)
+    Console().print(result)
+
+
 @app.command("evaluate")
 def evaluate_cmd(
     out: Path = typer.Option(..., "--out", help="Folder for table1.md, table1.json, per_frame.csv, the plot."),
