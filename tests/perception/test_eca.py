@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -10,10 +12,12 @@ from sourceseek.perception.eca import (ECA_CLASSES, EcaArch, EcaError, EcaModel,
 from sourceseek.perception.hybrid import detector_model_path
 
 INF = np.inf
+# Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
+MODELS_DIR = os.environ.get("SOURCESEEK_TEST_MODELS_DIR") or None
 
 
 def _shipped_detectors_present() -> bool:
-    return all(detector_model_path(k).is_file() for k in ("yolo", "rtdetr"))
+    return all(detector_model_path(k, MODELS_DIR).is_file() for k in ("yolo", "rtdetr"))
 
 
 needs_detectors = pytest.mark.skipif(not _shipped_detectors_present(),
@@ -78,7 +82,7 @@ def test_missing_and_corrupt_eca_files(tmp_path):
 @needs_detectors
 def test_detector_file_is_not_an_eca():
     with pytest.raises(EcaError, match="not a sourceseek ECA"):
-        EcaModel(detector_model_path("yolo"))
+        EcaModel(detector_model_path("yolo", MODELS_DIR))
 
 
 @needs_detectors
@@ -89,7 +93,7 @@ def test_smoke_train_export_load_resume(tmp_path):
 
     logs: list[str] = []
     res = train_eca(out=tmp_path, n_frames=24, epochs=1, batch_size=8, max_steps=2,
-                    backgrounds=["grassland", "ocean2"], progress=False, log=logs.append)
+                    backgrounds=["grassland", "ocean2"], models_dir=MODELS_DIR, progress=False, log=logs.append)
     assert res.onnx_path.is_file() and res.card_path.is_file()
     m = res.metrics
     assert m["steps"] == 2 and m["epochs_done"] == 1
@@ -110,8 +114,36 @@ def test_smoke_train_export_load_resume(tmp_path):
     # resume: frames, labels and the checkpoint are reused; one more epoch is trained
     logs.clear()
     res2 = train_eca(out=tmp_path, n_frames=24, epochs=2, batch_size=8, max_steps=4,
-                     backgrounds=["grassland", "ocean2"], progress=False, log=logs.append)
+                     backgrounds=["grassland", "ocean2"], models_dir=MODELS_DIR, progress=False, log=logs.append)
     joined = "\n".join(logs)
     assert "resume: 24 frames" in joined and "resume: detector estimates" in joined
     assert "resume: checkpoint at epoch 1" in joined
     assert res2.metrics["epochs_done"] == 2 and res2.metrics["steps"] == 4
+
+
+# Accuracy the shipped ECA must reach against the oracle on fresh frames (its held-out accuracy at
+# training time is in models/eca.md; this is a floor with room for sampling noise on 64 frames).
+SHIPPED_MIN_ACCURACY = 0.75
+
+
+@needs_detectors
+def test_shipped_eca_accuracy_vs_oracle_on_fresh_frames():
+    from pathlib import Path
+
+    from sourceseek.perception.eca import (PAPER_BACKGROUNDS, default_eca_path, detector_positions, load_eca,
+                                           render_eca_frames)
+
+    path = Path(MODELS_DIR) / "eca.onnx" if MODELS_DIR else default_eca_path()
+    if not path.is_file():
+        pytest.skip("shipped ECA not built yet")
+    eca = load_eca(path)
+    assert eca.input_shape == (120, 200, 3)
+    assert eca.arch.count_params() <= 300_000
+    rule = OracleRule(**eca.info["rule"])
+    data = render_eca_frames(64, backgrounds=list(PAPER_BACKGROUNDS), scale=2, seed=987_654, noise_fraction=0.5)
+    err = {k: position_errors_px(detector_positions(k, data.frames, models_dir=MODELS_DIR), data.positions_px)
+           for k in ECA_CLASSES}
+    labels = oracle_labels(err["yolo"], err["rtdetr"], rule)
+    pick = (eca.prob_rtdetr_batch(data.frames) >= eca.threshold).astype(int)
+    accuracy = float(np.mean(pick == labels))
+    assert accuracy >= SHIPPED_MIN_ACCURACY, (accuracy, labels.mean(), pick.mean())

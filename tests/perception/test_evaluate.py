@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -60,14 +62,18 @@ def test_eval_config_validates():
         EvalConfig(estimators=("hybrid",))
 
 
+# Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
+MODELS_DIR = os.environ.get("SOURCESEEK_TEST_MODELS_DIR") or None
 needs_all = pytest.mark.skipif(
-    not (all(detector_model_path(k).is_file() for k in ("yolo", "rtdetr")) and default_eca_path().is_file()),
+    not (all(detector_model_path(k, MODELS_DIR).is_file() for k in ("yolo", "rtdetr"))
+         and (Path(MODELS_DIR) / "eca.onnx" if MODELS_DIR else default_eca_path()).is_file()),
     reason="shipped detectors/ECA not built yet")
 
 
 @needs_all
 def test_small_evaluation_end_to_end(tmp_path):
-    cfg = EvalConfig(backgrounds=("grassland",), occlusion="both", n_frames=8, batch_size=4, warmup=1)
+    cfg = EvalConfig(backgrounds=("grassland",), occlusion="both", n_frames=8, batch_size=4, warmup=1,
+                     models_dir=MODELS_DIR)
     logs: list[str] = []
     res = run_evaluation(cfg, out=tmp_path, log=logs.append)
     for f in ("table1.md", "table1.json", "per_frame.csv", "error_vs_position.png"):

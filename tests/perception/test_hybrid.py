@@ -7,6 +7,9 @@ return exactly those outputs (the estimator, not the detector, is under test the
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -16,10 +19,14 @@ from sourceseek.perception.hybrid import (DetectorEstimator, EstimatorError, Hyb
                                           detector_model_path, load_estimator)
 
 SHAPE = (120, 200, 3)
+# Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
+MODELS_DIR = os.environ.get("SOURCESEEK_TEST_MODELS_DIR") or None
 
 
 def _shipped(*names) -> bool:
-    paths = [detector_model_path(k) for k in names if k != "eca"] + ([default_eca_path()] if "eca" in names else [])
+    paths = [detector_model_path(k, MODELS_DIR) for k in names if k != "eca"]
+    if "eca" in names:
+        paths.append(Path(MODELS_DIR) / "eca.onnx" if MODELS_DIR else default_eca_path())
     return all(p.is_file() for p in paths)
 
 
@@ -166,11 +173,11 @@ def _frames(n=12, seed=3):
 @needs_all
 def test_shipped_hybrid_matches_its_parts():
     frames, _ = _frames()
-    hyb = load_estimator("hybrid")
-    singles = {k: load_estimator(k) for k in ("yolo", "rtdetr")}
+    hyb = load_estimator("hybrid", models_dir=MODELS_DIR)
+    singles = {k: load_estimator(k, models_dir=MODELS_DIR) for k in ("yolo", "rtdetr")}
     assert hyb.input_shape == SHAPE and hyb.render_scale == 2
     for thr in (None, 0.0, 1.01):  # stored threshold, all RT-DETR, all YOLOv10
-        h = load_estimator("hybrid", threshold=thr)
+        h = load_estimator("hybrid", models_dir=MODELS_DIR, threshold=thr)
         for f in frames:
             r = h.estimate(f)
             p = h.eca.prob_rtdetr(f)
@@ -200,6 +207,6 @@ def test_shipped_hybrid_matches_its_parts():
 @needs_detectors
 def test_shipped_detectors_find_nothing_in_a_blank_frame():
     for k in ("yolo", "rtdetr"):
-        est = load_estimator(k)
+        est = load_estimator(k, models_dir=MODELS_DIR)
         r = est.estimate(np.zeros(est.input_shape, np.uint8))
         assert r.position_px is None and est.counters["no_detection"] == 1

@@ -526,7 +526,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
               n_frames: int = 3000, backgrounds: Sequence[str] | None = None, noise_fraction: float = 0.5,
               occlusion_fraction: float = 0.0, val_fraction: float = 0.25, rule: OracleRule = OracleRule(),
               arch: EcaArch | None = None, models_dir: str | Path | None = None, threads: int = 1,
-              batch_size: int = 64, lr: float = 3e-3, seed: int = 0, max_steps: int | None = None,
+              batch_size: int = 64, lr: float = 3e-3, class_weight: str | float = "sqrt", seed: int = 0,
+              max_steps: int | None = None,
               ship: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> EcaTrainResult:
     """Train the ECA on oracle labels computed with the detectors in ``models_dir`` (shipped ones by default).
 
@@ -540,7 +541,10 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     truth), ``labels.npz`` (both detectors' estimates, errors and oracle labels), ``checkpoint.pt``
     (epoch, weights, optimiser), then ``eca.onnx``, ``metrics.json`` and ``eca.md``. A held-out
     ``val_fraction`` of the frames gives the ECA's accuracy against the oracle.
-    ``max_steps`` caps the optimiser steps (smoke tests). ``ship`` copies ``eca.onnx`` and ``eca.md``
+    ``class_weight``: loss weight of the (rare) RT-DETR class: "sqrt" (sqrt of the inverse class
+    frequency, capped at 10; a compromise between accuracy and sending too many frames to the slow
+    model), "balanced" (inverse frequency, capped at 20) or a number. ``max_steps`` caps the
+    optimiser steps (smoke tests). ``ship`` copies ``eca.onnx`` and ``eca.md``
     into the package (``perception/models/``). Returns an :class:`EcaTrainResult`.
     """
     import torch
@@ -627,18 +631,34 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     model = build_torch_eca(arch)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     n_pos = int(labels[train_idx].sum())
-    # Class weights: the RT-DETR class is rare; weight it by the inverse frequency (capped).
-    w1 = float(np.clip((len(train_idx) - n_pos) / max(n_pos, 1), 1.0, 20.0))
+    # Class weights: the RT-DETR class is rare; see the docstring.
+    inv = (len(train_idx) - n_pos) / max(n_pos, 1)
+    if class_weight == "sqrt":
+        w1 = float(np.clip(math.sqrt(inv), 1.0, 10.0))
+    elif class_weight == "balanced":
+        w1 = float(np.clip(inv, 1.0, 20.0))
+    else:
+        try:
+            w1 = float(class_weight)
+        except (TypeError, ValueError):
+            raise EcaError(f"train_eca: class_weight {class_weight!r} is not 'sqrt', 'balanced' or a number") from None
     loss_fn = torch.nn.CrossEntropyLoss(weight=torch.tensor([1.0, w1]))
     ckpt_path = out / "checkpoint.pt"
+    train_cfg = {"lr": lr, "batch_size": batch_size, "class_weight": class_weight, "rule": dataclasses.asdict(rule),
+                 "val_fraction": val_fraction, "epochs": epochs}
     start_epoch, history, steps_done = 0, [], 0
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ck.get("arch") == arch.to_dict() and ck.get("detectors") == det_ids and ck.get("config") == config:
+        same_run = {k: v for k, v in (ck.get("train_cfg") or {}).items() if k != "epochs"} == \
+            {k: v for k, v in train_cfg.items() if k != "epochs"}
+        if ck.get("arch") == arch.to_dict() and ck.get("detectors") == det_ids and ck.get("config") == config \
+                and same_run:
             model.load_state_dict(ck["model"])
             opt.load_state_dict(ck["optim"])
             start_epoch, history, steps_done = int(ck["epoch"]), list(ck["history"]), int(ck.get("steps", 0))
             log(f"resume: checkpoint at epoch {start_epoch}")
+        else:
+            log(f"{ckpt_path}: settings, frames or detectors differ; training from scratch")
     X = torch.from_numpy(data.frames)
     Y = torch.from_numpy(labels)
     sched_total = max(1, epochs * math.ceil(len(train_idx) / batch_size))
@@ -680,7 +700,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             acc = float(np.mean((pv >= 0.5).astype(int) == labels[val_idx]))
             history.append({"epoch": epoch + 1, "train_loss": tot / max(cnt, 1), "val_acc": acc})
             ck = {"epoch": epoch + 1, "model": model.state_dict(), "optim": opt.state_dict(), "history": history,
-                  "arch": arch.to_dict(), "detectors": det_ids, "config": config, "steps": steps_done}
+                  "arch": arch.to_dict(), "detectors": det_ids, "config": config, "steps": steps_done,
+                  "train_cfg": train_cfg}
             atomic_write_with(ckpt_path, lambda p: torch.save(ck, p))
             bar.update(task, advance=1, description=f"train ECA: loss {tot / max(cnt, 1):.3f} val acc {acc:.3f}")
 
