@@ -11,6 +11,7 @@ pixels per frame, lifetimes in frames.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -137,6 +138,16 @@ _OCC_STREAM = 0x0CC1  # seed-sequence tags keep the random streams independent
 _NOISE_STREAM = 0x9015E
 
 
+@functools.lru_cache(maxsize=4096)
+def _bubble_params(seed: int, j: int) -> tuple[float, ...]:
+    return tuple(np.random.default_rng([seed, _OCC_STREAM, j]).random(8).tolist())
+
+
+@functools.lru_cache(maxsize=4096)
+def _appearance_place(seed: int, j: int, cycle: int) -> tuple[float, float]:
+    return tuple(np.random.default_rng([seed, _OCC_STREAM, j, cycle]).random(2).tolist())
+
+
 def bubbles_at(spec: OcclusionSpec | None, seed: int, frame_index: int, width_px: float,
                height_px: float) -> list[Bubble]:
     """The bubbles visible at ``frame_index`` (pure function of its arguments)."""
@@ -145,8 +156,7 @@ def bubbles_at(spec: OcclusionSpec | None, seed: int, frame_index: int, width_px
     f = float(frame_index)
     out = []
     for j in range(spec.count):
-        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, _OCC_STREAM, j])
-        u = rng.random(8)
+        u = _bubble_params(int(seed) & 0xFFFFFFFF, j)
         r0 = spec.radius_px * (1.0 + spec.radius_jitter * (2.0 * u[0] - 1.0))
         visible_len = spec.lifetime_frames * (0.5 + u[1])
         period = visible_len / spec.duty
@@ -157,7 +167,7 @@ def bubbles_at(spec: OcclusionSpec | None, seed: int, frame_index: int, width_px
             continue
         if spec.duty < 1.0:
             # each appearance starts at a fresh place
-            rc = np.random.default_rng([int(seed) & 0xFFFFFFFF, _OCC_STREAM, j, cycle & 0xFFFFFFFF]).random(2)
+            rc = _appearance_place(int(seed) & 0xFFFFFFFF, j, cycle & 0xFFFFFFFF)
             x0, y0 = rc[0] * width_px, rc[1] * height_px
             age = t_in
         else:

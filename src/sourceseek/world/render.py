@@ -282,6 +282,15 @@ class Camera:
         return self._disturb(img, int(frame_index))
 
     def _disturb(self, img: np.ndarray, frame_index: int) -> np.ndarray:
+        if self.noise is None:  # occlusion only: composite each bubble's patch in place
+            for b in self.bubbles(frame_index):
+                sl, a = self._bubble_alpha(b)
+                if sl is None:
+                    continue
+                a = a[..., None].astype(np.float32)
+                patch = img[sl].astype(np.float32)
+                img[sl] = (patch + (np.float32(b.intensity) - patch) * a + 0.5).astype(np.uint8)
+            return img
         f = img.astype(np.float32)
         if self.occlusion is not None:
             for b in self.bubbles(frame_index):

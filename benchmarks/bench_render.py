@@ -1,0 +1,125 @@
+#!/usr/bin/env python
+"""Renderer and dataset-export benchmarks (one process, one core).
+
+1. Frames/s for one 60 x 100 frame (scale 1 and 2), ``Camera.render`` vs a naive renderer
+   that rebuilds the whole frame every time (background copy + obstacle + source + sprite
+   signed-distance compositing over every pixel) -- same picture, same process.
+2. Per-frame cost of the disturbances (occlusion bubbles, Gaussian noise, blur).
+3. Dataset generation rate including PNG encoding and atomic writes (``export_dataset``).
+4. Sub-pixel accuracy: centroid error of |render - render without robot| vs p, for this
+   renderer and for the same sprite snapped to the nearest render pixel.
+
+Usage: ``python benchmarks/bench_render.py [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from sourceseek.world import Camera, NoiseSpec, OcclusionSpec, free_map_positions, paper_scenario  # noqa: E402
+from sourceseek.world import render as R  # noqa: E402
+from sourceseek.world.dataset import export_dataset  # noqa: E402
+
+SC = paper_scenario()
+
+
+def naive_render(cam: Camera, p) -> np.ndarray:
+    """The same image, rebuilt from scratch over the full frame (no cached layer, no patch)."""
+    img = cam.background_rgb.astype(np.float32)
+    img = cam._build_static(img)
+    X, Y = np.meshgrid(cam._xc, cam._yc)
+    g, s = cam.sprite, cam.scale
+    dx, dy = X - p[0], Y - p[1]
+    d_seg = np.hypot(np.maximum(np.abs(dx) - g.half_len, 0.0), dy)
+    a_out = np.clip(0.5 - (d_seg - g.beam_radius - g.outline) * s, 0, 1)[..., None]
+    a_hull = np.clip(0.5 - (d_seg - g.beam_radius) * s, 0, 1)[..., None]
+    a_deck = np.clip(0.5 - (np.hypot(dx, dy) - g.deck_radius) * s, 0, 1)[..., None]
+    img = img + (R.OUTLINE_RGB - img) * a_out
+    img = img + (R.HULL_RGB - img) * a_hull
+    img = img + (R.DECK_RGB - img) * a_deck
+    return (np.clip(img, 0, 255) + 0.5).astype(np.uint8)
+
+
+def rate(fn, n: int) -> float:
+    fn(0)
+    t = time.perf_counter()
+    for i in range(n):
+        fn(i)
+    return n / (time.perf_counter() - t)
+
+
+def centroid_err(cam: Camera, pts, snap: bool) -> np.ndarray:
+    base = cam.render(None).astype(float)
+    ii, jj = np.indices(base.shape[:2])
+    errs = []
+    for p in pts:
+        q = (np.floor(np.asarray(p) * cam.scale) + 0.5) / cam.scale if snap else p
+        d = np.abs(cam.render(q).astype(float) - base).sum(axis=2)
+        c = np.array([((jj + 0.5) / cam.scale * d).sum(), ((ii + 0.5) / cam.scale * d).sum()]) / d.sum()
+        errs.append(np.hypot(*(c - p)))
+    return np.asarray(errs)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    nf = 2000 if args.quick else 20000
+    rng = np.random.default_rng(0)
+    pts = free_map_positions(SC, 4096, rng)
+    print("## 1. one frame, 60 x 100 map")
+    for scale in (1, 2):
+        cam = Camera(SC, background="grassland", scale=scale)
+        p0 = pts[7]
+        assert np.array_equal(cam.render(p0), naive_render(cam, p0)), "naive baseline must draw the same image"
+        fast = rate(lambda i: cam.render(pts[i % len(pts)]), nf)
+        slow = rate(lambda i: naive_render(cam, pts[i % len(pts)]), max(200, nf // 20))
+        print(f"scale {scale} ({cam.image_shape[1]}x{cam.image_shape[0]}): Camera.render {fast:,.0f} frames/s, "
+              f"naive full-frame {slow:,.0f} frames/s, ratio {fast / slow:.1f}x")
+    print("## 2. disturbances, scale 2")
+    variants = {
+        "clean": {},
+        "occlusion 3 bubbles r 8": {"occlusion": OcclusionSpec(count=3)},
+        "gaussian noise 8": {"noise": NoiseSpec(gaussian_std=8.0)},
+        "blur 0.5 px": {"noise": NoiseSpec(blur_sigma_px=0.5)},
+        "all (occl + noise + s&p + blur + b/c)": {
+            "occlusion": OcclusionSpec(count=3),
+            "noise": NoiseSpec(gaussian_std=8.0, salt_pepper=0.01, blur_sigma_px=0.5, brightness=10, contrast=1.1)},
+    }
+    for name, kw in variants.items():
+        cam = Camera(SC, background="ocean2", scale=2, **kw)
+        r = rate(lambda i: cam.render(pts[i % len(pts)], i), max(500, nf // 5))
+        print(f"{name}: {r:,.0f} frames/s")
+    print("## 3. dataset export incl. PNG writing (scale 2, 4 paper backgrounds, mild noise)")
+    n = 200 if args.quick else 1000
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter()
+        export_dataset(os.path.join(d, "ds"), n=n, seed=0, progress=False)
+        el = time.perf_counter() - t
+        size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(d) for f in fs)
+        t = time.perf_counter()
+        export_dataset(os.path.join(d, "ds"), n=n, seed=0, progress=False)
+        el_resume = time.perf_counter() - t
+    print(f"export_dataset n={n}: {n / el:,.0f} images/s ({el:.1f} s, {size / n / 1024:.1f} KiB/image); "
+          f"resume over a complete dataset: {n / el_resume:,.0f} images/s")
+    print("## 4. sub-pixel accuracy: centroid of |with - without robot| vs p (map px), 300 random free positions")
+    far = pts[(np.hypot(pts[:, 0] - 90, pts[:, 1] - 30) > 11) & (np.hypot(pts[:, 0] - 50, pts[:, 1] - 30) > 9)][:300]
+    for bg in (0, 255, 120):
+        for scale in (1, 2, 4):
+            cam = Camera(SC, background=np.full((60, 100, 3), bg, np.uint8), scale=scale)
+            e = centroid_err(cam, far, snap=False)
+            es = centroid_err(cam, far, snap=True)
+            print(f"uniform bg {bg:3d}, scale {scale}: sub-pixel RMS {np.sqrt(np.mean(e ** 2)):.4f} max {e.max():.4f} | "
+                  f"snapped to render pixels RMS {np.sqrt(np.mean(es ** 2)):.4f} max {es.max():.4f}")
+
+
+if __name__ == "__main__":
+    main()
