@@ -518,8 +518,13 @@ def _load_dataset_dir(dataset_dir: Path, max_frames: int | None,
     return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.array(noisy), np.array(occl))
 
 
-def _default_backgrounds() -> list[str]:
-    return paper_backgrounds()
+def default_training_backgrounds() -> list[str]:
+    """The ECA's training backgrounds: every shipped background, the paper's four listed twice (so
+    they get twice the frames of the others)."""
+    from sourceseek.world.background import list_backgrounds
+
+    paper = paper_backgrounds()
+    return paper + paper + [b for b in list_backgrounds() if b not in paper]
 
 
 def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 30, resume: bool = True,
@@ -527,7 +532,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
               occlusion_fraction: float = 0.0, val_fraction: float = 0.25, rule: OracleRule = OracleRule(),
               arch: EcaArch | None = None, models_dir: str | Path | None = None, threads: int = 1,
               batch_size: int = 64, lr: float = 3e-3, class_weight: str | float = "sqrt", seed: int = 0,
-              max_steps: int | None = None,
+              max_steps: int | None = None, time_hours: float | None = None,
               ship: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> EcaTrainResult:
     """Train the ECA on oracle labels computed with the detectors in ``models_dir`` (shipped ones by default).
 
@@ -544,7 +549,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     ``class_weight``: loss weight of the (rare) RT-DETR class: "sqrt" (sqrt of the inverse class
     frequency, capped at 10; a compromise between accuracy and sending too many frames to the slow
     model), "balanced" (inverse frequency, capped at 20) or a number. ``max_steps`` caps the
-    optimiser steps (smoke tests). ``ship`` copies ``eca.onnx`` and ``eca.md``
+    optimiser steps (smoke tests); ``time_hours`` caps the wall time of the epoch loop (checked after
+    each epoch). ``ship`` copies ``eca.onnx`` and ``eca.md``
     into the package (``perception/models/``). Returns an :class:`EcaTrainResult`.
     """
     import torch
@@ -582,7 +588,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         if dataset_dir is not None:
             data = _load_dataset_dir(Path(dataset_dir), n_frames)
         else:
-            bgs = list(backgrounds) if backgrounds else _default_backgrounds()
+            bgs = list(backgrounds) if backgrounds else default_training_backgrounds()
             with _progress_bar(progress) as bar:
                 task = bar.add_task("render frames", total=int(n_frames))
                 data = render_eca_frames(n_frames, backgrounds=bgs, scale=scale, seed=seed,
@@ -676,6 +682,9 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         task = bar.add_task("train ECA (epochs)", total=epochs, completed=start_epoch)
         for epoch in range(start_epoch, epochs):
             if max_steps is not None and steps_done >= max_steps:
+                break
+            if time_hours is not None and time.perf_counter() - t_start > 3600.0 * float(time_hours):
+                log(f"time cap of {time_hours} h reached after {len(history)} epochs")
                 break
             model.train()
             perm = np.random.default_rng(seed + 100 + epoch).permutation(train_idx)
@@ -814,7 +823,7 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "## Data",
         f"- {metrics['n_frames']} frames ({metrics['n_train']} train, {metrics['n_val']} held out), "
         + (f"from {cfg['dataset_dir']}" if cfg.get("dataset_dir") else
-           f"rendered on the fly over backgrounds {cfg.get('backgrounds') or 'the four paper backgrounds'}, "
+           f"rendered on the fly over backgrounds {cfg.get('backgrounds') or 'all shipped (paper four x2)'}, "
            f"noise/blur on {cfg['noise_fraction']:.0%} of frames, occlusions on {cfg['occlusion_fraction']:.0%} "
            f"(occlusions are test-time only unless this is > 0)"),
         f"- RT-DETR share of the oracle labels (train): {metrics['oracle_rtdetr_share_train']:.3f}; "
