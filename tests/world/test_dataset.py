@@ -39,7 +39,7 @@ def test_layout_and_yaml(small_dataset):
         assert [p.stem for p in imgs] == [p.stem for p in labs]
         assert len(imgs) == summary.per_split[split]
     yaml = (out / "data.yaml").read_text()
-    assert f"path: {out.resolve()}" in yaml and "train: images/train" in yaml and "0: robot" in yaml
+    assert f'path: "{out.resolve()}"' in yaml and "train: images/train" in yaml and "0: robot" in yaml
 
 
 def test_labels_inside_image_and_centred_on_p(small_dataset):

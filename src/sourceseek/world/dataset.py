@@ -309,7 +309,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     manifest = out / "manifest.csv"
     _atomic_write_bytes(manifest, buf.getvalue().encode())
     yaml = (f"# written by sourceseek dataset (seed {seed}, {n} images)\n"
-            f"path: {out}\ntrain: images/train\nval: images/val\ntest: images/test\n"
+            f"path: {json.dumps(str(out))}\ntrain: images/train\nval: images/val\ntest: images/test\n"
             f"nc: 1\nnames:\n  0: robot\n")
     data_yaml = out / "data.yaml"
     _atomic_write_bytes(data_yaml, yaml.encode())
