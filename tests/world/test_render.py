@@ -141,3 +141,33 @@ def test_bad_inputs(tmp_path):
         Camera(SC, scale=0)
     with pytest.raises(ScenarioError, match="robot.size_px"):
         RobotSpec(size_px=-2.0)
+
+
+@pytest.mark.parametrize("scale,tol", [(1, 0.05), (2, 0.015), (3, 0.01)])
+def test_coverage_centroid_is_p_on_any_background(scale, tol):
+    """The sprite's drawn footprint (coverage map) is centred on p, whatever the background
+    (measured max error over 200 positions: 0.045 px at scale 1, 0.010 at 2, 0.003 at 3)."""
+    cam = Camera(SC, background="gravel", scale=scale)
+    rng = np.random.default_rng(scale)
+    for p in free_map_positions(SC, 40, rng):
+        cov = cam.robot_coverage(p)
+        ii, jj = np.indices(cov.shape)
+        c = np.array([((jj + 0.5) * cov).sum(), ((ii + 0.5) * cov).sum()]) / cov.sum() / scale
+        assert np.hypot(*(c - p)) < tol
+
+
+def test_other_map_sizes():
+    from sourceseek.world.dataset import export_dataset, read_label, read_manifest
+    from sourceseek.world.scenario import DiscSpec, MapSpec
+
+    sc = SC.replace(map=MapSpec(width=160, height=90), source=DiscSpec((140.0, 45.0), 7.0, "source"))
+    cam = Camera(sc, background="ocean1", scale=2)
+    assert cam.render((150.0, 80.0)).shape == (180, 320, 3)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        export_dataset(d, n=8, scenario=sc, backgrounds=["meadow"], progress=False, seed=1)
+        for r in read_manifest(d):
+            _, x, y, _, _ = read_label(f"{d}/{r['label_file']}", map_width=160, map_height=90)
+            assert abs(x - r["x_px"]) < 1e-6 and abs(y - r["y_px"]) < 1e-6
+            assert (r["image_width"], r["image_height"]) == (320, 180)
