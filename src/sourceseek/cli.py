@@ -81,6 +81,7 @@ def dataset_cmd(
     occlusion_count: int = typer.Option(3, "--occlusion-count", help="bubbles per frame"),
     occlusion_radius: float = typer.Option(8.0, "--occlusion-radius", help="mean bubble radius (map px)"),
     occlusion_opacity: float = typer.Option(0.6, "--occlusion-opacity", help="bubble opacity 0..1"),
+    occlusion_speed: float = typer.Option(0.3, "--occlusion-speed", help="bubble drift (map px per frame)"),
     noise: str = typer.Option("mild", "--noise", help="'mild' (random mild camera noise per image) or 'none'"),
     gaussian_std: Optional[float] = typer.Option(None, "--gaussian-std", help="fixed Gaussian noise std (8-bit levels); overrides --noise"),
     trajectory_fraction: float = typer.Option(0.3, "--trajectory-fraction", help="share of positions along trajectories"),
@@ -99,8 +100,8 @@ def dataset_cmd(
         from sourceseek.world.disturbances import NoiseSpec
 
         sc = load_scenario(scenario)
-        occ = (OcclusionSpec(count=occlusion_count, radius_px=occlusion_radius, opacity=occlusion_opacity)
-               if occlusion else None)
+        occ = (OcclusionSpec(count=occlusion_count, radius_px=occlusion_radius, opacity=occlusion_opacity,
+                             speed_px_per_frame=occlusion_speed) if occlusion else None)
         if gaussian_std is not None:
             nz = NoiseSpec(gaussian_std=gaussian_std)
         elif noise == "mild":
