@@ -222,6 +222,67 @@ def evaluate_cmd(
 # <<< end perception >>>
 
 # <<< closedloop commands (run, reproduce) >>>
+def _parse_start(start: Optional[str]):
+    if start is None:
+        return None
+    from sourceseek.world.scenario import ScenarioError
+
+    try:
+        x, y = (float(v) for v in start.split(","))
+    except ValueError:
+        raise ScenarioError("--start", f"expected x,y in px, got {start!r}", "write e.g. --start 10,30") from None
+    return (x, y)
+
+
+@app.command("run")
+def run_cmd(
+    out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: a fresh folder under ./runs/)"),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
+    background: Optional[str] = typer.Option(None, "--background", help="shipped background name or image file "
+                                             "(default: the scenario's, grassland)"),
+    occlusion: Optional[bool] = typer.Option(None, "--occlusion/--no-occlusion", help="test-time occlusion bubbles"),
+    detector: Optional[str] = typer.Option(None, "--detector", help="yolo | rtdetr | hybrid | oracle | exact | noisy "
+                                           "(default: the scenario's, hybrid)"),
+    camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second "
+                                                "(0 = a frame every integration step; default: the scenario's, 50)"),
+    between_frames: Optional[str] = typer.Option(None, "--between-frames", help="dead_reckoning | zoh"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="renderer / noise seed (default: sim.seed)"),
+    start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": the non-hybrid baseline'),
+    threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model"),
+    animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+) -> None:
+    """The main job: the hybrid controller steered by camera-based estimates; writes summary, figures, animation."""
+    import json
+    import time as _time
+
+    from rich.console import Console
+
+    from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
+    from sourceseek.closedloop.figures import write_run_outputs
+    from sourceseek.world.scenario import load_scenario
+
+    try:
+        sc = load_scenario(scenario)
+        opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=camera_rate,
+                                         between_frames=between_frames, background=background, occlusion=occlusion,
+                                         seed=seed, threads=threads)
+        if out is None:
+            out = Path("runs") / _time.strftime("run-%Y%m%d-%H%M%S")
+            k = 1
+            while out.exists():
+                out = out.with_name(out.name.split("~")[0] + f"~{k}")
+                k += 1
+        res = run_closed_loop(sc, options=opts, start_px=_parse_start(start), baseline=baseline, progress=progress)
+        write_run_outputs(res, out, animation=animation)
+    except (ValueError, OSError, RuntimeError) as exc:
+        _fail(exc)
+    s = res.summary()
+    keys = ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "frames",
+            "frames_without_estimate", "frames_per_model", "perception_rmse_px", "mean_ms_per_frame", "wall_time_s")
+    Console().print_json(json.dumps({k: s.get(k) for k in keys}))
+    Console().print(f"wrote {out}/ (summary.json, trajectory.png, xy_vs_time.png, camera.gif, arc.npz, frames.npz)")
 # <<< end closedloop >>>
 
 

@@ -1,0 +1,570 @@
+"""Training and ONNX export of the detectors (YOLOv10n, RT-DETR-tiny) with ultralytics, offline.
+
+Needs the ``[train]`` extra (torch, ultralytics, onnx, onnxslim). The runtime path
+(:mod:`sourceseek.perception.detectors`) never imports this module.
+
+Entry point :func:`train` dispatches ``"yolo" | "rtdetr" | "eca"`` (the ECA lives in
+:mod:`sourceseek.perception.eca`). For the detectors it
+
+1. configures ultralytics for offline use (:func:`configure_ultralytics`: ``YOLO_OFFLINE``,
+   ``YOLO_AUTOINSTALL=False``, our own ``YOLO_CONFIG_DIR``, a local font so the Arial check
+   never touches the network, ``sync=False``);
+2. builds the model from our ``configs/*.yaml`` with ``pretrained=False`` (no ``*.pt`` name is
+   ever passed unless it is a local checkpoint), ``plots=False``, ``amp=False``, on CPU;
+3. trains, or resumes from ``<out>/<kind>/weights/last.pt`` when it exists (``resume=True``);
+4. exports ``best.pt`` to ONNX (:func:`export_onnx`) with the sourceseek metadata the
+   torch-free detector needs, and with ``ship=True`` copies it to ``perception/models/``.
+
+Augmentation keeps the sprite size fixed (``scale=0``, no mosaic/mixup, no rotation): the
+box centre is the position estimate, and the test images always show the same sprite.
+Flips (both axes) are valid: the sprite is point-symmetric and the scene is top-down.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from sourceseek.perception.detectors import (
+    DETECTOR_KINDS,
+    FORMAT_VERSION,
+    METADATA_PREFIX,
+    MODELS_DIR,
+    DetectorGeometry,
+)
+
+__all__ = [
+    "TrainError",
+    "DetectorRecipe",
+    "RECIPES",
+    "TrainOutcome",
+    "configure_ultralytics",
+    "train",
+    "train_detector",
+    "export_onnx",
+    "network_input_hw",
+    "dataset_geometry",
+    "CONFIGS_DIR",
+]
+
+CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
+TRAIN_KINDS = ("yolo", "rtdetr", "eca")
+
+
+class TrainError(RuntimeError):
+    """Training or export cannot proceed. The message names the problem and the fix."""
+
+
+@dataclass(frozen=True)
+class DetectorRecipe:
+    """How one detector is trained. ``imgsz`` is ultralytics' square training size (px);
+    ``preprocess`` is how a camera image becomes the network input (see detectors.py)."""
+
+    kind: Literal["yolo", "rtdetr"]
+    config: str
+    imgsz: int
+    batch: int
+    epochs: int
+    preprocess: Literal["letterbox", "stretch"]
+    boxes: Literal["xyxy_input_px", "cxcywh_normalized"]
+    max_det: int = 10
+    head: Literal["one2one", "one2many"] = "one2one"
+    hyper: dict = field(default_factory=dict)
+
+
+# Augmentations shared by both detectors: fixed sprite size, flips, mild colour jitter, small shifts.
+_AUG = dict(mosaic=0.0, mixup=0.0, cutmix=0.0, copy_paste=0.0, scale=0.0, degrees=0.0, shear=0.0,
+            perspective=0.0, translate=0.1, fliplr=0.5, flipud=0.5, hsv_h=0.015, hsv_s=0.5, hsv_v=0.3,
+            close_mosaic=0, warmup_epochs=1.0)
+
+RECIPES: dict[str, DetectorRecipe] = {
+    # 200x120 camera image -> exactly 160x96 (x0.8, no padding): the letterbox is exact and the
+    # network sees 1.6 input px per map px.
+    "yolo": DetectorRecipe("yolo", "yolov10n-sourceseek.yaml", imgsz=160, batch=32, epochs=20,
+                           preprocess="letterbox", boxes="xyxy_input_px", hyper=dict(_AUG)),
+    # ultralytics trains and predicts RT-DETR on images stretched to a square; 200x120 -> 128x128
+    # (x0.64, y1.067). We serve it the same way and undo each axis.
+    "rtdetr": DetectorRecipe("rtdetr", "rtdetr-tiny.yaml", imgsz=128, batch=16, epochs=10,
+                             preprocess="stretch", boxes="cxcywh_normalized", hyper=dict(_AUG)),
+}
+
+
+@dataclass(frozen=True)
+class TrainOutcome:
+    """What a detector training run produced. Paths are absolute; ``wall_s`` sums all sessions."""
+
+    kind: str
+    run_dir: Path
+    weights: Path
+    onnx: Path | None
+    shipped: Path | None
+    epochs_done: int
+    wall_s: float
+    info: dict
+
+
+# --------------------------------------------------------------------------- ultralytics setup
+
+
+def _default_config_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "sourceseek" / "ultralytics"
+
+
+def configure_ultralytics(config_dir: str | os.PathLike | None = None) -> Path:
+    """Make ultralytics work offline and keep its state in ``config_dir``. Call before importing it.
+
+    Sets ``YOLO_OFFLINE=1``, ``YOLO_AUTOINSTALL=False``, ``YOLO_CONFIG_DIR`` (default
+    ``~/.cache/sourceseek/ultralytics`` unless already set), places a local TrueType font as
+    ``Ultralytics/Arial.ttf`` (ultralytics' font check otherwise tries a download), and turns
+    off sync/telemetry. Returns the config dir.
+    """
+    if config_dir is None:
+        config_dir = os.environ.get("YOLO_CONFIG_DIR") or _default_config_dir()
+    cfg = Path(config_dir).resolve()
+    (cfg / "Ultralytics").mkdir(parents=True, exist_ok=True)
+    if "ultralytics" in sys.modules and os.environ.get("YOLO_CONFIG_DIR") not in (None, str(cfg)):
+        # settings were read at import time from another dir; fine, but keep the font there too
+        pass
+    os.environ["YOLO_OFFLINE"] = "1"
+    os.environ["YOLO_AUTOINSTALL"] = "False"
+    os.environ.setdefault("YOLO_CONFIG_DIR", str(cfg))
+    for folder in {cfg, Path(os.environ["YOLO_CONFIG_DIR"])}:
+        font_dir = folder / "Ultralytics"
+        font_dir.mkdir(parents=True, exist_ok=True)
+        for name in ("Arial.ttf", "Arial.Unicode.ttf"):
+            target = font_dir / name
+            if not target.exists():
+                src = _local_font()
+                if src is not None:
+                    shutil.copyfile(src, target)
+    from ultralytics.utils import SETTINGS
+
+    wanted = {"sync": False, "tensorboard": False, "wandb": False, "mlflow": False, "clearml": False,
+              "comet": False, "dvc": False, "neptune": False, "raytune": False, "hub": False}
+    SETTINGS.update({k: v for k, v in wanted.items() if k in SETTINGS})
+    return cfg
+
+
+def _local_font() -> Path | None:
+    try:
+        import matplotlib
+
+        p = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
+        if p.is_file():
+            return p
+    except Exception:
+        pass
+    for cand in Path("/usr/share/fonts").rglob("*.ttf") if Path("/usr/share/fonts").is_dir() else []:
+        return cand
+    return None
+
+
+# --------------------------------------------------------------------------- dataset geometry
+
+
+def _data_yaml(data: str | os.PathLike) -> Path:
+    p = Path(data)
+    if p.is_dir():
+        p = p / "data.yaml"
+    if not p.is_file():
+        raise TrainError(f"dataset {data}: no data.yaml found. Fix: make one with "
+                         f"`sourceseek dataset --out DIR ...` and pass --data DIR")
+    return p.resolve()
+
+
+def _read_yaml(path: Path) -> dict:
+    import yaml  # ultralytics depends on PyYAML
+
+    with open(path) as fh:
+        return yaml.safe_load(fh) or {}
+
+
+def dataset_geometry(data: str | os.PathLike) -> dict:
+    """Camera image (H, W), render scale and map size of a YOLO dataset made by sourceseek.
+
+    Read from ``data.yaml`` keys ``render_scale``/``scale`` and ``map_size_px`` when the exporter
+    wrote them, else inferred from the first training image and the paper's 100 x 60 px map.
+    """
+    from PIL import Image
+
+    path = _data_yaml(data)
+    y = _read_yaml(path)
+    root = Path(y.get("path") or path.parent)
+    if not root.is_absolute():
+        root = (path.parent / root).resolve()
+    train = y.get("train")
+    if train is None:
+        raise TrainError(f"{path}: no 'train' entry. Fix: regenerate the dataset with `sourceseek dataset`")
+    train_dir = root / train
+    imgs = sorted(p for p in train_dir.rglob("*") if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp"))
+    if not imgs:
+        raise TrainError(f"{train_dir}: no training images. Fix: regenerate the dataset with `sourceseek dataset`")
+    with Image.open(imgs[0]) as im:
+        w, h = im.size
+    scale = y.get("render_scale", y.get("scale"))
+    map_wh = y.get("map_size_px")
+    if map_wh is None:
+        map_wh = (100.0, 60.0)
+    if scale is None:
+        scale = w / float(map_wh[0])
+    if abs(scale - round(scale)) > 1e-9 or abs(h - float(map_wh[1]) * round(scale)) > 1e-6:
+        raise TrainError(f"{path}: images are {w}x{h} px, which is not a {map_wh[0]:g}x{map_wh[1]:g} px map at an "
+                         f"integer render scale. Fix: export the dataset with Camera scale 1, 2, 3, ...")
+    return {"image_hw": (int(h), int(w)), "render_scale": int(round(scale)), "map_size_px": tuple(map_wh),
+            "n_train_images": len(imgs), "data_yaml": str(path)}
+
+
+def network_input_hw(kind: str, image_hw: tuple[int, int], imgsz: int, stride: int = 32) -> tuple[int, int]:
+    """Network input (H, W) for a camera image: YOLO letterboxes the long side to ``imgsz`` and pads
+    to a multiple of ``stride`` (ultralytics' rectangular inference); RT-DETR is ``imgsz`` square."""
+    recipe = RECIPES[kind]
+    if recipe.preprocess == "stretch":
+        return (int(imgsz), int(imgsz))
+    h, w = image_hw
+    r = min(imgsz / h, imgsz / w)
+    rh, rw = max(round(h * r), 1), max(round(w * r), 1)
+    return (int(math.ceil(rh / stride) * stride), int(math.ceil(rw / stride) * stride))
+
+
+# --------------------------------------------------------------------------- training
+
+
+def train(kind: str, *, data: str | os.PathLike, out: str | os.PathLike, epochs: int | None = None,
+          resume: bool = True, threads: int | None = None, seed: int = 0, ship: bool = False,
+          **options: Any):
+    """Train ``kind`` ("yolo" | "rtdetr" | "eca") on the dataset ``data`` into ``out``.
+
+    Detectors: see :func:`train_detector` (``options``: time_hours, imgsz, batch, fraction,
+    patience, export, config_dir, log). ECA: forwards to
+    :func:`sourceseek.perception.eca.train_eca` with the same keywords (those left at None are
+    not passed), so each trainer owns its own options.
+    """
+    if kind not in TRAIN_KINDS:
+        raise TrainError(f"unknown model kind {kind!r}. Fix: use one of {', '.join(TRAIN_KINDS)}")
+    if kind == "eca":
+        from sourceseek.perception.eca import train_eca
+
+        kw = dict(data=data, out=out, epochs=epochs, resume=resume, threads=threads, seed=seed, ship=ship, **options)
+        return train_eca(**{k: v for k, v in kw.items() if v is not None})
+    return train_detector(kind, data=data, out=out, epochs=epochs, resume=resume, threads=threads, seed=seed,
+                          ship=ship, **options)
+
+
+def _state_path(run_dir: Path) -> Path:
+    return run_dir / "sourceseek_train.json"
+
+
+def _load_state(run_dir: Path) -> dict:
+    p = _state_path(run_dir)
+    if p.is_file():
+        try:
+            return json.loads(p.read_text())
+        except ValueError:
+            return {}
+    return {}
+
+
+def _write_json_atomic(path: Path, obj: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(obj, fh, indent=2, default=str)
+    os.replace(tmp, path)
+
+
+def _checkpoint_finished(last: Path) -> tuple[bool, int]:
+    """(finished, epochs done) of an ultralytics checkpoint."""
+    import torch
+
+    ck = torch.load(last, map_location="cpu", weights_only=False)
+    epoch = int(ck.get("epoch", -1))
+    if epoch == -1 or ck.get("optimizer") is None:
+        args = ck.get("train_args") or {}
+        return True, int(args.get("epochs", 0))
+    return False, epoch + 1
+
+
+def small_box_prior(model, *, decay_per_bin: float = 1.0) -> int:
+    """Re-initialise the DFL box-regression biases of a YOLO head so that untrained boxes are small.
+
+    ultralytics initialises every distribution bin equally (bias 2.0), so an untrained YOLO
+    predicts boxes 15 strides wide (120 px at stride 8). Our robot's label box is 8 x 5 input
+    px: the initial IoU is ~0.003, and the task-aligned assigner's target score
+    ``s^0.5 * IoU^6 / (max + 1e-9)`` underflows to ~1e-10, so the box loss never starts (we
+    measured box_loss ~1e-10 for epochs). Logits ``-k * decay_per_bin`` for bin k give an
+    expected distance of ~0.6 bins per side (a box about one stride wide), which the assigner
+    can bootstrap from. Returns the number of conv layers changed (0 for non-YOLO heads).
+    """
+    import torch
+
+    head = model.model[-1] if hasattr(model, "model") else None
+    reg_max = int(getattr(head, "reg_max", 0) or 0)
+    if head is None or reg_max <= 1:
+        return 0
+    prior = -decay_per_bin * torch.arange(reg_max, dtype=torch.float32)
+    changed = 0
+    for name in ("cv2", "one2one_cv2"):
+        branch = getattr(head, name, None)
+        if branch is None:
+            continue
+        for seq in branch:
+            conv = seq[-1]
+            if getattr(conv, "bias", None) is not None and conv.bias.numel() == 4 * reg_max:
+                with torch.no_grad():
+                    conv.bias.copy_(prior.repeat(4).to(conv.bias))
+                changed += 1
+    return changed
+
+
+def _apply_small_box_prior(trainer) -> None:
+    """ultralytics callback (on_pretrain_routine_end): fresh runs only, model and its EMA."""
+    if getattr(trainer, "start_epoch", 0) > 0 or trainer.args.resume:
+        return
+    n = small_box_prior(trainer.model)
+    if getattr(trainer, "ema", None) is not None:
+        small_box_prior(trainer.ema.ema)
+    if n:
+        print(f"sourceseek: small-box DFL prior set on {n} box-regression layers", flush=True)
+
+
+def _model_class(kind: str):
+    if kind == "yolo":
+        from ultralytics import YOLO
+
+        return YOLO
+    from ultralytics import RTDETR
+
+    return RTDETR
+
+
+def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike, epochs: int | None = None,
+                   time_hours: float | None = None, imgsz: int | None = None, batch: int | None = None,
+                   resume: bool = True, threads: int | None = None, seed: int = 0, fraction: float = 1.0,
+                   patience: int = 100, export: bool = True, ship: bool = False,
+                   config_dir: str | os.PathLike | None = None, val: bool = True,
+                   hyper: dict | None = None) -> TrainOutcome:
+    """Train one detector with ultralytics on CPU; resumable; export to ONNX; optionally ship.
+
+    ``out``: run folder; ultralytics writes ``<out>/<kind>/`` (weights/last.pt, best.pt,
+    results.csv). ``epochs``/``batch``/``imgsz`` default to :data:`RECIPES`; ``time_hours`` caps
+    the wall time (ultralytics re-plans the epochs and the LR schedule to fit it).
+    ``threads``: torch intra-op threads (default: all cores). ``hyper``: extra ultralytics
+    overrides (e.g. ``{"lr0": 1e-3}``). With ``resume`` and an unfinished ``last.pt`` training
+    continues from it with its original arguments; a finished run is only re-exported.
+    """
+    if kind not in DETECTOR_KINDS:
+        raise TrainError(f"unknown detector {kind!r}. Fix: use one of {', '.join(DETECTOR_KINDS)}")
+    recipe = RECIPES[kind]
+    geo = dataset_geometry(data)
+    configure_ultralytics(config_dir)
+    import torch
+
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    out = Path(out).resolve()
+    run_dir = out / kind
+    last = run_dir / "weights" / "last.pt"
+    best = run_dir / "weights" / "best.pt"
+    state = _load_state(run_dir)
+    cls = _model_class(kind)
+    imgsz = int(imgsz or state.get("imgsz") or recipe.imgsz)
+    epochs = int(epochs or recipe.epochs)
+    batch = int(batch or recipe.batch)
+
+    finished = False
+    if last.is_file() and resume:
+        finished, done = _checkpoint_finished(last)
+    elif last.is_file() and not resume:
+        raise TrainError(f"{run_dir} already holds a training run. Fix: pass resume=True (--resume) to continue "
+                         f"it, or choose another --out")
+    t0 = time.time()
+    if not finished:
+        if last.is_file():
+            model = cls(str(last))
+            model.train(resume=str(last), workers=0, device="cpu", plots=False)
+        else:
+            cfg = CONFIGS_DIR / recipe.config
+            model = cls(str(cfg))
+            if kind == "yolo":
+                model.add_callback("on_pretrain_routine_end", _apply_small_box_prior)
+            args = dict(data=geo["data_yaml"], epochs=epochs, imgsz=imgsz, batch=batch, device="cpu", workers=0,
+                        cache="ram", plots=False, amp=False, pretrained=False, project=str(out), name=kind,
+                        exist_ok=True, seed=int(seed), deterministic=True, val=val, patience=int(patience),
+                        fraction=float(fraction), optimizer="auto", verbose=True, save_period=-1)
+            if time_hours:
+                args["time"] = float(time_hours)
+            args.update(recipe.hyper)
+            if hyper:
+                args.update(hyper)
+            state.update(imgsz=imgsz, batch=batch, epochs_requested=epochs, time_hours=time_hours,
+                         dataset=geo, started_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                         hyper={k: v for k, v in args.items() if k not in ("project", "data")})
+            _write_json_atomic(_state_path(run_dir), state)
+            model.train(**args)
+    wall = time.time() - t0
+    state["wall_s"] = float(state.get("wall_s", 0.0)) + wall
+    state["sessions"] = int(state.get("sessions", 0)) + (0 if finished else 1)
+    _, epochs_done = _checkpoint_finished(last) if last.is_file() else (True, 0)
+    state["epochs_done"] = epochs_done
+    results_csv = run_dir / "results.csv"
+    if results_csv.is_file():
+        state["last_metrics"] = _last_csv_row(results_csv)
+    _write_json_atomic(_state_path(run_dir), state)
+    weights = best if best.is_file() else last
+    if not weights.is_file():
+        raise TrainError(f"training in {run_dir} produced no weights. Look at the log above")
+    onnx_path = shipped = None
+    info = _train_info(kind, geo, state, imgsz)
+    if export:
+        onnx_path = export_onnx(kind, weights, run_dir / f"{kind}.onnx", image_hw=geo["image_hw"],
+                                render_scale=geo["render_scale"], imgsz=imgsz, train_info=info)
+        if ship:
+            shipped = ship_model(onnx_path, kind)
+    return TrainOutcome(kind, run_dir, weights, onnx_path, shipped, epochs_done, float(state["wall_s"]), info)
+
+
+def _last_csv_row(path: Path) -> dict:
+    import csv
+
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    return {k.strip(): v.strip() for k, v in rows[-1].items() if k}
+
+
+def _train_info(kind: str, geo: dict, state: dict, imgsz: int) -> dict:
+    import torch
+    import ultralytics
+
+    return {
+        "kind": kind,
+        "config": RECIPES[kind].config,
+        "imgsz": imgsz,
+        "batch": state.get("batch"),
+        "epochs_done": state.get("epochs_done"),
+        "time_hours": state.get("time_hours"),
+        "wall_s": round(float(state.get("wall_s", 0.0)), 1),
+        "dataset": geo.get("data_yaml"),
+        "n_train_images": geo.get("n_train_images"),
+        "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}",
+        "torch": torch.__version__,
+        "ultralytics": ultralytics.__version__,
+        "last_metrics": state.get("last_metrics", {}),
+    }
+
+
+# --------------------------------------------------------------------------- export
+
+
+def export_onnx(kind: str, weights: str | os.PathLike, out_path: str | os.PathLike, *,
+                image_hw: tuple[int, int], render_scale: int, imgsz: int | None = None,
+                max_det: int | None = None, train_info: dict | None = None, head: str | None = None,
+                config_dir: str | os.PathLike | None = None) -> Path:
+    """Export an ultralytics checkpoint to ONNX with sourceseek metadata; written atomically.
+
+    The graph has a dynamic batch (and spatial) axis and is simplified with onnxslim. RT-DETR
+    ends in its decoder: (B, K, 6) normalised cx, cy, w, h, score, class, K = ``max_det``.
+    YOLOv10 ``head="one2one"`` (NMS-free): (B, K, 6) xyxy in input px, score, class;
+    ``head="one2many"``: the dense head (B, 4 + nc, anchors), cx, cy, w, h in input px and class
+    scores, decoded with our NMS at serving time. Default: the recipe's head.
+    """
+    if kind not in DETECTOR_KINDS:
+        raise TrainError(f"unknown detector {kind!r}. Fix: use one of {', '.join(DETECTOR_KINDS)}")
+    weights = Path(weights)
+    if not weights.is_file():
+        raise TrainError(f"checkpoint {weights} not found. Fix: train first (`sourceseek train {kind} ...`)")
+    recipe = RECIPES[kind]
+    imgsz = int(imgsz or recipe.imgsz)
+    max_det = int(max_det or recipe.max_det)
+    head = head or recipe.head
+    if head not in ("one2one", "one2many") or (kind == "rtdetr" and head != "one2one"):
+        raise TrainError(f"head {head!r} is not available for {kind}. Fix: use 'one2one' (rtdetr, yolo) or "
+                         f"'one2many' (yolo)")
+    boxes = recipe.boxes if head == "one2one" else "cxcywh_input_px_dense"
+    input_hw = network_input_hw(kind, tuple(image_hw), imgsz)
+    configure_ultralytics(config_dir)
+    import onnx
+
+    cls = _model_class(kind)
+    with tempfile.TemporaryDirectory(prefix="sourceseek-export-") as tmp:
+        local = Path(tmp) / weights.name
+        shutil.copyfile(weights, local)  # ultralytics writes the .onnx next to the weights
+        model = cls(str(local))
+        exported = model.export(format="onnx", imgsz=list(input_hw), dynamic=True, simplify=True,
+                                nms=False if head == "one2one" else None,
+                                max_det=max_det, device="cpu", half=False, batch=1, verbose=False)
+        proto = onnx.load(str(exported))
+    n_params = int(sum(math.prod(t.dims) for t in proto.graph.initializer))
+    gflops = _gflops(model, input_hw)
+    geometry = DetectorGeometry.build(image_hw=image_hw, input_hw=input_hw, render_scale=render_scale,
+                                      preprocess=recipe.preprocess)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "kind": kind,
+        "render_scale": str(int(render_scale)),
+        "image_hw": f"{int(image_hw[0])},{int(image_hw[1])}",
+        "input_hw": f"{input_hw[0]},{input_hw[1]}",
+        "preprocess": recipe.preprocess,
+        "boxes": boxes,
+        "head": head,
+        "nms_iou": "0.7",
+        "max_det": str(max_det),
+        "imgsz": str(imgsz),
+        "params": str(n_params),
+        "gflops": f"{gflops:.4f}" if gflops is not None else "",
+        "resized_hw": f"{geometry.resized_hw[0]},{geometry.resized_hw[1]}",
+        "train_info": json.dumps(train_info or {}, default=str),
+    }
+    existing = {p.key: p for p in proto.metadata_props}
+    for k, v in meta.items():
+        key = METADATA_PREFIX + k
+        if key in existing:
+            existing[key].value = v
+        else:
+            entry = proto.metadata_props.add()
+            entry.key, entry.value = key, v
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_path = tempfile.mkstemp(dir=out_path.parent, prefix=out_path.name, suffix=".tmp")
+    os.close(fd)
+    onnx.save(proto, tmp_path)
+    os.replace(tmp_path, out_path)
+    return out_path
+
+
+def _gflops(model, input_hw) -> float | None:
+    try:
+        from ultralytics.utils.torch_utils import get_flops
+
+        return float(get_flops(model.model, imgsz=list(input_hw)))
+    except Exception:
+        return None
+
+
+def ship_model(onnx_path: str | os.PathLike, kind: str) -> Path:
+    """Copy an exported model into the package (``perception/models/<kind>.onnx``), atomically."""
+    src = Path(onnx_path)
+    size_mb = src.stat().st_size / 2**20
+    if size_mb > 20:
+        raise TrainError(f"{src} is {size_mb:.1f} MB; shipped models must be <= 20 MB. Fix: use a smaller config")
+    from sourceseek.perception.detectors import OnnxDetector
+
+    OnnxDetector(src, kind=kind)  # refuse to ship something the runtime cannot load
+    MODELS_DIR.mkdir(parents=True, exist_ok=True)
+    dst = MODELS_DIR / f"{kind}.onnx"
+    fd, tmp = tempfile.mkstemp(dir=MODELS_DIR, prefix=dst.name, suffix=".tmp")
+    os.close(fd)
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+    return dst
