@@ -95,3 +95,19 @@ def test_small_evaluation_end_to_end(tmp_path):
     logs.clear()
     run_evaluation(cfg, out=tmp_path, log=logs.append)
     assert sum("resumed" in line for line in logs) == 2
+
+
+def test_threshold_sweep_reselects_from_recorded_runs():
+    from sourceseek.perception.evaluate import threshold_sweep
+
+    truth = np.array([[10.0, 10.0], [20.0, 20.0]])
+    runs = {"yolo": _run([[11.0, 10], [20, 20.1]], ["yolo"] * 2, [2, 2]),
+            "rtdetr": _run([[10.1, 10], [20, 20.3]], ["rtdetr"] * 2, [8, 8]),
+            "hybrid": _run([[10.1, 10], [20, 20.1]], ["rtdetr", "yolo"], [8, 2], prob=[0.9, 0.1])}
+    runs["hybrid"]["ms_eca"] = np.array([0.5, 0.5])
+    sweep = {r["threshold"]: r for r in threshold_sweep(runs, truth, thresholds=(0.0, 0.5, 1.01))}
+    assert sweep[0.0]["share_rtdetr"] == 1.0 and sweep[0.0]["ms_estimated"] == pytest.approx(8.5)
+    assert sweep[0.0]["rmse_px"] == pytest.approx(np.sqrt((0.01 + 0.09) / 2))
+    assert sweep[1.01]["share_rtdetr"] == 0.0 and sweep[1.01]["rmse_px"] == pytest.approx(np.sqrt((1 + 0.01) / 2))
+    assert sweep[0.5]["share_rtdetr"] == 0.5 and sweep[0.5]["ms_estimated"] == pytest.approx(0.5 + 5.0)
+    assert sweep[0.5]["rmse_px"] == pytest.approx(0.1)

@@ -52,6 +52,16 @@ __all__ = [
     "load_eca",
     "default_eca_path",
     "train_eca",
+    "EcaFrames",
+    "render_eca_frames",
+    "detector_positions",
+    "train_noise_levels",
+    "default_occlusion",
+    "default_training_backgrounds",
+    "paper_backgrounds",
+    "make_camera",
+    "eca_model_card",
+    "PAPER_BACKGROUNDS",
 ]
 
 ECA_CLASSES: tuple[str, str] = ("yolo", "rtdetr")
@@ -323,7 +333,11 @@ PAPER_BACKGROUNDS: tuple[str, ...] = ("grassland", "cracked_land", "ocean1", "oc
 """The four backgrounds of the paper's Table 1 (shipped by sourceseek.world)."""
 
 
-def _noise_levels():
+def train_noise_levels() -> tuple:
+    """Sensor disturbances drawn for the "noisy" ECA training frames (world ``NoiseSpec``s):
+    Gaussian noise of std 6 and 14 levels, blur of 0.6 map px with light noise, and low contrast
+    (0.7, -20 levels) with 1 % salt-and-pepper. The detectors train with milder noise (the world's
+    DEFAULT_TRAIN_NOISE), so several of these lie outside what they have seen."""
     from sourceseek.world.disturbances import NoiseSpec
 
     return (
@@ -332,19 +346,6 @@ def _noise_levels():
         NoiseSpec(gaussian_std=3.0, blur_sigma_px=0.6),
         NoiseSpec(gaussian_std=8.0, salt_pepper=0.01, contrast=0.7, brightness=-20.0),
     )
-
-
-class _LazyNoise:
-    def __getitem__(self, i):
-        return _noise_levels()[i]
-
-    def __len__(self):
-        return 4
-
-
-TRAIN_NOISE_LEVELS = _LazyNoise()
-"""Sensor disturbances drawn for the "noisy" ECA training frames: Gaussian noise (std 6 and 14
-levels), blur (0.6 map px) with light noise, and low contrast with salt-and-pepper."""
 
 
 def default_occlusion():
@@ -395,7 +396,7 @@ def render_eca_frames(n_frames: int, *, backgrounds: Sequence[str], scale: int, 
                       progress: Callable[[int], None] | None = None) -> EcaFrames:
     """Render ``n_frames`` camera frames at positions uniform over the free map (sprite inside the
     map, clear of the obstacle: ``world.free_map_positions``), cycling through ``backgrounds``; a
-    ``noise_fraction`` of them with sensor noise/blur (one of :data:`TRAIN_NOISE_LEVELS`), an
+    ``noise_fraction`` of them with sensor noise/blur (one of :func:`train_noise_levels`), an
     ``occlusion_fraction`` with occluders. Deterministic given ``seed``."""
     from sourceseek.world.sampling import free_map_positions
 
@@ -403,16 +404,17 @@ def render_eca_frames(n_frames: int, *, backgrounds: Sequence[str], scale: int, 
     scen = _scenario()
     positions = free_map_positions(scen, int(n_frames), np.random.default_rng([seed, 1]))
     frames, pos, bgs, noisy, occl = [], [], [], [], []
-    cameras: dict[tuple[str, bool, bool], Any] = {}
+    levels = train_noise_levels()
+    cameras: dict[tuple[str, int, bool], Any] = {}
     for i in range(int(n_frames)):
         bg = backgrounds[i % len(backgrounds)]
         is_noisy = bool(rng.random() < noise_fraction)
-        noise_level = int(rng.integers(len(TRAIN_NOISE_LEVELS))) if is_noisy else -1
+        noise_level = int(rng.integers(len(levels))) if is_noisy else -1
         is_occl = bool(rng.random() < occlusion_fraction)
         key = (bg, noise_level, is_occl)
         if key not in cameras:
             cameras[key] = make_camera(scen, background=bg, scale=scale,
-                                       noise=TRAIN_NOISE_LEVELS[noise_level] if is_noisy else None,
+                                       noise=levels[noise_level] if is_noisy else None,
                                        occlusion=default_occlusion() if is_occl else None,
                                        seed=seed * 7919 + len(cameras))
         p = positions[i]

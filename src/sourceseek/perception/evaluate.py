@@ -3,7 +3,7 @@
 For each condition (background x occlusion on/off) ``n_frames`` frames are rendered by the world
 camera at uniformly random robot positions (uniform over the free map; fresh seed, not the
 training seeds). Every estimator runs on the same frames through :func:`load_estimator` (the code
-path of the closed loop), one frame at a time (batch 1), after a short warm-up.
+path of the closed loop), one frame at a time (batch 1), after a short warm-up, taking turns in chunks of 25 frames.
 
 Metrics (all errors Euclidean, in map px, against the rendered position):
 
@@ -40,7 +40,8 @@ from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text,
 from sourceseek.perception.eca import (PAPER_BACKGROUNDS, OracleRule, default_occlusion, make_camera, oracle_labels,
                                        position_errors_px)
 
-__all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "TARGETS", "table1_markdown", "summarize"]
+__all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "TARGETS", "table1_markdown", "summarize",
+           "threshold_sweep", "render_condition"]
 
 PAPER_TABLE1 = {
     "yolo": {"rmse_px": 0.53, "ms_mean": 14.33},
@@ -126,24 +127,32 @@ def render_condition(bg: str, occluded: bool, *, n_frames: int, scale: int, seed
     return frames, pos
 
 
-def _run_estimator(est, frames: np.ndarray, warmup: int) -> dict[str, np.ndarray]:
-    for f in frames[: min(warmup, len(frames))]:
-        est.estimate(f)
+def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, chunk: int = 25
+                    ) -> dict[str, dict[str, np.ndarray]]:
+    """Run every estimator on every frame, one frame per call. The estimators take turns in chunks of
+    ``chunk`` frames so that a change in machine load during the run hits them alike."""
     n = len(frames)
-    pos = np.full((n, 2), np.nan)
-    model = np.empty(n, dtype=object)
-    prob = np.full(n, np.nan)
-    stages = {s: np.zeros(n) for s in ("eca", "pre", "infer", "post", "total")}
-    for i, f in enumerate(frames):
-        r = est.estimate(f)
-        if r.position_px is not None:
-            pos[i] = r.position_px
-        model[i] = r.model
-        if r.eca_prob_rtdetr is not None:
-            prob[i] = r.eca_prob_rtdetr
-        for s in stages:
-            stages[s][i] = r.timings_ms.get(s, 0.0)
-    return {"pos": pos, "model": model.astype(str), "prob": prob, **{f"ms_{s}": v for s, v in stages.items()}}
+    out = {}
+    for k, est in ests.items():
+        for f in frames[: min(warmup, n)]:
+            est.estimate(f)
+        out[k] = {"pos": np.full((n, 2), np.nan), "model": np.empty(n, dtype=object), "prob": np.full(n, np.nan),
+                  **{f"ms_{s}": np.zeros(n) for s in ("eca", "pre", "infer", "post", "total")}}
+    for c0 in range(0, n, chunk):
+        for k, est in ests.items():
+            rec = out[k]
+            for i in range(c0, min(n, c0 + chunk)):
+                r = est.estimate(frames[i])
+                if r.position_px is not None:
+                    rec["pos"][i] = r.position_px
+                rec["model"][i] = r.model
+                if r.eca_prob_rtdetr is not None:
+                    rec["prob"][i] = r.eca_prob_rtdetr
+                for s in ("eca", "pre", "infer", "post", "total"):
+                    rec[f"ms_{s}"][i] = r.timings_ms.get(s, 0.0)
+    for rec in out.values():
+        rec["model"] = rec["model"].astype(str)
+    return out
 
 
 def _err_stats(err: np.ndarray) -> dict[str, float]:
@@ -180,6 +189,29 @@ def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, r
     o["ms_mean"] = float(np.mean(runs["yolo"]["ms_total"]) + np.mean(runs["rtdetr"]["ms_total"]))
     o["share"] = {"yolo": float(1 - labels.mean()), "rtdetr": float(labels.mean())}
     out["oracle"] = o
+    return out
+
+
+def threshold_sweep(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray,
+                    thresholds: Sequence[float] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9,
+                                                   0.95, 0.98, 1.01)) -> list[dict[str, float]]:
+    """What the hybrid would give at other ECA thresholds, from the recorded ECA outputs and the single
+    models' results on the same frames: RMSE (px, over estimates), miss rate, RT-DETR share and an
+    *estimated* ms/frame = mean ECA time + the picked model's measured time on that frame."""
+    if "hybrid" not in runs:
+        return []
+    p = runs["hybrid"]["prob"]
+    ey = position_errors_px(runs["yolo"]["pos"], truth)
+    er = position_errors_px(runs["rtdetr"]["pos"], truth)
+    t_eca = float(np.mean(runs["hybrid"]["ms_eca"]))
+    out = []
+    for thr in thresholds:
+        pick = p >= thr
+        e = np.where(pick, er, ey)
+        st = _err_stats(e)
+        ms = t_eca + float(np.mean(np.where(pick, runs["rtdetr"]["ms_total"], runs["yolo"]["ms_total"])))
+        out.append({"threshold": float(thr), "rmse_px": st["rmse_px"], "miss_rate": st["miss_rate"],
+                    "share_rtdetr": float(pick.mean()), "ms_estimated": ms})
     return out
 
 
@@ -251,9 +283,8 @@ def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume
             frames, truth = render_condition(bg, occluded, n_frames=config.n_frames, scale=scale,
                                              seed=config.seed + 1000 * ci)
             t_render = time.perf_counter() - t0
-            runs = {}
+            runs = _run_estimators(ests, frames, config.warmup)
             for k, est in ests.items():
-                runs[k] = _run_estimator(est, frames, config.warmup)
                 if k.startswith("hybrid"):
                     runs[k]["threshold"] = np.array([est.threshold])
             flat = {f"{k}/{f}": v for k, r in runs.items() for f, v in r.items()}
@@ -275,7 +306,8 @@ def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume
         for k in runs:
             if "threshold" in per_cond_runs[names[0]]["runs"][k]:
                 runs[k]["threshold"] = per_cond_runs[names[0]]["runs"][k]["threshold"]
-        return {"conditions": names, "metrics": summarize(runs, truth, rule), "_runs": runs, "_truth": truth}
+        return {"conditions": names, "metrics": summarize(runs, truth, rule),
+                "threshold_sweep": threshold_sweep(runs, truth), "_runs": runs, "_truth": truth}
 
     aggregates: dict[str, Any] = {}
     grass = [n for n in per_cond_runs if per_cond_runs[n]["background"] == "grassland"
@@ -437,6 +469,17 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
     L += [""]
     for name, agg in results["aggregates"].items():
         L += [f"## {name}", ""] + _table(agg["metrics"], est) + [""]
+    sweep_on = next((n for n in ("mixed (4 paper backgrounds, half occluded)", "all frames")
+                     if results["aggregates"].get(n, {}).get("threshold_sweep")), None)
+    if sweep_on:
+        L += [f"## ECA threshold sweep ({sweep_on})", "",
+              "Re-selection from the recorded ECA outputs and the single models' results on the same frames; "
+              "ms is estimated (mean ECA time + the picked model's measured time), not timed end to end.", "",
+              "| threshold on p_rtdetr | RMSE px | miss rate | share RT-DETR | ms (est.) |", "|---|---|---|---|---|"]
+        for r in results["aggregates"][sweep_on]["threshold_sweep"]:
+            L.append(f"| {r['threshold']:.2f} | {_fmt(r['rmse_px'])} | {_fmt(r['miss_rate'])} | "
+                     f"{r['share_rtdetr']:.2f} | {r['ms_estimated']:.2f} |")
+        L += [""]
     if results.get("targets"):
         L += ["## Targets", "", "| target | measured | pass |", "|---|---|---|"]
         for k, v in results["targets"].items():
