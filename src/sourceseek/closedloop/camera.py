@@ -1,0 +1,302 @@
+"""Perception in the loop: the hybrid controller steered by camera-based position estimates.
+
+At each camera frame (``rate_hz``; 0 = a frame every integration step, the paper's
+idealisation) the loop
+
+1. renders theta = h(p) at the *true* position with :class:`sourceseek.world.Camera`
+   (the frame's occlusion bubbles and noise included; a pure function of p and the frame index),
+2. runs the perception: YOLOv10, RT-DETR, the hybrid ECA selector, the oracle selector
+   (needs the truth: a lower bound for any selector), or no camera at all ("exact", "noisy"),
+3. hands the estimate l(theta) (map px) to the controller's measurement input, which evaluates
+   the control law *and* the flow/jump sets at it (eq. 12). Between frames the estimate is held
+   (zero-order hold) or dead-reckoned (last estimate + the commanded displacement since that
+   frame, which the robot knows). A frame with no estimate keeps the previous (dead-reckoned)
+   estimate and is counted.
+
+An optional innovation gate (``gate_px``) rejects an estimate farther than ``gate_px`` from the
+value the loop predicted for that instant (the dead-reckoned estimate); a rejected frame counts as
+a frame without estimate. After ``gate_reset_frames`` consecutive rejections the next estimate is
+accepted whatever its distance, so the loop re-acquires after a real loss of track.
+
+Everything is in map pixels; the controller's own conversion to units lives in
+:mod:`sourceseek.closedloop.simulate`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Literal
+
+import numpy as np
+
+from ..control import CallbackMeasurement, Measurement, NoisyMeasurement
+from ..world.scenario import Scenario, ScenarioError
+from .simulate import SimulationResult, simulate
+
+__all__ = ["DETECTORS", "LoopOptions", "PerceptionLog", "ClosedLoopResult", "make_measurement", "run_closed_loop"]
+
+DETECTORS = ("yolo", "rtdetr", "hybrid", "oracle", "exact", "noisy")
+"""Position sources of the loop: the three perception pipelines, the oracle selector, the true
+position ("exact") and a noisy oracle with dropouts and outliers ("noisy", no camera)."""
+
+_STAGES = ("render", "eca", "pre", "infer", "post")
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """How the loop perceives. Rates in Hz, distances in map px, probabilities in [0, 1].
+
+    detector: one of :data:`DETECTORS`. camera_rate_hz: frames per second (0 = every step).
+    between_frames: "dead_reckoning" or "zoh". background: a shipped name or an image file
+    (default: the scenario's ``[world] background``). occlusion: test-time bubbles on/off
+    (default: the scenario's ``[world] occlusion``). seed: renderer/noise seed (default
+    ``sim.seed``). threads: onnxruntime intra-op threads. models_dir: a folder with
+    ``yolo.onnx``, ``rtdetr.onnx``, ``eca.onnx`` (default: the shipped models).
+    gate_px / gate_reset_frames: the innovation gate (None = off).
+    noise_px, dropout_prob, outlier_prob, outlier_px: the "noisy" oracle only.
+    """
+
+    detector: str = "hybrid"
+    camera_rate_hz: float = 50.0
+    between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning"
+    background: str | None = None
+    occlusion: bool | None = None
+    seed: int | None = None
+    threads: int = 1
+    models_dir: str | None = None
+    gate_px: float | None = 4.0
+    gate_reset_frames: int = 5
+    noise_px: float = 0.5
+    dropout_prob: float = 0.1
+    outlier_prob: float = 0.02
+    outlier_px: float = 20.0
+
+    def __post_init__(self):
+        if self.detector not in DETECTORS:
+            raise ScenarioError("--detector", f"unknown detector {self.detector!r}",
+                                f"use one of {', '.join(DETECTORS)}")
+        rate = float(self.camera_rate_hz)
+        if not math.isfinite(rate) or rate < 0:
+            raise ScenarioError("--camera-rate", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
+                                "give a frame rate in Hz, or 0 for a frame every integration step")
+        object.__setattr__(self, "camera_rate_hz", rate)
+        if self.between_frames not in ("zoh", "dead_reckoning"):
+            raise ScenarioError("--between-frames", f"unknown mode {self.between_frames!r}",
+                                'use "zoh" or "dead_reckoning"')
+        if self.gate_px is not None and not (math.isfinite(self.gate_px) and self.gate_px > 0):
+            raise ScenarioError("--gate-px", f"must be > 0 px or off, got {self.gate_px!r}",
+                                "give a distance in px (about 4x the detector's error), or None to disable")
+        if int(self.threads) != self.threads or self.threads < 1:
+            raise ScenarioError("--threads", f"must be a positive integer, got {self.threads!r}", "use 1 or 2")
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, **overrides) -> "LoopOptions":
+        """Options from the scenario's ``[camera]`` table, with keyword overrides (None = keep)."""
+        cam = scenario.camera
+        base = dict(detector=cam.detector, camera_rate_hz=cam.rate_hz, between_frames=cam.between_frames)
+        base.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**base)
+
+
+@dataclass
+class PerceptionLog:
+    """Per camera frame: which model ran, its confidence and each stage's wall time (ms)."""
+
+    model: list[str] = field(default_factory=list)
+    confidence: list[float] = field(default_factory=list)
+    n_detections: list[int] = field(default_factory=list)
+    gated: list[bool] = field(default_factory=list)
+    timings_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in _STAGES + ("total",)})
+
+    def append(self, *, model: str, confidence: float, n_detections: int, gated: bool, timings: dict[str, float]):
+        self.model.append(model)
+        self.confidence.append(float(confidence))
+        self.n_detections.append(int(n_detections))
+        self.gated.append(bool(gated))
+        for s in self.timings_ms:
+            self.timings_ms[s].append(float(timings.get(s, 0.0)))
+
+    def __len__(self) -> int:
+        return len(self.model)
+
+    def model_counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for m in self.model:
+            out[m] = out.get(m, 0) + 1
+        return out
+
+    def mean_ms(self) -> dict[str, float]:
+        return {s: (float(np.mean(v)) if v else 0.0) for s, v in self.timings_ms.items()}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {"model": np.asarray(self.model, dtype="U8"), "confidence": np.asarray(self.confidence),
+               "n_detections": np.asarray(self.n_detections, dtype=np.int64), "gated": np.asarray(self.gated)}
+        for s, v in self.timings_ms.items():
+            out[f"ms_{s}"] = np.asarray(v)
+        return out
+
+
+class _GatedMeasurement(CallbackMeasurement):
+    """A :class:`CallbackMeasurement` that keeps its own dead-reckoned prediction of the estimate
+    (from the previous accepted estimate and the commanded displacement) to gate outliers."""
+
+    def __init__(self, fn, *, rate_hz, between_frames, gate_px, gate_reset_frames, log: PerceptionLog,
+                 inner: Measurement | None = None):
+        super().__init__(fn, rate_hz=rate_hz, between_frames=between_frames)
+        self.inner = inner  # a measurement whose estimate() is fn; reset (re-seeded) with this one
+        self.gate_px = gate_px
+        self.gate_reset_frames = int(gate_reset_frames)
+        self.perception = log
+        self._rejected_in_row = 0
+        self._last_accepted: np.ndarray | None = None
+        self.n_gated = 0
+
+    def reset(self) -> None:
+        super().reset()
+        if self.inner is not None:
+            self.inner.reset()
+        self._rejected_in_row = 0
+        self._last_accepted = None
+        self.n_gated = 0
+
+    def estimate(self, true_px, t, frame_index):
+        est = super().estimate(true_px, t, frame_index)
+        prior = getattr(self, "prior_px", None)
+        if est is None or self.gate_px is None or prior is None:
+            return est
+        if float(np.hypot(*(np.asarray(est) - prior))) > self.gate_px and \
+                self._rejected_in_row < self.gate_reset_frames:
+            self._rejected_in_row += 1
+            self.n_gated += 1
+            if len(self.perception) and len(self.perception) == self.log.n_frames + 1:
+                self.perception.gated[-1] = True
+            return None
+        self._rejected_in_row = 0
+        return est
+
+    def describe(self) -> dict:
+        d = super().describe() if self.inner is None else self.inner.describe()
+        d.update(gate_px=self.gate_px, gate_reset_frames=self.gate_reset_frames, gated_frames=self.n_gated)
+        return d
+
+
+def make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measurement | None, PerceptionLog, Any]:
+    """The controller's measurement input for ``options``: ``(measurement, log, camera)``.
+
+    "exact" gives ``measurement=None`` (true position, continuously); "noisy" a
+    :class:`~sourceseek.control.NoisyMeasurement` at the camera rate; the perception
+    pipelines a camera-in-the-loop measurement that renders and detects at each frame.
+    """
+    log = PerceptionLog()
+    seed = scenario.sim.seed if options.seed is None else int(options.seed)
+    rate = options.camera_rate_hz or None
+    if options.detector == "exact":
+        return None, log, None
+    if options.detector == "noisy":
+        noisy = NoisyMeasurement(noise_px=options.noise_px, dropout_prob=options.dropout_prob,
+                                 outlier_prob=options.outlier_prob, outlier_px=options.outlier_px, seed=seed,
+                                 rate_hz=rate, between_frames=options.between_frames)
+        m = _GatedMeasurement(noisy.estimate, rate_hz=rate, between_frames=options.between_frames,
+                              gate_px=options.gate_px, gate_reset_frames=options.gate_reset_frames, log=log,
+                              inner=noisy)
+        return m, log, None
+
+    from ..perception import load_estimator
+    from ..world import Camera
+
+    est = load_estimator(options.detector, models_dir=options.models_dir, threads=options.threads,
+                         map_size_px=(scenario.map.width, scenario.map.height))
+    world = scenario.world
+    if options.background is not None:
+        world = replace(world, background=options.background)
+    if options.occlusion is not None:
+        world = replace(world, occlusion=bool(options.occlusion))
+    scen = replace(scenario, world=world)
+    cam = Camera.from_scenario(scen, scale=est.render_scale, seed=seed)
+    oracle = options.detector == "oracle"
+
+    def frame_fn(true_px: np.ndarray, t: float, frame_index: int):
+        t0 = time.perf_counter()
+        image = cam.render(true_px, frame_index)
+        t_render = (time.perf_counter() - t0) * 1e3
+        r = est.estimate(image, true_position_px=true_px) if oracle else est.estimate(image)
+        timings = dict(r.timings_ms)
+        timings["render"] = t_render
+        timings["total"] = t_render + float(r.timings_ms.get("total", 0.0))
+        log.append(model=r.model, confidence=r.confidence, n_detections=r.n_detections, gated=False,
+                   timings=timings)
+        return r.position_px
+
+    m = _GatedMeasurement(frame_fn, rate_hz=rate, between_frames=options.between_frames,
+                          gate_px=options.gate_px, gate_reset_frames=options.gate_reset_frames, log=log)
+    return m, log, cam
+
+
+@dataclass
+class ClosedLoopResult:
+    """A closed-loop run: the controller's :class:`SimulationResult` plus the perception log."""
+
+    sim: SimulationResult
+    options: LoopOptions
+    perception: PerceptionLog
+    camera: Any = None
+    wall_s: float = 0.0
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.sim.scenario
+
+    def frame_arrays(self) -> dict[str, np.ndarray]:
+        """Per-frame arrays: t, true and measured px, had_estimate, plus the perception log's columns."""
+        out = self.sim.frames.arrays() if self.sim.frames is not None else {}
+        if len(self.perception):
+            out.update(self.perception.arrays())
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        s = self.sim.summary()
+        s["detector"] = self.options.detector
+        s["camera_rate_hz"] = self.options.camera_rate_hz
+        s["between_frames"] = self.options.between_frames
+        s["background"] = (self.options.background or self.scenario.world.background)
+        s["occlusion"] = bool(self.scenario.world.occlusion if self.options.occlusion is None
+                              else self.options.occlusion)
+        s.setdefault("frames", 0)
+        s.setdefault("frames_without_estimate", 0)
+        s["frames_per_model"] = self.perception.model_counts()
+        if self.sim.frames is not None:
+            err = self.sim.frames.error_px()
+            ok = np.isfinite(err)
+            s["perception_rmse_px"] = float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else None
+            s["perception_p95_error_px"] = float(np.percentile(err[ok], 95)) if ok.any() else None
+        else:
+            s["perception_rmse_px"] = 0.0 if self.options.detector == "exact" else None
+        s["gated_frames"] = int(getattr(self.sim.measurement, "n_gated", 0))
+        means = self.perception.mean_ms()
+        s["mean_ms_per_frame"] = means["total"]
+        s["mean_ms_per_stage"] = {k: v for k, v in means.items() if k != "total"}
+        s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(self.perception.timings_ms["total"]) / 1e3)
+        s["wall_time_s"] = self.wall_s
+        s["loop_frames_per_s"] = (s["frames"] / self.sim.wall_s) if self.sim.wall_s > 0 and s["frames"] else None
+        return s
+
+
+def run_closed_loop(
+    scenario: Scenario,
+    *,
+    options: LoopOptions | None = None,
+    baseline: str | None = None,
+    start_px=None,
+    progress: bool | Callable[[float], None] = False,
+    t_final: float | None = None,
+) -> ClosedLoopResult:
+    """Run the scenario with the controller in the loop with the perception of ``options``."""
+    options = options or LoopOptions.from_scenario(scenario)
+    t0 = time.perf_counter()
+    meas, log, cam = make_measurement(scenario, options)
+    sim = simulate(scenario, measurement=meas, baseline=baseline, progress=progress, start_px=start_px,
+                   t_final=t_final)
+    return ClosedLoopResult(sim=sim, options=options, perception=log, camera=cam, wall_s=time.perf_counter() - t0)

@@ -1,0 +1,199 @@
+"""Figures and the animation of a closed-loop run, in the paper's style. All axes in map px.
+
+- :func:`plot_paper_trajectory` (Fig. 4): the camera's background with obstacle and source, the
+  true path (solid) and the perceived path (dashed, coloured by the model the ECA chose).
+- :func:`plot_xy_vs_time` (Fig. 2): perceived vs true x(t) and y(t), with zoomed insets.
+- :func:`write_animation`: a GIF of the camera view with the estimate, the chosen model and q.
+- :func:`write_run_outputs`: everything a run writes (summary, arrays, figures, animation).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_write_bytes, atomic_write_json, atomic_save_npz
+from .camera import ClosedLoopResult
+
+__all__ = ["MODEL_COLOURS", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation", "write_run_outputs"]
+
+MODEL_COLOURS = {"yolo": "tab:orange", "rtdetr": "tab:cyan", "exact": "tab:green", "noisy": "tab:purple"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path, dpi: int = 130) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi)
+    _plt().close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _frame_models(result: ClosedLoopResult) -> np.ndarray:
+    n = result.sim.frames.n_frames if result.sim.frames is not None else 0
+    models = np.asarray(result.perception.model, dtype="U8")
+    if models.size != n:  # no perception log ("noisy" oracle): one colour
+        models = np.full(n, result.options.detector, dtype="U8")
+    return models
+
+
+def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | None = None):
+    """Fig. 4: background, obstacle, source region, true path (solid), perceived path
+    (dashed, coloured by the detector that produced each frame's estimate)."""
+    plt = _plt()
+    from matplotlib.patches import Circle, Polygon
+
+    from ..world.scenario import diamond_vertices_px
+
+    sc = result.scenario
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.5, 4.8))
+    if result.camera is not None:
+        ax.imshow(result.camera.static_layer, extent=(0, sc.map.width, sc.map.height, 0), interpolation="bilinear")
+    else:
+        ax.add_patch(Circle(sc.obstacle.center, sc.obstacle.radius, color="0.25", zorder=2))
+        ax.add_patch(Circle(sc.source.center, sc.source.radius, color="gold", alpha=0.5, zorder=1))
+    ax.add_patch(Polygon(diamond_vertices_px(sc.obstacle.center, sc.diamond_radius_px), closed=True, fill=False,
+                         ls=":", ec="w", lw=0.8, zorder=2))
+    P = result.sim.position_px
+    ax.plot(P[:, 0], P[:, 1], color="k", lw=0.8, zorder=3, label="true path")
+    if result.sim.frames is not None and result.sim.frames.n_frames:
+        fa = result.sim.frames.arrays()
+        M = fa["measured_px"]
+        models = _frame_models(result)
+        ok = np.isfinite(M[:, 0])
+        for name in dict.fromkeys(models[ok]):
+            sel = ok & (models == name)
+            # dashed: consecutive frames of the same model joined; gaps where another model ran
+            Y = np.where(sel[:, None], M, np.nan)
+            ax.plot(Y[:, 0], Y[:, 1], ls="--", lw=1.0, color=MODEL_COLOURS.get(name, "m"), zorder=4,
+                    label=f"perceived ({name}, {int(sel.sum())} frames)")
+        miss = ~ok
+        if miss.any():
+            T = fa["true_px"][miss]
+            ax.plot(T[:, 0], T[:, 1], "x", color="r", ms=3, zorder=5, label=f"no estimate ({int(miss.sum())})")
+    ax.plot(*result.sim.start_px, "w^", mec="k", ms=7, zorder=6, label="start")
+    ax.set_xlim(0, sc.map.width)
+    ax.set_ylim(sc.map.height, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px, down)")
+    s = result.summary()
+    ax.set_title(title or (f"{s['detector']} @ {s['camera_rate_hz']:g} Hz on {s['background']}"
+                           f"{' + occlusion' if s['occlusion'] else ''}: reached={s['reached']}, "
+                           f"collided={s['collided']}, jumps={s['jumps']}"), fontsize=9)
+    ax.legend(loc="lower left", fontsize=7, ncol=2, framealpha=0.8)
+    return ax
+
+
+def plot_xy_vs_time(result: ClosedLoopResult):
+    """Fig. 2: perceived vs true x(t) and y(t) (px), each with a zoomed inset."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
+    t = result.sim.t
+    P = result.sim.position_px
+    fa = result.sim.frames.arrays() if result.sim.frames is not None else None
+    for i, (ax, lab) in enumerate(zip(axes, ("x", "y"))):
+        ax.plot(t, P[:, i], "k-", lw=0.8, label=f"true {lab}")
+        if fa is not None and fa["t"].size:
+            ax.plot(fa["t"], fa["measured_px"][:, i], ".", ms=2, color="tab:orange", label=f"perceived {lab}")
+        ax.set_ylabel(f"{lab} (px)")
+        ax.legend(loc="upper left", fontsize=7)
+        if fa is not None and fa["t"].size > 10:
+            mid = fa["t"].size // 2
+            w = max(5, fa["t"].size // 40)
+            sl = slice(mid - w, mid + w)
+            ins = ax.inset_axes([0.62, 0.08, 0.35, 0.42])
+            tt = fa["t"][sl]
+            sel = (t >= tt[0]) & (t <= tt[-1])
+            ins.plot(t[sel], P[sel, i], "k-", lw=0.8)
+            ins.plot(tt, fa["measured_px"][sl, i], ".", ms=3, color="tab:orange")
+            ins.tick_params(labelsize=6)
+            ins.set_title(f"zoom t = {tt[0]:.2f}..{tt[-1]:.2f} s", fontsize=6)
+    axes[-1].set_xlabel("t (s)")
+    s = result.summary()
+    rmse = s.get("perception_rmse_px")
+    fig.suptitle(f"{s['detector']}: perception RMSE along the path "
+                 f"{'n/a' if rmse is None else f'{rmse:.3f} px'}", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def write_animation(result: ClosedLoopResult, path: str | Path, *, max_frames: int = 120, fps: int = 12,
+                    upscale: int = 3) -> Path | None:
+    """A GIF of the camera view (re-rendered from the logged true positions: rendering is a pure
+    function of the state) with the estimate (cross), the chosen model and the mode q written on
+    it. Returns None when the run had no camera."""
+    if result.camera is None or result.sim.frames is None or result.sim.frames.n_frames == 0:
+        return None
+    import imageio.v3 as iio
+    from PIL import Image, ImageDraw
+
+    cam = result.camera
+    fa = result.sim.frames.arrays()
+    models = _frame_models(result)
+    n = fa["t"].size
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).astype(int))
+    sol_t, q = result.sim.t, result.sim.q
+    scale = cam.image_shape[1] / result.scenario.map.width
+    frames = []
+    for i in idx:
+        img = cam.render(fa["true_px"][i], int(fa["frame_index"][i]))
+        im = Image.fromarray(img).resize((img.shape[1] * upscale, img.shape[0] * upscale), Image.NEAREST)
+        d = ImageDraw.Draw(im)
+        m = fa["measured_px"][i]
+        s = scale * upscale
+        if np.all(np.isfinite(m)):
+            x, y = m * s
+            col = {"yolo": (255, 140, 0), "rtdetr": (0, 200, 255)}.get(models[i], (255, 0, 255))
+            d.line([(x - 6, y), (x + 6, y)], fill=col, width=2)
+            d.line([(x, y - 6), (x, y + 6)], fill=col, width=2)
+        qi = int(q[min(np.searchsorted(sol_t, fa["t"][i]), q.size - 1)])
+        text = f"t={fa['t'][i]:5.2f}s  model={models[i] if np.isfinite(m[0]) else 'none'}  q={qi}"
+        d.rectangle([0, 0, im.width, 14], fill=(0, 0, 0))
+        d.text((3, 2), text, fill=(255, 255, 255))
+        frames.append(np.asarray(im))
+    buf = io.BytesIO()
+    iio.imwrite(buf, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
+    return atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def write_run_outputs(result: ClosedLoopResult, out_dir: str | Path, *, animation: bool = True) -> dict[str, Path]:
+    """Write a run's files into ``out_dir`` (each atomically): ``summary.json``, ``arc.npz``
+    (hybrid arc, px), ``frames.npz`` (per-frame log), ``trajectory.png`` (Fig. 4 style),
+    ``xy_vs_time.png`` (Fig. 2 style) and ``camera.gif``."""
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    sol = result.sim.solution
+    arrays = dict(t=sol.t, j=sol.j, x=sol.x, position_px=result.sim.position_px, q=result.sim.q,
+                  jump_times=sol.jump_times)
+    if result.sim.p_hat_px is not None:
+        arrays["p_hat_px"] = result.sim.p_hat_px
+    paths["arc"] = atomic_save_npz(out / "arc.npz", **arrays)
+    fr = result.frame_arrays()
+    if fr:
+        paths["frames"] = atomic_save_npz(out / "frames.npz", **fr)
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    plot_paper_trajectory(result, ax=ax)
+    fig.tight_layout()
+    paths["trajectory"] = _save(fig, out / "trajectory.png")
+    if result.sim.frames is not None:
+        paths["xy_vs_time"] = _save(plot_xy_vs_time(result), out / "xy_vs_time.png")
+    if animation:
+        gif = write_animation(result, out / "camera.gif")
+        if gif is not None:
+            paths["animation"] = gif
+    # the summary goes last: its presence means the run's files are complete
+    paths["summary"] = atomic_write_json(out / "summary.json", result.summary())
+    return paths
