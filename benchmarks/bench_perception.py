@@ -66,7 +66,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=4242)
     args = ap.parse_args()
 
-    ests = {k: load_estimator(k, models_dir=args.models_dir, threads=args.threads) for k in ("yolo", "rtdetr", "hybrid")}
+    ests = {k: load_estimator(k, models_dir=args.models_dir, threads=args.threads)
+            for k in ("yolo", "rtdetr", "hybrid")}
     ests["hybrid+fallback"] = load_estimator("hybrid", models_dir=args.models_dir, threads=args.threads,
                                              fallback_on_miss=True)
     print(f"onnxruntime threads per model: {args.threads}; {os.cpu_count()} logical CPUs; batch 1 unless stated")

@@ -62,10 +62,14 @@ __all__ = [
     "make_camera",
     "eca_model_card",
     "PAPER_BACKGROUNDS",
+    "ECA_RENDER_SEED_OFFSET",
 ]
 
 ECA_CLASSES: tuple[str, str] = ("yolo", "rtdetr")
 """Index 0 of the adapter vector is YOLOv10, index 1 RT-DETR."""
+
+ECA_RENDER_SEED_OFFSET = 7_000_000
+"""Added to ``train_eca``'s seed for the frames it renders, so they never repeat a dataset export's."""
 
 _REBUILD_HINT = "rebuild it with `sourceseek train eca --out DIR` (needs the [train] extra) and copy DIR/eca.onnx"
 
@@ -538,9 +542,11 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
               ship: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> EcaTrainResult:
     """Train the ECA on oracle labels computed with the detectors in ``models_dir`` (shipped ones by default).
 
-    Frames come from ``data`` (a ``sourceseek dataset`` export with ``manifest.csv``; note that
-    the detectors' errors on their own training images are optimistic) or, when None (recommended,
-    and how the shipped ECA was made), are rendered on the fly with a fresh seed: ``n_frames`` frames over ``backgrounds`` (default: the four paper backgrounds), a
+    Frames come from ``data`` (a ``sourceseek dataset`` export with ``manifest.csv``; only its val and
+    test splits are used, since the detectors' errors on their own training images are optimistic)
+    or, when None (recommended, and how the shipped ECA was made), are rendered on the fly with a
+    fresh seed (``seed + ECA_RENDER_SEED_OFFSET``, away from the dataset exporter's seeds):
+    ``n_frames`` frames over ``backgrounds`` (default: :func:`default_training_backgrounds`), a
     ``noise_fraction`` with sensor noise/blur (complexity the ECA must recognise) and an
     ``occlusion_fraction`` with occluders (default 0: as the paper, occlusions are test-time only).
 
@@ -593,7 +599,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             bgs = list(backgrounds) if backgrounds else default_training_backgrounds()
             with _progress_bar(progress) as bar:
                 task = bar.add_task("render frames", total=int(n_frames))
-                data = render_eca_frames(n_frames, backgrounds=bgs, scale=scale, seed=seed,
+                data = render_eca_frames(n_frames, backgrounds=bgs, scale=scale,
+                                         seed=seed + ECA_RENDER_SEED_OFFSET,
                                          noise_fraction=noise_fraction, occlusion_fraction=occlusion_fraction,
                                          progress=lambda k: bar.update(task, advance=k))
         atomic_save_npz(frames_path, frames=data.frames, positions_px=data.positions_px,

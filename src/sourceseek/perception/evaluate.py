@@ -1,9 +1,10 @@
 """The Table-1 evaluation: YOLOv10, RT-DETR and the hybrid, per background, with and without occlusions.
 
 For each condition (background x occlusion on/off) ``n_frames`` frames are rendered by the world
-camera at uniformly random robot positions (uniform over the free map; fresh seed, not the
-training seeds). Every estimator runs on the same frames through :func:`load_estimator` (the code
-path of the closed loop), one frame at a time (batch 1), after a short warm-up, taking turns in chunks of 25 frames.
+camera at robot positions uniform over the free map (fresh seed, not the training seeds). Every
+estimator runs on the same frames through :func:`load_estimator` (the code path of the closed loop),
+one frame at a time (batch 1), after a short warm-up, the estimators taking turns in chunks of 25
+frames.
 
 Metrics (all errors Euclidean, in map px, against the rendered position):
 
