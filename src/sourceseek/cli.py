@@ -283,6 +283,43 @@ def run_cmd(
             "frames_without_estimate", "frames_per_model", "perception_rmse_px", "mean_ms_per_frame", "wall_time_s")
     Console().print_json(json.dumps({k: s.get(k) for k in keys}))
     Console().print(f"wrote {out}/ (summary.json, trajectory.png, xy_vs_time.png, camera.gif, arc.npz, frames.npz)")
+
+
+@app.command("reproduce")
+def reproduce_cmd(
+    out: Path = typer.Option(Path("runs/reproduce"), "--out", help="output folder (rerun with the same folder "
+                             "to resume: finished runs are not recomputed)"),
+    camera_rate: float = typer.Option(50.0, "--camera-rate", help="camera frames per second for every run"),
+    t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
+    eval_frames: int = typer.Option(200, "--eval-frames", help="Table-1 frames per background and occlusion setting"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),
+    seed: int = typer.Option(0, "--seed", help="seed of the renderer and occlusions"),
+    animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),
+) -> None:
+    """The paper's experiments in one command: Table 1, Fig. 4 backgrounds, Fig. 5 occlusions, hybrid vs smooth."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reproduce
+
+    console = Console()
+    try:
+        cfg = ReproduceConfig(camera_rate_hz=camera_rate, t_final=t_final, eval_frames=eval_frames, workers=workers,
+                              seed=seed, animations=animations)
+        ev, loops = plan_jobs(cfg)
+        with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
+                      TimeElapsedColumn(), console=console) as prog:
+            task = prog.add_task("", total=len(loops) + 1)
+
+            def tick(o):
+                prog.update(task, advance=1, description=f"{o.name}: {o.status}")
+                if o.status == "failed":
+                    console.print(f"[red]failed[/] {o.name}:\n{o.error}")
+
+            page = reproduce(out, config=cfg, on_outcome=tick)
+    except (ValueError, OSError, RuntimeError) as exc:
+        _fail(exc)
+    console.print(f"report: {page}  (and {page.with_suffix('.md')})")
 # <<< end closedloop >>>
 
 

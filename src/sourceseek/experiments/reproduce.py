@@ -1,0 +1,333 @@
+"""``sourceseek reproduce``: the paper's experiments in one command, resumable and in parallel.
+
+What it runs (every closed-loop run compares the same position sources: YOLOv10 only, RT-DETR
+only, the hybrid ECA selector, the oracle selector and the exact position):
+
+1. **Table 1** (grassland, Fig. 4(a)): the static perception evaluation of
+   :mod:`sourceseek.perception.evaluate` (per background, clean and occluded) next to the
+   closed-loop runs on grassland.
+2. **Fig. 4**: closed-loop runs on the four paper backgrounds (grassland, cracked land, two oceans).
+3. **Fig. 5**: the same with test-time occlusion bubbles, with snapshots of the camera view at
+   several instants.
+4. **Hybrid vs smooth**: both controllers, hybrid perception in the loop, from a start behind the
+   obstacle.
+
+Each run is a job of :mod:`sourceseek.experiments.runner`: it has its own folder under
+``<out>/runs/``, is skipped when its ``done.json`` records the same spec (an interrupted
+``reproduce`` resumes without recomputing finished runs), and writes every file atomically. Runs
+execute in parallel worker processes, one per core. The report (``report.md`` and a
+self-contained ``report.html``) is rebuilt from the runs' files at the end.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..io import atomic_write_bytes, atomic_write_json, read_json_or_none
+from ..world.scenario import Scenario, paper_scenario
+from .report import Report
+from .runner import JobOutcome, run_jobs
+
+__all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "run_loop_job", "run_eval_job", "reproduce"]
+
+PAPER_BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
+LOOP_DETECTORS = ("yolo", "rtdetr", "hybrid", "oracle", "exact")
+DETECTOR_LABELS = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)", "oracle": "oracle selector",
+                   "exact": "exact position", "noisy": "noisy oracle"}
+
+
+@dataclass(frozen=True)
+class LoopJob:
+    """One closed-loop run (all fields JSON-able; the scenario travels as TOML text)."""
+
+    name: str
+    scenario_toml: str
+    detector: str
+    background: str
+    occlusion: bool
+    start_px: tuple[float, float]
+    baseline: str | None
+    camera_rate_hz: float
+    between_frames: str
+    seed: int
+    t_final: float
+    animation: bool
+    snapshots: int  # camera-view snapshots to save (Fig. 5); 0 = none
+    models_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """The static Table-1 perception evaluation."""
+
+    name: str
+    backgrounds: tuple[str, ...]
+    n_frames: int
+    seed: int
+    models_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """What ``reproduce`` runs. camera_rate_hz (Hz) and t_final (s) apply to every closed-loop run;
+    eval_frames is the number of frames per background and occlusion condition of Table 1."""
+
+    camera_rate_hz: float = 50.0
+    between_frames: str = "dead_reckoning"
+    t_final: float = 60.0
+    seed: int = 0
+    eval_frames: int = 200
+    backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
+    detectors: tuple[str, ...] = LOOP_DETECTORS
+    behind_start_px: tuple[float, float] = (10.0, 30.0)
+    workers: int | None = None
+    models_dir: str | None = None
+    animations: bool = True
+
+
+def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None) -> tuple[EvalJob, list[LoopJob]]:
+    """The evaluation job and the closed-loop jobs of a reproduction."""
+    sc = scenario or paper_scenario()
+    toml = sc.to_toml()
+    start = tuple(float(v) for v in sc.robot.start)
+    jobs: list[LoopJob] = []
+
+    def job(name, det, bg, occ, *, start_px=start, baseline=None, animation=False, snapshots=0):
+        return LoopJob(name=name, scenario_toml=toml, detector=det, background=bg, occlusion=occ,
+                       start_px=tuple(start_px), baseline=baseline, camera_rate_hz=float(config.camera_rate_hz),
+                       between_frames=config.between_frames, seed=int(config.seed), t_final=float(config.t_final),
+                       animation=animation, snapshots=snapshots, models_dir=config.models_dir)
+
+    for bg in config.backgrounds:
+        for occ in (False, True):
+            for det in config.detectors:
+                if det == "exact" and occ:
+                    continue  # no camera: occlusion changes nothing
+                name = f"{bg}{'+occl' if occ else ''}/{det}"
+                anim = config.animations and det == "hybrid" and bg == config.backgrounds[0]
+                jobs.append(job(name.replace("/", "__"), det, bg, occ, animation=anim,
+                                snapshots=4 if (occ and det == "hybrid") else 0))
+    bg0 = config.backgrounds[0]
+    for base in (None, "smooth"):
+        label = "smooth" if base else "hybrid_controller"
+        jobs.append(job(f"behind__{label}", "hybrid", bg0, False, start_px=config.behind_start_px, baseline=base))
+    ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
+                 seed=20261213, models_dir=config.models_dir)
+    return ev, jobs
+
+
+# ------------------------------------------------------------------ job functions (run in workers)
+
+
+def _limit_threads() -> None:
+    # one worker per core: keep numpy/BLAS from oversubscribing the machine
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def run_loop_job(job: LoopJob, folder: Path) -> dict:
+    """Execute one :class:`LoopJob` into ``folder``; returns its summary."""
+    import tomllib
+
+    _limit_threads()
+    from ..closedloop.camera import LoopOptions, run_closed_loop
+    from ..closedloop.figures import write_run_outputs
+
+    sc = Scenario.from_dict(tomllib.loads(job.scenario_toml), origin=f"job {job.name}")
+    sc = replace(sc, sim=replace(sc.sim, t_final=job.t_final, seed=job.seed))
+    opts = LoopOptions(detector=job.detector, camera_rate_hz=job.camera_rate_hz, between_frames=job.between_frames,
+                       background=job.background, occlusion=job.occlusion, seed=job.seed, threads=1,
+                       models_dir=job.models_dir)
+    res = run_closed_loop(sc, options=opts, baseline=job.baseline, start_px=job.start_px)
+    write_run_outputs(res, folder, animation=job.animation)
+    if job.snapshots:
+        _write_snapshots(res, folder / "snapshots.png", job.snapshots)
+    return res.summary()
+
+
+def _write_snapshots(result, path: Path, n: int) -> Path | None:
+    """Fig. 5: the camera view (with the occlusion bubbles of that frame) at ``n`` instants,
+    with the true position (white circle) and the estimate (cross, coloured by model)."""
+    if result.camera is None or result.sim.frames is None or result.sim.frames.n_frames == 0:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from ..closedloop.figures import MODEL_COLOURS
+
+    fa = result.sim.frames.arrays()
+    models = np.asarray(result.perception.model)
+    k = fa["t"].size
+    idx = np.linspace(0, k - 1, n + 2).astype(int)[1:-1]
+    sc = result.scenario
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.4))
+    for ax, i in zip(np.atleast_1d(axes), idx):
+        img = result.camera.render(fa["true_px"][i], int(fa["frame_index"][i]))
+        ax.imshow(img, extent=(0, sc.map.width, sc.map.height, 0))
+        ax.plot(*fa["true_px"][i], "o", mfc="none", mec="w", ms=8)
+        m = fa["measured_px"][i]
+        lab = models[i] if i < models.size else result.options.detector
+        if np.all(np.isfinite(m)):
+            ax.plot(*m, "x", color=MODEL_COLOURS.get(lab, "m"), ms=8, mew=2)
+        ax.set_title(f"t = {fa['t'][i]:.2f} s, {lab if np.isfinite(m[0]) else 'no estimate'}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def run_eval_job(job: EvalJob, folder: Path) -> dict:
+    """Execute the Table-1 evaluation into ``folder``; returns its results (JSON)."""
+    _limit_threads()
+    from ..perception.evaluate import EvalConfig, run_evaluation
+
+    cfg = EvalConfig(backgrounds=job.backgrounds, occlusion="both", n_frames=job.n_frames, seed=job.seed,
+                     threads=1, models_dir=job.models_dir)
+    res = run_evaluation(cfg, out=folder, resume=True, log=lambda s: None)
+    return {"table1_md": str(folder / "table1.md"), "aggregates": res.get("aggregates")}
+
+
+def _dispatch(job, folder: Path) -> dict:
+    return run_eval_job(job, folder) if isinstance(job, EvalJob) else run_loop_job(job, folder)
+
+
+# ------------------------------------------------------------------ driver and report
+
+
+def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), scenario: Scenario | None = None,
+              on_outcome: Callable[[JobOutcome], None] | None = None) -> Path:
+    """Run (or resume) everything into ``out`` and write ``out/report.md`` and ``out/report.html``.
+    Returns the path of the HTML report."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    ev, loops = plan_jobs(config, scenario)
+    # the evaluation is the longest job: start it first so it overlaps the closed-loop runs
+    outcomes = run_jobs(_dispatch, [ev, *loops], out / "runs", workers=config.workers, on_outcome=on_outcome)
+    wall = time.perf_counter() - t0
+    failed = [o for o in outcomes if o.status == "failed"]
+    atomic_write_json(out / "outcomes.json", {
+        "wall_s": wall, "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in config.__dict__.items()},
+        "outcomes": [{"name": o.name, "status": o.status, "wall_s": o.wall_s, "error": o.error} for o in outcomes]})
+    _, page = build_report(out, config, loops, wall_s=wall, failed=failed)
+    return page
+
+
+def _summary(out: Path, name: str) -> dict | None:
+    return read_json_or_none(out / "runs" / name / "summary.json")
+
+
+def _fmt(v, nd=2):
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def _loop_row(label: str, s: dict | None) -> list:
+    if s is None:
+        return [label] + ["(failed)"] * 8
+    per = s.get("frames_per_model") or {}
+    share = ", ".join(f"{k} {v}" for k, v in per.items()) if per else "-"
+    return [label, _fmt(s.get("reached")), _fmt(s.get("collided")), _fmt(s.get("time_to_source_s")),
+            _fmt(s.get("min_clearance_px")), s.get("jumps"), _fmt(s.get("perception_rmse_px"), 3),
+            f"{s.get('frames_without_estimate', 0)}/{s.get('frames', 0)}", _fmt(s.get("mean_ms_per_frame")), share]
+
+
+_LOOP_HEADER = ["position source", "reached", "collided", "time to source (s)", "min clearance (px)", "jumps",
+                "perception RMSE (px)", "frames w/o estimate", "ms / frame", "frames per model"]
+
+
+def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wall_s: float,
+                 failed: list[JobOutcome]) -> tuple[Path, Path]:
+    """Assemble ``report.md`` / ``report.html`` from the runs' files."""
+    rep = Report("sourceseek: reproduction of the paper's experiments")
+    rep.paragraph(
+        f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {os.cpu_count()} CPU cores; "
+        f"total wall time of this invocation {wall_s:.0f} s (finished runs are reused on a rerun). Camera at "
+        f"{config.camera_rate_hz:g} Hz with {config.between_frames.replace('_', ' ')} between frames; horizon "
+        f"{config.t_final:g} s; seed {config.seed}. Distances in map px (map 100 x 60), times in s; perception RMSE "
+        "is the Euclidean error of the per-frame estimates along the closed-loop path (frames with an estimate).")
+    if failed:
+        rep.paragraph("FAILED runs: " + "; ".join(f"{o.name}: {(o.error or '').strip().splitlines()[-1]}"
+                                                   for o in failed))
+
+    rep.heading("Table 1: perception on static frames")
+    t1 = out / "runs" / "table1" / "table1.md"
+    if t1.is_file():
+        rep.paragraph("Paper (their hardware): YOLOv10 0.53 px / 14.33 ms, RT-DETR 0.11 px / 40.52 ms, hybrid "
+                      "0.28 px / 23.45 ms. Ours, measured here on this machine, batch 1, end to end:")
+        rep.blocks.append(_raw_markdown(t1.read_text(encoding="utf-8")))
+        png = out / "runs" / "table1" / "error_vs_position.png"
+        if png.is_file():
+            rep.figure(png.relative_to(out), "Perception error against position (static frames)")
+    else:
+        rep.paragraph("Table 1 evaluation did not finish (see outcomes.json).")
+
+    by_name = {j.name: j for j in loops}
+    for occ in (False, True):
+        rep.heading("Fig. 5: closed loop with occlusion bubbles" if occ else
+                    "Fig. 4 and Table 1 (closed loop): the four backgrounds")
+        for bg in config.backgrounds:
+            rows = []
+            for det in config.detectors:
+                name = f"{bg}{'+occl' if occ else ''}__{det}"
+                if name in by_name:
+                    rows.append(_loop_row(DETECTOR_LABELS.get(det, det), _summary(out, name)))
+            rep.table(_LOOP_HEADER, rows, caption=f"{bg}{' with occlusions' if occ else ''}")
+            hyb = f"{bg}{'+occl' if occ else ''}__hybrid"
+            fig = out / "runs" / hyb / "trajectory.png"
+            if fig.is_file():
+                rep.figure(fig.relative_to(out), f"{bg}{' + occlusion' if occ else ''}: hybrid perception in the "
+                           "loop; true path solid, perceived path dashed, coloured by the chosen model")
+            snap = out / "runs" / hyb / "snapshots.png"
+            if snap.is_file():
+                rep.figure(snap.relative_to(out), f"{bg} + occlusion: camera view at several instants")
+            if not occ and bg == config.backgrounds[0]:
+                xy = out / "runs" / hyb / "xy_vs_time.png"
+                if xy.is_file():
+                    rep.figure(xy.relative_to(out), "Fig. 2: perceived vs true x(t), y(t) (hybrid, grassland)")
+                gif = out / "runs" / hyb / "camera.gif"
+                if gif.is_file():
+                    rep.paragraph(f"Animation of the camera view: {gif.relative_to(out).as_posix()}")
+
+    rep.heading("Hybrid controller vs smooth baseline from behind the obstacle")
+    rows = [_loop_row(lab, _summary(out, f"behind__{key}"))
+            for key, lab in (("hybrid_controller", "hybrid controller"), ("smooth", "smooth baseline"))]
+    rep.table(_LOOP_HEADER, rows, caption=f"start {config.behind_start_px} px, hybrid perception in the loop")
+    for key in ("hybrid_controller", "smooth"):
+        fig = out / "runs" / f"behind__{key}" / "trajectory.png"
+        if fig.is_file():
+            rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from {config.behind_start_px}")
+
+    # machine-readable collection of everything
+    everything = {j.name: _summary(out, j.name) for j in loops}
+    atomic_write_json(out / "closed_loop_summaries.json", everything)
+    return rep.write(out)
+
+
+def _raw_markdown(text: str):
+    """The first Markdown table of ``text`` (the evaluation's table1.md) as a report table block."""
+    from .report import _Paragraph, _Table
+
+    rows = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("|")]
+    if len(rows) < 2:
+        return _Paragraph(text)
+    header = [c.strip() for c in rows[0].strip("|").split("|")]
+    body = [[c.strip() for c in r.strip("|").split("|")] for r in rows[2:]]
+    return _Table(header, body, caption="")

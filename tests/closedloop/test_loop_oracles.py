@@ -1,0 +1,81 @@
+"""Closed loop with the exact position and the noisy oracle (no trained models needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
+from sourceseek.world.scenario import ScenarioError, paper_scenario
+
+SCENE = paper_scenario()
+
+
+def _check_safe_and_reached(s):
+    assert s["reached"], s
+    assert not s["collided"], s
+    assert s["min_clearance_px"] > 0.0
+    if tuple(s["start_px"]) == SCENE.robot.start:  # starts near the map edge dither over it by up to a = 5 px
+        assert not s["left_map"]
+
+
+@pytest.mark.parametrize("start", [(25.0, 5.0), (10.0, 30.0)])
+def test_exact_position_reaches(start):
+    r = run_closed_loop(SCENE, options=LoopOptions(detector="exact"), start_px=start)
+    s = r.summary()
+    _check_safe_and_reached(s)
+    assert s["perception_rmse_px"] == 0.0
+    assert s["frames"] == 0
+
+
+@pytest.mark.parametrize("start", [(25.0, 5.0), (10.0, 30.0), (5.0, 31.0)])
+def test_noisy_oracle_with_dropouts_and_outliers_reaches(start):
+    # 0.5 px noise, 10% dropped frames, occasional 20 px outliers, camera at 50 Hz with dead reckoning
+    opts = LoopOptions(detector="noisy", noise_px=0.5, dropout_prob=0.10, outlier_prob=0.02, outlier_px=20.0,
+                       camera_rate_hz=50.0, seed=3)
+    r = run_closed_loop(SCENE, options=opts, start_px=start)
+    s = r.summary()
+    _check_safe_and_reached(s)
+    frames = r.sim.frames.arrays()
+    # the dropped frames and the gated outliers are counted, not silently replaced
+    assert s["frames_without_estimate"] == int((~frames["had_estimate"]).sum())
+    assert 0.05 * s["frames"] < s["frames_without_estimate"] < 0.25 * s["frames"]
+    # accepted estimates carry only the Gaussian noise: sqrt(2) * 0.5 px RMS Euclidean
+    assert 0.5 < s["perception_rmse_px"] < 1.0
+    assert s["gated_frames"] >= 1
+
+
+def test_gate_rejects_outliers_that_would_otherwise_reach_the_controller():
+    base = dict(detector="noisy", noise_px=0.5, dropout_prob=0.0, outlier_prob=0.05, outlier_px=20.0, seed=1)
+    gated = run_closed_loop(SCENE, options=LoopOptions(**base), t_final=5.0)
+    open_ = run_closed_loop(SCENE, options=LoopOptions(**base, gate_px=None), t_final=5.0)
+    e_gated = gated.sim.frames.error_px()
+    e_open = open_.sim.frames.error_px()
+    assert np.nanmax(e_open) > 15.0          # outliers pass without the gate
+    assert np.nanmax(e_gated) < 5.0          # and are rejected with it
+    assert gated.summary()["gated_frames"] > 0
+
+
+def test_dead_reckoning_survives_a_camera_rate_where_zoh_degrades():
+    # same noiseless camera at 10 Hz: dead reckoning keeps the estimate within a fraction of the dither,
+    # the zero-order hold lets it lag by up to a dither period of motion
+    dr = run_closed_loop(SCENE, options=LoopOptions(detector="noisy", noise_px=0.0, dropout_prob=0.0,
+                                                    outlier_prob=0.0, camera_rate_hz=10.0,
+                                                    between_frames="dead_reckoning"), t_final=3.0)
+    zoh = run_closed_loop(SCENE, options=LoopOptions(detector="noisy", noise_px=0.0, dropout_prob=0.0,
+                                                     outlier_prob=0.0, camera_rate_hz=10.0,
+                                                     between_frames="zoh"), t_final=3.0)
+    lag = lambda r: float(np.sqrt(np.mean(np.sum((r.sim.p_hat_px - r.sim.position_px) ** 2, axis=1))))
+    assert lag(dr) < 0.05
+    assert lag(zoh) > 2.0
+
+
+def test_loop_options_reject_bad_input():
+    with pytest.raises(ScenarioError, match="--detector"):
+        LoopOptions(detector="resnet")
+    with pytest.raises(ScenarioError, match="--camera-rate"):
+        LoopOptions(camera_rate_hz=-5)
+    with pytest.raises(ScenarioError, match="--between-frames"):
+        LoopOptions(between_frames="hold")
+    with pytest.raises(ScenarioError, match="--gate-px"):
+        LoopOptions(gate_px=0.0)
