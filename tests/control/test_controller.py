@@ -78,6 +78,7 @@ def test_batched_controller_matches_scalar_solutions():
     hb = sk.build_batch()
     ev = Event("reached", lambda X, t, j: (X[:, 0] - 0.9) ** 2 + (X[:, 1] - 0.3) ** 2 <= 0.07 ** 2)
     b = solve_batch(hb.system, hb.initial_state(starts, mu_angle=0.3), t_span=(0, 15), dt=1e-3, events=[ev],
+                    priority=sk.params.priority,
                     keep_jump_times=True, zeno_rate=None)
     for i, s in enumerate(starts):
         _, _, sol = run(tuple(s), t=15.0)

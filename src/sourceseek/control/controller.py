@@ -89,7 +89,7 @@ class HybridESParams:
     lam: float = 0.09
     rho_b: float = 0.01
     barrier_gain: float = 300.0
-    priority: Literal["jump", "flow"] = "jump"
+    priority: Literal["jump", "flow"] = "flow"
     v_floor: float = 1e-3
     v_max: float = 100.0
     flow_below: float = 0.0
@@ -341,7 +341,8 @@ class ExtremumSeeker:
 
     def build_batch(self) -> SeekerHDS:
         """Vectorised closed loop with exact positions, for :func:`sourceseek.hybrid.solve_batch`
-        (state rows laid out as :data:`STATE_NAMES`)."""
+        (state rows laid out as :data:`STATE_NAMES`). Same arithmetic as :meth:`build`,
+        written to keep the number of numpy operations per step small."""
         p = self.params
         stats = SeekerStats()
         a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
@@ -349,59 +350,132 @@ class ExtremumSeeker:
         rho, gain, floor, vmax = p.rho_b, p.barrier_gain, p.v_floor, p.v_max
         L = max(1.0, rho)
         fb = p.flow_below
-        cost = self.field.cost
-        sqd = self._sqdist
+        fld = self.field
+        quad = isinstance(fld, QuadraticField)
+        if quad:
+            fcx, fcy = fld.center
+            fsc = float(fld.scale)
         hybrid = self.hybrid
+        cov = self.covering
+        x0, y0 = cov.center
+        r = cov.radius
 
-        def Vb(Q, X, Y, count=True):
-            s = sqd(Q, X, Y)
-            c = cost(X, Y) + floor
-            act = s < rho
-            if act.any():
+        def sqd(S, X, Y):
+            """Squared distance to the forbidden set; S = +1 (q=1) / -1 (q=2), scalar or array."""
+            if not hybrid:
+                return cov.sqdist_to_diamond(X, Y)
+            dx = X - x0
+            dy = Y - y0
+            dy *= S
+            dy += r
+            u = dy + dx
+            dy -= dx
+            np.minimum(u, 0.0, out=u)
+            np.minimum(dy, 0.0, out=dy)
+            u *= u
+            dy *= dy
+            u += dy
+            u *= 0.5
+            return u
+
+        def Vb(S, X, Y, count=True):
+            s = sqd(S, X, Y)
+            if quad:
+                c = X - fcx
+                c *= c
+                ey = Y - fcy
+                ey *= ey
+                c += ey
+                if fsc != 1.0:
+                    c *= fsc
+                c += floor
+            else:
+                c = fld.cost(X, Y) + floor
+            act = np.flatnonzero(s < rho)
+            if act.size:
                 sa = s[act]
                 with np.errstate(divide="ignore"):
-                    c[act] += gain * (sa - rho) ** 2 * np.log(L / sa)
-            sat = (s <= 0.0) | (c > vmax)
-            if sat.any():
+                    b = np.log(L / sa)
+                sa -= rho
+                sa *= sa
+                b *= sa
+                b *= gain
+                c[act] += b
+                if c.max() > vmax or s[act].min() <= 0.0:
+                    sat = (s <= 0.0) | (c > vmax)
+                    if count:
+                        stats.v_saturated += int(np.count_nonzero(sat))
+                    c[sat] = vmax
+            elif c.max() > vmax:
+                sat = c > vmax
                 if count:
                     stats.v_saturated += int(np.count_nonzero(sat))
                 c[sat] = vmax
             return c
 
+        rot_cache: dict[float, tuple[float, float, float, float]] = {}
+
         def flow_step(Xs, t, j, h):
             px, py, m1, m2, Q = Xs[:, 0], Xs[:, 1], Xs[:, 2], Xs[:, 3], Xs[:, 4]
-            ch, sh = math.cos(0.5 * omega * h), math.sin(0.5 * omega * h)
-            cf, sf = math.cos(omega * h), math.sin(omega * h)
-            n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
-            f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
+            rc = rot_cache.get(h)
+            if rc is None:
+                rc = rot_cache[h] = (math.cos(0.5 * omega * h), math.sin(0.5 * omega * h),
+                                     math.cos(omega * h), math.sin(omega * h))
+            ch, sh, cf, sf = rc
+            S = 3.0 - 2.0 * Q if hybrid else 1.0
+            n1 = m1 * ch + m2 * sh
+            n2 = m2 * ch - m1 * sh
+            f1 = m1 * cf + m2 * sf
+            f2 = m2 * cf - m1 * sf
             hh = 0.5 * h
-            gv = g * Vb(Q, px, py)
-            k1x, k1y = aw * m2 - gv * m1, -aw * m1 - gv * m2
-            gv = g * Vb(Q, px + hh * k1x, py + hh * k1y)
-            k2x, k2y = aw * n2 - gv * n1, -aw * n1 - gv * n2
-            gv = g * Vb(Q, px + hh * k2x, py + hh * k2y)
-            k3x, k3y = aw * n2 - gv * n1, -aw * n1 - gv * n2
-            gv = g * Vb(Q, px + h * k3x, py + h * k3y)
-            k4x, k4y = aw * f2 - gv * f1, -aw * f1 - gv * f2
-            h6 = h / 6.0
-            out = np.empty_like(Xs)
-            out[:, 0] = px + h6 * (k1x + 2.0 * (k2x + k3x) + k4x)
-            out[:, 1] = py + h6 * (k1y + 2.0 * (k2y + k3y) + k4y)
+            out = np.empty(Xs.shape, order="F")
+            ax, ay = out[:, 0], out[:, 1]  # accumulate k1 + 2 k2 + 2 k3 + k4 in place
+
+            def stage(qx, qy, e1, e2):
+                gv = Vb(S, qx, qy)
+                gv *= g
+                kx = e1 * gv
+                np.subtract(aw * e2, kx, out=kx)
+                ky = e2 * gv
+                ky += aw * e1
+                np.negative(ky, out=ky)
+                return kx, ky
+
+            kx, ky = stage(px, py, m1, m2)
+            ax[:] = kx
+            ay[:] = ky
+            kx, ky = stage(px + hh * kx, py + hh * ky, n1, n2)
+            ax += 2.0 * kx
+            ay += 2.0 * ky
+            kx, ky = stage(px + hh * kx, py + hh * ky, n1, n2)
+            ax += 2.0 * kx
+            ay += 2.0 * ky
+            kx, ky = stage(px + h * kx, py + h * ky, f1, f2)
+            ax += kx
+            ay += ky
+            ax *= h / 6.0
+            ay *= h / 6.0
+            ax += px
+            ay += py
             out[:, 2] = f1
             out[:, 3] = f2
             out[:, 4] = Q
             return out
 
         def sets(Xs, t, j):
+            n = Xs.shape[0]
             if not hybrid:
-                n = Xs.shape[0]
                 return np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
             px, py, Q = Xs[:, 0], Xs[:, 1], Xs[:, 4]
-            v1 = Vb(1.0, px, py, False)
-            v2 = Vb(2.0, px, py, False)
-            one = Q == 1.0
-            vq = np.where(one, v1, v2)
-            vo = np.where(one, v2, v1)
+            two = Q != 1.0
+            if two.any():
+                v1 = Vb(1.0, px, py, False)
+                v2 = Vb(-1.0, px, py, False)
+                vq = np.where(two, v2, v1)
+                vo = np.where(two, v1, v2)
+            else:
+                vq = Vb(1.0, px, py, False)
+                vo = Vb(-1.0, px, py, False)
             C = vq <= chi * vo
             D = vq >= (chi - lam) * vo
             if fb > 0:
@@ -462,6 +536,9 @@ class _FrameSampler:
         if t < self.next_t - self.eps:
             return x
         k = self.k
+        # The estimate the controller holds right now (held or dead-reckoned), px: measurements
+        # may use it as a prediction, e.g. to gate outliers.
+        self.meas.prior_px = np.array((x[5] * PX_PER_UNIT, x[6] * PX_PER_UNIT))
         est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
         if self.rate:
             k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)

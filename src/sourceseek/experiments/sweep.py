@@ -59,7 +59,7 @@ class SweepResult:
     jumps: np.ndarray
     final_px: np.ndarray
     cause: list[str]
-    batch: BatchSolution
+    batch: BatchSolution | list[BatchSolution]
     v_saturations: int
     wall_s: float
     robot_steps: int
@@ -91,8 +91,9 @@ class SweepResult:
 
 
 def sweep_starts(scenario: Scenario, starts_px, *, baseline: str | None = None, t_final: float | None = None,
-                 dt: float | None = None, mu_angle: float = 0.0, progress=None) -> SweepResult:
-    """Run every start in ``starts_px`` ((N, 2), px) with exact positions, in one batch."""
+                 dt: float | None = None, mu_angle: float = 0.0, workers: int = 1, progress=None) -> SweepResult:
+    """Run every start in ``starts_px`` ((N, 2), px) with exact positions, in one batch
+    (or in ``workers`` processes, each advancing a contiguous share of the starts)."""
     import time
 
     S = np.asarray(starts_px, dtype=float)
@@ -100,6 +101,32 @@ def sweep_starts(scenario: Scenario, starts_px, *, baseline: str | None = None, 
         raise ValueError(f"starts_px must have shape (N, 2), got {S.shape}")
     for i, p in enumerate(S):
         scenario.validate_start(p, f"starts_px[{i}]")
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    workers = min(int(workers), S.shape[0])
+    if workers == 1:
+        return _sweep_chunk(scenario, S, baseline, t_final, dt, mu_angle, progress)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    chunks = np.array_split(S, workers)
+    t0 = time.perf_counter()
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        parts = list(ex.map(_sweep_chunk, [scenario] * workers, chunks, [baseline] * workers,
+                            [t_final] * workers, [dt] * workers, [mu_angle] * workers))
+    wall = time.perf_counter() - t0
+    cat = lambda name: np.concatenate([getattr(r, name) for r in parts])  # noqa: E731
+    return SweepResult(starts_px=S, reached=cat("reached"), collided=cat("collided"),
+                       time_to_source_s=cat("time_to_source_s"), min_clearance_px=cat("min_clearance_px"),
+                       jumps=cat("jumps"), final_px=cat("final_px"), cause=[c for r in parts for c in r.cause],
+                       batch=[r.batch for r in parts], v_saturations=sum(r.v_saturations for r in parts),
+                       wall_s=wall, robot_steps=sum(r.robot_steps for r in parts))
+
+
+def _sweep_chunk(scenario, S, baseline, t_final, dt, mu_angle, progress=None) -> SweepResult:
+    import time
+
     dt = float(scenario.sim.dt if dt is None else dt)
     t_final = float(scenario.sim.t_final if t_final is None else t_final)
     if not (dt > 0 and t_final > 0):
@@ -134,3 +161,52 @@ def sweep_starts(scenario: Scenario, starts_px, *, baseline: str | None = None, 
                        min_clearance_px=b.tracked["clearance"] * PX_PER_UNIT, jumps=b.j_final.copy(),
                        final_px=b.x_final[:, :2] * PX_PER_UNIT, cause=causes, batch=b,
                        v_saturations=int(hds.stats.v_saturated), wall_s=wall, robot_steps=int(b.n_steps.sum()))
+
+
+def find_stalling_start(scenario: Scenario, *, x_px: float, y_lo_px: float, y_hi_px: float,
+                        baseline: str | None = "smooth", iters: int = 48, mu_angle: float = 0.0,
+                        dt: float | None = None) -> dict[str, Any]:
+    """Bisect along the vertical segment x = ``x_px``, y in [y_lo_px, y_hi_px], for the
+    start whose path splits between passing the obstacle above and below it: the
+    stable manifold of the saddle that every smooth single-potential controller has
+    behind an obstacle (the topological obstruction). Each trial runs (exact
+    positions) until the robot passes the obstacle's x, or collides, or t_final.
+
+    Returns ``{"y_px", "above", "below", "iterations", "bracket_px"}``; the ends of the
+    segment must pass on different sides (else ValueError)."""
+    from ..hybrid import Event, solve
+
+    dt = float(scenario.sim.dt if dt is None else dt)
+    seeker = build_controller(scenario, baseline=baseline)
+    ox, oy = (float(v) for v in px_to_units(scenario.obstacle.center))
+
+    def side(y_px: float) -> str:
+        p = scenario.validate_start((x_px, y_px), "start")
+        hds = seeker.build(None, dt=dt)
+        x0 = hds.initial_state(px_to_units(p), mu_angle=mu_angle)
+        evs = scene_events(scenario) + [Event("passed", lambda x, t, j: x[0] >= ox)]
+        sol = solve(hds.system, x0, t_span=(0.0, scenario.sim.t_final), dt=dt, j_max=scenario.sim.max_jumps,
+                    priority=seeker.params.priority, events=evs, zeno_rate=None)
+        if sol.event == "passed":
+            return "above" if sol.x_final[1] < oy else "below"  # image y down: smaller y is above
+        return sol.event or sol.termination.value
+
+    lo, hi = float(y_lo_px), float(y_hi_px)
+    s_lo, s_hi = side(lo), side(hi)
+    if s_lo == s_hi or {s_lo, s_hi} - {"above", "below"}:
+        raise ValueError(f"the ends of the segment pass on {s_lo!r} and {s_hi!r}; choose y_lo_px / y_hi_px "
+                         "that pass the obstacle on different sides")
+    it = 0
+    for it in range(1, iters + 1):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        s = side(mid)
+        if s == s_lo:
+            lo = mid
+        elif s == s_hi:
+            hi = mid
+        else:  # stalled for the whole horizon, or collided: that is the point we were looking for
+            lo = hi = mid
+            break
+    return {"y_px": 0.5 * (lo + hi), s_lo: lo, s_hi: hi, "iterations": it, "bracket_px": hi - lo}

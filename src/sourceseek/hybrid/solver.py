@@ -372,23 +372,25 @@ def solve_batch(
     ev_name = np.array([""] * N, dtype=object)
     ev_time = np.full(N, np.nan)
     steps_out = np.zeros(N, dtype=np.int64)
-    tracked = {name: fn(X0).astype(float).copy() for name, (fn, how) in track.items()}
+    tracked = {name: np.asarray(fn(X0), dtype=float).copy() for name, (fn, how) in track.items()}
     jt_lists: list[list[float]] | None = [[] for _ in range(N)] if keep_jump_times else None
     codes = tuple(Termination)
     CODE = {c: i for i, c in enumerate(codes)}
     rec_t, rec_x = [], []
 
-    # working (active) arrays
+    # working arrays of the active copies; the state is kept column-major (Fortran order),
+    # so that the system's per-component columns X[:, i] are contiguous.
     ida = np.arange(N)
-    Xa = X0.copy()
+    Xa = np.asfortranarray(X0)
     ka = np.zeros(N, dtype=np.int64)  # flow steps taken
     ja = np.zeros(N, dtype=np.int64)
+    trk = {name: v.copy() for name, v in tracked.items()}
 
     def times(k):
         return t0 + np.minimum(k * dt, t_end - t0)
 
     def finish(mask, cause, name=""):
-        nonlocal ida, Xa, ka, ja
+        nonlocal ida, Xa, ka, ja, trk
         if not mask.any():
             return
         rows = ida[mask]
@@ -397,39 +399,43 @@ def solve_batch(
         j_final[rows] = ja[mask]
         steps_out[rows] = ka[mask]
         code[rows] = CODE[cause]
+        for nm, v in trk.items():
+            tracked[nm][rows] = v[mask]
         if name:
             ev_name[rows] = name
             ev_time[rows] = t_final[rows]
         keep = ~mask
-        ida, Xa, ka, ja = ida[keep], Xa[keep], ka[keep], ja[keep]
+        ida, ka, ja = ida[keep], ka[keep], ja[keep]
+        Xa = np.asfortranarray(Xa[keep])
+        trk = {nm: v[keep] for nm, v in trk.items()}
 
     def update_tracked():
         for name, (fn, how) in track.items():
             v = fn(Xa)
-            cur = tracked[name]
-            cur[ida] = np.minimum(cur[ida], v) if how == "min" else np.maximum(cur[ida], v)
+            if how == "min":
+                np.minimum(trk[name], v, out=trk[name])
+            else:
+                np.maximum(trk[name], v, out=trk[name])
 
     def after_change():
-        fin = ~np.all(np.isfinite(Xa), axis=1)
-        finish(fin, Termination.NON_FINITE)
+        if not np.isfinite(Xa.sum(axis=1)).all():
+            finish(~np.all(np.isfinite(Xa), axis=1), Termination.NON_FINITE)
         for e in evs:
             if ida.size == 0:
                 return
             hit = np.asarray(e.fn(Xa, times(ka), ja), dtype=bool)
-            if e.terminal:
+            if e.terminal and hit.any():
                 finish(hit, Termination.EVENT, e.name)
 
     after_change()
     tick = 0
     while ida.size:
         tick += 1
-        ta = times(ka)
-        horizon = ka >= total_flow_steps
-        if horizon.any():
-            finish(horizon, Termination.T_HORIZON)
+        if ka.max() >= total_flow_steps:
+            finish(ka >= total_flow_steps, Termination.T_HORIZON)
             if not ida.size:
                 break
-            ta = times(ka)
+        ta = times(ka)
         if sets is not None:
             in_C, in_D = sets(Xa, ta, ja)
             in_C, in_D = np.asarray(in_C, dtype=bool), np.asarray(in_D, dtype=bool)
@@ -437,34 +443,41 @@ def solve_batch(
             in_D = np.asarray(D(Xa, ta, ja), dtype=bool)
             in_C = np.asarray(C(Xa, ta, ja), dtype=bool)
         jumpers = in_D if jump_first else (in_D & ~in_C)
-        if jumpers.any():
-            over = jumpers & (ja >= j_max)
-            if over.any():
-                finish(over, Termination.J_HORIZON)
-                keep = ~over
-                in_C, in_D, jumpers, ta = in_C[keep], in_D[keep], jumpers[keep], ta[keep]
-            if jumpers.any():
-                if jt_lists is not None:
-                    for r, tt in zip(ida[jumpers], ta[jumpers]):
-                        jt_lists[r].append(float(tt))
-                Xa[jumpers] = G(Xa[jumpers], ta[jumpers], ja[jumpers])
-                ja[jumpers] += 1
-        flowers = ~jumpers & in_C
-        left = ~jumpers & ~in_C & ~in_D
-        if flowers.any():
-            full = flowers & (ka < n_full)
-            part = flowers & ~full
-            if full.all():
-                Xa = step(Xa, ta, ja, dt)
-            elif full.any():
-                Xa[full] = step(Xa[full], ta[full], ja[full], dt)
-            if h_last and part.any():
-                Xa[part] = step(Xa[part], ta[part], ja[part], h_last)
-            ka = ka + flowers
-        finish(left, Termination.LEFT_SETS)
-        if not ida.size:
-            break
-        update_tracked()
+        any_jump = bool(jumpers.any())
+        if not any_jump and in_C.all() and ka.max() < n_full:
+            # the common case: every active copy takes a full flow step
+            Xa = step(Xa, ta, ja, dt)
+            ka += 1
+        else:
+            if any_jump:
+                over = jumpers & (ja >= j_max)
+                if over.any():
+                    finish(over, Termination.J_HORIZON)
+                    keep = ~over
+                    in_C, in_D, jumpers, ta = in_C[keep], in_D[keep], jumpers[keep], ta[keep]
+                if jumpers.any():
+                    if jt_lists is not None:
+                        for r, tt in zip(ida[jumpers], ta[jumpers]):
+                            jt_lists[r].append(float(tt))
+                    Xa[jumpers] = G(Xa[jumpers], ta[jumpers], ja[jumpers])
+                    ja[jumpers] += 1
+            flowers = ~jumpers & in_C
+            left = ~jumpers & ~in_C & ~in_D
+            if flowers.any():
+                full = flowers & (ka < n_full)
+                part = flowers & ~full
+                if full.all():
+                    Xa = step(Xa, ta, ja, dt)
+                elif full.any():
+                    Xa[full] = step(Xa[full], ta[full], ja[full], dt)
+                if h_last and part.any():
+                    Xa[part] = step(Xa[part], ta[part], ja[part], h_last)
+                ka = ka + flowers
+            finish(left, Termination.LEFT_SETS)
+            if not ida.size:
+                break
+        if trk:
+            update_tracked()
         after_change()
         if record_every and tick % record_every == 0:
             xr = np.full((N, n), np.nan)

@@ -150,7 +150,8 @@ class ControllerSpec:
     rho_b: barrier parameter of B(s) = (s - rho_b)^2 log(rho_b / s)-type barrier
     (units^2), barrier_gain: its weight. covering_margin_px: extra clearance added to
     the L1 diamond's radius rho*sqrt(2) (pixels). priority: which wins where C and D
-    overlap ("jump" is the HDS convention; "flow" widens the effective band).
+    overlap ("jump" is the HDS convention; "flow", the default, widens the effective
+    band from chi - lam to chi and cuts the dither-driven chattering).
     v_floor: V is shifted to stay >= v_floor > 0 so that the ratio tests are meaningful.
     v_max: V is saturated at v_max instead of +inf (saturations are counted).
     flow_below: always flow (never switch) while V_q <= flow_below (0 = off).
@@ -166,7 +167,7 @@ class ControllerSpec:
     rho_b: float = 0.01
     barrier_gain: float = 300.0
     covering_margin_px: float = 1.0
-    priority: Literal["jump", "flow"] = "jump"
+    priority: Literal["jump", "flow"] = "flow"
     v_floor: float = 1e-3
     v_max: float = 100.0
     flow_below: float = 0.0

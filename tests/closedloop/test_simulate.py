@@ -1,0 +1,94 @@
+"""The paper's scene and the hard starts with exact positions (closedloop.simulate)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sourceseek.closedloop.simulate import build_controller, simulate, write_outputs
+from sourceseek.control import CallbackMeasurement, HybridSourceSeeker, NoisyMeasurement, SmoothSourceSeeker
+from sourceseek.experiments.sweep import find_stalling_start
+from sourceseek.world.scenario import ScenarioError, paper_scenario
+
+SC = paper_scenario()
+
+
+def test_build_controller_converts_pixels_to_units_once():
+    sk = build_controller(SC)
+    assert isinstance(sk, HybridSourceSeeker)
+    assert sk.covering.center == pytest.approx((0.5, 0.3))
+    assert sk.covering.radius == pytest.approx(SC.diamond_radius_px / 100)
+    assert sk.field.center == pytest.approx((0.9, 0.3))
+    assert isinstance(build_controller(SC, baseline="smooth"), SmoothSourceSeeker)
+    with pytest.raises(ScenarioError, match="baseline"):
+        build_controller(SC, baseline="gradient")
+
+
+def test_paper_scene_reaches_without_collision(tmp_path):
+    res = simulate(SC)
+    s = res.summary()
+    assert s["reached"] and not s["collided"]
+    assert 5.0 < s["time_to_source_s"] < 60.0
+    # clearance to the obstacle edge over the whole arc, dither included
+    d = np.hypot(*(res.position_px - np.array([50.0, 30.0])).T) - 5.0
+    assert s["min_clearance_px"] == pytest.approx(d.min()) and d.min() > 0
+    assert np.hypot(*(np.array(s["final_position_px"]) - [90, 30])) <= 7.0
+    assert s["v_saturations"] == 0 and s["termination"] == "reached"
+    assert set(np.unique(res.q)) <= {1, 2}
+    mu = res.mu
+    assert np.max(np.abs(np.hypot(*mu.T) - 1)) < 1e-9
+    paths = write_outputs(res, tmp_path / "out")
+    on_disk = json.loads((tmp_path / "out" / "summary.json").read_text())
+    for key in ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "final_position_px"):
+        assert on_disk[key] == s[key]
+    arc = np.load(paths["arc_npz"])
+    np.testing.assert_allclose(arc["position_px"], res.position_px)
+    assert paths["trajectory"].stat().st_size > 10_000
+    header = (tmp_path / "out" / "arc.csv").read_text().splitlines()[0]
+    assert header.startswith("t,j,px,py,mu1,mu2,q") and "x_px" in header
+
+
+@pytest.mark.parametrize("start", [(10.0, 30.0), (5.0, 31.0)])
+def test_starts_behind_the_obstacle_need_a_jump_and_reach(start):
+    res = simulate(SC, start_px=start)
+    s = res.summary()
+    assert s["jumps"] >= 1 and s["reached"] and not s["collided"], s
+    assert s["min_clearance_px"] > 0
+
+
+def test_smooth_baseline_stalls_where_the_hybrid_reaches():
+    """The topological obstruction: the smooth potential has a saddle behind the obstacle.
+    Its stable manifold is found by bisection between starts that pass above and below;
+    from there the smooth baseline stalls for the whole 60 s while the hybrid reaches."""
+    found = find_stalling_start(SC, x_px=10.0, y_lo_px=15.0, y_hi_px=29.0, baseline="smooth")
+    start = (10.0, found["y_px"])
+    smooth = simulate(SC, start_px=start, baseline="smooth").summary()
+    assert not smooth["reached"], smooth
+    assert smooth["collided"] or smooth["final_position_px"][0] < 50.0  # stuck in front of the obstacle
+    hybrid = simulate(SC, start_px=start).summary()
+    assert hybrid["reached"] and not hybrid["collided"], hybrid
+    assert hybrid["jumps"] >= 1
+
+
+def test_camera_callback_measurement_in_the_loop():
+    calls = []
+
+    def detector(p, t, k):
+        calls.append(k)
+        return None if k % 10 == 9 else p + np.array([0.2, -0.1])
+
+    m = CallbackMeasurement(detector, rate_hz=50.0, between_frames="dead_reckoning")
+    res = simulate(SC, measurement=m, t_final=30.0)
+    s = res.summary()
+    assert s["reached"] and not s["collided"]
+    assert s["frames"] == len(calls) == res.frames.n_frames
+    assert s["frames_without_estimate"] == sum(1 for k in calls if k % 10 == 9)
+    assert s["measurement_rmse_px"] == pytest.approx(np.hypot(0.2, 0.1))
+    assert res.p_hat_px is not None and res.p_hat_px.shape == res.position_px.shape
+
+
+def test_noisy_measurement_every_step_is_reproducible():
+    a = simulate(SC, measurement=NoisyMeasurement(noise_px=0.3, seed=5), t_final=3.0)
+    b = simulate(SC, measurement=NoisyMeasurement(noise_px=0.3, seed=5), t_final=3.0)
+    np.testing.assert_array_equal(a.position_px, b.position_px)
+    assert a.frames.n_frames == a.solution.n_steps + 1
