@@ -89,8 +89,11 @@ _AUG = dict(mosaic=0.0, mixup=0.0, cutmix=0.0, copy_paste=0.0, scale=0.0, degree
 RECIPES: dict[str, DetectorRecipe] = {
     # 200x120 camera image -> exactly 160x96 (x0.8, no padding): the letterbox is exact and the
     # network sees 1.6 input px per map px.
+    # Head: the dense one-to-many head + our NMS, which is what ultralytics' eager predictor runs
+    # for these checkpoints (their v10Detect is saved with end2end=False); "one2one" is the
+    # NMS-free head (B, max_det, 6).
     "yolo": DetectorRecipe("yolo", "yolov10n-sourceseek.yaml", imgsz=160, batch=32, epochs=20,
-                           preprocess="letterbox", boxes="xyxy_input_px", hyper=dict(_AUG)),
+                           preprocess="letterbox", boxes="xyxy_input_px", head="one2many", hyper=dict(_AUG)),
     # ultralytics trains and predicts RT-DETR on images stretched to a square; 200x120 -> 128x128
     # (x0.64, y1.067). We serve it the same way and undo each axis.
     "rtdetr": DetectorRecipe("rtdetr", "rtdetr-tiny.yaml", imgsz=128, batch=16, epochs=10,
@@ -132,9 +135,8 @@ def configure_ultralytics(config_dir: str | os.PathLike | None = None) -> Path:
         config_dir = os.environ.get("YOLO_CONFIG_DIR") or _default_config_dir()
     cfg = Path(config_dir).resolve()
     (cfg / "Ultralytics").mkdir(parents=True, exist_ok=True)
-    if "ultralytics" in sys.modules and os.environ.get("YOLO_CONFIG_DIR") not in (None, str(cfg)):
-        # settings were read at import time from another dir; fine, but keep the font there too
-        pass
+    # If ultralytics was imported already, it read its settings from the YOLO_CONFIG_DIR of that
+    # moment; the font goes to both places so the font check stays offline either way.
     os.environ["YOLO_OFFLINE"] = "1"
     os.environ["YOLO_AUTOINSTALL"] = "False"
     os.environ.setdefault("YOLO_CONFIG_DIR", str(cfg))
@@ -568,3 +570,92 @@ def ship_model(onnx_path: str | os.PathLike, kind: str) -> Path:
     shutil.copyfile(src, tmp)
     os.replace(tmp, dst)
     return dst
+
+
+# --------------------------------------------------------------------------- model cards
+
+_ARCH = {
+    "yolo": ("YOLOv10n (ultralytics `yolov10n.yaml` scale n: depth 0.33, width 0.25; nc = 1): C2f/SCDown "
+             "backbone, SPPF + PSA, PAN neck, v10Detect head (P3-P5, strides 8/16/32, DFL reg_max 16). "
+             "Trained from scratch; the DFL box biases start from a small-box prior "
+             "(`training.small_box_prior`) because the robot's box is only 8 x 5 input px."),
+    "rtdetr": ("RT-DETR-tiny (`configs/rtdetr-tiny.yaml`): YOLOv8n-like Conv/C2f backbone (16-256 channels, "
+               "P3-P5), AIFI transformer layer on P5, RepC3 CCFM neck at 128 channels, RTDETRDecoder with "
+               "hidden dim 128, 100 queries, 4 heads, 4 sampling points, 3 decoder layers, FFN 512. "
+               "Trained from scratch."),
+}
+
+
+def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | None = None) -> str:
+    """A model card (Markdown) from the model's metadata and, if given, a benchmark result of
+    ``benchmarks/bench_detectors.py`` for this kind."""
+    from sourceseek.perception.detectors import OnnxDetector
+
+    det = OnnxDetector(onnx_path, kind=kind)
+    meta = det.metadata
+    info = json.loads(meta.get("train_info") or "{}")
+    lm = info.get("last_metrics", {})
+    size_mb = Path(onnx_path).stat().st_size / 2**20
+    title = {"yolo": "YOLOv10n", "rtdetr": "RT-DETR-tiny"}[kind]
+    lines = [
+        f"# {title} robot detector (`{kind}.onnx`)",
+        "",
+        f"**Architecture.** {_ARCH[kind]}",
+        "",
+        "| | |",
+        "|---|---|",
+        f"| parameters (ONNX graph) | {int(meta.get('params', 0)):,} |",
+        f"| FLOPs per frame | {float(meta.get('gflops') or 'nan'):.2f} GFLOPs at input {det.network_input_hw[0]} x "
+        f"{det.network_input_hw[1]} (ultralytics `get_flops`) |",
+        f"| camera image | {det.input_shape[0]} x {det.input_shape[1]} RGB uint8 = the 60 x 100 px map at "
+        f"`Camera(scale={det.render_scale})` |",
+        f"| network input | {det.network_input_hw[0]} x {det.network_input_hw[1]}, `{meta.get('preprocess')}` "
+        f"(bilinear, half-pixel centres, as OpenCV INTER_LINEAR) |",
+        f"| output | `{meta.get('boxes')}` ({meta.get('head', 'one2one')} head), decoded in numpy to boxes in "
+        f"map px; estimate = centre of the highest-confidence box |",
+        f"| file | {size_mb:.1f} MB ONNX (opset from ultralytics' exporter, onnxslim), dynamic batch; "
+        f"`{kind}.pt` = the ultralytics checkpoint it was exported from |",
+        "",
+        "**Training.**",
+        f"`sourceseek train {kind} --data DATA --out RUN` (ultralytics {info.get('ultralytics')}, torch "
+        f"{info.get('torch')}, CPU, offline, `plots=False`, `amp=False`, `pretrained=False`).",
+        f"Data: `{info.get('dataset')}` — {info.get('n_train_images')} training images made with "
+        "`sourceseek dataset --n 2500 --seed 0 --noise mild -b <all 10 shipped backgrounds>` (clean scenes, no "
+        "occlusions, mild random camera noise per image; 30 % of the positions along trajectories).",
+        f"imgsz {info.get('imgsz')}, batch {info.get('batch')}, epochs {info.get('epochs_done')} "
+        f"(wall-time cap {info.get('time_hours')} h), wall time {float(info.get('wall_s', 0)) / 60:.1f} min on "
+        f"{info.get('machine')} (shared with other jobs).",
+        "Augmentation: flips (both axes), HSV jitter, translate 0.1; no scale/mosaic/mixup (the sprite has a fixed "
+        "size).",
+        "",
+        "Last epoch validation (ultralytics, val split of the training dataset): "
+        + ", ".join(f"{k.split('/')[-1]} {float(v):.3f}" for k, v in lm.items()
+                    if k.startswith("metrics/")) + ".",
+    ]
+    if bench:
+        o = bench["onnx"]
+        lines += [
+            "",
+            f"**Measured** (`python benchmarks/bench_detectors.py`, {bench.get('frames', o['frames'])} fresh frames on "
+            f"clean `{bench.get('background', 'grassland')}`, seed not used in training, "
+            f"{bench.get('threads', 1)} onnxruntime thread, {bench.get('machine', '')}):",
+            "",
+            "| metric | value |",
+            "|---|---|",
+            f"| position RMSE (Euclidean, map px) | {o['rmse_px']:.3f} (median {o['median_err_px']:.3f}, max "
+            f"{o['max_err_px']:.3f}; no detection in {o['no_detection']}/{o['frames']}) |",
+            f"| ms/frame, batch 1, end to end | mean {o['mean_ms']:.2f}, p95 {o['p95_ms']:.2f} (pre "
+            f"{o['stages_mean_ms']['pre']:.2f}, infer {o['stages_mean_ms']['infer']:.2f}, post "
+            f"{o['stages_mean_ms']['post']:.2f}) |",
+        ]
+        if "batch" in bench:
+            lines.append(f"| throughput, batch {bench['batch']['batch']} | {bench['batch']['frames_per_s']:.0f} "
+                         f"frames/s |")
+        if isinstance(bench.get("eager"), dict):
+            e = bench["eager"]
+            lines.append(f"| eager ultralytics (torch) | {e['mean_ms']:.2f} ms/frame, RMSE {e['rmse_px']:.3f} px; "
+                         f"ONNX path {bench['speedup_vs_eager']:.1f}x faster, max centre difference "
+                         f"{bench['onnx_vs_eager_max_diff_px']:.4f} px |")
+    lines += ["", f"Rebuild: `sourceseek dataset --out DATA ...` then `sourceseek train {kind} --data DATA --out RUN "
+              "--ship` (copies `RUN/<kind>/<kind>.onnx` into `perception/models/`).", ""]
+    return "\n".join(lines)
