@@ -250,6 +250,7 @@ class ExtremumSeeker:
         Vset = self.scalar_V(None)  # in the sets: uncounted
         a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
         aw, g = a * omega, 2.0 * k / a
+        vmax = p.v_max
         cos, sin = math.cos, math.sin
         rot_dt = (cos(0.5 * omega * dt), sin(0.5 * omega * dt), cos(omega * dt), sin(omega * dt))
         hybrid = self.hybrid
@@ -263,13 +264,19 @@ class ExtremumSeeker:
                 return rot_dt
             return cos(0.5 * omega * h), sin(0.5 * omega * h), cos(omega * h), sin(omega * h)
 
-        def increments(vx, vy, moving, m1, m2, qi, h):
-            """RK4 increment of p over one step; V evaluated at (vx, vy) (+ stages if moving)."""
+        def increments(vx, vy, moving, m1, m2, qi, h, v0=None):
+            """RK4 increment of p over one step; V evaluated at (vx, vy) (+ stages if moving).
+            ``v0``: V_q(vx, vy) already computed by the sets (saturations counted here)."""
             ch, sh, cf, sf = rot(h)
             n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
             f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
             hh = 0.5 * h
-            v = Vs(qi, vx, vy)
+            if v0 is None:
+                v = Vs(qi, vx, vy)
+            else:
+                v = v0
+                if v0 >= vmax:
+                    stats.v_saturated += 1
             k1x, k1y = aw * m2 - g * v * m1, -aw * m1 - g * v * m2
             if moving:
                 v = Vs(qi, vx + hh * k1x, vy + hh * k1y)
@@ -287,16 +294,16 @@ class ExtremumSeeker:
             return (h6 * (k1x + 2.0 * (k2x + k3x) + k4x), h6 * (k1y + 2.0 * (k2y + k3y) + k4y), f1, f2)
 
         if mode == "exact":
-            def flow_step(x, t, j, h):
+            def flow_step(x, t, j, h, aux=None):
                 px, py, m1, m2, q = x
-                dx, dy, f1, f2 = increments(px, py, True, m1, m2, int(q), h)
+                dx, dy, f1, f2 = increments(px, py, True, m1, m2, int(q), h, aux)
                 return [px + dx, py + dy, f1, f2, q]
         else:
             moving = mode == "dr"
 
-            def flow_step(x, t, j, h):
+            def flow_step(x, t, j, h, aux=None):
                 px, py, m1, m2, q, hx, hy = x
-                dx, dy, f1, f2 = increments(hx, hy, moving, m1, m2, int(q), h)
+                dx, dy, f1, f2 = increments(hx, hy, moving, m1, m2, int(q), h, aux)
                 if moving:
                     return [px + dx, py + dy, f1, f2, q, hx + dx, hy + dy]
                 return [px + dx, py + dy, f1, f2, q, hx, hy]
@@ -311,8 +318,8 @@ class ExtremumSeeker:
                 v2 = Vset(2, vx, vy)
                 vq, vo = (v1, v2) if q == 1.0 else (v2, v1)
                 if vq <= fb:
-                    return True, False
-                return vq <= chi * vo, vq >= cl * vo
+                    return True, False, vq
+                return vq <= chi * vo, vq >= cl * vo, vq
         else:
             def sets(x, t, j):
                 return True, False
@@ -392,21 +399,22 @@ class ExtremumSeeker:
             else:
                 c = fld.cost(X, Y) + floor
             act = np.flatnonzero(s < rho)
-            if act.size:
+            if act.size:  # barrier and saturation only on the (few) copies near a forbidden set
                 sa = s[act]
-                with np.errstate(divide="ignore"):
-                    b = np.log(L / sa)
+                out = np.maximum(sa, 1e-300)
+                np.divide(L, out, out=out)
+                np.log(out, out=out)
                 sa -= rho
                 sa *= sa
-                b *= sa
-                b *= gain
-                c[act] += b
-                if c.max() > vmax or s[act].min() <= 0.0:
-                    sat = (s <= 0.0) | (c > vmax)
-                    if count:
-                        stats.v_saturated += int(np.count_nonzero(sat))
-                    c[sat] = vmax
-            elif c.max() > vmax:
+                out *= sa
+                out *= gain
+                out += c[act]
+                out[s[act] <= 0.0] = vmax
+                if count:
+                    stats.v_saturated += int(np.count_nonzero(out >= vmax))
+                np.minimum(out, vmax, out=out)
+                c[act] = out
+            if c.max() > vmax:  # far-field saturation (not reached on the map with the shipped fields)
                 sat = c > vmax
                 if count:
                     stats.v_saturated += int(np.count_nonzero(sat))
@@ -415,7 +423,7 @@ class ExtremumSeeker:
 
         rot_cache: dict[float, tuple[float, float, float, float]] = {}
 
-        def flow_step(Xs, t, j, h):
+        def flow_step(Xs, t, j, h, aux=None):
             px, py, m1, m2, Q = Xs[:, 0], Xs[:, 1], Xs[:, 2], Xs[:, 3], Xs[:, 4]
             rc = rot_cache.get(h)
             if rc is None:
@@ -431,9 +439,14 @@ class ExtremumSeeker:
             out = np.empty(Xs.shape, order="F")
             ax, ay = out[:, 0], out[:, 1]  # accumulate k1 + 2 k2 + 2 k3 + k4 in place
 
-            def stage(qx, qy, e1, e2):
-                gv = Vb(S, qx, qy)
-                gv *= g
+            def stage(qx, qy, e1, e2, v0=None):
+                if v0 is None:
+                    gv = Vb(S, qx, qy)
+                    gv *= g
+                else:  # V_q at the step's start, from the sets
+                    if v0.max() >= vmax:
+                        stats.v_saturated += int(np.count_nonzero(v0 >= vmax))
+                    gv = v0 * g
                 kx = e1 * gv
                 np.subtract(aw * e2, kx, out=kx)
                 ky = e2 * gv
@@ -441,7 +454,7 @@ class ExtremumSeeker:
                 np.negative(ky, out=ky)
                 return kx, ky
 
-            kx, ky = stage(px, py, m1, m2)
+            kx, ky = stage(px, py, m1, m2, aux)
             ax[:] = kx
             ay[:] = ky
             kx, ky = stage(px + hh * kx, py + hh * ky, n1, n2)
@@ -481,7 +494,7 @@ class ExtremumSeeker:
             if fb > 0:
                 low = vq <= fb
                 C, D = C | low, D & ~low
-            return C, D
+            return C, D, vq
 
         def jump_map(Xs, t, j):
             Y = Xs.copy()

@@ -137,16 +137,22 @@ def _sweep_chunk(scenario, S, baseline, t_final, dt, mu_angle, progress=None) ->
     ox, oy = (float(v) for v in px_to_units(scenario.obstacle.center))
     r_obs = scenario.obstacle.radius / PX_PER_UNIT
 
-    def clearance(X):
-        return np.hypot(X[:, 0] - ox, X[:, 1] - oy) - r_obs
+    def sq_dist(X):  # squared distance to the obstacle centre (units^2); sqrt taken once at the end
+        dx = X[:, 0] - ox
+        dx *= dx
+        dy = X[:, 1] - oy
+        dy *= dy
+        dx += dy
+        return dx
 
     t0 = time.perf_counter()
     b = solve_batch(hds.system, X0, t_span=(0.0, t_final), dt=dt, j_max=scenario.sim.max_jumps,
                     priority=seeker.params.priority, events=scene_events(scenario, batched=True),
-                    track={"clearance": (clearance, "min")}, keep_jump_times=True, progress=progress)
+                    track={"sq_dist": (sq_dist, "min")}, keep_jump_times=True, progress=progress)
     wall = time.perf_counter() - t0
     reached = b.event == "reached"
-    collided = (b.event == "collided") | (b.tracked["clearance"] <= 0)
+    clearance = np.sqrt(b.tracked["sq_dist"]) - r_obs
+    collided = (b.event == "collided") | (clearance <= 0)
     tts = np.where(reached, b.event_time, np.nan)
     causes = []
     for i in range(b.n):
@@ -158,7 +164,7 @@ def _sweep_chunk(scenario, S, baseline, t_final, dt, mu_angle, progress=None) ->
             term = b.termination_of(i)
             causes.append("timeout (did not reach by t_final)" if term.value == "t_horizon" else term.value)
     return SweepResult(starts_px=S, reached=reached, collided=collided, time_to_source_s=tts,
-                       min_clearance_px=b.tracked["clearance"] * PX_PER_UNIT, jumps=b.j_final.copy(),
+                       min_clearance_px=clearance * PX_PER_UNIT, jumps=b.j_final.copy(),
                        final_px=b.x_final[:, :2] * PX_PER_UNIT, cause=causes, batch=b,
                        v_saturations=int(hds.stats.v_saturated), wall_s=wall, robot_steps=int(b.n_steps.sum()))
 

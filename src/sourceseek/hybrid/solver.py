@@ -180,11 +180,14 @@ def solve(
             cause = Termination.T_HORIZON
             break
         if sets is not None:
-            in_C, in_D = sets(x, t, j)
+            res = sets(x, t, j)
+            in_C, in_D = res[0], res[1]
+            aux = res[2] if len(res) > 2 else None
             do_jump = in_D and (jump_first or not in_C)
         else:
             in_D = bool(D(x, t, j))
             in_C = None
+            aux = None
             do_jump = in_D and (jump_first or not C(x, t, j))
         if do_jump:
             if j >= j_max:
@@ -208,17 +211,17 @@ def solve(
             cause = Termination.LEFT_SETS
             break
         h = dt if t + dt <= t_end + eps_t else t_end - t
-        x_new = step(x, t, j, h)
+        x_new = step(x, t, j, h) if aux is None else step(x, t, j, h, aux)
         if locate_jumps and not in_D and D(x_new, t + h, j):
             lo, hi = 0.0, h
             while hi - lo > locate_tol:
                 mid = 0.5 * (lo + hi)
-                if D(step(x, t, j, mid), t + mid, j):
+                if D(step(x, t, j, mid) if aux is None else step(x, t, j, mid, aux), t + mid, j):
                     hi = mid
                 else:
                     lo = mid
             h = hi
-            x_new = step(x, t, j, h)
+            x_new = step(x, t, j, h) if aux is None else step(x, t, j, h, aux)
             since_rec = record_every  # force recording the located point
         if h == dt:
             k_grid += 1
@@ -437,16 +440,18 @@ def solve_batch(
                 break
         ta = times(ka)
         if sets is not None:
-            in_C, in_D = sets(Xa, ta, ja)
-            in_C, in_D = np.asarray(in_C, dtype=bool), np.asarray(in_D, dtype=bool)
+            res = sets(Xa, ta, ja)
+            in_C, in_D = np.asarray(res[0], dtype=bool), np.asarray(res[1], dtype=bool)
+            aux = res[2] if len(res) > 2 else None
         else:
             in_D = np.asarray(D(Xa, ta, ja), dtype=bool)
             in_C = np.asarray(C(Xa, ta, ja), dtype=bool)
+            aux = None
         jumpers = in_D if jump_first else (in_D & ~in_C)
         any_jump = bool(jumpers.any())
         if not any_jump and in_C.all() and ka.max() < n_full:
             # the common case: every active copy takes a full flow step
-            Xa = step(Xa, ta, ja, dt)
+            Xa = step(Xa, ta, ja, dt) if aux is None else step(Xa, ta, ja, dt, aux)
             ka += 1
         else:
             if any_jump:
@@ -455,6 +460,8 @@ def solve_batch(
                     finish(over, Termination.J_HORIZON)
                     keep = ~over
                     in_C, in_D, jumpers, ta = in_C[keep], in_D[keep], jumpers[keep], ta[keep]
+                    if aux is not None:
+                        aux = aux[keep]
                 if jumpers.any():
                     if jt_lists is not None:
                         for r, tt in zip(ida[jumpers], ta[jumpers]):
@@ -467,11 +474,13 @@ def solve_batch(
                 full = flowers & (ka < n_full)
                 part = flowers & ~full
                 if full.all():
-                    Xa = step(Xa, ta, ja, dt)
+                    Xa = step(Xa, ta, ja, dt) if aux is None else step(Xa, ta, ja, dt, aux)
                 elif full.any():
-                    Xa[full] = step(Xa[full], ta[full], ja[full], dt)
+                    Xa[full] = (step(Xa[full], ta[full], ja[full], dt) if aux is None
+                                else step(Xa[full], ta[full], ja[full], dt, aux[full]))
                 if h_last and part.any():
-                    Xa[part] = step(Xa[part], ta[part], ja[part], h_last)
+                    Xa[part] = (step(Xa[part], ta[part], ja[part], h_last) if aux is None
+                                else step(Xa[part], ta[part], ja[part], h_last, aux[part]))
                 ka = ka + flowers
             finish(left, Termination.LEFT_SETS)
             if not ida.size:

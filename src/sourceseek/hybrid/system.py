@@ -53,7 +53,10 @@ class HybridSystem:
     sets:
         Optional ``(x, t, j) -> (in_C, in_D)`` evaluating both sets in one call, for
         systems where C and D share work (the solver then ignores ``flow_set`` and
-        ``jump_set``, which must still describe the same sets).
+        ``jump_set``, which must still describe the same sets). It may return a third
+        value ``aux`` (anything computed at ``x``, e.g. a potential the flow needs too);
+        the solver then calls ``flow_step(x, t, j, h, aux)`` for a flow from that same
+        ``x`` (for batches, ``aux`` is per-row and indexed like ``x``).
     state_names:
         Names of the state components, used by plots and CSV/NPZ export.
     name:
@@ -71,7 +74,7 @@ class HybridSystem:
     jump_set: SetFn
     flow_step: Callable[[Any, float, int, float], Any] | None = None
     pre_flow: StateFn | None = None
-    sets: Callable[[Any, float, int], tuple[bool, bool]] | None = None
+    sets: Callable[[Any, float, int], tuple] | None = None
     state_names: Sequence[str] | None = None
     name: str = "hybrid system"
 
