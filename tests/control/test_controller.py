@@ -145,3 +145,17 @@ def test_noisy_measurement_statistics_and_reproducibility():
         NoisyMeasurement(dropout_prob=1.5)
     with pytest.raises(ValueError, match="rate_hz"):
         SampledMeasurement(rate_hz=-1)
+
+
+def test_latency_delays_the_estimate():
+    lat = 0.05  # 50 steps of 1 ms
+    m = SampledMeasurement(rate_hz=None, between_frames="zoh", latency_s=lat)
+    _, h, sol = run((0.25, 0.05), t=1.0, measurement=m, events=())
+    # ZOH with a frame every step: p_hat(t) = p(t - latency) once the first frame has arrived
+    np.testing.assert_allclose(sol.x[60:, 5:7], sol.x[10:-50, 0:2], atol=1e-12)
+    # dead reckoning compensates the latency exactly for an exact measurement
+    m2 = SampledMeasurement(rate_hz=25.0, between_frames="dead_reckoning", latency_s=lat)
+    _, _, sol2 = run((0.25, 0.05), t=1.0, measurement=m2, events=())
+    np.testing.assert_allclose(sol2.x[:, 5:7], sol2.x[:, 0:2], atol=1e-12)
+    with pytest.raises(ValueError, match="latency_s"):
+        SampledMeasurement(rate_hz=10, latency_s=-1)

@@ -535,23 +535,34 @@ class SmoothSourceSeeker(ExtremumSeeker):
 
 class _FrameSampler:
     """``pre_flow`` hook: takes camera frames at t0 + k / rate_hz (every step if rate is 0/None)
-    and writes the estimate into p_hat (state entries 5, 6; units)."""
+    and writes the estimate into p_hat (state entries 5, 6; units), after ``latency_s``."""
 
     def __init__(self, meas: Measurement, *, t0: float, dt: float):
         self.meas = meas
         self.t0 = float(t0)
         self.rate = meas.rate_hz
+        self.latency = float(getattr(meas, "latency_s", 0.0))
+        self.dr = meas.dead_reckoning
         self.eps = 1e-9 * max(1.0, dt)
         self.k = 0
         self.next_t = self.t0
+        self.pending: list[tuple[float, float, float, float, float]] = []  # (t_use, mx, my, phx, phy)
 
     def __call__(self, x, t, j):
-        if t < self.next_t - self.eps:
-            return x
+        if t >= self.next_t - self.eps:
+            x = self._capture(x, t)
+        if self.pending and self.pending[0][0] <= t + self.eps:
+            x = list(x)
+            while self.pending and self.pending[0][0] <= t + self.eps:
+                _, mx, my, phx, phy = self.pending.pop(0)
+                if self.dr:  # the measurement plus the dead-reckoned displacement since capture
+                    x[5], x[6] = mx + (x[5] - phx), my + (x[6] - phy)
+                else:
+                    x[5], x[6] = mx, my
+        return x
+
+    def _capture(self, x, t):
         k = self.k
-        # The estimate the controller holds right now (held or dead-reckoned), px: measurements
-        # may use it as a prediction, e.g. to gate outliers.
-        self.meas.prior_px = np.array((x[5] * PX_PER_UNIT, x[6] * PX_PER_UNIT))
         est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
         if self.rate:
             k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
@@ -562,6 +573,10 @@ class _FrameSampler:
             self.next_t = t + 0.5 * self.eps + self.eps  # any later grid point
         if est is None:
             return x
+        mx, my = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
+        if self.latency > 0.0:
+            self.pending.append((t + self.latency, mx, my, x[5], x[6]))
+            return x
         y = list(x)
-        y[5], y[6] = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
+        y[5], y[6] = mx, my
         return y

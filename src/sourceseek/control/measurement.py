@@ -19,6 +19,12 @@ A frame that yields no estimate (``None``, or NaN) leaves p_hat as it is (held o
 dead-reckoned) and is counted in the :class:`FrameLog`. p_hat(t0) is the known
 start position; frame 0 is taken at t0.
 
+``latency_s`` > 0 delays each estimate: a frame captured at t_k (true position
+p(t_k)) is used at the first grid point at or after t_k + latency_s. With ZOH p_hat
+then jumps to the old measurement; with dead reckoning it becomes the measurement
+plus the dead-reckoned displacement since t_k (∫ u dt over [t_k, now]), so an exact
+but late measurement still gives p_hat = p. The log records capture times.
+
 :class:`ExactMeasurement` is the continuous special case p_hat = p (no held state;
 the RK4 stages use the true position).
 
@@ -103,7 +109,10 @@ class Measurement:
     continuous: bool = False
 
     def __init__(self, *, rate_hz: float | None = None,
-                 between_frames: Literal["zoh", "dead_reckoning"] = "zoh"):
+                 between_frames: Literal["zoh", "dead_reckoning"] = "zoh", latency_s: float = 0.0):
+        if not (isinstance(latency_s, (int, float)) and math.isfinite(latency_s) and latency_s >= 0):
+            raise ValueError(f"latency_s must be >= 0 (seconds from capture to use), got {latency_s!r}")
+        self.latency_s = float(latency_s)
         if rate_hz is not None:
             rate_hz = float(rate_hz)
             if not math.isfinite(rate_hz) or rate_hz < 0:
@@ -138,7 +147,8 @@ class Measurement:
         return est
 
     def describe(self) -> dict:
-        return {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "between_frames": self.between_frames}
+        return {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "between_frames": self.between_frames,
+                "latency_s": self.latency_s}
 
 
 class ExactMeasurement(Measurement):
@@ -163,10 +173,10 @@ class CallbackMeasurement(Measurement):
     """
 
     def __init__(self, fn: FrameFn, *, rate_hz: float | None = 30.0,
-                 between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning"):
+                 between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning", latency_s: float = 0.0):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames)
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s)
         self.fn = fn
 
     def estimate(self, true_px, t, frame_index):
@@ -176,8 +186,9 @@ class CallbackMeasurement(Measurement):
 class SampledMeasurement(Measurement):
     """The exact position, but only at camera frames (``rate_hz``), held or dead-reckoned between."""
 
-    def __init__(self, *, rate_hz: float | None, between_frames: Literal["zoh", "dead_reckoning"] = "zoh"):
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames)
+    def __init__(self, *, rate_hz: float | None, between_frames: Literal["zoh", "dead_reckoning"] = "zoh",
+                 latency_s: float = 0.0):
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s)
 
     def estimate(self, true_px, t, frame_index):
         return np.array(true_px, dtype=float)
@@ -193,8 +204,9 @@ class NoisyMeasurement(Measurement):
 
     def __init__(self, *, noise_px: float = 0.5, dropout_prob: float = 0.0, outlier_prob: float = 0.0,
                  outlier_px: float = 20.0, seed: int | None = 0, rng: np.random.Generator | None = None,
-                 rate_hz: float | None = None, between_frames: Literal["zoh", "dead_reckoning"] = "zoh"):
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames)
+                 rate_hz: float | None = None, between_frames: Literal["zoh", "dead_reckoning"] = "zoh",
+                 latency_s: float = 0.0):
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s)
         for name, v in (("noise_px", noise_px), ("outlier_px", outlier_px)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"NoisyMeasurement.{name} must be >= 0, got {v!r}")
