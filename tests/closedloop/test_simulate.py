@@ -92,3 +92,14 @@ def test_noisy_measurement_every_step_is_reproducible():
     b = simulate(SC, measurement=NoisyMeasurement(noise_px=0.3, seed=5), t_final=3.0)
     np.testing.assert_array_equal(a.position_px, b.position_px)
     assert a.frames.n_frames == a.solution.n_steps + 1
+
+
+def test_gaussian_plume_field_reaches_and_progress_callback():
+    from sourceseek.world.scenario import FieldSpec
+
+    seen = []
+    sc = SC.replace(field=FieldSpec(kind="gaussian", sigma_px=40.0))
+    res = simulate(sc, start_px=(10.0, 30.0), progress=seen.append)
+    s = res.summary()
+    assert s["reached"] and not s["collided"] and s["jumps"] >= 1
+    assert seen and seen[-1] == pytest.approx(s["time_to_source_s"]) and seen == sorted(seen)
