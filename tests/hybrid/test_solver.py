@@ -47,6 +47,11 @@ def test_bouncing_ball_located_jump_times_match_closed_form():
     i = sol.jump_indices
     np.testing.assert_allclose(sol.x[i + 1, 1], -E_REST * sol.x[i, 1])
     assert np.all(sol.j[i + 1] == sol.j[i] + 1) and np.all(sol.t[i + 1] == sol.t[i])
+    # flow intervals between bounces shrink geometrically by the restitution coefficient
+    fl = sol.flow_lengths
+    assert fl.size == sol.n_jumps + 1 and fl.sum() == pytest.approx(sol.total_flow_length)
+    np.testing.assert_allclose(fl[2:-1] / fl[1:-2], E_REST, rtol=1e-6)
+    assert sol.shortest_flow_length == pytest.approx(fl[-2])
 
 
 def test_bouncing_ball_grid_jumps_within_one_step_per_bounce():

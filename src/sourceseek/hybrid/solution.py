@@ -89,6 +89,23 @@ class HybridSolution:
         """Row indices ``i`` of the pre-jump points (``j[i+1] == j[i] + 1``)."""
         return np.flatnonzero(np.diff(self.j) > 0)
 
+    @property
+    def flow_lengths(self) -> np.ndarray:
+        """Duration of each flow interval (before the first jump, between jumps, after the last)."""
+        edges = np.concatenate([[self.t[0]], self.jump_times, [self.t[-1]]])
+        return np.diff(edges)
+
+    @property
+    def total_flow_length(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def shortest_flow_length(self) -> float:
+        """Shortest flow interval between two jumps (inf with fewer than two jumps): a
+        small value means a short dwell time between jumps (chattering)."""
+        inner = np.diff(self.jump_times)
+        return float(inner.min()) if inner.size else float("inf")
+
     def names(self) -> tuple[str, ...]:
         n = self.x.shape[1] if self.x.ndim == 2 else 1
         return tuple(self.state_names) if self.state_names else tuple(f"x{i}" for i in range(n))
