@@ -147,8 +147,8 @@ class ControllerSpec:
 
     a: dither amplitude (units; 0.05 = 5 px). k: gradient gain (1/s). omega: dither
     frequency (rad/s). chi, lam: hysteresis of the switching sets, chi - lam > 1.
-    rho_b: barrier parameter of B(s) = (s - rho_b)^2 log(rho_b / s)-type barrier
-    (units^2), barrier_gain: its weight. covering_margin_px: extra clearance added to
+    rho_b: cut-off of the barrier B(s) = (s - rho_b)^2 log(1/s) on 0 < s < rho_b, 0 beyond
+    (s: squared distance, units^2; log(rho_b/s) if rho_b > 1), barrier_gain: its weight. covering_margin_px: extra clearance added to
     the L1 diamond's radius rho*sqrt(2) (pixels). priority: which wins where C and D
     overlap ("jump" is the HDS convention; "flow", the default, widens the effective
     band from chi - lam to chi and cuts the dither-driven chattering).
