@@ -273,6 +273,13 @@ class OnnxDetector:
         input_hw = _parse_hw(path, "input_hw", meta.get("input_hw"))
         self.geometry = DetectorGeometry.build(image_hw=image_hw, input_hw=input_hw, render_scale=render_scale,
                                                preprocess=meta.get("preprocess", ""))
+        try:
+            cx, cy = (float(v) for v in meta.get("center_correction_px", "0,0").split(","))
+        except ValueError:
+            raise ModelFileError(f"{path}: metadata center_correction_px={meta.get('center_correction_px')!r} is "
+                                 f"not 'dx,dy'. Rebuild it: {rebuild}") from None
+        # constant shift (map px) added to every box, calibrated on the training set's val split
+        self.center_correction_px = np.array([cx, cy, cx, cy], dtype=np.float64)
         self.box_format = meta.get("boxes", "")
         self.iou_threshold = float(meta.get("nms_iou", "0.7"))
         if self.box_format not in BOX_FORMATS:
@@ -368,7 +375,7 @@ class OnnxDetector:
             xyxy = np.stack([cx - hw_, cy - hh, cx + hw_, cy + hh], axis=1)
         else:
             xyxy = out[:, :4]
-        xyxy = self.geometry.input_xyxy_to_map(xyxy)
+        xyxy = self.geometry.input_xyxy_to_map(xyxy) + self.center_correction_px
         ok = np.all(np.isfinite(xyxy), axis=1)
         xyxy, out = xyxy[ok], out[ok]
         # guard against degenerate boxes (x2 < x1) from an untrained network
@@ -394,7 +401,8 @@ class OnnxDetector:
         xyxy = np.stack([b[0] - b[2] / 2, b[1] - b[3] / 2, b[0] + b[2] / 2, b[1] + b[3] / 2], axis=1)
         order = nms_xyxy(xyxy, score, self.iou_threshold)
         xyxy, score, cls = xyxy[order], score[order], cls[order]
-        det = Detections(self.geometry.input_xyxy_to_map(xyxy), score, cls.astype(np.int64))
+        det = Detections(self.geometry.input_xyxy_to_map(xyxy) + self.center_correction_px, score,
+                         cls.astype(np.int64))
         w, h = self.map_size_px
         return det, int(det.off_map_mask(w, h).sum())
 

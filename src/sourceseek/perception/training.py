@@ -34,6 +34,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from sourceseek.perception.detectors import (
     DETECTOR_KINDS,
     FORMAT_VERSION,
@@ -78,6 +80,7 @@ class DetectorRecipe:
     boxes: Literal["xyxy_input_px", "cxcywh_normalized"]
     max_det: int = 10
     head: Literal["one2one", "one2many"] = "one2one"
+    pad_rows: int = 0
     hyper: dict = field(default_factory=dict)
 
 
@@ -92,8 +95,13 @@ RECIPES: dict[str, DetectorRecipe] = {
     # Head: the dense one-to-many head + our NMS, which is what ultralytics' eager predictor runs
     # for these checkpoints (their v10Detect is saved with end2end=False); "one2one" is the
     # NMS-free head (B, max_det, 6).
+    # pad_rows: ultralytics trains on a square canvas, so every training image has grey rows above
+    # and below it; served on the bare 96 x 160 rectangle, the model missed or mislocated robots
+    # within ~4 px of the top/bottom map edge (12 of 300 frames at epoch 8). 16 grey rows each
+    # side (input 128 x 160) removed all of them for +1.5 ms.
     "yolo": DetectorRecipe("yolo", "yolov10n-sourceseek.yaml", imgsz=160, batch=32, epochs=20,
-                           preprocess="letterbox", boxes="xyxy_input_px", head="one2many", hyper=dict(_AUG)),
+                           preprocess="letterbox", boxes="xyxy_input_px", head="one2many", pad_rows=16,
+                           hyper=dict(_AUG)),
     # ultralytics trains and predicts RT-DETR on images stretched to a square; 200x120 -> 128x128
     # (x0.64, y1.067). We serve it the same way and undo each axis.
     "rtdetr": DetectorRecipe("rtdetr", "rtdetr-tiny.yaml", imgsz=128, batch=16, epochs=10,
@@ -226,16 +234,19 @@ def dataset_geometry(data: str | os.PathLike) -> dict:
             "n_train_images": len(imgs), "data_yaml": str(path)}
 
 
-def network_input_hw(kind: str, image_hw: tuple[int, int], imgsz: int, stride: int = 32) -> tuple[int, int]:
-    """Network input (H, W) for a camera image: YOLO letterboxes the long side to ``imgsz`` and pads
-    to a multiple of ``stride`` (ultralytics' rectangular inference); RT-DETR is ``imgsz`` square."""
+def network_input_hw(kind: str, image_hw: tuple[int, int], imgsz: int, stride: int = 32,
+                     pad_rows: int | None = None) -> tuple[int, int]:
+    """Network input (H, W) for a camera image: YOLO letterboxes the long side to ``imgsz``, adds
+    ``pad_rows`` grey rows above and below (default: the recipe's) and pads to a multiple of
+    ``stride`` (ultralytics' rectangular inference); RT-DETR is ``imgsz`` square."""
     recipe = RECIPES[kind]
     if recipe.preprocess == "stretch":
         return (int(imgsz), int(imgsz))
+    pad = recipe.pad_rows if pad_rows is None else int(pad_rows)
     h, w = image_hw
     r = min(imgsz / h, imgsz / w)
     rh, rw = max(round(h * r), 1), max(round(w * r), 1)
-    return (int(math.ceil(rh / stride) * stride), int(math.ceil(rw / stride) * stride))
+    return (int(math.ceil((rh + 2 * pad) / stride) * stride), int(math.ceil(rw / stride) * stride))
 
 
 # --------------------------------------------------------------------------- training
@@ -354,7 +365,7 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
                    resume: bool = True, threads: int | None = None, seed: int = 0, fraction: float = 1.0,
                    patience: int = 100, export: bool = True, ship: bool = False,
                    config_dir: str | os.PathLike | None = None, val: bool = True,
-                   hyper: dict | None = None) -> TrainOutcome:
+                   hyper: dict | None = None, calibrate: bool = True) -> TrainOutcome:
     """Train one detector with ultralytics on CPU; resumable; export to ONNX; optionally ship.
 
     ``out``: run folder; ultralytics writes ``<out>/<kind>/`` (weights/last.pt, best.pt,
@@ -363,6 +374,8 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
     ``threads``: torch intra-op threads (default: all cores). ``hyper``: extra ultralytics
     overrides (e.g. ``{"lr0": 1e-3}``). With ``resume`` and an unfinished ``last.pt`` training
     continues from it with its original arguments; a finished run is only re-exported.
+    ``calibrate``: after export, measure the mean centre offset on the dataset's val split and
+    store its correction in the model (:func:`calibrate_center_offset`).
     """
     if kind not in DETECTOR_KINDS:
         raise TrainError(f"unknown detector {kind!r}. Fix: use one of {', '.join(DETECTOR_KINDS)}")
@@ -430,6 +443,8 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
     if export:
         onnx_path = export_onnx(kind, weights, run_dir / f"{kind}.onnx", image_hw=geo["image_hw"],
                                 render_scale=geo["render_scale"], imgsz=imgsz, train_info=info)
+        if calibrate:
+            calibrate_center_offset(onnx_path, data)
         if ship:
             shipped = ship_model(onnx_path, kind)
     return TrainOutcome(kind, run_dir, weights, onnx_path, shipped, epochs_done, float(state["wall_s"]), info)
@@ -543,6 +558,68 @@ def export_onnx(kind: str, weights: str | os.PathLike, out_path: str | os.PathLi
     onnx.save(proto, tmp_path)
     os.replace(tmp_path, out_path)
     return out_path
+
+
+def set_onnx_metadata(path: str | os.PathLike, values: dict[str, str]) -> None:
+    """Set sourceseek metadata entries (keys without the prefix) of an ONNX file, atomically."""
+    import onnx
+
+    path = Path(path)
+    proto = onnx.load(str(path))
+    existing = {p.key: p for p in proto.metadata_props}
+    for k, v in values.items():
+        key = METADATA_PREFIX + k
+        if key in existing:
+            existing[key].value = str(v)
+        else:
+            entry = proto.metadata_props.add()
+            entry.key, entry.value = key, str(v)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    os.close(fd)
+    onnx.save(proto, tmp)
+    os.replace(tmp, path)
+
+
+def calibrate_center_offset(onnx_path: str | os.PathLike, data: str | os.PathLike, *, split: str = "val",
+                            max_err_px: float = 2.0) -> dict:
+    """Measure the detector's mean centre error on a dataset split and store its negative as the
+    model's ``center_correction_px`` (a constant shift in map px applied to every box).
+
+    Uses the ``manifest.csv`` truth (x_px, y_px) of ``split`` (default: the validation split of
+    the training dataset; never the test sets of the benchmarks). Frames without a detection or
+    with an error above ``max_err_px`` are left out. Returns the statistics it wrote.
+    """
+    from PIL import Image
+
+    from sourceseek.perception.detectors import OnnxDetector
+    from sourceseek.world.dataset import read_manifest
+
+    root = _data_yaml(data).parent
+    rows = [r for r in read_manifest(root) if r["split"] == split]
+    if not rows:
+        raise TrainError(f"{root}: no '{split}' images in manifest.csv. Fix: export the dataset with a {split} split")
+    set_onnx_metadata(onnx_path, {"center_correction_px": "0,0"})
+    det = OnnxDetector(onnx_path)
+    err = []
+    for r in rows:
+        with Image.open(root / r["file"]) as im:
+            img = np.asarray(im.convert("RGB"))
+        c = det.detect(img).detections.best_center_px()
+        if c is not None:
+            e = c - np.array([r["x_px"], r["y_px"]])
+            if np.hypot(*e) <= max_err_px:
+                err.append(e)
+    if len(err) < 20:
+        raise TrainError(f"calibration on {root} ({split}): only {len(err)} usable detections. Fix: train longer")
+    err = np.asarray(err)
+    mean = err.mean(axis=0)
+    stats = {"center_correction_px": f"{-mean[0]:.4f},{-mean[1]:.4f}",
+             "calibration": json.dumps({"split": split, "n": int(len(err)), "frames": len(rows),
+                                        "mean_err_px": mean.round(4).tolist(),
+                                        "rmse_before_px": float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))),
+                                        "rmse_after_px": float(np.sqrt(np.mean(np.sum((err - mean) ** 2, axis=1))))})}
+    set_onnx_metadata(onnx_path, stats)
+    return stats
 
 
 def _gflops(model, input_hw) -> float | None:
