@@ -1,0 +1,46 @@
+"""`reproduce` on a reduced plan: it writes the report, resumes without recomputing finished runs,
+and recomputes a run that was interrupted (no done marker, half-written files)."""
+
+from __future__ import annotations
+
+import json
+
+from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reproduce
+
+CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact"), t_final=1.0, eval_frames=6,
+                      camera_rate_hz=20.0, workers=2, animations=False)
+
+
+def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison():
+    ev, loops = plan_jobs(ReproduceConfig())
+    names = {j.name for j in loops}
+    for bg in ("grassland", "cracked_land", "ocean1", "ocean2"):
+        for det in ("yolo", "rtdetr", "hybrid", "oracle", "exact"):
+            assert f"{bg}__{det}" in names
+            if det != "exact":
+                assert f"{bg}+occl__{det}" in names
+    assert {"behind__hybrid_controller", "behind__smooth"} <= names
+    assert [j.baseline for j in loops if j.name == "behind__smooth"] == ["smooth"]
+    assert ev.backgrounds == ("grassland", "cracked_land", "ocean1", "ocean2")
+
+
+def test_reproduce_writes_report_and_resumes(tmp_path):
+    statuses = {}
+    page = reproduce(tmp_path, config=CFG, on_outcome=lambda o: statuses.__setitem__(o.name, o.status))
+    assert page.is_file() and (tmp_path / "report.md").is_file()
+    assert set(statuses.values()) == {"ok"}, statuses
+    md = (tmp_path / "report.md").read_text()
+    assert "Table 1" in md and "grassland" in md and "smooth baseline" in md
+    assert "data:image/png;base64," in page.read_text()  # self-contained HTML
+    # no temporary files anywhere: every write was atomic
+    assert not [p for p in tmp_path.rglob(".*") if p.is_file()]
+
+    # simulate an interrupted run: done marker gone, summary half-written
+    victim = tmp_path / "runs" / "grassland__yolo"
+    (victim / "done.json").unlink()
+    (victim / "summary.json").write_text('{"reached": tr')
+    statuses.clear()
+    reproduce(tmp_path, config=CFG, on_outcome=lambda o: statuses.__setitem__(o.name, o.status))
+    assert statuses.pop("grassland__yolo") == "ok"
+    assert set(statuses.values()) == {"skipped"}, statuses
+    assert json.loads((victim / "summary.json").read_text())["detector"] == "yolo"
