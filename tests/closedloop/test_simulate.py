@@ -62,9 +62,15 @@ def test_smooth_baseline_stalls_where_the_hybrid_reaches():
     from there the smooth baseline stalls for the whole 60 s while the hybrid reaches."""
     found = find_stalling_start(SC, x_px=10.0, y_lo_px=15.0, y_hi_px=29.0, baseline="smooth")
     start = (10.0, found["y_px"])
-    smooth = simulate(SC, start_px=start, baseline="smooth").summary()
-    assert not smooth["reached"], smooth
-    assert smooth["collided"] or smooth["final_position_px"][0] < 50.0  # stuck in front of the obstacle
+    res = simulate(SC, start_px=start, baseline="smooth")
+    smooth = res.summary()
+    assert not smooth["reached"] and not smooth["collided"], smooth
+    # stalled: the dither-averaged position sits still in front of the obstacle for >= 40 s
+    P, t = res.position_px, res.t
+    avg = np.array([P[np.searchsorted(t, tt) - 39: np.searchsorted(t, tt) + 40].mean(axis=0)
+                    for tt in (10.0, 20.0, 30.0, 40.0, 50.0)])
+    assert np.max(np.hypot(*(avg - avg.mean(axis=0)).T)) < 1.5, avg
+    assert np.all(avg[:, 0] < SC.obstacle.center[0] - SC.diamond_radius_px)
     hybrid = simulate(SC, start_px=start).summary()
     assert hybrid["reached"] and not hybrid["collided"], hybrid
     assert hybrid["jumps"] >= 1

@@ -31,6 +31,7 @@ from ..units import PX_PER_UNIT, px_to_units
 from ..world.scenario import Scenario, ScenarioError
 
 __all__ = [
+    "outward_mu_angle",
     "controller_params",
     "build_controller",
     "scene_events",
@@ -68,6 +69,16 @@ def build_controller(scenario: Scenario, *, baseline: str | None = None) -> Extr
         fld = GaussianPlume(src, scenario.field.sigma_px / PX_PER_UNIT)
     klass = SmoothSourceSeeker if baseline == "smooth" else HybridSourceSeeker
     return klass(controller_params(scenario), cov, fld)
+
+
+def outward_mu_angle(scenario: Scenario, start_px) -> np.ndarray | float:
+    """The default initial dither direction: mu0 points from the map centre to the start,
+    so that the first dither circle (radius a, centred at start - a mu0) lies on the map's
+    inner side of the start and the robot stays in the camera's view. Radians; one per
+    start for an (N, 2) array."""
+    P = np.asarray(start_px, dtype=float)
+    ang = np.arctan2(P[..., 1] - scenario.map.height / 2, P[..., 0] - scenario.map.width / 2)
+    return float(ang) if np.ndim(ang) == 0 else ang
 
 
 def scene_events(scenario: Scenario, *, batched: bool = False) -> list[Event]:
@@ -167,6 +178,7 @@ class SimulationResult:
             "jumps": self.jumps,
             "final_position_px": [float(v) for v in self.position_px[-1]],
             "start_px": [float(v) for v in self.start_px],
+            "mu0_angle_rad": float(self.extra.get("mu_angle", 0.0)),
             "controller": "smooth" if self.baseline == "smooth" else "hybrid",
             "final_mode_q": int(self.q[-1]),
             "termination": sol.event or sol.termination.value,
@@ -206,7 +218,7 @@ def simulate(
     baseline: str | None = None,
     progress: bool | Callable[[float], None] = False,
     start_px=None,
-    mu_angle: float = 0.0,
+    mu_angle: float | None = None,
     dt: float | None = None,
     t_final: float | None = None,
     zeno_rate: float | None = 100.0,
@@ -217,6 +229,7 @@ def simulate(
     (noisy, sampled at a camera rate, or a frame callback). baseline: None (hybrid) or
     "smooth". progress: True for a rich progress bar, or a callable ``f(t_s)``.
     start_px, dt, t_final override the scenario (start validated against the scene).
+    mu_angle: initial dither direction (radians); None = :func:`outward_mu_angle`.
     The run stops when the robot reaches the source region or enters the obstacle
     disc (true position), or at t_final.
     """
@@ -230,6 +243,8 @@ def simulate(
         raise ScenarioError("dt", f"must be > 0, got {dt!r}", "use e.g. 1e-3 s")
     seeker = build_controller(scenario, baseline=baseline)
     hds = seeker.build(measurement, dt=dt)
+    if mu_angle is None:
+        mu_angle = outward_mu_angle(scenario, start_px)
     x0 = hds.initial_state(px_to_units(start_px), mu_angle=mu_angle)
     prog = None
     cb = None
@@ -251,7 +266,8 @@ def simulate(
     frames = meas.log if (meas is not None and not meas.continuous) else None
     return SimulationResult(scenario=scenario, baseline=baseline, solution=sol, stats=hds.stats,
                             measurement=None if (meas is None or meas.continuous) else meas,
-                            start_px=tuple(start_px), wall_s=wall, frames=frames, extra={"dt": dt})
+                            start_px=tuple(start_px), wall_s=wall, frames=frames,
+                            extra={"dt": dt, "mu_angle": float(mu_angle)})
 
 
 # --------------------------------------------------------------------------- outputs

@@ -133,14 +133,17 @@ class SeekerHDS:
     def sampled(self) -> bool:
         return len(self.state_names) == len(STATE_NAMES_SAMPLED)
 
-    def initial_state(self, p, *, mu_angle: float = 0.0, q: int | None = None) -> np.ndarray:
+    def initial_state(self, p, *, mu_angle=0.0, q: int | None = None) -> np.ndarray:
         """x0 for a start ``p`` (units; (2,) or (N, 2) for batched systems). mu starts at
-        (cos, sin)(mu_angle); q from membership of the start (see ``initial_mode``)."""
+        (cos, sin)(mu_angle) (one angle, or one per start, radians); q from membership of
+        the start (see ``initial_mode``). The first dither circle, radius a, is centred at
+        p - a mu0."""
         P = np.atleast_2d(np.asarray(p, dtype=float))
+        angles = np.broadcast_to(np.asarray(mu_angle, dtype=float), (P.shape[0],))
         rows = []
-        for x, y in P:
+        for (x, y), ang in zip(P, angles):
             qq = self.seeker.initial_mode(x, y) if q is None else int(q)
-            row = [x, y, math.cos(mu_angle), math.sin(mu_angle), float(qq)]
+            row = [x, y, math.cos(ang), math.sin(ang), float(qq)]
             if self.sampled:
                 row += [x, y]
             rows.append(row)
@@ -563,6 +566,9 @@ class _FrameSampler:
 
     def _capture(self, x, t):
         k = self.k
+        # The estimate the controller holds right now (held or dead-reckoned), px: a measurement
+        # may use it as its prediction, e.g. to gate outliers (closedloop.camera).
+        self.meas.prior_px = np.array((x[5] * PX_PER_UNIT, x[6] * PX_PER_UNIT))
         est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
         if self.rate:
             k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
