@@ -46,6 +46,21 @@ def _frame_models(result: ClosedLoopResult) -> np.ndarray:
     return models
 
 
+def _dither_average(result: ClosedLoopResult) -> np.ndarray | None:
+    """The true path (px) averaged over one dither period 2*pi/omega (a moving mean), or None
+    when the run is shorter than a period."""
+    t = result.sim.t
+    P = result.sim.position_px
+    if t.size < 3:
+        return None
+    dt = float(np.median(np.diff(t)))
+    n = int(round(2 * np.pi / result.scenario.controller.omega / max(dt, 1e-12)))
+    if n < 2 or P.shape[0] <= n:
+        return None
+    c = np.cumsum(np.vstack([np.zeros((1, 2)), P]), axis=0)
+    return (c[n:] - c[:-n]) / n
+
+
 def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | None = None):
     """Fig. 4: background, obstacle, source region, true path (solid), perceived path
     (dashed, coloured by the detector that produced each frame's estimate)."""
@@ -65,7 +80,13 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     ax.add_patch(Polygon(diamond_vertices_px(sc.obstacle.center, sc.diamond_radius_px), closed=True, fill=False,
                          ls=":", ec="w", lw=0.8, zorder=2))
     P = result.sim.position_px
-    ax.plot(P[:, 0], P[:, 1], color="k", lw=0.8, zorder=3, label="true path")
+    ax.plot(P[:, 0], P[:, 1], color="k", lw=0.5, alpha=0.6, zorder=3, label="true path (with dither)")
+    Pm = _dither_average(result)
+    if Pm is not None:
+        import matplotlib.patheffects as pe
+
+        ax.plot(Pm[:, 0], Pm[:, 1], color="w", lw=1.6, zorder=5, label="true path, dither-averaged",
+                path_effects=[pe.Stroke(linewidth=3.0, foreground="k"), pe.Normal()])
     if result.sim.frames is not None and result.sim.frames.n_frames:
         fa = result.sim.frames.arrays()
         M = fa["measured_px"]
