@@ -250,6 +250,8 @@ def run_cmd(
     start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
     baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": the non-hybrid baseline'),
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model"),
+    models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx, rtdetr.onnx, "
+                                              "eca.onnx (default: the shipped models)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
 ) -> None:
@@ -267,7 +269,8 @@ def run_cmd(
         sc = load_scenario(scenario)
         opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=camera_rate,
                                          between_frames=between_frames, background=background, occlusion=occlusion,
-                                         seed=seed, threads=threads)
+                                         seed=seed, threads=threads,
+                                         models_dir=None if models_dir is None else str(models_dir))
         if out is None:
             out = Path("runs") / _time.strftime("run-%Y%m%d-%H%M%S")
             k = 1

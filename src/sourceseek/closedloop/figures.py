@@ -96,7 +96,7 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
             sel = ok & (models == name)
             # dashed: consecutive frames of the same model joined; gaps where another model ran
             Y = np.where(sel[:, None], M, np.nan)
-            ax.plot(Y[:, 0], Y[:, 1], ls="--", lw=1.0, color=MODEL_COLOURS.get(name, "m"), zorder=4,
+            ax.plot(Y[:, 0], Y[:, 1], ls="--", lw=0.5, alpha=0.75, color=MODEL_COLOURS.get(name, "m"), zorder=4,
                     label=f"perceived ({name}, {int(sel.sum())} frames)")
         miss = ~ok
         if miss.any():
