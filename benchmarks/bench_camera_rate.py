@@ -20,11 +20,16 @@ def main() -> None:
     ap.add_argument("--noise-px", type=float, default=0.2)
     ap.add_argument("--rates", default=",".join(f"{r:g}" for r in DEFAULT_RATES))
     ap.add_argument("--t-final", type=float, default=60.0)
+    ap.add_argument("--modes", default="zoh,dead_reckoning")
+    ap.add_argument("--starts", default="25,5;10,30", help='"x,y;x,y" in px')
+    ap.add_argument("--models-dir", default=None)
     a = ap.parse_args()
     rates = [float(r) for r in a.rates.split(",")]
     t0 = time.perf_counter()
-    res = camera_rate_sweep(rates=rates, detector=a.detector, noise_px=a.noise_px, t_final=a.t_final)
-    print(f"detector={a.detector} noise_px={a.noise_px} starts=(25,5),(10,30) horizon={a.t_final:g} s")
+    starts = [tuple(float(v) for v in s.split(",")) for s in a.starts.split(";")]
+    res = camera_rate_sweep(rates=rates, detector=a.detector, noise_px=a.noise_px, t_final=a.t_final,
+                            modes=tuple(a.modes.split(",")), starts=starts, models_dir=a.models_dir)
+    print(f"detector={a.detector} noise_px={a.noise_px} (noisy only) starts={starts} horizon={a.t_final:g} s")
     print(rate_table_markdown(res))
     print(f"wall {time.perf_counter() - t0:.1f} s")
 
