@@ -8,7 +8,9 @@ End to end = ``OnnxDetector.detect(image)``: resize/normalise, onnxruntime, deco
 to map pixels (what the closed loop calls). RMSE is the Euclidean error (px) of the
 highest-confidence box centre against the true position, over frames with a detection.
 The eager baseline is ``ultralytics`` ``model.predict`` on the training checkpoint
-(``models/<kind>.pt``) with torch at the same thread count: its own pre/post-processing.
+(``models/<kind>.pt``) with torch at the same thread count: its own pre/post-processing, fed the
+same canvas (grey rows added to the camera image when our letterbox adds them) and shifted by the
+model's calibrated ``center_correction_px``, so the two paths are comparable box for box.
 """
 
 from __future__ import annotations
@@ -94,7 +96,8 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
             ems.append((time.perf_counter() - t0) * 1e3)
             if len(r.boxes):
                 j = int(r.boxes.conf.argmax())
-                eest.append((r.boxes.xyxy[j].numpy().reshape(2, 2).mean(0) - [0, pad]) / det.render_scale)
+                eest.append((r.boxes.xyxy[j].numpy().reshape(2, 2).mean(0) - [0, pad]) / det.render_scale
+                            + det.center_correction_px[:2])  # same calibrated shift as the ONNX path
             else:
                 eest.append(None)
         out["eager"] = {**_stats(ems), **_rmse(eest, truth)}

@@ -182,6 +182,15 @@ class DetectorGeometry:
         return out
 
 
+def _iou_one(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    iw = np.maximum(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0)
+    ih = np.maximum(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0)
+    inter = iw * ih
+    area = np.maximum(boxes[:, 2] - boxes[:, 0], 0) * np.maximum(boxes[:, 3] - boxes[:, 1], 0)
+    a0 = max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
+    return inter / np.maximum(a0 + area - inter, 1e-12)
+
+
 def nms_xyxy(xyxy: np.ndarray, score: np.ndarray, iou_threshold: float) -> np.ndarray:
     """Greedy non-maximum suppression; returns kept indices, highest score first."""
     order = np.argsort(-score, kind="stable")
@@ -228,7 +237,7 @@ class OnnxDetector:
     """
 
     def __init__(self, model_path: str | os.PathLike, *, kind: str | None = None, threads: int = 1,
-                 conf_threshold: float = 0.25):
+                 conf_threshold: float = 0.25, box_fusion: bool | None = None):
         path = Path(model_path)
         if threads < 1:
             raise DetectorError(f"threads must be >= 1, got {threads}. Fix: pass threads=1 (or the cores to use)")
@@ -282,6 +291,10 @@ class OnnxDetector:
         self.center_correction_px = np.array([cx, cy, cx, cy], dtype=np.float64)
         self.box_format = meta.get("boxes", "")
         self.iou_threshold = float(meta.get("nms_iou", "0.7"))
+        self.fuse_iou = float(meta.get("fuse_iou", "0.5"))
+        self.fuse_min_score = float(meta.get("fuse_min_score", "0.02"))
+        # box fusion (dense head only): see _decode_dense; default from the model's metadata
+        self.box_fusion = (meta.get("box_fusion", "0") == "1") if box_fusion is None else bool(box_fusion)
         if self.box_format not in BOX_FORMATS:
             raise ModelFileError(f"{path}: unknown box format {self.box_format!r} in metadata. Rebuild it: {rebuild}")
         inp = session.get_inputs()[0]
@@ -386,21 +399,41 @@ class OnnxDetector:
         return det, int(det.off_map_mask(w, h).sum())
 
     def _decode_dense(self, out: np.ndarray) -> tuple[Detections, int]:
-        """YOLO one-to-many head (4 + nc, A): cx, cy, w, h in input px, class scores -> NMS -> Detections."""
+        """YOLO one-to-many head (4 + nc, A): cx, cy, w, h in input px, class scores -> NMS -> Detections.
+
+        With ``box_fusion``, each kept box is replaced by the score-weighted mean of all candidate
+        boxes (score >= ``fuse_min_score``, same class) overlapping it with IoU > ``fuse_iou``. Why:
+        the robot's box (8 x 5 input px) is smaller than the stride-8 anchor cell, and DFL can only
+        regress a box that contains its anchor, so the single best box is biased toward its anchor
+        row (errors up to 0.5 map px when the robot sits between two rows); the neighbouring
+        anchors are biased the other way and the weighted mean cancels most of it.
+        """
         if out.ndim != 2 or out.shape[0] < 5:
             raise ModelFileError(f"{self.model_path}: unexpected output shape {out.shape}, expected (4 + nc, anchors). "
                                  f"Rebuild it: {rebuild_command(self.kind)}")
         cls_scores = out[4:]
         cls = np.argmax(cls_scores, axis=0)
         score = cls_scores[cls, np.arange(cls_scores.shape[1])].astype(np.float64)
-        keep = np.isfinite(score) & (score >= self.conf_threshold)
-        if not np.any(keep):
+        finite = np.isfinite(score)
+        if not np.any(finite & (score >= self.conf_threshold)):
             return Detections.empty(), 0
-        b = out[:4, keep].astype(np.float64)
-        score, cls = score[keep], cls[keep]
+        floor = min(self.fuse_min_score, self.conf_threshold) if self.box_fusion else self.conf_threshold
+        cand = finite & (score >= floor)
+        b = out[:4, cand].astype(np.float64)
+        score, cls = score[cand], cls[cand]
         xyxy = np.stack([b[0] - b[2] / 2, b[1] - b[3] / 2, b[0] + b[2] / 2, b[1] + b[3] / 2], axis=1)
-        order = nms_xyxy(xyxy, score, self.iou_threshold)
-        xyxy, score, cls = xyxy[order], score[order], cls[order]
+        strong = np.flatnonzero(score >= self.conf_threshold)
+        order = strong[nms_xyxy(xyxy[strong], score[strong], self.iou_threshold)]
+        if self.box_fusion:
+            fused = np.empty((order.size, 4))
+            for n, i in enumerate(order):
+                sel = (_iou_one(xyxy[i], xyxy) > self.fuse_iou) & (cls == cls[i])
+                w = score[sel]
+                fused[n] = (xyxy[sel] * w[:, None]).sum(axis=0) / w.sum()
+            xyxy = fused
+        else:
+            xyxy = xyxy[order]
+        score, cls = score[order], cls[order]
         det = Detections(self.geometry.input_xyxy_to_map(xyxy) + self.center_correction_px, score,
                          cls.astype(np.int64))
         w, h = self.map_size_px
@@ -449,15 +482,17 @@ class OnnxDetector:
 
 
 def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, threads: int = 1,
-                  conf_threshold: float = 0.25) -> OnnxDetector:
+                  conf_threshold: float = 0.25, box_fusion: bool | None = None) -> OnnxDetector:
     """Load a detector: ``kind`` is "yolo" or "rtdetr"; ``model_path`` defaults to the shipped model.
 
     ``threads``: onnxruntime intra-op threads. ``conf_threshold``: boxes scoring below it are dropped.
+    ``box_fusion``: YOLO dense head only — fuse overlapping candidate boxes (default: the model's
+    metadata, on for the shipped YOLO; off reproduces ultralytics' eager boxes exactly).
     """
     if kind not in DETECTOR_KINDS:
         raise DetectorError(f"detector kind {kind!r} is unknown. Fix: use one of {', '.join(DETECTOR_KINDS)}")
     path = Path(model_path) if model_path is not None else default_model_path(kind)
-    return OnnxDetector(path, kind=kind, threads=threads, conf_threshold=conf_threshold)
+    return OnnxDetector(path, kind=kind, threads=threads, conf_threshold=conf_threshold, box_fusion=box_fusion)
 
 
 def model_card_metadata(path: str | os.PathLike) -> dict:

@@ -446,7 +446,7 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
         if calibrate:
             calibrate_center_offset(onnx_path, data)
         if ship:
-            shipped = ship_model(onnx_path, kind)
+            shipped = ship_model(onnx_path, kind, weights)
     return TrainOutcome(kind, run_dir, weights, onnx_path, shipped, epochs_done, float(state["wall_s"]), info)
 
 
@@ -536,6 +536,9 @@ def export_onnx(kind: str, weights: str | os.PathLike, out_path: str | os.PathLi
         "boxes": boxes,
         "head": head,
         "nms_iou": "0.7",
+        "box_fusion": "1" if head == "one2many" else "0",
+        "fuse_iou": "0.5",
+        "fuse_min_score": "0.02",
         "max_det": str(max_det),
         "imgsz": str(imgsz),
         "params": str(n_params),
@@ -556,6 +559,7 @@ def export_onnx(kind: str, weights: str | os.PathLike, out_path: str | os.PathLi
     fd, tmp_path = tempfile.mkstemp(dir=out_path.parent, prefix=out_path.name, suffix=".tmp")
     os.close(fd)
     onnx.save(proto, tmp_path)
+    os.chmod(tmp_path, 0o644)
     os.replace(tmp_path, out_path)
     return out_path
 
@@ -577,6 +581,7 @@ def set_onnx_metadata(path: str | os.PathLike, values: dict[str, str]) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     os.close(fd)
     onnx.save(proto, tmp)
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
 
 
@@ -631,8 +636,17 @@ def _gflops(model, input_hw) -> float | None:
         return None
 
 
-def ship_model(onnx_path: str | os.PathLike, kind: str) -> Path:
-    """Copy an exported model into the package (``perception/models/<kind>.onnx``), atomically."""
+def _atomic_copy(src: Path, dst: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=dst.name, suffix=".tmp")
+    os.close(fd)
+    shutil.copyfile(src, tmp)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, dst)
+
+
+def ship_model(onnx_path: str | os.PathLike, kind: str, weights: str | os.PathLike | None = None) -> Path:
+    """Copy an exported model into the package (``perception/models/<kind>.onnx``), atomically;
+    with ``weights``, also its ultralytics checkpoint as ``<kind>.pt`` (eager comparisons, fine-tuning)."""
     src = Path(onnx_path)
     size_mb = src.stat().st_size / 2**20
     if size_mb > 20:
@@ -642,10 +656,12 @@ def ship_model(onnx_path: str | os.PathLike, kind: str) -> Path:
     OnnxDetector(src, kind=kind)  # refuse to ship something the runtime cannot load
     MODELS_DIR.mkdir(parents=True, exist_ok=True)
     dst = MODELS_DIR / f"{kind}.onnx"
-    fd, tmp = tempfile.mkstemp(dir=MODELS_DIR, prefix=dst.name, suffix=".tmp")
-    os.close(fd)
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    _atomic_copy(src, dst)
+    if weights is not None:
+        w = Path(weights)
+        if w.stat().st_size > 20 * 2**20:
+            raise TrainError(f"{w} is over 20 MB; not shipped")
+        _atomic_copy(w, MODELS_DIR / f"{kind}.pt")
     return dst
 
 
