@@ -33,7 +33,7 @@ def test_hybrid_perception_in_the_loop_reaches_without_collision(background, occ
     assert s["min_clearance_px"] > 0
     assert s["frames"] > 100
     # every frame went through a detector the ECA chose, and each was timed
-    assert sum(s["frames_per_model"].values()) == s["frames"]
+    assert sum(s["frames_per_model"].values()) + s["frames_out_of_view"] == s["frames"]
     assert set(s["frames_per_model"]) <= {"yolo", "rtdetr"}
     assert s["mean_ms_per_frame"] > 0
     # the estimates the controller accepted are accurate (gross errors were gated and counted)

@@ -79,3 +79,29 @@ def test_loop_options_reject_bad_input():
         LoopOptions(between_frames="hold")
     with pytest.raises(ScenarioError, match="--gate-px"):
         LoopOptions(gate_px=0.0)
+
+
+def test_robot_out_of_view_is_counted_not_raised(monkeypatch):
+    # Near the map edge the 5 px dither carries the robot outside the camera's view. Such frames give
+    # no estimate and are counted; they never reach the detector (nor raise in the renderer).
+    import sourceseek.perception as perception
+    from sourceseek.perception.hybrid import PositionEstimate
+
+    seen = []
+
+    class NoDetection:  # a detector that never finds the robot: p_hat stays at the start
+        render_scale = 1
+
+        def estimate(self, image):
+            seen.append(image.shape)
+            return PositionEstimate(position_px=None, model="yolo", confidence=0.0, n_detections=0,
+                                    off_map=False, timings_ms={"total": 0.1})
+
+    monkeypatch.setattr(perception, "load_estimator", lambda *a, **k: NoDetection())
+    res = run_closed_loop(SCENE, options=LoopOptions(detector="yolo", camera_rate_hz=50.0), start_px=(25.0, 0.5),
+                          t_final=2.0)
+    s = res.summary()
+    assert s["frames_out_of_view"] > 0
+    assert len(seen) + s["frames_out_of_view"] == s["frames"]
+    assert s["frames_without_estimate"] == s["frames"]
+    assert s["frames_per_model"] == {"yolo": len(seen)}

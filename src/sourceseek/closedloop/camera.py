@@ -109,6 +109,7 @@ class PerceptionLog:
     confidence: list[float] = field(default_factory=list)
     n_detections: list[int] = field(default_factory=list)
     gated: list[bool] = field(default_factory=list)
+    out_of_view: int = 0
     timings_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in _STAGES + ("total",)})
 
     def append(self, *, model: str, confidence: float, n_detections: int, gated: bool, timings: dict[str, float]):
@@ -125,11 +126,21 @@ class PerceptionLog:
     def model_counts(self) -> dict[str, int]:
         out: dict[str, int] = {}
         for m in self.model:
-            out[m] = out.get(m, 0) + 1
+            if m != "none":
+                out[m] = out.get(m, 0) + 1
         return out
 
-    def mean_ms(self) -> dict[str, float]:
-        return {s: (float(np.mean(v)) if v else 0.0) for s, v in self.timings_ms.items()}
+    def mean_ms(self, *, seen_only: bool = False) -> dict[str, float]:
+        """Mean ms per frame of each stage (``seen_only``: over the frames that were rendered and
+        run through perception, leaving out the frames with the robot out of view)."""
+        keep = np.array([m != "none" for m in self.model], dtype=bool) if seen_only else None
+        out = {}
+        for s, v in self.timings_ms.items():
+            a = np.asarray(v, dtype=float)
+            if keep is not None and keep.size == a.size:
+                a = a[keep]
+            out[s] = float(a.mean()) if a.size else 0.0
+        return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {"model": np.asarray(self.model, dtype="U8"), "confidence": np.asarray(self.confidence),
@@ -219,6 +230,12 @@ def make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measurem
     oracle = options.detector == "oracle"
 
     def frame_fn(true_px: np.ndarray, t: float, frame_index: int):
+        if not scen.map.contains(true_px):
+            # the robot is out of the camera's view (the dither can carry it over the map edge):
+            # no image of it, so no estimate; counted, and the loop dead-reckons on
+            log.append(model="none", confidence=0.0, n_detections=0, gated=False, timings={})
+            log.out_of_view += 1
+            return None
         t0 = time.perf_counter()
         image = cam.render(true_px, frame_index)
         t_render = (time.perf_counter() - t0) * 1e3
@@ -274,8 +291,9 @@ class ClosedLoopResult:
             s["perception_p95_error_px"] = float(np.percentile(err[ok], 95)) if ok.any() else None
         else:
             s["perception_rmse_px"] = 0.0 if self.options.detector == "exact" else None
+        s["frames_out_of_view"] = int(self.perception.out_of_view)
         s["gated_frames"] = int(getattr(self.sim.measurement, "n_gated", 0))
-        means = self.perception.mean_ms()
+        means = self.perception.mean_ms(seen_only=True)
         s["mean_ms_per_frame"] = means["total"]
         s["mean_ms_per_stage"] = {k: v for k, v in means.items() if k != "total"}
         s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(self.perception.timings_ms["total"]) / 1e3)
