@@ -8,19 +8,23 @@ import json
 from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reproduce
 
 CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact"), t_final=1.0, eval_frames=6,
-                      camera_rate_hz=20.0, workers=2, animations=False)
+                      camera_rate_hz=20.0, workers=2, animations=False,
+                      saddle_comparison=False)
 
 
 def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison():
-    ev, loops = plan_jobs(ReproduceConfig())
+    ev, loops = plan_jobs(ReproduceConfig(), stalling_start_px=(10.0, 26.4))
     names = {j.name for j in loops}
     for bg in ("grassland", "cracked_land", "ocean1", "ocean2"):
         for det in ("yolo", "rtdetr", "hybrid", "oracle", "exact"):
             assert f"{bg}__{det}" in names
             if det != "exact":
                 assert f"{bg}+occl__{det}" in names
-    assert {"behind__hybrid_controller", "behind__smooth"} <= names
-    assert [j.baseline for j in loops if j.name == "behind__smooth"] == ["smooth"]
+    for tag in ("behind", "saddle"):
+        for det in ("exact", "hybrid"):
+            assert {f"{tag}__{det}__hybrid_controller", f"{tag}__{det}__smooth"} <= names
+    assert [j.baseline for j in loops if j.name == "saddle__exact__smooth"] == ["smooth"]
+    assert [j.start_px for j in loops if j.name == "saddle__exact__smooth"] == [(10.0, 26.4)]
     assert ev.backgrounds == ("grassland", "cracked_land", "ocean1", "ocean2")
 
 

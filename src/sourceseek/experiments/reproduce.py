@@ -91,10 +91,13 @@ class ReproduceConfig:
     workers: int | None = None
     models_dir: str | None = None
     animations: bool = True
+    saddle_comparison: bool = True  # also compare from the smooth baseline's saddle (bisection, ~15 s)
 
 
-def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None) -> tuple[EvalJob, list[LoopJob]]:
-    """The evaluation job and the closed-loop jobs of a reproduction."""
+def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
+              stalling_start_px: tuple[float, float] | None = None) -> tuple[EvalJob, list[LoopJob]]:
+    """The evaluation job and the closed-loop jobs of a reproduction. ``stalling_start_px`` (see
+    :func:`stalling_start`) adds the hybrid-vs-smooth comparison from the smooth baseline's saddle."""
     sc = scenario or paper_scenario()
     toml = sc.to_toml()
     start = tuple(float(v) for v in sc.robot.start)
@@ -116,12 +119,37 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None) -> tupl
                 jobs.append(job(name.replace("/", "__"), det, bg, occ, animation=anim,
                                 snapshots=4 if (occ and det == "hybrid") else 0))
     bg0 = config.backgrounds[0]
-    for base in (None, "smooth"):
-        label = "smooth" if base else "hybrid_controller"
-        jobs.append(job(f"behind__{label}", "hybrid", bg0, False, start_px=config.behind_start_px, baseline=base))
+    behind = {"behind": config.behind_start_px}
+    if stalling_start_px is not None:
+        behind["saddle"] = stalling_start_px
+    for tag, start_px in behind.items():
+        for det in ("exact", "hybrid"):
+            for base in (None, "smooth"):
+                label = "smooth" if base else "hybrid_controller"
+                jobs.append(job(f"{tag}__{det}__{label}", det, bg0, False, start_px=start_px, baseline=base))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
                  seed=20261213, models_dir=config.models_dir)
     return ev, jobs
+
+
+def stalling_start(out: Path, config: ReproduceConfig, scenario: Scenario | None = None) -> tuple[float, float]:
+    """The start behind the obstacle (at x = behind_start_px[0]) from which the smooth baseline
+    (exact positions) runs into its saddle: the stable manifold of the saddle that every smooth
+    single-potential controller has behind an obstacle, found by bisection
+    (:func:`sourceseek.experiments.sweep.find_stalling_start`). Cached in ``out/stalling_start.json``."""
+    from .sweep import find_stalling_start
+
+    sc = scenario or paper_scenario()
+    cache = Path(out) / "stalling_start.json"
+    key = {"scenario": sc.to_toml(), "x_px": float(config.behind_start_px[0])}
+    got = read_json_or_none(cache)
+    if got and got.get("key") == key:
+        return (float(got["x_px"]), float(got["y_px"]))
+    x = float(config.behind_start_px[0])
+    oy = float(sc.obstacle.center[1])
+    found = find_stalling_start(sc, x_px=x, y_lo_px=oy - 15.0, y_hi_px=oy - 1.0, baseline="smooth")
+    atomic_write_json(cache, {"key": key, "x_px": x, "y_px": found["y_px"], "bisection": found})
+    return (x, float(found["y_px"]))
 
 
 # ------------------------------------------------------------------ job functions (run in workers)
@@ -213,7 +241,9 @@ def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), s
     Returns the path of the HTML report."""
     out = Path(out)
     t0 = time.perf_counter()
-    ev, loops = plan_jobs(config, scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    saddle = stalling_start(out, config, scenario) if config.saddle_comparison else None
+    ev, loops = plan_jobs(config, scenario, stalling_start_px=saddle)
     # the evaluation is the longest job: start it first so it overlaps the closed-loop runs
     outcomes = run_jobs(_dispatch, [ev, *loops], out / "runs", workers=config.workers, on_outcome=on_outcome)
     wall = time.perf_counter() - t0
@@ -307,13 +337,28 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                     rep.paragraph(f"Animation of the camera view: {gif.relative_to(out).as_posix()}")
 
     rep.heading("Hybrid controller vs smooth baseline from behind the obstacle")
-    rows = [_loop_row(lab, _summary(out, f"behind__{key}"))
-            for key, lab in (("hybrid_controller", "hybrid controller"), ("smooth", "smooth baseline"))]
-    rep.table(_LOOP_HEADER, rows, caption=f"start {config.behind_start_px} px, hybrid perception in the loop")
-    for key in ("hybrid_controller", "smooth"):
-        fig = out / "runs" / f"behind__{key}" / "trajectory.png"
-        if fig.is_file():
-            rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from {config.behind_start_px}")
+    rep.paragraph(
+        "Every smooth single-potential controller has a saddle behind the obstacle (the topological "
+        "obstruction the hybrid design removes). From a generic start such as the issue's "
+        f"{config.behind_start_px} the rotating dither breaks the mirror symmetry and the smooth baseline "
+        "gets round; from a start on the saddle's stable manifold (found by bisection, exact positions) "
+        "it stalls, and only perception noise eventually pushes it off. The hybrid controller reaches from both.")
+    for tag in ("behind", "saddle"):
+        rows, start = [], None
+        for det in ("exact", "hybrid"):
+            for key, lab in (("hybrid_controller", "hybrid controller"), ("smooth", "smooth baseline")):
+                name = f"{tag}__{det}__{key}"
+                if name in by_name:
+                    start = by_name[name].start_px
+                    rows.append(_loop_row(f"{lab}, {DETECTOR_LABELS[det]}", _summary(out, name)))
+        if not rows:
+            continue
+        rep.table(_LOOP_HEADER, rows, caption=f"start ({start[0]:.2f}, {start[1]:.12g}) px")
+        for key in ("hybrid_controller", "smooth"):
+            fig = out / "runs" / f"{tag}__hybrid__{key}" / "trajectory.png"
+            if fig.is_file():
+                rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from ({start[0]:.2f}, {start[1]:.4f}), "
+                           "hybrid perception in the loop")
 
     # machine-readable collection of everything
     everything = {j.name: _summary(out, j.name) for j in loops}
