@@ -23,13 +23,17 @@ def main() -> None:
     ap.add_argument("--modes", default="zoh,dead_reckoning")
     ap.add_argument("--starts", default="25,5;10,30", help='"x,y;x,y" in px')
     ap.add_argument("--models-dir", default=None)
+    ap.add_argument("--odometry-scale", type=float, default=1.0)
+    ap.add_argument("--odometry-heading-error-deg", type=float, default=0.0)
     a = ap.parse_args()
     rates = [float(r) for r in a.rates.split(",")]
     t0 = time.perf_counter()
     starts = [tuple(float(v) for v in s.split(",")) for s in a.starts.split(";")]
     res = camera_rate_sweep(rates=rates, detector=a.detector, noise_px=a.noise_px, t_final=a.t_final,
-                            modes=tuple(a.modes.split(",")), starts=starts, models_dir=a.models_dir)
-    print(f"detector={a.detector} noise_px={a.noise_px} (noisy only) starts={starts} horizon={a.t_final:g} s")
+                            modes=tuple(a.modes.split(",")), starts=starts, models_dir=a.models_dir,
+                            odometry_scale=a.odometry_scale, odometry_heading_error_deg=a.odometry_heading_error_deg)
+    print(f"detector={a.detector} noise_px={a.noise_px} (noisy only) starts={starts} horizon={a.t_final:g} s "
+          f"odometry scale {a.odometry_scale:g}, heading error {a.odometry_heading_error_deg:g} deg")
     print(rate_table_markdown(res))
     print(f"wall {time.perf_counter() - t0:.1f} s")
 

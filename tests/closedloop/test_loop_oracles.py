@@ -105,3 +105,17 @@ def test_robot_out_of_view_is_counted_not_raised(monkeypatch):
     assert len(seen) + s["frames_out_of_view"] == s["frames"]
     assert s["frames_without_estimate"] == s["frames"]
     assert s["frames_per_model"] == {"yolo": len(seen)}
+
+
+def test_odometry_error_enters_dead_reckoning_and_the_loop_still_reaches():
+    kw = dict(detector="noisy", noise_px=0.0, dropout_prob=0.0, outlier_prob=0.0, camera_rate_hz=2.0)
+    lag = lambda r: float(np.sqrt(np.mean(np.sum((r.sim.p_hat_px - r.sim.position_px) ** 2, axis=1))))
+    perfect = run_closed_loop(SCENE, options=LoopOptions(**kw))
+    biased = run_closed_loop(SCENE, options=LoopOptions(**kw, odometry_scale=1.2, odometry_heading_error_deg=10.0))
+    assert lag(perfect) < 1e-6          # perfect odometry: the frame resets nothing
+    assert lag(biased) > 0.5            # 20% / 10 deg odometry error shows between frames
+    s = biased.summary()
+    assert s["reached"] and not s["collided"]
+    assert s["measurement"]["odometry_scale"] == 1.2
+    with pytest.raises(ScenarioError, match="--odometry-scale"):
+        LoopOptions(odometry_scale=0.0)

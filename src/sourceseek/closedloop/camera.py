@@ -56,6 +56,8 @@ class LoopOptions:
     ``sim.seed``). threads: onnxruntime intra-op threads. models_dir: a folder with
     ``yolo.onnx``, ``rtdetr.onnx``, ``eca.onnx`` (default: the shipped models).
     gate_px / gate_reset_frames: the innovation gate (None = off).
+    odometry_scale, odometry_heading_error_deg: dead reckoning integrates scale * Rot(error) * u
+    between frames (1, 0 = perfect odometry, the default; the plant itself is p' = u).
     noise_px, dropout_prob, outlier_prob, outlier_px: the "noisy" oracle only.
     """
 
@@ -69,6 +71,8 @@ class LoopOptions:
     models_dir: str | None = None
     gate_px: float | None = 4.0
     gate_reset_frames: int = 5
+    odometry_scale: float = 1.0
+    odometry_heading_error_deg: float = 0.0
     noise_px: float = 0.5
     dropout_prob: float = 0.1
     outlier_prob: float = 0.02
@@ -89,6 +93,12 @@ class LoopOptions:
         if self.gate_px is not None and not (math.isfinite(self.gate_px) and self.gate_px > 0):
             raise ScenarioError("--gate-px", f"must be > 0 px or off, got {self.gate_px!r}",
                                 "give a distance in px (about 4x the detector's error), or None to disable")
+        if not (math.isfinite(self.odometry_scale) and self.odometry_scale > 0):
+            raise ScenarioError("--odometry-scale", f"must be > 0, got {self.odometry_scale!r}",
+                                "use 1.0 for perfect odometry, e.g. 1.05 for a 5% scale error")
+        if not math.isfinite(self.odometry_heading_error_deg):
+            raise ScenarioError("--odometry-heading-error", f"must be finite, got {self.odometry_heading_error_deg!r}",
+                                "give an angle in degrees, 0 for perfect odometry")
         if int(self.threads) != self.threads or self.threads < 1:
             raise ScenarioError("--threads", f"must be a positive integer, got {self.threads!r}", "use 1 or 2")
 
@@ -195,6 +205,15 @@ class _GatedMeasurement(CallbackMeasurement):
 
 
 def make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measurement | None, PerceptionLog, Any]:
+    m, log, cam = _make_measurement(scenario, options)
+    for meas in (m, getattr(m, "inner", None)):
+        if meas is not None:
+            meas.odometry_scale = float(options.odometry_scale)
+            meas.odometry_heading_error_deg = float(options.odometry_heading_error_deg)
+    return m, log, cam
+
+
+def _make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measurement | None, PerceptionLog, Any]:
     """The controller's measurement input for ``options``: ``(measurement, log, camera)``.
 
     "exact" gives ``measurement=None`` (true position, continuously); "noisy" a

@@ -303,12 +303,20 @@ class ExtremumSeeker:
                 return [px + dx, py + dy, f1, f2, q]
         else:
             moving = mode == "dr"
+            # Odometry model of dead reckoning: the estimate integrates G u, where G = scale * Rot(heading
+            # error); G = I (the default) is a robot whose commanded velocity is exactly its velocity.
+            og = float(getattr(meas, "odometry_scale", 1.0))
+            oth = math.radians(float(getattr(meas, "odometry_heading_error_deg", 0.0)))
+            gc, gs = og * math.cos(oth), og * math.sin(oth)
+            exact_odometry = gc == 1.0 and gs == 0.0
 
             def flow_step(x, t, j, h, aux=None):
                 px, py, m1, m2, q, hx, hy = x
                 dx, dy, f1, f2 = increments(hx, hy, moving, m1, m2, int(q), h, aux)
                 if moving:
-                    return [px + dx, py + dy, f1, f2, q, hx + dx, hy + dy]
+                    if exact_odometry:
+                        return [px + dx, py + dy, f1, f2, q, hx + dx, hy + dy]
+                    return [px + dx, py + dy, f1, f2, q, hx + gc * dx - gs * dy, hy + gs * dx + gc * dy]
                 return [px + dx, py + dy, f1, f2, q, hx, hy]
 
         ix, iy = (0, 1) if mode == "exact" else (5, 6)

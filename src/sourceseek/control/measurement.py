@@ -122,6 +122,10 @@ class Measurement:
         self.rate_hz = rate_hz or None
         self.between_frames = between_frames
         self.log = FrameLog()
+        # Dead-reckoning odometry: between frames the estimate integrates scale * Rot(heading error) * u
+        # (1.0 and 0 deg = perfect odometry, the default). Set these to study odometry error.
+        self.odometry_scale = 1.0
+        self.odometry_heading_error_deg = 0.0
 
     @property
     def dead_reckoning(self) -> bool:
@@ -147,8 +151,11 @@ class Measurement:
         return est
 
     def describe(self) -> dict:
-        return {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "between_frames": self.between_frames,
-                "latency_s": self.latency_s}
+        d = {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "between_frames": self.between_frames,
+             "latency_s": self.latency_s}
+        if self.dead_reckoning and (self.odometry_scale != 1.0 or self.odometry_heading_error_deg != 0.0):
+            d.update(odometry_scale=self.odometry_scale, odometry_heading_error_deg=self.odometry_heading_error_deg)
+        return d
 
 
 class ExactMeasurement(Measurement):

@@ -40,7 +40,8 @@ class RateResult:
 def camera_rate_sweep(*, scenario: Scenario | None = None, rates=DEFAULT_RATES, modes=("zoh", "dead_reckoning"),
                       starts=DEFAULT_STARTS, detector: str = "noisy", noise_px: float = 0.2,
                       dropout_prob: float = 0.0, outlier_prob: float = 0.0, t_final: float = 60.0,
-                      seed: int = 0, models_dir: str | None = None) -> list[RateResult]:
+                      seed: int = 0, models_dir: str | None = None, odometry_scale: float = 1.0,
+                      odometry_heading_error_deg: float = 0.0) -> list[RateResult]:
     """Run the sweep; one :class:`RateResult` per (rate, mode)."""
     sc = scenario or paper_scenario()
     out = []
@@ -51,7 +52,8 @@ def camera_rate_sweep(*, scenario: Scenario | None = None, rates=DEFAULT_RATES, 
             for start in starts:
                 opts = LoopOptions(detector=detector, camera_rate_hz=rate, between_frames=mode, noise_px=noise_px,
                                    dropout_prob=dropout_prob, outlier_prob=outlier_prob, seed=seed,
-                                   models_dir=models_dir)
+                                   models_dir=models_dir, odometry_scale=odometry_scale,
+                                   odometry_heading_error_deg=odometry_heading_error_deg)
                 s = run_closed_loop(sc, options=opts, start_px=start, t_final=t_final).summary()
                 reached += bool(s["reached"])
                 collided += bool(s["collided"])
