@@ -25,17 +25,20 @@ needs_detectors = pytest.mark.skipif(not _shipped_detectors_present(),
 
 
 def test_oracle_rule_cases():
-    rule = OracleRule(tolerance_px=0.5, margin_px=0.25)
-    e_y = np.array([0.1, 0.6, 0.6, 2.0, INF, INF, 0.4, 3.0])
-    e_r = np.array([0.0, 0.3, 0.4, 1.7, 0.9, INF, INF, INF])
+    rule = OracleRule(tolerance_px=0.5, margin_px=0.25, miss_equivalent_px=2.0)
+    e_y = np.array([0.1, 0.6, 0.6, 2.0, INF, INF, 0.4, 3.0, INF, 15.0])
+    e_r = np.array([0.0, 0.3, 0.4, 1.7, 0.9, INF, INF, INF, 17.0, 3.0])
     # 0: YOLO within tolerance -> YOLO even though RT-DETR is better
     # 1: YOLO beyond tolerance, RT-DETR better by 0.3 > margin -> RT-DETR
     # 2: better by only 0.2 < margin -> YOLO
     # 3: better by 0.3 -> RT-DETR
-    # 4: YOLO misses, RT-DETR hits -> RT-DETR
+    # 4: YOLO misses (= 2 px), RT-DETR 0.9 px -> RT-DETR
     # 5: both miss -> YOLO (cheaper)
-    # 6, 7: RT-DETR misses -> YOLO
-    assert oracle_labels(e_y, e_r, rule).tolist() == [0, 1, 0, 1, 1, 0, 0, 0]
+    # 6: RT-DETR misses, YOLO within tolerance -> YOLO
+    # 7: YOLO 3 px off, RT-DETR misses (= 2 px): a miss beats a wrong estimate -> RT-DETR
+    # 8: YOLO misses, RT-DETR 17 px off: the miss is better -> YOLO
+    # 9: both far off, RT-DETR less so -> RT-DETR
+    assert oracle_labels(e_y, e_r, rule).tolist() == [0, 1, 0, 1, 1, 0, 0, 1, 0, 1]
     assert ECA_CLASSES == ("yolo", "rtdetr")
 
 
@@ -122,8 +125,10 @@ def test_smoke_train_export_load_resume(tmp_path):
 
 
 # Accuracy the shipped ECA must reach against the oracle on fresh frames (its held-out accuracy at
-# training time is in models/eca.md; this is a floor with room for sampling noise on 64 frames).
-SHIPPED_MIN_ACCURACY = 0.75
+# training time is in models/eca.md; this is a floor with room for sampling noise on 64 frames). It
+# must also stay within 5 points of the trivial "always YOLOv10" selector, which is strong here
+# because the oracle rarely prefers RT-DETR.
+SHIPPED_MIN_ACCURACY = 0.90
 
 
 @needs_detectors
@@ -146,4 +151,6 @@ def test_shipped_eca_accuracy_vs_oracle_on_fresh_frames():
     labels = oracle_labels(err["yolo"], err["rtdetr"], rule)
     pick = (eca.prob_rtdetr_batch(data.frames) >= eca.threshold).astype(int)
     accuracy = float(np.mean(pick == labels))
+    always_yolo = float(np.mean(labels == 0))
     assert accuracy >= SHIPPED_MIN_ACCURACY, (accuracy, labels.mean(), pick.mean())
+    assert accuracy >= always_yolo - 0.05, (accuracy, always_yolo)

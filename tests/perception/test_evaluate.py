@@ -38,7 +38,7 @@ def test_summarize_metric_definitions():
         "hybrid": _run([[10.3, 10], [20, 20.4], [30.2, 30], [40.1, 40]], ["yolo", "yolo", "rtdetr", "rtdetr"],
                        [1, 1, 6, 6], prob=[0.1, 0.2, 0.9, 0.6]),
     }
-    m = summarize(runs, truth, OracleRule(tolerance_px=0.5, margin_px=0.25))
+    m = summarize(runs, truth, OracleRule(tolerance_px=0.5, margin_px=0.25, miss_equivalent_px=2.0))
     y = m["yolo"]
     assert y["miss_rate"] == pytest.approx(0.25) and y["n_estimates"] == 3
     assert y["rmse_px"] == pytest.approx(np.sqrt((0.3 ** 2 + 0.4 ** 2 + 2.0 ** 2) / 3))

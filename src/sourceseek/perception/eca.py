@@ -7,14 +7,16 @@ pooling, a global average pool and one linear layer giving two logits; softmax g
 
 **Labels (the oracle, :class:`OracleRule`).** For each training frame with known robot position
 p (map px), both detectors run and their Euclidean position errors e_yolo, e_rtdetr (px) are
-measured; a miss or an off-map estimate counts as an infinite error. The label is RT-DETR iff
-RT-DETR has an estimate and
+measured. A miss (no estimate, or an off-map one) counts as an error of ``miss_equivalent_px``
+(2 px): in the closed loop a miss is bridged by dead reckoning, so it is better than a wrong
+estimate far away, but worse than a usable one. The label is RT-DETR iff
 
-* YOLOv10 has none, or
-* e_yolo > tolerance_px **and** e_rtdetr < e_yolo - margin_px,
+* e_yolo > tolerance_px (0.5 px) **and** e_rtdetr < e_yolo - margin_px (0.25 px),
 
 i.e. the fast model is kept unless it is wrong by more than the tolerance and the slow model is
-clearly better. Both missing gives YOLOv10 (cheaper, equally useless).
+clearly better. So RT-DETR is picked when YOLOv10 misses and RT-DETR is within 1.75 px, or when
+YOLOv10 is off by more than 0.5 px and RT-DETR is 0.25 px better (a miss of RT-DETR counting as
+2 px); both missing gives YOLOv10.
 
 **Runtime.** Inference runs the exported ONNX graph with onnxruntime, no torch. The graph takes
 the raw uint8 frame (N, H, W, 3) and does the cast, the /255 scaling and an average-pool
@@ -83,26 +85,28 @@ class EcaError(ValueError):
 
 @dataclass(frozen=True)
 class OracleRule:
-    """The per-frame oracle that labels which detector *should* have run.
+    """The per-frame oracle that labels which detector *should* have run (see the module docstring).
 
     tolerance_px: YOLOv10's error (px, Euclidean) it may have before RT-DETR is considered.
     margin_px: how much smaller RT-DETR's error must be (px) to count as "clearly better".
+    miss_equivalent_px: the error a miss (no or off-map estimate) counts as (px).
     """
 
     tolerance_px: float = 0.5
     margin_px: float = 0.25
+    miss_equivalent_px: float = 2.0
 
     def __post_init__(self):
-        for name in ("tolerance_px", "margin_px"):
+        for name in ("tolerance_px", "margin_px", "miss_equivalent_px"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0:
                 raise EcaError(f"OracleRule.{name}: must be a finite number >= 0, got {v!r}. "
-                               f"Fix: pass a tolerance in pixels such as 0.5")
+                               f"Fix: pass a distance in pixels such as 0.5")
             object.__setattr__(self, name, v)
 
     def describe(self) -> str:
-        return (f"RT-DETR iff it has an estimate and (YOLOv10 has none, or e_yolo > {self.tolerance_px:g} px "
-                f"and e_rtdetr < e_yolo - {self.margin_px:g} px); otherwise YOLOv10")
+        return (f"RT-DETR iff e_yolo > {self.tolerance_px:g} px and e_rtdetr < e_yolo - {self.margin_px:g} px, "
+                f"a miss counting as an error of {self.miss_equivalent_px:g} px; otherwise YOLOv10")
 
 
 def position_errors_px(estimates_px: np.ndarray, truth_px: np.ndarray) -> np.ndarray:
@@ -120,10 +124,9 @@ def oracle_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: Orac
     er = np.asarray(err_rtdetr_px, dtype=float)
     if ey.shape != er.shape:
         raise EcaError(f"oracle_labels: error arrays differ in shape {ey.shape} vs {er.shape}")
-    r_ok = np.isfinite(er)
-    y_miss = ~np.isfinite(ey)
-    clearly_better = (ey > rule.tolerance_px) & (er < ey - rule.margin_px)
-    return (r_ok & (y_miss | clearly_better)).astype(np.int64)
+    ey = np.where(np.isfinite(ey), ey, rule.miss_equivalent_px)
+    er = np.where(np.isfinite(er), er, rule.miss_equivalent_px)
+    return ((ey > rule.tolerance_px) & (er < ey - rule.margin_px)).astype(np.int64)
 
 
 # --------------------------------------------------------------------------- architecture
