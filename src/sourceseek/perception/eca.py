@@ -776,6 +776,7 @@ def _selection_metrics(pred: np.ndarray, label: np.ndarray, err_y: np.ndarray, e
     tp = int(((pred == 1) & (label == 1)).sum())
     return {
         "accuracy_vs_oracle": float(np.mean(pred == label)),
+        "always_yolo_accuracy": float(np.mean(label == 0)),
         "recall_rtdetr": float(tp / max(int(label.sum()), 1)),
         "precision_rtdetr": float(tp / max(int(pred.sum()), 1)),
         "oracle_rtdetr_share": float(label.mean()),
@@ -848,7 +849,8 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         f"- final train loss {hist[-1]['train_loss']:.4f}" if hist else "- no epochs recorded",
         "",
         "## Held-out metrics (against the oracle)",
-        f"- accuracy: **{metrics['accuracy_vs_oracle']:.3f}**; RT-DETR recall {metrics['recall_rtdetr']:.3f}, "
+        f"- accuracy: **{metrics['accuracy_vs_oracle']:.3f}** (the trivial always-YOLOv10 selector: "
+        f"{metrics['always_yolo_accuracy']:.3f}); RT-DETR recall {metrics['recall_rtdetr']:.3f}, "
         f"precision {metrics['precision_rtdetr']:.3f}",
         f"- RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}",
         f"- position RMSE (px, over frames with an estimate): YOLOv10 {r['yolo']:.3f}, RT-DETR {r['rtdetr']:.3f}, "

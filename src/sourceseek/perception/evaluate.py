@@ -183,6 +183,7 @@ def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, r
             pick = (v["prob"] >= runs_threshold(v)).astype(int)
             m["eca_share_rtdetr"] = float(pick.mean())
             m["eca_accuracy"] = float(np.mean(pick == labels))
+            m["always_yolo_accuracy"] = float(np.mean(labels == 0))
             m["oracle_share_rtdetr"] = float(labels.mean())
         out[k] = m
     best = np.where(labels == 1, errs["rtdetr"], errs["yolo"])
@@ -441,7 +442,8 @@ def _table(metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
         stage = " / ".join(_fmt(st[s], 2) for s in ("eca", "pre", "infer", "post")) if st else "—"
         share = (f"{m['share']['yolo']:.2f} / {m['share']['rtdetr']:.2f}" if "share" in m else
                  ("1.00 / 0.00" if k == "yolo" else "0.00 / 1.00"))
-        acc = _fmt(m.get("eca_accuracy")) if "eca_accuracy" in m else "—"
+        acc = (f"{_fmt(m['eca_accuracy'])} (always-YOLO {_fmt(m['always_yolo_accuracy'])})"
+               if "eca_accuracy" in m else "—")
         ms_p95 = _fmt(m.get("ms_p95"), 2) if "ms_p95" in m else "—"
         ms_mean = _fmt(m["ms_mean"], 2) + (" (sum)" if k == "oracle" else "")
         rows.append(f"| {ESTIMATOR_LABELS[k]} | {_fmt(m['rmse_px'])} | {_fmt(m['miss_rate'])} | "
