@@ -575,10 +575,14 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         raise EcaError(f"train_eca: val_fraction must be in (0, 1), got {val_fraction}")
     from sourceseek.perception.hybrid import load_estimator
 
-    probe = load_estimator("yolo", models_dir=models_dir, threads=threads)
-    frame_shape = probe.input_shape
-    scale = probe.render_scale
-    del probe
+    # load both detectors first: a missing model fails here, before any rendering
+    probes = {k: load_estimator(k, models_dir=models_dir, threads=threads) for k in ECA_CLASSES}
+    frame_shape = probes["yolo"].input_shape
+    scale = probes["yolo"].render_scale
+    if probes["rtdetr"].input_shape != frame_shape:
+        raise EcaError(f"train_eca: the detectors take different frames ({frame_shape} vs "
+                       f"{probes['rtdetr'].input_shape}). Fix: export both for the same render scale")
+    del probes
     arch = arch or EcaArch(frame_hw=(frame_shape[0], frame_shape[1]), pool=max(1, int(scale)))
     if arch.frame_hw != tuple(frame_shape[:2]):
         raise EcaError(f"train_eca: arch.frame_hw {arch.frame_hw} differs from the detectors' input {frame_shape[:2]}")
