@@ -102,7 +102,10 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
                 eest.append(None)
         out["eager"] = {**_stats(ems), **_rmse(eest, truth)}
         out["speedup_vs_eager"] = out["eager"]["mean_ms"] / out["onnx"]["mean_ms"]
-        d = [float(np.hypot(*(a - b))) for a, b in zip(est, eest) if a is not None and b is not None]
+        plain = load_detector(kind, threads=threads, box_fusion=False)  # the network's own best box
+        pest = [plain.detect(img).detections.best_center_px() for img in frames]
+        out["onnx_no_fusion"] = _rmse(pest, truth)
+        d = [float(np.hypot(*(a - b))) for a, b in zip(pest, eest) if a is not None and b is not None]
         out["onnx_vs_eager_max_diff_px"] = max(d) if d else None
     return out
 
@@ -117,6 +120,8 @@ def main(argv=None) -> int:
     ap.add_argument("--kinds", default="yolo,rtdetr")
     ap.add_argument("--json", default=None)
     ap.add_argument("--no-eager", action="store_true")
+    ap.add_argument("--write-cards", action="store_true",
+                    help="(re)write the model cards perception/models/<kind>.md with these measurements")
     a = ap.parse_args(argv)
     if not a.no_eager:
         os.environ.setdefault("YOLO_OFFLINE", "1")
@@ -145,9 +150,23 @@ def main(argv=None) -> int:
             e = r["eager"]
             print(f"{'':7s} eager {e['mean_ms']:6.2f} ms mean  {e['p95_ms']:6.2f} ms p95  RMSE {e['rmse_px']:.3f} px  "
                   f"-> ONNX path is {r['speedup_vs_eager']:.1f}x faster; max |ONNX - eager| centre "
-                  f"{r['onnx_vs_eager_max_diff_px']:.4f} px")
+                  f"{r['onnx_vs_eager_max_diff_px']:.4f} px (ONNX without box fusion: RMSE "
+                  f"{r['onnx_no_fusion']['rmse_px']:.3f} px)")
         elif "eager" in r:
             print(f"{'':7s} eager {r['eager']}")
+    if a.write_cards:
+        from sourceseek.perception.detectors import default_model_path
+        from sourceseek.perception.training import model_card_markdown
+
+        for r in results["kinds"]:
+            bench = {**r, "frames": a.frames, "background": a.background, "threads": a.threads,
+                     "machine": results["machine"]}
+            path = default_model_path(r["kind"])
+            card = path.with_suffix(".md")
+            tmp = card.with_suffix(".md.tmp")
+            tmp.write_text(model_card_markdown(r["kind"], path, bench), encoding="utf-8")
+            os.replace(tmp, card)
+            print(f"wrote {card}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(results, fh, indent=2)

@@ -56,7 +56,7 @@ METADATA_PREFIX = "sourceseek."
 FORMAT_VERSION = "1"
 PAD_VALUE = 114  # ultralytics LetterBox fill (grey)
 
-Kind = Literal["yolo", "rtdetr"]
+DetectorKind = Literal["yolo", "rtdetr"]
 # Output layouts: (B, K, 6) one-to-one heads, or YOLO's dense one-to-many head (B, 4 + nc, anchors) + our NMS.
 BOX_FORMATS = ("xyxy_input_px", "cxcywh_normalized", "cxcywh_input_px_dense")
 

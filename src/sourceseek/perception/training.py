@@ -27,10 +27,9 @@ import math
 import os
 import platform
 import shutil
-import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -592,7 +591,8 @@ def calibrate_center_offset(onnx_path: str | os.PathLike, data: str | os.PathLik
 
     Uses the ``manifest.csv`` truth (x_px, y_px) of ``split`` (default: the validation split of
     the training dataset; never the test sets of the benchmarks). Frames without a detection or
-    with an error above ``max_err_px`` are left out. Returns the statistics it wrote.
+    with an error above ``max_err_px`` are left out; with fewer than 20 usable frames the model is
+    left uncorrected (recorded as skipped). Returns the statistics it wrote.
     """
     from PIL import Image
 
@@ -614,8 +614,12 @@ def calibrate_center_offset(onnx_path: str | os.PathLike, data: str | os.PathLik
             e = c - np.array([r["x_px"], r["y_px"]])
             if np.hypot(*e) <= max_err_px:
                 err.append(e)
-    if len(err) < 20:
-        raise TrainError(f"calibration on {root} ({split}): only {len(err)} usable detections. Fix: train longer")
+    if len(err) < 20:  # an undertrained model (smoke runs): leave it uncorrected, say so in the metadata
+        stats = {"center_correction_px": "0,0",
+                 "calibration": json.dumps({"split": split, "n": len(err), "frames": len(rows),
+                                            "skipped": "fewer than 20 usable detections"})}
+        set_onnx_metadata(onnx_path, stats)
+        return stats
     err = np.asarray(err)
     mean = err.mean(axis=0)
     stats = {"center_correction_px": f"{-mean[0]:.4f},{-mean[1]:.4f}",
@@ -705,7 +709,12 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         f"| network input | {det.network_input_hw[0]} x {det.network_input_hw[1]}, `{meta.get('preprocess')}` "
         f"(bilinear, half-pixel centres, as OpenCV INTER_LINEAR) |",
         f"| output | `{meta.get('boxes')}` ({meta.get('head', 'one2one')} head), decoded in numpy to boxes in "
-        f"map px; estimate = centre of the highest-confidence box |",
+        f"map px; estimate = centre of the highest-confidence box"
+        + (" after score-weighted fusion of the overlapping candidates (IoU > "
+           f"{meta.get('fuse_iou')}, score >= {meta.get('fuse_min_score')})" if meta.get("box_fusion") == "1" else "")
+        + " |",
+        f"| centre correction | {meta.get('center_correction_px', '0,0')} map px (constant shift; mean error on the "
+        f"training dataset's val split: {meta.get('calibration', 'n/a')}) |",
         f"| file | {size_mb:.1f} MB ONNX (opset from ultralytics' exporter, onnxslim), dynamic batch; "
         f"`{kind}.pt` = the ultralytics checkpoint it was exported from |",
         "",
@@ -741,6 +750,9 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
             f"{o['stages_mean_ms']['pre']:.2f}, infer {o['stages_mean_ms']['infer']:.2f}, post "
             f"{o['stages_mean_ms']['post']:.2f}) |",
         ]
+        if "onnx_no_fusion" in bench and meta.get("box_fusion") == "1":
+            nf = bench["onnx_no_fusion"]
+            lines.append(f"| RMSE without box fusion (the network's best box) | {nf['rmse_px']:.3f} px |")
         if "batch" in bench:
             lines.append(f"| throughput, batch {bench['batch']['batch']} | {bench['batch']['frames_per_s']:.0f} "
                          f"frames/s |")
