@@ -263,3 +263,34 @@ def test_foreign_or_mismatched_models_are_refused(tmp_path, detectors):
     assert det3.input_shape == (180, 300)
     with pytest.raises(DetectorError, match=r"\(180, 300, 3\).*scale=3"):
         det3.detect(np.zeros((120, 200, 3), np.uint8))
+
+
+def test_runtime_path_needs_no_torch(tmp_path):
+    """The shipped detectors run with torch, torchvision, ultralytics and OpenCV unimportable."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "for m in ('torch', 'torchvision', 'ultralytics', 'cv2'): sys.modules[m] = None\n"
+        "from sourceseek.perception.detectors import load_detector\n"
+        "from sourceseek.world import Camera, paper_scenario\n"
+        "cam = Camera(paper_scenario(), background='grassland', scale=2)\n"
+        f"for k, path in {({k: str(v) for k, v in SHIPPED.items()})!r}.items():\n"
+        "    c = load_detector(k, model_path=path).detect(cam.render((31.3, 17.8))).detections.best_center_px()\n"
+        "    assert c is not None and abs(c[0] - 31.3) < 1 and abs(c[1] - 17.8) < 1, (k, c)\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def test_cli_train_requires_a_dataset_for_detectors(tmp_path):
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+
+    r = CliRunner().invoke(app, ["train", "yolo", "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "--data is required" in r.output
+    r = CliRunner().invoke(app, ["train", "yolo11", "--data", str(tmp_path), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "yolo, rtdetr, eca" in r.output
