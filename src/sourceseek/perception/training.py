@@ -600,6 +600,11 @@ def calibrate_center_offset(onnx_path: str | os.PathLike, data: str | os.PathLik
     from sourceseek.world.dataset import read_manifest
 
     root = _data_yaml(data).parent
+    if not (root / "manifest.csv").is_file():  # not made by `sourceseek dataset`: no sub-pixel truth to calibrate on
+        stats = {"center_correction_px": "0,0",
+                 "calibration": json.dumps({"skipped": f"no manifest.csv in {root}"})}
+        set_onnx_metadata(onnx_path, stats)
+        return stats
     rows = [r for r in read_manifest(root) if r["split"] == split]
     if not rows:
         raise TrainError(f"{root}: no '{split}' images in manifest.csv. Fix: export the dataset with a {split} split")
