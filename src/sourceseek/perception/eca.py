@@ -668,7 +668,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     ckpt_path = out / "checkpoint.pt"
     train_cfg = {"lr": lr, "batch_size": batch_size, "class_weight": class_weight, "rule": dataclasses.asdict(rule),
                  "val_fraction": val_fraction, "epochs": epochs}
-    start_epoch, history, steps_done = 0, [], 0
+    start_epoch, history, steps_done, prev_wall = 0, [], 0, 0.0
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         same_run = {k: v for k, v in (ck.get("train_cfg") or {}).items() if k != "epochs"} == \
@@ -678,6 +678,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             model.load_state_dict(ck["model"])
             opt.load_state_dict(ck["optim"])
             start_epoch, history, steps_done = int(ck["epoch"]), list(ck["history"]), int(ck.get("steps", 0))
+            prev_wall = float(ck.get("wall_s", 0.0))
             log(f"resume: checkpoint at epoch {start_epoch}")
         else:
             log(f"{ckpt_path}: settings, frames or detectors differ; training from scratch")
@@ -726,7 +727,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             history.append({"epoch": epoch + 1, "train_loss": tot / max(cnt, 1), "val_acc": acc})
             ck = {"epoch": epoch + 1, "model": model.state_dict(), "optim": opt.state_dict(), "history": history,
                   "arch": arch.to_dict(), "detectors": det_ids, "config": config, "steps": steps_done,
-                  "train_cfg": train_cfg}
+                  "train_cfg": train_cfg, "wall_s": prev_wall + time.perf_counter() - t_start}
             atomic_write_with(ckpt_path, lambda p: torch.save(ck, p))
             bar.update(task, advance=1, description=f"train ECA: loss {tot / max(cnt, 1):.3f} val acc {acc:.3f}")
 
@@ -741,7 +742,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         "oracle_rule": rule.describe(), "oracle_rtdetr_share_train": float(labels[train_idx].mean()),
         "class_weight_rtdetr": w1, "threshold": threshold, "epochs_done": len(history), "steps": steps_done,
         "history": history, "arch": arch.to_dict(), "params": arch.count_params(), "macs": arch.count_macs(),
-        "detectors": det_ids, "config": config, "wall_s": time.perf_counter() - t_start,
+        "detectors": det_ids, "config": config, "wall_s": prev_wall + time.perf_counter() - t_start,
         "backgrounds_val": _per_group(pred, yv, data.backgrounds[val_idx]),
         "val_noisy_acc": float(np.mean(pred[data.noisy[val_idx]] == yv[data.noisy[val_idx]]))
         if data.noisy[val_idx].any() else None,
@@ -759,8 +760,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         import shutil
 
         dest = default_eca_path()
-        atomic_write_with(dest, lambda p: shutil.copyfile(onnx_path, p))
-        atomic_write_with(dest.with_name("eca.md"), lambda p: shutil.copyfile(card, p))
+        for src, dst in ((onnx_path, dest), (card, dest.with_name("eca.md"))):
+            atomic_write_with(dst, lambda p, src=src: (shutil.copyfile(src, p), os.chmod(p, 0o644)))
         log(f"shipped {dest} and {dest.with_name('eca.md')}")
     log(f"ECA: held-out accuracy vs oracle {metrics['accuracy_vs_oracle']:.3f} "
         f"(RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}); "
@@ -812,6 +813,20 @@ def _detector_ids(models_dir: str | Path | None) -> dict[str, str]:
     return ids
 
 
+def _interpretation(metrics: Mapping[str, Any]) -> str:
+    acc, triv = metrics["accuracy_vs_oracle"], metrics["always_yolo_accuracy"]
+    share = metrics["eca_rtdetr_share"]
+    if share == 0.0:
+        return ("**Reading these numbers.** The ECA sends no held-out frame to RT-DETR, so its accuracy equals the "
+                f"always-YOLOv10 selector's ({triv:.3f}). The oracle prefers RT-DETR on only "
+                f"{metrics['oracle_rtdetr_share']:.1%} of frames, concentrated in noisy frames of a few backgrounds "
+                "where YOLOv10 fails on only a minority of them, so no frame reaches p_rtdetr >= the threshold: "
+                "the ECA has learned that YOLOv10 is the right call almost everywhere, and it does not find the rare "
+                "frames where it is not (RT-DETR recall 0).")
+    return (f"**Reading these numbers.** Accuracy {acc:.3f} against {triv:.3f} for always-YOLOv10; the ECA sends "
+            f"{share:.1%} of held-out frames to RT-DETR (oracle: {metrics['oracle_rtdetr_share']:.1%}).")
+
+
 def eca_model_card(metrics: Mapping[str, Any]) -> str:
     """The Markdown model card for a trained ECA."""
     a = metrics["arch"]
@@ -834,7 +849,7 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "## Labels (oracle)",
         f"- {metrics['oracle_rule']}",
         "- errors: Euclidean distance (px) between each detector's estimate (through the estimator code path) "
-        "and the rendered robot position; a miss or off-map estimate is an infinite error",
+        "and the rendered robot position; a miss or off-map estimate counts as the miss-equivalent error above",
         f"- detectors used: {metrics['detectors']}",
         "",
         "## Data",
@@ -848,8 +863,8 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "",
         "## Training",
         f"- {metrics['epochs_done']} epochs, {metrics['steps']} AdamW steps, cosine learning rate, random horizontal "
-        f"flips; wall time {metrics['wall_s']:.0f} s (including rendering and running both detectors for the "
-        f"labels) on a 2-core x86-64 CPU",
+        f"flips; wall time {metrics['wall_s']:.0f} s over all sessions (including rendering and running both "
+        f"detectors for the labels, when not resumed from the cache) on a 2-core x86-64 CPU",
         f"- final train loss {hist[-1]['train_loss']:.4f}" if hist else "- no epochs recorded",
         "",
         "## Held-out metrics (against the oracle)",
@@ -862,6 +877,8 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         f"- miss rate: YOLOv10 {m['yolo']:.3f}, RT-DETR {m['rtdetr']:.3f}, ECA-selected {m['eca']:.3f}, "
         f"oracle-selected {m['oracle']:.3f}",
         f"- ONNX vs torch max |p| difference: {metrics.get('onnx_max_abs_diff', float('nan')):.2e}",
+        "",
+        _interpretation(metrics),
         "",
         "Per background (held out):",
         "",
