@@ -350,7 +350,7 @@ def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: 
 
     kind: "yolo", "rtdetr", "hybrid" (ECA + both detectors) or "oracle" (both detectors, truth-based pick).
     models_dir: folder holding ``yolo.onnx`` / ``rtdetr.onnx`` / ``eca.onnx`` (default: the shipped models).
-    threads: onnxruntime intra-op threads per model. map_size_px: (width, height) of the map (px);
+    threads: onnxruntime intra-op threads per detector (the ECA always uses one). map_size_px: (width, height) of the map (px);
     default: the one the detectors were exported for (100 x 60).
     eca_path: overrides the ECA file; threshold: overrides its stored decision threshold on p_rtdetr;
     fallback_on_miss: hybrid only, see the module docstring.
@@ -373,6 +373,8 @@ def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: 
         return OracleEstimator(detectors, map_size_px=map_size_px)
     from sourceseek.perception.eca import EcaModel
 
-    eca = EcaModel(_eca_path(models_dir, eca_path), threads=threads)
+    # The ECA always runs on one thread: it is tiny, and an idle multi-thread pool spinning right after the
+    # ECA's run steals cores from the detector that runs next (measured: 2x slower hybrid at threads=2).
+    eca = EcaModel(_eca_path(models_dir, eca_path), threads=1)
     return HybridEstimator(eca, detectors, map_size_px=map_size_px, threshold=threshold,
                            fallback_on_miss=fallback_on_miss)
