@@ -213,10 +213,10 @@ def evaluate_cmd(
         cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS, occlusion=occlusion,
                          n_frames=frames, seed=seed, threads=threads,
                          models_dir=str(models_dir) if models_dir else None, batch_size=batch)
-        run_evaluation(cfg, out=out, resume=not no_resume, log=console.print)
+        run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False))
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
         _fail(exc)
-    console.print((out / "table1.md").read_text(encoding="utf-8").split("## Per condition")[0])
+    console.print((out / "table1.md").read_text(encoding="utf-8").split("## Per condition")[0], markup=False)
 
 
 # <<< end perception >>>
