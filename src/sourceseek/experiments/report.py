@@ -38,6 +38,15 @@ class _Table:
 
 
 @dataclass
+class _Markdown:
+    """Ready Markdown (headings, bullet lists, paragraphs, pipe tables), e.g. a table file written by
+    another command; headings are demoted by ``shift`` levels."""
+
+    text: str
+    shift: int = 1
+
+
+@dataclass
 class _Figure:
     path: Path  # relative to the report's folder
     caption: str
@@ -70,6 +79,11 @@ class Report:
         self.blocks.append(_Table(list(header), [list(r) for r in rows], caption))
         return self
 
+    def markdown(self, text: str, *, shift: int = 1) -> "Report":
+        """Embed a Markdown document (its headings moved ``shift`` levels down)."""
+        self.blocks.append(_Markdown(text, shift))
+        return self
+
     def figure(self, path: str | Path, caption: str) -> "Report":
         self.blocks.append(_Figure(Path(path), caption))
         return self
@@ -88,6 +102,10 @@ class Report:
                 out.append("| " + " | ".join(b.header) + " |")
                 out.append("|" + "|".join("---" for _ in b.header) + "|")
                 out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in b.rows]
+                out.append("")
+            elif isinstance(b, _Markdown):
+                for line in b.text.splitlines():
+                    out.append(("#" * b.shift + line) if line.startswith("#") else line)
                 out.append("")
             elif isinstance(b, _Figure):
                 out += [f"![{b.caption}]({b.path.as_posix()})", "", f"*{b.caption}*", ""]
@@ -115,6 +133,8 @@ class Report:
                 head = "".join(f"<th>{html.escape(h)}</th>" for h in b.header)
                 cap = f"<caption>{html.escape(b.caption)}</caption>" if b.caption else ""
                 parts.append(f"<table>{cap}<tr>{head}</tr>{rows}</table>")
+            elif isinstance(b, _Markdown):
+                parts.append(_markdown_to_html(b.text, b.shift))
             elif isinstance(b, _Figure):
                 file = folder / b.path
                 if file.is_file():
@@ -137,3 +157,41 @@ class Report:
         atomic_write_text(md, self.to_markdown())
         atomic_write_text(page, self.to_html(folder))
         return md, page
+
+
+def _markdown_to_html(text: str, shift: int) -> str:
+    """The subset of Markdown our commands write: ATX headings, "- " bullets, pipe tables, paragraphs.
+    Inline markup (``**bold**``) is shown as written."""
+    out: list[str] = []
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines):
+        line = lines[i].rstrip()
+        if not line.strip():
+            i += 1
+        elif line.startswith("#"):
+            level = min(6, len(line) - len(line.lstrip("#")) + shift)
+            out.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+            i += 1
+        elif line.lstrip().startswith("|"):
+            rows = []
+            while i < len(lines) and lines[i].lstrip().startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                i += 1
+            body = [r for r in rows[1:] if not all(set(c) <= set("-: ") for c in r)]
+            head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])
+            trs = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+            out.append(f"<table><tr>{head}</tr>{trs}</table>")
+        elif line.lstrip().startswith("- "):
+            items = []
+            while i < len(lines) and lines[i].lstrip().startswith("- "):
+                items.append(f"<li>{html.escape(lines[i].lstrip()[2:])}</li>")
+                i += 1
+            out.append("<ul>" + "".join(items) + "</ul>")
+        else:
+            para = []
+            while i < len(lines) and lines[i].strip() and not lines[i].lstrip().startswith(("#", "|", "- ")):
+                para.append(lines[i].strip())
+                i += 1
+            out.append(f"<p>{html.escape(' '.join(para))}</p>")
+    return "\n".join(out)

@@ -301,8 +301,13 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
     t1 = out / "runs" / "table1" / "table1.md"
     if t1.is_file():
         rep.paragraph("Paper (their hardware): YOLOv10 0.53 px / 14.33 ms, RT-DETR 0.11 px / 40.52 ms, hybrid "
-                      "0.28 px / 23.45 ms. Ours, measured here on this machine, batch 1, end to end:")
-        rep.blocks.append(_raw_markdown(t1.read_text(encoding="utf-8")))
+                      "0.28 px / 23.45 ms. Ours, measured here on this machine, batch 1, end to end. The timings are taken "
+                      "while the other worker process runs closed-loop jobs, so they are higher than the idle-machine "
+                      "figures in benchmarks/RESULTS.md:")
+        text = t1.read_text(encoding="utf-8")
+        rep.markdown(text.split("## Per condition")[0].replace("# Table 1: perception accuracy and time", "", 1),
+                     shift=1)
+        rep.paragraph(f"Per-condition tables: {t1.relative_to(out).as_posix()}.")
         png = out / "runs" / "table1" / "error_vs_position.png"
         if png.is_file():
             rep.figure(png.relative_to(out), "Perception error against position (static frames)")
@@ -364,15 +369,3 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
     everything = {j.name: _summary(out, j.name) for j in loops}
     atomic_write_json(out / "closed_loop_summaries.json", everything)
     return rep.write(out)
-
-
-def _raw_markdown(text: str):
-    """The first Markdown table of ``text`` (the evaluation's table1.md) as a report table block."""
-    from .report import _Paragraph, _Table
-
-    rows = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("|")]
-    if len(rows) < 2:
-        return _Paragraph(text)
-    header = [c.strip() for c in rows[0].strip("|").split("|")]
-    body = [[c.strip() for c in r.strip("|").split("|")] for r in rows[2:]]
-    return _Table(header, body, caption="")
