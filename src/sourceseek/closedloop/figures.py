@@ -109,7 +109,8 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     ax.set_xlabel("x (px)")
     ax.set_ylabel("y (px, down)")
     s = result.summary()
-    ax.set_title(title or (f"{s['detector']} @ {s['camera_rate_hz']:g} Hz on {s['background']}"
+    ax.set_title(title or (f"{s['controller']} controller, {s['detector']} perception @ {s['camera_rate_hz']:g} Hz "
+                           f"on {s['background']}"
                            f"{' + occlusion' if s['occlusion'] else ''}: reached={s['reached']}, "
                            f"collided={s['collided']}, jumps={s['jumps']}"), fontsize=9)
     ax.legend(loc="lower left", fontsize=7, ncol=2, framealpha=0.8)
