@@ -171,3 +171,18 @@ def test_other_map_sizes():
             _, x, y, _, _ = read_label(f"{d}/{r['label_file']}", map_width=160, map_height=90)
             assert abs(x - r["x_px"]) < 1e-6 and abs(y - r["y_px"]) < 1e-6
             assert (r["image_width"], r["image_height"]) == (320, 180)
+
+
+def test_non_image_file_is_a_clear_error_even_after_ultralytics_patched_pil(tmp_path):
+    # ultralytics (imported by training code in the same process) patches PIL.Image.open to retry
+    # unidentified files with an optional HEIF plugin; the error must still be ours, naming the field.
+    pytest.importorskip("ultralytics")
+    import ultralytics.utils.patches  # noqa: F401  (applies the patch)
+
+    from sourceseek.world.background import load_background
+    from sourceseek.world.scenario import ScenarioError
+
+    bad = tmp_path / "not_an_image.png"
+    bad.write_text("hello")
+    with pytest.raises(ScenarioError, match="world.background"):
+        load_background(str(bad), 200, 120)

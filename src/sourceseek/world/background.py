@@ -77,7 +77,9 @@ def _read_image(path: Path) -> np.ndarray:
                 arr = np.clip(arr / hi * 255.0, 0, 255).astype(np.uint8)
                 return np.repeat(arr[:, :, None], 3, axis=2)
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, ImportError) as exc:
+        # ImportError: once ultralytics is imported it patches PIL.Image.open to retry unidentified files
+        # with the optional pi-heif plugin, so a non-image file surfaces as ModuleNotFoundError there.
         raise ScenarioError("world.background", f"cannot read {path} as an image ({exc.__class__.__name__}: {exc})",
                             "pass a readable PNG/JPEG/TIFF/BMP image file") from None
 
