@@ -159,3 +159,18 @@ def test_latency_delays_the_estimate():
     np.testing.assert_allclose(sol2.x[:, 5:7], sol2.x[:, 0:2], atol=1e-12)
     with pytest.raises(ValueError, match="latency_s"):
         SampledMeasurement(rate_hz=10, latency_s=-1)
+
+
+def test_scenario_controller_defaults_match_the_controller_parameters():
+    # world.scenario.ControllerSpec (the TOML schema) and control.HybridESParams (the controller's own
+    # parameters) are separate so that world never imports control; their defaults must not drift apart.
+    import dataclasses
+
+    from sourceseek.control import HybridESParams
+    from sourceseek.world.scenario import ControllerSpec
+
+    spec, params = ControllerSpec(), HybridESParams()
+    shared = {f.name for f in dataclasses.fields(params)} & {f.name for f in dataclasses.fields(spec)}
+    assert {"a", "k", "omega", "chi", "lam", "rho_b", "barrier_gain", "priority", "v_floor"} <= shared
+    for name in shared:
+        assert getattr(spec, name) == getattr(params, name), name

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..io import atomic_write_bytes, atomic_write_json, atomic_save_npz
 from .camera import ClosedLoopResult
+from .simulate import map_axes
 
 __all__ = ["MODEL_COLOURS", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation", "write_run_outputs"]
 
@@ -103,11 +104,7 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
             T = fa["true_px"][miss]
             ax.plot(T[:, 0], T[:, 1], "x", color="r", ms=3, zorder=5, label=f"no estimate ({int(miss.sum())})")
     ax.plot(*result.sim.start_px, "w^", mec="k", ms=7, zorder=6, label="start")
-    ax.set_xlim(0, sc.map.width)
-    ax.set_ylim(sc.map.height, 0)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (px)")
-    ax.set_ylabel("y (px, down)")
+    map_axes(ax, sc)
     s = result.summary()
     ax.set_title(title or (f"{s['controller']} controller, {s['detector']} perception @ {s['camera_rate_hz']:g} Hz "
                            f"on {s['background']}"

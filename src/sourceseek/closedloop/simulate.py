@@ -27,6 +27,7 @@ from ..control import (Covering, ExtremumSeeker, GaussianPlume, HybridESParams, 
 from ..control.measurement import FrameLog
 from ..hybrid import Event, HybridSolution, solve
 from ..hybrid.solution import atomic_path
+from ..io import atomic_write_text
 from ..units import PX_PER_UNIT, px_to_units
 from ..world.scenario import Scenario, ScenarioError
 
@@ -40,6 +41,7 @@ __all__ = [
     "write_outputs",
     "plot_trajectory",
     "atomic_write_text",
+    "map_axes",
 ]
 
 BASELINES = (None, "smooth")
@@ -273,12 +275,13 @@ def simulate(
 # --------------------------------------------------------------------------- outputs
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temp file and os.replace."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(text, encoding="utf-8")
-    return path
+def map_axes(ax, scenario: Scenario) -> None:
+    """Set ``ax`` to the map's extent in px, image orientation (y down), equal aspect."""
+    ax.set_xlim(0, scenario.map.width)
+    ax.set_ylim(scenario.map.height, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px, down)")
 
 
 def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = None):
@@ -312,11 +315,7 @@ def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = No
             ax.plot([], [], color=colors[v], label=lab)
     ax.plot(*result.start_px, "k^", ms=7, zorder=4, label="start")
     ax.plot(*P[-1], "ko", mfc="none", ms=6, zorder=4, label="end")
-    ax.set_xlim(0, sc.map.width)
-    ax.set_ylim(sc.map.height, 0)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (px)")
-    ax.set_ylabel("y (px, down)")
+    map_axes(ax, sc)
     s = result.summary()
     ax.set_title(title or (f"{s['controller']}: reached={s['reached']} collided={s['collided']} "
                            f"jumps={s['jumps']} min clearance {s['min_clearance_px']:.1f} px"), fontsize=9)
