@@ -9,7 +9,7 @@ from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reprodu
 
 CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact"), t_final=1.0, eval_frames=6,
                       camera_rate_hz=20.0, workers=2, animations=False,
-                      saddle_comparison=False)
+                      saddle_comparison=False, random_starts=1)
 
 
 def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison():
@@ -26,6 +26,8 @@ def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison(
     assert [j.baseline for j in loops if j.name == "saddle__exact__smooth"] == ["smooth"]
     assert [j.start_px for j in loops if j.name == "saddle__exact__smooth"] == [(10.0, 26.4)]
     assert ev.backgrounds == ("grassland", "cracked_land", "ocean1", "ocean2")
+    rand = [j for j in loops if j.name.startswith("random")]
+    assert len(rand) == 2 * ReproduceConfig().random_starts and all(j.detector == "hybrid" for j in rand)
 
 
 def test_reproduce_writes_report_and_resumes(tmp_path):

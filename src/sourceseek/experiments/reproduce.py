@@ -92,6 +92,8 @@ class ReproduceConfig:
     models_dir: str | None = None
     animations: bool = True
     saddle_comparison: bool = True  # also compare from the smooth baseline's saddle (bisection, ~15 s)
+    random_starts: int = 12  # hybrid perception in the loop from this many random starts (0 = none)
+    random_starts_seed: int = 7
 
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
@@ -127,6 +129,14 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
             for base in (None, "smooth"):
                 label = "smooth" if base else "hybrid_controller"
                 jobs.append(job(f"{tag}__{det}__{label}", det, bg0, False, start_px=start_px, baseline=base))
+    if config.random_starts:
+        from .sweep import random_starts
+
+        pts = random_starts(sc, int(config.random_starts), seed=int(config.random_starts_seed), border_px=5.0)
+        for i, p in enumerate(pts):
+            for occ in (False, True):
+                jobs.append(job(f"random{i:02d}{'+occl' if occ else ''}__hybrid", "hybrid", bg0, occ,
+                                start_px=(float(p[0]), float(p[1]))))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
                  seed=20261213, models_dir=config.models_dir)
     return ev, jobs
@@ -364,6 +374,23 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
             if fig.is_file():
                 rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from ({start[0]:.2f}, {start[1]:.4f}), "
                            "hybrid perception in the loop")
+
+    rand = [j for j in loops if j.name.startswith("random")]
+    if rand:
+        rep.heading("Random starts, hybrid perception in the loop")
+        rows = []
+        for j in rand:
+            rows.append(_loop_row(f"({j.start_px[0]:.1f}, {j.start_px[1]:.1f}){' + occlusion' if j.occlusion else ''}",
+                                  _summary(out, j.name)))
+        summ = [_summary(out, j.name) for j in rand]
+        ok = [s_ for s_ in summ if s_ is not None]
+        n_reached = sum(bool(s_["reached"]) for s_ in ok)
+        n_coll = sum(bool(s_["collided"]) for s_ in ok)
+        rep.paragraph(f"{len(rand)} runs ({len(rand) // 2} uniform random starts at least 10 px outside the diamond and "
+                      f"the source region and 5 px inside the map, each clean and with occlusion bubbles, "
+                      f"{config.backgrounds[0]}): {n_reached} reached, {n_coll} collided, "
+                      f"{len(rand) - len(ok)} failed to run.")
+        rep.table(["start (px)"] + _LOOP_HEADER[1:], rows, caption="random starts")
 
     # machine-readable collection of everything
     everything = {j.name: _summary(out, j.name) for j in loops}
