@@ -1,7 +1,6 @@
 """The generic HDS solver against systems with known solutions."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest

@@ -41,7 +41,7 @@ makes it stall in front of the obstacle (or collide) from starts behind it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np

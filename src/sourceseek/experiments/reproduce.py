@@ -22,7 +22,6 @@ self-contained ``report.html``) is rebuilt from the runs' files at the end.
 from __future__ import annotations
 
 import io
-import json
 import os
 import time
 from dataclasses import dataclass, replace

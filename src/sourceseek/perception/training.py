@@ -35,6 +35,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from sourceseek.io import atomic_write_text, atomic_write_with
 from sourceseek.perception.detectors import (
     DETECTOR_KINDS,
     FORMAT_VERSION,
@@ -287,11 +288,7 @@ def _load_state(run_dir: Path) -> dict:
 
 
 def _write_json_atomic(path: Path, obj: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=2, default=str)
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=2, default=str))
 
 
 def _checkpoint_finished(last: Path) -> tuple[bool, int]:
@@ -554,13 +551,7 @@ def export_onnx(kind: str, weights: str | os.PathLike, out_path: str | os.PathLi
             entry = proto.metadata_props.add()
             entry.key, entry.value = key, v
     out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_path = tempfile.mkstemp(dir=out_path.parent, prefix=out_path.name, suffix=".tmp")
-    os.close(fd)
-    onnx.save(proto, tmp_path)
-    os.chmod(tmp_path, 0o644)
-    os.replace(tmp_path, out_path)
-    return out_path
+    return atomic_write_with(out_path, lambda tmp: onnx.save(proto, str(tmp)))
 
 
 def set_onnx_metadata(path: str | os.PathLike, values: dict[str, str]) -> None:
@@ -577,11 +568,7 @@ def set_onnx_metadata(path: str | os.PathLike, values: dict[str, str]) -> None:
         else:
             entry = proto.metadata_props.add()
             entry.key, entry.value = key, str(v)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    onnx.save(proto, tmp)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    atomic_write_with(path, lambda tmp: onnx.save(proto, str(tmp)))
 
 
 def calibrate_center_offset(onnx_path: str | os.PathLike, data: str | os.PathLike, *, split: str = "val",
@@ -646,11 +633,7 @@ def _gflops(model, input_hw) -> float | None:
 
 
 def _atomic_copy(src: Path, dst: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=dst.name, suffix=".tmp")
-    os.close(fd)
-    shutil.copyfile(src, tmp)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, dst)
+    atomic_write_with(dst, lambda tmp: shutil.copyfile(src, tmp))
 
 
 def ship_model(onnx_path: str | os.PathLike, kind: str, weights: str | os.PathLike | None = None) -> Path:

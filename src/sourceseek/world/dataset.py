@@ -27,14 +27,14 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from PIL import Image
+
+from sourceseek.io import atomic_write_bytes
 
 from .complexity import frame_complexity
 from .disturbances import NoiseRange, NoiseSpec, OcclusionSpec, apply_noise
@@ -68,20 +68,6 @@ class DatasetSummary:
     per_split: dict
     data_yaml: Path
     manifest: Path
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _png_bytes(img: np.ndarray) -> bytes:
@@ -219,7 +205,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
                                 f"(differing: {', '.join(keys)})",
                                 "use a new --out directory, or the same settings to resume")
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())
+    atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())
 
     # ---- the plan: every per-image choice, from the seed alone
     positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
@@ -272,8 +258,8 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
                 if not nz.is_identity:
                     f = apply_noise(img.astype(np.float32), nz, np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9015E, i]), cam.scale)
                     img = (np.clip(f, 0.0, 255.0) + 0.5).astype(np.uint8)
-                _atomic_write_bytes(img_path, _png_bytes(img))
-                _atomic_write_bytes(lab_path, label.encode())
+                atomic_write_bytes(img_path, _png_bytes(img))
+                atomic_write_bytes(lab_path, label.encode())
                 written += 1
             per_split[split] += 1
             occ = cam.occlusion
@@ -307,11 +293,11 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     wr.writeheader()
     wr.writerows(rows)
     manifest = out / "manifest.csv"
-    _atomic_write_bytes(manifest, buf.getvalue().encode())
+    atomic_write_bytes(manifest, buf.getvalue().encode())
     yaml = (f"# written by sourceseek dataset (seed {seed}, {n} images)\n"
             f"path: {json.dumps(str(out))}\ntrain: images/train\nval: images/val\ntest: images/test\n"
             f"nc: 1\nnames:\n  0: robot\n")
     data_yaml = out / "data.yaml"
-    _atomic_write_bytes(data_yaml, yaml.encode())
+    atomic_write_bytes(data_yaml, yaml.encode())
     return DatasetSummary(out_dir=out, n_images=n, n_written=written, n_skipped=skipped, per_split=per_split,
                           data_yaml=data_yaml, manifest=manifest)

@@ -311,8 +311,6 @@ class Camera:
 def write_preview(path, *, scale: int = 2, scenario: Scenario | None = None, columns: int = 2) -> None:
     """Write a PNG montage of every shipped background rendered with the scene and the robot at
     the scenario's start (atomic write)."""
-    import os
-    import tempfile
     from pathlib import Path
 
     from PIL import Image
@@ -328,13 +326,7 @@ def write_preview(path, *, scale: int = 2, scenario: Scenario | None = None, col
     for k, t in enumerate(tiles):
         r, c = divmod(k, columns)
         mont[r * (h + 2): r * (h + 2) + h, c * (w + 2): c * (w + 2) + w] = t
+    from sourceseek.io import atomic_write_with
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
-    try:
-        Image.fromarray(mont).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write_with(path, lambda tmp: Image.fromarray(mont).save(tmp, format="PNG"))
