@@ -50,3 +50,14 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
     assert statuses.pop("grassland__yolo") == "ok"
     assert set(statuses.values()) == {"skipped"}, statuses
     assert json.loads((victim / "summary.json").read_text())["detector"] == "yolo"
+
+
+def test_bad_options_are_refused_before_any_run():
+    import pytest
+
+    from sourceseek.world.scenario import ScenarioError
+
+    for kw, field in [(dict(camera_rate_hz=-1.0), "--camera-rate"), (dict(t_final=0.0), "--t-final"),
+                      (dict(eval_frames=1), "--eval-frames"), (dict(workers=0), "--workers")]:
+        with pytest.raises(ScenarioError, match=field):
+            ReproduceConfig(**kw)

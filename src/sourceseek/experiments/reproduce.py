@@ -94,6 +94,25 @@ class ReproduceConfig:
     random_starts: int = 12  # hybrid perception in the loop from this many random starts (0 = none)
     random_starts_seed: int = 7
 
+    def __post_init__(self):
+        from ..world.scenario import ScenarioError
+
+        if not (np.isfinite(self.camera_rate_hz) and self.camera_rate_hz >= 0):
+            raise ScenarioError("--camera-rate", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
+                                "give a frame rate in Hz (0 = a frame every integration step)")
+        if not (np.isfinite(self.t_final) and self.t_final > 0):
+            raise ScenarioError("--t-final", f"must be > 0 s, got {self.t_final!r}", "use e.g. 60")
+        if int(self.eval_frames) != self.eval_frames or self.eval_frames < 2:
+            raise ScenarioError("--eval-frames", f"must be an integer >= 2, got {self.eval_frames!r}", "use e.g. 200")
+        if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
+            raise ScenarioError("--workers", f"must be a positive integer, got {self.workers!r}",
+                                "use 1, 2, ... or leave it out for one per core")
+        if int(self.random_starts) != self.random_starts or self.random_starts < 0:
+            raise ScenarioError("random_starts", f"must be an integer >= 0, got {self.random_starts!r}", "use e.g. 12")
+        if self.between_frames not in ("zoh", "dead_reckoning"):
+            raise ScenarioError("between_frames", f"unknown mode {self.between_frames!r}",
+                                'use "zoh" or "dead_reckoning"')
+
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
               stalling_start_px: tuple[float, float] | None = None) -> tuple[EvalJob, list[LoopJob]]:
