@@ -305,7 +305,7 @@ class ClosedLoopResult:
         if self.sim.frames is not None:
             err = self.sim.frames.error_px()
             ok = np.isfinite(err)
-            s["perception_rmse_px"] = float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else None
+            s["perception_rmse_px"] = s.get("measurement_rmse_px")  # the simulator's RMSE of the same frames
             s["perception_p95_error_px"] = float(np.percentile(err[ok], 95)) if ok.any() else None
         else:
             s["perception_rmse_px"] = 0.0 if self.options.detector == "exact" else None

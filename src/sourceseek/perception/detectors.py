@@ -227,6 +227,20 @@ def _parse_hw(path: Path, key: str, value: str | None) -> tuple[int, int]:
     return h, w
 
 
+def cpu_session_options(threads: int):
+    """onnxruntime options for batch-1 CPU serving: ``threads`` intra-op threads, sequential
+    execution, all graph optimisations, warnings and errors only (shared by detectors and the ECA)."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = int(threads)
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.log_severity_level = 3
+    return opts
+
+
 class OnnxDetector:
     """A detector served by onnxruntime. Construct with :func:`load_detector`.
 
@@ -249,12 +263,7 @@ class OnnxDetector:
             raise ModelFileError(f"model file {path} not found. Rebuild it: {rebuild}")
         import onnxruntime as ort
 
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        opts.log_severity_level = 3
+        opts = cpu_session_options(threads)
         try:
             session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own Fail/InvalidProtobuf types

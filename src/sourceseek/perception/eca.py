@@ -236,11 +236,9 @@ class EcaModel:
         self.path = Path(path)
         if not self.path.is_file():
             raise EcaError(f"ECA model file not found: {self.path}. Fix: {_REBUILD_HINT}")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        from sourceseek.perception.detectors import cpu_session_options
+
+        opts = cpu_session_options(threads)
         try:
             self._session = ort.InferenceSession(str(self.path), sess_options=opts,
                                                  providers=["CPUExecutionProvider"])
