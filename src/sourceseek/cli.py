@@ -6,21 +6,111 @@ commands that need only the runtime install never import torch.
 
 from __future__ import annotations
 
+import os
 import sys
+import traceback
 from pathlib import Path
 from typing import List, Optional
 
 import typer
+from typer.core import TyperGroup, TyperOption
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+from sourceseek.errors import RunInterrupted, SourceseekError
+
+# ---- the one error path ---------------------------------------------------------------------
+# Every command runs inside _Group.invoke: a SourceseekError or OSError (bad input, a bad file or
+# folder) is printed as one plain-text line (never through rich markup: user text such as a path
+# with "[/old]" prints verbatim) and exits 2; Ctrl-C exits 130; anything else is a bug and prints
+# one line asking for --debug. `sourceseek --debug CMD` (or SOURCESEEK_DEBUG=1) adds the traceback.
+# The library names fields ("loop.gate_px"); only here are they mapped to the flags of the command.
+
+_FIELD_TO_PARAM = {
+    "loop.camera_rate_hz": "camera_rate", "camera_rate_hz": "camera_rate", "loop.models_dir": "models_dir",
+    "occlusion.count": "occlusion_count", "occlusion.radius_px": "occlusion_radius",
+    "occlusion.opacity": "occlusion_opacity", "occlusion.speed_px_per_frame": "occlusion_speed",
+    "world.background": "background", "backgrounds": "backgrounds", "n_frames": "frames", "batch_size": "batch",
+    "eval_frames": "eval_frames", "noise.gaussian_std": "gaussian_std",
+}
+_DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
+
+
+def _flag_label(field: Optional[str], command) -> Optional[str]:
+    """``field`` with the flag of ``command`` that sets it, e.g. "loop.gate_px (--gate-px)"."""
+    if not field or field.startswith("-") or command is None:
+        return field
+    params = {p.name: p for p in command.params if isinstance(p, TyperOption)}
+    for cand in (_FIELD_TO_PARAM.get(field), field.replace(".", "_"), field.rsplit(".", 1)[-1]):
+        if cand and cand in params:
+            flag = next((o for o in params[cand].opts if o.startswith("--")), params[cand].opts[0])
+            return f"{field} ({flag})"
+    return field
+
+
+def _error_text(exc: BaseException, command=None) -> str:
+    if isinstance(exc, SourceseekError):
+        return exc.message(_flag_label(exc.field, command))
+    if isinstance(exc, OSError) and exc.filename is not None:
+        what = exc.strerror or exc.__class__.__name__
+        where = f"{exc.filename}" + (f" -> {exc.filename2}" if exc.filename2 else "")
+        return f"{where}: {what}"
+    return str(exc) or exc.__class__.__name__
+
+
+def _print_error(text: str, *, prefix: str = "error:") -> None:
+    typer.echo(typer.style(prefix, fg="red", bold=True) + " " + text, err=True)
+
+
+class _UserError(Exception):
+    """Carries a caught bad-input exception to the one error path (see :func:`_fail`)."""
+
+    def __init__(self, exc: BaseException):
+        super().__init__(str(exc))
+        self.exc = exc
+
+
+def _fail(exc: BaseException) -> None:
+    """Hand ``exc`` (bad input a command caught) to the one error path: printed plain, exit 2."""
+    raise _UserError(exc) from exc
+
+
+class _Group(TyperGroup):
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, typer.TyperException):
+            raise
+        except (_UserError, SourceseekError, OSError) as exc:
+            err = exc.exc if isinstance(exc, _UserError) else exc
+            if _DEBUG["on"]:
+                traceback.print_exception(err, file=sys.stderr)
+            _print_error(_error_text(err, self.commands.get(ctx.invoked_subcommand or "")))
+            raise typer.Exit(code=130 if isinstance(err, RunInterrupted) else 2) from None
+        except KeyboardInterrupt:
+            if _DEBUG["on"]:
+                traceback.print_exc()
+            _print_error("interrupted (Ctrl-C)")
+            raise typer.Exit(code=130) from None
+        except Exception as exc:  # a bug, not bad input: one line, the traceback with --debug
+            if _DEBUG["on"]:
+                traceback.print_exc()
+            _print_error(f"{exc.__class__.__name__}: {exc}  (an internal error: rerun with "
+                         "`sourceseek --debug ...` for the traceback and report it)", prefix="internal error:")
+            raise typer.Exit(code=1) from None
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_Group,
                   help="Perception-in-the-loop source seeking with a hybrid extremum-seeking controller.")
 
 
-def _fail(exc: Exception) -> None:
-    from rich.console import Console
+@app.callback()
+def _root(debug: bool = typer.Option(False, "--debug", help="show the Python traceback of an error "
+                                     "(also SOURCESEEK_DEBUG=1)")) -> None:
+    _DEBUG["on"] = debug or bool(os.environ.get("SOURCESEEK_DEBUG"))
 
-    Console(stderr=True).print(f"[bold red]error:[/] {exc}")
-    raise typer.Exit(code=2)
+
+def _say(*parts: object, err: bool = False) -> None:
+    """Print plain text (user-supplied paths and names are never interpreted as markup)."""
+    typer.echo(" ".join(str(p) for p in parts), err=err)
 
 
 # ---- commands are registered below by section; keep each one thin ----
@@ -58,7 +148,7 @@ def simulate_cmd(
     keys = ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "final_position_px",
             "v_saturations", "termination", "wall_time_s")
     Console().print_json(json.dumps({k: s[k] for k in keys}))
-    Console().print(f"wrote {out}/summary.json, arc.npz, arc.csv, trajectory.png")
+    _say(f"wrote {out}/summary.json, arc.npz, arc.csv, trajectory.png")
 # <<< end control >>>
 
 # <<< world commands (dataset, backgrounds) >>>
@@ -121,11 +211,10 @@ def dataset_cmd(
                                  trajectory_points=pts, scenario=sc, progress=not quiet)
     except (ValueError, OSError) as exc:
         _fail(exc)
-    c = Console()
-    c.print(f"[green]dataset[/] {summary.out_dir}: {summary.n_images} images "
-            f"({summary.n_written} written, {summary.n_skipped} already there) "
-            + ", ".join(f"{k} {v}" for k, v in summary.per_split.items()))
-    c.print(f"  ultralytics: data={summary.data_yaml}   manifest: {summary.manifest}")
+    _say(f"dataset {summary.out_dir}: {summary.n_images} images "
+         f"({summary.n_written} written, {summary.n_skipped} already there) "
+         + ", ".join(f"{k} {v}" for k, v in summary.per_split.items()))
+    _say(f"  ultralytics: data={summary.data_yaml}   manifest: {summary.manifest}")
 
 
 @app.command("backgrounds")
@@ -151,7 +240,7 @@ def backgrounds_cmd(
             write_preview(preview, scale=scale)
         except (ValueError, OSError) as exc:
             _fail(exc)
-        Console().print(f"preview: {preview}")
+        _say(f"preview: {preview}")
 # <<< end world >>>
 
 # <<< perception commands (train, evaluate, export) >>>
@@ -185,7 +274,7 @@ def train_cmd(
                        ship=ship, **options)
     except (ValueError, RuntimeError, FileNotFoundError, ImportError) as exc:
         _fail(exc)
-    Console().print(result)
+    _say(result)
 
 
 @app.command("evaluate")
@@ -317,12 +406,12 @@ def reproduce_cmd(
             def tick(o):
                 prog.update(task, advance=1, description=f"{o.name}: {o.status}")
                 if o.status == "failed":
-                    console.print(f"[red]failed[/] {o.name}:\n{o.error}")
+                    console.print(f"failed {o.name}:\n{o.error}", markup=False, highlight=False)
 
             page = reproduce(out, config=cfg, on_outcome=tick)
     except (ValueError, OSError, RuntimeError) as exc:
         _fail(exc)
-    console.print(f"report: {page}  (and {page.with_suffix('.md')})")
+    _say(f"report: {page}  (and {page.with_suffix('.md')})")
 # <<< end closedloop >>>
 
 

@@ -71,13 +71,13 @@ def test_dead_reckoning_survives_a_camera_rate_where_zoh_degrades():
 
 
 def test_loop_options_reject_bad_input():
-    with pytest.raises(ScenarioError, match="--detector"):
+    with pytest.raises(ScenarioError, match="loop.detector"):
         LoopOptions(detector="resnet")
-    with pytest.raises(ScenarioError, match="--camera-rate"):
+    with pytest.raises(ScenarioError, match="loop.camera_rate_hz"):
         LoopOptions(camera_rate_hz=-5)
-    with pytest.raises(ScenarioError, match="--between-frames"):
+    with pytest.raises(ScenarioError, match="loop.between_frames"):
         LoopOptions(between_frames="hold")
-    with pytest.raises(ScenarioError, match="--gate-px"):
+    with pytest.raises(ScenarioError, match="loop.gate_px"):
         LoopOptions(gate_px=0.0)
 
 
@@ -117,5 +117,5 @@ def test_odometry_error_enters_dead_reckoning_and_the_loop_still_reaches():
     s = biased.summary()
     assert s["reached"] and not s["collided"]
     assert s["measurement"]["odometry_scale"] == 1.2
-    with pytest.raises(ScenarioError, match="--odometry-scale"):
+    with pytest.raises(ScenarioError, match="loop.odometry_scale"):
         LoopOptions(odometry_scale=0.0)

@@ -57,7 +57,17 @@ def test_bad_options_are_refused_before_any_run():
 
     from sourceseek.world.scenario import ScenarioError
 
-    for kw, field in [(dict(camera_rate_hz=-1.0), "--camera-rate"), (dict(t_final=0.0), "--t-final"),
-                      (dict(eval_frames=1), "--eval-frames"), (dict(workers=0), "--workers")]:
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+
+    for kw, field, flag in [(dict(camera_rate_hz=-1.0), "camera_rate_hz", "--camera-rate"),
+                            (dict(t_final=0.0), "t_final", "--t-final"),
+                            (dict(eval_frames=1), "eval_frames", "--eval-frames"),
+                            (dict(workers=0), "workers", "--workers")]:
         with pytest.raises(ScenarioError, match=field):
             ReproduceConfig(**kw)
+        # the library names the field; the CLI adds the flag that sets it
+        value = str(next(iter(kw.values())))
+        r = CliRunner().invoke(app, ["reproduce", flag, value, "--out", "/nonexistent/never-created"])
+        assert r.exit_code == 2 and f"{field} ({flag})" in r.output, r.output

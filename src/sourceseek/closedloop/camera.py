@@ -79,27 +79,27 @@ class LoopOptions:
 
     def __post_init__(self):
         if self.detector not in DETECTORS:
-            raise ScenarioError("--detector", f"unknown detector {self.detector!r}",
+            raise ScenarioError("loop.detector", f"unknown detector {self.detector!r}",
                                 f"use one of {', '.join(DETECTORS)}")
         rate = float(self.camera_rate_hz)
         if not math.isfinite(rate) or rate < 0:
-            raise ScenarioError("--camera-rate", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
+            raise ScenarioError("loop.camera_rate_hz", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
                                 "give a frame rate in Hz, or 0 for a frame every integration step")
         object.__setattr__(self, "camera_rate_hz", rate)
         if self.between_frames not in ("zoh", "dead_reckoning"):
-            raise ScenarioError("--between-frames", f"unknown mode {self.between_frames!r}",
+            raise ScenarioError("loop.between_frames", f"unknown mode {self.between_frames!r}",
                                 'use "zoh" or "dead_reckoning"')
         if self.gate_px is not None and not (math.isfinite(self.gate_px) and self.gate_px > 0):
-            raise ScenarioError("--gate-px", f"must be > 0 px or off, got {self.gate_px!r}",
+            raise ScenarioError("loop.gate_px", f"must be > 0 px or off, got {self.gate_px!r}",
                                 "give a distance in px (about 4x the detector's error), or None to disable")
         if not (math.isfinite(self.odometry_scale) and self.odometry_scale > 0):
-            raise ScenarioError("--odometry-scale", f"must be > 0, got {self.odometry_scale!r}",
+            raise ScenarioError("loop.odometry_scale", f"must be > 0, got {self.odometry_scale!r}",
                                 "use 1.0 for perfect odometry, e.g. 1.05 for a 5% scale error")
         if not math.isfinite(self.odometry_heading_error_deg):
-            raise ScenarioError("--odometry-heading-error", f"must be finite, got {self.odometry_heading_error_deg!r}",
+            raise ScenarioError("loop.odometry_heading_error_deg", f"must be finite, got {self.odometry_heading_error_deg!r}",
                                 "give an angle in degrees, 0 for perfect odometry")
         if int(self.threads) != self.threads or self.threads < 1:
-            raise ScenarioError("--threads", f"must be a positive integer, got {self.threads!r}", "use 1 or 2")
+            raise ScenarioError("loop.threads", f"must be a positive integer, got {self.threads!r}", "use 1 or 2")
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, **overrides) -> "LoopOptions":

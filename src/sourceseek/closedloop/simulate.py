@@ -62,7 +62,7 @@ def build_controller(scenario: Scenario, *, baseline: str | None = None) -> Extr
     """The controller for ``scenario`` in controller units: the hybrid seeker, or the
     smooth baseline with ``baseline="smooth"``."""
     if baseline not in BASELINES:
-        raise ScenarioError("--baseline", f"unknown baseline {baseline!r}", 'use "smooth" or leave it out')
+        raise ScenarioError("baseline", f"unknown baseline {baseline!r}", 'use "smooth" or leave it out')
     cov = Covering(tuple(px_to_units(scenario.obstacle.center)), scenario.diamond_radius_px / PX_PER_UNIT)
     src = tuple(px_to_units(scenario.source.center))
     if scenario.field.kind == "quadratic":

@@ -98,14 +98,14 @@ class ReproduceConfig:
         from ..world.scenario import ScenarioError
 
         if not (np.isfinite(self.camera_rate_hz) and self.camera_rate_hz >= 0):
-            raise ScenarioError("--camera-rate", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
+            raise ScenarioError("camera_rate_hz", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
                                 "give a frame rate in Hz (0 = a frame every integration step)")
         if not (np.isfinite(self.t_final) and self.t_final > 0):
-            raise ScenarioError("--t-final", f"must be > 0 s, got {self.t_final!r}", "use e.g. 60")
+            raise ScenarioError("t_final", f"must be > 0 s, got {self.t_final!r}", "use e.g. 60")
         if int(self.eval_frames) != self.eval_frames or self.eval_frames < 2:
-            raise ScenarioError("--eval-frames", f"must be an integer >= 2, got {self.eval_frames!r}", "use e.g. 200")
+            raise ScenarioError("eval_frames", f"must be an integer >= 2, got {self.eval_frames!r}", "use e.g. 200")
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
-            raise ScenarioError("--workers", f"must be a positive integer, got {self.workers!r}",
+            raise ScenarioError("workers", f"must be a positive integer, got {self.workers!r}",
                                 "use 1, 2, ... or leave it out for one per core")
         if int(self.random_starts) != self.random_starts or self.random_starts < 0:
             raise ScenarioError("random_starts", f"must be an integer >= 0, got {self.random_starts!r}", "use e.g. 12")

@@ -201,7 +201,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         new = json.loads(json.dumps(config))
         if old != new:
             keys = sorted(k for k in set(new) | set(old or {}) if (old or {}).get(k) != new.get(k))
-            raise ScenarioError("--out", f"{out} already holds a dataset made with other settings "
+            raise ScenarioError("out", f"{out} already holds a dataset made with other settings "
                                 f"(differing: {', '.join(keys)})",
                                 "use a new --out directory, or the same settings to resume")
     out.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,8 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
+from ..errors import ConfigError
+
 __all__ = [
     "ScenarioError",
     "MapSpec",
@@ -47,14 +49,9 @@ __all__ = [
 ]
 
 
-class ScenarioError(ValueError):
-    """An invalid scenario. The message names the offending field and the fix."""
-
-    def __init__(self, field_name: str, problem: str, fix: str):
-        self.field_name = field_name
-        self.problem = problem
-        self.fix = fix
-        super().__init__(f"{field_name}: {problem}. Fix: {fix}")
+ScenarioError = ConfigError
+"""An invalid scenario: :class:`sourceseek.errors.ConfigError` (the message names the offending
+field and the fix). Kept under this name for existing code."""
 
 
 # --------------------------------------------------------------------------- helpers
@@ -467,12 +464,15 @@ def load_scenario(path: str | Path | None) -> Scenario:
     if path is None:
         return paper_scenario()
     path = Path(path)
+    if path.is_dir():
+        raise ScenarioError("scenario", f"{path} is a folder, not a scenario file",
+                            "pass the path of a .toml file (e.g. FOLDER/scenario.toml)")
     if not path.is_file():
-        raise ScenarioError("--scenario", f"no such file: {path}", "pass the path of an existing .toml file")
+        raise ScenarioError("scenario", f"no such file: {path}", "pass the path of an existing .toml file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError("--scenario", f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
+        raise ScenarioError("scenario", f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
     world = data.get("world")
     if isinstance(world, dict) and isinstance(world.get("background"), str):
         bg = Path(world["background"]).expanduser()
