@@ -415,6 +415,123 @@ def reproduce_cmd(
 # <<< end closedloop >>>
 
 
+# <<< sweeps (issue 11) >>>
+@app.command("sweep")
+def sweep_cmd(
+    spec: Optional[Path] = typer.Argument(None, help="sweep spec TOML (axes as grids or seeded random draws); "
+                                          "or use the flags below for the common axes"),
+    out: Path = typer.Option(..., "--out", help="output folder (rerun the same command to resume: only missing "
+                             "rows are computed)"),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (flags mode; default: paper)"),
+    starts: Optional[int] = typer.Option(None, "--starts", help="random starts over the free map (flags mode)"),
+    detector: Optional[str] = typer.Option(None, "--detector", help="yolo | rtdetr | hybrid | oracle | exact | noisy"),
+    background: Optional[str] = typer.Option(None, "--background", help="shipped background name or image file"),
+    occlusion: Optional[bool] = typer.Option(None, "--occlusion/--no-occlusion", help="test-time occlusion bubbles"),
+    camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second"),
+    t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon of each run (s)"),
+    seed: int = typer.Option(0, "--seed", help="seed of every random axis (flags mode)"),
+    fast: bool = typer.Option(False, "--fast/--no-fast", help="flags mode: the fast loop (region-of-interest "
+                              "detection, see README 'Sweeps')"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler, "
+                                            "e.g. tcp://HOST:8786 (default: a LocalCluster on this machine)"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="LocalCluster worker processes (default: cores)"),
+    retry_errors: bool = typer.Option(False, "--retry-errors", help="recompute runs whose stored row is an error"),
+    max_runs: Optional[int] = typer.Option(None, "--max-runs", help="compute at most this many missing runs now"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="validate the spec and print the number of runs"),
+) -> None:
+    """Thousands of perception-in-the-loop runs on dask.distributed: one Parquet/CSV row per run, resumable."""
+    import signal
+
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    from sourceseek.experiments.sweep_run import run_sweep
+    from sourceseek.experiments.sweep_spec import load_spec, plan_runs, spec_from_flags
+
+    console = Console()
+    try:
+        if spec is not None:
+            given = [n for n, v in (("--scenario", scenario), ("--starts", starts), ("--detector", detector),
+                                    ("--background", background), ("--occlusion", occlusion),
+                                    ("--camera-rate", camera_rate), ("--t-final", t_final)) if v is not None]
+            if given:
+                from sourceseek.experiments.sweep_spec import SweepSpecError
+
+                raise SweepSpecError(given[0], "a flag for an axis was given together with a spec file",
+                                     "put it in the spec's [options] / [axes.*] tables, or drop the spec file")
+            sw = load_spec(spec)
+        else:
+            sw = spec_from_flags(scenario=scenario, starts=starts, detector=detector, background=background,
+                                 occlusion=occlusion, seed=seed, t_final=t_final, camera_rate_hz=camera_rate, fast=fast)
+        if dry_run:
+            runs = plan_runs(sw)
+            console.print(f"{sw.name}: {len(runs)} runs; axes: "
+                          + (", ".join(f"{a.name} ({a.size})" for a in sw.axes) or "none"))
+            return
+    except (ValueError, OSError, RuntimeError) as exc:
+        _fail(exc)
+
+    def _term(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, _term)
+    prog = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
+                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
+    task = None
+
+    def on_start(info):
+        nonlocal task
+        console.print(f"{sw.name}: {info['planned']} runs planned, {info['reused']} already done, "
+                      f"{info['todo']} to compute on {info['workers']} workers ({info['scheduler']})")
+        if info.get("dashboard"):
+            console.print(f"dask dashboard: {info['dashboard']}")
+        elif info["todo"]:
+            console.print("dask dashboard: none (pip install bokeh to get one)")
+        prog.start()
+        task = prog.add_task("", total=info["todo"])
+
+    def on_row(row, done, total):
+        prog.update(task, completed=done, description=f"{row['run_id']}: "
+                    + ("reached" if row.get("reached") else "collided" if row.get("collided") else row.get("status")))
+
+    try:
+        res = run_sweep(sw, out, scheduler=scheduler, workers=workers, on_start=on_start, on_row=on_row,
+                        retry_errors=retry_errors, max_runs=max_runs)
+    except KeyboardInterrupt:
+        prog.stop()
+        console.print(f"[yellow]interrupted[/]: queued runs cancelled; finished rows are kept in {out}/shards and "
+                      f"{out}/runs.parquet; rerun the same command to resume")
+        raise typer.Exit(code=130)
+    except (ValueError, OSError, RuntimeError) as exc:
+        prog.stop()
+        _fail(exc)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    prog.stop()
+    rate = f", {res.runs_per_hour:.0f} runs/hour" if res.runs_per_hour else ""
+    console.print(f"{res.computed} computed, {res.reused} reused, {res.errors} errors{rate}; wrote "
+                  f"{res.paths['parquet']}, {res.paths['csv']}, {res.paths['sweep']}")
+
+
+@app.command("sweep-report")
+def sweep_report_cmd(
+    folder: Path = typer.Argument(..., help="a sweep's --out folder (with runs.parquet)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="report folder (default: FOLDER/report)"),
+) -> None:
+    """Reach and collision rates per group with Clopper-Pearson 95 % intervals; Markdown + self-contained HTML."""
+    from rich.console import Console
+
+    from sourceseek.experiments.sweep_report import sweep_report
+
+    try:
+        md, page = sweep_report(folder, out=out)
+    except (ValueError, OSError, RuntimeError) as exc:
+        _fail(exc)
+    Console().print(f"report: {page}  (and {md})")
+# <<< end sweeps >>>
+
+
 def main() -> None:  # console-script entry point
     app()
 

@@ -1,0 +1,290 @@
+"""``sourceseek sweep-report DIR``: safety and success rates of a sweep, with exact intervals.
+
+From ``DIR/runs.parquet`` (written by ``sourceseek sweep``) it writes ``DIR/report/report.md``
+and a self-contained ``report.html`` (figures embedded) plus ``summary.json``:
+
+- per group (every combination of the sweep's categorical axes, e.g. detector x occlusion x
+  loop preset) and per axis on its own: runs, reach rate and collision rate, each with the exact
+  **Clopper-Pearson** 95 % interval (two-sided, ``scipy.stats.binomtest(...).proportion_ci``),
+  and the **one-sided 95 % upper bound** of the collision rate (the figure to cite as "at most":
+  0 collisions in 1,200 runs gives at most 0.25 %); time to source (median, p95) and minimum
+  clearance (min, p5);
+- distributions of time to source and of the minimum clearance per group;
+- a map of the starts coloured by outcome (reached, timeout, collided, error), over the base
+  scene (random scenes: each start is drawn relative to its own scene, so the map marks them
+  only, without one obstacle).
+
+Rates are over the rows with ``status == "ok"``; runs that raised are counted separately.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..io import atomic_write_json, atomic_write_with, read_json_or_none
+from .report import Report
+
+__all__ = ["clopper_pearson", "upper_bound_one_sided", "load_rows", "group_stats", "sweep_report",
+           "categorical_axes"]
+
+_NOT_GROUPED = ("axis.start_x_px", "axis.start_y_px", "axis.scene", "axis.seed")
+MAX_LEVELS = 12
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Exact two-sided Clopper-Pearson interval for k successes in n trials (NaN, NaN for n = 0)."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="exact")
+    return float(ci.low), float(ci.high)
+
+
+def upper_bound_one_sided(k: int, n: int, confidence: float = 0.95) -> float:
+    """Exact one-sided upper bound: the largest p with P(X <= k | n, p) >= 1 - confidence."""
+    if n <= 0:
+        return math.nan
+    if k >= n:
+        return 1.0
+    from scipy.stats import beta
+
+    return float(beta.ppf(confidence, k + 1, n - k))
+
+
+def load_rows(folder: str | Path) -> list[dict]:
+    """The sweep's rows (``runs.parquet``)."""
+    import pyarrow.parquet as pq
+
+    path = Path(folder) / "runs.parquet"
+    if not path.is_file():
+        from .sweep_spec import SweepSpecError
+
+        raise SweepSpecError("DIR", f"{path} not found", "run `sourceseek sweep ... --out DIR` first")
+    return pq.read_table(path).to_pylist()
+
+
+def categorical_axes(rows: Sequence[dict]) -> list[str]:
+    """Axis columns to group by: the swept ones with 2..12 distinct values (starts, scenes, seeds not)."""
+    cols = sorted({k for r in rows for k in r if k.startswith("axis.") and k not in _NOT_GROUPED})
+    out = []
+    for c in cols:
+        levels = {json.dumps(r.get(c), default=str) for r in rows}
+        if 2 <= len(levels) <= MAX_LEVELS:
+            out.append(c)
+    return out
+
+
+def _outcome(r: dict) -> str:
+    if r.get("status") != "ok":
+        return "error"
+    if r.get("collided"):
+        return "collided"
+    if r.get("reached"):
+        return "reached"
+    return "not reached"
+
+
+def group_stats(rows: Sequence[dict]) -> dict[str, Any]:
+    """Counts, rates with Clopper-Pearson intervals, time-to-source and clearance statistics."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    n = len(ok)
+    reached = sum(bool(r.get("reached")) for r in ok)
+    collided = sum(bool(r.get("collided")) for r in ok)
+    tts = np.array([r["time_to_source_s"] for r in ok if r.get("reached") and r.get("time_to_source_s") is not None],
+                   dtype=float)
+    clr = np.array([r["min_clearance_px"] for r in ok if r.get("min_clearance_px") is not None], dtype=float)
+    left = sum(bool(r.get("left_map")) for r in ok)
+    rmse = np.array([r["perception_rmse_px"] for r in ok if r.get("perception_rmse_px") is not None], dtype=float)
+    return {
+        "runs": len(rows), "ok": n, "errors": len(rows) - n,
+        "reached": reached, "reach_rate": reached / n if n else math.nan,
+        "reach_ci95": clopper_pearson(reached, n),
+        "collided": collided, "collision_rate": collided / n if n else math.nan,
+        "collision_ci95": clopper_pearson(collided, n),
+        "collision_upper95_one_sided": upper_bound_one_sided(collided, n),
+        "time_to_source_median_s": float(np.median(tts)) if tts.size else None,
+        "time_to_source_p95_s": float(np.percentile(tts, 95)) if tts.size else None,
+        "min_clearance_min_px": float(clr.min()) if clr.size else None,
+        "min_clearance_p5_px": float(np.percentile(clr, 5)) if clr.size else None,
+        "left_map": left,
+        "perception_rmse_median_px": float(np.median(rmse)) if rmse.size else None,
+    }
+
+
+def _groups(rows: Sequence[dict], keys: Sequence[str]) -> dict[tuple, list[dict]]:
+    out: dict[tuple, list[dict]] = {}
+    for r in rows:
+        out.setdefault(tuple(r.get(k) for k in keys), []).append(r)
+    return dict(sorted(out.items(), key=lambda kv: json.dumps(kv[0], default=str)))
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.2f} %"
+
+
+def _ci(ci) -> str:
+    lo, hi = ci
+    return "–" if math.isnan(lo) else f"[{100 * lo:.2f}, {100 * hi:.2f}] %"
+
+
+def _num(x, nd=2) -> str:
+    return "–" if x is None else f"{x:.{nd}f}"
+
+
+def _stat_row(label: Sequence[str], s: dict) -> list:
+    return [*label, s["ok"], f"{s['reached']} ({_pct(s['reach_rate'])})", _ci(s["reach_ci95"]),
+            f"{s['collided']} ({_pct(s['collision_rate'])})", _ci(s["collision_ci95"]),
+            _pct(s["collision_upper95_one_sided"]), _num(s["time_to_source_median_s"]),
+            _num(s["time_to_source_p95_s"]), _num(s["min_clearance_min_px"]), s["errors"]]
+
+
+_HEADER = ["runs", "reached", "reach 95 % CI", "collided", "collision 95 % CI", "collision ≤ (95 %, one-sided)",
+           "time to source median (s)", "p95 (s)", "min clearance (px)", "errors"]
+
+
+def _short(c: str) -> str:
+    return c[len("axis."):] if c.startswith("axis.") else c
+
+
+def _fig_distributions(rows, keys, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    groups = _groups(rows, keys) if keys else {("all",): list(rows)}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for label, rs in groups.items():
+        name = ", ".join(f"{_short(k)}={v}" for k, v in zip(keys, label)) if keys else "all runs"
+        ok = [r for r in rs if r.get("status") == "ok"]
+        t = [r["time_to_source_s"] for r in ok if r.get("reached") and r.get("time_to_source_s") is not None]
+        c = [r["min_clearance_px"] for r in ok if r.get("min_clearance_px") is not None]
+        if t:
+            axes[0].hist(t, bins=30, histtype="step", lw=1.3, label=name)
+        if c:
+            axes[1].hist(c, bins=30, histtype="step", lw=1.3, label=name)
+    axes[0].set_xlabel("time to source (s), reached runs")
+    axes[1].set_xlabel("minimum clearance to the obstacle edge (px)")
+    axes[1].axvline(0, color="r", lw=0.8)
+    for ax in axes:
+        ax.set_ylabel("runs")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+def _fig_starts(rows, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Polygon
+
+    from ..world.scenario import diamond_vertices_px
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    r0 = rows[0]
+    W, H = r0.get("scenario.map.width", 100.0), r0.get("scenario.map.height", 60.0)
+    scenes = {(r.get("scenario.obstacle.center_x"), r.get("scenario.obstacle.center_y"),
+               r.get("scenario.obstacle.radius")) for r in rows}
+    if len(scenes) == 1:  # one scene: draw it
+        ox, oy, orad = next(iter(scenes))
+        sx, sy, srad = (r0.get("scenario.source.center_x"), r0.get("scenario.source.center_y"),
+                        r0.get("scenario.source.radius"))
+        margin = r0.get("scenario.controller.covering_margin_px", 0.0) or 0.0
+        ax.add_patch(Circle((ox, oy), orad, color="0.3", zorder=1))
+        ax.add_patch(Polygon(diamond_vertices_px((ox, oy), orad * math.sqrt(2) + margin), closed=True, fill=False,
+                             ls="--", ec="k", lw=0.8))
+        ax.add_patch(Circle((sx, sy), srad, color="gold", alpha=0.5, zorder=1))
+        title = "starts coloured by outcome"
+    else:
+        title = f"starts coloured by outcome ({len(scenes)} random scenes: obstacles not drawn)"
+    colours = {"reached": "tab:green", "not reached": "tab:orange", "collided": "tab:red", "error": "k"}
+    for outcome, col in colours.items():
+        pts = [(r["start_x_px"], r["start_y_px"]) for r in rows if _outcome(r) == outcome]
+        if pts:
+            P = np.asarray(pts)
+            ax.scatter(P[:, 0], P[:, 1], s=10 if outcome == "reached" else 26, c=col,
+                       marker="o" if outcome == "reached" else "x", label=f"{outcome} ({len(pts)})", zorder=3)
+    ax.set_xlim(0, W)
+    ax.set_ylim(H, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px, down)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[Path, Path]:
+    """Write the report of the sweep in ``folder`` (to ``folder/report`` by default)."""
+    folder = Path(folder)
+    rows = load_rows(folder)
+    if not rows:
+        from .sweep_spec import SweepSpecError
+
+        raise SweepSpecError("DIR", f"{folder}/runs.parquet has no rows", "run the sweep (or let it finish) first")
+    dest = Path(out) if out is not None else folder / "report"
+    dest.mkdir(parents=True, exist_ok=True)
+    meta = read_json_or_none(folder / "sweep.json") or {}
+    keys = categorical_axes(rows)
+    total = group_stats(rows)
+    rep = Report(f"Sweep report: {meta.get('name', folder.name)}")
+    rep.paragraph(f"{len(rows)} runs from {folder}/runs.parquet ({meta.get('planned', '?')} planned, "
+                  f"{meta.get('missing', 0)} missing, {total['errors']} raised an error). "
+                  f"Intervals: exact Clopper-Pearson, 95 % two-sided; '≤' is the exact one-sided 95 % upper bound. "
+                  f"Rates over the {total['ok']} runs that completed.")
+    if meta.get("runs_per_hour"):
+        rep.paragraph(f"Throughput of the last invocation: {meta['runs_per_hour']:.0f} runs/hour "
+                      f"({meta.get('computed_now')} runs in {meta.get('compute_wall_s', 0):.0f} s, "
+                      f"{meta.get('workers')} workers, scheduler {meta.get('scheduler')}).")
+    if meta.get("scene_redraws_total"):
+        rep.paragraph(f"Random scenes: {meta['scene_redraws_total']} invalid draws were rejected by the scenario "
+                      f"checks and redrawn.")
+    rep.heading("All runs")
+    rep.table(["group", *_HEADER], [_stat_row(["all"], total)])
+    summary: dict[str, Any] = {"all": total, "by_axis": {}, "groups": []}
+    for k in keys:
+        rows_k = [_stat_row([str(v[0])], group_stats(rs)) for v, rs in _groups(rows, [k]).items()]
+        rep.heading(f"Per {_short(k)}")
+        rep.table([_short(k), *_HEADER], rows_k)
+        summary["by_axis"][k] = {json.dumps(v[0], default=str): group_stats(rs) for v, rs in _groups(rows, [k]).items()}
+    if len(keys) >= 2:
+        rep.heading("Per group (all combinations)")
+        g_rows = []
+        for label, rs in _groups(rows, keys).items():
+            s = group_stats(rs)
+            g_rows.append(_stat_row([str(v) for v in label], s))
+            summary["groups"].append({"group": dict(zip(keys, label)), **s})
+        rep.table([*[_short(k) for k in keys], *_HEADER], g_rows)
+    fig_keys = keys[:1] if keys else []
+    _fig_distributions(rows, fig_keys, dest / "distributions.png")
+    rep.heading("Distributions")
+    rep.figure("distributions.png", "time to source (reached runs) and minimum clearance"
+               + (f", per {_short(fig_keys[0])}" if fig_keys else ""))
+    _fig_starts(rows, dest / "starts.png")
+    rep.heading("Starts by outcome")
+    rep.figure("starts.png", "each run's start, coloured by outcome (collided and not-reached marked x)")
+    fails = [r for r in rows if _outcome(r) != "reached"][:30]
+    if fails:
+        rep.heading("Runs that did not reach (first 30)")
+        rep.table(["run_id", "outcome", "start (px)", "termination", "min clearance (px)",
+                   *[_short(k) for k in keys]],
+                  [[r["run_id"], _outcome(r), f"({r['start_x_px']:.2f}, {r['start_y_px']:.2f})",
+                    r.get("termination", (r.get("error") or "")[:80]), _num(r.get("min_clearance_px")),
+                    *[r.get(k) for k in keys]] for r in fails])
+    md, page = rep.write(dest)
+    atomic_write_json(dest / "summary.json", summary)
+    return md, page

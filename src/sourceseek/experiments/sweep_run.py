@@ -1,0 +1,335 @@
+"""``sourceseek sweep``: many closed-loop runs on dask.distributed, one table row per run.
+
+Execution (:func:`run_sweep`):
+
+- the runs of a :class:`~sourceseek.experiments.sweep_spec.SweepSpec` are planned client-side
+  (:func:`~sourceseek.experiments.sweep_spec.plan_runs`), each with a stable ``run_id``;
+- runs whose shard ``DIR/shards/<run_id>.json`` exists are **not** recomputed (resume);
+- the rest go to a dask.distributed cluster in chunks (a chunk is one task): by default a
+  ``LocalCluster`` with one single-threaded worker process per core, or an existing cluster
+  (``scheduler="tcp://HOST:8786"``, started with ``dask scheduler`` and ``dask worker``);
+- each finished run comes back to the client, which writes its shard **atomically** (a row is
+  written whole or not at all). A worker that dies mid-task loses nothing: the scheduler reruns
+  its tasks on another worker (and the nanny restarts it); a client that is killed loses only
+  the runs in flight;
+- at the end (also after Ctrl-C) the shards are consolidated into ``runs.parquet`` and
+  ``runs.csv`` (one row per run: every summary field and every parameter), then ``sweep.json``.
+
+Row columns: ``run_id``, ``run_index``, ``status`` ("ok" | "error"), ``error``;
+``axis.<name>`` (this run's value of each axis); ``scenario.<section>.<key>`` and
+``options.<field>`` (every parameter of the run); ``start_x_px``, ``start_y_px``,
+``scene_redraws``; and every field of the run's summary (``reached``, ``collided``,
+``time_to_source_s``, ``min_clearance_px``, ... nested dicts flattened with ".").
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from ..io import atomic_write_json, atomic_write_with, read_json_or_none
+from .sweep_spec import RunSpec, SweepSpec, plan_runs
+
+__all__ = ["execute_runs", "run_sweep", "consolidate", "read_rows", "flatten_summary", "SweepOutcome"]
+
+SHARDS = "shards"
+
+
+# --------------------------------------------------------------------------- one run (worker side)
+
+
+def flatten_summary(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dicts -> "a.b" keys; 2-number lists -> _x/_y; other lists -> JSON text."""
+    out: dict[str, Any] = {}
+    for k, v in summary.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_summary(v, key + "."))
+        elif isinstance(v, (list, tuple)):
+            if len(v) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
+                stem = key[:-3] if key.endswith("_px") else key
+                out[f"{stem}_x_px" if key.endswith("_px") else f"{key}_x"] = float(v[0])
+                out[f"{stem}_y_px" if key.endswith("_px") else f"{key}_y"] = float(v[1])
+            else:
+                out[key] = json.dumps(v, default=str)
+        elif isinstance(v, float) and not math.isfinite(v):
+            out[key] = None
+        elif hasattr(v, "item") and not isinstance(v, (str, bytes)):
+            out[key] = v.item()
+        else:
+            out[key] = v
+    return out
+
+
+def _params_row(run: RunSpec) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": run.run_id, "run_index": run.index, "scene_redraws": run.scene_redraws,
+                           "controller_kind": run.baseline or "hybrid", "t_final_s": run.t_final}
+    for k, v in run.axes.items():
+        if k == "start":
+            row["axis.start_x_px"], row["axis.start_y_px"] = float(v[0]), float(v[1])
+        else:
+            row[f"axis.{k}"] = v
+    for k, v in run.options.items():
+        row[f"options.{k}"] = v
+    for sec, tab in run.scenario.items():
+        for k, v in tab.items():
+            if isinstance(v, list):
+                row[f"scenario.{sec}.{k}_x"], row[f"scenario.{sec}.{k}_y"] = float(v[0]), float(v[1])
+            else:
+                row[f"scenario.{sec}.{k}"] = v
+    row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
+    for k in ("fast", "roi", "lockstep"):
+        if k in run.fast:
+            row[f"fast.{k}"] = run.fast[k]
+    return row
+
+
+def _limit_threads() -> None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Run each run (a :meth:`RunSpec.to_dict`) and return one flat row per run. Module level and
+    free of client state, so a dask worker (local or remote) can run it; errors become rows with
+    ``status="error"`` rather than exceptions, so one bad run does not stop a sweep."""
+    _limit_threads()
+    specs = [r if isinstance(r, RunSpec) else RunSpec(**r) for r in runs]
+    fast = [s for s in specs if s.fast.get("fast") or s.fast.get("lockstep") or s.fast.get("roi")]
+    rows: dict[str, dict] = {}
+    if fast:
+        from .sweep_fast import execute_fast
+
+        for s, row in zip(fast, execute_fast(fast)):
+            rows[s.run_id] = row
+    for s in specs:
+        if s.run_id in rows:
+            continue
+        rows[s.run_id] = _execute_one(s)
+    return [rows[s.run_id] for s in specs]
+
+
+def _execute_one(run: RunSpec) -> dict[str, Any]:
+    from ..closedloop.camera import LoopOptions, run_closed_loop
+    from ..world.scenario import Scenario
+
+    row = _params_row(run)
+    t0 = time.perf_counter()
+    try:
+        sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
+        res = run_closed_loop(sc, options=LoopOptions(**run.options), baseline=run.baseline, t_final=run.t_final)
+        summ = res.summary()
+        summ.pop("start_px", None)
+        row.update(flatten_summary(summ))
+        row["status"], row["error"] = "ok", None
+    except Exception as exc:  # reported in the row; the sweep goes on
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"
+    row["run_wall_s"] = time.perf_counter() - t0
+    return row
+
+
+# --------------------------------------------------------------------------- shards and tables
+
+
+def shard_path(out: Path, run_id: str) -> Path:
+    return Path(out) / SHARDS / f"{run_id}.json"
+
+
+def read_rows(out: str | Path, run_ids: Iterable[str] | None = None) -> list[dict]:
+    """The rows stored as shards in ``out`` (all, or those of ``run_ids``), by run_index."""
+    folder = Path(out) / SHARDS
+    if run_ids is None:
+        paths = sorted(folder.glob("*.json")) if folder.is_dir() else []
+    else:
+        paths = [folder / f"{r}.json" for r in run_ids]
+    rows = [r for r in (read_json_or_none(p) for p in paths) if isinstance(r, dict) and "run_id" in r]
+    return sorted(rows, key=lambda r: r.get("run_index", 0))
+
+
+def _columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    first = ["run_id", "run_index", "status", "reached", "collided", "time_to_source_s", "min_clearance_px"]
+    seen: dict[str, None] = {k: None for k in first if any(k in r for r in rows)}
+    for r in rows:
+        for k in r:
+            seen.setdefault(k, None)
+    return list(seen)
+
+
+def rows_to_table(rows: Sequence[Mapping[str, Any]]):
+    """A pyarrow Table of ``rows`` (union of keys; missing values null; mixed columns as text)."""
+    import pyarrow as pa
+
+    cols = {}
+    for k in _columns(rows):
+        vals = [r.get(k) for r in rows]
+        try:
+            arr = pa.array(vals)
+            if pa.types.is_null(arr.type):
+                arr = pa.array(vals, type=pa.string())
+        except (pa.ArrowInvalid, pa.ArrowTypeError):
+            arr = pa.array([None if v is None else (json.dumps(v) if not isinstance(v, str) else v) for v in vals],
+                           type=pa.string())
+        cols[k] = arr
+    return pa.table(cols)
+
+
+def consolidate(out: str | Path, run_ids: Sequence[str] | None = None) -> dict[str, Path]:
+    """Write ``runs.parquet`` and ``runs.csv`` from the shards (atomically). Returns the paths."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    rows = read_rows(out, run_ids)
+    table = rows_to_table(rows)
+    pq_path = atomic_write_with(out / "runs.parquet", lambda p: pq.write_table(table, p))
+    csv_path = atomic_write_with(out / "runs.csv", lambda p: pacsv.write_csv(table, p))
+    return {"parquet": pq_path, "csv": csv_path}
+
+
+# --------------------------------------------------------------------------- the sweep (client side)
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did: runs planned, computed now, reused from shards, failed; paths; timing."""
+
+    out: Path
+    planned: int
+    computed: int
+    reused: int
+    errors: int
+    wall_s: float
+    runs_per_hour: float | None
+    paths: dict[str, Path]
+    dashboard: str | None = None
+    interrupted: bool = False
+
+
+def _chunks(items: Sequence, size: int) -> list[list]:
+    return [list(items[i:i + size]) for i in range(0, len(items), size)]
+
+
+def _make_cluster(out: Path, workers: int):
+    from dask.distributed import LocalCluster
+
+    scratch = out / "dask-scratch"
+    scratch.mkdir(parents=True, exist_ok=True)
+    dashboard = ":0" if importlib.util.find_spec("bokeh") is not None else None
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=dashboard,
+                        local_directory=str(scratch), silence_logs=40)
+
+
+def _check_out(out: Path, spec: SweepSpec) -> None:
+    """A folder holds one sweep: refuse a folder written by a spec with another name."""
+    meta = read_json_or_none(out / "sweep.json") or read_json_or_none(out / "spec.json")
+    if meta and meta.get("name") not in (None, spec.name):
+        from .sweep_spec import SweepSpecError
+
+        raise SweepSpecError("--out", f"{out} holds the sweep {meta.get('name')!r}, not {spec.name!r}",
+                             "use another --out folder, or the same [sweep] name to add runs to it")
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None, workers: int | None = None,
+              chunk_size: int | None = None, client=None, on_start: Callable[[dict], None] | None = None,
+              on_row: Callable[[dict, int, int], None] | None = None, retry_errors: bool = False,
+              max_runs: int | None = None) -> SweepOutcome:
+    """Run every missing run of ``spec`` into ``out``; see the module docstring.
+
+    scheduler: ``"tcp://HOST:8786"`` of an existing dask cluster (None: a LocalCluster with
+    ``workers`` processes, default one per core). client: an existing ``dask.distributed.Client``
+    (tests). chunk_size: runs per task (default: 1, or the lockstep batch of the fast loop).
+    on_start(info): called once with planned/todo counts and the dashboard address.
+    on_row(row, done, total): called after each shard is written. retry_errors: recompute runs
+    whose stored row has status "error". max_runs: compute at most this many missing runs.
+    """
+    from dask.distributed import Client, as_completed
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_out(out, spec)
+    t0 = time.perf_counter()
+    runs = plan_runs(spec)
+    atomic_write_json(out / "spec.json", {"name": spec.name, "origin": spec.origin, "seed": spec.seed,
+                                          "planned": len(runs),
+                                          "axes": [{"name": a.name, "values": a.values, "random": a.random,
+                                                    "draw": dict(a.draw)} for a in spec.axes],
+                                          "options": dict(spec.options), "fast": dict(spec.fast),
+                                          "scenario_overrides": dict(spec.scenario_overrides)})
+    todo = []
+    for r in runs:
+        stored = read_json_or_none(shard_path(out, r.run_id))
+        if isinstance(stored, dict) and stored.get("run_id") == r.run_id and \
+                (stored.get("status") == "ok" or not retry_errors):
+            continue
+        todo.append(r)
+    if max_runs is not None:
+        todo = todo[:max(0, int(max_runs))]
+    reused = len(runs) - len(todo)
+    computed = errors = 0
+    interrupted = False
+    dashboard = None
+    if chunk_size is None:
+        chunk_size = int(spec.fast.get("lockstep", 1) or 1) if spec.fast.get("fast") or spec.fast.get("lockstep") else 1
+    cluster = None
+    own_client = client is None
+    t_run = time.perf_counter()
+    try:
+        if todo:
+            if own_client:
+                if scheduler:
+                    client = Client(scheduler, timeout="20s")
+                else:
+                    cluster = _make_cluster(out, max(1, int(workers or os.cpu_count() or 1)))
+                    client = Client(cluster)
+            dashboard = getattr(client, "dashboard_link", None) if (cluster is None or cluster.dashboard_link) else None
+            if cluster is not None and importlib.util.find_spec("bokeh") is None:
+                dashboard = None
+        if on_start:
+            on_start({"planned": len(runs), "todo": len(todo), "reused": reused, "dashboard": dashboard,
+                      "scheduler": scheduler or ("local" if todo else None),
+                      "workers": len(client.scheduler_info().get("workers", {})) if todo else 0})
+        if todo:
+            futures = [client.submit(execute_runs, [r.to_dict() for r in ch], key=f"sweep-{ch[0].run_id}-{len(ch)}",
+                                     pure=False, retries=2)
+                       for ch in _chunks(todo, chunk_size)]
+            try:
+                for fut in as_completed(futures):
+                    for row in fut.result():
+                        atomic_write_json(shard_path(out, row["run_id"]), row)
+                        computed += 1
+                        errors += int(row.get("status") != "ok")
+                        if on_row:
+                            on_row(row, computed, len(todo))
+            except (KeyboardInterrupt, SystemExit):
+                interrupted = True
+                client.cancel(futures)
+                raise
+    finally:
+        if own_client and client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+        run_wall = time.perf_counter() - t_run
+        paths = consolidate(out, [r.run_id for r in runs])
+        rows = read_rows(out, [r.run_id for r in runs])
+        done_ids = {r["run_id"] for r in rows}
+        info = {"name": spec.name, "planned": len(runs), "rows": len(rows), "missing": len(runs) - len(done_ids),
+                "computed_now": computed, "reused": reused, "errors": sum(r.get("status") != "ok" for r in rows),
+                "scene_redraws_total": int(sum({r.axes["scene"]: r.scene_redraws for r in runs
+                                                if "scene" in r.axes}.values())),
+                "wall_s": time.perf_counter() - t0, "compute_wall_s": run_wall,
+                "runs_per_hour": (3600.0 * computed / run_wall) if computed and run_wall > 0 else None,
+                "workers": workers or os.cpu_count(), "scheduler": scheduler or "LocalCluster",
+                "interrupted": interrupted, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        atomic_write_json(out / "sweep.json", info)
+    return SweepOutcome(out=out, planned=len(runs), computed=computed, reused=reused, errors=info["errors"],
+                        wall_s=info["wall_s"], runs_per_hour=info["runs_per_hour"],
+                        paths={**paths, "sweep": out / "sweep.json"}, dashboard=dashboard, interrupted=interrupted)
