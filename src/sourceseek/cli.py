@@ -500,9 +500,9 @@ def sweep_cmd(
                         retry_errors=retry_errors, max_runs=max_runs)
     except KeyboardInterrupt:
         prog.stop()
-        console.print(f"[yellow]interrupted[/]: queued runs cancelled; finished rows are kept in {out}/shards and "
-                      f"{out}/runs.parquet; rerun the same command to resume")
-        raise typer.Exit(code=130)
+        _fail(RunInterrupted(f"sweep interrupted: queued runs cancelled, workers stopped; finished rows are kept in "
+                             f"{out}/shards and {out}/runs.parquet", finished=[str(out / "runs.parquet")],
+                             resume=" ".join(["sourceseek", *sys.argv[1:]])))
     except (ValueError, OSError, RuntimeError) as exc:
         prog.stop()
         _fail(exc)

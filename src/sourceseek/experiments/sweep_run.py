@@ -270,9 +270,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
                 (stored.get("status") == "ok" or not retry_errors):
             continue
         todo.append(r)
+    reused = len(runs) - len(todo)
     if max_runs is not None:
         todo = todo[:max(0, int(max_runs))]
-    reused = len(runs) - len(todo)
     computed = errors = 0
     interrupted = False
     dashboard = None

@@ -67,10 +67,7 @@ import numpy as np
 
 from ..world.scenario import Scenario, ScenarioError, load_scenario, paper_scenario
 
-try:  # issue 13's error base, once it is on main
-    from ..errors import ConfigError as _ConfigError  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - before issue 13 lands
-    _ConfigError = None
+from ..errors import ConfigError
 
 __all__ = ["SweepSpecError", "Axis", "SweepSpec", "RunSpec", "load_spec", "spec_from_flags", "plan_runs",
            "SCENE_KEYS", "special_axes"]
@@ -86,14 +83,8 @@ def special_axes() -> tuple[str, ...]:
     return _SPECIAL
 
 
-def SweepSpecError(field_name: str, problem: str, fix: str) -> ValueError:  # noqa: N802 - an error factory
-    """A spec error naming its field (``axes.<name>...``): issue 13's ConfigError when it exists."""
-    if _ConfigError is not None:
-        try:
-            return _ConfigError(field_name, problem, fix)
-        except TypeError:  # pragma: no cover - another signature
-            pass
-    return ScenarioError(field_name, problem, fix)
+class SweepSpecError(ConfigError):
+    """A sweep spec error naming its field (``axes.<name>...``, ``sweep.<key>``, ``options.<key>``)."""
 
 
 def _loop_option_fields() -> dict[str, dataclasses.Field]:

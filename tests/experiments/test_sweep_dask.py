@@ -1,0 +1,131 @@
+"""`sourceseek sweep` on a dask LocalCluster: determinism, resume, a killed worker, spec errors, the report."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+
+import pytest
+
+from sourceseek.errors import ConfigError
+from sourceseek.experiments.sweep_report import clopper_pearson, sweep_report, upper_bound_one_sided
+from sourceseek.experiments.sweep_run import read_rows, run_sweep
+from sourceseek.experiments.sweep_spec import build_spec, plan_runs
+
+# timing columns differ between identical runs; everything else must not
+_TIMING = ("run_wall_s", "wall_time_s", "controller_wall_s", "loop_frames_per_s", "mean_ms_per_frame")
+
+
+def _spec(n_starts=6, seed=3, **axes):
+    return build_spec({"sweep": {"name": "t", "seed": seed, "t_final": 6.0},
+                       "options": {"detector": "noisy", "camera_rate_hz": 50},
+                       "axes": {"start": {"random": n_starts}, **axes}})
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if not (k in _TIMING or k.startswith("mean_ms_per_stage"))} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def client():
+    from dask.distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True,
+                      silence_logs=40) as cluster, Client(cluster) as c:
+        yield c
+
+
+def test_same_seed_same_rows_and_resume_computes_only_missing(tmp_path, client):
+    spec = _spec()
+    assert [r.run_id for r in plan_runs(spec)] == [r.run_id for r in plan_runs(_spec())]
+    assert [r.axes["start"] for r in plan_runs(spec)] != [r.axes["start"] for r in plan_runs(_spec(seed=4))]
+    a = run_sweep(spec, tmp_path / "a", client=client, max_runs=2)
+    assert (a.computed, a.reused) == (2, 0)
+    first = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "a" / "shards").glob("*.json")}
+    b = run_sweep(spec, tmp_path / "a", client=client)
+    assert (b.computed, b.reused) == (4, 2)  # only the missing rows
+    assert all((tmp_path / "a" / "shards" / n).stat().st_mtime_ns == t for n, t in first.items())
+    # a lost shard is recomputed, alone
+    victim = sorted((tmp_path / "a" / "shards").glob("*.json"))[0]
+    victim.unlink()
+    c = run_sweep(spec, tmp_path / "a", client=client)
+    assert (c.computed, c.reused) == (1, 5)
+    full = run_sweep(spec, tmp_path / "b", client=client)
+    assert full.computed == 6
+    rows_a, rows_b = read_rows(tmp_path / "a"), read_rows(tmp_path / "b")
+    assert len(rows_a) == 6 and all(r["status"] == "ok" for r in rows_a)
+    assert _strip(rows_a) == _strip(rows_b)  # same seed -> same rows, whatever the order of computation
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "a" / "runs.parquet")
+    assert table.num_rows == 6
+    for col in ("reached", "collided", "time_to_source_s", "min_clearance_px", "options.detector",
+                "axis.start_x_px", "scenario.controller.k", "options.seed", "frames_without_estimate"):
+        assert col in table.column_names
+    assert len(set(table.column("options.seed").to_pylist())) == 6  # each run its own renderer/noise seed
+    assert (tmp_path / "a" / "runs.csv").read_text().count("\n") == 7
+
+
+def test_killed_worker_loses_no_row(tmp_path):
+    from dask.distributed import Client, LocalCluster
+
+    spec = _spec(n_starts=10, seed=5)
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True,
+                      silence_logs=50) as cluster, Client(cluster) as client:
+        pids = list(client.run(os.getpid).values())
+        killed = threading.Event()
+
+        def on_row(row, done, total):
+            if not killed.is_set():
+                os.kill(pids[0], signal.SIGKILL)  # mid-sweep: the other runs are queued or in flight
+                killed.set()
+
+        out = run_sweep(spec, tmp_path / "k", client=client, on_row=on_row)
+        assert killed.is_set()
+        assert pids[0] not in client.run(os.getpid).values() or len(client.run(os.getpid)) < 2
+    rows = read_rows(tmp_path / "k")
+    assert out.computed == 10 and len(rows) == 10 and all(r["status"] == "ok" for r in rows)
+    assert sorted(r["run_id"] for r in rows) == sorted(r.run_id for r in plan_runs(spec))
+
+
+@pytest.mark.parametrize("axes, field", [
+    ({"speed": {"values": [1, 2]}}, "axes.speed"),
+    ({"detector": {"values": []}}, "axes.detector.values"),
+    ({"start": {"random": 0}}, "axes.start.random"),
+    ({"camera_rate_hz": {"values": [50, -1]}}, "axes.camera_rate_hz.values[1]"),
+    ({"controller.k": {"random": 3, "uniform": [0.1, 0.01]}}, "axes.controller.k.uniform"),
+    ({"scene": {"random": 2, "obstacle_radius_px": [20, 25], "obstacle_x_px": 80, "max_redraws": 50}}, "axes.scene"),
+])
+def test_spec_errors_name_the_field(axes, field):
+    with pytest.raises(ConfigError) as err:
+        spec = build_spec({"sweep": {"seed": 0}, "axes": axes})
+        plan_runs(spec)
+    assert err.value.field == field, str(err.value)
+
+
+def test_random_scenes_are_valid_and_redraws_recorded():
+    spec = build_spec({"sweep": {"seed": 1}, "options": {"detector": "exact"},
+                       "axes": {"scene": {"random": 20, "obstacle_x_px": [20, 85], "obstacle_radius_px": [3, 9]},
+                                "start": {"random": 2}}})
+    runs = plan_runs(spec)
+    assert len(runs) == 40 and len({r.axes["scene"] for r in runs}) == 20
+    assert sum(r.scene_redraws for r in runs[::2]) > 0  # obstacles near the source are rejected and redrawn
+    from sourceseek.world.scenario import Scenario
+
+    for r in runs:
+        Scenario.from_dict(r.scenario).validate_start(r.scenario["robot"]["start"])
+
+
+def test_clopper_pearson_and_report(tmp_path, client):
+    assert upper_bound_one_sided(0, 1200) == pytest.approx(1 - 0.05 ** (1 / 1200), rel=1e-9)  # "at most 0.25 %"
+    lo, hi = clopper_pearson(5, 10)
+    assert lo == pytest.approx(0.18709, abs=1e-4) and hi == pytest.approx(0.81291, abs=1e-4)
+    assert clopper_pearson(0, 10)[0] == 0.0 and math.isnan(clopper_pearson(0, 0)[0])
+    spec = _spec(n_starts=2, seed=1, **{"camera_rate_hz": {"values": [20, 50]}})
+    run_sweep(spec, tmp_path / "r", client=client)
+    md, page = sweep_report(tmp_path / "r")
+    text = md.read_text()
+    assert "Per camera_rate_hz" in text and "| 20 | 2 |" in text and "| 50 | 2 |" in text
+    assert page.read_text().count("data:image/png;base64,") == 2
