@@ -15,6 +15,7 @@ from typing import List, Optional
 import typer
 from typer.core import TyperGroup, TyperOption
 
+from sourceseek import config as _cfg  # defaults shared with the library (light: no numpy)
 from sourceseek.errors import RunInterrupted, SourceseekError
 
 # ---- the one error path ---------------------------------------------------------------------
@@ -163,7 +164,7 @@ def dataset_cmd(
     out: Path = typer.Option(..., "--out", help="output folder (created; an existing one with the same settings is resumed)"),
     backgrounds: Optional[List[str]] = typer.Option(
         None, "--backgrounds", "-b", help="shipped name or image file; repeat or comma-separate "
-        "(default: grassland, cracked_land, ocean1, ocean2)"),
+        f"(default: {', '.join(_cfg.PAPER_BACKGROUNDS)})"),
     n: int = typer.Option(2000, "--n", help="number of images"),
     scale: int = typer.Option(2, "--scale", help="render scale (render px per map px)"),
     seed: int = typer.Option(0, "--seed", help="seed: same seed, same bytes"),
@@ -288,13 +289,13 @@ def evaluate_cmd(
                                               "(default: the shipped models)."),
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model."),
     batch: int = typer.Option(16, "--batch", help="Batch size for the throughput measurement (0: skip)."),
-    seed: int = typer.Option(20261213, "--seed", help="Test-set seed."),
+    seed: int = typer.Option(_cfg.EVAL_SEED, "--seed", help="Test-set seed."),
     no_resume: bool = typer.Option(False, "--no-resume", help="Recompute cached conditions."),
 ) -> None:
     """Table 1: RMSE (px) and ms/frame of YOLOv10, RT-DETR and the hybrid, per background, +/- occlusion."""
     from rich.console import Console
 
-    from sourceseek.perception.eca import PAPER_BACKGROUNDS
+    from sourceseek.config import PAPER_BACKGROUNDS
     from sourceseek.perception.evaluate import EvalConfig, run_evaluation
 
     console = Console()
@@ -330,11 +331,12 @@ def run_cmd(
     background: Optional[str] = typer.Option(None, "--background", help="shipped background name or image file "
                                              "(default: the scenario's, grassland)"),
     occlusion: Optional[bool] = typer.Option(None, "--occlusion/--no-occlusion", help="test-time occlusion bubbles"),
-    detector: Optional[str] = typer.Option(None, "--detector", help="yolo | rtdetr | hybrid | oracle | exact | noisy "
-                                           "(default: the scenario's, hybrid)"),
-    camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second "
-                                                "(0 = a frame every integration step; default: the scenario's, 50)"),
-    between_frames: Optional[str] = typer.Option(None, "--between-frames", help="dead_reckoning | zoh"),
+    detector: Optional[str] = typer.Option(None, "--detector", help=" | ".join(_cfg.POSITION_SOURCES)
+                                           + f" (default: the scenario's, {_cfg.DETECTOR})"),
+    camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second (0 = a frame "
+                                                f"every integration step; default: the scenario's, {_cfg.CAMERA_RATE_HZ:g})"),
+    between_frames: Optional[str] = typer.Option(None, "--between-frames", help=" | ".join(_cfg.BETWEEN_FRAMES_MODES)
+                                                + f" (default: the scenario's, {_cfg.BETWEEN_FRAMES})"),
     seed: Optional[int] = typer.Option(None, "--seed", help="renderer / noise seed (default: sim.seed)"),
     start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
     baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": the non-hybrid baseline'),
@@ -381,7 +383,7 @@ def run_cmd(
 def reproduce_cmd(
     out: Path = typer.Option(Path("runs/reproduce"), "--out", help="output folder (rerun with the same folder "
                              "to resume: finished runs are not recomputed)"),
-    camera_rate: float = typer.Option(50.0, "--camera-rate", help="camera frames per second for every run"),
+    camera_rate: float = typer.Option(_cfg.CAMERA_RATE_HZ, "--camera-rate", help="camera frames per second for every run"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
     eval_frames: int = typer.Option(200, "--eval-frames", help="Table-1 frames per background and occlusion setting"),
     workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
+from sourceseek.config import PAPER_BACKGROUNDS
 from sourceseek.world.scenario import paper_scenario
 
 SCENE = paper_scenario()
-PAPER_BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
 
 
 @pytest.mark.parametrize("occlusion", [False, True], ids=["clean", "occluded"])

@@ -31,15 +31,15 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 
+from .. import config
 from ..control import CallbackMeasurement, Measurement, NoisyMeasurement
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
 
 __all__ = ["DETECTORS", "LoopOptions", "PerceptionLog", "ClosedLoopResult", "make_measurement", "run_closed_loop"]
 
-DETECTORS = ("yolo", "rtdetr", "hybrid", "oracle", "exact", "noisy")
-"""Position sources of the loop: the three perception pipelines, the oracle selector, the true
-position ("exact") and a noisy oracle with dropouts and outliers ("noisy", no camera)."""
+DETECTORS = config.POSITION_SOURCES
+"""Position sources of the loop (:data:`sourceseek.config.POSITION_SOURCES`)."""
 
 _STAGES = ("render", "eca", "pre", "infer", "post")
 
@@ -60,9 +60,9 @@ class LoopOptions:
     noise_px, dropout_prob, outlier_prob, outlier_px: the "noisy" oracle only.
     """
 
-    detector: str = "hybrid"
-    camera_rate_hz: float = 50.0
-    between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning"
+    detector: str = config.DETECTOR
+    camera_rate_hz: float = config.CAMERA_RATE_HZ
+    between_frames: Literal["zoh", "dead_reckoning"] = config.BETWEEN_FRAMES
     background: str | None = None
     occlusion: bool | None = None
     seed: int | None = None
@@ -78,17 +78,9 @@ class LoopOptions:
     outlier_px: float = 20.0
 
     def __post_init__(self):
-        if self.detector not in DETECTORS:
-            raise ScenarioError("loop.detector", f"unknown detector {self.detector!r}",
-                                f"use one of {', '.join(DETECTORS)}")
-        rate = float(self.camera_rate_hz)
-        if not math.isfinite(rate) or rate < 0:
-            raise ScenarioError("loop.camera_rate_hz", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
-                                "give a frame rate in Hz, or 0 for a frame every integration step")
-        object.__setattr__(self, "camera_rate_hz", rate)
-        if self.between_frames not in ("zoh", "dead_reckoning"):
-            raise ScenarioError("loop.between_frames", f"unknown mode {self.between_frames!r}",
-                                'use "zoh" or "dead_reckoning"')
+        config.check_choice(self.detector, DETECTORS, "loop.detector", what="detector")
+        object.__setattr__(self, "camera_rate_hz", config.check_rate_hz(self.camera_rate_hz, "loop.camera_rate_hz"))
+        config.check_choice(self.between_frames, config.BETWEEN_FRAMES_MODES, "loop.between_frames", what="mode")
         if self.gate_px is not None and not (math.isfinite(self.gate_px) and self.gate_px > 0):
             raise ScenarioError("loop.gate_px", f"must be > 0 px or off, got {self.gate_px!r}",
                                 "give a distance in px (about 4x the detector's error), or None to disable")

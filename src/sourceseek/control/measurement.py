@@ -40,6 +40,8 @@ from typing import Callable, Literal
 
 import numpy as np
 
+from .. import config
+
 __all__ = [
     "Measurement",
     "ExactMeasurement",
@@ -114,11 +116,8 @@ class Measurement:
             raise ValueError(f"latency_s must be >= 0 (seconds from capture to use), got {latency_s!r}")
         self.latency_s = float(latency_s)
         if rate_hz is not None:
-            rate_hz = float(rate_hz)
-            if not math.isfinite(rate_hz) or rate_hz < 0:
-                raise ValueError(f"rate_hz must be >= 0 (0 or None: a frame every step), got {rate_hz!r}")
-        if between_frames not in ("zoh", "dead_reckoning"):
-            raise ValueError(f"between_frames must be 'zoh' or 'dead_reckoning', got {between_frames!r}")
+            rate_hz = config.check_rate_hz(rate_hz, "rate_hz")
+        config.check_choice(between_frames, config.BETWEEN_FRAMES_MODES, "between_frames", what="mode")
         self.rate_hz = rate_hz or None
         self.between_frames = between_frames
         self.log = FrameLog()
@@ -179,7 +178,7 @@ class CallbackMeasurement(Measurement):
     px or None (no detection). Put "render the camera image, run the detector" there.
     """
 
-    def __init__(self, fn: FrameFn, *, rate_hz: float | None = 30.0,
+    def __init__(self, fn: FrameFn, *, rate_hz: float | None = config.CAMERA_RATE_HZ,
                  between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning", latency_s: float = 0.0):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")

@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from .. import config as _config
 from ..io import atomic_write_bytes, atomic_write_json, read_json_or_none
 from ..world.scenario import Scenario, paper_scenario
 from .report import Report
@@ -37,10 +38,9 @@ from .runner import JobOutcome, run_jobs
 
 __all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "run_loop_job", "run_eval_job", "reproduce"]
 
-PAPER_BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
-LOOP_DETECTORS = ("yolo", "rtdetr", "hybrid", "oracle", "exact")
-DETECTOR_LABELS = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)", "oracle": "oracle selector",
-                   "exact": "exact position", "noisy": "noisy oracle"}
+PAPER_BACKGROUNDS = _config.PAPER_BACKGROUNDS
+LOOP_DETECTORS = tuple(d for d in _config.POSITION_SOURCES if d != "noisy")  # the paper's comparison: no noisy oracle
+DETECTOR_LABELS = _config.POSITION_SOURCE_LABELS
 
 
 @dataclass(frozen=True)
@@ -79,8 +79,8 @@ class ReproduceConfig:
     """What ``reproduce`` runs. camera_rate_hz (Hz) and t_final (s) apply to every closed-loop run;
     eval_frames is the number of frames per background and occlusion condition of Table 1."""
 
-    camera_rate_hz: float = 50.0
-    between_frames: str = "dead_reckoning"
+    camera_rate_hz: float = _config.CAMERA_RATE_HZ
+    between_frames: str = _config.BETWEEN_FRAMES
     t_final: float = 60.0
     seed: int = 0
     eval_frames: int = 200
@@ -97,9 +97,7 @@ class ReproduceConfig:
     def __post_init__(self):
         from ..world.scenario import ScenarioError
 
-        if not (np.isfinite(self.camera_rate_hz) and self.camera_rate_hz >= 0):
-            raise ScenarioError("camera_rate_hz", f"must be >= 0 Hz, got {self.camera_rate_hz!r}",
-                                "give a frame rate in Hz (0 = a frame every integration step)")
+        _config.check_rate_hz(self.camera_rate_hz, "camera_rate_hz")
         if not (np.isfinite(self.t_final) and self.t_final > 0):
             raise ScenarioError("t_final", f"must be > 0 s, got {self.t_final!r}", "use e.g. 60")
         if int(self.eval_frames) != self.eval_frames or self.eval_frames < 2:
@@ -109,9 +107,7 @@ class ReproduceConfig:
                                 "use 1, 2, ... or leave it out for one per core")
         if int(self.random_starts) != self.random_starts or self.random_starts < 0:
             raise ScenarioError("random_starts", f"must be an integer >= 0, got {self.random_starts!r}", "use e.g. 12")
-        if self.between_frames not in ("zoh", "dead_reckoning"):
-            raise ScenarioError("between_frames", f"unknown mode {self.between_frames!r}",
-                                'use "zoh" or "dead_reckoning"')
+        _config.check_choice(self.between_frames, _config.BETWEEN_FRAMES_MODES, "between_frames", what="mode")
 
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
@@ -156,7 +152,7 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                 jobs.append(job(f"random{i:02d}{'+occl' if occ else ''}__hybrid", "hybrid", bg0, occ,
                                 start_px=(float(p[0]), float(p[1]))))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
-                 seed=20261213, models_dir=config.models_dir)
+                 seed=_config.EVAL_SEED, models_dir=config.models_dir)
     return ev, jobs
 
 

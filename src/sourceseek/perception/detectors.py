@@ -35,6 +35,7 @@ from typing import Literal, Sequence
 
 import numpy as np
 
+from sourceseek.config import DETECTOR_KINDS
 from sourceseek.perception.detections import DetectionResult, Detections
 
 __all__ = [
@@ -50,7 +51,6 @@ __all__ = [
     "bilinear_resize",
 ]
 
-DETECTOR_KINDS = ("yolo", "rtdetr")
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 METADATA_PREFIX = "sourceseek."
 FORMAT_VERSION = "1"

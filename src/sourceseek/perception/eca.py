@@ -38,6 +38,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from sourceseek.config import DETECTOR_KINDS, PAPER_BACKGROUNDS
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
 
 __all__ = [
@@ -67,7 +68,7 @@ __all__ = [
     "ECA_RENDER_SEED_OFFSET",
 ]
 
-ECA_CLASSES: tuple[str, str] = ("yolo", "rtdetr")
+ECA_CLASSES: tuple[str, str] = DETECTOR_KINDS
 """Index 0 of the adapter vector is YOLOv10, index 1 RT-DETR."""
 
 ECA_RENDER_SEED_OFFSET = 7_000_000
@@ -334,8 +335,6 @@ def export_eca_onnx(model, path: str | Path, *, threshold: float = 0.5, extra_in
 
 # --------------------------------------------------------------------------- link to the world renderer
 
-PAPER_BACKGROUNDS: tuple[str, ...] = ("grassland", "cracked_land", "ocean1", "ocean2")
-"""The four backgrounds of the paper's Table 1 (shipped by sourceseek.world)."""
 
 
 def train_noise_levels() -> tuple:

@@ -37,6 +37,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from sourceseek.config import EVAL_SEED
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
 from sourceseek.perception.eca import (PAPER_BACKGROUNDS, OracleRule, default_occlusion, make_camera, oracle_labels,
                                        position_errors_px)
@@ -78,7 +79,7 @@ class EvalConfig:
     backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
     occlusion: str = "both"
     n_frames: int = 200
-    seed: int = 20261213
+    seed: int = EVAL_SEED
     threads: int = 1
     models_dir: str | None = None
     estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "hybrid_fallback")

@@ -59,7 +59,7 @@ __all__ = [
 ]
 
 CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
-TRAIN_KINDS = ("yolo", "rtdetr", "eca")
+TRAIN_KINDS = DETECTOR_KINDS + ("eca",)
 
 
 class TrainError(RuntimeError):

@@ -34,6 +34,7 @@ from typing import Sequence
 import numpy as np
 from PIL import Image
 
+from sourceseek.config import PAPER_BACKGROUNDS
 from sourceseek.io import atomic_write_bytes
 
 from .complexity import frame_complexity
@@ -45,7 +46,6 @@ from .scenario import Scenario, ScenarioError, paper_scenario
 __all__ = ["export_dataset", "read_manifest", "read_label", "DatasetSummary", "MANIFEST_COLUMNS",
            "DEFAULT_TRAIN_NOISE", "PAPER_BACKGROUNDS"]
 
-PAPER_BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
 DEFAULT_TRAIN_NOISE = NoiseRange()
 SPLITS = ("train", "val", "test")
 

@@ -29,6 +29,7 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
+from .. import config
 from ..errors import ConfigError
 
 __all__ = [
@@ -279,18 +280,14 @@ class CameraSpec:
     """The camera in the loop: frame rate (Hz; 0 = a frame every integration step),
     what happens between frames ("zoh" or "dead_reckoning"), and the detector."""
 
-    rate_hz: float = 50.0
-    between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning"
-    detector: Literal["yolo", "rtdetr", "hybrid", "oracle", "exact"] = "hybrid"
+    rate_hz: float = config.CAMERA_RATE_HZ
+    between_frames: Literal["zoh", "dead_reckoning"] = config.BETWEEN_FRAMES
+    detector: str = config.DETECTOR  # one of sourceseek.config.POSITION_SOURCES
 
     def __post_init__(self):
-        object.__setattr__(self, "rate_hz", _nonneg("camera.rate_hz", self.rate_hz))
-        if self.between_frames not in ("zoh", "dead_reckoning"):
-            raise ScenarioError("camera.between_frames", f"unknown mode {self.between_frames!r}",
-                                'use "zoh" or "dead_reckoning"')
-        if self.detector not in ("yolo", "rtdetr", "hybrid", "oracle", "exact"):
-            raise ScenarioError("camera.detector", f"unknown detector {self.detector!r}",
-                                'use one of "yolo", "rtdetr", "hybrid", "oracle", "exact"')
+        object.__setattr__(self, "rate_hz", config.check_rate_hz(self.rate_hz, "camera.rate_hz"))
+        config.check_choice(self.between_frames, config.BETWEEN_FRAMES_MODES, "camera.between_frames", what="mode")
+        config.check_choice(self.detector, config.POSITION_SOURCES, "camera.detector", what="detector")
 
 
 # --------------------------------------------------------------------------- geometry

@@ -1,0 +1,67 @@
+"""sourceseek.config is the one home of the shared defaults and checks: every user of a default agrees
+with it (the CLI's options included), and every place that takes a camera rate or a position source
+accepts and refuses the same values."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import typer.main
+
+from sourceseek import config
+from sourceseek.cli import app
+from sourceseek.closedloop.camera import DETECTORS, LoopOptions
+from sourceseek.control import CallbackMeasurement
+from sourceseek.experiments.reproduce import ReproduceConfig
+from sourceseek.perception.evaluate import EvalConfig
+from sourceseek.world.scenario import CameraSpec, Scenario, ScenarioError
+
+
+def _cli_defaults(command: str) -> dict:
+    cmd = typer.main.get_command(app).commands[command]
+    return {p.name: p.default for p in cmd.params}
+
+
+def test_library_defaults_come_from_config():
+    assert CameraSpec().rate_hz == LoopOptions().camera_rate_hz == ReproduceConfig().camera_rate_hz \
+        == CallbackMeasurement(lambda p, t, k: p).rate_hz == config.CAMERA_RATE_HZ
+    assert CameraSpec().between_frames == LoopOptions().between_frames == ReproduceConfig().between_frames \
+        == config.BETWEEN_FRAMES
+    assert CameraSpec().detector == LoopOptions().detector == config.DETECTOR
+    assert EvalConfig().seed == config.EVAL_SEED
+    assert EvalConfig().backgrounds == ReproduceConfig().backgrounds == config.PAPER_BACKGROUNDS
+    assert DETECTORS == config.POSITION_SOURCES
+    assert set(config.POSITION_SOURCE_LABELS) == set(config.POSITION_SOURCES)
+
+
+def test_cli_defaults_agree_with_the_library():
+    assert _cli_defaults("reproduce")["camera_rate"] == ReproduceConfig().camera_rate_hz
+    assert _cli_defaults("evaluate")["seed"] == EvalConfig().seed
+    run = typer.main.get_command(app).commands["run"]
+    helps = {p.name: p.help for p in run.params}
+    for name in config.POSITION_SOURCES:
+        assert name in helps["detector"]
+    assert f"{config.CAMERA_RATE_HZ:g}" in helps["camera_rate"]
+
+
+def test_toml_accepts_every_position_source_the_cli_accepts():
+    for det in config.POSITION_SOURCES:
+        sc = Scenario.from_dict({"camera": {"detector": det}})
+        assert LoopOptions.from_scenario(sc).detector == det == LoopOptions(detector=det).detector
+
+
+@pytest.mark.parametrize("bad", [-1.0, math.nan, math.inf, "fast", True])
+def test_every_rate_check_refuses_the_same_values(bad):
+    for build, field in [(lambda: CameraSpec(rate_hz=bad), "camera.rate_hz"),
+                         (lambda: LoopOptions(camera_rate_hz=bad), "loop.camera_rate_hz"),
+                         (lambda: ReproduceConfig(camera_rate_hz=bad), "camera_rate_hz"),
+                         (lambda: CallbackMeasurement(lambda p, t, k: p, rate_hz=bad), "rate_hz")]:
+        with pytest.raises(ScenarioError) as err:
+            build()
+        assert err.value.field_name == field and "Hz" in err.value.fix
+
+
+def test_rate_zero_means_every_step_everywhere():
+    assert CameraSpec(rate_hz=0).rate_hz == LoopOptions(camera_rate_hz=0).camera_rate_hz == 0.0
+    assert CallbackMeasurement(lambda p, t, k: p, rate_hz=0).rate_hz is None  # None: a frame every step
