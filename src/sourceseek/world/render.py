@@ -19,7 +19,10 @@ What is drawn (see README, section "world"):
 
 The static layer (background + obstacle + source) is built once per :class:`Camera`; each
 frame only composites the robot's small neighbourhood, then occlusions and noise if asked.
-``render`` is a pure function of (scenario, background, scale, specs, seed, p, frame_index).
+``render`` is a pure function of (scenario, background, scale, specs, seed, p, frame_index,
+velocity). With a :class:`~sourceseek.world.camera_model.CameraModel` (``degrade=``) the frame
+goes through the camera model's pipeline (:mod:`.camera_pipeline`) instead of the legacy
+``noise`` path.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import numpy as np
 from .background import load_background
 from .disturbances import Bubble, NoiseSpec, OcclusionSpec, apply_noise, bubbles_at, noise_rng
 from .scenario import Scenario, ScenarioError
+from ..units import PX_PER_UNIT
 
 __all__ = ["Camera", "SpriteGeometry", "write_preview", "OBSTACLE_RGB", "SOURCE_RGB"]
 
@@ -90,10 +94,16 @@ class Camera:
       occlusion: :class:`OcclusionSpec` or None (off: byte-identical to the clean render).
       noise: :class:`NoiseSpec` or None (off).
       seed: seeds the occlusion bubbles and the noise (with ``frame_index``).
+      degrade: a :class:`~sourceseek.world.camera_model.CameraModel` (motion blur, defocus, sensor
+        noise, light, haze, glare, JPEG, regions; see :func:`~sourceseek.world.parse_degrade`), or
+        None. Not combinable with the legacy ``noise``; its ``occlusion`` (if any) is the camera's.
     """
 
     def __init__(self, scenario: Scenario, *, background=None, scale: int = 2,
-                 occlusion: OcclusionSpec | None = None, noise: NoiseSpec | None = None, seed: int = 0):
+                 occlusion: OcclusionSpec | None = None, noise: NoiseSpec | None = None, seed: int = 0,
+                 degrade=None):
+        from .camera_model import CameraModel
+
         if not isinstance(scenario, Scenario):
             raise ScenarioError("scenario", f"expected a Scenario, got {type(scenario).__name__}",
                                 "pass sourceseek.world.paper_scenario() or load_scenario(path)")
@@ -107,6 +117,23 @@ class Camera:
                                 "pass NoiseSpec(gaussian_std=...)")
         if isinstance(seed, bool) or int(seed) != seed:
             raise ScenarioError("seed", f"must be an integer, got {seed!r}", "pass an integer seed")
+        if degrade is not None and not isinstance(degrade, CameraModel):
+            raise ScenarioError("degrade", f"expected a CameraModel or None, got {degrade!r}",
+                                'pass sourceseek.world.parse_degrade("harsh") or a CameraModel(...)')
+        if degrade is not None and degrade.is_identity:
+            degrade = None
+        if degrade is not None and noise is not None and not noise.is_identity:
+            raise ScenarioError("noise", "the legacy NoiseSpec and a camera model (degrade) are both set",
+                                "use the camera model's sensor noise (e.g. noise=20 in --degrade) and drop "
+                                "noise= / [world] noise_std, salt_pepper, blur_sigma_px")
+        if degrade is not None and degrade.occlusion_active:
+            if occlusion is not None and occlusion.is_active and occlusion != degrade.occlusion:
+                raise ScenarioError("occlusion", "occlusion bubbles are set both in the camera model and "
+                                    "separately, differently", "set them in one place only")
+            occlusion = degrade.occlusion
+        self.degrade = degrade
+        self._pipeline = None
+        self.dither_speed_px_s = float(scenario.controller.a * scenario.controller.omega * PX_PER_UNIT)
         self.scenario = scenario
         self.scale = int(scale)
         self.seed = int(seed)
@@ -141,15 +168,19 @@ class Camera:
                       background=None) -> "Camera":
         """A camera configured by the scenario's ``[world]`` section: its background, its
         occlusion bubbles (if ``world.occlusion``) and its noise (``noise_std``,
-        ``salt_pepper``, ``blur_sigma_px``). ``seed`` defaults to ``sim.seed``."""
+        ``salt_pepper``, ``blur_sigma_px``) and its camera model (the ``[degrade]`` table).
+        ``seed`` defaults to ``sim.seed``."""
         w = scenario.world
+        degrade = scenario.degrade.model
         occ = None
         if w.occlusion:
             occ = OcclusionSpec(count=w.occlusion_count, radius_px=w.occlusion_radius_px,
                                 opacity=w.occlusion_opacity, speed_px_per_frame=w.occlusion_speed_px_per_frame)
         noise = NoiseSpec(gaussian_std=w.noise_std, salt_pepper=w.salt_pepper, blur_sigma_px=w.blur_sigma_px)
+        if degrade.occlusion_active and occ is not None:
+            occ = None  # the [degrade] table's bubbles win over [world] occlusion = true
         return cls(scenario, background=background, scale=scale, occlusion=occ, noise=noise,
-                   seed=scenario.sim.seed if seed is None else seed)
+                   seed=scenario.sim.seed if seed is None else seed, degrade=degrade)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -161,6 +192,23 @@ class Camera:
     def static_layer(self) -> np.ndarray:
         """Background + obstacle + source (uint8, read-only): the render with no robot and no disturbances."""
         return self._static_u8
+
+    @property
+    def exposure_s(self) -> float:
+        """Exposure time (s) of the camera model's motion blur (0 without)."""
+        return 0.0 if self.degrade is None else self.degrade.motion_blur.exposure_s
+
+    @property
+    def label_delay_s(self) -> float:
+        """How late the frame's label is (s): the label is the robot's position at mid-exposure,
+        ``exposure_s / 2`` before the shutter closes. A loop that takes the frame at t sees p(t - delay)."""
+        return 0.5 * self.exposure_s
+
+    def mid_exposure_px(self, p_end_px, velocity_px_s) -> tuple[float, float]:
+        """The mid-exposure position (the label) of an exposure that ends at ``p_end_px`` with
+        constant velocity ``velocity_px_s`` (map px/s): p_end - v * exposure / 2."""
+        v = self._check_v(velocity_px_s)
+        return (float(p_end_px[0]) - v[0] * self.label_delay_s, float(p_end_px[1]) - v[1] * self.label_delay_s)
 
     @property
     def label_box_wh_px(self) -> tuple[float, float]:
@@ -260,10 +308,46 @@ class Camera:
         a = b.opacity * np.clip(0.5 - (np.sqrt(dx * dx + dy * dy) - b.radius) * s, 0.0, 1.0)
         return (slice(i0, i1), slice(j0, j1)), a
 
-    def render(self, p_px, frame_index: int = 0, *, disturbed: bool = True) -> np.ndarray:
+    def _check_v(self, v) -> tuple[float, float]:
+        try:
+            vx, vy = float(v[0]), float(v[1])
+        except (TypeError, ValueError, IndexError):
+            raise ScenarioError("velocity_px_s", f"expected a velocity (vx, vy) in map px/s, got {v!r}",
+                                "pass a pair of numbers") from None
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ScenarioError("velocity_px_s", f"velocity must be finite, got ({vx}, {vy})", "pass finite numbers")
+        return vx, vy
+
+    def pipeline(self):
+        """The camera model's :class:`~sourceseek.world.camera_pipeline.DegradedRenderer` (built on
+        first use; None without a camera model)."""
+        if self.degrade is None:
+            return None
+        if self._pipeline is None:
+            from .camera_pipeline import DegradedRenderer
+
+            self._pipeline = DegradedRenderer(self, self.degrade, self.seed)
+        return self._pipeline
+
+    def render(self, p_px, frame_index: int = 0, *, disturbed: bool = True, velocity_px_s=None) -> np.ndarray:
         """The camera image (H*scale, W*scale, 3) uint8 RGB with the robot at ``p_px`` (map px).
         ``p_px=None`` renders the scene without the robot; ``disturbed=False`` skips the
-        occlusions and noise (the clean frame)."""
+        occlusions, noise and camera model (the clean frame).
+
+        With motion blur, ``p_px`` is the position at **mid-exposure** (the label) and the robot
+        is drawn time-averaged over p + v * t, t in [-T/2, T/2] (T = ``exposure_s``) for the
+        velocity ``velocity_px_s`` (map px/s); without one, the motion blur's speed (default the
+        dither's a*omega) in a direction drawn from (seed, frame). See :meth:`render_path`."""
+        if disturbed and self.degrade is not None:
+            pipe = self.pipeline()
+            if p_px is None:
+                return pipe.render(None, int(frame_index))
+            x, y = self._check_p(p_px)
+            v = (pipe.default_velocity(int(frame_index)) if velocity_px_s is None
+                 else self._check_v(velocity_px_s))
+            return pipe.render(pipe.exposure_samples((x, y), v), int(frame_index))
+        if velocity_px_s is not None:
+            self._check_v(velocity_px_s)
         img = self._static_u8.copy()
         if p_px is not None:
             x, y = self._check_p(p_px)
@@ -280,6 +364,33 @@ class Camera:
         if not disturbed or (self.occlusion is None and self.noise is None):
             return img
         return self._disturb(img, int(frame_index))
+
+    def render_path(self, path_px, frame_index: int = 0) -> tuple[np.ndarray, tuple[float, float]]:
+        """The frame of a robot that moves along ``path_px`` (K, 2) during the exposure, the K
+        points taken at equal time steps from shutter open to close: ``(image, label_px)`` with
+        the label the mid-exposure position (linear interpolation at the middle of the path).
+        Needs a camera model (any; without motion blur the robot is drawn at the label)."""
+        pipe = self.pipeline()
+        if pipe is None:
+            raise ScenarioError("degrade", "render_path needs a camera model", "pass degrade=parse_degrade(...)")
+        try:
+            path = np.asarray(path_px, dtype=np.float64).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise ScenarioError("path_px", f"expected (K, 2) positions in map px, got {path_px!r}",
+                                "pass an array of shape (K, 2)") from None
+        if len(path) < 1 or not np.all(np.isfinite(path)):
+            raise ScenarioError("path_px", "expected at least one finite position", "pass an array of shape (K, 2)")
+        tk = np.linspace(0.0, 1.0, len(path))
+        label = (float(np.interp(0.5, tk, path[:, 0])), float(np.interp(0.5, tk, path[:, 1])))
+        self._check_p(label)
+        if self.exposure_s == 0:
+            pts = np.asarray([label])
+        else:  # resample to the midpoints of K' equal time slices (as render does)
+            length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * self.scale if len(path) > 1 else 0.0
+            k = max(2, min(64, math.ceil(length / 0.5) + 1))
+            u = (np.arange(k) + 0.5) / k
+            pts = np.stack([np.interp(u, tk, path[:, 0]), np.interp(u, tk, path[:, 1])], axis=1)
+        return pipe.render(pts, int(frame_index)), label
 
     def _disturb(self, img: np.ndarray, frame_index: int) -> np.ndarray:
         if self.noise is None:  # occlusion only: composite each bubble's patch in place
@@ -305,7 +416,8 @@ class Camera:
 
     def __repr__(self) -> str:
         return (f"Camera(background={self.background_name!r}, scale={self.scale}, image_shape={self.image_shape}, "
-                f"occlusion={self.occlusion!r}, noise={self.noise!r}, seed={self.seed})")
+                f"occlusion={self.occlusion!r}, noise={self.noise!r}, seed={self.seed}, "
+                f"degrade={'None' if self.degrade is None else repr(self.degrade.to_text())})")
 
 
 def write_preview(path, *, scale: int = 2, scenario: Scenario | None = None, columns: int = 2) -> None:

@@ -42,6 +42,7 @@ __all__ = [
     "SimSpec",
     "WorldSpec",
     "CameraSpec",
+    "DegradeSpec",
     "Scenario",
     "paper_scenario",
     "load_scenario",
@@ -290,6 +291,57 @@ class CameraSpec:
         config.check_choice(self.detector, config.POSITION_SOURCES, "camera.detector", what="detector")
 
 
+_DEGRADE_KEYS = ("motion_blur", "defocus", "noise", "low_light", "contrast", "haze", "glare", "jpeg", "occlusion",
+                 "shadow", "haze_band", "texture")
+
+
+@dataclass(frozen=True)
+class DegradeSpec:
+    """The camera model (``[degrade]`` table; see :mod:`sourceseek.world.camera_model`):
+    ``preset`` ("clean", "mild", "harsh", or item text such as "harsh,jpeg=50"), then any of the
+    items as keys, which override the preset: ``motion_blur = "5ms"`` (exposure, with a unit),
+    ``defocus`` (blur-disc radius, map px), ``noise`` (SNR at mid-grey, or "26dB"), ``low_light``,
+    ``contrast``, ``haze``, ``glare`` (fractions), ``jpeg`` (quality 1..100), ``occlusion``
+    (bubble count), ``shadow``, ``haze_band`` (fractions), ``texture`` (background name or file).
+    ``model`` is the validated :class:`~sourceseek.world.camera_model.CameraModel`."""
+
+    preset: str = "clean"
+    motion_blur: Any = None
+    defocus: Any = None
+    noise: Any = None
+    low_light: Any = None
+    contrast: Any = None
+    haze: Any = None
+    glare: Any = None
+    jpeg: Any = None
+    occlusion: Any = None
+    shadow: Any = None
+    haze_band: Any = None
+    texture: Any = None
+
+    def __post_init__(self):
+        from .camera_model import degrade_from_table
+
+        if not isinstance(self.preset, str):
+            raise ScenarioError("degrade.preset", f"expected text, got {self.preset!r}",
+                                'write a preset name such as "mild" (or item text "harsh,jpeg=50")')
+        table = {"preset": self.preset, **{k: getattr(self, k) for k in _DEGRADE_KEYS}}
+        object.__setattr__(self, "_model", degrade_from_table(table, field_name="degrade"))
+
+    @property
+    def model(self):
+        """The :class:`~sourceseek.world.camera_model.CameraModel` (identity for "clean")."""
+        return self._model
+
+    @classmethod
+    def from_text(cls, text: str, *, field_name: str = "--degrade") -> "DegradeSpec":
+        """A spec from ``--degrade`` text (validated; errors name ``field_name``)."""
+        from .camera_model import parse_degrade
+
+        parse_degrade(text, field_name=field_name)  # errors name the CLI option
+        return cls(preset=text)
+
+
 # --------------------------------------------------------------------------- geometry
 
 
@@ -328,6 +380,7 @@ _SECTIONS = {
     "sim": SimSpec,
     "world": WorldSpec,
     "camera": CameraSpec,
+    "degrade": DegradeSpec,
 }
 
 
@@ -344,6 +397,7 @@ class Scenario:
     sim: SimSpec = dc_field(default_factory=SimSpec)
     world: WorldSpec = dc_field(default_factory=WorldSpec)
     camera: CameraSpec = dc_field(default_factory=CameraSpec)
+    degrade: DegradeSpec = dc_field(default_factory=DegradeSpec)
 
     def __post_init__(self):
         self.validate_start(self.robot.start, "robot.start")
@@ -430,6 +484,7 @@ class Scenario:
                 for f in fields(spec)
                 if not f.name.startswith("_")
                 for v in [getattr(spec, f.name)]
+                if v is not None  # TOML has no null: an unset optional key is left out
             }
         return out
 
@@ -475,4 +530,9 @@ def load_scenario(path: str | Path | None) -> Scenario:
         bg = Path(world["background"]).expanduser()
         if (bg.suffix or "/" in world["background"]) and not bg.is_absolute():
             data["world"] = {**world, "background": str((path.parent / bg).resolve())}
+    degrade = data.get("degrade")
+    if isinstance(degrade, dict) and isinstance(degrade.get("texture"), str):
+        from .camera_model import resolve_texture_path
+
+        data["degrade"] = {**degrade, "texture": resolve_texture_path(degrade["texture"], path.parent)}
     return Scenario.from_dict(data, origin=str(path))
