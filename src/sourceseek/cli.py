@@ -33,6 +33,9 @@ _FIELD_TO_PARAM = {
     "eval_frames": "eval_frames", "noise.gaussian_std": "gaussian_std",
 }
 _DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
+_DEGRADE_HELP = ("camera model: a preset (clean, mild, harsh) and/or NAME=LEVEL items, comma-separated, e.g. "
+                 "harsh,jpeg=50 or motion_blur=5ms,noise=20; applied on top of the scenario's [degrade] "
+                 "(README, world)")
 
 
 def _flag_label(field: Optional[str], command) -> Optional[str]:
@@ -40,7 +43,8 @@ def _flag_label(field: Optional[str], command) -> Optional[str]:
     if not field or field.startswith("-") or command is None:
         return field
     params = {p.name: p for p in command.params if isinstance(p, TyperOption)}
-    for cand in (_FIELD_TO_PARAM.get(field), field.replace(".", "_"), field.rsplit(".", 1)[-1]):
+    for cand in (_FIELD_TO_PARAM.get(field), field.replace(".", "_"), field.rsplit(".", 1)[-1],
+                 field.split(".", 1)[0]):
         if cand and cand in params:
             flag = next((o for o in params[cand].opts if o.startswith("--")), params[cand].opts[0])
             return f"{field} ({flag})"
@@ -173,7 +177,9 @@ def dataset_cmd(
     occlusion_radius: float = typer.Option(8.0, "--occlusion-radius", help="mean bubble radius (map px)"),
     occlusion_opacity: float = typer.Option(0.6, "--occlusion-opacity", help="bubble opacity 0..1"),
     occlusion_speed: float = typer.Option(0.3, "--occlusion-speed", help="bubble drift (map px per frame)"),
-    noise: str = typer.Option("mild", "--noise", help="'mild' (random mild camera noise per image) or 'none'"),
+    noise: Optional[str] = typer.Option(None, "--noise", help="'mild' (random mild camera noise per image; the "
+                                        "default without --degrade) or 'none'"),
+    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
     gaussian_std: Optional[float] = typer.Option(None, "--gaussian-std", help="fixed Gaussian noise std (8-bit levels); overrides --noise"),
     trajectory_fraction: float = typer.Option(0.3, "--trajectory-fraction", help="share of positions along trajectories"),
     trajectory_points: Optional[Path] = typer.Option(None, "--trajectory-points", help=".npy or .csv of (x, y) px points, e.g. from closed-loop runs"),
@@ -193,12 +199,16 @@ def dataset_cmd(
         sc = load_scenario(scenario)
         occ = (OcclusionSpec(count=occlusion_count, radius_px=occlusion_radius, opacity=occlusion_opacity,
                              speed_px_per_frame=occlusion_speed) if occlusion else None)
+        model = sc.degrade.with_text(degrade).model
+        if not model.is_identity and (noise not in (None, "none") or gaussian_std is not None):
+            raise ScenarioError("--noise", "--noise/--gaussian-std and a camera model (--degrade or [degrade]) "
+                                "are both set", "use the camera model's noise (e.g. --degrade mild,noise=20)")
         if gaussian_std is not None:
             nz = NoiseSpec(gaussian_std=gaussian_std)
-        elif noise == "mild":
-            nz = DEFAULT_TRAIN_NOISE
-        elif noise == "none":
+        elif not model.is_identity or noise == "none":
             nz = None
+        elif noise in (None, "mild"):
+            nz = DEFAULT_TRAIN_NOISE
         else:
             raise ScenarioError("--noise", f"unknown noise preset {noise!r}", "use --noise mild or --noise none")
         pts = None
@@ -209,7 +219,8 @@ def dataset_cmd(
                    else np.loadtxt(trajectory_points, delimiter=",", ndmin=2))
         summary = export_dataset(out, n=n, backgrounds=_split_names(backgrounds), scale=scale, occlusion=occ,
                                  noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
-                                 trajectory_points=pts, scenario=sc, progress=not quiet)
+                                 trajectory_points=pts, scenario=sc, progress=not quiet,
+                                 degrade=None if model.is_identity else model)
     except (ValueError, OSError) as exc:
         _fail(exc)
     _say(f"dataset {summary.out_dir}: {summary.n_images} images "
@@ -291,6 +302,8 @@ def evaluate_cmd(
     batch: int = typer.Option(16, "--batch", help="Batch size for the throughput measurement (0: skip)."),
     seed: int = typer.Option(_cfg.EVAL_SEED, "--seed", help="Test-set seed."),
     no_resume: bool = typer.Option(False, "--no-resume", help="Recompute cached conditions."),
+    degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
+        "; applied on top of the scenario's [degrade]", "")),
 ) -> None:
     """Table 1: RMSE (px) and ms/frame of YOLOv10, RT-DETR and the hybrid, per background, +/- occlusion."""
     from rich.console import Console
@@ -302,7 +315,7 @@ def evaluate_cmd(
     try:
         cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS, occlusion=occlusion,
                          n_frames=frames, seed=seed, threads=threads,
-                         models_dir=str(models_dir) if models_dir else None, batch_size=batch)
+                         models_dir=str(models_dir) if models_dir else None, batch_size=batch, degrade=degrade)
         run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False))
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
         _fail(exc)
@@ -345,6 +358,7 @@ def run_cmd(
                                               "eca.onnx (default: the shipped models)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
 ) -> None:
     """The main job: the hybrid controller steered by camera-based estimates; writes summary, figures, animation."""
     import json
@@ -358,6 +372,7 @@ def run_cmd(
 
     try:
         sc = load_scenario(scenario)
+        sc = sc.replace(degrade=sc.degrade.with_text(degrade))
         opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=camera_rate,
                                          between_frames=between_frames, background=background, occlusion=occlusion,
                                          seed=seed, threads=threads,
@@ -389,6 +404,8 @@ def reproduce_cmd(
     workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),
     seed: int = typer.Option(0, "--seed", help="seed of the renderer and occlusions"),
     animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),
+    degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
+        "the scenario's [degrade]", "the paper's scene") + "; every closed-loop run and Table 1"),
 ) -> None:
     """The paper's experiments in one command: Table 1, Fig. 4 backgrounds, Fig. 5 occlusions, hybrid vs smooth."""
     from rich.console import Console
@@ -399,7 +416,7 @@ def reproduce_cmd(
     console = Console()
     try:
         cfg = ReproduceConfig(camera_rate_hz=camera_rate, t_final=t_final, eval_frames=eval_frames, workers=workers,
-                              seed=seed, animations=animations)
+                              seed=seed, animations=animations, degrade=degrade)
         ev, loops = plan_jobs(cfg)
         with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                       TimeElapsedColumn(), console=console) as prog:

@@ -43,21 +43,21 @@ def test_presets_parse_and_round_trip():
 
 
 @pytest.mark.parametrize("text,field,words", [
-    ("harsch", "--degrade", ["unknown preset", "did you mean 'harsh'"]),
-    ("motoin_blur=5ms", "--degrade motoin_blur", ["unknown degradation", "did you mean 'motion_blur'"]),
-    ("motion_blur=5", "--degrade motion_blur", ["no unit", "5ms"]),
-    ("motion_blur=fast", "--degrade motion_blur", ["cannot read"]),
-    ("motion_blur=1s", "--degrade motion_blur", ["100 ms"]),
-    ("jpeg=0", "--degrade jpeg", ["[1, 100]"]),
-    ("jpeg=30.5", "--degrade jpeg", ["integer"]),
-    ("noise=-3", "--degrade noise", ["SNR"]),
-    ("haze=1.5", "--degrade haze", ["0.95"]),
-    ("low_light=0", "--degrade low_light", ["(0, 1]"]),
-    ("defocus=abc", "--degrade defocus", ["expected a number"]),
-    ("occlusion=2.5", "--degrade occlusion", ["integer"]),
-    ("texture=no_such_bg", "--degrade texture", ["unknown background"]),
-    ("mild,,jpeg=3", "--degrade", ["empty item"]),
-    ("jpeg=", "--degrade jpeg", ["no level"]),
+    ("harsch", "degrade", ["unknown preset", "did you mean 'harsh'"]),
+    ("motoin_blur=5ms", "degrade.motoin_blur", ["unknown degradation", "did you mean 'motion_blur'"]),
+    ("motion_blur=5", "degrade.motion_blur", ["no unit", "5ms"]),
+    ("motion_blur=fast", "degrade.motion_blur", ["cannot read"]),
+    ("motion_blur=1s", "degrade.motion_blur", ["100 ms"]),
+    ("jpeg=0", "degrade.jpeg", ["[1, 100]"]),
+    ("jpeg=30.5", "degrade.jpeg", ["integer"]),
+    ("noise=-3", "degrade.noise", ["SNR"]),
+    ("haze=1.5", "degrade.haze", ["0.95"]),
+    ("low_light=0", "degrade.low_light", ["(0, 1]"]),
+    ("defocus=abc", "degrade.defocus", ["expected a number"]),
+    ("occlusion=2.5", "degrade.occlusion", ["integer"]),
+    ("texture=no_such_bg", "degrade.texture", ["unknown background"]),
+    ("mild,,jpeg=3", "degrade", ["empty item"]),
+    ("jpeg=", "degrade.jpeg", ["no level"]),
 ])
 def test_bad_items_name_the_field_and_the_fix(text, field, words):
     with pytest.raises(ScenarioError) as ei:

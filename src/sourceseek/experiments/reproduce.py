@@ -72,6 +72,7 @@ class EvalJob:
     n_frames: int
     seed: int
     models_dir: str | None = None
+    degrade: str = "clean"
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,7 @@ class ReproduceConfig:
     saddle_comparison: bool = True  # also compare from the smooth baseline's saddle (bisection, ~15 s)
     random_starts: int = 12  # hybrid perception in the loop from this many random starts (0 = none)
     random_starts_seed: int = 7
+    degrade: str = "clean"  # the world's camera model for every run and Table 1 (parse_degrade text)
 
     def __post_init__(self):
         from ..world.scenario import ScenarioError
@@ -108,6 +110,9 @@ class ReproduceConfig:
         if int(self.random_starts) != self.random_starts or self.random_starts < 0:
             raise ScenarioError("random_starts", f"must be an integer >= 0, got {self.random_starts!r}", "use e.g. 12")
         _config.check_choice(self.between_frames, _config.BETWEEN_FRAMES_MODES, "between_frames", what="mode")
+        from ..world.camera_model import parse_degrade
+
+        object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
 
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
@@ -115,6 +120,7 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
     """The evaluation job and the closed-loop jobs of a reproduction. ``stalling_start_px`` (see
     :func:`stalling_start`) adds the hybrid-vs-smooth comparison from the smooth baseline's saddle."""
     sc = scenario or paper_scenario()
+    sc = sc.replace(degrade=sc.degrade.with_text(config.degrade))
     toml = sc.to_toml()
     start = tuple(float(v) for v in sc.robot.start)
     jobs: list[LoopJob] = []
@@ -152,7 +158,7 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                 jobs.append(job(f"random{i:02d}{'+occl' if occ else ''}__hybrid", "hybrid", bg0, occ,
                                 start_px=(float(p[0]), float(p[1]))))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
-                 seed=_config.EVAL_SEED, models_dir=config.models_dir)
+                 seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.model.to_text())
     return ev, jobs
 
 
@@ -247,7 +253,7 @@ def run_eval_job(job: EvalJob, folder: Path) -> dict:
     from ..perception.evaluate import EvalConfig, run_evaluation
 
     cfg = EvalConfig(backgrounds=job.backgrounds, occlusion="both", n_frames=job.n_frames, seed=job.seed,
-                     threads=1, models_dir=job.models_dir)
+                     threads=1, models_dir=job.models_dir, degrade=job.degrade)
     res = run_evaluation(cfg, out=folder, resume=True, log=lambda s: None)
     return {"table1_md": str(folder / "table1.md"), "aggregates": res.get("aggregates")}
 

@@ -373,11 +373,13 @@ def _scenario():
     return paper_scenario()
 
 
-def make_camera(scenario, *, background: str, scale: int, noise=None, occlusion=None, seed: int = 0):
-    """A world camera (see ``sourceseek.world``): ``render(p_px, frame_index)`` -> uint8 frame."""
+def make_camera(scenario, *, background: str, scale: int, noise=None, occlusion=None, seed: int = 0, degrade=None):
+    """A world camera (see ``sourceseek.world``): ``render(p_px, frame_index)`` -> uint8 frame;
+    ``degrade``: a world ``CameraModel`` or None."""
     from sourceseek.world.render import Camera
 
-    return Camera(scenario, background=background, scale=scale, occlusion=occlusion, noise=noise, seed=seed)
+    return Camera(scenario, background=background, scale=scale, occlusion=occlusion, noise=noise, seed=seed,
+                  degrade=degrade)
 
 
 # --------------------------------------------------------------------------- training data

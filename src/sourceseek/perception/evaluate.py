@@ -74,6 +74,8 @@ class EvalConfig:
     threads: onnxruntime threads per model. models_dir: detectors + ECA folder (default: shipped).
     estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback").
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
+    degrade: the world's camera model for every frame (``sourceseek.world.parse_degrade`` text:
+      "clean", "mild", "harsh", "motion_blur=5ms,jpeg=30", ...; stored canonically).
     """
 
     backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
@@ -85,8 +87,12 @@ class EvalConfig:
     estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "hybrid_fallback")
     batch_size: int = 16
     warmup: int = 10
+    degrade: str = "clean"
 
     def __post_init__(self):
+        from sourceseek.world.camera_model import parse_degrade
+
+        object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
         if self.occlusion not in ("none", "on", "both"):
             raise ValueError(f"occlusion: {self.occlusion!r} is not one of none/on/both. Fix: pass --occlusion both")
         if int(self.n_frames) < 2:
@@ -112,16 +118,22 @@ def _condition_name(bg: str, occluded: bool) -> str:
 
 
 def render_condition(bg: str, occluded: bool, *, n_frames: int, scale: int, seed: int,
-                     scenario=None) -> tuple[np.ndarray, np.ndarray]:
+                     scenario=None, degrade: str = "clean") -> tuple[np.ndarray, np.ndarray]:
     """(frames (N, H, W, 3) uint8, positions (N, 2) map px) for one test condition: positions
-    uniform over the free map (``world.free_map_positions``), no noise, occlusion bubbles if asked."""
+    uniform over the free map (``world.free_map_positions``), the camera model ``degrade`` (text,
+    default none), occlusion bubbles if asked."""
+    from sourceseek.world.camera_model import parse_degrade
     from sourceseek.world.sampling import free_map_positions
     from sourceseek.world.scenario import paper_scenario
 
     scen = scenario or paper_scenario()
     rng = np.random.default_rng(seed)
-    cam = make_camera(scen, background=bg, scale=scale, noise=None,
-                      occlusion=default_occlusion() if occluded else None, seed=seed)
+    model = parse_degrade(degrade)
+    occlusion = default_occlusion() if occluded else None
+    if occlusion is not None and model.occlusion_active:
+        occlusion = None  # the camera model's bubbles
+    cam = make_camera(scen, background=bg, scale=scale, noise=None, occlusion=occlusion, seed=seed,
+                      degrade=model)
     pos = free_map_positions(scen, int(n_frames), rng)
     # spread the frame indices so that the occlusion bubbles differ from frame to frame
     frame_idx = rng.integers(0, 100_000, n_frames)
@@ -284,7 +296,7 @@ def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume
         if runs is None:
             t0 = time.perf_counter()
             frames, truth = render_condition(bg, occluded, n_frames=config.n_frames, scale=scale,
-                                             seed=config.seed + 1000 * ci)
+                                             seed=config.seed + 1000 * ci, degrade=config.degrade)
             t_render = time.perf_counter() - t0
             runs = _run_estimators(ests, frames, config.warmup)
             for k, est in ests.items():
@@ -363,7 +375,7 @@ def _mixed_frames(config: EvalConfig, scale: int, n: int) -> tuple[np.ndarray, n
     conds = config.conditions()
     per = max(1, n // len(conds))
     for ci, (bg, o) in enumerate(conds):
-        f, p = render_condition(bg, o, n_frames=per, scale=scale, seed=config.seed + 77 + ci)
+        f, p = render_condition(bg, o, n_frames=per, scale=scale, seed=config.seed + 77 + ci, degrade=config.degrade)
         frames.append(f)
         pos.append(p)
     return np.concatenate(frames), np.concatenate(pos)

@@ -489,9 +489,10 @@ def _suggest(name: str) -> str:
             f"{', '.join(ITEMS)}")
 
 
-def parse_degrade(text: str | None, *, base: CameraModel | None = None, field_name: str = "--degrade") -> CameraModel:
+def parse_degrade(text: str | None, *, base: CameraModel | None = None, field_name: str = "degrade") -> CameraModel:
     """Parse ``"harsh,jpeg=50"``-style text into a :class:`CameraModel` (items applied left to
-    right onto ``base``, default the identity). Errors name ``field_name`` and the item."""
+    right onto ``base``, default the identity). Errors name the field ``degrade.NAME`` (``degrade``
+    for a bad preset or item syntax; ``field_name`` replaces ``degrade``)."""
     model = base if base is not None else CameraModel()
     if text is None:
         return model
@@ -526,7 +527,7 @@ def _fld(field_name: str, key: str) -> str:
     return f"{field_name} {key}" if field_name.startswith("-") else f"{field_name}.{key}"
 
 
-def apply_item(model: CameraModel, name: str, level, *, field_name: str = "--degrade") -> CameraModel:
+def apply_item(model: CameraModel, name: str, level, *, field_name: str = "degrade") -> CameraModel:
     """``model`` with one ``NAME=LEVEL`` item applied (level: text or a number)."""
     key = str(name).strip().lower()
     if key not in ITEMS:

@@ -149,7 +149,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
                    noise: NoiseSpec | NoiseRange | None = DEFAULT_TRAIN_NOISE, seed: int = 0,
                    trajectory_fraction: float = 0.3, trajectory_points=None,
                    splits: Sequence[float] = (0.8, 0.1, 0.1), scenario: Scenario | None = None,
-                   progress: bool = True, frame_index_range: int = 100_000) -> DatasetSummary:
+                   progress: bool = True, frame_index_range: int = 100_000, degrade=None) -> DatasetSummary:
     """Write a YOLO-format dataset of ``n`` rendered frames (see the module doc for the layout).
 
     backgrounds: shipped names and/or image paths, cycled over the images in a seeded random
@@ -161,6 +161,9 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
       camera noise, ``DEFAULT_TRAIN_NOISE``), or None.
     trajectory_fraction / trajectory_points: see :func:`sample_positions`.
     splits: (train, val, test) fractions, summing to 1.
+    degrade: a :class:`~sourceseek.world.camera_model.CameraModel` applied to every image (seeded by
+      ``seed`` and the image's frame index; motion blur at the dither's speed in a seeded
+      direction), or None. Not combinable with ``noise`` (pass ``noise=None``).
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ScenarioError("n", f"the number of images must be a positive integer, got {n!r}",
@@ -174,9 +177,15 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     if noise is not None and not isinstance(noise, (NoiseSpec, NoiseRange)):
         raise ScenarioError("noise", f"expected a NoiseSpec, a NoiseRange or None, got {noise!r}",
                             "pass NoiseSpec(...) or NoiseRange(...)")
+    if degrade is not None and degrade.is_identity:
+        degrade = None
+    if degrade is not None and noise is not None:
+        raise ScenarioError("noise", "a fixed/random NoiseSpec and a camera model (degrade) are both set",
+                            "pass noise=None and put the sensor noise in the camera model")
     out = Path(out_dir).expanduser().resolve()
     # cameras (validates every background before anything is written)
-    cams = [Camera(scenario, background=b, scale=scale, occlusion=occlusion, noise=None, seed=seed) for b in bgs]
+    cams = [Camera(scenario, background=b, scale=scale, occlusion=occlusion, noise=None, seed=seed, degrade=degrade)
+            for b in bgs]
     bg_names = [c.background_name for c in cams]
     shape = cams[0].image_shape
     box_w, box_h = cams[0].label_box_wh_px
@@ -189,6 +198,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         "trajectory_points": None if trajectory_points is None else
         float(np.asarray(trajectory_points, dtype=float).sum()),
         "splits": list(splits),
+        **({} if degrade is None else {"degrade": degrade.to_text()}),
         "scene": {**{k: v for k, v in scenario.to_dict().items() if k in ("map", "obstacle", "source")},
                   "robot_size_px": scenario.robot.size_px}, "frame_index_range": int(frame_index_range),
     }
@@ -254,7 +264,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
             if done:
                 skipped += 1
             else:
-                img = cam.render(p, fi) if cam.occlusion is not None else clean
+                img = cam.render(p, fi) if (cam.occlusion is not None or cam.degrade is not None) else clean
                 if not nz.is_identity:
                     f = apply_noise(img.astype(np.float32), nz, np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9015E, i]), cam.scale)
                     img = (np.clip(f, 0.0, 255.0) + 0.5).astype(np.uint8)

@@ -333,13 +333,15 @@ class DegradeSpec:
         """The :class:`~sourceseek.world.camera_model.CameraModel` (identity for "clean")."""
         return self._model
 
-    @classmethod
-    def from_text(cls, text: str, *, field_name: str = "--degrade") -> "DegradeSpec":
-        """A spec from ``--degrade`` text (validated; errors name ``field_name``)."""
+    def with_text(self, text: str | None) -> "DegradeSpec":
+        """This spec with ``text`` items (e.g. from ``--degrade``) applied on top (a preset in
+        ``text`` starts afresh). Errors name ``degrade``/``degrade.NAME``."""
         from .camera_model import parse_degrade
 
-        parse_degrade(text, field_name=field_name)  # errors name the CLI option
-        return cls(preset=text)
+        if text is None or not str(text).strip():
+            return self
+        parse_degrade(text)  # errors name the item, not the combined text
+        return DegradeSpec(preset=f"{self.model.to_text()},{text}")
 
 
 # --------------------------------------------------------------------------- geometry
