@@ -7,6 +7,7 @@ commands that need only the runtime install never import torch.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -61,6 +62,14 @@ def _error_text(exc: BaseException, command=None) -> str:
     return str(exc) or exc.__class__.__name__
 
 
+def _this_command() -> str:
+    import shlex
+
+    if Path(sys.argv[0]).name in ("sourceseek", "cli.py", "__main__.py"):
+        return shlex.join(["sourceseek", *sys.argv[1:]])
+    return "the same command (same --out); finished parts are reused"
+
+
 def _print_error(text: str, *, prefix: str = "error:") -> None:
     typer.echo(typer.style(prefix, fg="red", bold=True) + " " + text, err=True)
 
@@ -88,8 +97,12 @@ class _Group(TyperGroup):
             err = exc.exc if isinstance(exc, _UserError) else exc
             if _DEBUG["on"]:
                 traceback.print_exception(err, file=sys.stderr)
-            _print_error(_error_text(err, self.commands.get(ctx.invoked_subcommand or "")))
-            raise typer.Exit(code=130 if isinstance(err, RunInterrupted) else 2) from None
+            text = _error_text(err, self.commands.get(ctx.invoked_subcommand or ""))
+            if isinstance(err, RunInterrupted):
+                _print_error(text + ". To resume, run the same command again: " + _this_command(), prefix="interrupted:")
+                raise typer.Exit(code=128 + int(getattr(signal.Signals, err.signal_name, signal.SIGINT))) from None
+            _print_error(text)
+            raise typer.Exit(code=2) from None
         except KeyboardInterrupt:
             if _DEBUG["on"]:
                 traceback.print_exc()
@@ -118,6 +131,29 @@ def _say(*parts: object, err: bool = False) -> None:
     typer.echo(" ".join(str(p) for p in parts), err=err)
 
 
+def _say_written(out: Path, paths) -> None:
+    """The files a command actually wrote (summary.json, the completeness marker, last)."""
+    names = [Path(p).name for p in (paths.values() if isinstance(paths, dict) else paths)]
+    _say(f"wrote {out}/ ({', '.join(names)})")
+
+
+_FORCE_HELP = ("write into an --out that holds files this command does not write (they are left untouched); "
+               "without it such a folder is refused")
+
+
+def _parse_start(start: Optional[str]):
+    if start is None:
+        return None
+    from sourceseek.errors import ConfigError
+
+    parts = start.split(",")
+    try:
+        x, y = (float(v) for v in parts)
+    except ValueError:
+        raise ConfigError("--start", f"expected x,y in px, got {start!r}", "write e.g. --start 10,30") from None
+    return (x, y)
+
+
 # ---- commands are registered below by section; keep each one thin ----
 
 # <<< control commands (simulate) >>>
@@ -128,32 +164,30 @@ def simulate_cmd(
     baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": single potential, no switching'),
     start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Simulate the hybrid controller with exact positions and write the results to --out."""
     import json
 
     from rich.console import Console
 
-    from sourceseek.closedloop.simulate import simulate, write_outputs
-    from sourceseek.world.scenario import ScenarioError, load_scenario
+    from sourceseek.closedloop.simulate import SIM_OUTPUTS, simulate, write_outputs
+    from sourceseek.io import output_folder
+    from sourceseek.world.scenario import load_scenario
 
     try:
         sc = load_scenario(scenario)
-        start_px = None
-        if start is not None:
-            try:
-                start_px = tuple(float(v) for v in start.split(","))
-            except ValueError:
-                raise ScenarioError("--start", f"expected x,y in px, got {start!r}", 'write e.g. --start 10,30') from None
-        res = simulate(sc, baseline=baseline, progress=progress, start_px=start_px)
-        write_outputs(res, out)
-    except (ScenarioError, ValueError, OSError) as exc:
+        start_px = _parse_start(start)
+        with output_folder(out, command="simulate", outputs=SIM_OUTPUTS, force=force):
+            res = simulate(sc, baseline=baseline, progress=progress, start_px=start_px)
+            paths = write_outputs(res, out)
+    except ValueError as exc:
         _fail(exc)
     s = res.summary()
     keys = ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "final_position_px",
             "v_saturations", "termination", "wall_time_s")
     Console().print_json(json.dumps({k: s[k] for k in keys}))
-    _say(f"wrote {out}/summary.json, arc.npz, arc.csv, trajectory.png")
+    _say_written(out, paths)
 # <<< end control >>>
 
 # <<< world commands (dataset, backgrounds) >>>
@@ -325,18 +359,6 @@ def evaluate_cmd(
 # <<< end perception >>>
 
 # <<< closedloop commands (run, reproduce) >>>
-def _parse_start(start: Optional[str]):
-    if start is None:
-        return None
-    from sourceseek.world.scenario import ScenarioError
-
-    try:
-        x, y = (float(v) for v in start.split(","))
-    except ValueError:
-        raise ScenarioError("--start", f"expected x,y in px, got {start!r}", "write e.g. --start 10,30") from None
-    return (x, y)
-
-
 @app.command("run")
 def run_cmd(
     out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: a fresh folder under ./runs/)"),
@@ -359,6 +381,7 @@ def run_cmd(
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
     degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """The main job: the hybrid controller steered by camera-based estimates; writes summary, figures, animation."""
     import json
@@ -367,7 +390,8 @@ def run_cmd(
     from rich.console import Console
 
     from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
-    from sourceseek.closedloop.figures import write_run_outputs
+    from sourceseek.closedloop.figures import RUN_OUTPUTS, write_run_outputs
+    from sourceseek.io import output_folder
     from sourceseek.world.scenario import load_scenario
 
     try:
@@ -377,21 +401,23 @@ def run_cmd(
                                          between_frames=between_frames, background=background, occlusion=occlusion,
                                          seed=seed, threads=threads,
                                          models_dir=None if models_dir is None else str(models_dir))
+        start_px = _parse_start(start)
         if out is None:
             out = Path("runs") / _time.strftime("run-%Y%m%d-%H%M%S")
             k = 1
             while out.exists():
                 out = out.with_name(out.name.split("~")[0] + f"~{k}")
                 k += 1
-        res = run_closed_loop(sc, options=opts, start_px=_parse_start(start), baseline=baseline, progress=progress)
-        write_run_outputs(res, out, animation=animation)
-    except (ValueError, OSError, RuntimeError) as exc:
+        with output_folder(out, command="run", outputs=RUN_OUTPUTS, force=force):
+            res = run_closed_loop(sc, options=opts, start_px=start_px, baseline=baseline, progress=progress)
+            paths = write_run_outputs(res, out, animation=animation)
+    except (ValueError, RuntimeError) as exc:
         _fail(exc)
     s = res.summary()
     keys = ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "frames",
             "frames_without_estimate", "frames_per_model", "perception_rmse_px", "mean_ms_per_frame", "wall_time_s")
     Console().print_json(json.dumps({k: s.get(k) for k in keys}))
-    Console().print(f"wrote {out}/ (summary.json, trajectory.png, xy_vs_time.png, camera.gif, arc.npz, frames.npz)")
+    _say_written(out, paths)
 
 
 @app.command("reproduce")
@@ -406,8 +432,20 @@ def reproduce_cmd(
     animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
         "the scenario's [degrade]", "the paper's scene") + "; every closed-loop run and Table 1"),
+    backgrounds: Optional[List[str]] = typer.Option(None, "--backgrounds", "-b", help="shipped names or image "
+                                                    "files; repeat or comma-separate (default: the paper's four)"),
+    detectors: Optional[List[str]] = typer.Option(None, "--detectors", help="position sources of the closed-loop "
+                                                  "runs (default: yolo, rtdetr, hybrid, oracle, exact)"),
+    random_starts: int = typer.Option(12, "--random-starts", help="hybrid runs from this many random starts "
+                                      "(each clean and occluded; 0 = none)"),
+    saddle: bool = typer.Option(True, "--saddle/--no-saddle", help="also compare from the smooth baseline's "
+                                "saddle (bisection, about 15 s)"),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
-    """The paper's experiments in one command: Table 1, Fig. 4 backgrounds, Fig. 5 occlusions, hybrid vs smooth."""
+    """The paper's experiments in one command: Table 1, Fig. 4 backgrounds, Fig. 5 occlusions, hybrid vs smooth.
+
+    Ctrl-C (or SIGTERM) stops it within seconds: queued runs are cancelled, the workers stopped,
+    finished runs kept; the same command resumes. A second Ctrl-C exits at once."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -415,9 +453,15 @@ def reproduce_cmd(
 
     console = Console()
     try:
+        extra = {}
+        if backgrounds:
+            extra["backgrounds"] = tuple(_split_names(backgrounds))
+        if detectors:
+            extra["detectors"] = tuple(_split_names(detectors))
         cfg = ReproduceConfig(camera_rate_hz=camera_rate, t_final=t_final, eval_frames=eval_frames, workers=workers,
-                              seed=seed, animations=animations, degrade=degrade)
-        ev, loops = plan_jobs(cfg)
+                              seed=seed, animations=animations, degrade=degrade, random_starts=random_starts,
+                              saddle_comparison=saddle, **extra)
+        ev, loops = plan_jobs(cfg, stalling_start_px=cfg.behind_start_px if saddle else None)  # (to count them)
         with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                       TimeElapsedColumn(), console=console) as prog:
             task = prog.add_task("", total=len(loops) + 1)
@@ -427,8 +471,8 @@ def reproduce_cmd(
                 if o.status == "failed":
                     console.print(f"failed {o.name}:\n{o.error}", markup=False, highlight=False)
 
-            page = reproduce(out, config=cfg, on_outcome=tick)
-    except (ValueError, OSError, RuntimeError) as exc:
+            page = reproduce(out, config=cfg, on_outcome=tick, force=force)
+    except (ValueError, RuntimeError) as exc:
         _fail(exc)
     _say(f"report: {page}  (and {page.with_suffix('.md')})")
 # <<< end closedloop >>>

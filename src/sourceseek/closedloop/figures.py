@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_write_bytes, atomic_write_json, atomic_save_npz
+from ..io import atomic_save_npz, atomic_write_bytes, atomic_write_json, remove_outputs
 from .camera import ClosedLoopResult
 from .simulate import map_axes
 
@@ -186,6 +186,10 @@ def write_animation(result: ClosedLoopResult, path: str | Path, *, max_frames: i
     return atomic_write_bytes(Path(path), buf.getvalue())
 
 
+RUN_OUTPUTS = ("summary.json", "arc.npz", "frames.npz", "trajectory.png", "xy_vs_time.png", "camera.gif")
+"""Every file :func:`write_run_outputs` may write (``summary.json`` last: the completeness marker)."""
+
+
 def write_run_outputs(result: ClosedLoopResult, out_dir: str | Path, *, animation: bool = True) -> dict[str, Path]:
     """Write a run's files into ``out_dir`` (each atomically): ``summary.json``, ``arc.npz``
     (hybrid arc, px), ``frames.npz`` (per-frame log), ``trajectory.png`` (Fig. 4 style),
@@ -193,6 +197,9 @@ def write_run_outputs(result: ClosedLoopResult, out_dir: str | Path, *, animatio
     plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # the previous run's outputs go first (the summary, the completeness marker, before anything):
+    # a rerun that writes fewer files (no animation, no camera) leaves none of the earlier ones behind
+    remove_outputs(out, RUN_OUTPUTS)
     paths: dict[str, Path] = {}
     sol = result.sim.solution
     arrays = dict(t=sol.t, j=sol.j, x=sol.x, position_px=result.sim.position_px, q=result.sim.q,

@@ -27,7 +27,7 @@ from ..control import (Covering, ExtremumSeeker, GaussianPlume, HybridESParams, 
 from ..control.measurement import FrameLog
 from ..hybrid import Event, HybridSolution, solve
 from ..hybrid.solution import atomic_path
-from ..io import atomic_write_text
+from ..io import atomic_write_text, remove_outputs
 from ..units import PX_PER_UNIT, px_to_units
 from ..world.scenario import Scenario, ScenarioError
 
@@ -323,6 +323,10 @@ def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = No
     return ax
 
 
+SIM_OUTPUTS = ("summary.json", "arc.npz", "arc.csv", "trajectory.png")
+"""Every file :func:`write_outputs` writes (``summary.json`` last: the completeness marker)."""
+
+
 def write_outputs(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
     """Write ``summary.json``, ``arc.npz``, ``arc.csv`` and ``trajectory.png`` to ``out_dir``
     (each atomically). Returns the paths."""
@@ -333,9 +337,9 @@ def write_outputs(result: SimulationResult, out_dir: str | Path) -> dict[str, Pa
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    remove_outputs(out, SIM_OUTPUTS)  # the previous run's files, the summary (completeness marker) first
     paths: dict[str, Path] = {}
     summ = result.summary()
-    paths["summary"] = atomic_write_text(out / "summary.json", json.dumps(summ, indent=2) + "\n")
     sol = result.solution
     P = result.position_px
     arrays: dict[str, Any] = dict(t=sol.t, j=sol.j, x=sol.x, state_names=np.array(sol.names()),
@@ -358,4 +362,6 @@ def write_outputs(result: SimulationResult, out_dir: str | Path) -> dict[str, Pa
         fig.savefig(tmp, dpi=130)
     plt.close(fig)
     paths["trajectory"] = out / "trajectory.png"
+    # the summary goes last: its presence means the run's files are complete
+    paths["summary"] = atomic_write_text(out / "summary.json", json.dumps(summ, indent=2) + "\n")
     return paths

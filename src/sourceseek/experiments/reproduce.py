@@ -265,18 +265,42 @@ def _dispatch(job, folder: Path) -> dict:
 # ------------------------------------------------------------------ driver and report
 
 
+REPRODUCE_OUTPUTS = ("runs", "report.md", "report.html", "outcomes.json", "closed_loop_summaries.json",
+                     "stalling_start.json")
+"""Everything ``reproduce`` writes into its folder; ``report.html`` is written last (the completeness marker)."""
+_REPORT_FILES = ("report.md", "report.html", "outcomes.json", "closed_loop_summaries.json")
+
+
 def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), scenario: Scenario | None = None,
-              on_outcome: Callable[[JobOutcome], None] | None = None) -> Path:
+              on_outcome: Callable[[JobOutcome], None] | None = None, force: bool = False) -> Path:
     """Run (or resume) everything into ``out`` and write ``out/report.md`` and ``out/report.html``.
-    Returns the path of the HTML report."""
+    Returns the path of the HTML report.
+
+    ``out`` is claimed first (:func:`sourceseek.io.output_folder`: locked, a folder holding other
+    files is refused unless ``force``); the previous report is removed so that an interrupted run
+    never shows a stale one. Ctrl-C / SIGTERM (:mod:`sourceseek.interrupts`) stops the workers
+    within seconds and raises :class:`~sourceseek.errors.RunInterrupted`; rerunning resumes."""
+    from ..errors import RunInterrupted
+    from ..interrupts import StopOnSignal, StopRequested
+    from ..io import output_folder
+
     out = Path(out)
     t0 = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
-    saddle = stalling_start(out, config, scenario) if config.saddle_comparison else None
-    ev, loops = plan_jobs(config, scenario, stalling_start_px=saddle)
-    # the evaluation is the longest job: start it first so it overlaps the closed-loop runs
-    outcomes = run_jobs(_dispatch, [ev, *loops], out / "runs", workers=config.workers, on_outcome=on_outcome)
-    wall = time.perf_counter() - t0
+    with output_folder(out, command="reproduce", outputs=REPRODUCE_OUTPUTS, resumable=True, fresh=_REPORT_FILES,
+                       force=force, marker="report.html"), StopOnSignal():
+        try:
+            saddle = stalling_start(out, config, scenario) if config.saddle_comparison else None
+        except StopRequested as exc:
+            raise RunInterrupted(f"stopped by {exc.signal_name} while searching the saddle start, before any "
+                                 f"run started", signal_name=exc.signal_name) from None
+        ev, loops = plan_jobs(config, scenario, stalling_start_px=saddle)
+        # the evaluation is the longest job: start it first so it overlaps the closed-loop runs
+        outcomes = run_jobs(_dispatch, [ev, *loops], out / "runs", workers=config.workers, on_outcome=on_outcome)
+        return _finish(out, config, loops, outcomes, time.perf_counter() - t0)
+
+
+def _finish(out: Path, config: ReproduceConfig, loops: list[LoopJob], outcomes: list[JobOutcome],
+            wall: float) -> Path:
     failed = [o for o in outcomes if o.status == "failed"]
     atomic_write_json(out / "outcomes.json", {
         "wall_s": wall, "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in config.__dict__.items()},

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import time
 import traceback
@@ -26,6 +27,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from sourceseek.errors import RunInterrupted
+from sourceseek.interrupts import StopOnSignal, StopRequested, in_worker_job, stop_processes, worker_initializer
 from sourceseek.io import atomic_write_json, read_json_or_none
 
 __all__ = ["JobOutcome", "job_spec", "is_done", "run_jobs"]
@@ -58,15 +61,29 @@ class JobOutcome:
 def _execute(fn: Callable[[Any, Path], dict], job: Any, root: str) -> JobOutcome:
     folder = Path(root) / job.name
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / "done.json").unlink(missing_ok=True)  # the marker of an earlier, different spec goes first
     t0 = time.perf_counter()
-    try:
-        result = fn(job, folder) or {}
-    except Exception:  # a failed run must not take the sweep down; it is reported
-        return JobOutcome(job.name, "failed", time.perf_counter() - t0, error=traceback.format_exc())
-    wall = time.perf_counter() - t0
-    atomic_write_json(folder / "done.json", {"status": "ok", "spec": job_spec(job), "wall_s": wall,
-                                             "result": result})
+    with in_worker_job():  # a SIGTERM from the parent unwinds the job and ends this worker
+        try:
+            result = fn(job, folder) or {}
+        except Exception:  # a failed run must not take the sweep down; it is reported
+            return JobOutcome(job.name, "failed", time.perf_counter() - t0, error=traceback.format_exc())
+        wall = time.perf_counter() - t0
+        atomic_write_json(folder / "done.json", {"status": "ok", "spec": job_spec(job), "wall_s": wall,
+                                                 "result": result})
     return JobOutcome(job.name, "ok", wall, result=result)
+
+
+def _interrupted(exc: StopRequested, outcomes: dict, names: list, root: Path) -> RunInterrupted:
+    ok = [n for n in names if n in outcomes and outcomes[n].status == "ok"]
+    skipped = [n for n in names if n in outcomes and outcomes[n].status == "skipped"]
+    failed = [n for n in names if n in outcomes and outcomes[n].status == "failed"]
+    left = len(names) - len(ok) - len(skipped) - len(failed)
+    return RunInterrupted(
+        f"stopped by {exc.signal_name}: {len(ok)} of {len(names)} runs finished in this invocation, "
+        f"{len(skipped)} were already done, {len(failed)} failed, {left} not finished (cancelled or stopped); "
+        f"the finished runs are kept in {root}",
+        finished=ok + skipped, resume=None, signal_name=exc.signal_name)
 
 
 def run_jobs(
@@ -102,28 +119,49 @@ def run_jobs(
     if not todo:
         return [outcomes[n] for n in names]
     workers = max(1, int(workers or os.cpu_count() or 1))
-    if dask_address:
-        from dask.distributed import Client, as_completed as dask_completed
 
-        with Client(dask_address) as client:
-            futures = [client.submit(_execute, fn, job, str(root), pure=False) for job in todo]
-            for fut in dask_completed(futures):
-                out = fut.result()
-                outcomes[out.name] = out
-                if on_outcome:
-                    on_outcome(out)
-    elif workers == 1 or len(todo) == 1:
-        for job in todo:
-            out = _execute(fn, job, str(root))
-            outcomes[out.name] = out
-            if on_outcome:
-                on_outcome(out)
-    else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
-            futures = [pool.submit(_execute, fn, job, str(root)) for job in todo]
-            for fut in as_completed(futures):
-                out = fut.result()
-                outcomes[out.name] = out
-                if on_outcome:
-                    on_outcome(out)
+    def record(out: JobOutcome) -> None:
+        outcomes[out.name] = out
+        if on_outcome:
+            on_outcome(out)
+
+    with StopOnSignal() as stop:
+        try:
+            if dask_address:
+                from dask.distributed import Client, as_completed as dask_completed
+
+                with Client(dask_address) as client:
+                    futures = [client.submit(_execute, fn, job, str(root), pure=False) for job in todo]
+                    stop.add_cleanup(lambda force: client.cancel(futures))
+                    for fut in dask_completed(futures):
+                        record(fut.result())
+            elif workers == 1 or len(todo) == 1:
+                for job in todo:
+                    record(_execute(fn, job, str(root)))
+            else:
+                _run_pool(fn, todo, root, min(workers, len(todo)), stop, record)
+        except StopRequested as exc:
+            stop.stop()
+            raise _interrupted(exc, outcomes, names, root) from None
     return [outcomes[n] for n in names]
+
+
+def _run_pool(fn, todo, root: Path, workers: int, stop: StopOnSignal, record) -> None:
+    """The jobs on a process pool whose workers die with this process (see :mod:`sourceseek.interrupts`)."""
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_initializer, initargs=(os.getpid(),))
+
+    def halt(force: bool) -> None:
+        if not force:  # (from the second signal's handler: no locks, just kill)
+            pool.shutdown(wait=False, cancel_futures=True)
+        stop_processes(set(multiprocessing.active_children()) - before, force=force)
+
+    stop.add_cleanup(halt)
+    try:
+        futures = [pool.submit(_execute, fn, job, str(root)) for job in todo]
+        for fut in as_completed(futures):
+            record(fut.result())
+    except BaseException:
+        halt(False)
+        raise
+    pool.shutdown(wait=True)
