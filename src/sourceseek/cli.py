@@ -219,6 +219,7 @@ def dataset_cmd(
     trajectory_points: Optional[Path] = typer.Option(None, "--trajectory-points", help=".npy or .csv of (x, y) px points, e.g. from closed-loop runs"),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ):
     """Render a YOLO-format training dataset (images, labels, data.yaml, manifest.csv)."""
     from rich.console import Console
@@ -254,7 +255,7 @@ def dataset_cmd(
         summary = export_dataset(out, n=n, backgrounds=_split_names(backgrounds), scale=scale, occlusion=occ,
                                  noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
                                  trajectory_points=pts, scenario=sc, progress=not quiet,
-                                 degrade=None if model.is_identity else model)
+                                 degrade=None if model.is_identity else model, force=force)
     except (ValueError, OSError) as exc:
         _fail(exc)
     _say(f"dataset {summary.out_dir}: {summary.n_images} images "
@@ -281,7 +282,14 @@ def backgrounds_cmd(
     Console().print(t)
     if preview is not None:
         try:
+            from sourceseek.errors import ConfigError
+            from sourceseek.io import check_output_folder
             from sourceseek.world.render import write_preview
+
+            if preview.is_dir() or str(preview).endswith(("/", "\\")):
+                raise ConfigError("preview", f"{preview} is a folder", f"give a file name, e.g. "
+                                  f"{preview / 'backgrounds.png'}")
+            check_output_folder(preview.parent, field="preview", create=False)
 
             write_preview(preview, scale=scale)
         except (ValueError, OSError) as exc:
@@ -316,8 +324,15 @@ def train_cmd(
     try:
         if data is None and kind != "eca":
             raise ValueError(f"--data is required for {kind}: make a dataset with `sourceseek dataset --out DIR`")
-        result = train(kind, data=data, out=out, epochs=epochs, resume=not no_resume, threads=threads, seed=seed,
-                       ship=ship, **options)
+        if threads is not None:
+            from sourceseek.limits import check_threads
+
+            check_threads("threads", threads)
+        from sourceseek.io import output_folder
+
+        with output_folder(out, command="train", outputs=("*",), resumable=True, fresh=(), marker="the exported ONNX"):
+            result = train(kind, data=data, out=out, epochs=epochs, resume=not no_resume, threads=threads, seed=seed,
+                           ship=ship, **options)
     except (ValueError, RuntimeError, FileNotFoundError, ImportError) as exc:
         _fail(exc)
     _say(result)
@@ -338,6 +353,7 @@ def evaluate_cmd(
     no_resume: bool = typer.Option(False, "--no-resume", help="Recompute cached conditions."),
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
         "; applied on top of the scenario's [degrade]", "")),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Table 1: RMSE (px) and ms/frame of YOLOv10, RT-DETR and the hybrid, per background, +/- occlusion."""
     from rich.console import Console
@@ -350,7 +366,8 @@ def evaluate_cmd(
         cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS, occlusion=occlusion,
                          n_frames=frames, seed=seed, threads=threads,
                          models_dir=str(models_dir) if models_dir else None, batch_size=batch, degrade=degrade)
-        run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False))
+        run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False, highlight=False),
+                       force=force)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
         _fail(exc)
     console.print((out / "table1.md").read_text(encoding="utf-8").split("## Per condition")[0], markup=False)

@@ -77,7 +77,7 @@ def check_rate_hz(value: Any, field: str) -> float:
     Returns it as a float; raises :class:`~sourceseek.errors.ConfigError` naming ``field`` otherwise.
     """
     fix = "give a frame rate in Hz, or 0 for a frame every integration step"
-    if isinstance(value, bool):
+    if isinstance(value, (bool, str)):  # strict: true or "50" is not a rate
         raise ConfigError(field, f"expected a number in Hz, got {value!r}", fix)
     try:
         rate = float(value)

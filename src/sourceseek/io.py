@@ -133,8 +133,9 @@ INCOMPLETE_NAME = "INCOMPLETE"
 _HELD: dict[str, int] = {}  # resolved folder -> lock fd held by this process (claims nest)
 
 
-def check_output_folder(path: str | Path, *, field: str = "out") -> Path:
+def check_output_folder(path: str | Path, *, field: str = "out", create: bool = True) -> Path:
     """Create ``path`` if needed and check that it is a writable folder; returns it resolved.
+    ``create=False`` only checks that it could be (nothing is created: for checks before any work).
     Raises :class:`~sourceseek.errors.OutputFolderError` (naming ``field``) otherwise."""
     from .errors import OutputFolderError
 
@@ -142,6 +143,17 @@ def check_output_folder(path: str | Path, *, field: str = "out") -> Path:
     if path.exists() and not path.is_dir():
         raise OutputFolderError(path, "is a file, not a folder", "pass a folder path (it is created if "
                                 "missing), or move the file away", field=field)
+    if not create:
+        probe = path.absolute()
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if not probe.is_dir():
+            raise OutputFolderError(path, f"{probe} is a file, not a folder", "pass a folder path whose "
+                                    "parents are folders", field=field)
+        if not os.access(probe, os.W_OK | os.X_OK):
+            raise OutputFolderError(path, f"{probe} is not writable (permission denied)",
+                                    "choose a folder you can write, or fix its permissions", field=field)
+        return path.absolute()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -240,6 +252,7 @@ def output_folder(path: str | Path, *, command: str, outputs: Sequence[str] = ()
     """
     from .errors import OutputFolderError
 
+    created = not Path(path).expanduser().exists()
     folder = check_output_folder(path, field=field)
     key = str(folder)
     if key in _HELD:
@@ -261,6 +274,15 @@ def output_folder(path: str | Path, *, command: str, outputs: Sequence[str] = ()
         try:
             yield folder
         except BaseException as exc:
+            if not [e for e in folder.iterdir() if e.name not in (LOCK_NAME, INCOMPLETE_NAME)]:
+                # nothing written yet (e.g. an option refused after the claim): leave no trace
+                (folder / INCOMPLETE_NAME).unlink(missing_ok=True)
+                if created:
+                    _unlock(folder, fd)
+                    fd = -1
+                    with contextlib.suppress(OSError):
+                        folder.rmdir()
+                raise
             reason = ("was interrupted (" + (str(exc) or exc.__class__.__name__) + ")"
                       if isinstance(exc, KeyboardInterrupt) or getattr(exc, "signal_name", None)
                       else f"failed ({exc.__class__.__name__}: {exc})")
@@ -270,7 +292,8 @@ def output_folder(path: str | Path, *, command: str, outputs: Sequence[str] = ()
         (folder / INCOMPLETE_NAME).unlink(missing_ok=True)
     finally:
         _HELD.pop(key, None)
-        _unlock(folder, fd)
+        if fd >= 0:
+            _unlock(folder, fd)
 
 
 def _incomplete_text(command: str, marker: str, started: str, state: str) -> str:

@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import config
 from ..control import CallbackMeasurement, Measurement, NoisyMeasurement
+from ..limits import check_threads
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
 
@@ -90,8 +91,7 @@ class LoopOptions:
         if not math.isfinite(self.odometry_heading_error_deg):
             raise ScenarioError("loop.odometry_heading_error_deg", f"must be finite, got {self.odometry_heading_error_deg!r}",
                                 "give an angle in degrees, 0 for perfect odometry")
-        if int(self.threads) != self.threads or self.threads < 1:
-            raise ScenarioError("loop.threads", f"must be a positive integer, got {self.threads!r}", "use 1 or 2")
+        check_threads("loop.threads", self.threads)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, **overrides) -> "LoopOptions":
@@ -230,6 +230,7 @@ def _make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measure
 
     est = load_estimator(options.detector, models_dir=options.models_dir, threads=options.threads,
                          map_size_px=(scenario.map.width, scenario.map.height))
+    check_map_fits_models(scenario, est, options.detector)
     world = scenario.world
     if options.background is not None:
         world = replace(world, background=options.background)
@@ -260,6 +261,25 @@ def _make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measure
     m = _GatedMeasurement(frame_fn, rate_hz=rate, between_frames=options.between_frames,
                           gate_px=options.gate_px, gate_reset_frames=options.gate_reset_frames, log=log)
     return m, log, cam
+
+
+def check_map_fits_models(scenario: Scenario, estimator, detector: str) -> None:
+    """Refuse, before the camera is built, a map whose frames the detectors were not trained for
+    (the shipped models take 200 x 120 px frames: a 100 x 60 px map at render scale 2)."""
+    shape = getattr(estimator, "input_shape", None)
+    if shape is None:  # a user's estimator that takes any frame
+        return
+    h, w = int(shape[0]), int(shape[1])
+    s = float(estimator.render_scale)
+    W, H = scenario.map.width, scenario.map.height
+    if (round(W * s), round(H * s)) != (w, h):
+        raise ScenarioError("map.width" if round(W * s) != w else "map.height",
+                            f"the {W:g} x {H:g} px map renders {W * s:g} x {H * s:g} px frames at the models' scale "
+                            f"{s:g}, but the {detector} models take {w} x {h} px frames: they are trained for a "
+                            f"{w / s:g} x {h / s:g} px map",
+                            f"use map.width = {w / s:g} and map.height = {h / s:g} with these models, or train models "
+                            "for this map (sourceseek dataset --scenario FILE, sourceseek train) and pass their "
+                            "folder as models_dir")
 
 
 @dataclass

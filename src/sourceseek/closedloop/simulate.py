@@ -28,6 +28,7 @@ from ..control.measurement import FrameLog
 from ..hybrid import Event, HybridSolution, solve
 from ..hybrid.solution import atomic_path
 from ..io import atomic_write_text, remove_outputs
+from ..limits import check_steps
 from ..units import PX_PER_UNIT, px_to_units
 from ..world.scenario import Scenario, ScenarioError
 
@@ -243,6 +244,10 @@ def simulate(
     t_final = float(scenario.sim.t_final if t_final is None else t_final)
     if not (math.isfinite(dt) and dt > 0):
         raise ScenarioError("dt", f"must be > 0, got {dt!r}", "use e.g. 1e-3 s")
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise ScenarioError("t_final", f"must be > 0 s, got {t_final!r}", "use e.g. 60")
+    # the step count and the memory of the stored solution, refused before the first step
+    check_steps(t_final, dt, field="sim.dt" if t_final == scenario.sim.t_final else "t_final")
     seeker = build_controller(scenario, baseline=baseline)
     hds = seeker.build(measurement, dt=dt)
     if mu_angle is None:

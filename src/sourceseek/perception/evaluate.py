@@ -38,7 +38,9 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from sourceseek.config import EVAL_SEED
-from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
+from sourceseek.errors import ConfigError
+from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with, check_output_folder
+from sourceseek.limits import check_threads
 from sourceseek.perception.eca import (PAPER_BACKGROUNDS, OracleRule, default_occlusion, make_camera, oracle_labels,
                                        position_errors_px)
 
@@ -106,6 +108,12 @@ class EvalConfig:
         object.__setattr__(self, "backgrounds", tuple(str(b) for b in self.backgrounds))
         object.__setattr__(self, "estimators", tuple(self.estimators))
         object.__setattr__(self, "n_frames", int(self.n_frames))
+        if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 0:
+            raise ConfigError("batch_size", f"must be an integer >= 0, got {self.batch_size!r}",
+                              "use e.g. 16, or 0 to skip the throughput measurement")
+        if isinstance(self.warmup, bool) or int(self.warmup) != self.warmup or self.warmup < 0:
+            raise ConfigError("warmup", f"must be an integer >= 0, got {self.warmup!r}", "use e.g. 10")
+        check_threads("threads", self.threads)
 
     def conditions(self) -> list[tuple[str, bool]]:
         occ = {"none": [False], "on": [True], "both": [False, True]}[self.occlusion]
@@ -255,14 +263,37 @@ def _throughput_single(est, frames: np.ndarray) -> float:
 
 
 def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume: bool = True,
-                   log: Callable[[str], None] = print) -> dict[str, Any]:
+                   log: Callable[[str], None] = print, force: bool = False) -> dict[str, Any]:
     """Run the evaluation and write ``table1.md``, ``table1.json``, ``per_frame.csv`` and
     ``error_vs_position.png`` to ``out``. Returns the JSON-able results dict."""
     from sourceseek.perception.hybrid import load_estimator
 
+    from sourceseek.io import output_folder
+
     t_start = time.perf_counter()
     out = Path(out)
-    (out / "conditions").mkdir(parents=True, exist_ok=True)
+    check_output_folder(out, create=False)
+    _check_backgrounds(config.backgrounds)  # every background, before the first is evaluated
+    with output_folder(out, command="evaluate", outputs=EVAL_OUTPUTS, resumable=True, fresh=EVAL_OUTPUTS[1:],
+                       force=force, marker="table1.md"):
+        (out / "conditions").mkdir(parents=True, exist_ok=True)
+        return _run_evaluation(config, out, resume, log, t_start)
+
+
+EVAL_OUTPUTS = ("conditions", "table1.json", "table1.md", "per_frame.csv", "error_vs_position.png")
+"""What :func:`run_evaluation` writes (``conditions/`` is the resumable cache; ``table1.md`` goes last)."""
+
+
+def _check_backgrounds(backgrounds) -> None:
+    from sourceseek.world.background import load_background
+
+    for bg in backgrounds:
+        load_background(bg, 200, 120)  # resolves the name or file and decodes it within the pixel budget
+
+
+def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: float) -> dict[str, Any]:
+    from sourceseek.perception.hybrid import load_estimator
+
     ests = {}
     for name in config.estimators:
         kind = "hybrid" if name.startswith("hybrid") else name
@@ -362,10 +393,10 @@ def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume
         "machine": _machine(),
     }
     atomic_write_json(out / "table1.json", results)
-    atomic_write_text(out / "table1.md", table1_markdown(results))
     _write_per_frame(out / "per_frame.csv", per_cond_runs, config.estimators)
     full = aggregates["all frames"]
     _plot_error_vs_position(out / "error_vs_position.png", full["_runs"], full["_truth"], config.estimators)
+    atomic_write_text(out / "table1.md", table1_markdown(results))  # last: the completeness marker
     log(f"wrote {out / 'table1.md'} ({time.perf_counter() - t_start:.0f} s)")
     return results
 

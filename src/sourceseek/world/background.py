@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from ..errors import LimitError
 from .scenario import ScenarioError
 
 __all__ = ["list_backgrounds", "load_background", "background_path", "background_info", "fit_to_map"]
@@ -68,8 +69,12 @@ def background_path(name_or_path: str | Path) -> Path:
 
 
 def _read_image(path: Path) -> np.ndarray:
+    from ..limits import check_image_pixels
+
     try:
         with Image.open(path) as im:
+            # the decoded size counts, not the file size: checked before decoding
+            check_image_pixels("world.background", im.size[0], im.size[1], f"the image {path}")
             im.load()
             if im.mode in ("I;16", "I;16B", "I;16L", "I", "F"):
                 arr = np.asarray(im, dtype=np.float64)
@@ -77,7 +82,12 @@ def _read_image(path: Path) -> np.ndarray:
                 arr = np.clip(arr / hi * 255.0, 0, 255).astype(np.uint8)
                 return np.repeat(arr[:, :, None], 3, axis=2)
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except Image.DecompressionBombError as exc:  # PIL refuses it before we can see its size
+        raise LimitError("world.background", f"the image {path} is a decompression bomb ({exc})",
+                         "downscale the image (the camera renders the map at 100 x 60 px times the scale)") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError, ImportError) as exc:
+        if isinstance(exc, LimitError):
+            raise
         # ImportError: once ultralytics is imported it patches PIL.Image.open to retry unidentified files
         # with the optional pi-heif plugin, so a non-image file surfaces as ModuleNotFoundError there.
         raise ScenarioError("world.background", f"cannot read {path} as an image ({exc.__class__.__name__}: {exc})",

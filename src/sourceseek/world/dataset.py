@@ -27,6 +27,7 @@ import csv
 import io
 import json
 import math
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Sequence
@@ -35,7 +36,8 @@ import numpy as np
 from PIL import Image
 
 from sourceseek.config import PAPER_BACKGROUNDS
-from sourceseek.io import atomic_write_bytes
+from sourceseek.io import atomic_write_bytes, check_output_folder, output_folder
+from sourceseek.limits import check_disk, check_memory
 
 from .complexity import frame_complexity
 from .disturbances import NoiseRange, NoiseSpec, OcclusionSpec, apply_noise
@@ -149,7 +151,8 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
                    noise: NoiseSpec | NoiseRange | None = DEFAULT_TRAIN_NOISE, seed: int = 0,
                    trajectory_fraction: float = 0.3, trajectory_points=None,
                    splits: Sequence[float] = (0.8, 0.1, 0.1), scenario: Scenario | None = None,
-                   progress: bool = True, frame_index_range: int = 100_000, degrade=None) -> DatasetSummary:
+                   progress: bool = True, frame_index_range: int = 100_000, degrade=None,
+                   force: bool = False) -> DatasetSummary:
     """Write a YOLO-format dataset of ``n`` rendered frames (see the module doc for the layout).
 
     backgrounds: shipped names and/or image paths, cycled over the images in a seeded random
@@ -164,6 +167,10 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     degrade: a :class:`~sourceseek.world.camera_model.CameraModel` applied to every image (seeded by
       ``seed`` and the image's frame index; motion blur at the dither's speed in a seeded
       direction), or None. Not combinable with ``noise`` (pass ``noise=None``).
+    force: write into a folder holding files the export does not write (see :func:`sourceseek.io.output_folder`).
+
+    Every option is checked (positions planned, memory and disk estimated) before anything is
+    written; the folder is claimed for the export (locked) and ``data.yaml`` is written last.
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ScenarioError("n", f"the number of images must be a positive integer, got {n!r}",
@@ -183,6 +190,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         raise ScenarioError("noise", "a fixed/random NoiseSpec and a camera model (degrade) are both set",
                             "pass noise=None and put the sensor noise in the camera model")
     out = Path(out_dir).expanduser().resolve()
+    check_output_folder(out, create=False)  # --out first: a file or a read-only place is refused now
     # cameras (validates every background before anything is written)
     cams = [Camera(scenario, background=b, scale=scale, occlusion=occlusion, noise=None, seed=seed, degrade=degrade)
             for b in bgs]
@@ -202,8 +210,17 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         "scene": {**{k: v for k, v in scenario.to_dict().items() if k in ("map", "obstacle", "source")},
                   "robot_size_px": scenario.robot.size_px}, "frame_index_range": int(frame_index_range),
     }
+    # ---- every option is checked before anything is written: a refused call leaves the folder as it was
+    if progress and n >= 100_000:
+        print(f"dataset: planning {n:,} positions ...", file=sys.stderr, flush=True)
+    check_memory("n", n * _ROW_BYTES, f"the manifest of {n:,} images", "lower n, or export in several folders")
+    positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
+                                        trajectory_points=trajectory_points)
+    png = len(_png_bytes(cams[0].render((float(positions[0, 0]), float(positions[0, 1])), 0)))
+    check_disk("n", out, n * (png + 600), f"{n:,} images of about {png / 1024:.0f} KB",
+               "lower n or free disk space")
     cfg_path = out / "config.json"
-    if cfg_path.exists():
+    if cfg_path.is_file():
         try:
             old = json.loads(cfg_path.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError):
@@ -213,16 +230,27 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
             keys = sorted(k for k in set(new) | set(old or {}) if (old or {}).get(k) != new.get(k))
             raise ScenarioError("out", f"{out} already holds a dataset made with other settings "
                                 f"(differing: {', '.join(keys)})",
-                                "use a new --out directory, or the same settings to resume")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())
+                                "use a new output folder, or the same settings to resume")
+    with output_folder(out, command="dataset", outputs=DATASET_OUTPUTS, resumable=True,
+                       fresh=("manifest.csv", "data.yaml"), force=force, marker="data.yaml"):
+        atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())
+        return _render_all(out, n=n, cams=cams, bg_names=bg_names, shape=shape, box_wh=(box_w, box_h),
+                           scenario=scenario, positions=positions, kinds=kinds, splits=splits, noise=noise,
+                           seed=seed, frame_index_range=frame_index_range, progress=progress)
 
-    # ---- the plan: every per-image choice, from the seed alone
-    positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
-                                        trajectory_points=trajectory_points)
+
+DATASET_OUTPUTS = ("images", "labels", "manifest.csv", "data.yaml", "config.json")
+"""Everything :func:`export_dataset` writes; ``data.yaml`` goes last (the completeness marker)."""
+_ROW_BYTES = 2500  # memory per manifest row while the export runs (a dict of 30 formatted fields)
+
+
+def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positions, kinds, splits, noise, seed,
+                frame_index_range, progress) -> "DatasetSummary":
+    box_w, box_h = box_wh
+    W, H = scenario.map.width, scenario.map.height
     plan_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xDA7A])
     split_of = _split_of(n, splits, plan_rng)
-    bg_of = plan_rng.permutation(np.arange(n) % len(bgs))
+    bg_of = plan_rng.permutation(np.arange(n) % len(cams))
     frame_of = plan_rng.integers(0, max(1, int(frame_index_range)), n)
     noise_rng_plan = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9015])
     if isinstance(noise, NoiseRange):

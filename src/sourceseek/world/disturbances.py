@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import LimitError
 from .scenario import ScenarioError
 
 __all__ = ["NoiseSpec", "NoiseRange", "OcclusionSpec", "Bubble", "bubbles_at", "apply_noise", "noise_rng", "NO_NOISE"]
@@ -104,6 +105,12 @@ class OcclusionSpec:
         if isinstance(self.count, bool) or int(self.count) != self.count or self.count < 0:
             raise ScenarioError("occlusion.count", f"must be a non-negative integer, got {self.count!r}",
                                 "use 0, 1, 2, ...")
+        from ..limits import MAX_OCCLUSION_BUBBLES
+
+        if self.count > MAX_OCCLUSION_BUBBLES:
+            raise LimitError("occlusion.count", f"{self.count:,} bubbles per frame, more than the limit of "
+                             f"{MAX_OCCLUSION_BUBBLES:,} (sourceseek.limits.MAX_OCCLUSION_BUBBLES)",
+                             "use a few bubbles (the paper uses 3)")
         object.__setattr__(self, "count", int(self.count))
         object.__setattr__(self, "radius_px", _num("occlusion.radius_px", self.radius_px, lo=0, lo_open=True))
         object.__setattr__(self, "radius_jitter", _num("occlusion.radius_jitter", self.radius_jitter, lo=0, hi=0.9))

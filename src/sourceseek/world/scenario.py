@@ -30,7 +30,7 @@ from typing import Any, Literal, Mapping
 import numpy as np
 
 from .. import config
-from ..errors import ConfigError
+from ..errors import ConfigError, LimitError
 
 __all__ = [
     "ScenarioError",
@@ -59,20 +59,59 @@ field and the fix). Kept under this name for existing code."""
 # --------------------------------------------------------------------------- helpers
 
 
+def _type_name(value: Any) -> str:
+    """E.g. "a boolean true", "a string '5'" (TOML spelling for booleans)."""
+    kind = {bool: "a boolean", str: "a string", list: "an array", tuple: "an array", dict: "a table"}.get(
+        type(value), type(value).__name__)
+    shown = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+    return f"{kind} {shown}"
+
+
 def _finite(name: str, value: Any) -> float:
+    """A finite float. Strict: a boolean (``true``) or a string (``"5"``) is not a number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        fix = "write a plain number"
+        if isinstance(value, str):
+            fix = f"write {value.strip()} without quotes" if _parses(value) else "write a plain number, e.g. 5"
+        raise ScenarioError(name, f"expected a number, got {_type_name(value)}", fix)
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise ScenarioError(name, f"expected a number, got {value!r}", "write a plain number") from None
+    except OverflowError:
+        raise ScenarioError(name, f"{value!r} is too large for a float", "use a value below 1e300") from None
     if not math.isfinite(v):
         raise ScenarioError(name, f"must be finite, got {value!r}", "replace NaN/inf with a finite number")
     return v
 
 
-def _positive(name: str, value: Any) -> float:
+def _parses(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+def _integer(name: str, value: Any, *, minimum: int | None = None, maximum: int | None = None) -> int:
+    """An integer (``3`` or ``3.0``); a boolean, a string or ``3.5`` is refused."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or \
+            not math.isfinite(float(value)) or int(value) != value:
+        raise ScenarioError(name, f"must be an integer, got {_type_name(value)}",
+                            "write a whole number without quotes, e.g. 3")
+    v = int(value)
+    if minimum is not None and v < minimum:
+        raise ScenarioError(name, f"must be >= {minimum}, got {v}", f"use {minimum} or more")
+    if maximum is not None and v > maximum:
+        raise ScenarioError(name, f"must be <= {maximum:,}, got {v:,}", f"use at most {maximum:,}")
+    return v
+
+
+def _positive(name: str, value: Any, *, maximum: float | None = None, minimum: float = 0.0) -> float:
+    """A finite value > ``minimum`` (0 by default) and, if given, <= ``maximum``."""
     v = _finite(name, value)
-    if v <= 0:
-        raise ScenarioError(name, f"must be > 0, got {v:g}", "use a strictly positive value")
+    if v <= minimum:
+        raise ScenarioError(name, f"must be > {minimum:g}, got {v:g}",
+                            "use a strictly positive value" if minimum == 0 else f"use a value above {minimum:g}")
+    if maximum is not None and v > maximum:
+        raise ScenarioError(name, f"must be <= {maximum:g}, got {v:g}", f"use a value up to {maximum:g}")
     return v
 
 
@@ -84,6 +123,11 @@ def _nonneg(name: str, value: Any) -> float:
 
 
 def _point(name: str, value: Any) -> tuple[float, float]:
+    if isinstance(value, str):
+        parts = value.replace(";", ",").split(",")
+        fix = (f"write it as an array: {name.rsplit('.', 1)[-1]} = [{', '.join(p.strip() for p in parts)}]"
+               if len(parts) == 2 and all(_parses(p) for p in parts) else "write it as [x, y] in pixels")
+        raise ScenarioError(name, f"expected a point [x, y], got the string {value!r}", fix)
     try:
         seq = list(value)
     except TypeError:
@@ -91,6 +135,24 @@ def _point(name: str, value: Any) -> tuple[float, float]:
     if len(seq) != 2:
         raise ScenarioError(name, f"expected 2 coordinates, got {len(seq)}", "write it as [x, y] in pixels")
     return (_finite(f"{name}[0]", seq[0]), _finite(f"{name}[1]", seq[1]))
+
+
+def _max_steps() -> int:
+    from .. import limits
+
+    return limits.MAX_STEPS
+
+
+def _max_bubbles() -> int:
+    from .. import limits
+
+    return limits.MAX_OCCLUSION_BUBBLES
+
+
+MAX_MAP_PX = 100_000.0
+"""Largest map side (px) a scenario may have (the paper's is 100 x 60; the shipped detectors need that)."""
+MAX_GAIN = 1e6
+"""Largest controller gain/frequency accepted (the paper's are below 100; 1e300 overflows in the first step)."""
 
 
 # --------------------------------------------------------------------------- sections
@@ -104,8 +166,8 @@ class MapSpec:
     height: float = 60.0
 
     def __post_init__(self):
-        object.__setattr__(self, "width", _positive("map.width", self.width))
-        object.__setattr__(self, "height", _positive("map.height", self.height))
+        object.__setattr__(self, "width", _positive("map.width", self.width, maximum=MAX_MAP_PX))
+        object.__setattr__(self, "height", _positive("map.height", self.height, maximum=MAX_MAP_PX))
 
     def contains(self, p) -> bool:
         x, y = float(p[0]), float(p[1])
@@ -121,7 +183,7 @@ class RobotSpec:
 
     def __post_init__(self):
         object.__setattr__(self, "start", _point("robot.start", self.start))
-        object.__setattr__(self, "size_px", _positive("robot.size_px", self.size_px))
+        object.__setattr__(self, "size_px", _positive("robot.size_px", self.size_px, maximum=MAX_MAP_PX))
 
 
 @dataclass(frozen=True)
@@ -134,7 +196,7 @@ class DiscSpec:
 
     def __post_init__(self):
         object.__setattr__(self, "center", _point(f"{self._section}.center", self.center))
-        object.__setattr__(self, "radius", _positive(f"{self._section}.radius", self.radius))
+        object.__setattr__(self, "radius", _positive(f"{self._section}.radius", self.radius, maximum=MAX_MAP_PX))
 
     def contains(self, p) -> bool:
         return math.hypot(float(p[0]) - self.center[0], float(p[1]) - self.center[1]) <= self.radius
@@ -172,10 +234,8 @@ class ControllerSpec:
     flow_below: float = 0.0
 
     def __post_init__(self):
-        for name in ("a", "k", "omega", "rho_b", "barrier_gain", "v_floor", "v_max"):
-            object.__setattr__(self, name, _positive(f"controller.{name}", getattr(self, name)))
-        object.__setattr__(self, "chi", _positive("controller.chi", self.chi))
-        object.__setattr__(self, "lam", _positive("controller.lam", self.lam))
+        for name in ("a", "k", "omega", "rho_b", "barrier_gain", "v_floor", "v_max", "chi", "lam"):
+            object.__setattr__(self, name, _positive(f"controller.{name}", getattr(self, name), maximum=MAX_GAIN))
         object.__setattr__(
             self, "covering_margin_px", _nonneg("controller.covering_margin_px", self.covering_margin_px)
         )
@@ -190,8 +250,7 @@ class ControllerSpec:
                 f"chi - lam = {self.chi - self.lam:g}",
                 "raise chi or lower lam (the paper uses chi = 1.1, lam = 0.09)",
             )
-        if self.priority not in ("jump", "flow"):
-            raise ScenarioError("controller.priority", f"unknown rule {self.priority!r}", 'use "jump" or "flow"')
+        config.check_choice(self.priority, ("jump", "flow"), "controller.priority", what="rule")
 
 
 @dataclass(frozen=True)
@@ -207,9 +266,10 @@ class FieldSpec:
     sigma_px: float = 40.0
 
     def __post_init__(self):
-        if self.kind not in ("quadratic", "gaussian"):
-            raise ScenarioError("field.kind", f"unknown field {self.kind!r}", 'use "quadratic" or "gaussian"')
-        object.__setattr__(self, "sigma_px", _positive("field.sigma_px", self.sigma_px))
+        config.check_choice(self.kind, ("quadratic", "gaussian"), "field.kind", what="field")
+        # below 1e-3 px the plume is a numerical spike (sigma^2 underflows: 1e-300 divided by zero)
+        object.__setattr__(self, "sigma_px", _positive("field.sigma_px", self.sigma_px, minimum=1e-3,
+                                                       maximum=1e3 * MAX_MAP_PX))
 
 
 @dataclass(frozen=True)
@@ -227,13 +287,13 @@ class SimSpec:
         if self.dt > self.t_final:
             raise ScenarioError("sim.dt", f"dt = {self.dt:g} s exceeds t_final = {self.t_final:g} s",
                                 "use dt <= t_final (1e-3 s works for the paper's gains)")
-        if int(self.max_jumps) != self.max_jumps or self.max_jumps < 0:
-            raise ScenarioError("sim.max_jumps", f"must be a non-negative integer, got {self.max_jumps!r}",
-                                "write an integer such as 10000")
-        object.__setattr__(self, "max_jumps", int(self.max_jumps))
-        if int(self.seed) != self.seed:
-            raise ScenarioError("sim.seed", f"must be an integer, got {self.seed!r}", "write an integer")
-        object.__setattr__(self, "seed", int(self.seed))
+        steps = self.t_final / self.dt
+        if steps > _max_steps():
+            raise LimitError("sim.dt", f"t_final / dt = {self.t_final:g} s / {self.dt:g} s = {steps:.3g} integration "
+                             f"steps, more than the limit of {_max_steps():,} (sourceseek.limits.MAX_STEPS)",
+                             "use a larger dt (1e-3 s works for the paper's gains) or a shorter t_final")
+        object.__setattr__(self, "max_jumps", _integer("sim.max_jumps", self.max_jumps, minimum=0))
+        object.__setattr__(self, "seed", _integer("sim.seed", self.seed, minimum=0, maximum=2**63 - 1))
 
 
 @dataclass(frozen=True)
@@ -256,10 +316,8 @@ class WorldSpec:
     blur_sigma_px: float = 0.0
 
     def __post_init__(self):
-        if int(self.occlusion_count) != self.occlusion_count or self.occlusion_count < 0:
-            raise ScenarioError("world.occlusion_count", f"must be a non-negative integer, got "
-                                f"{self.occlusion_count!r}", "write 0, 1, 2, ...")
-        object.__setattr__(self, "occlusion_count", int(self.occlusion_count))
+        object.__setattr__(self, "occlusion_count", _integer("world.occlusion_count", self.occlusion_count,
+                                                             minimum=0, maximum=_max_bubbles()))
         object.__setattr__(self, "occlusion_radius_px", _positive("world.occlusion_radius_px",
                                                                   self.occlusion_radius_px))
         for name in ("occlusion_opacity", "occlusion_speed_px_per_frame", "salt_pepper", "blur_sigma_px"):
