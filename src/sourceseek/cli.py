@@ -99,7 +99,9 @@ class _Group(TyperGroup):
                 traceback.print_exception(err, file=sys.stderr)
             text = _error_text(err, self.commands.get(ctx.invoked_subcommand or ""))
             if isinstance(err, RunInterrupted):
-                _print_error(text + ". To resume, run the same command again: " + _this_command(), prefix="interrupted:")
+                if not err.resume:
+                    text += ". To resume, run the same command again: " + _this_command()
+                _print_error(text, prefix="interrupted:")
                 raise typer.Exit(code=128 + int(getattr(signal.Signals, err.signal_name, signal.SIGINT))) from None
             _print_error(text)
             raise typer.Exit(code=2) from None
