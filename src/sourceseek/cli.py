@@ -30,7 +30,7 @@ _FIELD_TO_PARAM = {
     "loop.camera_rate_hz": "camera_rate", "camera_rate_hz": "camera_rate", "loop.models_dir": "models_dir",
     "occlusion.count": "occlusion_count", "occlusion.radius_px": "occlusion_radius",
     "occlusion.opacity": "occlusion_opacity", "occlusion.speed_px_per_frame": "occlusion_speed",
-    "world.background": "background", "backgrounds": "backgrounds", "n_frames": "frames", "batch_size": "batch",
+    "world.background": ("background", "backgrounds"), "backgrounds": "backgrounds", "n_frames": "frames", "batch_size": "batch",
     "eval_frames": "eval_frames", "noise.gaussian_std": "gaussian_std",
 }
 _DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
@@ -44,7 +44,8 @@ def _flag_label(field: Optional[str], command) -> Optional[str]:
     if not field or field.startswith("-") or command is None:
         return field
     params = {p.name: p for p in command.params if isinstance(p, TyperOption)}
-    for cand in (_FIELD_TO_PARAM.get(field), field.replace(".", "_"), field.rsplit(".", 1)[-1],
+    alias = _FIELD_TO_PARAM.get(field, ())
+    for cand in (*((alias,) if isinstance(alias, str) else alias), field.replace(".", "_"), field.rsplit(".", 1)[-1],
                  field.split(".", 1)[0]):
         if cand and cand in params:
             flag = next((o for o in params[cand].opts if o.startswith("--")), params[cand].opts[0])

@@ -38,6 +38,12 @@ class SourceseekError(Exception):
     problem: str = ""
     fix: str | None = None
 
+    def __init__(self, problem: str = "", *, field: str | None = None, fix: str | None = None):
+        self.problem = str(problem)
+        self.field = field
+        self.fix = fix
+        super().__init__(self.message())
+
     def message(self, label: str | None = None) -> str:
         """The message, with the field shown as ``label`` (the CLI passes e.g. ``"loop.gate_px (--gate-px)"``)."""
         head = label or self.field
@@ -56,7 +62,7 @@ class ConfigError(SourceseekError, ValueError):
         self.field = str(field)
         self.problem = str(problem)
         self.fix = str(fix)
-        super().__init__(self.message())
+        Exception.__init__(self, self.message())
 
     @property
     def field_name(self) -> str:  # the name ScenarioError has always used
@@ -79,12 +85,16 @@ class _PathError(SourceseekError):
 
     default_field = "path"
 
-    def __init__(self, path: str | Path, problem: str, fix: str, *, field: str | None = None):
-        self.path = Path(path)
-        self.field = field or self.default_field
-        self.problem = f"{path}: {problem}"
-        self.fix = fix
-        super().__init__(self.message())
+    def __init__(self, path: str | Path, problem: str | None = None, fix: str | None = None, *,
+                 field: str | None = None):
+        if problem is None:  # the message-only form, ModelFileError("model file X not found. ...")
+            self.path, self.field, self.problem, self.fix = None, None, str(path), None
+        else:
+            self.path = Path(path)
+            self.field = field or self.default_field
+            self.problem = f"{path}: {problem}"
+            self.fix = fix
+        Exception.__init__(self, self.message())
 
     def __reduce__(self):
         return (_rebuild, (type(self), self.__dict__))
@@ -93,7 +103,7 @@ class _PathError(SourceseekError):
         return self.message()
 
 
-class ModelFileError(_PathError, ValueError):
+class ModelFileError(_PathError, RuntimeError):
     """A model file or models folder that cannot be used (missing, not a file, wrong format, wrong
     input size). ``path`` is the file or folder; ``field`` defaults to ``models_dir``."""
 
@@ -120,7 +130,7 @@ class RunInterrupted(SourceseekError):
         self.resume = resume
         self.signal_name = signal_name
         self.fix = f"to resume, run again: {resume}" if resume else None
-        super().__init__(self.message())
+        Exception.__init__(self, self.message())
 
     def __reduce__(self):
         return (_rebuild, (type(self), self.__dict__))

@@ -26,6 +26,8 @@ Usage::
 
 from __future__ import annotations
 
+from sourceseek.errors import ModelFileError, SourceseekError  # ModelFileError: a missing/corrupt/foreign model file
+
 import json
 import os
 import time
@@ -61,12 +63,8 @@ DetectorKind = Literal["yolo", "rtdetr"]
 BOX_FORMATS = ("xyxy_input_px", "cxcywh_normalized", "cxcywh_input_px_dense")
 
 
-class DetectorError(ValueError):
+class DetectorError(SourceseekError, ValueError):
     """Bad input to a detector (image shape, dtype, batch layout). The message names the fix."""
-
-
-class ModelFileError(RuntimeError):
-    """A model file is missing, corrupt, or not a sourceseek detector. Names the file and the rebuild command."""
 
 
 def rebuild_command(kind: str) -> str:

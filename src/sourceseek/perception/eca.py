@@ -27,6 +27,8 @@ Torch is imported only inside the training and export functions (the ``[train]``
 
 from __future__ import annotations
 
+from sourceseek.errors import SourceseekError
+
 import dataclasses
 import json
 import math
@@ -77,7 +79,7 @@ ECA_RENDER_SEED_OFFSET = 7_000_000
 _REBUILD_HINT = "rebuild it with `sourceseek train eca --out DIR` (needs the [train] extra) and copy DIR/eca.onnx"
 
 
-class EcaError(ValueError):
+class EcaError(SourceseekError, ValueError):
     """A bad ECA model file, frame or training setting. The message says how to fix it."""
 
 

@@ -23,6 +23,8 @@ ran), ``total`` (the whole ``estimate()`` call, >= the sum of the parts).
 
 from __future__ import annotations
 
+from sourceseek.errors import SourceseekError
+
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +47,7 @@ ESTIMATOR_KINDS = ("yolo", "rtdetr", "hybrid", "oracle")
 _STAGES = ("eca", "pre", "infer", "post", "total")
 
 
-class EstimatorError(ValueError):
+class EstimatorError(SourceseekError, ValueError):
     """Bad input to an estimator (wrong frame shape or dtype, unknown kind, missing truth for the oracle)."""
 
 
@@ -78,12 +80,28 @@ class PositionEstimate:
         return self.position_px is not None
 
 
+def check_models_dir(models_dir: str | Path | None) -> None:
+    """A ``models_dir`` must be an existing folder (the message says so, rather than asking for a retrain)."""
+    if models_dir is None:
+        return
+    from sourceseek.errors import ModelFileError
+
+    p = Path(models_dir)
+    fix = ("pass the folder that holds yolo.onnx, rtdetr.onnx and eca.onnx (what `sourceseek train KIND --out DIR` "
+           "exports), or leave it out to use the shipped models")
+    if not p.exists():
+        raise ModelFileError(p, "no such folder", fix)
+    if not p.is_dir():
+        raise ModelFileError(p, "is a file, not a folder", fix)
+
+
 def detector_model_path(kind: str, models_dir: str | Path | None = None) -> Path:
     """The ONNX file of detector ``kind`` ("yolo" or "rtdetr"): ``models_dir/<kind>.onnx`` or the shipped one."""
     from sourceseek.perception import detectors as _det
 
     if models_dir is None:
         return Path(_det.default_model_path(kind))
+    check_models_dir(models_dir)
     return Path(models_dir) / Path(_det.default_model_path(kind)).name
 
 
@@ -116,7 +134,9 @@ class _Base:
                                  f"(H, W, 3), got {type(image).__name__}. Fix: pass the camera frame as rendered")
         if image.dtype != np.uint8:
             raise EstimatorError(f"{self.kind} estimator: expected dtype uint8 (shape {self.input_shape}), got "
-                                 f"{image.dtype}. Fix: convert with np.clip(img, 0, 255).astype(np.uint8)")
+                                 f"{image.dtype}. Fix: convert a 0..1 float frame with "
+                                 f"(np.clip(img, 0, 1) * 255).round().astype(np.uint8), a 0..255 one with "
+                                 f"np.clip(img, 0, 255).round().astype(np.uint8)")
         if image.shape != self.input_shape:
             raise EstimatorError(f"{self.kind} estimator: expected an image of shape {self.input_shape} (H, W, 3), "
                                  f"got {image.shape}. Fix: render with world.Camera(..., scale={self.render_scale})")

@@ -22,6 +22,8 @@ Flips (both axes) are valid: the sprite is point-symmetric and the scene is top-
 
 from __future__ import annotations
 
+from sourceseek.errors import SourceseekError
+
 import json
 import math
 import os
@@ -62,7 +64,7 @@ CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
 TRAIN_KINDS = DETECTOR_KINDS + ("eca",)
 
 
-class TrainError(RuntimeError):
+class TrainError(SourceseekError, RuntimeError):
     """Training or export cannot proceed. The message names the problem and the fix."""
 
 

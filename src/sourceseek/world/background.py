@@ -68,12 +68,23 @@ def background_path(name_or_path: str | Path) -> Path:
                         "use one of " + ", ".join(shipped) + " or the path of an image file")
 
 
+def _open_unchecked(path: Path):
+    """``Image.open`` without PIL's own decompression-bomb refusal (which hides the size): the
+    header is read lazily, nothing is decoded, and :func:`_read_image` applies our pixel budget."""
+    saved = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None
+    try:
+        return Image.open(path)
+    finally:
+        Image.MAX_IMAGE_PIXELS = saved
+
+
 def _read_image(path: Path) -> np.ndarray:
     from ..limits import check_image_pixels
 
     try:
-        with Image.open(path) as im:
-            # the decoded size counts, not the file size: checked before decoding
+        with _open_unchecked(path) as im:
+            # the decoded size counts, not the file size: checked (from the header) before decoding
             check_image_pixels("world.background", im.size[0], im.size[1], f"the image {path}")
             im.load()
             if im.mode in ("I;16", "I;16B", "I;16L", "I", "F"):
@@ -82,9 +93,6 @@ def _read_image(path: Path) -> np.ndarray:
                 arr = np.clip(arr / hi * 255.0, 0, 255).astype(np.uint8)
                 return np.repeat(arr[:, :, None], 3, axis=2)
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except Image.DecompressionBombError as exc:  # PIL refuses it before we can see its size
-        raise LimitError("world.background", f"the image {path} is a decompression bomb ({exc})",
-                         "downscale the image (the camera renders the map at 100 x 60 px times the scale)") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError, ImportError) as exc:
         if isinstance(exc, LimitError):
             raise
