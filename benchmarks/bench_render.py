@@ -8,8 +8,11 @@
 3. Dataset generation rate including PNG encoding and atomic writes (``export_dataset``).
 4. Sub-pixel accuracy: centroid error of |render - render without robot| vs p, for this
    renderer and for the same sprite snapped to the nearest render pixel.
+5. The camera model (``--degrade``): frames/s at scale 2 for each effect, the presets and
+   everything on, interleaved in chunks with the clean ``Camera.render`` baseline (the ratio is
+   robust to the machine's load; wall and process CPU time both reported).
 
-Usage: ``python benchmarks/bench_render.py [--quick]``
+Usage: ``python benchmarks/bench_render.py [--quick] [--only camera_model]``
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from sourceseek.world import Camera, NoiseSpec, OcclusionSpec, free_map_positions, paper_scenario  # noqa: E402
+from sourceseek.world import (Camera, NoiseSpec, OcclusionSpec, free_map_positions, paper_scenario,  # noqa: E402
+                              parse_degrade)
 from sourceseek.world import render as R  # noqa: E402
 from sourceseek.world.dataset import export_dataset  # noqa: E402
 
@@ -68,13 +72,70 @@ def centroid_err(cam: Camera, pts, snap: bool) -> np.ndarray:
     return np.asarray(errs)
 
 
+CAMERA_MODEL_VARIANTS = {
+    "motion_blur=10ms": "motion_blur=10ms", "defocus=1": "defocus=1", "noise=12": "noise=12",
+    "light/contrast/haze/glare/shadow/haze_band (harsh levels)":
+        "low_light=0.5,contrast=0.7,haze=0.3,glare=0.4,shadow=0.6,haze_band=0.6",
+    "texture=cracked_land": "texture=cracked_land", "occlusion=3": "occlusion=3", "jpeg=30": "jpeg=30",
+    "mild": "mild", "harsh": "harsh",
+    "ALL but JPEG (harsh,occlusion=3,texture=cracked_land,jpeg=off)": "harsh,occlusion=3,texture=cracked_land,jpeg=off",
+    "ALL (harsh,occlusion=3,texture=cracked_land)": "harsh,occlusion=3,texture=cracked_land",
+}
+
+
+def interleaved_rates(fns: dict, rounds: int, chunk: int) -> dict:
+    """frames/s (wall, CPU) of each ``fn(i)``, run in turns of ``chunk`` frames for ``rounds``
+    rounds so that a change in machine load hits them alike."""
+    tot = {k: [0.0, 0.0, 0] for k in fns}
+    i = 0
+    for fn in fns.values():
+        fn(0)
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(chunk):
+                fn(i)
+                i += 1
+            tot[k][0] += time.perf_counter() - w0
+            tot[k][1] += time.process_time() - c0
+            tot[k][2] += chunk
+    return {k: (n / w, n / c) for k, (w, c, n) in tot.items()}
+
+
+def bench_camera_model(pts, rounds: int) -> None:
+    print("## 5. camera model, scale 2, background ocean2, seed 1 (frames/s: wall | CPU; ratio = wall time per frame "
+          "/ clean Camera.render's, same process, interleaved)")
+    clean = Camera(SC, background="ocean2", scale=2)
+    legacy = Camera(SC, background="ocean2", scale=2, occlusion=OcclusionSpec(count=3),
+                    noise=NoiseSpec(gaussian_std=8.0, salt_pepper=0.01, blur_sigma_px=0.5, brightness=10, contrast=1.1))
+    fns = {"clean Camera.render (baseline)": lambda i: clean.render(pts[i % len(pts)], i),
+           "legacy NoiseSpec all disturbances": lambda i: legacy.render(pts[i % len(pts)], i)}
+    builds = {}
+    for name, text in CAMERA_MODEL_VARIANTS.items():
+        t = time.perf_counter()
+        cam = Camera(SC, background="ocean2", scale=2, seed=1, degrade=parse_degrade(text))
+        cam.render(pts[0], 0)
+        builds[name] = time.perf_counter() - t
+        fns[name] = (lambda c: (lambda i: c.render(pts[i % len(pts)], i)))(cam)
+    res = interleaved_rates(fns, rounds, 100)
+    base_wall = res["clean Camera.render (baseline)"][0]
+    for name, (wall, cpu) in res.items():
+        b = f", camera build + first frame {builds[name] * 1e3:.0f} ms" if name in builds else ""
+        print(f"{name}: {wall:,.0f} | {cpu:,.0f} frames/s, {base_wall / wall:.2f}x the clean frame's time "
+              f"({1e6 / wall - 1e6 / base_wall:,.0f} us over it){b}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", choices=["camera_model"], default=None)
     args = ap.parse_args()
     nf = 2000 if args.quick else 20000
     rng = np.random.default_rng(0)
     pts = free_map_positions(SC, 4096, rng)
+    if args.only == "camera_model":
+        bench_camera_model(pts, 5 if args.quick else 30)
+        return
     print("## 1. one frame, 60 x 100 map")
     for scale in (1, 2):
         cam = Camera(SC, background="grassland", scale=scale)
@@ -119,6 +180,7 @@ def main() -> None:
             es = centroid_err(cam, far, snap=True)
             print(f"uniform bg {bg:3d}, scale {scale}: sub-pixel RMS {np.sqrt(np.mean(e ** 2)):.4f} max {e.max():.4f} | "
                   f"snapped to render pixels RMS {np.sqrt(np.mean(es ** 2)):.4f} max {es.max():.4f}")
+    bench_camera_model(pts, 5 if args.quick else 30)
 
 
 if __name__ == "__main__":

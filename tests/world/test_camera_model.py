@@ -188,7 +188,7 @@ def _reference_pre_noise(cam, p, frame_index):
     if p is not None:
         i0, i1, j0, j1 = 0, cam.height, 0, cam.width
         acc = np.zeros_like(f)
-        pts = pipe.exposure_samples(p, pipe.default_velocity(frame_index))
+        pts = pipe.quantised_samples(pipe.exposure_samples(p, pipe.default_velocity(frame_index)))
         for q in pts:
             a_out, a_hull, a_deck = (a[..., None] for a in cam.sprite_alphas(q[0], q[1], i0, i1, j0, j1))
             c = f + (OUTLINE_RGB - f) * a_out
@@ -210,7 +210,7 @@ def test_fast_path_matches_the_full_frame_reference(p):
     model = dataclasses.replace(parse_degrade("harsh,occlusion=4,jpeg=off"), noise=CameraModel().noise)
     cam = Camera(SC, background="grassland", scale=2, seed=3, degrade=model)
     for k in (0, 9):
-        F, dirty = cam.pipeline().pre_noise(cam.pipeline().exposure_samples(p, cam.pipeline().default_velocity(k)), k)
+        F, _ = cam.pipeline().pre_noise(cam.pipeline().exposure_samples(p, cam.pipeline().default_velocity(k)), k)
         ref = _reference_pre_noise(cam, p, k)
         assert np.abs(F[:cam.height, :cam.width] - ref).max() < 2e-3
         # without noise and JPEG the frame is the quantised reference

@@ -36,6 +36,8 @@ _RT_LEN = 1 << 16
 _Z_LEN = 1 << 20
 _JPEG_ROW_BLOCKS = 128
 _MAX_STREAK_SAMPLES = 64
+_STREAK_SPACING = 1.0  # render px between exposure samples (the sprite's edge ramp is 1 render px wide)
+_PHASES = 16  # motion-blur samples are drawn on a 1/16-render-pixel grid (templates, see _streak_templates)
 
 
 def _splitmix(x: int) -> int:
@@ -104,6 +106,7 @@ class SeparableKernel:
         self.rows = [vt[i].astype(np.float32) for i in np.flatnonzero(keep)]
         self.r = kernel.shape[0] // 2
         self.kernel = kernel
+        self._cache: dict = {}
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         from scipy.ndimage import correlate1d
@@ -115,6 +118,30 @@ class SeparableKernel:
             t = correlate1d(t, w, axis=1, mode="nearest")[:, r:x.shape[1] - r]
             out = t if out is None else out + t
         return out
+
+    def _matrices(self, h: int, w: int):
+        key = (h, w)
+        m = self._cache.get(key)
+        if m is None:
+            k = 2 * self.r + 1
+            cv = np.zeros((len(self.cols), h - k + 1, h), np.float32)
+            ch = np.zeros((len(self.rows), w, w - k + 1), np.float32)
+            for t, (c, r) in enumerate(zip(self.cols, self.rows)):
+                for i in range(h - k + 1):
+                    cv[t, i, i:i + k] = c
+                for j in range(w - k + 1):
+                    ch[t, j:j + k, j] = r
+            if len(self._cache) > 256:
+                self._cache.clear()
+            m = self._cache[key] = (cv[:, None], ch[:, None])
+        return m
+
+    def apply_small(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`apply` as two batched matrix products (banded matrices cached per window
+        size): faster for the small windows of the per-frame robot patch."""
+        cv, ch = self._matrices(x.shape[0], x.shape[1])
+        t = np.matmul(cv, x.transpose(2, 0, 1)[None])  # (R, 3, h - 2r, w)
+        return np.matmul(t, ch).sum(axis=0).transpose(1, 2, 0)  # (h - 2r, w - 2r, 3)
 
     def apply_nearest(self, x: np.ndarray) -> np.ndarray:
         """Same-size correlation with edge replication ('nearest' boundary)."""
@@ -198,13 +225,21 @@ class DegradedRenderer:
             if k.shape[0] > 1:
                 self.kernel = SeparableKernel(k)
                 self.kr = self.kernel.r
-        pre = self.scene * self.G + self.O if not self.identity_affine else self.scene.astype(np.float32)
-        pre = self._blur(pre)
+        self.scene_aff = (np.ascontiguousarray(self.scene * self.G + self.O, dtype=np.float32)
+                          if not self.identity_affine else self.scene)
+        pre = self._blur(self.scene_aff)
         # ---- block layout (8 x 8, padded by edge replication)
         self.Hp, self.Wp = -(-H // 8) * 8, -(-W // 8) * 8
         self.nbh, self.nbw = self.Hp // 8, self.Wp // 8
         self.nb = self.nbh * self.nbw
         self.pre_pad = np.pad(pre, ((0, self.Hp - H), (0, self.Wp - W), (0, 0)), mode="edge").astype(np.float32)
+        self._work = self.pre_pad.copy()  # the frame before the sensor; painted regions restored after each frame
+        self._painted: list = []
+        occ = camera.occlusion
+        self.bubble_rgb = (None if occ is None else
+                           np.ascontiguousarray(self.G * np.float32(occ.intensity) + self.O, dtype=np.float32))
+        self._xc32 = camera._xc.astype(np.float32)
+        self._yc32 = camera._yc.astype(np.float32)
         self.noise_ab = model.noise.variance_coefficients() if model.noise.active else None
         self.quality = model.jpeg.quality
         M = model.pool_size if self.noise_ab is not None else 1
@@ -228,10 +263,11 @@ class DegradedRenderer:
         if self.noise_ab is not None:
             self.z_len = max(_Z_LEN, 4 * self.nb * 192)
             self.ztab = np.random.default_rng([self.seed & 0xFFFFFFFF, _STREAM_Z]).standard_normal(
-                self.z_len + self.nb * 192, dtype=np.float32)
+                self.z_len + self.Hp * self.Wp * 3, dtype=np.float32)
         from .render import DECK_RGB, HULL_RGB, OUTLINE_RGB
 
-        self._rgb = (OUTLINE_RGB.astype(np.float32), HULL_RGB.astype(np.float32), DECK_RGB.astype(np.float32))
+        self._templates = None
+        self._sprite_rgb = np.stack([OUTLINE_RGB, HULL_RGB, DECK_RGB], axis=1).astype(np.float32)  # (3 ch, 3 layers)
 
     # ------------------------------------------------------------------ helpers
     def _blur(self, img: np.ndarray) -> np.ndarray:
@@ -241,12 +277,19 @@ class DegradedRenderer:
 
     def _noisy(self, f: np.ndarray, z: np.ndarray) -> np.ndarray:
         a, b = self.noise_ab
-        return f + np.sqrt(np.maximum(f, 0.0) * np.float32(a) + np.float32(b)) * z
+        sd = np.maximum(f, np.float32(0))
+        sd *= np.float32(a)
+        sd += np.float32(b)
+        np.sqrt(sd, out=sd)
+        sd *= z
+        sd += f
+        return sd
 
     @staticmethod
     def _quantise(f: np.ndarray) -> np.ndarray:
-        g = np.clip(f, 0.0, 255.0)
-        g += 0.5
+        g = np.maximum(f, np.float32(0))
+        np.minimum(g, np.float32(255), out=g)
+        g += np.float32(0.5)
         return g.astype(np.uint8)
 
     # ------------------------------------------------------------------ the robot
@@ -269,14 +312,82 @@ class DegradedRenderer:
         length = float(np.hypot(*streak)) * self.cam.scale
         if length == 0:
             return p[None, :]
-        K = int(min(_MAX_STREAK_SAMPLES, max(2, math.ceil(length / 0.5) + 1)))
+        K = int(min(_MAX_STREAK_SAMPLES, max(2, math.ceil(length / _STREAK_SPACING) + 1)))
         u = (np.arange(K) + 0.5) / K - 0.5
         return p[None, :] + u[:, None] * streak[None, :]
+
+    def path_samples(self, path: np.ndarray) -> np.ndarray:
+        """A path (K, 2) taken at equal time steps over the exposure, resampled (linear
+        interpolation) at the midpoints of equal time slices, as :meth:`exposure_samples`."""
+        tk = np.linspace(0.0, 1.0, len(path))
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * self.cam.scale if len(path) > 1 else 0.0
+        k = int(min(_MAX_STREAK_SAMPLES, max(2, math.ceil(length / _STREAK_SPACING) + 1)))
+        u = (np.arange(k) + 0.5) / k
+        return np.stack([np.interp(u, tk, path[:, 0]), np.interp(u, tk, path[:, 1])], axis=1)
+
+    def _sprite_weights(self, xs: np.ndarray, ys: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Compositing weights (K, 4, h, w) (background, outline, hull, deck) of the sprite centred at
+        (px[k], py[k]) (map px) on the pixel-centre grid xs (w,), ys (h,) (map px), float32."""
+        f32 = np.float32
+        s = self.cam.scale
+        g = self.cam.sprite
+        K = len(px)
+        dx = (xs.astype(f32) - px.astype(f32)[:, None])[:, None, :]  # (K, 1, w)
+        dy = (ys.astype(f32) - py.astype(f32)[:, None])[:, :, None]  # (K, h, 1)
+        dy2 = dy * dy
+        ex = np.abs(dx)
+        ex -= f32(g.half_len)
+        np.maximum(ex, 0, out=ex)
+        ex *= ex
+        d_seg = ex + dy2  # squared distance to the hull's spine (K, h, w)
+        np.sqrt(d_seg, out=d_seg)
+        d_c = dx * dx + dy2
+        np.sqrt(d_c, out=d_c)
+        wts = np.empty((K, 4, len(ys), len(xs)), f32)
+        w_b, a_out, a_hull, a_deck = wts[:, 0], wts[:, 1], wts[:, 2], wts[:, 3]
+        for dst, dist, c in ((a_out, d_seg, 0.5 + (g.beam_radius + g.outline) * s),
+                             (a_hull, d_seg, 0.5 + g.beam_radius * s), (a_deck, d_c, 0.5 + g.deck_radius * s)):
+            np.multiply(dist, f32(-s), out=dst)
+            dst += f32(c)
+            np.maximum(dst, 0, out=dst)
+            np.minimum(dst, 1, out=dst)
+        # layered compositing, expanded: c = base*(1-ao)(1-ah)(1-ad) + O*ao(1-ah)(1-ad) + H*ah(1-ad) + D*ad,
+        # averaged over the exposure samples (weights per pixel, colours per channel)
+        np.subtract(1, a_deck, out=w_b)  # 1 - ad
+        a_hull *= w_b  # w_h = ah (1 - ad)
+        w_b -= a_hull  # (1 - ah)(1 - ad)
+        a_out *= w_b  # w_o
+        w_b -= a_out  # w_b
+        return wts
+
+    def _streak_templates(self):
+        """The sprite's weights at Q x Q sub-pixel phases (1/Q render px), for the motion-blur
+        samples: (Q, Q, 4, 2R+1, 2R+1), pixel (jy + r - R, jx + c - R) for a sample at render
+        position (jx + (qx + 0.5)/Q, jy + (qy + 0.5)/Q)."""
+        if self._templates is None:
+            s = self.cam.scale
+            R = int(math.ceil(self.cam._reach * s)) + 1
+            q = (np.arange(_PHASES) + 0.5) / _PHASES  # sample offsets within the pixel (render px)
+            grid = (np.arange(-R, R + 1) + 0.5) / s  # pixel centres relative to the pixel's origin (map px)
+            w = self._sprite_weights(grid, grid, np.repeat(q / s, _PHASES), np.tile(q / s, _PHASES))
+            w[:, 0] -= 1.0  # background weight minus 1: it is 1 wherever a sample's template does not reach
+            # sample k = (qx, qy) = (k // Q, k % Q)
+            self._templates = (np.ascontiguousarray(w.reshape(_PHASES, _PHASES, 4, 2 * R + 1, 2 * R + 1)
+                                                    .transpose(1, 0, 2, 3, 4)), R)
+        return self._templates
+
+    def quantised_samples(self, pts: np.ndarray) -> np.ndarray:
+        """Where the motion-blur samples are drawn: ``pts`` rounded to the 1/Q-render-pixel phase
+        grid (at most 1/(2 Q scale) map px away); a single sample is drawn exactly."""
+        if len(pts) == 1:
+            return pts
+        s = self.cam.scale
+        X = np.asarray(pts, dtype=np.float64) * s
+        return (np.floor(X) + (np.floor((X - np.floor(X)) * _PHASES) + 0.5) / _PHASES) / s
 
     def _paint_robot(self, F: np.ndarray, pts: np.ndarray):
         cam = self.cam
         s = cam.scale
-        g = cam.sprite
         r = cam._reach
         H, W = self.H, self.W
         j0 = max(0, int(math.floor((pts[:, 0].min() - r) * s)))
@@ -285,33 +396,35 @@ class DegradedRenderer:
         i1 = min(H, int(math.ceil((pts[:, 1].max() + r) * s)) + 1)
         if j0 >= j1 or i0 >= i1:
             return None
-        f32 = np.float32
-        dx = (cam._xc[j0:j1][None, None, :] - pts[:, 0][:, None, None]).astype(f32)
-        dy = (cam._yc[i0:i1][None, :, None] - pts[:, 1][:, None, None]).astype(f32)
-        ex = np.maximum(np.abs(dx) - f32(g.half_len), f32(0))
-        d_seg = np.sqrt(ex * ex + dy * dy)
-        d_seg *= f32(-s)
-        a_out = np.clip(d_seg + f32(0.5 + (g.beam_radius + g.outline) * s), 0, 1)
-        a_hull = np.clip(d_seg + f32(0.5 + g.beam_radius * s), 0, 1)
-        a_deck = np.clip(f32(0.5 + g.deck_radius * s) - np.sqrt(dx * dx + dy * dy) * f32(s), 0, 1)
-        # layered compositing, expanded: c = base*(1-ao)(1-ah)(1-ad) + O*ao(1-ah)(1-ad) + H*ah(1-ad) + D*ad,
-        # averaged over the exposure samples (weights are per pixel, colours per channel)
-        nd = 1 - a_deck
-        w_h = a_hull * nd
-        w_o = a_out * (nd - w_h)
-        w_b = nd - w_h - w_o
-        if len(pts) > 1:
-            w_b, w_o, w_h, w_d = w_b.mean(axis=0), w_o.mean(axis=0), w_h.mean(axis=0), a_deck.mean(axis=0)
-        else:
-            w_b, w_o, w_h, w_d = w_b[0], w_o[0], w_h[0], a_deck[0]
-        out_rgb, hull_rgb, deck_rgb = self._rgb
+        K = len(pts)
+        if K == 1:  # exact sub-pixel sprite
+            m = self._sprite_weights(self._xc32[j0:j1], self._yc32[i0:i1], pts[:, 0], pts[:, 1])[0]
+        else:  # the exposure samples from the phase templates, accumulated on the unclipped extent
+            T, R = self._streak_templates()
+            X = pts * s
+            jx = np.floor(X[:, 0]).astype(int)
+            jy = np.floor(X[:, 1]).astype(int)
+            qx = np.minimum((X[:, 0] - jx) * _PHASES, _PHASES - 1).astype(int)
+            qy = np.minimum((X[:, 1] - jy) * _PHASES, _PHASES - 1).astype(int)
+            a0, b0 = jy.min() - R, jx.min() - R
+            acc = np.zeros((4, jy.max() - a0 + R + 1, jx.max() - b0 + R + 1), np.float32)
+            acc[0] = K
+            n = 2 * R + 1
+            r0, c0 = jy - jy.min(), jx - jx.min()  # template origin (pixel jy - R) in the accumulator
+            for k in range(K):
+                acc[:, r0[k]:r0[k] + n, c0[k]:c0[k] + n] += T[qy[k], qx[k]]
+            # the patch [i0, i1) x [j0, j1) inside the accumulator (which covers it: reach + 1 px)
+            m = acc[:, i0 - a0:i1 - a0, j0 - b0:j1 - b0]
+            m *= np.float32(1.0 / K)
         base = self.scene[i0:i1, j0:j1]
-        patch = (base * w_b[..., None] + out_rgb * w_o[..., None] + hull_rgb * w_h[..., None]
-                 + deck_rgb * w_d[..., None])
+        hw = m.shape[1] * m.shape[2]
+        patch = base * m[0][..., None]
+        patch += (self._sprite_rgb @ m[1:].reshape(3, hw)).T.reshape(base.shape)
+        if not self.identity_affine:
+            patch *= self.G[i0:i1, j0:j1]
+            patch += self.O[i0:i1, j0:j1]
         kr = self.kr
         if kr == 0:
-            if not self.identity_affine:
-                patch = patch * self.G[i0:i1, j0:j1] + self.O[i0:i1, j0:j1]
             F[i0:i1, j0:j1] = patch
             return i0, i1, j0, j1
         # the blurred frame differs from the blurred static layer within kr of the patch; that
@@ -319,55 +432,104 @@ class DegradedRenderer:
         oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
         wi0, wi1, wj0, wj1 = oi0 - kr, oi1 + kr, oj0 - kr, oj1 + kr
         ci0, ci1, cj0, cj1 = max(0, wi0), min(H, wi1), max(0, wj0), min(W, wj1)
-        win = self.scene[ci0:ci1, cj0:cj1].copy()
+        win = self.scene_aff[ci0:ci1, cj0:cj1].copy()
         win[i0 - ci0:i1 - ci0, j0 - cj0:j1 - cj0] = patch
-        if not self.identity_affine:
-            win = win * self.G[ci0:ci1, cj0:cj1] + self.O[ci0:ci1, cj0:cj1]
-        pads = ((ci0 - wi0, wi1 - ci1), (cj0 - wj0, wj1 - cj1), (0, 0))
-        if any(a or b for a, b in pads[:2]):
-            win = np.pad(win, pads, mode="edge")
-        F[oi0:oi1, oj0:oj1] = self.kernel.apply(win)
+        if (ci0, ci1, cj0, cj1) != (wi0, wi1, wj0, wj1):  # edge replication beyond the image ('nearest')
+            rows = np.clip(np.arange(wi0, wi1), 0, H - 1) - ci0
+            cols = np.clip(np.arange(wj0, wj1), 0, W - 1) - cj0
+            win = win[rows[:, None], cols[None, :]]
+        F[oi0:oi1, oj0:oj1] = self.kernel.apply_small(win)
         return oi0, oi1, oj0, oj1
 
     # ------------------------------------------------------------------ frame
+    def _bubbles(self, F: np.ndarray, bubbles) -> list:
+        """Composite the bubbles onto F; their alphas are computed in one batch over boxes of a common size."""
+        s = self.cam.scale
+        boxes = []
+        for b in bubbles:
+            r = b.radius + 1.0 / s
+            j0 = max(0, int(math.floor((b.x - r) * s)))
+            j1 = min(self.W, int(math.ceil((b.x + r) * s)) + 1)
+            i0 = max(0, int(math.floor((b.y - r) * s)))
+            i1 = min(self.H, int(math.ceil((b.y + r) * s)) + 1)
+            if j0 < j1 and i0 < i1:
+                boxes.append((i0, i1, j0, j1, b))
+        if not boxes:
+            return []
+        hm = max(i1 - i0 for i0, i1, _, _, _ in boxes)
+        wm = max(j1 - j0 for _, _, j0, j1, _ in boxes)
+        n = len(boxes)
+        xs = np.empty((n, wm), np.float32)
+        ys = np.empty((n, hm), np.float32)
+        par = np.empty((3, n), np.float32)
+        for k, (i0, i1, j0, j1, b) in enumerate(boxes):  # boxes near the edge are shorter: pad the coordinates
+            xs[k] = (np.arange(j0, j0 + wm) + 0.5) / s - b.x
+            ys[k] = (np.arange(i0, i0 + hm) + 0.5) / s - b.y
+            par[:, k] = (-b.opacity * s, b.opacity * (0.5 + b.radius * s), b.opacity)
+        xs *= xs
+        ys *= ys
+        d = xs[:, None, :] + ys[:, :, None]
+        np.sqrt(d, out=d)
+        d *= par[0][:, None, None]
+        d += par[1][:, None, None]
+        np.maximum(d, 0, out=d)
+        np.minimum(d, par[2][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
+        a = d[..., None]
+        rects = []
+        for k, (i0, i1, j0, j1, _) in enumerate(boxes):
+            f = F[i0:i1, j0:j1]
+            t = self.bubble_rgb[i0:i1, j0:j1] - f
+            t *= a[k, :i1 - i0, :j1 - j0]
+            f += t
+            rects.append((i0, i1, j0, j1))
+        return rects
+
     def pre_noise(self, pts: np.ndarray | None, frame_index: int):
-        """The frame before the sensor, padded (Hp, Wp, 3) float32, and the dirty-block mask."""
-        F = self.pre_pad.copy()
-        dirty = np.zeros((self.nbh, self.nbw), bool)
+        """The frame before the sensor, padded (Hp, Wp, 3) float32 (a work buffer, valid until the
+        next call), and the block-aligned rectangles (i0, i1, j0, j1) where it differs from the
+        static layer's."""
+        F = self._work
+        for i0, i1, j0, j1 in self._painted:
+            F[i0:i1, j0:j1] = self.pre_pad[i0:i1, j0:j1]
+        painted = self._painted = []
         if pts is not None:
             rect = self._paint_robot(F, pts)
             if rect is not None:
-                dirty[rect[0] // 8:-(-rect[1] // 8), rect[2] // 8:-(-rect[3] // 8)] = True
-        if self.cam.occlusion is not None:
-            for b in self.cam.bubbles(frame_index):
-                sl, a = self.cam._bubble_alpha(b)
-                if sl is None:
-                    continue
-                a = a[..., None].astype(np.float32)
-                col = self.G[sl] * np.float32(b.intensity) + self.O[sl]
-                F[sl] += (col - F[sl]) * a
-                dirty[sl[0].start // 8:-(-sl[0].stop // 8), sl[1].start // 8:-(-sl[1].stop // 8)] = True
-        return F, dirty
+                painted.append(rect)
+        if self.bubble_rgb is not None:
+            painted += self._bubbles(F, self.cam.bubbles(frame_index))
+        # the 8 x 8 blocks they touch
+        return F, [(i0 // 8 * 8, -(-i1 // 8) * 8, j0 // 8 * 8, -(-j1 // 8) * 8) for i0, i1, j0, j1 in painted]
 
     def render(self, pts: np.ndarray | None, frame_index: int) -> np.ndarray:
-        F, dirty = self.pre_noise(pts, frame_index)
+        F, rects = self.pre_noise(pts, frame_index)
         # background: each 8-row band of the frame from one of the M precomputed realisations
         if self.M > 1:
             o1 = frame_hash(self.seed, frame_index, 1) % _RT_LEN
-            out = self.pool[self.rtab[o1:o1 + self.nbh], self.band_ids]
+            out = self.pool[self.rtab[o1:o1 + self.nbh], self.band_ids].reshape(self.Hp, self.Wp, 3)
         else:
-            out = self.pool[0].copy()
-        bi, bj = np.nonzero(dirty)
-        if bi.size:
-            Fd = F.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj]  # (n, 8, 8, 3)
+            out = self.pool[0].reshape(self.Hp, self.Wp, 3).copy()
+        if len(rects) == 1 and self.quality is None:  # one rectangle: process it in place
+            i0, i1, j0, j1 = rects[0]
+            f = F[i0:i1, j0:j1]
             if self.noise_ab is not None:
                 o2 = frame_hash(self.seed, frame_index, 2) % self.z_len
-                Fd = self._noisy(Fd, self.ztab[o2:o2 + Fd.size].reshape(Fd.shape))
-            u = self._quantise(Fd)
+                f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
+            out[i0:i1, j0:j1] = self._quantise(f)
+        elif rects:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
+            dirty = np.zeros((self.nbh, self.nbw), bool)
+            for i0, i1, j0, j1 in rects:
+                dirty[i0 // 8:i1 // 8, j0 // 8:j1 // 8] = True
+            bi, bj = np.nonzero(dirty)
+            f = F.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj]  # (n, 8, 8, 3)
+            if self.noise_ab is not None:
+                o2 = frame_hash(self.seed, frame_index, 2) % self.z_len
+                f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
+            u = self._quantise(f)
             if self.quality is not None:
                 u = jpeg_blocks(u, self.quality)
             out.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj] = u
-        img = out.reshape(self.Hp, self.Wp, 3)
+        img = out
         if self.Hp != self.H or self.Wp != self.W:
             img = np.ascontiguousarray(img[:self.H, :self.W])
         return img

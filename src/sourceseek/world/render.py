@@ -383,13 +383,7 @@ class Camera:
         tk = np.linspace(0.0, 1.0, len(path))
         label = (float(np.interp(0.5, tk, path[:, 0])), float(np.interp(0.5, tk, path[:, 1])))
         self._check_p(label)
-        if self.exposure_s == 0:
-            pts = np.asarray([label])
-        else:  # resample to the midpoints of K' equal time slices (as render does)
-            length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * self.scale if len(path) > 1 else 0.0
-            k = max(2, min(64, math.ceil(length / 0.5) + 1))
-            u = (np.arange(k) + 0.5) / k
-            pts = np.stack([np.interp(u, tk, path[:, 0]), np.interp(u, tk, path[:, 1])], axis=1)
+        pts = np.asarray([label]) if self.exposure_s == 0 else pipe.path_samples(path)
         return pipe.render(pts, int(frame_index)), label
 
     def _disturb(self, img: np.ndarray, frame_index: int) -> np.ndarray:
