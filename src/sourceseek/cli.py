@@ -469,7 +469,7 @@ def reproduce_cmd(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reproduce
+    from sourceseek.experiments.reproduce import ReproduceConfig, reproduce
 
     console = Console()
     try:
@@ -481,17 +481,19 @@ def reproduce_cmd(
         cfg = ReproduceConfig(camera_rate_hz=camera_rate, t_final=t_final, eval_frames=eval_frames, workers=workers,
                               seed=seed, animations=animations, degrade=degrade, random_starts=random_starts,
                               saddle_comparison=saddle, **extra)
-        ev, loops = plan_jobs(cfg, stalling_start_px=cfg.behind_start_px if saddle else None)  # (to count them)
         with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                       TimeElapsedColumn(), console=console) as prog:
-            task = prog.add_task("", total=len(loops) + 1)
+            task = prog.add_task("planning (the saddle start is found by bisection once)", total=None)
+
+            def planned(jobs):  # the library's one plan sizes the bar
+                prog.update(task, total=len(jobs), description="")
 
             def tick(o):
                 prog.update(task, advance=1, description=f"{o.name}: {o.status}")
                 if o.status == "failed":
                     console.print(f"failed {o.name}:\n{o.error}", markup=False, highlight=False)
 
-            page = reproduce(out, config=cfg, on_outcome=tick, force=force)
+            page = reproduce(out, config=cfg, on_outcome=tick, on_plan=planned, force=force)
     except (ValueError, RuntimeError) as exc:
         _fail(exc)
     _say(f"report: {page}  (and {page.with_suffix('.md')})")

@@ -71,3 +71,34 @@ def test_bad_options_are_refused_before_any_run():
         value = str(next(iter(kw.values())))
         r = CliRunner().invoke(app, ["reproduce", flag, value, "--out", "/nonexistent/never-created"])
         assert r.exit_code == 2 and f"{field} ({flag})" in r.output, r.output
+
+
+def test_the_cli_progress_bar_is_sized_by_the_plan_reproduce_runs(tmp_path, monkeypatch):
+    """The bug: the bar ended at 69/65 because the CLI planned without the saddle comparison."""
+    import re
+
+    from typer.testing import CliRunner
+
+    import sourceseek.experiments.reproduce as rep
+    from sourceseek.cli import app
+    from sourceseek.experiments.runner import JobOutcome
+
+    monkeypatch.setattr(rep, "stalling_start", lambda out, config, scenario=None: (10.0, 26.4))  # skip the bisection
+    ran = []
+
+    def fake_run_jobs(fn, jobs, root, *, workers=None, on_outcome=None, **kw):
+        outs = [JobOutcome(name=j.name, status="ok", wall_s=0.0) for j in jobs]
+        for o in outs:
+            ran.append(o.name)
+            on_outcome(o)
+        return outs
+
+    monkeypatch.setattr(rep, "run_jobs", fake_run_jobs)
+    monkeypatch.setattr(rep, "build_report", lambda out, *a, **k: (out / "report.md", out / "report.html"))
+    res = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    planned = rep.plan_reproduction(tmp_path / "p", rep.ReproduceConfig())
+    assert len(ran) == len(planned) == 1 + 64 + 4  # Table 1, the loop runs, the 4 runs from the saddle
+    assert [j.name for j in planned].count("saddle__hybrid__smooth") == 1
+    done, total = map(int, re.findall(r"(\d+)/(\d+)", res.output)[-1])
+    assert done == total == len(ran)

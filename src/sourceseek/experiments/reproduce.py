@@ -36,7 +36,8 @@ from ..world.scenario import Scenario, paper_scenario
 from .report import Report
 from .runner import JobOutcome, run_jobs
 
-__all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "run_loop_job", "run_eval_job", "reproduce"]
+__all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "plan_reproduction", "run_loop_job", "run_eval_job",
+           "reproduce"]
 
 PAPER_BACKGROUNDS = _config.PAPER_BACKGROUNDS
 LOOP_DETECTORS = tuple(d for d in _config.POSITION_SOURCES if d != "noisy")  # the paper's comparison: no noisy oracle
@@ -271,10 +272,25 @@ REPRODUCE_OUTPUTS = ("runs", "report.md", "report.html", "outcomes.json", "close
 _REPORT_FILES = ("report.md", "report.html", "outcomes.json", "closed_loop_summaries.json")
 
 
+def plan_reproduction(out: str | Path, config: ReproduceConfig = ReproduceConfig(),
+                      scenario: Scenario | None = None) -> list[EvalJob | LoopJob]:
+    """Every job :func:`reproduce` runs into ``out``, in run order (the Table-1 evaluation first),
+    the hybrid-vs-smooth comparison from the saddle included when ``config.saddle_comparison``
+    (its start is found by bisection once and cached in ``out/stalling_start.json``). The one plan:
+    :func:`reproduce` runs exactly this list, so a progress bar sized by it ends at N/N."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    saddle = stalling_start(out, config, scenario) if config.saddle_comparison else None
+    ev, loops = plan_jobs(config, scenario, stalling_start_px=saddle)
+    return [ev, *loops]
+
+
 def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), scenario: Scenario | None = None,
-              on_outcome: Callable[[JobOutcome], None] | None = None, force: bool = False) -> Path:
+              on_outcome: Callable[[JobOutcome], None] | None = None,
+              on_plan: Callable[[list[EvalJob | LoopJob]], None] | None = None, force: bool = False) -> Path:
     """Run (or resume) everything into ``out`` and write ``out/report.md`` and ``out/report.html``.
-    Returns the path of the HTML report.
+    ``on_plan(jobs)`` is called once with :func:`plan_reproduction`'s list before any job runs,
+    ``on_outcome(outcome)`` once per job as it finishes. Returns the path of the HTML report.
 
     ``out`` is claimed first (:func:`sourceseek.io.output_folder`: locked, a folder holding other
     files is refused unless ``force``); the previous report is removed so that an interrupted run
@@ -289,14 +305,15 @@ def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), s
     with output_folder(out, command="reproduce", outputs=REPRODUCE_OUTPUTS, resumable=True, fresh=_REPORT_FILES,
                        force=force, marker="report.html"), StopOnSignal():
         try:
-            saddle = stalling_start(out, config, scenario) if config.saddle_comparison else None
+            jobs = plan_reproduction(out, config, scenario)
         except StopRequested as exc:
             raise RunInterrupted(f"stopped by {exc.signal_name} while searching the saddle start, before any "
                                  f"run started", signal_name=exc.signal_name) from None
-        ev, loops = plan_jobs(config, scenario, stalling_start_px=saddle)
-        # the evaluation is the longest job: start it first so it overlaps the closed-loop runs
-        outcomes = run_jobs(_dispatch, [ev, *loops], out / "runs", workers=config.workers, on_outcome=on_outcome)
-        return _finish(out, config, loops, outcomes, time.perf_counter() - t0)
+        if on_plan is not None:
+            on_plan(jobs)
+        # the evaluation (jobs[0]) is the longest job: it starts first so it overlaps the closed-loop runs
+        outcomes = run_jobs(_dispatch, jobs, out / "runs", workers=config.workers, on_outcome=on_outcome)
+        return _finish(out, config, jobs[1:], outcomes, time.perf_counter() - t0)
 
 
 def _finish(out: Path, config: ReproduceConfig, loops: list[LoopJob], outcomes: list[JobOutcome],
