@@ -51,9 +51,10 @@ _ADVICE = {
 class HybridSolution:
     """A hybrid arc sampled on the solver's grid.
 
-    Arrays share their first axis: ``t[i]``, ``j[i]``, ``x[i]``. Each jump is
-    recorded twice, before and after, at the same ``t`` with ``j`` and ``j + 1``
-    (HyEQ convention), so ``x`` against ``j`` shows the jumps as vertical segments.
+    Arrays share their first axis: ``t[i]``, ``j[i]``, ``x[i]``; ``x`` is always 2-D
+    (points, states), also for a scalar state. Each jump is recorded twice, before and
+    after, at the same ``t`` with ``j`` and ``j + 1`` (HyEQ convention), so ``x`` against
+    ``j`` shows the jumps as vertical segments.
     """
 
     t: np.ndarray
@@ -70,6 +71,11 @@ class HybridSolution:
     state_names: tuple[str, ...] | None = None
     warnings: list[str] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.x = np.asarray(self.x, dtype=float)
+        if self.x.ndim == 1:  # one state component: (points,) -> (points, 1)
+            self.x = self.x.reshape(-1, 1)
 
     # ------------------------------------------------------------------ basics
     @property
@@ -90,10 +96,24 @@ class HybridSolution:
         return np.flatnonzero(np.diff(self.j) > 0)
 
     @property
+    def ends_with_jump(self) -> bool:
+        """True when the last point is a post-jump point (e.g. the arc stopped at ``j_max``)."""
+        return self.j.size > 1 and bool(self.j[-1] > self.j[-2])
+
+    @property
     def flow_lengths(self) -> np.ndarray:
-        """Duration of each flow interval (before the first jump, between jumps, after the last)."""
-        edges = np.concatenate([[self.t[0]], self.jump_times, [self.t[-1]]])
-        return np.diff(edges)
+        """Duration of each flow interval: before the first jump, between jumps, and after
+        the last jump unless the arc ends with that jump (HyEQ's ``flow_lengths``: an arc
+        that stops right after its last jump has no zero-length interval appended). Several
+        jumps at one instant give zero-length intervals between them. A trivial arc (one
+        point) gives ``[0]``. Unlike HyEQ, the first interval starts at ``t[0]``, not 0."""
+        jt = self.jump_times
+        if jt.size == 0:
+            return np.array([float(self.t[-1] - self.t[0])])
+        fl = np.diff(np.concatenate([[self.t[0]], jt]))
+        if not self.ends_with_jump:
+            fl = np.append(fl, self.t[-1] - jt[-1])
+        return fl
 
     @property
     def total_flow_length(self) -> float:
@@ -102,7 +122,9 @@ class HybridSolution:
     @property
     def shortest_flow_length(self) -> float:
         """Shortest flow interval between two jumps (inf with fewer than two jumps): a
-        small value means a short dwell time between jumps (chattering)."""
+        small value means a short dwell time between jumps (chattering). Differs on purpose
+        from HyEQ's ``shortest_flow_length`` (the minimum of all ``flow_lengths``): the first
+        and last intervals are cut by the start and the horizon and say nothing about dwell."""
         inner = np.diff(self.jump_times)
         return float(inner.min()) if inner.size else float("inf")
 

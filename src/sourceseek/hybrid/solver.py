@@ -1,19 +1,34 @@
 """Fixed-step solvers for hybrid systems: :func:`solve` (one solution) and
 :func:`solve_batch` (N independent copies advanced together with numpy).
 
-Semantics (HyEQ-style, made explicit):
+Semantics: those of the HyEQ Toolbox's ``HyEQsolver`` (v3.0; the field's reference), on a fixed
+grid instead of an ODE solver with event location. Where we differ it is said here:
 
-* At each point the solver evaluates ``D`` and ``C`` at the current state.
-  With ``priority="jump"`` (default) it jumps whenever ``x in D``; with
-  ``priority="flow"`` it jumps only when ``x in D`` and ``x not in C``.
-* A flow step is one fixed RK4 step of length ``dt`` (the last one is clipped to
-  end exactly at ``t_span[1]``), or the system's own ``flow_step``.
+* At each point the solver evaluates ``D`` and ``C`` at the current state. With
+  ``priority="jump"`` (default, HyEQ ``rule = 1``) it jumps whenever ``x in D``, also in
+  C ∩ D, without advancing ``t``; with ``priority="flow"`` (``rule = 2``) it jumps only
+  when ``x in D`` and ``x not in C``, and flows from every point of C. (HyEQ's random
+  ``rule = 3`` is not offered.)
+* A flow step is one fixed RK4 step of length ``dt`` (the last one is clipped to end
+  exactly at ``t_span[1]``), or the system's own ``flow_step``. HyEQ integrates with an
+  ODE solver and stops each flow at the event "the flow must stop" (leaves C, or under
+  jump priority also enters D). Here that is ``locate_jumps=True``: a step that ends
+  where the flow must stop is shortened by bisection to that crossing. Without it
+  (the default, and what the controller uses) the flow is checked on the grid only: a
+  jump happens at the first grid point in D (late by less than ``dt``), and a flow may
+  step a little beyond C before the jump.
 * A jump takes no time; the pre- and post-jump states are both recorded.
 * The solution ends at the first of: ``t`` reaching ``t_span[1]``, ``j`` reaching
-  ``j_max`` (a jump that would exceed it is not taken), a state in neither C nor D,
-  a non-finite state, a terminal event, or ``max_steps`` loop iterations.
+  ``j_max`` (right after the ``j_max``-th jump, as HyEQ stops when ``j`` reaches
+  ``JSPAN(end)``; a solution that starts with ``j0 >= j_max`` is the trivial arc), a state
+  in neither C nor D, a non-finite state, a terminal event, or ``max_steps`` loop
+  iterations. When ``t`` and ``j`` reach their horizons together, the cause is
+  ``T_HORIZON`` (HyEQ's order).
+* The state is always a vector: a scalar ``x0`` (HyEQ users write ``x0 = 1``) gives ``x``
+  of shape (points, 1).
 * ``pre_flow`` (if the system has one) is applied at ``t0`` and after every flow
-  step, before anything else sees the new state (see :class:`HybridSystem`).
+  step, before anything else sees the new state (see :class:`HybridSystem`); HyEQ has
+  no counterpart.
 """
 
 from __future__ import annotations
@@ -95,15 +110,20 @@ def solve(
     dt:
         Fixed flow step (same time unit as ``t``).
     j_max:
-        Largest number of jumps; a jump beyond it ends the solution (J_HORIZON).
+        Jump horizon: the solution ends (J_HORIZON) as soon as ``j`` reaches it, right
+        after that jump (HyEQ's ``JSPAN(end)``).
     priority:
-        ``"jump"`` (jump whenever in D) or ``"flow"`` (jump only from D \\ C).
+        ``"jump"`` (jump whenever in D, HyEQ ``rule = 1``) or ``"flow"`` (jump only
+        from D \\ C, ``rule = 2``).
     events:
         :class:`Event` objects (or bare callables, taken as terminal events).
     locate_jumps:
-        If true, a flow step that enters D from outside is shortened by bisection
-        (to ``locate_tol``) so that the jump happens where the flow first meets D
-        rather than at the next grid point; the grid then restarts from the jump.
+        If true, a flow step that ends where the flow must stop (under jump priority:
+        in D or outside C; under flow priority: outside C) is shortened by bisection (to
+        ``locate_tol`` in time) to the first such point, as HyEQ's ODE event does; the
+        jump (or the LEFT_SETS end) then happens there rather than at the next grid
+        point, and the grid restarts from it. Under flow priority the jump is thus
+        located where the flow *leaves C*, not where it enters D.
     zeno_rate, zeno_window:
         Warn (:class:`ChatteringWarning`) when more than ``zeno_rate`` jumps per unit
         time occur in some window of length ``zeno_window``; ``None`` disables it.
@@ -120,14 +140,17 @@ def solve(
     F, G, C, D = system.flow_map, system.jump_map, system.flow_set, system.jump_set
     pre = system.pre_flow
     opaque = system.flow_step is not None
+    x0 = np.atleast_1d(np.asarray(x0, dtype=float))
+    if x0.ndim != 1:
+        raise ValueError(f"x0 must be a vector (or a scalar for a 1-state system), got shape {x0.shape}")
     if opaque:
         step = system.flow_step
-        x = list(map(float, np.asarray(x0, dtype=float).ravel()))
+        x = list(map(float, x0))
 
         def finite(v):
             return math.isfinite(math.fsum(v)) if len(v) else True
     else:
-        x = np.array(x0, dtype=float)
+        x = x0.copy()
 
         def step(xx, tt, jj, hh):
             return rk4_step(F, xx, tt, jj, hh)
@@ -155,6 +178,16 @@ def solve(
     n_iter = 0
     since_rec = 0
 
+    def must_stop(xx, tt, jj) -> bool:
+        """The flow cannot go on from xx: HyEQ's event (leaves C; under jump priority, or enters D)."""
+        if sets is not None:
+            r = sets(xx, tt, jj)
+            c_, d_ = bool(r[0]), bool(r[1])
+        else:
+            c_ = bool(C(xx, tt, jj))
+            d_ = jump_first and bool(D(xx, tt, jj))
+        return (not c_) or (jump_first and d_)
+
     def check_events(xx, tt, jj):
         nonlocal cause, event_name
         for e in evs:
@@ -179,6 +212,9 @@ def solve(
         if t >= t_end - eps_t:
             cause = Termination.T_HORIZON
             break
+        if j >= j_max:
+            cause = Termination.J_HORIZON
+            break
         if sets is not None:
             res = sets(x, t, j)
             in_C, in_D = res[0], res[1]
@@ -190,9 +226,6 @@ def solve(
             aux = None
             do_jump = in_D and (jump_first or not C(x, t, j))
         if do_jump:
-            if j >= j_max:
-                cause = Termination.J_HORIZON
-                break
             if since_rec:  # make sure the pre-jump point is on the arc
                 T.append(t), Jl.append(j), X.append(list(x) if opaque else x.copy())
                 since_rec = 0
@@ -212,11 +245,12 @@ def solve(
             break
         h = dt if t + dt <= t_end + eps_t else t_end - t
         x_new = step(x, t, j, h) if aux is None else step(x, t, j, h, aux)
-        if locate_jumps and not in_D and D(x_new, t + h, j):
+        if locate_jumps and must_stop(x_new, t + h, j):
+            # x flows (under jump priority it is in C \ D): find where the flow must stop
             lo, hi = 0.0, h
             while hi - lo > locate_tol:
                 mid = 0.5 * (lo + hi)
-                if D(step(x, t, j, mid) if aux is None else step(x, t, j, mid, aux), t + mid, j):
+                if must_stop(step(x, t, j, mid) if aux is None else step(x, t, j, mid, aux), t + mid, j):
                     hi = mid
                 else:
                     lo = mid
@@ -271,8 +305,13 @@ class BatchSolution:
     ``event_time`` (first time each copy's terminal event fired, NaN if none),
     ``n_steps``, ``tracked[name]`` (running min/max of each tracked function), and
     ``max_jump_rate`` (busiest-window jumps per unit time; only when
-    ``keep_jump_times=True``). ``t_rec``/``x_rec`` hold a strided record
-    ``(K, N, n)`` when ``record_every`` was given.
+    ``keep_jump_times=True``).
+
+    With ``record_every=k``, ``t_rec`` (K, N), ``j_rec`` (K, N) and ``x_rec`` (K, N, n) hold
+    a strided record: row 0 is the initial state, then the state after every k-th solver
+    tick, each copy at its own time and jump count (the copies' times drift apart because
+    a jump takes no time). A copy that has ended holds NaN in ``t_rec`` and ``x_rec`` and
+    -1 in ``j_rec``; its end state is in ``t_final`` / ``j_final`` / ``x_final``.
     """
 
     t_final: np.ndarray
@@ -287,6 +326,7 @@ class BatchSolution:
     max_jump_rate: np.ndarray | None = None
     t_rec: np.ndarray | None = None
     x_rec: np.ndarray | None = None
+    j_rec: np.ndarray | None = None
     state_names: tuple[str, ...] | None = None
 
     CODES: tuple[Termination, ...] = tuple(Termination)
@@ -339,6 +379,10 @@ def solve_batch(
     ``track`` maps a name to ``(fn, "min" | "max")``: ``fn(X) -> (N,)`` evaluated on
     every recorded state (after each step and jump) and reduced per copy, e.g. the
     smallest clearance to an obstacle over the whole run.
+
+    ``record_every=k`` keeps the initial state and every k-th tick (see
+    :class:`BatchSolution`). There is no ``locate_jumps`` here: jumps are taken on the
+    grid (see the module docstring).
     """
     t0, t_end = _check_common(t_span, dt, priority, j_max)
     X0 = np.array(x0, dtype=float)
@@ -379,7 +423,7 @@ def solve_batch(
     jt_lists: list[list[float]] | None = [[] for _ in range(N)] if keep_jump_times else None
     codes = tuple(Termination)
     CODE = {c: i for i, c in enumerate(codes)}
-    rec_t, rec_x = [], []
+    rec_t, rec_j, rec_x = [], [], []
 
     # working arrays of the active copies; the state is kept column-major (Fortran order),
     # so that the system's per-component columns X[:, i] are contiguous.
@@ -420,6 +464,11 @@ def solve_batch(
             else:
                 np.maximum(trk[name], v, out=trk[name])
 
+    def record():
+        tr, jr, xr = np.full(N, np.nan), np.full(N, -1, dtype=np.int64), np.full((N, n), np.nan)
+        tr[ida], jr[ida], xr[ida] = times(ka), ja, Xa
+        rec_t.append(tr), rec_j.append(jr), rec_x.append(xr)
+
     def after_change():
         if not np.isfinite(Xa.sum(axis=1)).all():
             finish(~np.all(np.isfinite(Xa), axis=1), Termination.NON_FINITE)
@@ -430,12 +479,18 @@ def solve_batch(
             if e.terminal and hit.any():
                 finish(hit, Termination.EVENT, e.name)
 
+    if record_every:
+        record()
     after_change()
     tick = 0
     while ida.size:
         tick += 1
         if ka.max() >= total_flow_steps:
             finish(ka >= total_flow_steps, Termination.T_HORIZON)
+            if not ida.size:
+                break
+        if ja.max() >= j_max:  # HyEQ: a copy stops as soon as j reaches j_max
+            finish(ja >= j_max, Termination.J_HORIZON)
             if not ida.size:
                 break
         ta = times(ka)
@@ -455,19 +510,11 @@ def solve_batch(
             ka += 1
         else:
             if any_jump:
-                over = jumpers & (ja >= j_max)
-                if over.any():
-                    finish(over, Termination.J_HORIZON)
-                    keep = ~over
-                    in_C, in_D, jumpers, ta = in_C[keep], in_D[keep], jumpers[keep], ta[keep]
-                    if aux is not None:
-                        aux = aux[keep]
-                if jumpers.any():
-                    if jt_lists is not None:
-                        for r, tt in zip(ida[jumpers], ta[jumpers]):
-                            jt_lists[r].append(float(tt))
-                    Xa[jumpers] = G(Xa[jumpers], ta[jumpers], ja[jumpers])
-                    ja[jumpers] += 1
+                if jt_lists is not None:
+                    for r, tt in zip(ida[jumpers], ta[jumpers]):
+                        jt_lists[r].append(float(tt))
+                Xa[jumpers] = G(Xa[jumpers], ta[jumpers], ja[jumpers])
+                ja[jumpers] += 1
             flowers = ~jumpers & in_C
             left = ~jumpers & ~in_C & ~in_D
             if flowers.any():
@@ -488,11 +535,8 @@ def solve_batch(
         if trk:
             update_tracked()
         after_change()
-        if record_every and tick % record_every == 0:
-            xr = np.full((N, n), np.nan)
-            xr[ida] = Xa
-            rec_t.append(float(ta.min()) if ta.size else t_end)
-            rec_x.append(xr)
+        if record_every and tick % record_every == 0 and ida.size:
+            record()
         if progress is not None and tick % progress_every == 0:
             progress(float(times(ka).min()) if ida.size else t_end)
     if progress is not None:
@@ -511,5 +555,6 @@ def solve_batch(
         event_time=ev_time, n_steps=steps_out, tracked=tracked, jump_times=jt, max_jump_rate=rates,
         t_rec=np.asarray(rec_t) if record_every else None,
         x_rec=np.asarray(rec_x) if record_every else None,
+        j_rec=np.asarray(rec_j) if record_every else None,
         state_names=tuple(system.state_names) if system.state_names else None,
     )
