@@ -303,7 +303,39 @@ class ClosedLoopResult:
             out.update(self.perception.arrays())
         return out
 
+    def to_pandas(self, table: Literal["arc", "frames"] = "arc"):
+        """A ``pandas.DataFrame`` (pandas is optional): ``"arc"`` the controller's arc
+        (:meth:`SimulationResult.to_dict`), ``"frames"`` one row per camera frame
+        (:meth:`frame_arrays`, 2-D columns split into ``_x`` / ``_y``)."""
+        if table == "arc":
+            return self.sim.to_pandas()
+        if table != "frames":
+            raise ValueError(f'table must be "arc" or "frames", got {table!r}')
+        cols: dict[str, np.ndarray] = {}
+        for k, v in self.frame_arrays().items():
+            v = np.asarray(v)
+            if v.ndim == 2 and v.shape[1] == 2:
+                cols[f"{k}_x"], cols[f"{k}_y"] = v[:, 0], v[:, 1]
+            else:
+                cols[k] = v
+        from ..hybrid.solution import dataframe
+
+        return dataframe(cols, "ClosedLoopResult")
+
+    def plot(self, kind: Literal["trajectory", "xy"] = "trajectory", ax=None, *, title: str | None = None):
+        """The paper's figures of this run: ``"trajectory"`` (Fig. 4: background, true path and
+        perceived path coloured by model; returns the Axes) or ``"xy"`` (Fig. 2: perceived vs
+        true x(t), y(t); returns the Figure)."""
+        from .figures import plot_paper_trajectory, plot_xy_vs_time
+
+        if kind == "trajectory":
+            return plot_paper_trajectory(self, ax, title=title)
+        if kind == "xy":
+            return plot_xy_vs_time(self)
+        raise ValueError(f'kind must be "trajectory" or "xy", got {kind!r}')
+
     def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: the simulator's plus the loop's perception figures."""
         s = self.sim.summary()
         s["detector"] = self.options.detector
         s["camera_rate_hz"] = self.options.camera_rate_hz

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..io import atomic_save_npz, atomic_write_bytes, atomic_write_json, remove_outputs
-from .camera import ClosedLoopResult
 from .simulate import map_axes
+
+if TYPE_CHECKING:  # annotations only: camera.ClosedLoopResult.plot imports this module
+    from .camera import ClosedLoopResult
 
 __all__ = ["MODEL_COLOURS", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation", "write_run_outputs"]
 

@@ -26,7 +26,7 @@ from ..control import (Covering, ExtremumSeeker, GaussianPlume, HybridESParams, 
                        QuadraticField, SeekerStats, SmoothSourceSeeker)
 from ..control.measurement import FrameLog
 from ..hybrid import Event, HybridSolution, solve
-from ..hybrid.solution import atomic_path
+from ..hybrid.solution import atomic_path, dataframe
 from ..io import atomic_write_text, remove_outputs
 from ..limits import check_steps
 from ..units import PX_PER_UNIT, px_to_units
@@ -169,6 +169,25 @@ class SimulationResult:
         P = self.position_px
         m = self.scenario.map
         return bool(np.any((P[:, 0] < 0) | (P[:, 0] > m.width) | (P[:, 1] < 0) | (P[:, 1] > m.height)))
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """The arc as columns (times s, positions px): t, j, x_px, y_px, q, mu_1, mu_2,
+        clearance_px, and p_hat_x_px, p_hat_y_px for a sampled measurement."""
+        P = self.position_px
+        out = {"t": self.t, "j": self.solution.j, "x_px": P[:, 0], "y_px": P[:, 1], "q": self.q,
+               "mu_1": self.mu[:, 0], "mu_2": self.mu[:, 1], "clearance_px": self.clearance_px}
+        ph = self.p_hat_px
+        if ph is not None:
+            out["p_hat_x_px"], out["p_hat_y_px"] = ph[:, 0], ph[:, 1]
+        return out
+
+    def to_pandas(self):
+        """The arc (:meth:`to_dict`) as a ``pandas.DataFrame`` (pandas is optional)."""
+        return dataframe(self.to_dict(), "SimulationResult")
+
+    def plot(self, ax=None, *, title: str | None = None):
+        """The run on the map (:func:`plot_trajectory`); returns the matplotlib Axes."""
+        return plot_trajectory(self, ax, title=title)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (positions px, times s)."""

@@ -164,13 +164,8 @@ class HybridSolution:
         return path
 
     def to_pandas(self):
-        """A ``pandas.DataFrame`` of the arc (pandas is optional; install it to use this)."""
-        try:
-            import pandas as pd
-        except ImportError:  # pragma: no cover - depends on the environment
-            raise ImportError("HybridSolution.to_pandas needs pandas, which sourceseek does not depend on; "
-                              "`pip install pandas`, or use to_csv / to_npz / to_dict") from None
-        return pd.DataFrame(self.to_dict())
+        """A ``pandas.DataFrame`` of the arc (pandas is optional: ``pip install 'sourceseek[pandas]'``)."""
+        return dataframe(self.to_dict(), "HybridSolution")
 
     # ------------------------------------------------------------------ plots
     def plot(self, kind: str = "t", *, components: Sequence[int | str] | None = None, ax=None, **kwargs):
@@ -213,6 +208,17 @@ class HybridSolution:
             a_.set_ylabel(names[i])
         axes[-1].set_xlabel("t" if kind == "t" else "j (jumps)")
         return axes if len(axes) > 1 else axes[0]
+
+
+def dataframe(columns: dict, owner: str):
+    """``pandas.DataFrame(columns)``; pandas is an optional dependency, so a clear error without it."""
+    try:
+        import pandas as pd
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ImportError(f"{owner}.to_pandas needs pandas, an optional dependency: "
+                          "`pip install 'sourceseek[pandas]'` (or `pip install pandas`); without it use "
+                          "to_dict(), to_csv() or to_npz()") from None
+    return pd.DataFrame(columns)
 
 
 def _jump_rate(jump_times: np.ndarray, window: float) -> float:
