@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from ..errors import ConfigError as ScenarioError  # the same class; importing scenario would close a circle
 from ..errors import LimitError
-from .scenario import ScenarioError
 
 __all__ = ["list_backgrounds", "load_background", "background_path", "background_info", "fit_to_map"]
 

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .disturbances import OcclusionSpec
-from .scenario import ScenarioError
+from ..errors import ConfigError as ScenarioError  # the same class; importing scenario would close a circle
 
 __all__ = [
     "MotionBlur", "Defocus", "SensorNoise", "Lighting", "Haze", "Glare", "Jpeg", "Regions", "CameraModel",

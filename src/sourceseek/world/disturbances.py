@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ConfigError as ScenarioError  # the same class; importing scenario would close a circle
 from ..errors import LimitError
-from .scenario import ScenarioError
 
 __all__ = ["NoiseSpec", "NoiseRange", "OcclusionSpec", "Bubble", "bubbles_at", "apply_noise", "noise_rng", "NO_NOISE"]
 
