@@ -19,10 +19,12 @@ from sourceseek.config import PAPER_BACKGROUNDS
 from sourceseek.world.scenario import paper_scenario
 
 SCENE = paper_scenario()
+SLOW = pytest.mark.slow  # `pytest -m "not slow"` keeps one camera-in-the-loop run: grassland, clean
 
 
-@pytest.mark.parametrize("occlusion", [False, True], ids=["clean", "occluded"])
-@pytest.mark.parametrize("background", PAPER_BACKGROUNDS)
+@pytest.mark.parametrize("occlusion", [False, pytest.param(True, marks=SLOW)], ids=["clean", "occluded"])
+@pytest.mark.parametrize("background", [pytest.param(b, marks=() if b == "grassland" else SLOW)
+                                        for b in PAPER_BACKGROUNDS])
 def test_hybrid_perception_in_the_loop_reaches_without_collision(background, occlusion):
     opts = LoopOptions(detector="hybrid", camera_rate_hz=25.0, background=background, occlusion=occlusion, seed=1)
     r = run_closed_loop(SCENE, options=opts)
@@ -40,6 +42,7 @@ def test_hybrid_perception_in_the_loop_reaches_without_collision(background, occ
     assert s["frames_without_estimate"] < 0.2 * s["frames"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("detector", ["yolo", "rtdetr", "oracle"])
 def test_single_models_and_oracle_selector_in_the_loop(detector):
     opts = LoopOptions(detector=detector, camera_rate_hz=25.0, background="grassland", seed=2)
@@ -50,6 +53,7 @@ def test_single_models_and_oracle_selector_in_the_loop(detector):
     assert s["perception_rmse_px"] < 0.6
 
 
+@pytest.mark.slow
 def test_sourceseek_run_with_no_arguments_writes_its_files(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "sourceseek.cli", "run", "--no-progress"]

@@ -56,6 +56,7 @@ def test_starts_behind_the_obstacle_need_a_jump_and_reach(start):
     assert s["min_clearance_px"] > 0
 
 
+@pytest.mark.slow
 def test_smooth_baseline_stalls_where_the_hybrid_reaches():
     """The topological obstruction: the smooth potential has a saddle behind the obstacle.
     Its stable manifold is found by bisection between starts that pass above and below;

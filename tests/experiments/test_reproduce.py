@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reproduce
 
 CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact"), t_final=1.0, eval_frames=6,
@@ -30,6 +32,7 @@ def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison(
     assert len(rand) == 2 * ReproduceConfig().random_starts and all(j.detector == "hybrid" for j in rand)
 
 
+@pytest.mark.slow
 def test_reproduce_writes_report_and_resumes(tmp_path):
     statuses = {}
     page = reproduce(tmp_path, config=CFG, on_outcome=lambda o: statuses.__setitem__(o.name, o.status))
@@ -53,8 +56,6 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
 
 
 def test_bad_options_are_refused_before_any_run():
-    import pytest
-
     from sourceseek.world.scenario import ScenarioError
 
     from typer.testing import CliRunner

@@ -1,11 +1,13 @@
 """A batched sweep of random starts with exact positions (issue 2)."""
 
 import numpy as np
+import pytest
 
 from sourceseek.experiments.sweep import random_starts, sweep_starts
 from sourceseek.world.scenario import paper_scenario, point_to_diamond_distance_px
 
 
+@pytest.mark.slow
 def test_random_sweep_reaches_and_never_collides():
     sc = paper_scenario()
     starts = random_starts(sc, 240, seed=2026)

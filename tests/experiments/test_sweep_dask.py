@@ -68,6 +68,7 @@ def test_same_seed_same_rows_and_resume_computes_only_missing(tmp_path, client):
     assert (tmp_path / "a" / "runs.csv").read_text().count("\n") == 7
 
 
+@pytest.mark.slow
 def test_killed_worker_loses_no_row(tmp_path):
     from dask.distributed import Client, LocalCluster
 

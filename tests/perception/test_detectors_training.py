@@ -55,6 +55,7 @@ def test_dataset_geometry_and_network_input(tiny_dataset):
         dataset_geometry(tiny_dataset / "nowhere")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["yolo", "rtdetr"])
 def test_smoke_train_resume_export_and_serve(kind, tiny_dataset, yolo_config_dir, tmp_path):
     assert os.environ["YOLO_OFFLINE"] == "1"
@@ -89,6 +90,7 @@ def _eager(kind: str):
     return (YOLO if kind == "yolo" else RTDETR)(str(pt))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["yolo", "rtdetr"])
 def test_onnx_agrees_with_eager_ultralytics(kind, yolo_config_dir):
     det = load_detector(kind, box_fusion=False)  # fusion is our addition on top of the network's boxes

@@ -89,6 +89,7 @@ def test_detector_file_is_not_an_eca():
 
 
 @needs_detectors
+@pytest.mark.slow
 def test_smoke_train_export_load_resume(tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("onnx")
@@ -132,6 +133,7 @@ SHIPPED_MIN_ACCURACY = 0.90
 
 
 @needs_detectors
+@pytest.mark.slow
 def test_shipped_eca_accuracy_vs_oracle_on_fresh_frames():
     from pathlib import Path
 

@@ -71,6 +71,7 @@ needs_all = pytest.mark.skipif(
 
 
 @needs_all
+@pytest.mark.slow
 def test_small_evaluation_end_to_end(tmp_path):
     cfg = EvalConfig(backgrounds=("grassland",), occlusion="both", n_frames=8, batch_size=4, warmup=1,
                      models_dir=MODELS_DIR)

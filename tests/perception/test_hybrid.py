@@ -171,6 +171,7 @@ def _frames(n=12, seed=3):
 
 
 @needs_all
+@pytest.mark.slow
 def test_shipped_hybrid_matches_its_parts():
     frames, _ = _frames()
     hyb = load_estimator("hybrid", models_dir=MODELS_DIR)
