@@ -37,13 +37,11 @@ MIXED_PERCEPTION = {"eca"}
 """Runtime and offline in one module (the ECA model beside its labelling and training): to be split
 (issue 8). Its world imports are all in the offline functions."""
 
-KNOWN_CYCLES = [{"sourceseek.perception.eca", "sourceseek.perception.hybrid"},
-                {"sourceseek.world.camera_pipeline", "sourceseek.world.render"}]
-"""Circles still there, each with the reason (both through imports inside functions).
-eca <-> hybrid: the estimators (hybrid.py) build the runtime EcaModel from eca.py, and eca.py's
-offline labelling and training run the estimators; it goes away when eca.py's runtime part is split
-from its training (issue 8). camera_pipeline <-> render: Camera builds its DegradedRenderer, which
-takes the sprite colours from render.py; it goes away when the colours live below both."""
+KNOWN_CYCLES = [{"sourceseek.perception.eca", "sourceseek.perception.hybrid"}]
+"""Circles still there, each with the reason (through imports inside functions). eca <-> hybrid: the
+estimators (hybrid.py) build the runtime EcaModel from eca.py, and eca.py's offline labelling and
+training run the estimators; it goes away when eca.py's runtime part is split from its training
+(issue 8)."""
 
 
 def _modules() -> dict[str, Path]:

@@ -264,10 +264,9 @@ class DegradedRenderer:
             self.z_len = max(_Z_LEN, 4 * self.nb * 192)
             self.ztab = np.random.default_rng([self.seed & 0xFFFFFFFF, _STREAM_Z]).standard_normal(
                 self.z_len + self.Hp * self.Wp * 3, dtype=np.float32)
-        from .render import DECK_RGB, HULL_RGB, OUTLINE_RGB
-
         self._templates = None
-        self._sprite_rgb = np.stack([OUTLINE_RGB, HULL_RGB, DECK_RGB], axis=1).astype(np.float32)  # (3 ch, 3 layers)
+        # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
+        self._sprite_rgb = np.stack(camera.SPRITE_RGB, axis=1).astype(np.float32)  # (3 ch, 3 layers)
 
     # ------------------------------------------------------------------ helpers
     def _blur(self, img: np.ndarray) -> np.ndarray:

@@ -99,6 +99,8 @@ class Camera:
         None. Not combinable with the legacy ``noise``; its ``occlusion`` (if any) is the camera's.
     """
 
+    SPRITE_RGB = (OUTLINE_RGB, HULL_RGB, DECK_RGB)  # the robot sprite's layers, outermost first
+
     def __init__(self, scenario: Scenario, *, background=None, scale: int = 2,
                  occlusion: OcclusionSpec | None = None, noise: NoiseSpec | None = None, seed: int = 0,
                  degrade=None):
