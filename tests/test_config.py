@@ -35,9 +35,29 @@ def test_library_defaults_come_from_config():
     assert set(config.POSITION_SOURCE_LABELS) == set(config.POSITION_SOURCES)
 
 
+# CLI option -> the library field it sets; where the CLI has a default of its own it must be the field's
+CLI_TO_LIBRARY = {
+    "reproduce": (ReproduceConfig, {"camera_rate": "camera_rate_hz", "t_final": "t_final", "eval_frames": "eval_frames",
+                                    "workers": "workers", "seed": "seed", "animations": "animations",
+                                    "degrade": "degrade", "random_starts": "random_starts",
+                                    "saddle": "saddle_comparison"}),
+    "evaluate": (EvalConfig, {"occlusion": "occlusion", "frames": "n_frames", "threads": "threads", "batch": "batch_size",
+                              "seed": "seed", "degrade": "degrade", "models_dir": "models_dir"}),
+    "run": (LoopOptions, {"threads": "threads", "models_dir": "models_dir"}),
+}
+
+
 def test_cli_defaults_agree_with_the_library():
-    assert _cli_defaults("reproduce")["camera_rate"] == ReproduceConfig().camera_rate_hz
-    assert _cli_defaults("evaluate")["seed"] == EvalConfig().seed
+    import dataclasses
+
+    for command, (cls, mapping) in CLI_TO_LIBRARY.items():
+        cli = _cli_defaults(command)
+        lib = {f.name: f.default for f in dataclasses.fields(cls)}
+        for opt, fld in mapping.items():
+            assert cli[opt] == lib[fld], \
+                f"sourceseek {command} --{opt.replace('_', '-')}: {cli[opt]!r} != {cls.__name__}.{fld} {lib[fld]!r}"
+    # `run` takes the camera settings from the scenario (None = keep), whose defaults are config's
+    assert all(_cli_defaults("run")[o] is None for o in ("detector", "camera_rate", "between_frames"))
     run = typer.main.get_command(app).commands["run"]
     helps = {p.name: p.help for p in run.params}
     for name in config.POSITION_SOURCES:
