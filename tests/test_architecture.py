@@ -20,6 +20,7 @@ ROOT = Path(sourceseek.__file__).resolve().parent
 LAYERS = {
     "errors": 0,
     "config": 1, "units": 1, "io": 1, "limits": 1, "interrupts": 1, "hybrid": 1,
+    "loopconfig": 1.5,  # the loop's settings (issue 9): on config, under control and world
     "control": 2, "world": 2,
     "perception": 3,
     "closedloop": 4,
