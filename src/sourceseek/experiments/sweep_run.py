@@ -85,7 +85,7 @@ def _params_row(run: RunSpec) -> dict[str, Any]:
             else:
                 row[f"scenario.{sec}.{k}"] = v
     row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
-    for k in ("fast", "roi", "lockstep"):
+    for k in ("fast", "roi", "lockstep", "int8"):
         if k in run.fast:
             row[f"fast.{k}"] = run.fast[k]
     return row
@@ -102,7 +102,7 @@ def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     ``status="error"`` rather than exceptions, so one bad run does not stop a sweep."""
     _limit_threads()
     specs = [r if isinstance(r, RunSpec) else RunSpec(**r) for r in runs]
-    fast = [s for s in specs if s.fast.get("fast") or s.fast.get("lockstep") or s.fast.get("roi")]
+    fast = [s for s in specs if s.fast.get("fast")]
     rows: dict[str, dict] = {}
     if fast:
         from .sweep_fast import execute_fast
@@ -277,7 +277,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
     interrupted = False
     dashboard = None
     if chunk_size is None:
-        chunk_size = int(spec.fast.get("lockstep", 1) or 1) if spec.fast.get("fast") or spec.fast.get("lockstep") else 1
+        chunk_size = int(spec.fast.get("lockstep", 8)) if spec.fast.get("fast") else 1
     cluster = None
     own_client = client is None
     t_run = time.perf_counter()

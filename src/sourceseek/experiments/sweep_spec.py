@@ -76,7 +76,7 @@ SCENE_KEYS = ("obstacle_x_px", "obstacle_y_px", "obstacle_radius_px", "source_x_
               "source_radius_px")
 _RANDOM_KINDS = ("uniform", "log_uniform", "integers", "choice")
 _SPECIAL = ("start", "scene", "baseline")
-FAST_KEYS = ("fast", "roi", "lockstep")  # [sweep] keys that select the fast loop (see sweep_fast)
+FAST_KEYS = ("fast", "roi", "lockstep", "int8")  # [sweep] keys that select the fast loop (see sweep_fast)
 
 
 def special_axes() -> tuple[str, ...]:
@@ -323,6 +323,16 @@ def build_spec(data: Mapping[str, Any], *, origin: str = "<dict>", base_dir: Pat
                                                       for v in ax.values))
         axes.append(ax)
     fast = {k: sw[k] for k in FAST_KEYS if k in sw}
+    for k in ("fast", "roi", "int8"):
+        if k in fast and not isinstance(fast[k], bool):
+            raise SweepSpecError(f"sweep.{k}", f"expected true or false, got {fast[k]!r}", f"write {k} = true")
+    if "lockstep" in fast and (isinstance(fast["lockstep"], bool) or not isinstance(fast["lockstep"], int)
+                               or fast["lockstep"] < 1):
+        raise SweepSpecError("sweep.lockstep", f"expected an integer >= 1, got {fast['lockstep']!r}",
+                             "write lockstep = 8 (runs advanced together per task)")
+    if fast and not fast.get("fast") and set(fast) - {"fast"}:
+        raise SweepSpecError(f"sweep.{sorted(set(fast) - {'fast'})[0]}", "is an option of the fast loop",
+                             "add fast = true to [sweep], or remove it")
     spec = SweepSpec(name=str(sw.get("name", "sweep")), scenario=sc, options=options, scenario_overrides=overrides,
                      axes=tuple(axes), seed=int(seed), t_final=None if t_final is None else float(t_final),
                      baseline=baseline, fast=fast, origin=origin)

@@ -1,0 +1,439 @@
+"""The fast closed loop for sweeps: many robots in lockstep, batched inference, region-of-interest detection.
+
+Same loop as :func:`sourceseek.closedloop.camera.run_closed_loop` (the same controller, the same
+innovation-gated, dead-reckoned measurement, the same summary), with two changes in how the
+frames are perceived, each an option of the sweep (``[sweep] fast = true``, ``lockstep = B``,
+``roi = true|false``):
+
+- **lockstep** (``lockstep = B``, default 8): the B runs of one task each run in a thread; at every
+  camera frame a run renders its own frame and waits; when every unfinished run is waiting, the
+  frames go through the perception as one batch (the ECA on B frames in one call, then each
+  detector on its share in one call). The controller code and its arithmetic are unchanged; only
+  the inference is shared. Runs in one task must share the detector and models.
+- **region of interest** (``roi = true``, the default with ``fast``): YOLOv10 (chosen by the ECA, or
+  alone) runs on a crop of the network input around the loop's *predicted* position (the
+  dead-reckoned estimate at that instant, the value the innovation gate compares against), 64 x 64
+  input px (80 x 80 camera px, 40 x 40 map px) aligned to the detector's largest stride (32), so the
+  crop's anchor grid is the full frame's. The frame is run at full size instead (**re-acquisition**)
+  on the first frame, when the crop finds nothing, when the best box lies within 4 input px of an
+  inner crop edge, or when its centre is off the map. RT-DETR (fixed-size transformer input) always
+  runs on the full frame. Counted per run: ``roi_frames``, ``roi_full_frames``.
+
+The static accuracy of ROI against full-frame detection, and the closed-loop outcomes with both,
+are measured in ``benchmarks/bench_sweep.py`` (results in ``benchmarks/RESULTS.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = ["RoiDetector", "LockstepPerception", "execute_fast", "int8_model", "FAST_DETECTORS"]
+
+FAST_DETECTORS = ("yolo", "rtdetr", "hybrid")
+ROI_HW = (64, 64)
+ROI_ALIGN = 32
+ROI_EDGE_PX = 4.0
+
+_CACHE: dict[tuple, Any] = {}
+
+
+class RoiDetector:
+    """YOLO on a crop of its network input around a predicted position (see the module docstring).
+
+    ``det`` is a loaded :class:`~sourceseek.perception.detectors.OnnxDetector` with the dense
+    (fully convolutional) head. :meth:`detect_batch` returns, per frame, a
+    :class:`~sourceseek.perception.detections.DetectionResult` in map px, or None when the crop
+    lost the robot (the caller re-runs the full frame)."""
+
+    def __init__(self, det, *, crop_hw=ROI_HW, align: int = ROI_ALIGN, edge_px: float = ROI_EDGE_PX,
+                 session=None):
+        if det.box_format != "cxcywh_input_px_dense":
+            raise ValueError(f"ROI detection needs a fully convolutional dense head, {det.kind} has {det.box_format}")
+        self.det = det
+        g = det.geometry
+        self.g = g
+        self.crop_hw = (min(int(crop_hw[0]), g.input_hw[0]), min(int(crop_hw[1]), g.input_hw[1]))
+        self.align = int(align)
+        self.edge_px = float(edge_px)
+        self.session = session  # another onnxruntime session for the crops (the int8 model), or None
+        from ..perception.detectors import _resize_taps
+
+        self._ty = _resize_taps(g.image_hw[0], g.resized_hw[0])
+        self._tx = _resize_taps(g.image_hw[1], g.resized_hw[1])
+
+    def _origin(self, center_px) -> tuple[int, int]:
+        g = self.g
+        sx = g.resized_hw[1] / g.image_hw[1] * g.render_scale
+        sy = g.resized_hw[0] / g.image_hw[0] * g.render_scale
+        u, v = center_px[0] * sx + g.pad_left, center_px[1] * sy + g.pad_top
+        ch, cw = self.crop_hw
+        a = self.align
+        c0 = int(math.floor((u - cw / 2) / a + 0.5)) * a
+        r0 = int(math.floor((v - ch / 2) / a + 0.5)) * a
+        c0 = min(max(c0, 0), (g.input_hw[1] - cw) // a * a)
+        r0 = min(max(r0, 0), (g.input_hw[0] - ch) // a * a)
+        return r0, c0
+
+    def _crop_input(self, image: np.ndarray, r0: int, c0: int) -> np.ndarray:
+        """The network input's window [r0:r0+h, c0:c0+w] computed from the image directly
+        (bilinear, half-pixel centres, rounded to uint8 levels, padding where the letterbox pads)."""
+        from ..perception.detectors import PAD_VALUE
+
+        g = self.g
+        ch, cw = self.crop_hw
+        rows = np.arange(r0, r0 + ch) - g.pad_top
+        cols = np.arange(c0, c0 + cw) - g.pad_left
+        rv = (rows >= 0) & (rows < g.resized_hw[0])
+        cv = (cols >= 0) & (cols < g.resized_hw[1])
+        rr, cc = rows[rv], cols[cv]
+        y0, y1, wy = (t[rr] for t in self._ty)
+        x0, x1, wx = (t[cc] for t in self._tx)
+        lo, hi = int(min(x0.min(), x1.min())), int(max(x0.max(), x1.max())) + 1
+        band0 = image[y0, lo:hi].astype(np.float32)  # only the rows and columns the window reads
+        band1 = image[y1, lo:hi].astype(np.float32)
+        a = band0 + (band1 - band0) * wy[:, None, None]
+        x0, x1 = x0 - lo, x1 - lo
+        b = a[:, x0] + (a[:, x1] - a[:, x0]) * wx[None, :, None]
+        np.rint(b, out=b)
+        if rv.all() and cv.all():
+            return b
+        out = np.full((ch, cw, 3), PAD_VALUE, dtype=np.float32)
+        out[np.ix_(rv, cv)] = b
+        return out
+
+    def detect_batch(self, images: np.ndarray, centers_px: np.ndarray):
+        """Per frame: the crop's DetectionResult (map px), or None if the robot was lost; timings ms/frame."""
+        from ..perception.detections import DetectionResult
+
+        det = self.det
+        b = len(images)
+        t0 = time.perf_counter()
+        origins = [self._origin(c) for c in centers_px]
+        x = np.stack([self._crop_input(images[i], *origins[i]) for i in range(b)])
+        x = np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+        x *= np.float32(1.0 / 255.0)
+        t1 = time.perf_counter()
+        if self.session is not None:
+            out = self.session.run(None, {det._input_name: x})[0]
+        else:
+            out = det._run(x)
+        t2 = time.perf_counter()
+        res = []
+        ch, cw = self.crop_hw
+        H, W = self.g.input_hw
+        for i in range(b):
+            r0, c0 = origins[i]
+            o = out[i].astype(np.float64, copy=True)
+            o[0] += c0
+            o[1] += r0
+            d, n_off = det._decode_dense(o)
+            j = d.best()
+            lost = j is None or n_off > 0
+            if not lost:
+                u, v = self._input_center(d.centers_px[j])
+                e = self.edge_px
+                lost = ((c0 > 0 and u - c0 < e) or (c0 + cw < W and c0 + cw - u < e)
+                        or (r0 > 0 and v - r0 < e) or (r0 + ch < H and r0 + ch - v < e))
+            res.append(None if lost else DetectionResult(d, {}, n_off))
+            if not lost:
+                det._count(d, n_off)
+        t3 = time.perf_counter()
+        tm = {"pre": (t1 - t0) * 1e3 / b, "infer": (t2 - t1) * 1e3 / b, "post": (t3 - t2) * 1e3 / b}
+        return res, tm
+
+    def _input_center(self, c_px) -> tuple[float, float]:
+        g = self.g
+        sx = g.resized_hw[1] / g.image_hw[1] * g.render_scale
+        sy = g.resized_hw[0] / g.image_hw[0] * g.render_scale
+        return c_px[0] * sx + g.pad_left, c_px[1] * sy + g.pad_top
+
+
+def int8_model(det, *, cache_dir: str | os.PathLike | None = None, n_calibration: int = 64) -> Path:
+    """The int8 (QDQ, per-channel) twin of ``det``'s ONNX model for ROI crops, built once and cached.
+
+    Convolutions of the backbone and neck are quantised (onnxruntime's static quantisation, MinMax
+    calibration on ``n_calibration`` ROI crops rendered at seeded random positions over the four paper
+    backgrounds); the detection head (``/model.23/``: box regression, DFL, scores) stays fp32, because
+    quantising it too moved the box centres (RMSE 0.11 -> 0.27 px on clean grassland). Cached as
+    ``<cache_dir>/<sha256 of the fp32 file>-int8.onnx`` (default ``$SOURCESEEK_CACHE`` or
+    ``~/.cache/sourceseek``); needs the ``onnx`` package (``pip install onnx``, part of ``[train]``)."""
+    import hashlib
+
+    src = Path(det.model_path)
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:16]
+    cache = Path(cache_dir or os.environ.get("SOURCESEEK_CACHE") or Path.home() / ".cache" / "sourceseek")
+    dest = cache / f"{digest}-int8.onnx"
+    if dest.is_file():
+        return dest
+    try:
+        import onnx
+        from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+        from onnxruntime.quantization.shape_inference import quant_pre_process
+    except ImportError as exc:
+        from ..errors import ConfigError
+
+        raise ConfigError("sweep.int8", f"int8 quantisation needs the onnx package ({exc})",
+                          "pip install onnx (or install sourceseek[train]), or leave int8 off") from None
+    from dataclasses import replace
+
+    from ..io import atomic_write_with
+    from ..world import Camera
+    from ..world.scenario import paper_scenario
+
+    roi = RoiDetector(det)
+    rng = np.random.default_rng(20261215)
+    crops = []
+    sc0 = paper_scenario()
+    for k, bg in enumerate(("grassland", "cracked_land", "ocean1", "ocean2")):
+        cam = Camera.from_scenario(replace(sc0, world=replace(sc0.world, background=bg)), scale=det.render_scale,
+                                   seed=k)
+        for i in range(n_calibration // 4):
+            p = (rng.uniform(3, sc0.map.width - 3), rng.uniform(3, sc0.map.height - 3))
+            c = roi._crop_input(cam.render(p, i), *roi._origin(p))
+            crops.append((c.transpose(2, 0, 1)[None] / 255.0).astype(np.float32))
+
+    class _Reader(CalibrationDataReader):
+        def __init__(self):
+            self._it = iter(crops)
+
+        def get_next(self):
+            x = next(self._it, None)
+            return None if x is None else {det._input_name: x}
+
+    cache.mkdir(parents=True, exist_ok=True)
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir=cache) as tmp:
+        pre = Path(tmp) / "pre.onnx"
+        quant_pre_process(str(src), str(pre), skip_symbolic_shape=True)
+        head = [n.name for n in onnx.load(str(pre)).graph.node if "/model.23/" in n.name]
+
+        def write(p: Path):
+            quantize_static(str(pre), str(p), _Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+                            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8, nodes_to_exclude=head)
+
+        atomic_write_with(dest, write)
+    return dest
+
+
+def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px):
+    from ..perception import load_estimator
+
+    key = (kind, models_dir, int(threads), tuple(map_size_px))
+    if key not in _CACHE:
+        _CACHE[key] = load_estimator(kind, models_dir=models_dir, threads=threads, map_size_px=map_size_px)
+    return _CACHE[key]
+
+
+def _int8_session(det):
+    key = ("int8", str(det.model_path))
+    if key not in _CACHE:
+        import onnxruntime as ort
+
+        from ..perception.detectors import cpu_session_options
+
+        _CACHE[key] = ort.InferenceSession(str(int8_model(det)), sess_options=cpu_session_options(1),
+                                           providers=["CPUExecutionProvider"])
+    return _CACHE[key]
+
+
+class LockstepPerception:
+    """Batches the frames of several runs (threads) and perceives them together (ECA, detectors, ROI)."""
+
+    def __init__(self, estimator, n_runs: int, *, roi: bool, int8: bool = False):
+        self.est = estimator
+        self.kind = estimator.kind
+        self.roi = None
+        if roi and self.kind in ("yolo", "hybrid"):
+            yolo = estimator.detector if self.kind == "yolo" else estimator.detectors["yolo"]
+            self.roi = RoiDetector(yolo, session=_int8_session(yolo) if int8 else None)
+        self._cv = threading.Condition()
+        self._pending: dict[int, tuple] = {}
+        self._results: dict[int, Any] = {}
+        self._active = int(n_runs)
+        self.batches = 0
+
+    # ---- thread side
+    def request(self, run: int, image: np.ndarray, prior_px, first: bool):
+        with self._cv:
+            self._pending[run] = (image, None if prior_px is None else np.asarray(prior_px, float), first)
+            if len(self._pending) >= self._active:
+                self._flush()
+            while run not in self._results:
+                self._cv.wait()
+            out = self._results.pop(run)
+        if isinstance(out, BaseException):
+            raise out
+        return out
+
+    def finished(self) -> None:
+        with self._cv:
+            self._active -= 1
+            if self._pending and len(self._pending) >= self._active:
+                self._flush()
+
+    # ---- batch side (called with the lock held; every other unfinished run is waiting)
+    def _flush(self) -> None:
+        reqs, self._pending = self._pending, {}
+        try:
+            out = self._process(reqs)
+        except BaseException as exc:  # hand the error to every waiting run
+            out = {k: exc for k in reqs}
+        self._results.update(out)
+        self.batches += 1
+        self._cv.notify_all()
+
+    def _process(self, reqs: dict[int, tuple]) -> dict[int, dict]:
+        ids = list(reqs)
+        images = np.stack([reqs[i][0] for i in ids])
+        b = len(ids)
+        t0 = time.perf_counter()
+        if self.kind == "hybrid":
+            probs = self.est.eca.prob_rtdetr_batch(images)
+            models = np.where(probs >= self.est.threshold, "rtdetr", "yolo")
+            dets = self.est.detectors
+        else:
+            probs = None
+            models = np.full(b, self.kind)
+            dets = {self.kind: self.est.detector}
+        t_eca = (time.perf_counter() - t0) * 1e3 / b if probs is not None else 0.0
+        results: list[Any] = [None] * b
+        stage = {s: 0.0 for s in ("pre", "infer", "post")}
+        full_frame = np.zeros(b, dtype=bool)
+        if self.roi is not None:
+            idx = [k for k in range(b) if models[k] == "yolo" and not reqs[ids[k]][2] and reqs[ids[k]][1] is not None]
+            if idx:
+                rr, tm = self.roi.detect_batch(images[idx], np.stack([reqs[ids[k]][1] for k in idx]))
+                for k, r in zip(idx, rr):
+                    results[k] = r
+                for s in stage:
+                    stage[s] += tm[s] * len(idx)
+        for name in ("yolo", "rtdetr"):
+            idx = [k for k in range(b) if models[k] == name and results[k] is None]
+            if idx:
+                tt = time.perf_counter()
+                rr = dets[name].detect_batch(images[idx])
+                for k, r in zip(idx, rr):
+                    results[k] = r
+                    full_frame[k] = True
+                    for s in stage:
+                        stage[s] += r.timings_ms.get(s, 0.0)
+        total = (time.perf_counter() - t0) * 1e3 / b
+        out = {}
+        for k, i in enumerate(ids):
+            model = str(models[k])
+            pos, conf, n, off = self.est._from_result(results[k], model)
+            t = {s: v / b for s, v in stage.items()}
+            t["eca"] = t_eca
+            t["total"] = total
+            out[i] = {"position_px": pos, "model": model, "confidence": conf, "n_detections": n, "timings": t,
+                      "full_frame": bool(full_frame[k])}
+        return out
+
+
+def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list):
+    from dataclasses import replace
+
+    from ..closedloop.camera import ClosedLoopResult, LoopOptions, PerceptionLog, _GatedMeasurement
+    from ..closedloop.simulate import simulate
+    from ..world import Camera
+    from ..world.scenario import Scenario
+    from .sweep_run import _params_row, flatten_summary
+
+    row = _params_row(run)
+    t0 = time.perf_counter()
+    try:
+        sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
+        opts = LoopOptions(**run.options)
+        world = sc.world
+        if opts.background is not None:
+            world = replace(world, background=opts.background)
+        if opts.occlusion is not None:
+            world = replace(world, occlusion=bool(opts.occlusion))
+        scen = replace(sc, world=world)
+        seed = sc.sim.seed if opts.seed is None else int(opts.seed)
+        cam = Camera.from_scenario(scen, scale=perc.est.render_scale, seed=seed)
+        log = PerceptionLog()
+        counts = {"roi": 0, "full": 0}
+        holder: dict[str, Any] = {}
+
+        def frame_fn(true_px, t, frame_index):
+            if not scen.map.contains(true_px):
+                log.append(model="none", confidence=0.0, n_detections=0, gated=False, timings={})
+                log.out_of_view += 1
+                return None
+            tr = time.perf_counter()
+            image = cam.render(true_px, frame_index)
+            t_render = (time.perf_counter() - tr) * 1e3
+            m = holder["m"]
+            r = perc.request(slot, image, getattr(m, "prior_px", None), first=(m.log.n_frames == 0))
+            counts["full" if r["full_frame"] else "roi"] += 1
+            tm = dict(r["timings"])
+            tm["render"] = t_render
+            tm["total"] = tm["total"] + t_render
+            log.append(model=r["model"], confidence=r["confidence"], n_detections=r["n_detections"], gated=False,
+                       timings=tm)
+            return r["position_px"]
+
+        m = _GatedMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, between_frames=opts.between_frames,
+                              gate_px=opts.gate_px, gate_reset_frames=opts.gate_reset_frames, log=log)
+        m.odometry_scale = float(opts.odometry_scale)
+        m.odometry_heading_error_deg = float(opts.odometry_heading_error_deg)
+        holder["m"] = m
+        sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
+        res = ClosedLoopResult(sim=sim, options=opts, perception=log, camera=cam, wall_s=time.perf_counter() - t0)
+        summ = res.summary()
+        summ.pop("start_px", None)
+        summ["roi_frames"] = counts["roi"]
+        summ["roi_full_frames"] = counts["full"]
+        row.update(flatten_summary(summ))
+        row["status"], row["error"] = "ok", None
+    except Exception as exc:
+        import traceback
+
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"
+    finally:
+        perc.finished()  # exactly once per run, so the others' batches never wait for it
+    row["run_wall_s"] = time.perf_counter() - t0
+    rows[slot] = row
+
+
+def execute_fast(runs: Sequence) -> list[dict]:
+    """Rows of ``runs`` (RunSpecs) with the fast loop: runs of a perception detector in lockstep
+    groups (same detector and models), the others (exact, noisy, oracle) with the standard loop."""
+    from .sweep_run import _execute_one
+
+    out: dict[str, dict] = {}
+    groups: dict[tuple, list] = {}
+    for r in runs:
+        det = r.options.get("detector")
+        if det in FAST_DETECTORS:
+            groups.setdefault((det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
+                               bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False))), []).append(r)
+        else:
+            out[r.run_id] = _execute_one(r)
+    for (det, models_dir, threads, roi, int8), rs in groups.items():
+        w = float(rs[0].scenario["map"]["width"])
+        h = float(rs[0].scenario["map"]["height"])
+        est = _estimator(det, models_dir, threads, (w, h))
+        perc = LockstepPerception(est, len(rs), roi=roi, int8=int8)
+        rows: list = [None] * len(rs)
+        errors: list = []
+        threads_ = [threading.Thread(target=_fast_run, args=(r, perc, k, rows, errors), daemon=True)
+                    for k, r in enumerate(rs)]
+        for t in threads_:
+            t.start()
+        for t in threads_:
+            t.join()
+        for r, row in zip(rs, rows):
+            row["lockstep_batch"] = len(rs)
+            out[r.run_id] = row
+    return [out[r.run_id] for r in runs]
