@@ -96,6 +96,8 @@ class ReproduceConfig:
     random_starts: int = 12  # hybrid perception in the loop from this many random starts (0 = none)
     random_starts_seed: int = 7
     degrade: str = "clean"  # the world's camera model for every run and Table 1 (parse_degrade text)
+    sweeps: tuple[str, ...] = ()  # sweep spec files to run into <out>/sweeps/<name> (see sourceseek sweep)
+    sweep_max_runs: int | None = None  # per sweep and invocation (None = all); rerun to continue
 
     def __post_init__(self):
         from ..world.scenario import ScenarioError
@@ -267,7 +269,7 @@ def _dispatch(job, folder: Path) -> dict:
 
 
 REPRODUCE_OUTPUTS = ("runs", "report.md", "report.html", "outcomes.json", "closed_loop_summaries.json",
-                     "stalling_start.json")
+                     "stalling_start.json", "sweeps")
 """Everything ``reproduce`` writes into its folder; ``report.html`` is written last (the completeness marker)."""
 _REPORT_FILES = ("report.md", "report.html", "outcomes.json", "closed_loop_summaries.json")
 
@@ -313,6 +315,13 @@ def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), s
             on_plan(jobs)
         # the evaluation (jobs[0]) is the longest job: it starts first so it overlaps the closed-loop runs
         outcomes = run_jobs(_dispatch, jobs, out / "runs", workers=config.workers, on_outcome=on_outcome)
+        if config.sweeps:
+            from .sweep_run import run_sweep
+            from .sweep_spec import load_spec
+
+            for path in config.sweeps:
+                spec = load_spec(path)
+                run_sweep(spec, out / "sweeps" / spec.name, workers=config.workers, max_runs=config.sweep_max_runs)
         return _finish(out, config, jobs[1:], outcomes, time.perf_counter() - t0)
 
 
@@ -456,4 +465,13 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
     # machine-readable collection of everything
     everything = {j.name: _summary(out, j.name) for j in loops}
     atomic_write_json(out / "closed_loop_summaries.json", everything)
+    from .sweep_report import HEADLINE_HEADER, headline_rows
+
+    sweep_rows = headline_rows(out / "sweeps")
+    if sweep_rows:
+        rep.heading("Headline sweeps (sourceseek sweep)")
+        rep.paragraph("Each row is one sweep under sweeps/ (full reports: `sourceseek sweep-report sweeps/NAME`). "
+                      "Reach intervals are exact Clopper-Pearson 95 %; '≤' is the exact one-sided 95 % upper bound "
+                      "of the collision rate. A sweep that has not finished shows the runs done so far.")
+        rep.table(HEADLINE_HEADER, sweep_rows)
     return rep.write(out)

@@ -288,3 +288,23 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
     md, page = rep.write(dest)
     atomic_write_json(dest / "summary.json", summary)
     return md, page
+
+
+def headline_rows(folder: str | Path) -> list[list]:
+    """One summary row per sweep folder under ``folder`` (each with a runs.parquet): for reproduce's report."""
+    out = []
+    folder = Path(folder)
+    for sub in sorted(p for p in folder.iterdir() if (p / "runs.parquet").is_file()) if folder.is_dir() else []:
+        rows = load_rows(sub)
+        meta = read_json_or_none(sub / "sweep.json") or {}
+        s = group_stats(rows)
+        out.append([meta.get("name", sub.name), f"{s['ok']} of {meta.get('planned', '?')}",
+                     f"{s['reached']} ({_pct(s['reach_rate'])}) {_ci(s['reach_ci95'])}",
+                     f"{s['collided']} ({_pct(s['collision_rate'])})", _pct(s["collision_upper95_one_sided"]),
+                     _num(s["time_to_source_median_s"]), _num(s["time_to_source_p95_s"]),
+                     _num(s["min_clearance_min_px"]), s["errors"]])
+    return out
+
+
+HEADLINE_HEADER = ["sweep", "runs done", "reached (95 % CI)", "collided", "collision ≤ (95 %, one-sided)",
+                   "time to source median (s)", "p95 (s)", "min clearance (px)", "errors"]

@@ -278,6 +278,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
     dashboard = None
     if chunk_size is None:
         chunk_size = int(spec.fast.get("lockstep", 8)) if spec.fast.get("fast") else 1
+    if chunk_size > 1:  # lockstep batches share one perception pipeline: keep runs of one detector together
+        todo.sort(key=lambda r: (str(r.options.get("detector")), str(r.options.get("models_dir")), r.index))
     cluster = None
     own_client = client is None
     t_run = time.perf_counter()

@@ -1,0 +1,79 @@
+"""The fast sweep loop: ROI crops are windows of the full network input, ROI boxes match full-frame boxes,
+and lockstep batching gives the standard loop's runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sourceseek.experiments.sweep_fast import RoiDetector
+from sourceseek.experiments.sweep_run import execute_runs
+from sourceseek.experiments.sweep_spec import build_spec, plan_runs
+
+
+@pytest.fixture(scope="module")
+def yolo():
+    from sourceseek.perception import load_estimator
+
+    return load_estimator("yolo").detector
+
+
+def test_roi_crop_is_a_window_of_the_network_input_and_finds_the_same_boxes(yolo):
+    from sourceseek.world import Camera
+    from sourceseek.world.scenario import paper_scenario
+
+    roi = RoiDetector(yolo)
+    cam = Camera.from_scenario(paper_scenario(), scale=yolo.render_scale, seed=0)
+    rng = np.random.default_rng(0)
+    P = np.column_stack([rng.uniform(1, 99, 24), rng.uniform(1, 59, 24)])
+    P[:4] = [(1, 1), (99, 59), (1, 59), (99, 1)]  # corners: the crop is clamped to the input
+    ims = np.stack([cam.render(p, i) for i, p in enumerate(P)])
+    for im, p in zip(ims, P):
+        r0, c0 = roi._origin(p)
+        assert r0 % 32 == 0 and c0 % 32 == 0
+        full = yolo.geometry.to_input(im[None])[0].transpose(1, 2, 0) * 255.0
+        np.testing.assert_allclose(roi._crop_input(im, r0, c0), full[r0:r0 + 64, c0:c0 + 64], atol=1e-3)
+    res, tm = roi.detect_batch(ims, P + 0.8)  # a prediction 1.1 px off
+    assert set(tm) == {"pre", "infer", "post"}
+    for r, im, p in zip(res, ims, P):
+        full = yolo.detect(im).detections
+        if r is None:  # lost: must be a frame where the full frame finds nothing usable either, or an edge case
+            continue
+        d = r.detections
+        assert np.hypot(*(d.centers_px[d.best()] - full.centers_px[full.best()])) < 0.05
+    assert sum(r is not None for r in res) >= 20
+
+
+@pytest.mark.slow
+def test_lockstep_batches_give_the_standard_loop(tmp_path):
+    base = {"name": "f", "seed": 2, "t_final": 1.0}
+    axes = {"start": {"random": 2}}
+    std = build_spec({"sweep": base, "options": {"detector": "hybrid"}, "axes": axes})
+    fast = build_spec({"sweep": {**base, "fast": True, "lockstep": 2, "roi": False}, "options": {"detector": "hybrid"},
+                       "axes": axes})
+    rows_std = execute_runs([r.to_dict() for r in plan_runs(std)])
+    rows_fast = execute_runs([r.to_dict() for r in plan_runs(fast)])
+    for a, b in zip(rows_std, rows_fast):
+        assert a["status"] == b["status"] == "ok", (a.get("error"), b.get("error"))
+        assert b["lockstep_batch"] == 2 and b["roi_full_frames"] == b["frames"] - b["frames_out_of_view"]
+        assert (a["start_x_px"], a["frames"], a["jumps"]) == (b["start_x_px"], b["frames"], b["jumps"])
+        assert b["final_position_x_px"] == pytest.approx(a["final_position_x_px"], abs=1e-3)
+        assert b["perception_rmse_px"] == pytest.approx(a["perception_rmse_px"], abs=1e-3)
+    roi = build_spec({"sweep": {**base, "fast": True, "lockstep": 2}, "options": {"detector": "hybrid"}, "axes": axes})
+    rows_roi = execute_runs([r.to_dict() for r in plan_runs(roi)])
+    for a, b in zip(rows_std, rows_roi):
+        assert b["roi_full_frames"] >= 1 and b["roi_frames"] > 0.9 * (b["frames"] - b["frames_out_of_view"])
+        assert abs(b["perception_rmse_px"] - a["perception_rmse_px"]) < 0.02
+        assert np.hypot(b["final_position_x_px"] - a["final_position_x_px"],
+                        b["final_position_y_px"] - a["final_position_y_px"]) < 0.5
+
+
+def test_fast_options_are_checked():
+    from sourceseek.errors import ConfigError
+
+    with pytest.raises(ConfigError) as e:
+        build_spec({"sweep": {"lockstep": 4}})
+    assert e.value.field == "sweep.lockstep"
+    with pytest.raises(ConfigError) as e:
+        build_spec({"sweep": {"fast": True, "lockstep": 0}})
+    assert e.value.field == "sweep.lockstep"
