@@ -461,6 +461,11 @@ def reproduce_cmd(
     saddle: bool = typer.Option(True, "--saddle/--no-saddle", help="also compare from the smooth baseline's "
                                 "saddle (bisection, about 15 s)"),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
+    sweep: Optional[List[Path]] = typer.Option(None, "--sweep", help="also run this sweep spec into OUT/sweeps/NAME "
+                                               "and summarise it in the report (repeatable; e.g. "
+                                               "examples/sweeps/starts-1000-clean.toml)"),
+    sweep_max_runs: Optional[int] = typer.Option(None, "--sweep-max-runs", help="compute at most this many missing "
+                                                 "runs per sweep now (rerun to continue)"),
 ) -> None:
     """The paper's experiments in one command: Table 1, Fig. 4 backgrounds, Fig. 5 occlusions, hybrid vs smooth.
 
@@ -480,7 +485,8 @@ def reproduce_cmd(
             extra["detectors"] = tuple(_split_names(detectors))
         cfg = ReproduceConfig(camera_rate_hz=camera_rate, t_final=t_final, eval_frames=eval_frames, workers=workers,
                               seed=seed, animations=animations, degrade=degrade, random_starts=random_starts,
-                              saddle_comparison=saddle, **extra)
+                              saddle_comparison=saddle,
+                              sweeps=tuple(str(p) for p in (sweep or ())), sweep_max_runs=sweep_max_runs, **extra)
         with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                       TimeElapsedColumn(), console=console) as prog:
             task = prog.add_task("planning (the saddle start is found by bisection once)", total=None)

@@ -130,3 +130,15 @@ def test_clopper_pearson_and_report(tmp_path, client):
     text = md.read_text()
     assert "Per camera_rate_hz" in text and "| 20 | 2 |" in text and "| 50 | 2 |" in text
     assert page.read_text().count("data:image/png;base64,") == 2
+
+
+def test_degrade_axis_applies_camera_model_text_then_keys():
+    from sourceseek.world.scenario import Scenario
+
+    spec = build_spec({"options": {"detector": "yolo"},
+                       "axes": {"degrade": {"values": ["clean", "harsh"]}, "degrade.jpeg": {"values": [30]}}})
+    texts = [Scenario.from_dict(r.scenario).degrade.model.to_text() for r in plan_runs(spec)]
+    assert texts[0] == "jpeg=30" and "motion_blur" in texts[1] and "jpeg=30" in texts[1]
+    with pytest.raises(ConfigError) as err:
+        build_spec({"axes": {"degrade": {"values": ["clean", "bogus"]}}})
+    assert err.value.field == "axes.degrade.values[1]"

@@ -75,7 +75,7 @@ __all__ = ["SweepSpecError", "Axis", "SweepSpec", "RunSpec", "load_spec", "spec_
 SCENE_KEYS = ("obstacle_x_px", "obstacle_y_px", "obstacle_radius_px", "source_x_px", "source_y_px",
               "source_radius_px")
 _RANDOM_KINDS = ("uniform", "log_uniform", "integers", "choice")
-_SPECIAL = ("start", "scene", "baseline")
+_SPECIAL = ("start", "scene", "baseline", "degrade")
 FAST_KEYS = ("fast", "roi", "lockstep", "int8")  # [sweep] keys that select the fast loop (see sweep_fast)
 
 
@@ -93,8 +93,13 @@ def _loop_option_fields() -> dict[str, dataclasses.Field]:
     return {f.name: f for f in dataclasses.fields(LoopOptions)}
 
 
+def _section_keys(sc: Scenario) -> dict[str, set[str]]:
+    return {s: {f.name for f in dataclasses.fields(getattr(sc, s)) if not f.name.startswith("_")}
+            for s in sc.to_dict()}
+
+
 def _scenario_keys(sc: Scenario) -> set[str]:
-    return {f"{s}.{k}" for s, tab in sc.to_dict().items() for k in tab}
+    return {f"{s}.{k}" for s, keys in _section_keys(sc).items() for k in keys}
 
 
 def _stable_seed(*parts: Any) -> int:
@@ -167,8 +172,8 @@ def _check_axis(name: str, table: Any, sc: Scenario) -> Axis:
     if name not in _SPECIAL and name not in option_fields and name not in _scenario_keys(sc):
         opts = ", ".join(sorted(option_fields))
         raise SweepSpecError(where, f"unknown axis {name!r}",
-                             f"use start, scene, baseline, a loop option ({opts}) or a scenario key "
-                             f"'section.key' (e.g. controller.k, world.occlusion_count)")
+                             f"use start, scene, baseline, degrade, a loop option ({opts}) or a scenario key "
+                             f"'section.key' (e.g. controller.k, world.occlusion_count, degrade.jpeg)")
     if not isinstance(table, Mapping):
         raise SweepSpecError(where, f"expected a table, got {table!r}",
                              f"write [axes.{name}] with values = [...] or random = N")
@@ -267,10 +272,19 @@ def _check_options(options: Mapping[str, Any], origin: str) -> dict:
 def _apply_overrides(sc: Scenario, overrides: Mapping[str, Any], where: str) -> Scenario:
     if not overrides:
         return sc
+    text = overrides.get("degrade")
+    if text is not None:  # camera-model text on top of the scene's [degrade] table, as `run --degrade`;
+        if not isinstance(text, str):  # applied first, so that degrade.KEY axes override its items
+            raise SweepSpecError(f"{where}.degrade", f"expected camera-model text, got {text!r}",
+                                 'write e.g. "mild" or "harsh,jpeg=50"')
+        sc = sc.replace(degrade=sc.degrade.with_text(text))
     d = sc.to_dict()
+    keys = _section_keys(sc)
     for key, v in overrides.items():
+        if key == "degrade":
+            continue
         sec, _, k = key.partition(".")
-        if sec not in d or k not in d[sec]:
+        if sec not in keys or k not in keys[sec]:
             raise SweepSpecError(f"{where}.{key}", "unknown scenario key",
                                  "write 'section.key' with a key of the scenario TOML, e.g. controller.k")
         d[sec][k] = v
