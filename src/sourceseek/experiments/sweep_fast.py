@@ -406,6 +406,25 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
     rows[slot] = row
 
 
+# LoopOptions fields the fast loop implements exactly as run_closed_loop does; any other field (an option added
+# to the loop later, e.g. a preset or latency) that is not at its default sends the run to the standard loop.
+FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "between_frames", "background", "occlusion", "seed",
+                                "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
+                                "odometry_heading_error_deg", "noise_px", "dropout_prob", "outlier_prob",
+                                "outlier_px"})
+
+
+def _unsupported_options(options) -> list[str]:
+    import dataclasses
+
+    from ..closedloop.camera import LoopOptions
+
+    defaults = LoopOptions()
+    return sorted(f.name for f in dataclasses.fields(LoopOptions)
+                  if f.name not in FAST_OPTION_FIELDS and f.name in options
+                  and options[f.name] != getattr(defaults, f.name))
+
+
 def execute_fast(runs: Sequence) -> list[dict]:
     """Rows of ``runs`` (RunSpecs) with the fast loop: runs of a perception detector in lockstep
     groups (same detector and models), the others (exact, noisy, oracle) with the standard loop."""
@@ -415,7 +434,12 @@ def execute_fast(runs: Sequence) -> list[dict]:
     groups: dict[tuple, list] = {}
     for r in runs:
         det = r.options.get("detector")
-        if det in FAST_DETECTORS:
+        unknown = _unsupported_options(r.options)
+        if unknown:  # a loop option this fast path does not implement: the standard loop, never a silent change
+            row = _execute_one(r)
+            row["fast.fallback"] = f"standard loop: the fast loop does not implement {', '.join(unknown)}"
+            out[r.run_id] = row
+        elif det in FAST_DETECTORS:
             groups.setdefault((det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
                                bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False))), []).append(r)
         else:
