@@ -130,6 +130,10 @@ def test_clopper_pearson_and_report(tmp_path, client):
     text = md.read_text()
     assert "Per camera_rate_hz" in text and "| 20 | 2 |" in text and "| 50 | 2 |" in text
     assert page.read_text().count("data:image/png;base64,") == 2
+    from sourceseek.experiments.sweep_report import headline_rows
+
+    (row,) = headline_rows(tmp_path)  # what reproduce's report shows per sweep folder
+    assert row[0] == "t" and row[1] == "4 of 4"
 
 
 def test_degrade_axis_applies_camera_model_text_then_keys():
@@ -142,3 +146,18 @@ def test_degrade_axis_applies_camera_model_text_then_keys():
     with pytest.raises(ConfigError) as err:
         build_spec({"axes": {"degrade": {"values": ["clean", "bogus"]}}})
     assert err.value.field == "axes.degrade.values[1]"
+
+
+def test_cli_dry_run_and_spec_error_exit_codes(tmp_path):
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nname = "x"\n[axes.start]\nrandom = 7\n[axes.detector]\nvalues = ["yolo", "hybrid"]\n')
+    r = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "o"), "--dry-run"])
+    assert r.exit_code == 0 and "14 runs" in r.output
+    spec.write_text('[axes.detctor]\nvalues = ["yolo"]\n')
+    r = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "axes.detctor" in r.output
+    assert not (tmp_path / "o").exists()
