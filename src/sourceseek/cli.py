@@ -584,7 +584,8 @@ def sweep_cmd(
 
     def on_row(row, done, total):
         prog.update(task, completed=done, description=f"{row['run_id']}: "
-                    + ("reached" if row.get("reached") else "collided" if row.get("collided") else row.get("status")))
+                    + ("error" if row.get("status") != "ok" else "collided" if row.get("collided")
+                       else "reached" if row.get("reached") else "not reached"))
 
     try:
         res = run_sweep(sw, out, scheduler=scheduler, workers=workers, on_start=on_start, on_row=on_row,

@@ -291,9 +291,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
                 else:
                     cluster = _make_cluster(out, max(1, int(workers or os.cpu_count() or 1)))
                     client = Client(cluster)
-            dashboard = getattr(client, "dashboard_link", None) if (cluster is None or cluster.dashboard_link) else None
-            if cluster is not None and importlib.util.find_spec("bokeh") is None:
-                dashboard = None
+            # a dashboard only where the scheduler runs one (bokeh installed, not --no-dashboard)
+            services = client.scheduler_info().get("services", {})
+            dashboard = getattr(client, "dashboard_link", None) if "dashboard" in services else None
         if on_start:
             on_start({"planned": len(runs), "todo": len(todo), "reused": reused, "dashboard": dashboard,
                       "scheduler": scheduler or ("local" if todo else None),

@@ -36,7 +36,8 @@ random draw (``random = N``)::
     random = 5
     uniform = [0.03, 0.08]        # or log_uniform, integers = [lo, hi], choice = [...]
 
-Axis names: ``start``, ``scene``, ``baseline``, every field of
+Axis names: ``start``, ``scene``, ``baseline`` ("hybrid" | "smooth"), ``degrade`` (camera-model text
+applied on top of the scene's ``[degrade]`` table, as ``sourceseek run --degrade``), every field of
 :class:`sourceseek.closedloop.camera.LoopOptions` (``detector``, ``background``, ``occlusion``,
 ``camera_rate_hz``, ``seed``, ... and whatever options later issues add there, e.g. a loop
 preset), and every key of the scenario TOML as ``section.key`` (controller gains, world and
