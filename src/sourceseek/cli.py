@@ -529,10 +529,9 @@ def sweep_cmd(
     retry_errors: bool = typer.Option(False, "--retry-errors", help="recompute runs whose stored row is an error"),
     max_runs: Optional[int] = typer.Option(None, "--max-runs", help="compute at most this many missing runs now"),
     dry_run: bool = typer.Option(False, "--dry-run", help="validate the spec and print the number of runs"),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Thousands of perception-in-the-loop runs on dask.distributed: one Parquet/CSV row per run, resumable."""
-    import signal
-
     from rich.console import Console
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
@@ -563,10 +562,6 @@ def sweep_cmd(
     except (ValueError, OSError, RuntimeError) as exc:
         _fail(exc)
 
-    def _term(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, _term)
     prog = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                     TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
     task = None
@@ -589,18 +584,9 @@ def sweep_cmd(
 
     try:
         res = run_sweep(sw, out, scheduler=scheduler, workers=workers, on_start=on_start, on_row=on_row,
-                        retry_errors=retry_errors, max_runs=max_runs)
-    except KeyboardInterrupt:
+                        retry_errors=retry_errors, max_runs=max_runs, force=force)
+    finally:  # Ctrl-C / SIGTERM: run_sweep cancels the queued runs and closes the workers (RunInterrupted)
         prog.stop()
-        _fail(RunInterrupted(f"sweep interrupted: queued runs cancelled, workers stopped; finished rows are kept in "
-                             f"{out}/shards and {out}/runs.parquet", finished=[str(out / "runs.parquet")],
-                             resume=" ".join(["sourceseek", *sys.argv[1:]])))
-    except (ValueError, OSError, RuntimeError) as exc:
-        prog.stop()
-        _fail(exc)
-    finally:
-        signal.signal(signal.SIGTERM, old)
-    prog.stop()
     rate = f", {res.runs_per_hour:.0f} runs/hour" if res.runs_per_hour else ""
     console.print(f"{res.computed} computed, {res.reused} reused, {res.errors} errors{rate}; wrote "
                   f"{res.paths['parquet']}, {res.paths['csv']}, {res.paths['sweep']}")

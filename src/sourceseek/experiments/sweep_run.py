@@ -231,16 +231,21 @@ def _check_out(out: Path, spec: SweepSpec) -> None:
     """A folder holds one sweep: refuse a folder written by a spec with another name."""
     meta = read_json_or_none(out / "sweep.json") or read_json_or_none(out / "spec.json")
     if meta and meta.get("name") not in (None, spec.name):
-        from .sweep_spec import SweepSpecError
+        from ..errors import OutputFolderError
 
-        raise SweepSpecError("--out", f"{out} holds the sweep {meta.get('name')!r}, not {spec.name!r}",
-                             "use another --out folder, or the same [sweep] name to add runs to it")
+        raise OutputFolderError(out, f"holds the sweep {meta.get('name')!r}, not {spec.name!r}",
+                                "use another --out folder, or the same [sweep] name to add runs to it")
+
+
+SWEEP_OUTPUTS = ("shards", "spec.json", "sweep.json", "runs.parquet", "runs.csv", "dask-scratch", "report")
+"""Everything ``sweep`` (and ``sweep-report``) writes into the sweep folder; ``sweep.json`` is written last."""
+_TABLES = ("runs.parquet", "runs.csv", "sweep.json")
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None, workers: int | None = None,
               chunk_size: int | None = None, client=None, on_start: Callable[[dict], None] | None = None,
               on_row: Callable[[dict, int, int], None] | None = None, retry_errors: bool = False,
-              max_runs: int | None = None) -> SweepOutcome:
+              max_runs: int | None = None, force: bool = False) -> SweepOutcome:
     """Run every missing run of ``spec`` into ``out``; see the module docstring.
 
     scheduler: ``"tcp://HOST:8786"`` of an existing dask cluster (None: a LocalCluster with
@@ -249,11 +254,37 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
     on_start(info): called once with planned/todo counts and the dashboard address.
     on_row(row, done, total): called after each shard is written. retry_errors: recompute runs
     whose stored row has status "error". max_runs: compute at most this many missing runs.
+    force: write into a folder that holds files a sweep does not write.
+
+    ``out`` is claimed with :func:`sourceseek.io.output_folder` (locked; the tables of a previous
+    invocation are rebuilt, the shards kept). The first Ctrl-C / SIGTERM (:mod:`sourceseek.interrupts`)
+    cancels the queued tasks, closes the cluster's workers, consolidates the finished rows and
+    raises :class:`~sourceseek.errors.RunInterrupted`; rerunning resumes.
     """
-    from dask.distributed import Client, as_completed
+    from ..errors import RunInterrupted
+    from ..interrupts import StopOnSignal, StopRequested
+    from ..io import output_folder
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with output_folder(out, command="sweep", outputs=SWEEP_OUTPUTS, resumable=True, fresh=_TABLES, force=force,
+                       marker="sweep.json"), StopOnSignal() as stop:
+        try:
+            return _run_sweep(spec, out, scheduler=scheduler, workers=workers, chunk_size=chunk_size, client=client,
+                              on_start=on_start, on_row=on_row, retry_errors=retry_errors, max_runs=max_runs,
+                              stop=stop)
+        except StopRequested as exc:
+            info = read_json_or_none(out / "sweep.json") or {}
+            raise RunInterrupted(
+                f"sweep stopped by {exc.signal_name}: queued runs cancelled, workers closed; "
+                f"{info.get('computed_now', 0)} runs finished in this invocation, {info.get('rows', 0)} of "
+                f"{info.get('planned', '?')} rows are in {out}/runs.parquet",
+                finished=[str(out / "runs.parquet")], signal_name=exc.signal_name) from None
+
+
+def _run_sweep(spec, out: Path, *, scheduler, workers, chunk_size, client, on_start, on_row, retry_errors, max_runs,
+               stop) -> SweepOutcome:
+    from dask.distributed import Client, as_completed
+
     _check_out(out, spec)
     t0 = time.perf_counter()
     runs = plan_runs(spec)
@@ -283,6 +314,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
     cluster = None
     own_client = client is None
     t_run = time.perf_counter()
+    n_workers = None
     try:
         if todo:
             if own_client:
@@ -290,18 +322,20 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
                     client = Client(scheduler, timeout="20s")
                 else:
                     cluster = _make_cluster(out, max(1, int(workers or os.cpu_count() or 1)))
+                    stop.add_cleanup(lambda force: cluster.close(timeout=2 if force else 10))
                     client = Client(cluster)
             # a dashboard only where the scheduler runs one (bokeh installed, not --no-dashboard)
-            services = client.scheduler_info().get("services", {})
-            dashboard = getattr(client, "dashboard_link", None) if "dashboard" in services else None
+            info_s = client.scheduler_info()
+            dashboard = getattr(client, "dashboard_link", None) if "dashboard" in info_s.get("services", {}) else None
+            n_workers = len(info_s.get("workers", {}))
         if on_start:
             on_start({"planned": len(runs), "todo": len(todo), "reused": reused, "dashboard": dashboard,
-                      "scheduler": scheduler or ("local" if todo else None),
-                      "workers": len(client.scheduler_info().get("workers", {})) if todo else 0})
+                      "scheduler": scheduler or ("local" if todo else None), "workers": n_workers or 0})
         if todo:
             futures = [client.submit(execute_runs, [r.to_dict() for r in ch], key=f"sweep-{ch[0].run_id}-{len(ch)}",
                                      pure=False, retries=2)
                        for ch in _chunks(todo, chunk_size)]
+            stop.add_cleanup(lambda force: client.cancel(futures))
             try:
                 for fut in as_completed(futures):
                     for row in fut.result():
@@ -310,7 +344,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
                         errors += int(row.get("status") != "ok")
                         if on_row:
                             on_row(row, computed, len(todo))
-            except (KeyboardInterrupt, SystemExit):
+            except KeyboardInterrupt:  # StopRequested (Ctrl-C / SIGTERM): cancel the queued tasks
                 interrupted = True
                 client.cancel(futures)
                 raise
@@ -329,8 +363,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
                                                 if "scene" in r.axes}.values())),
                 "wall_s": time.perf_counter() - t0, "compute_wall_s": run_wall,
                 "runs_per_hour": (3600.0 * computed / run_wall) if computed and run_wall > 0 else None,
-                "workers": workers or os.cpu_count(), "scheduler": scheduler or "LocalCluster",
-                "interrupted": interrupted, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                "workers": n_workers or workers or os.cpu_count(), "scheduler": scheduler or "LocalCluster",
+                "chunk_size": chunk_size, "interrupted": interrupted,
+                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         atomic_write_json(out / "sweep.json", info)
     return SweepOutcome(out=out, planned=len(runs), computed=computed, reused=reused, errors=info["errors"],
                         wall_s=info["wall_s"], runs_per_hour=info["runs_per_hour"],
