@@ -32,7 +32,7 @@ def _strip(rows):
 def client():
     from dask.distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True,
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0", processes=True,
                       silence_logs=40) as cluster, Client(cluster) as c:
         yield c
 
@@ -73,7 +73,7 @@ def test_killed_worker_loses_no_row(tmp_path):
     from dask.distributed import Client, LocalCluster
 
     spec = _spec(n_starts=10, seed=5)
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True,
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0", processes=True,
                       silence_logs=50) as cluster, Client(cluster) as client:
         pids = list(client.run(os.getpid).values())
         killed = threading.Event()

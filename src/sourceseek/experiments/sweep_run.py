@@ -222,8 +222,8 @@ def _make_cluster(out: Path, workers: int):
 
     scratch = out / "dask-scratch"
     scratch.mkdir(parents=True, exist_ok=True)
-    dashboard = ":0" if importlib.util.find_spec("bokeh") is not None else None
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=dashboard,
+    # ":0": a free port (dask's default 8787 may be another user's cluster); the page needs bokeh
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                         local_directory=str(scratch), silence_logs=40)
 
 
@@ -326,7 +326,9 @@ def _run_sweep(spec, out: Path, *, scheduler, workers, chunk_size, client, on_st
                     client = Client(cluster)
             # a dashboard only where the scheduler runs one (bokeh installed, not --no-dashboard)
             info_s = client.scheduler_info()
-            dashboard = getattr(client, "dashboard_link", None) if "dashboard" in info_s.get("services", {}) else None
+            serves = "dashboard" in info_s.get("services", {}) and (
+                cluster is None or importlib.util.find_spec("bokeh") is not None)
+            dashboard = getattr(client, "dashboard_link", None) if serves else None
             n_workers = len(info_s.get("workers", {}))
         if on_start:
             on_start({"planned": len(runs), "todo": len(todo), "reused": reused, "dashboard": dashboard,
