@@ -345,9 +345,9 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
     from ..closedloop.simulate import simulate
     from ..world import Camera
     from ..world.scenario import Scenario
-    from .sweep_run import _params_row, flatten_summary
+    from .sweep_rows import flatten_summary, params_row
 
-    row = _params_row(run)
+    row = params_row(run)
     t0 = time.perf_counter()
     try:
         sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
@@ -428,7 +428,7 @@ def _unsupported_options(options) -> list[str]:
 def execute_fast(runs: Sequence) -> list[dict]:
     """Rows of ``runs`` (RunSpecs) with the fast loop: runs of a perception detector in lockstep
     groups (same detector and models), the others (exact, noisy, oracle) with the standard loop."""
-    from .sweep_run import _execute_one
+    from .sweep_rows import execute_one
 
     out: dict[str, dict] = {}
     groups: dict[tuple, list] = {}
@@ -436,14 +436,14 @@ def execute_fast(runs: Sequence) -> list[dict]:
         det = r.options.get("detector")
         unknown = _unsupported_options(r.options)
         if unknown:  # a loop option this fast path does not implement: the standard loop, never a silent change
-            row = _execute_one(r)
+            row = execute_one(r)
             row["fast.fallback"] = f"standard loop: the fast loop does not implement {', '.join(unknown)}"
             out[r.run_id] = row
         elif det in FAST_DETECTORS:
             groups.setdefault((det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
                                bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False))), []).append(r)
         else:
-            out[r.run_id] = _execute_one(r)
+            out[r.run_id] = execute_one(r)
     for (det, models_dir, threads, roi, int8), rs in groups.items():
         w = float(rs[0].scenario["map"]["width"])
         h = float(rs[0].scenario["map"]["height"])

@@ -26,15 +26,14 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import math
 import os
 import time
-import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ..io import atomic_write_json, atomic_write_with, read_json_or_none
+from .sweep_rows import execute_one, flatten_summary, limit_threads
 from .sweep_spec import RunSpec, SweepSpec, plan_runs
 
 __all__ = ["execute_runs", "run_sweep", "consolidate", "read_rows", "flatten_summary", "SweepOutcome"]
@@ -45,62 +44,11 @@ SHARDS = "shards"
 # --------------------------------------------------------------------------- one run (worker side)
 
 
-def flatten_summary(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested dicts -> "a.b" keys; 2-number lists -> _x/_y; other lists -> JSON text."""
-    out: dict[str, Any] = {}
-    for k, v in summary.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten_summary(v, key + "."))
-        elif isinstance(v, (list, tuple)):
-            if len(v) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
-                stem = key[:-3] if key.endswith("_px") else key
-                out[f"{stem}_x_px" if key.endswith("_px") else f"{key}_x"] = float(v[0])
-                out[f"{stem}_y_px" if key.endswith("_px") else f"{key}_y"] = float(v[1])
-            else:
-                out[key] = json.dumps(v, default=str)
-        elif isinstance(v, float) and not math.isfinite(v):
-            out[key] = None
-        elif hasattr(v, "item") and not isinstance(v, (str, bytes)):
-            out[key] = v.item()
-        else:
-            out[key] = v
-    return out
-
-
-def _params_row(run: RunSpec) -> dict[str, Any]:
-    row: dict[str, Any] = {"run_id": run.run_id, "run_index": run.index, "scene_redraws": run.scene_redraws,
-                           "controller_kind": run.baseline or "hybrid", "t_final_s": run.t_final}
-    for k, v in run.axes.items():
-        if k == "start":
-            row["axis.start_x_px"], row["axis.start_y_px"] = float(v[0]), float(v[1])
-        else:
-            row[f"axis.{k}"] = v
-    for k, v in run.options.items():
-        row[f"options.{k}"] = v
-    for sec, tab in run.scenario.items():
-        for k, v in tab.items():
-            if isinstance(v, list):
-                row[f"scenario.{sec}.{k}_x"], row[f"scenario.{sec}.{k}_y"] = float(v[0]), float(v[1])
-            else:
-                row[f"scenario.{sec}.{k}"] = v
-    row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
-    for k in ("fast", "roi", "lockstep", "int8"):
-        if k in run.fast:
-            row[f"fast.{k}"] = run.fast[k]
-    return row
-
-
-def _limit_threads() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-
-
 def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Run each run (a :meth:`RunSpec.to_dict`) and return one flat row per run. Module level and
     free of client state, so a dask worker (local or remote) can run it; errors become rows with
     ``status="error"`` rather than exceptions, so one bad run does not stop a sweep."""
-    _limit_threads()
+    limit_threads()
     specs = [r if isinstance(r, RunSpec) else RunSpec(**r) for r in runs]
     fast = [s for s in specs if s.fast.get("fast")]
     rows: dict[str, dict] = {}
@@ -112,28 +60,8 @@ def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for s in specs:
         if s.run_id in rows:
             continue
-        rows[s.run_id] = _execute_one(s)
+        rows[s.run_id] = execute_one(s)
     return [rows[s.run_id] for s in specs]
-
-
-def _execute_one(run: RunSpec) -> dict[str, Any]:
-    from ..closedloop.camera import LoopOptions, run_closed_loop
-    from ..world.scenario import Scenario
-
-    row = _params_row(run)
-    t0 = time.perf_counter()
-    try:
-        sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
-        res = run_closed_loop(sc, options=LoopOptions(**run.options), baseline=run.baseline, t_final=run.t_final)
-        summ = res.summary()
-        summ.pop("start_px", None)
-        row.update(flatten_summary(summ))
-        row["status"], row["error"] = "ok", None
-    except Exception as exc:  # reported in the row; the sweep goes on
-        row["status"] = "error"
-        row["error"] = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"
-    row["run_wall_s"] = time.perf_counter() - t0
-    return row
 
 
 # --------------------------------------------------------------------------- shards and tables

@@ -1,0 +1,87 @@
+"""One sweep row: a run's parameters and its summary, flat (shared by the standard and the fast loop)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import traceback
+from typing import Any, Mapping
+
+from .sweep_spec import RunSpec
+
+__all__ = ["flatten_summary", "params_row", "execute_one", "limit_threads"]
+
+
+def flatten_summary(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dicts -> "a.b" keys; 2-number lists -> _x/_y; other lists -> JSON text."""
+    out: dict[str, Any] = {}
+    for k, v in summary.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_summary(v, key + "."))
+        elif isinstance(v, (list, tuple)):
+            if len(v) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
+                stem = key[:-3] if key.endswith("_px") else key
+                out[f"{stem}_x_px" if key.endswith("_px") else f"{key}_x"] = float(v[0])
+                out[f"{stem}_y_px" if key.endswith("_px") else f"{key}_y"] = float(v[1])
+            else:
+                out[key] = json.dumps(v, default=str)
+        elif isinstance(v, float) and not math.isfinite(v):
+            out[key] = None
+        elif hasattr(v, "item") and not isinstance(v, (str, bytes)):
+            out[key] = v.item()
+        else:
+            out[key] = v
+    return out
+
+
+def params_row(run: RunSpec) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": run.run_id, "run_index": run.index, "scene_redraws": run.scene_redraws,
+                           "controller_kind": run.baseline or "hybrid", "t_final_s": run.t_final}
+    for k, v in run.axes.items():
+        if k == "start":
+            row["axis.start_x_px"], row["axis.start_y_px"] = float(v[0]), float(v[1])
+        else:
+            row[f"axis.{k}"] = v
+    for k, v in run.options.items():
+        row[f"options.{k}"] = v
+    for sec, tab in run.scenario.items():
+        for k, v in tab.items():
+            if isinstance(v, list):
+                row[f"scenario.{sec}.{k}_x"], row[f"scenario.{sec}.{k}_y"] = float(v[0]), float(v[1])
+            else:
+                row[f"scenario.{sec}.{k}"] = v
+    row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
+    for k in ("fast", "roi", "lockstep", "int8"):
+        if k in run.fast:
+            row[f"fast.{k}"] = run.fast[k]
+    return row
+
+
+def limit_threads() -> None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def execute_one(run: RunSpec) -> dict[str, Any]:
+    """Run one sweep run with the standard loop (:func:`~sourceseek.closedloop.camera.run_closed_loop`); a run
+    that raises becomes a row with ``status="error"``."""
+    from ..closedloop.camera import LoopOptions, run_closed_loop
+    from ..world.scenario import Scenario
+
+    row = params_row(run)
+    t0 = time.perf_counter()
+    try:
+        sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
+        res = run_closed_loop(sc, options=LoopOptions(**run.options), baseline=run.baseline, t_final=run.t_final)
+        summ = res.summary()
+        summ.pop("start_px", None)
+        row.update(flatten_summary(summ))
+        row["status"], row["error"] = "ok", None
+    except Exception as exc:  # reported in the row; the sweep goes on
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"
+    row["run_wall_s"] = time.perf_counter() - t0
+    return row
