@@ -376,6 +376,29 @@ def evaluate_cmd(
     console.print((out / "table1.md").read_text(encoding="utf-8").split("## Per condition")[0], markup=False)
 
 
+@app.command("calibrate")
+def calibrate_cmd(
+    models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx and rtdetr.onnx "
+                                              "(default: the shipped models)"),
+    target_fpr: float = typer.Option(0.01, "--target-fpr", help="false positives allowed on robot-free frames"),
+    max_miss_rate: float = typer.Option(0.01, "--max-miss-rate", help="robot frames the threshold may lose"),
+    seed: int = typer.Option(0, "--seed", help="seed of the calibration frames"),
+) -> None:
+    """Calibrate the detectors' score thresholds on robot-free frames; stores score_thresholds.json beside them."""
+    import json
+
+    from sourceseek.perception.calibration import calibrate_score_threshold, write_thresholds
+    from sourceseek.perception.detectors import default_model_path
+    from sourceseek.perception.hybrid import detector_model_path
+
+    cals = [calibrate_score_threshold(k, model_path=detector_model_path(k, models_dir), target_fpr=target_fpr,
+                                      max_miss_rate=max_miss_rate, seed=seed) for k in ("yolo", "rtdetr")]
+    path = write_thresholds(cals, models_dir if models_dir is not None else default_model_path("yolo").parent)
+    for c in cals:
+        _say(json.dumps({k: v for k, v in c.to_dict().items() if k != "extra"}))
+    _say(f"wrote {path}")
+
+
 # <<< end perception >>>
 
 # <<< closedloop commands (run, reproduce) >>>

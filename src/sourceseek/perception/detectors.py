@@ -489,16 +489,24 @@ class OnnxDetector:
 
 
 def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, threads: int = 1,
-                  conf_threshold: float = 0.25, box_fusion: bool | None = None) -> OnnxDetector:
+                  conf_threshold: float | None = None, box_fusion: bool | None = None) -> OnnxDetector:
     """Load a detector: ``kind`` is "yolo" or "rtdetr"; ``model_path`` defaults to the shipped model.
 
-    ``threads``: onnxruntime intra-op threads. ``conf_threshold``: boxes scoring below it are dropped.
+    ``threads``: onnxruntime intra-op threads. ``conf_threshold``: boxes scoring below it are dropped;
+    default: the threshold calibrated on robot-free frames for this model file (stored next to it in
+    ``score_thresholds.json``, see :mod:`sourceseek.perception.calibration`), 0.25 for an uncalibrated file.
     ``box_fusion``: YOLO dense head only — fuse overlapping candidate boxes (default: the model's
     metadata, on for the shipped YOLO; off reproduces ultralytics' eager boxes exactly).
     """
     if kind not in DETECTOR_KINDS:
         raise DetectorError(f"detector kind {kind!r} is unknown. Fix: use one of {', '.join(DETECTOR_KINDS)}")
     path = Path(model_path) if model_path is not None else default_model_path(kind)
+    if conf_threshold is None:
+        from sourceseek.perception.calibration import UNCALIBRATED_THRESHOLD, stored_threshold
+
+        conf_threshold = stored_threshold(path) if path.is_file() else None
+        if conf_threshold is None:
+            conf_threshold = UNCALIBRATED_THRESHOLD
     return OnnxDetector(path, kind=kind, threads=threads, conf_threshold=conf_threshold, box_fusion=box_fusion)
 
 

@@ -1,0 +1,218 @@
+"""Score thresholds calibrated on robot-free frames: a frame without a robot gives no estimate.
+
+A detector always scores something: on an all-white frame the shipped YOLO's best box scored
+0.32, on uniform noise RT-DETR's 0.82 (issue 13). Below the detector's ``conf_threshold`` a box
+is dropped, and a frame with no box left gives no estimate (the loop dead-reckons on). The
+threshold is therefore a **stored, calibrated parameter** of each model file, not a constant:
+
+* :func:`calibrate_score_threshold` (``max_miss_rate`` bounds what it may cost) renders robot-free frames (blank: white, black, greys,
+  solid colours; noise: uniform, Gaussian, salt-and-pepper; textures: every shipped background
+  full-frame, the scene without the robot, the scene with occlusion bubbles) and frames with the
+  robot (the paper's four backgrounds, clean and occluded). Half of the robot-free frames
+  (by seed) calibrate: the threshold is the smallest score above a ``1 - target_fpr`` share of
+  their best boxes (and above the uncalibrated 0.25); the other half measures the
+  false-positive rate honestly, and the robot frames measure what it costs (missed robots).
+* :func:`write_thresholds` stores the result in ``score_thresholds.json`` next to the models,
+  keyed by the model file's SHA-256; :func:`stored_threshold` reads it back. ``load_detector``
+  uses the stored value for a model whose hash matches and the uncalibrated 0.25 otherwise (a
+  retrained model is recalibrated with ``sourceseek calibrate [--models-dir DIR]``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sourceseek.io import atomic_write_json
+
+__all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "ThresholdCalibration", "robot_free_frames", "robot_frames",
+           "calibrate_score_threshold", "write_thresholds", "stored_threshold", "model_sha256"]
+
+UNCALIBRATED_THRESHOLD = 0.25
+"""The score threshold of a model file without a calibration (ultralytics' usual default)."""
+THRESHOLDS_FILE = "score_thresholds.json"
+
+
+def model_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def stored_threshold(model_path: str | Path) -> float | None:
+    """The calibrated threshold stored for this exact model file (same SHA-256), or None."""
+    path = Path(model_path)
+    table = _read_table(path.parent / THRESHOLDS_FILE)
+    entry = table.get(path.name)
+    if not entry:
+        return None
+    try:
+        st = path.stat()
+        if entry.get("size") != st.st_size or entry.get("sha256") != model_sha256(path):
+            return None
+    except OSError:
+        return None
+    return float(entry["threshold"])
+
+
+def _read_table(p: Path) -> dict:
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+
+
+# ------------------------------------------------------------------ the frames
+
+
+def robot_free_frames(shape: tuple[int, int, int], *, seed: int = 0, scale: int = 2) -> dict[str, list[np.ndarray]]:
+    """Frames of ``shape`` (H, W, 3) without a robot, by family: "blank", "noise", "texture"."""
+    from sourceseek.world import Camera, paper_scenario
+    from sourceseek.world.background import list_backgrounds, load_background
+    from sourceseek.world.disturbances import OcclusionSpec
+
+    H, W = int(shape[0]), int(shape[1])
+    rng = np.random.default_rng([int(seed), 0xF9EE])
+    blank = [np.full((H, W, 3), v, np.uint8) for v in (0, 32, 64, 96, 128, 160, 192, 224, 255)]
+    blank += [np.broadcast_to(rng.integers(0, 256, 3, dtype=np.uint8), (H, W, 3)).copy() for _ in range(9)]
+    noise = [rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in range(6)]
+    noise += [np.clip(rng.normal(rng.uniform(60, 200), s, (H, W, 3)), 0, 255).astype(np.uint8)
+              for s in (5, 10, 20, 40, 60, 80)]
+    for frac in (0.02, 0.05, 0.1, 0.2, 0.3, 0.5):
+        img = np.full((H, W, 3), int(rng.integers(40, 220)), np.uint8)
+        m = rng.random((H, W)) < frac
+        img[m] = rng.choice(np.array([0, 255], np.uint8), size=(int(m.sum()), 1))
+        noise.append(img)
+    texture = []
+    sc = paper_scenario()
+    for name in list_backgrounds():
+        full = load_background(name, W * 2, H * 2)
+        texture.append(np.ascontiguousarray(full[:H, :W]))  # a full-frame crop at twice the scene's zoom
+        texture.append(np.ascontiguousarray(np.flip(load_background(name, W, H), axis=int(rng.integers(0, 2)))))
+        cam = Camera(sc, background=name, scale=scale)
+        if cam.image_shape == (H, W, 3):
+            texture.append(cam.static_layer.copy())
+            occ = Camera(sc, background=name, scale=scale, occlusion=OcclusionSpec(), seed=int(seed))
+            for fi in range(2):
+                texture.append(occ._disturb(occ.static_layer.copy(), int(rng.integers(0, 10_000)) + fi))
+    return {"blank": blank, "noise": noise, "texture": texture}
+
+
+def robot_frames(*, n_per_condition: int = 12, seed: int = 0, scale: int = 2) -> tuple[list[np.ndarray], np.ndarray]:
+    """Frames with the robot (paper backgrounds, clean and occluded) and the true positions (px)."""
+    from sourceseek.config import PAPER_BACKGROUNDS
+    from sourceseek.world import Camera, paper_scenario
+    from sourceseek.world.disturbances import OcclusionSpec
+    from sourceseek.world.sampling import sample_positions
+
+    sc = paper_scenario()
+    pos, _ = sample_positions(sc, n_per_condition, seed=int(seed) + 17, trajectory_fraction=0.0)
+    frames, truth = [], []
+    for bg in PAPER_BACKGROUNDS:
+        for occ in (None, OcclusionSpec()):
+            cam = Camera(sc, background=bg, scale=scale, occlusion=occ, seed=int(seed))
+            for i, p in enumerate(pos):
+                frames.append(cam.render((float(p[0]), float(p[1])), 1000 * int(seed) + i))
+                truth.append(p)
+    return frames, np.asarray(truth, dtype=float)
+
+
+# ------------------------------------------------------------------ calibration
+
+
+@dataclass(frozen=True)
+class ThresholdCalibration:
+    """A calibrated threshold and what was measured. Rates are fractions of frames."""
+
+    kind: str
+    threshold: float
+    target_fpr: float
+    fpr_calibration: float  # robot-free calibration half, at the threshold
+    fpr_heldout: float  # robot-free held-out half, at the threshold
+    fpr_heldout_by_family: dict[str, float]
+    fpr_uncalibrated: float  # all robot-free frames, at UNCALIBRATED_THRESHOLD
+    miss_rate: float  # robot frames whose best box scores below the threshold
+    miss_rate_uncalibrated: float
+    n_robot_free: int
+    n_robot: int
+    max_robot_free_score: float
+    min_robot_score: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _best_scores(detector, frames: list[np.ndarray]) -> np.ndarray:
+    out = np.zeros(len(frames))
+    for i, f in enumerate(frames):
+        d = detector.detect(f).detections
+        j = d.best()
+        out[i] = 0.0 if j is None else float(d.confidence[j])
+    return out
+
+
+def calibrate_score_threshold(kind: str, *, model_path: str | Path | None = None, target_fpr: float = 0.01,
+                              max_miss_rate: float = 0.01, seed: int = 0, threads: int = 1) -> ThresholdCalibration:
+    """Calibrate the score threshold of detector ``kind`` (see the module doc): the smallest
+    threshold with at most ``target_fpr`` false positives on the calibration half of the
+    robot-free frames, lowered if needed so that at most ``max_miss_rate`` of the robot frames
+    lose their detection (a missed frame costs the loop a dead-reckoned step; a false positive on
+    a robot-free frame is rarer in the loop, where the robot is in view). Never below 0.25."""
+    from sourceseek.errors import ConfigError
+    from sourceseek.perception.detectors import load_detector
+
+    if not 0.0 <= float(target_fpr) < 1.0:
+        raise ConfigError("target_fpr", f"must be in [0, 1), got {target_fpr!r}", "use e.g. 0.01")
+    det = load_detector(kind, model_path=model_path, threads=threads, conf_threshold=0.02)  # see every candidate
+    shape = (*det.input_shape, 3)
+    fams = {f: _best_scores(det, fr) for f, fr in robot_free_frames(shape, seed=seed,
+                                                                     scale=det.render_scale).items()}
+    split = {f: np.random.default_rng([int(seed), i]).random(len(s)) < 0.5 for i, (f, s) in enumerate(fams.items())}
+    calib = np.concatenate([s[split[f]] for f, s in fams.items()])
+    held = {f: s[~split[f]] for f, s in fams.items()}
+    robot, _ = robot_frames(n_per_condition=25, seed=seed + 1, scale=det.render_scale)
+    rob = _best_scores(det, robot)
+    # the smallest threshold above a (1 - target_fpr) share of the calibration half's best boxes ...
+    k = int(np.floor(target_fpr * calib.size))
+    top = np.sort(calib)[::-1]
+    t_fpr = float(np.ceil(np.nextafter(top[k], 1.0) * 1000) / 1000) if k < top.size else 0.0
+    # ... unless it would miss more than max_miss_rate of the robots: then the largest one that does not
+    m = int(np.floor(max_miss_rate * rob.size))
+    t_miss = float(np.floor(np.sort(rob)[m] * 1000) / 1000)
+    t = max(UNCALIBRATED_THRESHOLD, min(t_fpr, t_miss))
+    bound = "target_fpr" if t == t_fpr else "max_miss_rate" if t == t_miss else "uncalibrated floor"
+    allfree = np.concatenate(list(fams.values()))
+    heldall = np.concatenate(list(held.values()))
+    return ThresholdCalibration(
+        kind=kind, threshold=t, target_fpr=float(target_fpr),
+        fpr_calibration=float(np.mean(calib >= t)), fpr_heldout=float(np.mean(heldall >= t)),
+        fpr_heldout_by_family={f: float(np.mean(s >= t)) if s.size else 0.0 for f, s in held.items()},
+        fpr_uncalibrated=float(np.mean(allfree >= UNCALIBRATED_THRESHOLD)),
+        miss_rate=float(np.mean(rob < t)), miss_rate_uncalibrated=float(np.mean(rob < UNCALIBRATED_THRESHOLD)),
+        n_robot_free=int(allfree.size), n_robot=int(rob.size), max_robot_free_score=float(allfree.max()),
+        min_robot_score=float(rob.min()),
+        extra={"seed": int(seed), "model": str(det.model_path), "max_miss_rate": float(max_miss_rate),
+               "bound_by": bound, "threshold_for_target_fpr": t_fpr, "threshold_for_max_miss_rate": t_miss})
+
+
+def write_thresholds(calibrations: list[ThresholdCalibration], models_dir: str | Path) -> Path:
+    """Store calibrations in ``models_dir/score_thresholds.json`` (keyed by model file, with its hash)."""
+    models_dir = Path(models_dir)
+    path = models_dir / THRESHOLDS_FILE
+    table = _read_table(path)
+    for c in calibrations:
+        model = Path(c.extra["model"])
+        table[model.name] = {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,
+                             "calibrated": time.strftime("%Y-%m-%d"),
+                             "measured": {**c.to_dict(), "extra": {**c.extra, "model": model.name}}}
+    atomic_write_json(path, table)
+    return path
