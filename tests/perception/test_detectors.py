@@ -169,7 +169,7 @@ def test_no_robot_gives_empty_detections_and_is_counted(kind, detectors, grassla
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_off_map_and_multiple_boxes_are_counted_not_raised(kind, detectors, grassland_frames, monkeypatch):
-    det = load_detector(kind)
+    det = load_detector(kind, conf_threshold=0.25)  # the synthetic scores below assume the uncalibrated 0.25
     frames, _, _ = grassland_frames
     ih, iw = det.network_input_hw
     g = det.geometry
