@@ -30,7 +30,7 @@ LAYERS = {
 """A package may import its own modules and packages of a lower layer only. ``hybrid`` imports nothing
 of ours at all (a generic HDS solver); the flat API ``sourceseek/__init__.py`` imports by name, lazily."""
 
-OFFLINE_PERCEPTION = {"training", "evaluate", "regimes"}
+OFFLINE_PERCEPTION = {"training", "evaluate", "regimes", "calibration"}
 """Offline perception (training, labelling, evaluation): may import world. Everything else in
 perception is runtime and may not."""
 

@@ -20,8 +20,6 @@ threshold is therefore a **stored, calibrated parameter** of each model file, no
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,40 +32,8 @@ from sourceseek.io import atomic_write_json
 __all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "ThresholdCalibration", "robot_free_frames", "robot_frames",
            "calibrate_score_threshold", "write_thresholds", "stored_threshold", "model_sha256"]
 
-UNCALIBRATED_THRESHOLD = 0.25
-"""The score threshold of a model file without a calibration (ultralytics' usual default)."""
-THRESHOLDS_FILE = "score_thresholds.json"
-
-
-def model_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def stored_threshold(model_path: str | Path) -> float | None:
-    """The calibrated threshold stored for this exact model file (same SHA-256), or None."""
-    path = Path(model_path)
-    table = _read_table(path.parent / THRESHOLDS_FILE)
-    entry = table.get(path.name)
-    if not entry:
-        return None
-    try:
-        st = path.stat()
-        if entry.get("size") != st.st_size or entry.get("sha256") != model_sha256(path):
-            return None
-    except OSError:
-        return None
-    return float(entry["threshold"])
-
-
-def _read_table(p: Path) -> dict:
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
+from sourceseek.perception.thresholds import (THRESHOLDS_FILE, UNCALIBRATED_THRESHOLD, model_sha256,
+                                              read_thresholds, stored_threshold)
 
 
 # ------------------------------------------------------------------ the frames
@@ -208,7 +174,7 @@ def write_thresholds(calibrations: list[ThresholdCalibration], models_dir: str |
     """Store calibrations in ``models_dir/score_thresholds.json`` (keyed by model file, with its hash)."""
     models_dir = Path(models_dir)
     path = models_dir / THRESHOLDS_FILE
-    table = _read_table(path)
+    table = read_thresholds(path)
     for c in calibrations:
         model = Path(c.extra["model"])
         table[model.name] = {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,

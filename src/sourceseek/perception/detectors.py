@@ -502,7 +502,7 @@ def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, thr
         raise DetectorError(f"detector kind {kind!r} is unknown. Fix: use one of {', '.join(DETECTOR_KINDS)}")
     path = Path(model_path) if model_path is not None else default_model_path(kind)
     if conf_threshold is None:
-        from sourceseek.perception.calibration import UNCALIBRATED_THRESHOLD, stored_threshold
+        from sourceseek.perception.thresholds import UNCALIBRATED_THRESHOLD, stored_threshold
 
         conf_threshold = stored_threshold(path) if path.is_file() else None
         if conf_threshold is None:
