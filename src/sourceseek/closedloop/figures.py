@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..io import atomic_save_npz, atomic_write_bytes, atomic_write_json, remove_outputs
-from .simulate import map_axes
+from .simulate import draw_obstacles, map_axes
 
 if TYPE_CHECKING:  # annotations only: camera.ClosedLoopResult.plot imports this module
     from .camera import ClosedLoopResult
@@ -69,9 +69,7 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     """Fig. 4: background, obstacle, source region, true path (solid), perceived path
     (dashed, coloured by the detector that produced each frame's estimate)."""
     plt = _plt()
-    from matplotlib.patches import Circle, Polygon
-
-    from ..world.scenario import diamond_vertices_px
+    from matplotlib.patches import Circle
 
     sc = result.scenario
     if ax is None:
@@ -79,10 +77,9 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     if result.camera is not None:
         ax.imshow(result.camera.static_layer, extent=(0, sc.map.width, sc.map.height, 0), interpolation="bilinear")
     else:
-        ax.add_patch(Circle(sc.obstacle.center, sc.obstacle.radius, color="0.25", zorder=2))
         ax.add_patch(Circle(sc.source.center, sc.source.radius, color="gold", alpha=0.5, zorder=1))
-    ax.add_patch(Polygon(diamond_vertices_px(sc.obstacle.center, sc.diamond_radius_px), closed=True, fill=False,
-                         ls=":", ec="w", lw=0.8, zorder=2))
+    draw_obstacles(ax, sc, disc_colour=None if result.camera is not None else "0.25", diamond_colour="w",
+                   ls=":", lw=0.8)
     P = result.sim.position_px
     ax.plot(P[:, 0], P[:, 1], color="k", lw=0.5, alpha=0.6, zorder=3, label="true path (with dither)")
     Pm = _dither_average(result)

@@ -43,6 +43,7 @@ __all__ = [
     "plot_trajectory",
     "atomic_write_text",
     "map_axes",
+    "draw_obstacles",
 ]
 
 BASELINES = (None, "smooth")
@@ -64,7 +65,9 @@ def build_controller(scenario: Scenario, *, baseline: str | None = None) -> Extr
     smooth baseline with ``baseline="smooth"``."""
     if baseline not in BASELINES:
         raise ScenarioError("baseline", f"unknown baseline {baseline!r}", 'use "smooth" or leave it out')
-    cov = Covering(tuple(px_to_units(scenario.obstacle.center)), scenario.diamond_radius_px / PX_PER_UNIT)
+    covs = [Covering(tuple(px_to_units(o.center)), scenario.covering_radius_px(i) / PX_PER_UNIT)
+            for i, o in enumerate(scenario.obstacles)]
+    cov = covs[0] if len(covs) == 1 else covs
     src = tuple(px_to_units(scenario.source.center))
     if scenario.field.kind == "quadratic":
         fld = QuadraticField(src)
@@ -86,12 +89,28 @@ def outward_mu_angle(scenario: Scenario, start_px) -> np.ndarray | float:
 
 def scene_events(scenario: Scenario, *, batched: bool = False) -> list[Event]:
     """Terminal events on the **true** position (state entries 0, 1; units):
-    ``reached`` (inside the source disc) and ``collided`` (inside the obstacle disc)."""
+    ``reached`` (inside the source disc) and ``collided`` (inside an obstacle disc)."""
     sx, sy = px_to_units(scenario.source.center)
     rs2 = (scenario.source.radius / PX_PER_UNIT) ** 2
+    sx, sy = float(sx), float(sy)
+    if scenario.n_obstacles > 1:
+        discs = [(float(o.center[0]) / PX_PER_UNIT, float(o.center[1]) / PX_PER_UNIT, (o.radius / PX_PER_UNIT) ** 2)
+                 for o in scenario.obstacles]
+        if batched:
+            def hit_b(X, t, j):
+                out = np.zeros(X.shape[0], dtype=bool)
+                for ox, oy, ro2 in discs:
+                    out |= (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2
+                return out
+
+            return [Event("collided", hit_b),
+                    Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2)]
+        return [Event("collided", lambda x, t, j: any((x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2
+                                                      for ox, oy, ro2 in discs)),
+                Event("reached", lambda x, t, j: (x[0] - sx) ** 2 + (x[1] - sy) ** 2 <= rs2)]
     ox, oy = px_to_units(scenario.obstacle.center)
     ro2 = (scenario.obstacle.radius / PX_PER_UNIT) ** 2
-    sx, sy, ox, oy = float(sx), float(sy), float(ox), float(oy)
+    ox, oy = float(ox), float(oy)
     if batched:
         return [Event("collided", lambda X, t, j: (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2),
                 Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2)]
@@ -125,13 +144,36 @@ class SimulationResult:
         return self.solution.x[:, 0:2] * PX_PER_UNIT
 
     @property
+    def n_obstacles(self) -> int:
+        return self.scenario.n_obstacles
+
+    @property
     def p_hat_px(self) -> np.ndarray | None:
         """The controller's position estimate (K, 2), px (None for exact positions)."""
-        return self.solution.x[:, 5:7] * PX_PER_UNIT if self.solution.x.shape[1] >= 7 else None
+        ih = 4 + self.n_obstacles
+        return self.solution.x[:, ih:ih + 2] * PX_PER_UNIT if self.solution.x.shape[1] >= ih + 2 else None
+
+    @property
+    def modes(self) -> np.ndarray:
+        """Logic modes (K, M), one column per obstacle (0 for the smooth baseline)."""
+        return self.solution.x[:, 4:4 + self.n_obstacles].astype(int)
 
     @property
     def q(self) -> np.ndarray:
-        return self.solution.x[:, 4].astype(int)
+        """The logic mode (K,) with one obstacle; with several, the mode of the obstacle nearest
+        to the robot at each arc point (the one whose covering matters there; all of them: :attr:`modes`)."""
+        if self.n_obstacles == 1:
+            return self.solution.x[:, 4].astype(int)
+        P = self.position_px
+        d = np.stack([np.hypot(P[:, 0] - o.center[0], P[:, 1] - o.center[1]) - o.radius
+                      for o in self.scenario.obstacles], axis=1)
+        return self.modes[np.arange(P.shape[0]), np.argmin(d, axis=1)]
+
+    @property
+    def jumps_per_obstacle(self) -> list[int]:
+        """Mode switches of each obstacle's q_i (their sum is :attr:`jumps`)."""
+        m = self.modes
+        return [int(np.count_nonzero(np.diff(m[:, i]))) for i in range(m.shape[1])]
 
     @property
     def mu(self) -> np.ndarray:
@@ -151,7 +193,9 @@ class SimulationResult:
 
     @property
     def clearance_px(self) -> np.ndarray:
-        """Distance (px) from the robot to the obstacle's edge at each arc point (< 0 inside)."""
+        """Distance (px) from the robot to the nearest obstacle's edge at each arc point (< 0 inside)."""
+        if self.n_obstacles > 1:
+            return self.scenario.clearance_px(self.position_px)
         o = np.asarray(self.scenario.obstacle.center)
         return np.hypot(*(self.position_px - o).T) - self.scenario.obstacle.radius
 
@@ -202,7 +246,7 @@ class SimulationResult:
             "start_px": [float(v) for v in self.start_px],
             "mu0_angle_rad": float(self.extra.get("mu_angle", 0.0)),
             "controller": "smooth" if self.baseline == "smooth" else "hybrid",
-            "final_mode_q": int(self.q[-1]),
+            "final_mode_q": int(self.q[-1]) if self.n_obstacles == 1 else [int(v) for v in self.modes[-1]],
             "termination": sol.event or sol.termination.value,
             "termination_message": sol.message,
             "t_end_s": sol.t_final,
@@ -215,6 +259,12 @@ class SimulationResult:
             "wall_time_s": self.wall_s,
             "measurement": self.measurement.describe() if self.measurement is not None else {"kind": "exact"},
         }
+        if self.n_obstacles > 1:
+            out["obstacles"] = self.n_obstacles
+            out["jumps_per_obstacle"] = self.jumps_per_obstacle
+        gr = self.scenario.guarantee_report()
+        if not gr["met"]:
+            out["guarantee_conditions"] = {k: v for k, v in gr.items() if k != "met"}
         if self.frames is not None:
             out["frames"] = self.frames.n_frames
             out["frames_without_estimate"] = self.frames.n_missed
@@ -308,6 +358,25 @@ def map_axes(ax, scenario: Scenario) -> None:
     ax.set_ylabel("y (px, down)")
 
 
+def draw_obstacles(ax, scenario: Scenario, *, disc_colour: str | None = "0.25", diamond_colour: str = "k",
+                   ls: str = "--", lw: float = 1.0, labels: bool = False, numbers: bool | None = None) -> None:
+    """Every obstacle disc (skipped if ``disc_colour`` is None) with its covering diamond, px;
+    with several obstacles each is numbered as in error messages (obstacle[i])."""
+    from matplotlib.patches import Circle, Polygon
+
+    from ..world.scenario import diamond_vertices_px
+
+    numbers = scenario.n_obstacles > 1 if numbers is None else numbers
+    for i, o in enumerate(scenario.obstacles):
+        first = labels and i == 0
+        if disc_colour is not None:
+            ax.add_patch(Circle(o.center, o.radius, color=disc_colour, zorder=2, label="obstacle" if first else None))
+        ax.add_patch(Polygon(diamond_vertices_px(o.center, scenario.covering_radius_px(i)), closed=True, fill=False,
+                             ls=ls, ec=diamond_colour, lw=lw, zorder=2, label="covering diamond" if first else None))
+        if numbers:
+            ax.text(o.center[0], o.center[1], str(i), color="w", fontsize=7, ha="center", va="center", zorder=3)
+
+
 def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = None):
     """The run on the map (px, y down): obstacle, covering diamond, source region,
     start, and the path coloured by mode q (grey for the smooth baseline)."""
@@ -317,16 +386,12 @@ def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = No
         matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.patches import Circle
 
     sc = result.scenario
     if ax is None:
         fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    ax.add_patch(Circle(sc.obstacle.center, sc.obstacle.radius, color="0.25", zorder=2, label="obstacle"))
-    from ..world.scenario import diamond_vertices_px
-
-    ax.add_patch(Polygon(diamond_vertices_px(sc.obstacle.center, sc.diamond_radius_px), closed=True, fill=False,
-                         ls="--", ec="k", lw=1, zorder=2, label="covering diamond"))
+    draw_obstacles(ax, sc, disc_colour="0.25", diamond_colour="k", ls="--", lw=1.0, labels=True)
     ax.add_patch(Circle(sc.source.center, sc.source.radius, color="gold", alpha=0.5, zorder=1, label="source region"))
     P = result.position_px
     q = result.q
@@ -334,7 +399,8 @@ def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = No
     segs = np.stack([P[:-1], P[1:]], axis=1)
     lc = LineCollection(segs, colors=[colors.get(int(v), "k") for v in q[:-1]], lw=0.6, zorder=3)
     ax.add_collection(lc)
-    for v, lab in ((1, "q = 1"), (2, "q = 2"), (0, "smooth baseline")):
+    qlab = "" if sc.n_obstacles == 1 else " (nearest obstacle)"
+    for v, lab in ((1, "q = 1" + qlab), (2, "q = 2" + qlab), (0, "smooth baseline")):
         if np.any(q == v):
             ax.plot([], [], color=colors[v], label=lab)
     ax.plot(*result.start_px, "k^", ms=7, zorder=4, label="start")

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Sequence
 
 import numpy as np
 
@@ -62,12 +62,20 @@ __all__ = [
     "SmoothSourceSeeker",
     "STATE_NAMES",
     "STATE_NAMES_SAMPLED",
+    "state_names",
 ]
 
 STATE_NAMES = ("px", "py", "mu1", "mu2", "q")
 """State layout with exact positions: position (units), dither mu, mode q (0 for the baseline)."""
 STATE_NAMES_SAMPLED = STATE_NAMES + ("phat_x", "phat_y")
 """State layout with a sampled measurement: plus the held / dead-reckoned estimate p_hat (units)."""
+
+
+def state_names(n_obstacles: int, sampled: bool) -> tuple[str, ...]:
+    """State layout for ``n_obstacles`` modes: (px, py, mu1, mu2, q) for one obstacle, (px, py,
+    mu1, mu2, q_0, ..., q_{M-1}) for M > 1, then (phat_x, phat_y) if the measurement is sampled."""
+    qs = ("q",) if n_obstacles == 1 else tuple(f"q_{i}" for i in range(n_obstacles))
+    return ("px", "py", "mu1", "mu2") + qs + (("phat_x", "phat_y") if sampled else ())
 
 
 @dataclass(frozen=True)
@@ -131,7 +139,12 @@ class SeekerHDS:
 
     @property
     def sampled(self) -> bool:
-        return len(self.state_names) == len(STATE_NAMES_SAMPLED)
+        return self.state_names[-1] == "phat_y"
+
+    @property
+    def n_modes(self) -> int:
+        """Number of logic modes in the state (one per obstacle)."""
+        return len(self.seeker.coverings)
 
     def initial_state(self, p, *, mu_angle=0.0, q: int | None = None) -> np.ndarray:
         """x0 for a start ``p`` (units; (2,) or (N, 2) for batched systems). mu starts at
@@ -142,8 +155,8 @@ class SeekerHDS:
         angles = np.broadcast_to(np.asarray(mu_angle, dtype=float), (P.shape[0],))
         rows = []
         for (x, y), ang in zip(P, angles):
-            qq = self.seeker.initial_mode(x, y) if q is None else int(q)
-            row = [x, y, math.cos(ang), math.sin(ang), float(qq)]
+            qq = self.seeker.initial_mode(x, y) if q is None else q
+            row = [x, y, math.cos(ang), math.sin(ang)] + [float(v) for v in np.atleast_1d(qq)]
             if self.sampled:
                 row += [x, y]
             rows.append(row)
@@ -151,17 +164,83 @@ class SeekerHDS:
         return X if (self.batched or np.ndim(p) == 2) else X[0]
 
 
+def _rk4_increments(p: HybridESParams, dt: float, Vs, stats: SeekerStats):
+    """``increments(vx, vy, moving, m1, m2, qi, h, v0=None)``: the RK4 increment of p over one
+    step of the flow u = a omega R mu - (2k/a) V_qi(p_hat) mu, with mu rotated exactly; V is
+    evaluated at (vx, vy) (and at the RK4 stages if ``moving``). ``v0``: V_qi(vx, vy) already
+    computed by the sets (saturations counted here). ``qi`` is passed to ``Vs`` as is (an int
+    mode, or a tuple of modes with several obstacles)."""
+    a, k, omega = p.a, p.k, p.omega
+    aw, g = a * omega, 2.0 * k / a
+    vmax = p.v_max
+    cos, sin = math.cos, math.sin
+    rot_dt = (cos(0.5 * omega * dt), sin(0.5 * omega * dt), cos(omega * dt), sin(omega * dt))
+
+    def rot(h):
+        if h == dt:
+            return rot_dt
+        return cos(0.5 * omega * h), sin(0.5 * omega * h), cos(omega * h), sin(omega * h)
+
+    def increments(vx, vy, moving, m1, m2, qi, h, v0=None):
+        ch, sh, cf, sf = rot(h)
+        n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
+        f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
+        hh = 0.5 * h
+        if v0 is None:
+            v = Vs(qi, vx, vy)
+        else:
+            v = v0
+            if v0 >= vmax:
+                stats.v_saturated += 1
+        k1x, k1y = aw * m2 - g * v * m1, -aw * m1 - g * v * m2
+        if moving:
+            v = Vs(qi, vx + hh * k1x, vy + hh * k1y)
+        gv = g * v
+        k2x, k2y = aw * n2 - gv * n1, -aw * n1 - gv * n2
+        if moving:
+            v = Vs(qi, vx + hh * k2x, vy + hh * k2y)
+            gv = g * v
+        k3x, k3y = aw * n2 - gv * n1, -aw * n1 - gv * n2
+        if moving:
+            v = Vs(qi, vx + h * k3x, vy + h * k3y)
+            gv = g * v
+        k4x, k4y = aw * f2 - gv * f1, -aw * f1 - gv * f2
+        h6 = h / 6.0
+        return (h6 * (k1x + 2.0 * (k2x + k3x) + k4x), h6 * (k1y + 2.0 * (k2y + k3y) + k4y), f1, f2)
+
+    return increments
+
+
+def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
+    """Dead reckoning's odometry model: the estimate integrates G u with G = scale * Rot(heading
+    error); returns (cos part, sin part, exact) where exact means G = I (the default)."""
+    og = float(getattr(meas, "odometry_scale", 1.0))
+    oth = math.radians(float(getattr(meas, "odometry_heading_error_deg", 0.0)))
+    gc, gs = og * math.cos(oth), og * math.sin(oth)
+    return gc, gs, (gc == 1.0 and gs == 0.0)
+
+
 class ExtremumSeeker:
     """Common machinery of the hybrid seeker and the smooth baseline."""
 
     hybrid: bool = True
 
-    def __init__(self, params: HybridESParams, covering: Covering, field: SignalField | None = None):
+    def __init__(self, params: HybridESParams, covering: "Covering | Sequence[Covering]",
+                 field: SignalField | None = None):
         if not isinstance(params, HybridESParams):
             raise TypeError(f"params must be HybridESParams, got {type(params).__name__}")
+        covs = (covering,) if isinstance(covering, Covering) else tuple(covering)
+        if not covs or not all(isinstance(c, Covering) for c in covs):
+            raise TypeError("covering must be a Covering or a non-empty sequence of Coverings")
         self.params = params
-        self.covering = covering
+        self.coverings: tuple[Covering, ...] = covs
+        self.covering = covs[0]
         self.field = field if field is not None else QuadraticField((0.0, 0.0))
+
+    @property
+    def multi(self) -> bool:
+        """True with several obstacles (one mode per obstacle, :mod:`sourceseek.control.multi`)."""
+        return len(self.coverings) > 1
 
     # ----------------------------------------------------------------- to override
     def _sqdist(self, q, X, Y):  # vectorised squared distance to the forbidden set of mode q
@@ -173,7 +252,12 @@ class ExtremumSeeker:
     # ----------------------------------------------------------------- V
     def V(self, q, X, Y, *, saturate: bool = True):
         """Localisation function V_q at (X, Y) (units), vectorised. +inf outside O_q
-        unless ``saturate`` (then ``v_max``)."""
+        unless ``saturate`` (then ``v_max``). With several obstacles ``q`` is the mode
+        vector (q_0, ..., q_{M-1}) (or an (N, M) array of them)."""
+        if self.multi:
+            from .multi import multi_V
+
+            return multi_V(self, q, X, Y, saturate=saturate)
         p = self.params
         s = self._sqdist(q, X, Y)
         v = self.field.cost(X, Y) + p.barrier_gain * barrier(s, p.rho_b) + p.v_floor
@@ -185,6 +269,10 @@ class ExtremumSeeker:
     def initial_mode(self, x: float, y: float) -> int:
         """q0 from set membership: the only O_q containing (x, y), or, in O_1 ∩ O_2, the
         mode with the smaller V (ties: 1). Raises if (x, y) is in neither (the diamond)."""
+        if self.multi:
+            from .multi import multi_initial_mode
+
+            return multi_initial_mode(self, x, y)
         if not self.hybrid:
             return 0
         in1, in2 = self.in_O(1, x, y), self.in_O(2, x, y)
@@ -246,55 +334,22 @@ class ExtremumSeeker:
         ``dt`` is the step the system will be solved with (the exact mu rotation for
         that step is cached; other step sizes are computed on demand).
         """
+        if self.multi:
+            from .multi import build_multi
+
+            return build_multi(self, measurement, dt=dt, t0=t0)
         meas = measurement if measurement is not None else ExactMeasurement()
         p = self.params
         stats = SeekerStats()
         Vs = self.scalar_V(stats)   # in the control law: saturations counted
         Vset = self.scalar_V(None)  # in the sets: uncounted
-        a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
-        aw, g = a * omega, 2.0 * k / a
-        vmax = p.v_max
-        cos, sin = math.cos, math.sin
-        rot_dt = (cos(0.5 * omega * dt), sin(0.5 * omega * dt), cos(omega * dt), sin(omega * dt))
+        chi, lam = p.chi, p.lam
         hybrid = self.hybrid
         fb = p.flow_below
         cl = chi - lam
         sampled = not meas.continuous
         mode = "exact" if not sampled else ("dr" if meas.dead_reckoning else "zoh")
-
-        def rot(h):
-            if h == dt:
-                return rot_dt
-            return cos(0.5 * omega * h), sin(0.5 * omega * h), cos(omega * h), sin(omega * h)
-
-        def increments(vx, vy, moving, m1, m2, qi, h, v0=None):
-            """RK4 increment of p over one step; V evaluated at (vx, vy) (+ stages if moving).
-            ``v0``: V_q(vx, vy) already computed by the sets (saturations counted here)."""
-            ch, sh, cf, sf = rot(h)
-            n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
-            f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
-            hh = 0.5 * h
-            if v0 is None:
-                v = Vs(qi, vx, vy)
-            else:
-                v = v0
-                if v0 >= vmax:
-                    stats.v_saturated += 1
-            k1x, k1y = aw * m2 - g * v * m1, -aw * m1 - g * v * m2
-            if moving:
-                v = Vs(qi, vx + hh * k1x, vy + hh * k1y)
-            gv = g * v
-            k2x, k2y = aw * n2 - gv * n1, -aw * n1 - gv * n2
-            if moving:
-                v = Vs(qi, vx + hh * k2x, vy + hh * k2y)
-                gv = g * v
-            k3x, k3y = aw * n2 - gv * n1, -aw * n1 - gv * n2
-            if moving:
-                v = Vs(qi, vx + h * k3x, vy + h * k3y)
-                gv = g * v
-            k4x, k4y = aw * f2 - gv * f1, -aw * f1 - gv * f2
-            h6 = h / 6.0
-            return (h6 * (k1x + 2.0 * (k2x + k3x) + k4x), h6 * (k1y + 2.0 * (k2y + k3y) + k4y), f1, f2)
+        increments = _rk4_increments(p, dt, Vs, stats)
 
         if mode == "exact":
             def flow_step(x, t, j, h, aux=None):
@@ -305,10 +360,7 @@ class ExtremumSeeker:
             moving = mode == "dr"
             # Odometry model of dead reckoning: the estimate integrates G u, where G = scale * Rot(heading
             # error); G = I (the default) is a robot whose commanded velocity is exactly its velocity.
-            og = float(getattr(meas, "odometry_scale", 1.0))
-            oth = math.radians(float(getattr(meas, "odometry_heading_error_deg", 0.0)))
-            gc, gs = og * math.cos(oth), og * math.sin(oth)
-            exact_odometry = gc == 1.0 and gs == 0.0
+            gc, gs, exact_odometry = odometry_gain(meas)
 
             def flow_step(x, t, j, h, aux=None):
                 px, py, m1, m2, q, hx, hy = x
@@ -361,6 +413,10 @@ class ExtremumSeeker:
         """Vectorised closed loop with exact positions, for :func:`sourceseek.hybrid.solve_batch`
         (state rows laid out as :data:`STATE_NAMES`). Same arithmetic as :meth:`build`,
         written to keep the number of numpy operations per step small."""
+        if self.multi:
+            from .multi import build_multi_batch
+
+            return build_multi_batch(self)
         p = self.params
         stats = SeekerStats()
         a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
@@ -546,9 +602,11 @@ class SmoothSourceSeeker(ExtremumSeeker):
 
 class _FrameSampler:
     """``pre_flow`` hook: takes camera frames at t0 + k / rate_hz (every step if rate is 0/None)
-    and writes the estimate into p_hat (state entries 5, 6; units), after ``latency_s``."""
+    and writes the estimate into p_hat (state entries ``ih``, ``ih + 1``: 5, 6 with one obstacle;
+    units), after ``latency_s``."""
 
-    def __init__(self, meas: Measurement, *, t0: float, dt: float):
+    def __init__(self, meas: Measurement, *, t0: float, dt: float, ih: int = 5):
+        self.ih = int(ih)
         self.meas = meas
         self.t0 = float(t0)
         self.rate = meas.rate_hz
@@ -564,19 +622,21 @@ class _FrameSampler:
             x = self._capture(x, t)
         if self.pending and self.pending[0][0] <= t + self.eps:
             x = list(x)
+            a, b = self.ih, self.ih + 1
             while self.pending and self.pending[0][0] <= t + self.eps:
                 _, mx, my, phx, phy = self.pending.pop(0)
                 if self.dr:  # the measurement plus the dead-reckoned displacement since capture
-                    x[5], x[6] = mx + (x[5] - phx), my + (x[6] - phy)
+                    x[a], x[b] = mx + (x[a] - phx), my + (x[b] - phy)
                 else:
-                    x[5], x[6] = mx, my
+                    x[a], x[b] = mx, my
         return x
 
     def _capture(self, x, t):
         k = self.k
+        a, b = self.ih, self.ih + 1
         # The estimate the controller holds right now (held or dead-reckoned), px: a measurement
         # may use it as its prediction, e.g. to gate outliers (closedloop.camera).
-        self.meas.prior_px = np.array((x[5] * PX_PER_UNIT, x[6] * PX_PER_UNIT))
+        self.meas.prior_px = np.array((x[a] * PX_PER_UNIT, x[b] * PX_PER_UNIT))
         est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
         if self.rate:
             k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
@@ -589,8 +649,8 @@ class _FrameSampler:
             return x
         mx, my = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
         if self.latency > 0.0:
-            self.pending.append((t + self.latency, mx, my, x[5], x[6]))
+            self.pending.append((t + self.latency, mx, my, x[a], x[b]))
             return x
         y = list(x)
-        y[5], y[6] = mx, my
+        y[a], y[b] = mx, my
         return y

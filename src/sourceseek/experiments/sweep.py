@@ -27,7 +27,7 @@ __all__ = ["random_starts", "sweep_starts", "SweepResult"]
 def random_starts(scenario: Scenario, n: int, *, seed: int = 0, min_gap_px: float = 10.0,
                   border_px: float = 0.0, max_tries: int = 1000) -> np.ndarray:
     """``n`` uniform random starts (px, (n, 2)) on the map, each at least ``min_gap_px``
-    outside the covering diamond and outside the source region (and ``border_px`` from
+    outside every covering diamond and outside the source region (and ``border_px`` from
     the map's edge)."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n!r}")
@@ -37,7 +37,8 @@ def random_starts(scenario: Scenario, n: int, *, seed: int = 0, min_gap_px: floa
     for _ in range(max_tries):
         cand = rng.uniform([border_px, border_px], [m.width - border_px, m.height - border_px], size=(4 * n, 2))
         for x, y in cand:
-            if point_to_diamond_distance_px((x, y), scenario.obstacle.center, scenario.diamond_radius_px) < min_gap_px:
+            if any(point_to_diamond_distance_px((x, y), o.center, scenario.covering_radius_px(i)) < min_gap_px
+                   for i, o in enumerate(scenario.obstacles)):
                 continue
             if math.hypot(x - scenario.source.center[0], y - scenario.source.center[1]) < scenario.source.radius + min_gap_px:
                 continue
@@ -146,8 +147,9 @@ def _sweep_chunk(scenario, S, baseline, t_final, dt, mu_angle, progress=None) ->
     seeker = build_controller(scenario, baseline=baseline)
     hds = seeker.build_batch()
     X0 = hds.initial_state(px_to_units(S), mu_angle=mu_angle)
-    ox, oy = (float(v) for v in px_to_units(scenario.obstacle.center))
-    r_obs = scenario.obstacle.radius / PX_PER_UNIT
+    discs = [(float(o.center[0]) / PX_PER_UNIT, float(o.center[1]) / PX_PER_UNIT, o.radius / PX_PER_UNIT)
+             for o in scenario.obstacles]
+    ox, oy, r_obs = discs[0]
 
     W, H = scenario.map.width / PX_PER_UNIT, scenario.map.height / PX_PER_UNIT
 
@@ -165,13 +167,20 @@ def _sweep_chunk(scenario, S, baseline, t_final, dt, mu_angle, progress=None) ->
         dx += dy
         return dx
 
+    def clear(X):  # distance to the nearest obstacle edge (units), several obstacles
+        out = np.full(X.shape[0], np.inf)
+        for cx, cy, cr in discs:
+            np.minimum(out, np.hypot(X[:, 0] - cx, X[:, 1] - cy) - cr, out=out)
+        return out
+
+    track = {"sq_dist": (sq_dist, "min")} if len(discs) == 1 else {"clearance": (clear, "min")}
     t0 = time.perf_counter()
     b = solve_batch(hds.system, X0, t_span=(0.0, t_final), dt=dt, j_max=scenario.sim.max_jumps,
                     priority=seeker.params.priority, events=scene_events(scenario, batched=True),
-                    track={"sq_dist": (sq_dist, "min"), "edge": (edge, "min")}, keep_jump_times=True, progress=progress)
+                    track={**track, "edge": (edge, "min")}, keep_jump_times=True, progress=progress)
     wall = time.perf_counter() - t0
     reached = b.event == "reached"
-    clearance = np.sqrt(b.tracked["sq_dist"]) - r_obs
+    clearance = np.sqrt(b.tracked["sq_dist"]) - r_obs if len(discs) == 1 else b.tracked["clearance"]
     collided = (b.event == "collided") | (clearance <= 0)
     tts = np.where(reached, b.event_time, np.nan)
     causes = []

@@ -192,7 +192,7 @@ class Camera:
 
     @property
     def static_layer(self) -> np.ndarray:
-        """Background + obstacle + source (uint8, read-only): the render with no robot and no disturbances."""
+        """Background + obstacles + source (uint8, read-only): the render with no robot and no disturbances."""
         return self._static_u8
 
     @property
@@ -223,9 +223,10 @@ class Camera:
         xc = (np.arange(self.width) + 0.5) / self.scale
         yc = (np.arange(self.height) + 0.5) / self.scale
         X, Y = np.meshgrid(xc, yc)
-        (ox, oy), orad = sc.obstacle.center, sc.obstacle.radius
-        a = OBSTACLE_OPACITY * _disc_alpha(X, Y, ox, oy, orad, self.scale)
-        img = img * (1 - a[..., None]) + np.asarray(OBSTACLE_RGB, np.float32) * a[..., None]
+        for o in sc.obstacles:  # every rock is scene: drawn into the static layer, in file order
+            (ox, oy), orad = o.center, o.radius
+            a = OBSTACLE_OPACITY * _disc_alpha(X, Y, ox, oy, orad, self.scale)
+            img = img * (1 - a[..., None]) + np.asarray(OBSTACLE_RGB, np.float32) * a[..., None]
         (sx, sy), srad = sc.source.center, sc.source.radius
         fill = _disc_alpha(X, Y, sx, sy, srad, self.scale)
         inner = _disc_alpha(X, Y, sx, sy, srad - SOURCE_RIM_PX, self.scale)

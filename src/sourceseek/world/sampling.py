@@ -2,14 +2,14 @@
 
 All positions are in map pixels. A position is *free* when the robot's whole label box
 (the sprite extent, :attr:`SpriteGeometry.box_wh`) lies inside the map and the sprite's
-footprint does not touch the obstacle disc (centre distance > obstacle radius + half the
+footprint does not touch any obstacle disc (centre distance > obstacle radius + half the
 sprite's length). The source region is free (the robot ends there).
 
 Trajectories: the world package must not import the controller, so a caller with real
 closed-loop trajectories passes them as ``trajectory_points`` (an (N, 2) array in px). By
 default :func:`random_trajectories` generates a stand-in: smooth random paths from random
 free starts toward the source region, steered around the obstacle by a potential field
-(attraction to the source, a repulsive ring around the obstacle) plus a slowly varying
+(attraction to the source, a repulsive ring around each obstacle) plus a slowly varying
 random heading perturbation, with a superimposed circular dither of random amplitude
 0..5 px (the paper's a = 0.05 units = 5 px) at ~20 points per dither period. Points are
 spaced ~0.5 px along the path. This is *not* the hybrid controller; it only mimics where the
@@ -35,13 +35,14 @@ def _margins(scenario: Scenario) -> tuple[float, float, float]:
 
 
 def is_free(scenario: Scenario, points) -> np.ndarray:
-    """Boolean mask over (N, 2) points (px): label box inside the map and clear of the obstacle."""
+    """Boolean mask over (N, 2) points (px): label box inside the map and clear of every obstacle."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     mx, my, reach = _margins(scenario)
     W, H = scenario.map.width, scenario.map.height
-    ox, oy = scenario.obstacle.center
     inside = (p[:, 0] >= mx) & (p[:, 0] <= W - mx) & (p[:, 1] >= my) & (p[:, 1] <= H - my)
-    clear = np.hypot(p[:, 0] - ox, p[:, 1] - oy) > scenario.obstacle.radius + reach
+    clear = np.ones(p.shape[0], dtype=bool)
+    for o in scenario.obstacles:
+        clear &= np.hypot(p[:, 0] - o.center[0], p[:, 1] - o.center[1]) > o.radius + reach
     return inside & clear & np.all(np.isfinite(p), axis=1)
 
 
@@ -73,8 +74,7 @@ def random_trajectories(scenario: Scenario, n_points: int, rng: np.random.Genera
     if n_points <= 0:
         return np.empty((0, 2))
     sx, sy = scenario.source.center
-    ox, oy = scenario.obstacle.center
-    ro = scenario.obstacle.radius
+    discs = [(o.center, o.radius) for o in scenario.obstacles]
     pts: list[np.ndarray] = []
     total = 0
     guard = 0
@@ -91,14 +91,17 @@ def random_trajectories(scenario: Scenario, n_points: int, rng: np.random.Genera
             to_src = np.array([sx, sy]) - p
             dist_src = float(np.hypot(*to_src))
             att = to_src / max(dist_src, 1e-9)
-            d_obs = p - np.array([ox, oy])
-            r = float(np.hypot(*d_obs))
-            rep = d_obs / max(r, 1e-9) * (3.0 * ro / max(r - ro, 0.5)) ** 2 * 0.15
-            # tangential push so paths go around the obstacle rather than stall in front of it
-            tang = np.array([-d_obs[1], d_obs[0]]) / max(r, 1e-9)
-            if np.dot(tang, att) < 0:
-                tang = -tang
-            tang *= 0.6 * math.exp(-max(r - ro, 0.0) / (2.0 * ro))
+            rep = np.zeros(2)
+            tang = np.zeros(2)
+            for (ox, oy), ro in discs:
+                d_obs = p - np.array([ox, oy])
+                r = float(np.hypot(*d_obs))
+                rep = rep + d_obs / max(r, 1e-9) * (3.0 * ro / max(r - ro, 0.5)) ** 2 * 0.15
+                # tangential push so paths go around the obstacle rather than stall in front of it
+                tg = np.array([-d_obs[1], d_obs[0]]) / max(r, 1e-9)
+                if np.dot(tg, att) < 0:
+                    tg = -tg
+                tang = tang + tg * (0.6 * math.exp(-max(r - ro, 0.0) / (2.0 * ro)))
             wander += rng.normal(0.0, 0.25)
             v = att + rep + tang + 0.5 * np.array([math.cos(wander), math.sin(wander)])
             p = p + step_px * v / max(float(np.hypot(*v)), 1e-9)

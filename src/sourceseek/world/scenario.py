@@ -7,14 +7,24 @@ can be read from / written to TOML::
 
     [map]        width = 100  height = 60
     [robot]      start = [25, 5]
-    [obstacle]   center = [50, 30]  radius = 5
+    [obstacle]   center = [50, 30]  radius = 5      # one obstacle, or several:
+    # [[obstacle]] center = [40, 15]  radius = 4      # one [[obstacle]] table per rock
+    # [[obstacle]] center = [60, 45]  radius = 5
     [source]     center = [90, 30]  radius = 7
     [controller] a = 0.05  k = 0.05  omega = 80  chi = 1.1  lam = 0.09
     [sim]        t_final = 60  dt = 0.001
 
 Unknown sections or keys are rejected (a typo must not silently fall back to a
 default). Every error is a :class:`ScenarioError` whose message names the field
-(``section.key``) and says how to fix it.
+(``section.key``; with several obstacles ``obstacle[i].key``, i counted from 0 in file
+order) and says how to fix it.
+
+Several obstacles: each gets its own covering diamond (L1 radius rho_i*sqrt(2) + margin)
+and its own logic mode in the controller. The scene is refused when two coverings
+overlap, a covering comes within the source radius of the source centre, an obstacle
+centre is off the map, or the start lies inside a covering. Conditions that the
+controller's guarantees need but that are not enforced (the source beside every
+obstacle, see :meth:`Scenario.guarantee_report`) are reported, not refused.
 """
 
 from __future__ import annotations
@@ -48,6 +58,7 @@ __all__ = [
     "load_scenario",
     "diamond_vertices_px",
     "point_to_diamond_distance_px",
+    "point_to_cones_distance_px",
 ]
 
 
@@ -427,6 +438,21 @@ def point_to_diamond_distance_px(point, center, radius_px: float) -> float:
     return math.hypot(dx - qx, dy - qy)
 
 
+def point_to_cones_distance_px(point, center, radius_px: float) -> float:
+    """Euclidean distance (px) from ``point`` to the nearer of the two closed cones
+    K_1 = {y - (y0 - r) >= |x - x0|} and K_2 = {(y0 + r) - y >= |x - x0|} (y down), the
+    complements of O_1 and O_2 (:class:`sourceseek.control.Covering`); 0 inside either.
+    A point with a positive distance lies in O_1 ∩ O_2 (beside the obstacle)."""
+    px, py = float(point[0]), float(point[1])
+    x0, y0, r = float(center[0]), float(center[1]), float(radius_px)
+    out = math.inf
+    for dy in (py - (y0 - r), (y0 + r) - py):
+        dx = px - x0
+        u, w = min(dy + dx, 0.0), min(dy - dx, 0.0)
+        out = min(out, math.sqrt(0.5 * (u * u + w * w)))
+    return out
+
+
 # --------------------------------------------------------------------------- scenario
 
 
@@ -444,13 +470,21 @@ _SECTIONS = {
 }
 
 
+def _paper_obstacles() -> tuple[DiscSpec, ...]:
+    return (DiscSpec((50.0, 30.0), 5.0, "obstacle"),)
+
+
 @dataclass(frozen=True)
 class Scenario:
-    """A complete, validated scene. Geometry in pixels; controller gains in controller units."""
+    """A complete, validated scene. Geometry in pixels; controller gains in controller units.
+
+    ``obstacles`` is a tuple of discs (one or more); ``obstacle`` is the first one (the
+    whole scene for the paper's single-obstacle case). TOML: one ``[obstacle]`` table, or
+    one ``[[obstacle]]`` table per obstacle."""
 
     map: MapSpec = dc_field(default_factory=MapSpec)
     robot: RobotSpec = dc_field(default_factory=RobotSpec)
-    obstacle: DiscSpec = dc_field(default_factory=lambda: DiscSpec((50.0, 30.0), 5.0, "obstacle"))
+    obstacles: tuple[DiscSpec, ...] = dc_field(default_factory=_paper_obstacles)
     source: DiscSpec = dc_field(default_factory=lambda: DiscSpec((90.0, 30.0), 7.0, "source"))
     controller: ControllerSpec = dc_field(default_factory=ControllerSpec)
     field: FieldSpec = dc_field(default_factory=FieldSpec)
@@ -460,29 +494,120 @@ class Scenario:
     degrade: DegradeSpec = dc_field(default_factory=DegradeSpec)
 
     def __post_init__(self):
+        obs = self.obstacles
+        if isinstance(obs, DiscSpec):
+            obs = (obs,)
+        try:
+            obs = tuple(obs)
+        except TypeError:
+            raise ScenarioError("obstacle", f"expected one or more obstacle discs, got {obs!r}",
+                                "write an [obstacle] table, or one [[obstacle]] table per obstacle") from None
+        if not obs:
+            raise ScenarioError("obstacle", "the scene has no obstacle",
+                                "add an [obstacle] table (center, radius), or one [[obstacle]] table per obstacle")
+        for i, o in enumerate(obs):
+            if not isinstance(o, DiscSpec):
+                raise ScenarioError(self.obstacle_name(i, len(obs)), f"expected a disc, got {o!r}",
+                                    "give center = [x, y] and radius in pixels")
+        object.__setattr__(self, "obstacles", obs)
         self.validate_start(self.robot.start, "robot.start")
         if not self.map.contains(self.source.center):
             raise ScenarioError("source.center", f"{self.source.center} is outside the "
                                 f"{self.map.width:g} x {self.map.height:g} px map", "move the source inside the map")
-        if not self.map.contains(self.obstacle.center):
-            raise ScenarioError("obstacle.center", f"{self.obstacle.center} is outside the "
-                                f"{self.map.width:g} x {self.map.height:g} px map", "move the obstacle inside the map")
-        gap = point_to_diamond_distance_px(self.source.center, self.obstacle.center, self.diamond_radius_px)
-        if gap <= self.source.radius:
-            raise ScenarioError(
-                "source",
-                f"the obstacle's covering diamond (L1 radius {self.diamond_radius_px:.2f} px around "
-                f"{self.obstacle.center}) comes within {gap:.2f} px of the source centre, inside the source "
-                f"radius {self.source.radius:g} px (Assumption 2: the covering must not touch the source region)",
-                "move the source or the obstacle apart, or shrink obstacle.radius / source.radius / "
-                "controller.covering_margin_px",
-            )
+        for i, o in enumerate(self.obstacles):
+            name = self.obstacle_name(i)
+            if not self.map.contains(o.center):
+                raise ScenarioError(f"{name}.center", f"{o.center} is outside the "
+                                    f"{self.map.width:g} x {self.map.height:g} px map",
+                                    f"move {name} inside the map (0 <= x <= map.width, 0 <= y <= map.height)")
+            r = self.covering_radius_px(i)
+            gap = point_to_diamond_distance_px(self.source.center, o.center, r)
+            if gap <= self.source.radius:
+                raise ScenarioError(
+                    "source" if len(self.obstacles) == 1 else f"{name}.center",
+                    f"the covering diamond of {name} (L1 radius {r:.2f} px around "
+                    f"{o.center}) comes within {gap:.2f} px of the source centre, inside the source "
+                    f"radius {self.source.radius:g} px (Assumption 2: the covering must not touch the source region)",
+                    f"move the source or {name} apart, or shrink {name}.radius / source.radius / "
+                    "controller.covering_margin_px",
+                )
+        for j in range(1, len(self.obstacles)):
+            for i in range(j):
+                a, b = self.obstacles[i], self.obstacles[j]
+                l1 = abs(a.center[0] - b.center[0]) + abs(a.center[1] - b.center[1])
+                need = self.covering_radius_px(i) + self.covering_radius_px(j)
+                if l1 <= need:
+                    raise ScenarioError(
+                        f"{self.obstacle_name(j)}.center",
+                        f"its covering diamond overlaps that of {self.obstacle_name(i)} (centres {b.center} and "
+                        f"{a.center}: L1 distance {l1:.2f} px <= the sum of the diamonds' L1 radii {need:.2f} px); "
+                        "the hybrid controller needs disjoint coverings",
+                        f"move the obstacles more than {need - l1:.2f} px further apart (L1), shrink their radii or "
+                        "controller.covering_margin_px, or model touching rocks as one obstacle disc that covers both",
+                    )
 
     # -- geometry ---------------------------------------------------------------------
     @property
+    def obstacle(self) -> DiscSpec:
+        """The first obstacle (the only one in the paper's scene)."""
+        return self.obstacles[0]
+
+    @property
+    def n_obstacles(self) -> int:
+        return len(self.obstacles)
+
+    def obstacle_name(self, i: int, n: int | None = None) -> str:
+        """How errors name obstacle ``i``: ``obstacle`` for a single one, else ``obstacle[i]`` (0-based)."""
+        n = len(self.obstacles) if n is None else n
+        return "obstacle" if n == 1 else f"obstacle[{i}]"
+
+    def covering_radius_px(self, i: int = 0) -> float:
+        """L1 radius of obstacle ``i``'s covering diamond: rho_i*sqrt(2) plus the covering margin (px)."""
+        return self.obstacles[i].radius * math.sqrt(2.0) + self.controller.covering_margin_px
+
+    @property
     def diamond_radius_px(self) -> float:
-        """L1 radius of the covering diamond: rho*sqrt(2) plus the covering margin (px)."""
-        return self.obstacle.radius * math.sqrt(2.0) + self.controller.covering_margin_px
+        """L1 radius of the (first) obstacle's covering diamond: rho*sqrt(2) plus the covering margin (px)."""
+        return self.covering_radius_px(0)
+
+    @property
+    def diamond_radii_px(self) -> tuple[float, ...]:
+        """L1 radius of every obstacle's covering diamond (px)."""
+        return tuple(self.covering_radius_px(i) for i in range(len(self.obstacles)))
+
+    def clearance_px(self, points) -> np.ndarray:
+        """Distance (px) from each of the (K, 2) points to the nearest obstacle edge (< 0 inside one)."""
+        P = np.atleast_2d(np.asarray(points, dtype=float))
+        return np.min([np.hypot(P[:, 0] - o.center[0], P[:, 1] - o.center[1]) - o.radius
+                       for o in self.obstacles], axis=0)
+
+    def guarantee_report(self) -> dict[str, Any]:
+        """The conditions under which the hybrid controller's guarantees hold, checked on this scene.
+
+        Enforced on construction (a scene violating them is refused): coverings pairwise
+        disjoint, no covering within the source radius of the source centre, the start
+        outside every covering. Reported here, not enforced:
+
+        - ``source_beside_every_obstacle``: the source centre lies in O_1 ∩ O_2 of every
+          covering (|x_s - x_i| > |y_s - y_i| + r_i), as the paper's construction requires
+          (A_J ⊆ O_1 ∩ O_2), so that every V_q of every mode has its minimum at the source;
+        - ``barrier_clear_of_source``: the source centre is farther than sqrt(rho_b) from
+          every cone K_1, K_2, so no barrier acts at the source.
+
+        A scene that violates them usually still works (the robot switches to the mode whose
+        set contains the source), but that is not covered by the theory; measure it.
+        """
+        act_px = math.sqrt(self.controller.rho_b) * 100.0  # the barrier acts within sqrt(rho_b) units
+        beside, clear = [], []
+        for i, o in enumerate(self.obstacles):
+            d = point_to_cones_distance_px(self.source.center, o.center, self.covering_radius_px(i))
+            if d <= 0.0:
+                beside.append(self.obstacle_name(i))
+            elif d <= act_px:
+                clear.append(self.obstacle_name(i))
+        return {"met": not beside and not clear,
+                "source_beside_every_obstacle": not beside, "source_not_beside": beside,
+                "barrier_clear_of_source": not clear, "barrier_reaches_source": clear}
 
     def validate_start(self, start, field_name: str = "robot.start") -> tuple[float, float]:
         """Check a start position (px) against this scene; returns it as a float tuple."""
@@ -490,13 +615,17 @@ class Scenario:
         if not self.map.contains(p):
             raise ScenarioError(field_name, f"{p} is outside the {self.map.width:g} x {self.map.height:g} px map",
                                 "choose a start with 0 <= x <= map.width and 0 <= y <= map.height")
-        if self.obstacle.contains(p):
-            raise ScenarioError(field_name, f"{p} is inside the obstacle disc (centre {self.obstacle.center}, "
-                                f"radius {self.obstacle.radius:g} px)", "start the robot outside the obstacle")
-        if point_to_diamond_distance_px(p, self.obstacle.center, self.diamond_radius_px) <= 0.0:
-            raise ScenarioError(field_name, f"{p} is inside the obstacle's covering diamond (L1 radius "
-                                f"{self.diamond_radius_px:.2f} px), where both localisation functions are infinite",
-                                "start the robot outside the diamond |x-x0|+|y-y0| <= rho*sqrt(2)+margin")
+        for i, o in enumerate(self.obstacles):
+            name = self.obstacle_name(i)
+            if o.contains(p):
+                raise ScenarioError(field_name, f"{p} is inside the {name} disc (centre {o.center}, "
+                                    f"radius {o.radius:g} px)", f"start the robot outside {name}")
+            r = self.covering_radius_px(i)
+            if point_to_diamond_distance_px(p, o.center, r) <= 0.0:
+                raise ScenarioError(field_name, f"{p} is inside the covering diamond of {name} (centre {o.center}, "
+                                    f"L1 radius {r:.2f} px), where both localisation functions are infinite",
+                                    f"start the robot outside the diamond |x-x0|+|y-y0| <= rho*sqrt(2)+margin of "
+                                    f"{name}")
         return p
 
     def with_start(self, start) -> "Scenario":
@@ -504,7 +633,12 @@ class Scenario:
         return dataclasses.replace(self, robot=dataclasses.replace(self.robot, start=tuple(start)))
 
     def replace(self, **sections) -> "Scenario":
-        """A copy with whole sections replaced, e.g. ``s.replace(sim=SimSpec(t_final=10))``."""
+        """A copy with whole sections replaced, e.g. ``s.replace(sim=SimSpec(t_final=10))``;
+        ``obstacle=disc`` replaces all obstacles by that one, ``obstacles=[...]`` by several."""
+        if "obstacle" in sections:
+            if "obstacles" in sections:
+                raise ScenarioError("obstacle", "both obstacle= and obstacles= given", "pass only one of them")
+            sections["obstacles"] = (sections.pop("obstacle"),)
         return dataclasses.replace(self, **sections)
 
     # -- TOML -------------------------------------------------------------------------
@@ -519,6 +653,9 @@ class Scenario:
             if section not in data:
                 continue
             values = data[section]
+            if section == "obstacle":
+                kwargs["obstacles"] = _obstacles_from(values, origin)
+                continue
             if not isinstance(values, Mapping):
                 raise ScenarioError(section, f"expected a table [{section}]", f"write it as a [{section}] table")
             allowed = {f.name for f in fields(klass) if not f.name.startswith("_")}
@@ -528,41 +665,74 @@ class Scenario:
                                     f"use only the keys {', '.join(sorted(allowed))}")
             vals = dict(values)
             if klass is DiscSpec:
-                base = {"obstacle": ((50.0, 30.0), 5.0), "source": ((90.0, 30.0), 7.0)}[section]
-                vals.setdefault("center", base[0])
-                vals.setdefault("radius", base[1])
+                vals.setdefault("center", (90.0, 30.0))
+                vals.setdefault("radius", 7.0)
                 vals["_section"] = section
             kwargs[section] = klass(**vals)
         return cls(**kwargs)
 
-    def to_dict(self) -> dict[str, dict[str, Any]]:
-        out: dict[str, dict[str, Any]] = {}
+    def to_dict(self) -> dict[str, Any]:
+        """Sections as dicts; ``obstacle`` is one dict for a single obstacle (``[obstacle]``),
+        a list of dicts for several (``[[obstacle]]``)."""
+        def table(spec):
+            return {f.name: (list(v) if isinstance(v, tuple) else v)
+                    for f in fields(spec) if not f.name.startswith("_") for v in [getattr(spec, f.name)]
+                    if v is not None}  # TOML has no null: an unset optional key is left out
+
+        out: dict[str, Any] = {}
         for section in _SECTIONS:
-            spec = getattr(self, section)
-            out[section] = {
-                f.name: (list(v) if isinstance(v, tuple) else v)
-                for f in fields(spec)
-                if not f.name.startswith("_")
-                for v in [getattr(spec, f.name)]
-                if v is not None  # TOML has no null: an unset optional key is left out
-            }
+            if section == "obstacle":
+                obs = [table(o) for o in self.obstacles]
+                out[section] = obs[0] if len(obs) == 1 else obs
+            else:
+                out[section] = table(getattr(self, section))
         return out
 
     def to_toml(self) -> str:
         lines = []
-        for section, values in self.to_dict().items():
-            lines.append(f"[{section}]")
-            for k, v in values.items():
-                if isinstance(v, bool):
-                    lines.append(f"{k} = {'true' if v else 'false'}")
-                elif isinstance(v, str):
-                    lines.append(f"{k} = {v!r}".replace("'", '"'))
-                elif isinstance(v, list):
-                    lines.append(f"{k} = [{', '.join(repr(float(x)) for x in v)}]")
-                else:
-                    lines.append(f"{k} = {v!r}")
-            lines.append("")
+        for section, tables in self.to_dict().items():
+            for values in (tables if isinstance(tables, list) else [tables]):
+                lines.extend(_toml_table(section, values, array=isinstance(tables, list)))
         return "\n".join(lines)
+
+
+def _toml_table(section: str, values: Mapping[str, Any], *, array: bool) -> list[str]:
+    lines = [f"[[{section}]]" if array else f"[{section}]"]
+    for k, v in values.items():
+        if isinstance(v, bool):
+            lines.append(f"{k} = {'true' if v else 'false'}")
+        elif isinstance(v, str):
+            lines.append(f"{k} = {v!r}".replace("'", '"'))
+        elif isinstance(v, list):
+            lines.append(f"{k} = [{', '.join(repr(float(x)) for x in v)}]")
+        else:
+            lines.append(f"{k} = {v!r}")
+    lines.append("")
+    return lines
+
+
+def _obstacles_from(values: Any, origin: str) -> tuple[DiscSpec, ...]:
+    """``[obstacle]`` (a table) or ``[[obstacle]]`` (a list of tables) as discs; the field
+    names are ``obstacle.key`` for one obstacle and ``obstacle[i].key`` for several."""
+    tables = [values] if isinstance(values, Mapping) else values
+    if not isinstance(tables, list) or not tables or not all(isinstance(t, Mapping) for t in tables):
+        raise ScenarioError("obstacle", f"expected an [obstacle] table or [[obstacle]] tables, got {values!r}",
+                            "write [obstacle] with center and radius, or one [[obstacle]] table per obstacle")
+    out = []
+    allowed = {"center", "radius"}
+    for i, t in enumerate(tables):
+        name = "obstacle" if len(tables) == 1 else f"obstacle[{i}]"
+        bad = set(t) - allowed
+        if bad:
+            raise ScenarioError(f"{name}.{sorted(bad)[0]}", f"unknown key in {origin}",
+                                f"use only the keys {', '.join(sorted(allowed))}")
+        if len(tables) > 1:
+            for key in ("center", "radius"):
+                if key not in t:
+                    raise ScenarioError(f"{name}.{key}", f"missing in {origin}",
+                                        f"give every [[obstacle]] table its {key} (pixels)")
+        out.append(DiscSpec(t.get("center", (50.0, 30.0)), t.get("radius", 5.0), name))
+    return tuple(out)
 
 
 def paper_scenario() -> Scenario:

@@ -1,0 +1,260 @@
+"""``sourceseek/SourceSeek-v0``: the source-seeking scene as a Gymnasium environment.
+
+The plant is the library's: a planar robot p' = u in a :class:`~sourceseek.world.scenario.Scenario`
+(map, one or several obstacles, source region, signal field J), with the camera of
+:mod:`sourceseek.world` and the detectors of :mod:`sourceseek.perception`.
+
+**Step.** One step lasts ``control_dt`` seconds (default ``sim.dt`` = 1 ms: the hybrid
+controller's dither, omega = 80 rad/s, needs about 80 steps per period). The action is held over
+the step and the position advances exactly: p <- p + u * control_dt.
+
+**Action.** The velocity u = (u_x, u_y) in **map px/s** (x right, y down), a ``Box(-u_max, u_max,
+(2,), float64)`` with ``u_max_px_s`` = 1000 by default (the paper's dither alone moves at
+a omega = 400 px/s). An action outside the box is clipped to it (counted in ``info``); an action
+of the wrong shape or with NaN/inf is an error that names the field and the fix.
+
+**Observation** (``observation=``, a documented choice; default "position"), a ``Dict``:
+
+- ``"position"``: ``{"position": Box(2) px, "signal": Box(1)}``, the robot's position estimate
+  and the measured signal J(p) at the true position (J <= 0, maximum 0 at the source centre,
+  units^2 of the controller). This is what the paper's controller consumes; it is cheap.
+- ``"image"``: ``{"image": Box(0, 255, (H, W, 3), uint8), "signal": Box(1)}``, the latest camera
+  frame (rendered at the true position, with the scenario's occlusion and noise).
+- ``"both"``: all three keys.
+
+The position estimate comes from ``position_source``: "exact" (the true position), "noisy" (the
+true position + Gaussian noise of ``noise_px``), or a perception pipeline "yolo", "rtdetr",
+"hybrid" (the shipped ONNX models on the rendered frame). Estimates (and images) are refreshed at
+camera frames, ``camera_rate_hz`` (0 = every step); between frames the estimate is dead-reckoned
+from the actions taken (last estimate + sum of u * dt), and a frame without a detection keeps the
+dead-reckoned estimate (counted in ``info``), as in :mod:`sourceseek.closedloop.camera`.
+
+**Reward.** The progress in J: r_k = J(p_{k+1}) - J(p_k) (true positions), minus
+``collision_penalty`` (default 1.0) on the step that enters an obstacle disc. An episode's return is
+therefore J(p_T) - J(p_0) minus the penalty if it collided: about +0.49 from the paper's start.
+
+**Termination.** ``terminated`` when the true position enters the source region or an obstacle
+disc; ``truncated`` when t reaches ``t_final`` (default ``sim.t_final``). ``reset(seed=...)`` seeds
+everything random (the start if ``start="random"``, the noisy estimate, the camera's occlusion
+bubbles and noise); ``options={"start": (x, y)}`` sets the start of one episode. ``render()``
+returns the camera frame at the true position (uint8 RGB, ``render_mode="rgb_array"``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..closedloop.simulate import build_controller
+from ..units import PX_PER_UNIT
+from ..world.scenario import Scenario, ScenarioError, paper_scenario
+
+__all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES"]
+
+OBSERVATIONS = ("position", "image", "both")
+POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid")
+
+
+class SourceSeekEnv(gym.Env):
+    """Gymnasium environment for source seeking with obstacles (see the module docstring).
+
+    Keyword options (all keyword-only): scenario (default: the paper's scene), observation,
+    position_source, camera_rate_hz (50), noise_px (0.5), u_max_px_s (1000), control_dt (sim.dt),
+    t_final (sim.t_final), collision_penalty (1.0), start ("scenario": robot.start, or "random":
+    uniform on the map at least 10 px outside every covering and the source region), background
+    (default: the scenario's), image_scale (render pixels per map pixel, 2), models_dir, render_mode.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, *, scenario: Scenario | None = None, observation: str = "position",
+                 position_source: str = "exact", camera_rate_hz: float = 50.0, noise_px: float = 0.5,
+                 u_max_px_s: float = 1000.0, control_dt: float | None = None, t_final: float | None = None,
+                 collision_penalty: float = 1.0, start: str = "scenario", background: str | None = None,
+                 image_scale: int = 2, models_dir=None, render_mode: str | None = "rgb_array"):
+        self.scenario = paper_scenario() if scenario is None else scenario
+        if not isinstance(self.scenario, Scenario):
+            raise ScenarioError("scenario", f"expected a Scenario, got {type(scenario).__name__}",
+                                "pass sourceseek.world.scenario.load_scenario(path) or leave it out")
+        sc = self.scenario
+        if observation not in OBSERVATIONS:
+            raise ScenarioError("observation", f"unknown observation {observation!r}",
+                                f"use one of {', '.join(OBSERVATIONS)}")
+        if position_source not in POSITION_SOURCES:
+            raise ScenarioError("position_source", f"unknown position source {position_source!r}",
+                                f"use one of {', '.join(POSITION_SOURCES)}")
+        if start not in ("scenario", "random"):
+            raise ScenarioError("start", f"unknown start rule {start!r}", 'use "scenario" or "random"')
+        if render_mode not in (None, "rgb_array"):
+            raise ScenarioError("render_mode", f"unsupported {render_mode!r}", 'use "rgb_array" or None')
+        for name, v, lo in (("camera_rate_hz", camera_rate_hz, 0.0), ("noise_px", noise_px, 0.0),
+                            ("collision_penalty", collision_penalty, 0.0)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= lo):
+                raise ScenarioError(name, f"must be a finite number >= {lo:g}, got {v!r}", "pass a non-negative number")
+        for name, v in (("u_max_px_s", u_max_px_s), ("control_dt", control_dt), ("t_final", t_final)):
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ScenarioError(name, f"must be a finite number > 0, got {v!r}", "pass a positive number")
+        if int(image_scale) != image_scale or image_scale < 1:
+            raise ScenarioError("image_scale", f"must be a positive integer, got {image_scale!r}", "use 1, 2, ...")
+        self.observation_mode = observation
+        self.position_source = position_source
+        self.camera_rate_hz = float(camera_rate_hz)
+        self.noise_px = float(noise_px)
+        self.u_max = float(u_max_px_s)
+        self.dt = float(sc.sim.dt if control_dt is None else control_dt)
+        self.t_final = float(sc.sim.t_final if t_final is None else t_final)
+        self.collision_penalty = float(collision_penalty)
+        self.start_rule = start
+        self.render_mode = render_mode
+        self._field = build_controller(sc).field  # J in controller units (values only)
+        self._detector = None
+        self._scale = int(image_scale)
+        if position_source in ("yolo", "rtdetr", "hybrid"):
+            from ..perception import load_estimator
+
+            self._detector = load_estimator(position_source, models_dir=models_dir,
+                                            map_size_px=(sc.map.width, sc.map.height))
+            self._scale = int(self._detector.render_scale)
+        self._background = background
+        self._camera = None
+        self._camera_seed = None
+        self._seed_camera = sc.sim.seed
+        self._rng_noise = np.random.default_rng(sc.sim.seed)
+        H, W = int(round(sc.map.height * self._scale)), int(round(sc.map.width * self._scale))
+        big = np.float64(1e6)
+        obs: dict[str, spaces.Space] = {}
+        if observation in ("image", "both"):
+            obs["image"] = spaces.Box(0, 255, (H, W, 3), dtype=np.uint8)
+        if observation in ("position", "both"):
+            obs["position"] = spaces.Box(-big, big, (2,), dtype=np.float64)
+        obs["signal"] = spaces.Box(-big, big, (1,), dtype=np.float64)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Box(-self.u_max, self.u_max, (2,), dtype=np.float64)
+        self._p = np.array(sc.robot.start, dtype=float)
+        self._phat = self._p.copy()
+        self._image = None
+        self._t = 0.0
+        self._k = 0
+        self._frame = 0
+        self._next_frame_t = 0.0
+        self._counters: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ helpers
+    def _J(self, p) -> float:
+        return float(self._field.values(p[0] / PX_PER_UNIT, p[1] / PX_PER_UNIT))
+
+    def _cam(self):
+        if self._camera is None or self._camera_seed != self._seed_camera:
+            from ..world import Camera
+
+            self._camera = Camera.from_scenario(self.scenario, scale=self._scale, seed=self._seed_camera,
+                                                background=self._background)
+            self._camera_seed = self._seed_camera
+        return self._camera
+
+    def _render_at(self, p) -> np.ndarray:
+        cam = self._cam()
+        if not self.scenario.map.contains(p):  # the robot is out of the camera's view
+            return cam.render(None, self._frame)
+        return cam.render(p, self._frame)
+
+    def _camera_frame(self) -> None:
+        """A camera frame: refresh the image (if observed) and the position estimate."""
+        needs_image = self.observation_mode != "position" or self._detector is not None
+        if needs_image:
+            self._image = self._render_at(self._p)
+        self._counters["frames"] += 1
+        if self.position_source == "exact":
+            self._phat = self._p.copy()
+        elif self.position_source == "noisy":
+            self._phat = self._p + self._rng_noise.normal(0.0, self.noise_px, 2)
+        else:
+            est = None
+            if self.scenario.map.contains(self._p):
+                est = self._detector.estimate(self._image).position_px
+            if est is None:
+                self._counters["frames_without_estimate"] += 1
+            else:
+                self._phat = np.asarray(est, dtype=float)
+        self._frame += 1
+        if self.camera_rate_hz > 0:
+            self._next_frame_t = self._frame / self.camera_rate_hz
+        else:
+            self._next_frame_t = self._t
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        if "image" in self.observation_space.spaces:
+            out["image"] = self._image.copy()
+        if "position" in self.observation_space.spaces:
+            out["position"] = self._phat.astype(np.float64).copy()
+        out["signal"] = np.array([self._J(self._p)], dtype=np.float64)
+        return out
+
+    def _info(self, **extra) -> dict[str, Any]:
+        return {"t": self._t, "true_position_px": self._p.copy(), "clearance_px": float(self.scenario.clearance_px(
+            self._p)[0]), **self._counters, **extra}
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        self._seed_camera = int(rng.integers(2**31 - 1))
+        self._rng_noise = np.random.default_rng(int(rng.integers(2**63 - 1)))
+        options = dict(options or {})
+        unknown = set(options) - {"start"}
+        if unknown:
+            raise ScenarioError(f"options.{sorted(unknown)[0]}", "unknown reset option", 'use only "start"')
+        if "start" in options:
+            start = self.scenario.validate_start(options["start"], "options.start")
+        elif self.start_rule == "random":
+            from ..experiments.sweep import random_starts
+
+            start = random_starts(self.scenario, 1, seed=int(rng.integers(2**31 - 1)))[0]
+        else:
+            start = self.scenario.robot.start
+        self._p = np.array(start, dtype=float)
+        self._phat = self._p.copy()
+        self._t, self._k, self._frame, self._next_frame_t = 0.0, 0, 0, 0.0
+        self._counters = {"frames": 0, "frames_without_estimate": 0, "actions_clipped": 0}
+        self._camera_frame()
+        return self._obs(), self._info()
+
+    def step(self, action):
+        try:
+            u = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise ScenarioError("action", f"expected 2 numbers (u_x, u_y) in px/s, got {action!r}",
+                                "pass a numpy array of shape (2,), e.g. env.action_space.sample()") from None
+        if u.shape != (2,):
+            raise ScenarioError("action", f"expected shape (2,) (u_x, u_y in px/s), got shape {u.shape}",
+                                "pass a numpy array of shape (2,), e.g. env.action_space.sample()")
+        if not np.all(np.isfinite(u)):
+            raise ScenarioError("action", f"must be finite, got {u}", "replace NaN/inf by finite velocities")
+        if np.any(np.abs(u) > self.u_max):
+            self._counters["actions_clipped"] += 1
+            u = np.clip(u, -self.u_max, self.u_max)
+        sc = self.scenario
+        j0 = self._J(self._p)
+        h = min(self.dt, self.t_final - self._t)
+        self._p = self._p + u * h
+        self._phat = self._phat + u * h  # dead reckoning: the robot knows the velocity it commanded
+        self._k += 1
+        self._t = self._k * self.dt if h == self.dt else self.t_final
+        collided = bool(sc.clearance_px(self._p)[0] <= 0.0)
+        reached = bool(sc.source.contains(self._p))
+        reward = self._J(self._p) - j0 - (self.collision_penalty if collided else 0.0)
+        terminated = collided or reached
+        truncated = (not terminated) and self._t >= self.t_final - 1e-12
+        if not terminated and self._t >= self._next_frame_t - 1e-12:
+            self._camera_frame()
+        return self._obs(), float(reward), terminated, truncated, self._info(reached=reached, collided=collided)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        return self._render_at(self._p)
