@@ -166,7 +166,9 @@ def write_animation(result: ClosedLoopResult, path: str | Path, *, max_frames: i
     scale = cam.image_shape[1] / result.scenario.map.width
     frames = []
     for i in idx:
-        img = cam.render(fa["true_px"][i], int(fa["frame_index"][i]))
+        p = fa["true_px"][i]
+        # a robot the dither carried over the map edge is out of the camera's view: the frame shows no robot
+        img = cam.render(p if result.scenario.map.contains(p) else None, int(fa["frame_index"][i]))
         im = Image.fromarray(img).resize((img.shape[1] * upscale, img.shape[0] * upscale), Image.NEAREST)
         d = ImageDraw.Draw(im)
         m = fa["measured_px"][i]
