@@ -230,12 +230,38 @@ def build_multi_batch(seeker):
     fld = seeker.field
     iq = 4
 
+    geo = [(c.center[0], c.center[1], c.radius) for c in seeker.coverings]
+    L = max(1.0, rho)
+
     def bterm(i, q, X, Y):
-        s = _sqdist(seeker, i, q, X, Y)
-        out = np.zeros_like(s)
-        act = s < rho
-        if act.any():
-            out[act] = gain * barrier(s[act], rho)
+        """beta B(s_{i,q}) (0 beyond rho_b, inf on the forbidden set); q scalar or per row."""
+        if hybrid:
+            x0, y0, r = geo[i]
+            dx = X - x0
+            dy = Y - y0
+            dy *= (3.0 - 2.0 * q)  # +1 for q = 1, -1 for q = 2
+            dy += r
+            u = dy + dx
+            dy -= dx
+            np.minimum(u, 0.0, out=u)
+            np.minimum(dy, 0.0, out=dy)
+            u *= u
+            dy *= dy
+            u += dy
+            u *= 0.5
+            s = u
+        else:
+            s = seeker.coverings[i].sqdist_to_diamond(X, Y)
+        out = np.zeros(s.shape)
+        idx = np.flatnonzero(s < rho)
+        if idx.size:  # the barrier only on the (few) rows near this obstacle's forbidden set
+            sa = s[idx]
+            val = np.full(sa.shape, np.inf)
+            pos = sa > 0.0
+            sp = sa[pos]
+            d = sp - rho
+            val[pos] = gain * d * d * np.log(L / sp)
+            out[idx] = val
         return out
 
     def Vb(Q, X, Y, count=True):
