@@ -4,7 +4,8 @@
 
 1. examples/three_obstacles.toml: N random starts (seed 12, >= 10 px outside every covering and the
    source), exact positions, batched solver, hybrid controller and smooth baseline on the same starts;
-2. examples/obstacles_on_the_line.toml: starts whose straight line to the source crosses both rocks;
+2. examples/obstacles_on_the_line.toml: starts whose straight line to the source crosses both rocks, and
+   the smooth baseline's stalling start behind the first rock (bisection), hybrid vs smooth;
 3. SourceSeek-v0 with HybridESPolicy vs simulate() from the paper's start: time to source, jumps,
    env steps per second.
 """
@@ -54,6 +55,17 @@ def main():
                          "min_clearance_px": round(s["min_clearance_px"], 2), "final_px": s["final_position_px"]})
             print(json.dumps(rows[-1]), flush=True)
     out["on_the_line"] = rows
+    from sourceseek.experiments.sweep import find_stalling_start
+
+    t0 = time.perf_counter()
+    st = find_stalling_start(line, x_px=10.0, y_lo_px=27.0, y_hi_px=33.0)
+    stall = {"bisection": st, "bisection_wall_s": time.perf_counter() - t0}
+    for ctrl in (None, "smooth"):
+        s = simulate(line, start_px=(10.0, st["y_px"]), baseline=ctrl).summary()
+        stall[s["controller"]] = {k: s[k] for k in ("reached", "collided", "time_to_source_s", "jumps",
+                                                     "min_clearance_px", "final_position_px")}
+    out["on_the_line_stalling_start"] = stall
+    print(json.dumps(stall), flush=True)
     try:
         from sourceseek.envs import HybridESPolicy, SourceSeekEnv
     except ImportError:

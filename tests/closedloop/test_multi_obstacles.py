@@ -70,3 +70,18 @@ def test_hybrid_perception_in_the_loop_with_two_obstacles(tmp_path):
     assert r.sim.p_hat_px.shape == r.sim.position_px.shape
     out = write_run_outputs(r, tmp_path)
     assert (tmp_path / "trajectory.png").exists() and out
+
+
+def test_smooth_baseline_stalls_behind_the_first_rock_where_the_hybrid_switches():
+    """On the line scene the smooth single-potential baseline has a saddle behind obstacle[0];
+    from the start on its stable manifold (found by bisection with
+    ``find_stalling_start(sc, x_px=10, y_lo_px=27, y_hi_px=33)``, 52 iterations, bracket 4e-15 px,
+    see benchmarks/bench_multi_obstacle.py) it does not reach in 60 s; the hybrid controller switches and reaches."""
+    sc = load_scenario(EXAMPLES / "obstacles_on_the_line.toml")
+    start = (10.0, 30.46423406828775)
+    hyb = simulate(sc, start_px=start)
+    smooth = simulate(sc, start_px=start, baseline="smooth")
+    assert hyb.reached and not hyb.collided and hyb.jumps > 0
+    assert not smooth.reached and not smooth.collided
+    # it stayed behind the first rock for most of the horizon
+    assert np.mean(smooth.position_px[:, 0] < sc.obstacles[0].center[0]) > 0.5

@@ -230,44 +230,49 @@ def build_multi_batch(seeker):
     fld = seeker.field
     iq = 4
 
-    geo = [(c.center[0], c.center[1], c.radius) for c in seeker.coverings]
+    # obstacle geometry as (M, 1) columns: every barrier evaluation works on (M, N) arrays at once
+    x0 = np.array([[c.center[0]] for c in seeker.coverings])
+    y0 = np.array([[c.center[1]] for c in seeker.coverings])
+    r0 = np.array([[c.radius] for c in seeker.coverings])
     L = max(1.0, rho)
 
-    def bterm(i, q, X, Y):
-        """beta B(s_{i,q}) (0 beyond rho_b, inf on the forbidden set); q scalar or per row."""
-        if hybrid:
-            x0, y0, r = geo[i]
-            dx = X - x0
-            dy = Y - y0
-            dy *= (3.0 - 2.0 * q)  # +1 for q = 1, -1 for q = 2
-            dy += r
-            u = dy + dx
-            dy -= dx
-            np.minimum(u, 0.0, out=u)
-            np.minimum(dy, 0.0, out=dy)
-            u *= u
-            dy *= dy
-            u += dy
-            u *= 0.5
-            s = u
-        else:
-            s = seeker.coverings[i].sqdist_to_diamond(X, Y)
+    def sq_all(S, X, Y):
+        """(M, N) squared distances to each obstacle's forbidden set; S = +1 (q = 1) / -1 (q = 2),
+        a scalar or (M, N) (ignored by the baseline, whose forbidden sets are the diamonds)."""
+        if not hybrid:
+            return np.stack([c.sqdist_to_diamond(X, Y) for c in seeker.coverings])
+        dx = X[None, :] - x0
+        dy = Y[None, :] - y0
+        dy *= S
+        dy += r0
+        u = dy + dx
+        dy -= dx
+        np.minimum(u, 0.0, out=u)
+        np.minimum(dy, 0.0, out=dy)
+        u *= u
+        dy *= dy
+        u += dy
+        u *= 0.5
+        return u
+
+    def bar(s):
+        """beta B(s) elementwise (0 beyond rho_b, inf at s <= 0), computed only where s < rho_b."""
         out = np.zeros(s.shape)
         idx = np.flatnonzero(s < rho)
-        if idx.size:  # the barrier only on the (few) rows near this obstacle's forbidden set
-            sa = s[idx]
+        if idx.size:
+            sa = s.ravel()[idx]
             val = np.full(sa.shape, np.inf)
             pos = sa > 0.0
             sp = sa[pos]
             d = sp - rho
             val[pos] = gain * d * d * np.log(L / sp)
-            out[idx] = val
+            out.ravel()[idx] = val
         return out
 
-    def Vb(Q, X, Y, count=True):
+    def Vb(Xs, X, Y, count=True):
+        S = 3.0 - 2.0 * Xs[:, iq:iq + M].T
         v = fld.cost(X, Y) + floor
-        for i in range(M):
-            v += bterm(i, Q[:, iq + i], X, Y)
+        v += bar(sq_all(S, X, Y)).sum(axis=0)
         sat = v >= vmax
         if sat.any():
             if count:
@@ -278,16 +283,13 @@ def build_multi_batch(seeker):
     def values(Xs):
         px, py = Xs[:, 0], Xs[:, 1]
         base = fld.cost(px, py) + floor
-        sel, oth = [], []
-        for i in range(M):
-            qi = Xs[:, iq + i]
-            b1, b2 = bterm(i, 1.0, px, py), bterm(i, 2.0, px, py)
-            one = qi == 1.0
-            sel.append(np.where(one, b1, b2))
-            oth.append(np.where(one, b2, b1))
-        vq = np.minimum(base + sum(sel), vmax)
+        b1, b2 = bar(sq_all(1.0, px, py)), bar(sq_all(-1.0, px, py))
+        one = Xs[:, iq:iq + M].T == 1.0
+        sel = np.where(one, b1, b2)
+        oth = np.where(one, b2, b1)
+        vq = np.minimum(base + sel.sum(axis=0), vmax)
         vflip = np.empty((Xs.shape[0], M))
-        for i in range(M):
+        for i in range(M):  # sums without subtraction: the barrier terms may be +inf
             rest = base + oth[i]
             for kk in range(M):
                 if kk != i:
