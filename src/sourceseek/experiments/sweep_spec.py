@@ -288,6 +288,9 @@ def _apply_overrides(sc: Scenario, overrides: Mapping[str, Any], where: str) -> 
         if sec not in keys or k not in keys[sec]:
             raise SweepSpecError(f"{where}.{key}", "unknown scenario key",
                                  "write 'section.key' with a key of the scenario TOML, e.g. controller.k")
+        if isinstance(d[sec], list):  # several [[obstacle]] tables: which one would the key mean?
+            raise SweepSpecError(f"{where}.{key}", "the scene has several obstacles ([[obstacle]] tables)",
+                                 "sweep over scenario files instead, one per obstacle layout")
         d[sec][k] = v
     return Scenario.from_dict(d, origin=where)
 
@@ -472,7 +475,8 @@ def draw_scenes(ax: Axis, sc: Scenario, seed: int, fixed_starts: Sequence | None
         for redraw in range(max_redraws + 1):
             v = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in bounds.items()}
             d = sc.to_dict()
-            d["obstacle"].update(center=[v["obstacle_x_px"], v["obstacle_y_px"]], radius=v["obstacle_radius_px"])
+            obs = d["obstacle"][0] if isinstance(d["obstacle"], list) else d["obstacle"]  # several: the first one
+            obs.update(center=[v["obstacle_x_px"], v["obstacle_y_px"]], radius=v["obstacle_radius_px"])
             d["source"].update(center=[v["source_x_px"], v["source_y_px"]], radius=v["source_radius_px"])
             try:
                 cand = Scenario.from_dict(d, origin=f"axes.scene draw {i}")
