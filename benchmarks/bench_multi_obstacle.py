@@ -6,8 +6,8 @@
    source), exact positions, batched solver, hybrid controller and smooth baseline on the same starts;
 2. examples/obstacles_on_the_line.toml: starts whose straight line to the source crosses both rocks, and
    the smooth baseline's stalling start behind the first rock (bisection), hybrid vs smooth;
-3. SourceSeek-v0 with HybridESPolicy vs simulate() from the paper's start: time to source, jumps,
-   env steps per second.
+3. SourceSeek-v0 with HybridESPolicy vs simulate() (exact positions, RK4): time to source, jumps, env steps
+   per second; also with the hybrid perception (ECA + detectors at 50 Hz) as the position source.
 """
 
 from __future__ import annotations
@@ -71,8 +71,12 @@ def main():
     except ImportError:
         print("gymnasium missing: env part skipped")
     else:
-        for name, sc, start in (("paper", paper_scenario(), (25.0, 5.0)), ("three_obstacles", sc3, (10.0, 30.0))):
-            env = SourceSeekEnv(scenario=sc)
+        two = load_scenario(ROOT / "examples" / "two_obstacles.toml")
+        for name, sc, start, src in (("paper", paper_scenario(), (25.0, 5.0), "exact"),
+                                     ("three_obstacles", sc3, (10.0, 30.0), "exact"),
+                                     ("paper_hybrid_perception", paper_scenario(), (25.0, 5.0), "hybrid"),
+                                     ("two_obstacles_hybrid_perception", two, (25.0, 5.0), "hybrid")):
+            env = SourceSeekEnv(scenario=sc, position_source=src)
             obs, _ = env.reset(seed=0, options={"start": start})
             pol = HybridESPolicy(sc, dt=env.dt).reset(obs)
             n, t0 = 0, time.perf_counter()
@@ -83,7 +87,9 @@ def main():
                     break
             wall = time.perf_counter() - t0
             ref = simulate(sc, start_px=start).summary()
-            out[f"env_{name}"] = {"start": start, "env_reached": info["reached"], "env_t_s": info["t"],
+            out[f"env_{name}"] = {"start": start, "position_source": src, "env_reached": info["reached"],
+                                  "env_collided": info["collided"], "env_t_s": info["t"],
+                                  "frames": info["frames"], "frames_without_estimate": info["frames_without_estimate"],
                                   "env_jumps": pol.jumps, "simulate_t_s": ref["time_to_source_s"],
                                   "simulate_jumps": ref["jumps"], "steps": n, "steps_per_s": n / wall}
             print(name, json.dumps(out[f"env_{name}"]), flush=True)
