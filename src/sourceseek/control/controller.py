@@ -47,11 +47,12 @@ from typing import Literal, Sequence
 import numpy as np
 
 from ..hybrid import HybridSystem
-from ..units import PX_PER_UNIT
 from .barrier import barrier
 from .fields import QuadraticField, SignalField
 from .geometry import Covering
 from .measurement import ExactMeasurement, Measurement
+from .seeker_parts import (STATE_NAMES, STATE_NAMES_SAMPLED, SeekerHDS, SeekerStats, _FrameSampler,  # noqa: F401
+                           _rk4_increments, odometry_gain, state_names)
 
 __all__ = [
     "HybridESParams",
@@ -64,19 +65,6 @@ __all__ = [
     "STATE_NAMES_SAMPLED",
     "state_names",
 ]
-
-STATE_NAMES = ("px", "py", "mu1", "mu2", "q")
-"""State layout with exact positions: position (units), dither mu, mode q (0 for the baseline)."""
-STATE_NAMES_SAMPLED = STATE_NAMES + ("phat_x", "phat_y")
-"""State layout with a sampled measurement: plus the held / dead-reckoned estimate p_hat (units)."""
-
-
-def state_names(n_obstacles: int, sampled: bool) -> tuple[str, ...]:
-    """State layout for ``n_obstacles`` modes: (px, py, mu1, mu2, q) for one obstacle, (px, py,
-    mu1, mu2, q_0, ..., q_{M-1}) for M > 1, then (phat_x, phat_y) if the measurement is sampled."""
-    qs = ("q",) if n_obstacles == 1 else tuple(f"q_{i}" for i in range(n_obstacles))
-    return ("px", "py", "mu1", "mu2") + qs + (("phat_x", "phat_y") if sampled else ())
-
 
 @dataclass(frozen=True)
 class HybridESParams:
@@ -116,108 +104,6 @@ class HybridESParams:
             raise ValueError(f"HybridESParams.priority must be 'jump' or 'flow', got {self.priority!r}")
         if self.v_max <= self.v_floor:
             raise ValueError("HybridESParams.v_max must exceed v_floor")
-
-
-@dataclass
-class SeekerStats:
-    """Counters filled while a system built by :meth:`ExtremumSeeker.build` runs."""
-
-    v_saturated: int = 0
-    """V evaluations that hit ``v_max`` (outside O_q, or a huge barrier/field value)."""
-
-
-@dataclass
-class SeekerHDS:
-    """A closed-loop system ready for :func:`sourceseek.hybrid.solve` (or ``solve_batch``)."""
-
-    system: HybridSystem
-    stats: SeekerStats
-    seeker: "ExtremumSeeker"
-    measurement: Measurement | None
-    state_names: tuple[str, ...]
-    batched: bool = False
-
-    @property
-    def sampled(self) -> bool:
-        return self.state_names[-1] == "phat_y"
-
-    @property
-    def n_modes(self) -> int:
-        """Number of logic modes in the state (one per obstacle)."""
-        return len(self.seeker.coverings)
-
-    def initial_state(self, p, *, mu_angle=0.0, q: int | None = None) -> np.ndarray:
-        """x0 for a start ``p`` (units; (2,) or (N, 2) for batched systems). mu starts at
-        (cos, sin)(mu_angle) (one angle, or one per start, radians); q from membership of
-        the start (see ``initial_mode``). The first dither circle, radius a, is centred at
-        p - a mu0."""
-        P = np.atleast_2d(np.asarray(p, dtype=float))
-        angles = np.broadcast_to(np.asarray(mu_angle, dtype=float), (P.shape[0],))
-        rows = []
-        for (x, y), ang in zip(P, angles):
-            qq = self.seeker.initial_mode(x, y) if q is None else q
-            row = [x, y, math.cos(ang), math.sin(ang)] + [float(v) for v in np.atleast_1d(qq)]
-            if self.sampled:
-                row += [x, y]
-            rows.append(row)
-        X = np.asarray(rows, dtype=float)
-        return X if (self.batched or np.ndim(p) == 2) else X[0]
-
-
-def _rk4_increments(p: HybridESParams, dt: float, Vs, stats: SeekerStats):
-    """``increments(vx, vy, moving, m1, m2, qi, h, v0=None)``: the RK4 increment of p over one
-    step of the flow u = a omega R mu - (2k/a) V_qi(p_hat) mu, with mu rotated exactly; V is
-    evaluated at (vx, vy) (and at the RK4 stages if ``moving``). ``v0``: V_qi(vx, vy) already
-    computed by the sets (saturations counted here). ``qi`` is passed to ``Vs`` as is (an int
-    mode, or a tuple of modes with several obstacles)."""
-    a, k, omega = p.a, p.k, p.omega
-    aw, g = a * omega, 2.0 * k / a
-    vmax = p.v_max
-    cos, sin = math.cos, math.sin
-    rot_dt = (cos(0.5 * omega * dt), sin(0.5 * omega * dt), cos(omega * dt), sin(omega * dt))
-
-    def rot(h):
-        if h == dt:
-            return rot_dt
-        return cos(0.5 * omega * h), sin(0.5 * omega * h), cos(omega * h), sin(omega * h)
-
-    def increments(vx, vy, moving, m1, m2, qi, h, v0=None):
-        ch, sh, cf, sf = rot(h)
-        n1, n2 = m1 * ch + m2 * sh, m2 * ch - m1 * sh
-        f1, f2 = m1 * cf + m2 * sf, m2 * cf - m1 * sf
-        hh = 0.5 * h
-        if v0 is None:
-            v = Vs(qi, vx, vy)
-        else:
-            v = v0
-            if v0 >= vmax:
-                stats.v_saturated += 1
-        k1x, k1y = aw * m2 - g * v * m1, -aw * m1 - g * v * m2
-        if moving:
-            v = Vs(qi, vx + hh * k1x, vy + hh * k1y)
-        gv = g * v
-        k2x, k2y = aw * n2 - gv * n1, -aw * n1 - gv * n2
-        if moving:
-            v = Vs(qi, vx + hh * k2x, vy + hh * k2y)
-            gv = g * v
-        k3x, k3y = aw * n2 - gv * n1, -aw * n1 - gv * n2
-        if moving:
-            v = Vs(qi, vx + h * k3x, vy + h * k3y)
-            gv = g * v
-        k4x, k4y = aw * f2 - gv * f1, -aw * f1 - gv * f2
-        h6 = h / 6.0
-        return (h6 * (k1x + 2.0 * (k2x + k3x) + k4x), h6 * (k1y + 2.0 * (k2y + k3y) + k4y), f1, f2)
-
-    return increments
-
-
-def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
-    """Dead reckoning's odometry model: the estimate integrates G u with G = scale * Rot(heading
-    error); returns (cos part, sin part, exact) where exact means G = I (the default)."""
-    og = float(getattr(meas, "odometry_scale", 1.0))
-    oth = math.radians(float(getattr(meas, "odometry_heading_error_deg", 0.0)))
-    gc, gs = og * math.cos(oth), og * math.sin(oth)
-    return gc, gs, (gc == 1.0 and gs == 0.0)
 
 
 class ExtremumSeeker:
@@ -598,59 +484,3 @@ class SmoothSourceSeeker(ExtremumSeeker):
     def _scalar_sqdist(self):
         f = self.covering.scalar_sqdist_to_diamond()
         return lambda q, x, y: f(x, y)
-
-
-class _FrameSampler:
-    """``pre_flow`` hook: takes camera frames at t0 + k / rate_hz (every step if rate is 0/None)
-    and writes the estimate into p_hat (state entries ``ih``, ``ih + 1``: 5, 6 with one obstacle;
-    units), after ``latency_s``."""
-
-    def __init__(self, meas: Measurement, *, t0: float, dt: float, ih: int = 5):
-        self.ih = int(ih)
-        self.meas = meas
-        self.t0 = float(t0)
-        self.rate = meas.rate_hz
-        self.latency = float(getattr(meas, "latency_s", 0.0))
-        self.dr = meas.dead_reckoning
-        self.eps = 1e-9 * max(1.0, dt)
-        self.k = 0
-        self.next_t = self.t0
-        self.pending: list[tuple[float, float, float, float, float]] = []  # (t_use, mx, my, phx, phy)
-
-    def __call__(self, x, t, j):
-        if t >= self.next_t - self.eps:
-            x = self._capture(x, t)
-        if self.pending and self.pending[0][0] <= t + self.eps:
-            x = list(x)
-            a, b = self.ih, self.ih + 1
-            while self.pending and self.pending[0][0] <= t + self.eps:
-                _, mx, my, phx, phy = self.pending.pop(0)
-                if self.dr:  # the measurement plus the dead-reckoned displacement since capture
-                    x[a], x[b] = mx + (x[a] - phx), my + (x[b] - phy)
-                else:
-                    x[a], x[b] = mx, my
-        return x
-
-    def _capture(self, x, t):
-        k = self.k
-        a, b = self.ih, self.ih + 1
-        # The estimate the controller holds right now (held or dead-reckoned), px: a measurement
-        # may use it as its prediction, e.g. to gate outliers (closedloop.camera).
-        self.meas.prior_px = np.array((x[a] * PX_PER_UNIT, x[b] * PX_PER_UNIT))
-        est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
-        if self.rate:
-            k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
-            self.k = k_next
-            self.next_t = self.t0 + k_next / self.rate
-        else:
-            self.k = k + 1
-            self.next_t = t + 0.5 * self.eps + self.eps  # any later grid point
-        if est is None:
-            return x
-        mx, my = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
-        if self.latency > 0.0:
-            self.pending.append((t + self.latency, mx, my, x[a], x[b]))
-            return x
-        y = list(x)
-        y[a], y[b] = mx, my
-        return y

@@ -51,6 +51,7 @@ import numpy as np
 from ..hybrid import HybridSystem
 from .barrier import barrier
 from .measurement import ExactMeasurement, Measurement
+from .seeker_parts import SeekerHDS, SeekerStats, _FrameSampler, _rk4_increments, odometry_gain, state_names
 
 __all__ = ["multi_V", "multi_initial_mode", "scalar_V_multi", "build_multi", "build_multi_batch"]
 
@@ -154,7 +155,6 @@ def _mode_values(base: float, terms, qs, vmax: float):
 def build_multi(seeker, measurement: Measurement | None = None, *, dt: float, t0: float = 0.0):
     """The scalar closed loop with one mode per obstacle; same measurement handling (exact,
     ZOH, dead reckoning, frame callback) as :meth:`ExtremumSeeker.build`."""
-    from .controller import SeekerHDS, SeekerStats, _FrameSampler, _rk4_increments, odometry_gain, state_names
 
     meas = measurement if measurement is not None else ExactMeasurement()
     p = seeker.params
@@ -218,7 +218,6 @@ def build_multi(seeker, measurement: Measurement | None = None, *, dt: float, t0
 def build_multi_batch(seeker):
     """Vectorised closed loop with exact positions and one mode per obstacle, for
     :func:`sourceseek.hybrid.solve_batch` (rows laid out as :func:`state_names` (M, False))."""
-    from .controller import SeekerHDS, SeekerStats, state_names
 
     p = seeker.params
     stats = SeekerStats()

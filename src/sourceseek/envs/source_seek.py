@@ -212,7 +212,7 @@ class SourceSeekEnv(gym.Env):
         if "start" in options:
             start = self.scenario.validate_start(options["start"], "options.start")
         elif self.start_rule == "random":
-            from ..experiments.sweep import random_starts
+            from ..world.sampling import random_starts
 
             start = random_starts(self.scenario, 1, seed=int(rng.integers(2**31 - 1)))[0]
         else:

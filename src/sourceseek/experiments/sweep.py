@@ -19,33 +19,10 @@ import numpy as np
 from ..closedloop.simulate import build_controller, outward_mu_angle, scene_events
 from ..hybrid import BatchSolution, solve_batch
 from ..units import PX_PER_UNIT, px_to_units
-from ..world.scenario import Scenario, ScenarioError, point_to_diamond_distance_px
+from ..world.sampling import random_starts  # noqa: F401  (lives in world: envs draws starts too)
+from ..world.scenario import Scenario, ScenarioError
 
 __all__ = ["random_starts", "sweep_starts", "SweepResult"]
-
-
-def random_starts(scenario: Scenario, n: int, *, seed: int = 0, min_gap_px: float = 10.0,
-                  border_px: float = 0.0, max_tries: int = 1000) -> np.ndarray:
-    """``n`` uniform random starts (px, (n, 2)) on the map, each at least ``min_gap_px``
-    outside every covering diamond and outside the source region (and ``border_px`` from
-    the map's edge)."""
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n!r}")
-    rng = np.random.default_rng(seed)
-    m = scenario.map
-    out: list[tuple[float, float]] = []
-    for _ in range(max_tries):
-        cand = rng.uniform([border_px, border_px], [m.width - border_px, m.height - border_px], size=(4 * n, 2))
-        for x, y in cand:
-            if any(point_to_diamond_distance_px((x, y), o.center, scenario.covering_radius_px(i)) < min_gap_px
-                   for i, o in enumerate(scenario.obstacles)):
-                continue
-            if math.hypot(x - scenario.source.center[0], y - scenario.source.center[1]) < scenario.source.radius + min_gap_px:
-                continue
-            out.append((float(x), float(y)))
-            if len(out) == n:
-                return np.asarray(out)
-    raise ValueError(f"could not place {n} starts {min_gap_px} px away from the diamond and the source")
 
 
 @dataclass

@@ -23,9 +23,9 @@ import math
 import numpy as np
 
 from .render import SpriteGeometry
-from .scenario import Scenario, ScenarioError
+from .scenario import Scenario, ScenarioError, point_to_diamond_distance_px
 
-__all__ = ["is_free", "free_map_positions", "random_trajectories", "sample_positions"]
+__all__ = ["is_free", "free_map_positions", "random_trajectories", "sample_positions", "random_starts"]
 
 
 def _margins(scenario: Scenario) -> tuple[float, float, float]:
@@ -161,3 +161,27 @@ def sample_positions(scenario: Scenario, n: int, *, seed: int = 0, trajectory_fr
     kinds = np.array(["free"] * (n - n_traj) + ["trajectory"] * n_traj)
     order = rng.permutation(n)
     return pos[order], kinds[order]
+
+
+def random_starts(scenario: Scenario, n: int, *, seed: int = 0, min_gap_px: float = 10.0,
+                  border_px: float = 0.0, max_tries: int = 1000) -> np.ndarray:
+    """``n`` uniform random starts (px, (n, 2)) on the map, each at least ``min_gap_px``
+    outside every covering diamond and outside the source region (and ``border_px`` from
+    the map's edge)."""
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n!r}")
+    rng = np.random.default_rng(seed)
+    m = scenario.map
+    out: list[tuple[float, float]] = []
+    for _ in range(max_tries):
+        cand = rng.uniform([border_px, border_px], [m.width - border_px, m.height - border_px], size=(4 * n, 2))
+        for x, y in cand:
+            if any(point_to_diamond_distance_px((x, y), o.center, scenario.covering_radius_px(i)) < min_gap_px
+                   for i, o in enumerate(scenario.obstacles)):
+                continue
+            if math.hypot(x - scenario.source.center[0], y - scenario.source.center[1]) < scenario.source.radius + min_gap_px:
+                continue
+            out.append((float(x), float(y)))
+            if len(out) == n:
+                return np.asarray(out)
+    raise ValueError(f"could not place {n} starts {min_gap_px} px away from the diamond and the source")
