@@ -239,6 +239,10 @@ class DegradedRenderer:
         self.bubble_rgb = (None if occ is None else
                            np.ascontiguousarray(self.G * np.float32(occ.intensity) + self.O, dtype=np.float32))
         self._xc32 = camera._xc.astype(np.float32)
+        grow = 0 if occ is None else int(math.ceil(2 * (occ.radius_px * (1 + occ.radius_jitter) * (1 + occ.wobble)
+                                                      + 1.0 / s) * s)) + 4
+        self._xe = (np.arange(W + grow) + 0.5).astype(np.float32) / np.float32(s)
+        self._ye = (np.arange(H + grow) + 0.5).astype(np.float32) / np.float32(s)
         self._yc32 = camera._yc.astype(np.float32)
         self.noise_ab = model.noise.variance_coefficients() if model.noise.active else None
         self.quality = model.jpeg.quality
@@ -400,18 +404,20 @@ class DegradedRenderer:
             m = self._sprite_weights(self._xc32[j0:j1], self._yc32[i0:i1], pts[:, 0], pts[:, 1])[0]
         else:  # the exposure samples from the phase templates, accumulated on the unclipped extent
             T, R = self._streak_templates()
-            X = pts * s
-            jx = np.floor(X[:, 0]).astype(int)
-            jy = np.floor(X[:, 1]).astype(int)
-            qx = np.minimum((X[:, 0] - jx) * _PHASES, _PHASES - 1).astype(int)
-            qy = np.minimum((X[:, 1] - jy) * _PHASES, _PHASES - 1).astype(int)
-            a0, b0 = jy.min() - R, jx.min() - R
-            acc = np.zeros((4, jy.max() - a0 + R + 1, jx.max() - b0 + R + 1), np.float32)
+            cells = []
+            for x, y in (pts * s).tolist():
+                jx, jy = math.floor(x), math.floor(y)
+                cells.append((jx, jy, min(int((x - jx) * _PHASES), _PHASES - 1),
+                              min(int((y - jy) * _PHASES), _PHASES - 1)))
+            jxs = [c[0] for c in cells]
+            jys = [c[1] for c in cells]
+            bmin, amin = min(jxs), min(jys)
+            a0, b0 = amin - R, bmin - R
+            acc = np.zeros((4, max(jys) - amin + 2 * R + 1, max(jxs) - bmin + 2 * R + 1), np.float32)
             acc[0] = K
             n = 2 * R + 1
-            r0, c0 = jy - jy.min(), jx - jx.min()  # template origin (pixel jy - R) in the accumulator
-            for k in range(K):
-                acc[:, r0[k]:r0[k] + n, c0[k]:c0[k] + n] += T[qy[k], qx[k]]
+            for jx, jy, qx, qy in cells:  # template origin (pixel jy - R) in the accumulator
+                acc[:, jy - amin:jy - amin + n, jx - bmin:jx - bmin + n] += T[qy, qx]
             # the patch [i0, i1) x [j0, j1) inside the accumulator (which covers it: reach + 1 px)
             m = acc[:, i0 - a0:i1 - a0, j0 - b0:j1 - b0]
             m *= np.float32(1.0 / K)
@@ -457,14 +463,17 @@ class DegradedRenderer:
             return []
         hm = max(i1 - i0 for i0, i1, _, _, _ in boxes)
         wm = max(j1 - j0 for _, _, j0, j1, _ in boxes)
-        n = len(boxes)
-        xs = np.empty((n, wm), np.float32)
-        ys = np.empty((n, hm), np.float32)
-        par = np.empty((3, n), np.float32)
-        for k, (i0, i1, j0, j1, b) in enumerate(boxes):  # boxes near the edge are shorter: pad the coordinates
-            xs[k] = (np.arange(j0, j0 + wm) + 0.5) / s - b.x
-            ys[k] = (np.arange(i0, i0 + hm) + 0.5) / s - b.y
-            par[:, k] = (-b.opacity * s, b.opacity * (0.5 + b.radius * s), b.opacity)
+        if wm > len(self._xe) - self.W or hm > len(self._ye) - self.H:  # (a bubble larger than planned for)
+            self._xe = (np.arange(self.W + wm) + 0.5).astype(np.float32) / np.float32(s)
+            self._ye = (np.arange(self.H + hm) + 0.5).astype(np.float32) / np.float32(s)
+        # boxes near the edge are shorter: their coordinates run on beyond the image
+        xs = np.stack([self._xe[j0:j0 + wm] for _, _, j0, _, _ in boxes])
+        ys = np.stack([self._ye[i0:i0 + hm] for i0, _, _, _, _ in boxes])
+        par = np.array([(b.x, b.y, -b.opacity * s, b.opacity * (0.5 + b.radius * s), b.opacity)
+                        for *_, b in boxes], np.float32).T
+        xs -= par[0][:, None]
+        ys -= par[1][:, None]
+        par = par[2:]
         xs *= xs
         ys *= ys
         d = xs[:, None, :] + ys[:, :, None]
