@@ -72,11 +72,10 @@ def centroid_err(cam: Camera, pts, snap: bool) -> np.ndarray:
     return np.asarray(errs)
 
 
-CAMERA_MODEL_VARIANTS = {
-    "motion_blur=10ms": "motion_blur=10ms", "defocus=1": "defocus=1", "noise=12": "noise=12",
-    "light/contrast/haze/glare/shadow/haze_band (harsh levels)":
-        "low_light=0.5,contrast=0.7,haze=0.3,glare=0.4,shadow=0.6,haze_band=0.6",
-    "texture=cracked_land": "texture=cracked_land", "occlusion=3": "occlusion=3", "jpeg=30": "jpeg=30",
+CAMERA_MODEL_VARIANTS = {  # single effects at the harsh preset's levels, then the presets and everything on
+    "motion_blur=8ms": "motion_blur=8ms", "defocus=0.8": "defocus=0.8", "noise=15": "noise=15",
+    "light/contrast/haze/glare/shadow/haze_band": "low_light=0.6,contrast=0.8,haze=0.2,glare=0.3,shadow=0.5,haze_band=0.5",
+    "texture=cracked_land": "texture=cracked_land", "occlusion=3": "occlusion=3", "jpeg=40": "jpeg=40",
     "mild": "mild", "harsh": "harsh",
     "ALL but JPEG (harsh,occlusion=3,texture=cracked_land,jpeg=off)": "harsh,occlusion=3,texture=cracked_land,jpeg=off",
     "ALL (harsh,occlusion=3,texture=cracked_land)": "harsh,occlusion=3,texture=cracked_land",

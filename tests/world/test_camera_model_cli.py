@@ -18,10 +18,10 @@ def test_dataset_with_degrade(tmp_path):
     args = ["dataset", "--n", "4", "-b", "grassland", "--scale", "1", "--seed", "2", "--quiet"]
     r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "clean"), "--noise", "none"])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "harsh"), "--degrade", "harsh,jpeg=40"])
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "harsh"), "--degrade", "harsh,jpeg=50"])
     assert r.exit_code == 0, r.output
     cfg = json.loads((tmp_path / "harsh" / "config.json").read_text())
-    assert cfg["degrade"].startswith("motion_blur=10ms") and "jpeg=40" in cfg["degrade"]
+    assert cfg["degrade"].startswith("motion_blur=8ms") and "jpeg=50" in cfg["degrade"]
     for a, b in zip(read_manifest(tmp_path / "clean"), read_manifest(tmp_path / "harsh")):
         assert a["x_px"] == b["x_px"]  # same positions and labels, only the camera differs
         ia = np.asarray(Image.open(tmp_path / "clean" / a["file"])).astype(float)

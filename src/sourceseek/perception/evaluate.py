@@ -504,7 +504,7 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
          f"- error: {results['error_definition']}",
          f"- time: {results['timing_definition']}",
          f"- frames: {cfg['n_frames']} per condition, robot uniform over the free map (sprite inside the map, clear "
-         f"of the obstacle), seed {cfg['seed']}; no sensor noise; occlusions: the world's default OcclusionSpec "
+         f"of the obstacle), seed {cfg['seed']}; camera model (--degrade): {cfg.get('degrade', 'clean')}; occlusions: the world's default OcclusionSpec "
          f"(translucent bubbles, test time only)",
          f"- oracle label: {results['oracle_rule']}",
          f"- machine: {results['machine']}", ""]

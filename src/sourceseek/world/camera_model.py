@@ -473,10 +473,10 @@ ITEMS: dict[str, _Item] = {
 
 PRESET_TEXT: dict[str, str] = {
     "clean": "",
-    "mild": "motion_blur=5ms,defocus=0.5,noise=40,low_light=0.85,contrast=0.9,haze=0.1,glare=0.15,jpeg=80,"
-            "shadow=0.3",
-    "harsh": "motion_blur=10ms,defocus=1,noise=12,low_light=0.5,contrast=0.7,haze=0.3,glare=0.4,jpeg=30,"
-             "shadow=0.6,haze_band=0.6",
+    "mild": "motion_blur=5ms,defocus=0.4,noise=40,low_light=0.85,contrast=0.9,haze=0.1,glare=0.15,jpeg=75,"
+            "shadow=0.3,haze_band=0.25",
+    "harsh": "motion_blur=8ms,defocus=0.8,noise=15,low_light=0.6,contrast=0.8,haze=0.2,glare=0.3,jpeg=40,"
+             "shadow=0.5,haze_band=0.5",
 }
 """The presets as item text. None of them has occlusion bubbles (a separate regime; add
 ``occlusion=3``) or a second texture (add ``texture=NAME``)."""
