@@ -11,6 +11,8 @@
 5. The camera model (``--degrade``): frames/s at scale 2 for each effect, the presets and
    everything on, interleaved in chunks with the clean ``Camera.render`` baseline (the ratio is
    robust to the machine's load; wall and process CPU time both reported).
+6. The camera model's regions: the robot's contrast-to-noise ratio on open ground, in the shadow
+   band and in the haze band.
 
 Usage: ``python benchmarks/bench_render.py [--quick] [--only camera_model]``
 """
@@ -124,6 +126,34 @@ def bench_camera_model(pts, rounds: int) -> None:
               f"({1e6 / wall - 1e6 / base_wall:,.0f} us over it){b}")
 
 
+def region_contrast() -> None:
+    """The robot's contrast-to-noise ratio along y = 20 px (the paper's start-to-source route passes
+    these x) under the presets: signal = RMS over the sprite's footprint of |frame - frame without
+    robot| before the sensor; noise = the sensor's std at the local background level."""
+    import dataclasses
+
+    print("## 6. regions: robot contrast-to-noise along y = 20 px (x: open ground 15, shadow band 42, haze band 75)")
+    for bg in ("grassland", "cracked_land", "ocean1", "ocean2"):
+        cells = []
+        for preset in ("mild", "harsh"):
+            m = parse_degrade(preset)
+            quiet = dataclasses.replace(m, noise=parse_degrade("clean").noise, jpeg=parse_degrade("clean").jpeg,
+                                        motion_blur=parse_degrade("clean").motion_blur)
+            cam = Camera(SC, background=bg, scale=2, seed=1, degrade=quiet)
+            pipe = cam.pipeline()
+            a_, b_ = m.noise.variance_coefficients()
+            out = []
+            for x in (15.0, 42.0, 75.0):
+                with_r = pipe.pre_noise(np.array([[x, 20.0]]), 0)[0][:cam.height, :cam.width].copy()
+                without = pipe.pre_noise(None, 0)[0][:cam.height, :cam.width]
+                cov = cam.robot_coverage((x, 20.0)) > 0.5
+                sig = np.sqrt((((with_r - without) ** 2).sum(axis=2))[cov].mean() / 3)
+                noise = np.sqrt(a_ * without[cov].mean() + b_)
+                out.append(sig / noise)
+            cells.append(f"{preset} " + " / ".join(f"{v:.1f}" for v in out))
+        print(f"{bg}: " + "; ".join(cells))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -134,6 +164,7 @@ def main() -> None:
     pts = free_map_positions(SC, 4096, rng)
     if args.only == "camera_model":
         bench_camera_model(pts, 5 if args.quick else 30)
+        region_contrast()
         return
     print("## 1. one frame, 60 x 100 map")
     for scale in (1, 2):
@@ -180,6 +211,7 @@ def main() -> None:
             print(f"uniform bg {bg:3d}, scale {scale}: sub-pixel RMS {np.sqrt(np.mean(e ** 2)):.4f} max {e.max():.4f} | "
                   f"snapped to render pixels RMS {np.sqrt(np.mean(es ** 2)):.4f} max {es.max():.4f}")
     bench_camera_model(pts, 5 if args.quick else 30)
+    region_contrast()
 
 
 if __name__ == "__main__":
