@@ -77,3 +77,19 @@ def test_fast_options_are_checked():
     with pytest.raises(ConfigError) as e:
         build_spec({"sweep": {"fast": True, "lockstep": 0}})
     assert e.value.field == "sweep.lockstep"
+
+
+def test_loop_settings_the_fast_loop_does_not_know_send_the_run_to_the_standard_loop(monkeypatch):
+    import dataclasses
+
+    from sourceseek.closedloop.camera import LoopOptions
+    from sourceseek.experiments import sweep_fast
+    from sourceseek.world.scenario import paper_scenario
+
+    opts = dataclasses.asdict(LoopOptions())
+    assert sweep_fast._unsupported_options(opts, paper_scenario().to_dict()) == []
+    # a loop option added later (simulated: one the fast loop is told it does not implement) and a new table
+    monkeypatch.setattr(sweep_fast, "FAST_OPTION_FIELDS", sweep_fast.FAST_OPTION_FIELDS - {"gate_reset_frames"})
+    later = {**paper_scenario().to_dict(), "loop": {"preset": "robust"}}
+    assert sweep_fast._unsupported_options({**opts, "gate_reset_frames": 7}, later) == ["gate_reset_frames", "[loop]"]
+    assert sweep_fast._unsupported_options(opts, paper_scenario().to_dict()) == []  # at its default: fine

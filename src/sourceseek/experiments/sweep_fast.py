@@ -414,15 +414,27 @@ FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "between_frames", 
                                 "outlier_px"})
 
 
-def _unsupported_options(options) -> list[str]:
+# Scenario sections the fast loop reads as run_closed_loop does; a section added later (e.g. a [loop] table)
+# that differs from its default sends the run to the standard loop as well.
+FAST_SCENARIO_SECTIONS = frozenset({"map", "robot", "obstacle", "source", "controller", "field", "sim", "world",
+                                    "camera", "degrade"})
+
+
+def _unsupported_options(options, scenario=None) -> list[str]:
     import dataclasses
 
     from ..closedloop.camera import LoopOptions
+    from ..world.scenario import paper_scenario
 
     defaults = LoopOptions()
-    return sorted(f.name for f in dataclasses.fields(LoopOptions)
-                  if f.name not in FAST_OPTION_FIELDS and f.name in options
-                  and options[f.name] != getattr(defaults, f.name))
+    out = sorted(f.name for f in dataclasses.fields(LoopOptions)
+                 if f.name not in FAST_OPTION_FIELDS and f.name in options
+                 and options[f.name] != getattr(defaults, f.name))
+    if scenario is not None:
+        base = paper_scenario().to_dict()
+        out += sorted(f"[{sec}]" for sec, tab in scenario.items()
+                      if sec not in FAST_SCENARIO_SECTIONS and tab != base.get(sec))
+    return out
 
 
 def execute_fast(runs: Sequence) -> list[dict]:
@@ -434,7 +446,7 @@ def execute_fast(runs: Sequence) -> list[dict]:
     groups: dict[tuple, list] = {}
     for r in runs:
         det = r.options.get("detector")
-        unknown = _unsupported_options(r.options)
+        unknown = _unsupported_options(r.options, r.scenario)
         if unknown:  # a loop option this fast path does not implement: the standard loop, never a silent change
             row = execute_one(r)
             row["fast.fallback"] = f"standard loop: the fast loop does not implement {', '.join(unknown)}"
