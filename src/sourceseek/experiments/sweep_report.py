@@ -194,16 +194,23 @@ def _fig_starts(rows, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(8, 5))
     r0 = rows[0]
     W, H = r0.get("scenario.map.width", 100.0), r0.get("scenario.map.height", 60.0)
-    scenes = {(r.get("scenario.obstacle.center_x"), r.get("scenario.obstacle.center_y"),
-               r.get("scenario.obstacle.radius")) for r in rows}
+    prefixes = ["scenario.obstacle."] if "scenario.obstacle.center_x" in r0 else sorted(
+        {k[:k.index(".center_x") + 1] for k in r0 if k.startswith("scenario.obstacle.") and k.endswith(".center_x")})
+
+    def obstacles(r):  # ((x, y, radius), ...) of one row: one [obstacle] table or several [[obstacle]] tables
+        return tuple((r.get(p + "center_x"), r.get(p + "center_y"), r.get(p + "radius")) for p in prefixes)
+
+    scenes = {(obstacles(r), r.get("scenario.source.center_x"), r.get("scenario.source.center_y")) for r in rows}
     if len(scenes) == 1:  # one scene: draw it
-        ox, oy, orad = next(iter(scenes))
         sx, sy, srad = (r0.get("scenario.source.center_x"), r0.get("scenario.source.center_y"),
                         r0.get("scenario.source.radius"))
         margin = r0.get("scenario.controller.covering_margin_px", 0.0) or 0.0
-        ax.add_patch(Circle((ox, oy), orad, color="0.3", zorder=1))
-        ax.add_patch(Polygon(diamond_vertices_px((ox, oy), orad * math.sqrt(2) + margin), closed=True, fill=False,
-                             ls="--", ec="k", lw=0.8))
+        for ox, oy, orad in obstacles(r0):
+            if None in (ox, oy, orad):
+                continue
+            ax.add_patch(Circle((ox, oy), orad, color="0.3", zorder=1))
+            ax.add_patch(Polygon(diamond_vertices_px((ox, oy), orad * math.sqrt(2) + margin), closed=True,
+                                 fill=False, ls="--", ec="k", lw=0.8))
         ax.add_patch(Circle((sx, sy), srad, color="gold", alpha=0.5, zorder=1))
         title = "starts coloured by outcome"
     else:

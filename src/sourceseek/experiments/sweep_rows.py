@@ -48,11 +48,14 @@ def params_row(run: RunSpec) -> dict[str, Any]:
     for k, v in run.options.items():
         row[f"options.{k}"] = v
     for sec, tab in run.scenario.items():
-        for k, v in tab.items():
-            if isinstance(v, list):
-                row[f"scenario.{sec}.{k}_x"], row[f"scenario.{sec}.{k}_y"] = float(v[0]), float(v[1])
-            else:
-                row[f"scenario.{sec}.{k}"] = v
+        # several [[obstacle]] tables: scenario.obstacle.0.center_x, scenario.obstacle.1.center_x, ...
+        tables = [(f"{sec}.{i}", t) for i, t in enumerate(tab)] if isinstance(tab, list) else [(sec, tab)]
+        for name, t in tables:
+            for k, v in t.items():
+                if isinstance(v, list):
+                    row[f"scenario.{name}.{k}_x"], row[f"scenario.{name}.{k}_y"] = float(v[0]), float(v[1])
+                else:
+                    row[f"scenario.{name}.{k}"] = v
     row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
     for k in ("fast", "roi", "lockstep", "int8"):
         if k in run.fast:

@@ -498,7 +498,7 @@ def draw_scenes(ax: Axis, sc: Scenario, seed: int, fixed_starts: Sequence | None
 
 
 def _free_starts(sc: Scenario, n: int, seed: int, ax: Axis) -> list[tuple[float, float]]:
-    from .sweep import random_starts
+    from ..world.sampling import random_starts
 
     try:
         pts = random_starts(sc, n, seed=seed, min_gap_px=float(ax.draw.get("min_gap_px", 5.0)),
