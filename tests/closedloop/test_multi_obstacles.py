@@ -58,6 +58,7 @@ def test_outputs_draw_every_obstacle_and_summarise_modes(tmp_path):
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow  # ONNX perception in the loop: ~7 CPU-s; test_loop_models keeps one such run in the fast loop
 def test_hybrid_perception_in_the_loop_with_two_obstacles(tmp_path):
     sc = load_scenario(EXAMPLES / "two_obstacles.toml")
     r = run_closed_loop(sc, options=LoopOptions(detector="hybrid", camera_rate_hz=25.0, seed=2))
