@@ -161,3 +161,17 @@ def test_cli_dry_run_and_spec_error_exit_codes(tmp_path):
     r = CliRunner().invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and "axes.detctor" in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_run_ids_change_with_the_model_files_and_the_camera_model(tmp_path):
+    from sourceseek.experiments.sweep_spec import models_fingerprint
+
+    for name in ("yolo.onnx", "rtdetr.onnx", "eca.onnx"):
+        (tmp_path / name).write_bytes(name.encode())
+    a = models_fingerprint("hybrid", str(tmp_path))
+    assert a == models_fingerprint("hybrid", str(tmp_path)) and models_fingerprint("exact", None) is None
+    (tmp_path / "eca.onnx").write_bytes(b"retrained")
+    assert models_fingerprint("hybrid", str(tmp_path)) != a and models_fingerprint("yolo", str(tmp_path)) is not None
+    ids = {t: plan_runs(build_spec({"scenario": {"degrade.preset": t}, "axes": {"start": {"random": 1}}}))[0].run_id
+           for t in ("mild", "mild,jpeg=90")}
+    assert len(set(ids.values())) == 2

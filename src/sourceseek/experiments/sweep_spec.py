@@ -508,6 +508,33 @@ def _free_starts(sc: Scenario, n: int, seed: int, ax: Axis) -> list[tuple[float,
     return [(float(x), float(y)) for x, y in pts]
 
 
+_FINGERPRINTS: dict[tuple, str] = {}
+
+
+def models_fingerprint(detector: str, models_dir: str | None) -> str | None:
+    """sha256 (16 hex) of the model files a detector uses, so that retrained models give new run ids
+    (a resumed sweep never mixes rows of two model versions); None for sources without models."""
+    from ..perception.hybrid import _eca_path, detector_model_path
+
+    kinds = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rtdetr", "eca"),
+             "oracle": ("yolo", "rtdetr")}.get(detector)
+    if not kinds:
+        return None
+    paths = [(_eca_path(models_dir, None) if k == "eca" else detector_model_path(k, models_dir)) for k in kinds]
+    h = hashlib.sha256()
+    for p in paths:
+        try:
+            st = Path(p).stat()
+        except OSError:
+            h.update(f"missing:{p}".encode())
+            continue
+        key = (str(p), st.st_size, st.st_mtime_ns)
+        if key not in _FINGERPRINTS:
+            _FINGERPRINTS[key] = hashlib.sha256(Path(p).read_bytes()).hexdigest()
+        h.update(_FINGERPRINTS[key].encode())
+    return h.hexdigest()[:16]
+
+
 def run_id_of(payload: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -564,6 +591,12 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                     resolved["seed"] = _stable_seed(spec.seed, payload, {k: v for k, v in resolved.items()
                                                                          if k != "seed"})
                 payload["options"] = resolved
+                # what the names do not pin down: the model files, and the camera model a preset name expands to
+                models = models_fingerprint(str(resolved.get("detector")), resolved.get("models_dir"))
+                if models is not None:
+                    payload["models"] = models
+                if not run_sc.degrade.model.is_identity:
+                    payload["degrade_model"] = run_sc.degrade.model.to_text()
                 runs.append(RunSpec(run_id=run_id_of(payload), index=index, scenario=payload["scenario"],
                                     options=resolved, axes=axes_vals, baseline=baseline, t_final=spec.t_final,
                                     fast=dict(spec.fast), scene_redraws=int(redraws)))
