@@ -99,3 +99,38 @@ def test_renderer_and_sampling_see_every_obstacle():
     assert is_free(sc, pts).tolist() == [False, False, False, True]
     P = free_map_positions(sc, 500, np.random.default_rng(0))
     assert sc.clearance_px(P).min() > 0
+
+
+def test_dataset_export_of_a_three_obstacle_scene(tmp_path):
+    from sourceseek.world.dataset import export_dataset, read_manifest
+
+    sc = load_scenario(EXAMPLES / "three_obstacles.toml")
+    export_dataset(tmp_path / "ds", n=12, backgrounds=["grassland"], scenario=sc, seed=3, progress=False,
+                   trajectory_fraction=0.5)
+    rows = read_manifest(tmp_path / "ds")
+    P = np.array([(r["x_px"], r["y_px"]) for r in rows])
+    assert len(rows) == 12 and is_free(sc, P).all()           # no robot on any rock, trajectory points included
+    cfg = __import__("json").loads((tmp_path / "ds" / "config.json").read_text())
+    assert [o["center"] for o in cfg["scene"]["obstacle"]] == [list(o.center) for o in sc.obstacles]
+
+
+def test_figures_draw_every_obstacle_with_its_covering():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Polygon
+
+    from sourceseek.closedloop.simulate import draw_obstacles
+
+    sc = load_scenario(EXAMPLES / "three_obstacles.toml")
+    fig, ax = plt.subplots()
+    draw_obstacles(ax, sc)
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    diamonds = [p for p in ax.patches if isinstance(p, Polygon)]
+    assert [tuple(c.center) for c in circles] == [o.center for o in sc.obstacles]
+    for i, d in enumerate(diamonds):   # each diamond has the L1 radius of its own obstacle's covering
+        xy = d.get_xy()[:4]
+        assert np.abs(xy - np.asarray(sc.obstacles[i].center)).sum(axis=1) == pytest.approx([sc.covering_radius_px(i)] * 4)
+    assert len(diamonds) == 3 and [t.get_text() for t in ax.texts] == ["0", "1", "2"]
+    plt.close(fig)
