@@ -90,6 +90,7 @@ def main():
             out[f"env_{name}"] = {"start": start, "position_source": src, "env_reached": info["reached"],
                                   "env_collided": info["collided"], "env_t_s": info["t"],
                                   "frames": info["frames"], "frames_without_estimate": info["frames_without_estimate"],
+                                  "frames_out_of_view": info["frames_out_of_view"],
                                   "env_jumps": pol.jumps, "simulate_t_s": ref["time_to_source_s"],
                                   "simulate_jumps": ref["jumps"], "steps": n, "steps_per_s": n / wall}
             print(name, json.dumps(out[f"env_{name}"]), flush=True)

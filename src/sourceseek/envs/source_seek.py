@@ -27,7 +27,8 @@ true position + Gaussian noise of ``noise_px``), or a perception pipeline "yolo"
 "hybrid" (the shipped ONNX models on the rendered frame). Estimates (and images) are refreshed at
 camera frames, ``camera_rate_hz`` (0 = every step); between frames the estimate is dead-reckoned
 from the actions taken (last estimate + sum of u * dt), and a frame without a detection keeps the
-dead-reckoned estimate (counted in ``info``), as in :mod:`sourceseek.closedloop.camera`.
+dead-reckoned estimate (counted in ``info``: ``frames_without_estimate``, of which ``frames_out_of_view``
+when the dither carried the robot over the map edge), as in :mod:`sourceseek.closedloop.camera`.
 
 **Reward.** The progress in J: r_k = J(p_{k+1}) - J(p_k) (true positions), minus
 ``collision_penalty`` (default 1.0) on the step that enters an obstacle disc. An episode's return is
@@ -176,6 +177,8 @@ class SourceSeekEnv(gym.Env):
             est = None
             if self.scenario.map.contains(self._p):
                 est = self._detector.estimate(self._image).position_px
+            else:  # the dither carried the robot over the map edge: no image of it
+                self._counters["frames_out_of_view"] += 1
             if est is None:
                 self._counters["frames_without_estimate"] += 1
             else:
@@ -220,7 +223,7 @@ class SourceSeekEnv(gym.Env):
         self._p = np.array(start, dtype=float)
         self._phat = self._p.copy()
         self._t, self._k, self._frame, self._next_frame_t = 0.0, 0, 0, 0.0
-        self._counters = {"frames": 0, "frames_without_estimate": 0, "actions_clipped": 0}
+        self._counters = {"frames": 0, "frames_without_estimate": 0, "frames_out_of_view": 0, "actions_clipped": 0}
         self._camera_frame()
         return self._obs(), self._info()
 
