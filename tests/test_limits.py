@@ -126,3 +126,11 @@ def test_the_uint8_hint_keeps_a_float_frame_visible():
         est.estimate(frame)
     hint = str(ei.value)
     assert "* 255" in hint  # the suggested conversion scales a 0..1 frame instead of blackening it
+
+
+def test_evaluate_checks_every_background_before_evaluating_any(tmp_path):
+    t0 = time.perf_counter()
+    r = CliRunner().invoke(app, ["evaluate", "--background", "grassland", "--background", str(tmp_path / "no.png"),
+                                 "--frames", "50", "--out", str(tmp_path / "e")])
+    assert r.exit_code == 2 and "no such image file" in r.output, r.output
+    assert time.perf_counter() - t0 < 10 and not (tmp_path / "e").exists()

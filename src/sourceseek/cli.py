@@ -90,8 +90,13 @@ def _fail(exc: BaseException) -> None:
 
 class _Group(TyperGroup):
     def invoke(self, ctx):
+        from sourceseek.interrupts import StopOnSignal
+
         try:
-            return super().invoke(ctx)
+            # every command: SIGTERM unwinds like Ctrl-C (temp files removed, INCOMPLETE says why);
+            # parallel commands install the full policy (sourceseek.interrupts) inside
+            with StopOnSignal(announce=False):
+                return super().invoke(ctx)
         except (typer.Exit, typer.Abort, typer.TyperException):
             raise
         except (_UserError, SourceseekError, OSError) as exc:
@@ -106,11 +111,13 @@ class _Group(TyperGroup):
                 raise typer.Exit(code=128 + int(getattr(signal.Signals, err.signal_name, signal.SIGINT))) from None
             _print_error(text)
             raise typer.Exit(code=2) from None
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             if _DEBUG["on"]:
                 traceback.print_exc()
-            _print_error("interrupted (Ctrl-C)")
-            raise typer.Exit(code=130) from None
+            signum = int(getattr(exc, "signum", signal.SIGINT))
+            _print_error(f"interrupted ({'Ctrl-C' if signum == signal.SIGINT else signal.Signals(signum).name}); "
+                         "run the same command again (an output folder it had started is marked INCOMPLETE)")
+            raise typer.Exit(code=128 + signum) from None
         except Exception as exc:  # a bug, not bad input: one line, the traceback with --debug
             if _DEBUG["on"]:
                 traceback.print_exc()

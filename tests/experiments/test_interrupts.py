@@ -160,3 +160,16 @@ def test_a_second_ctrl_c_exits_at_once(tmp_path):
             os.kill(p, signal.SIGKILL)
     out = proc.stdout.read()
     assert proc.returncode == 130 and "second SIGINT" in out, out
+
+
+@pytest.mark.slow
+def test_sigterm_on_a_single_process_run_unwinds_and_marks_the_folder(tmp_path):
+    proc = start(["-m", "sourceseek.cli", "run", "--detector", "noisy", "--out", "o", "--no-progress"], tmp_path)
+    wait_for(lambda: (tmp_path / "o" / "INCOMPLETE").is_file(), 60, "the claim of --out")
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 143 and "interrupted (SIGTERM)" in out and "Traceback" not in out, out
+    o = tmp_path / "o"
+    assert not o.exists() or ((o / "INCOMPLETE").is_file() and not (o / "summary.json").exists())
+    assert not [p for p in tmp_path.rglob(".*") if p.is_file()], "temporary files or a lock left behind"

@@ -241,7 +241,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
 
 DATASET_OUTPUTS = ("images", "labels", "manifest.csv", "data.yaml", "config.json")
 """Everything :func:`export_dataset` writes; ``data.yaml`` goes last (the completeness marker)."""
-_ROW_BYTES = 2500  # memory per manifest row while the export runs (a dict of 30 formatted fields)
+_ROW_BYTES = 3000  # memory per manifest row while the export runs (30 formatted fields: 2.7 KB by tracemalloc)
 
 
 def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positions, kinds, splits, noise, seed,
