@@ -84,6 +84,8 @@ def test_step_thread_and_batch_budgets(tmp_path):
 
     with pytest.raises(LimitError, match="t_final"):
         simulate(Scenario(), t_final=1e9)  # 1e12 steps at dt = 1e-3
+    r = CliRunner().invoke(app, ["reproduce", "--t-final", "1e9", "--out", str(tmp_path / "rp")])
+    assert r.exit_code == 2 and "t_final (--t-final)" in r.output and not (tmp_path / "rp").exists(), r.output
     with pytest.raises(LimitError, match="1000 threads"):
         check_threads("loop.threads", 1000)
     r = CliRunner().invoke(app, ["run", "--threads", "1000", "--out", str(tmp_path / "o"), "--no-progress"])

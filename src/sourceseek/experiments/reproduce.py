@@ -302,8 +302,11 @@ def reproduce(out: str | Path, *, config: ReproduceConfig = ReproduceConfig(), s
     from ..interrupts import StopOnSignal, StopRequested
     from ..io import output_folder
 
+    from ..limits import check_steps
+
     out = Path(out)
     t0 = time.perf_counter()
+    check_steps(config.t_final, (scenario or paper_scenario()).sim.dt, field="t_final")  # before any run starts
     with output_folder(out, command="reproduce", outputs=REPRODUCE_OUTPUTS, resumable=True, fresh=_REPORT_FILES,
                        force=force, marker="report.html"), StopOnSignal():
         try:
