@@ -4,6 +4,7 @@ parent; a second Ctrl-C exits at once. Real processes, real signals."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
@@ -13,6 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from sourceseek.io import LOCK_NAME
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
@@ -90,7 +93,15 @@ def test_interrupted_reproduce_ends_every_process_of_its_group_within_10_s(tmp_p
     rp = tmp_path / "rp"
     assert (rp / "INCOMPLETE").is_file() and "interrupted" in (rp / "INCOMPLETE").read_text()
     assert not (rp / "report.html").exists()
-    assert not [p for p in rp.rglob(".*") if p.is_file()], "temporary files or a lock left behind"
+    # no temporary file; a lock file may stay only where a worker had to be SIGKILLed after the grace
+    # period (stuck in C code, e.g. loading a model), and then it is not held: the kernel released it
+    assert not [p for p in rp.rglob(".*") if p.is_file() and p.name != LOCK_NAME], "temporary files left behind"
+    for lock in rp.rglob(LOCK_NAME):
+        fd = os.open(lock, os.O_RDWR)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # raises if anybody still held it
+        finally:
+            os.close(fd)
     # every run folder is either finished (done.json) or has no summary: nothing half-marked
     for d in (rp / "runs").iterdir():
         assert (d / "done.json").is_file() or not (d / "summary.json").exists(), d
