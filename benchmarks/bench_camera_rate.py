@@ -1,41 +1,61 @@
-"""Camera-rate study: at which frame rates does the paper's scene still succeed, per between-frames mode?
+"""Camera-rate study: the threshold rate per loop mode (paper / robust loop x noisy oracle, YOLOv10,
+RT-DETR, hybrid x measured / paper latency), by bisection, from 6 starts (two behind the obstacle).
 
-    python benchmarks/bench_camera_rate.py                      # noisy oracle (0.2 px), no models needed
-    python benchmarks/bench_camera_rate.py --detector hybrid    # shipped models in the loop (slower)
+    python benchmarks/bench_camera_rate.py --out runs/camera_rate              # the full study
+    python benchmarks/bench_camera_rate.py --detectors noisy --out runs/cr     # no models needed
 
-Prints a Markdown table (rows: rates; columns: zero-order hold, dead reckoning) and the wall time.
+Writes ``camera_rate.json``, ``camera_rate.md`` (the table) and ``success_vs_rate.png`` (the figure) to
+--out and prints the table and the wall time. Finished rungs are appended to ``--out/rungs.jsonl`` as they
+complete; rerunning the same command resumes (the wall time printed is then that of the rerun; the CPU
+time sums every rung's runs).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import time
+from pathlib import Path
 
-from sourceseek.experiments.camera_rate import DEFAULT_RATES, camera_rate_sweep, rate_table_markdown
+from sourceseek.experiments.camera_rate import (DEFAULT_LADDER, DEFAULT_STARTS, camera_rate_study, default_modes,
+                                                plot_success_vs_rate, rate_table_markdown)
+from sourceseek.io import atomic_write_text
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--detector", default="noisy")
-    ap.add_argument("--noise-px", type=float, default=0.2)
-    ap.add_argument("--rates", default=",".join(f"{r:g}" for r in DEFAULT_RATES))
+    ap.add_argument("--out", default="runs/camera_rate")
+    ap.add_argument("--detectors", default="noisy,yolo,rtdetr,hybrid")
+    ap.add_argument("--loops", default="paper,robust")
+    ap.add_argument("--ladder", default=",".join(f"{r:g}" for r in DEFAULT_LADDER))
+    ap.add_argument("--starts", default=";".join(f"{x:g},{y:g}" for x, y in DEFAULT_STARTS), help='"x,y;x,y" px')
     ap.add_argument("--t-final", type=float, default=60.0)
-    ap.add_argument("--modes", default="zoh,dead_reckoning")
-    ap.add_argument("--starts", default="25,5;10,30", help='"x,y;x,y" in px')
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--models-dir", default=None)
-    ap.add_argument("--odometry-scale", type=float, default=1.0)
-    ap.add_argument("--odometry-heading-error-deg", type=float, default=0.0)
+    ap.add_argument("--no-fail-fast", action="store_true", help="run every start of a failing rung")
     a = ap.parse_args()
-    rates = [float(r) for r in a.rates.split(",")]
-    t0 = time.perf_counter()
+    modes = default_modes(tuple(a.detectors.split(",")), tuple(a.loops.split(",")))
     starts = [tuple(float(v) for v in s.split(",")) for s in a.starts.split(";")]
-    res = camera_rate_sweep(rates=rates, detector=a.detector, noise_px=a.noise_px, t_final=a.t_final,
-                            modes=tuple(a.modes.split(",")), starts=starts, models_dir=a.models_dir,
-                            odometry_scale=a.odometry_scale, odometry_heading_error_deg=a.odometry_heading_error_deg)
-    print(f"detector={a.detector} noise_px={a.noise_px} (noisy only) starts={starts} horizon={a.t_final:g} s "
-          f"odometry scale {a.odometry_scale:g}, heading error {a.odometry_heading_error_deg:g} deg")
-    print(rate_table_markdown(res))
-    print(f"wall {time.perf_counter() - t0:.1f} s")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    res = camera_rate_study(modes=modes, ladder=[float(r) for r in a.ladder.split(",")], starts=starts,
+                            t_final=a.t_final, workers=a.workers, models_dir=a.models_dir,
+                            fail_fast=not a.no_fail_fast, cache=out / "rungs.jsonl",
+                            log=lambda m: print(m, flush=True))
+    wall = time.perf_counter() - t0
+    table = rate_table_markdown(res)
+    cpu = sum(p.cpu_s for r in res for p in r.points)
+    meta = {"wall_s": wall, "run_cpu_s": cpu, "workers": a.workers, "cpus": os.cpu_count(), "starts": starts, "t_final": a.t_final,
+            "load_avg_1min_at_end": os.getloadavg()[0], "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    atomic_write_text(out / "camera_rate.json", json.dumps({"meta": meta, "modes": [r.to_dict() for r in res]},
+                                                           indent=2) + "\n")
+    atomic_write_text(out / "camera_rate.md", table + "\n")
+    plot_success_vs_rate(res, out / "success_vs_rate.png")
+    print(table)
+    print(f"wall {wall:.1f} s with {a.workers} workers; CPU time of the runs {cpu:.0f} s "
+          f"(load average at the end {os.getloadavg()[0]:.1f})")
 
 
 if __name__ == "__main__":

@@ -409,6 +409,17 @@ def calibrate_cmd(
 # <<< end perception >>>
 
 # <<< closedloop commands (run, reproduce) >>>
+def _loop_help(name: str) -> str:
+    from sourceseek.loopconfig import LoopConfig  # light: no numpy
+
+    return LoopConfig.help(name)
+
+
+def _rate(value: Optional[str]) -> Optional[float]:
+    """A camera rate from the command line (a number of Hz; 0 = every step), checked by field."""
+    return None if value is None else _cfg.check_rate_hz(value, "loop.camera_rate_hz")
+
+
 @app.command("run")
 def run_cmd(
     out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: a fresh folder under ./runs/)"),
@@ -418,10 +429,19 @@ def run_cmd(
     occlusion: Optional[bool] = typer.Option(None, "--occlusion/--no-occlusion", help="test-time occlusion bubbles"),
     detector: Optional[str] = typer.Option(None, "--detector", help=" | ".join(_cfg.POSITION_SOURCES)
                                            + f" (default: the scenario's, {_cfg.DETECTOR})"),
-    camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second (0 = a frame "
-                                                f"every integration step; default: the scenario's, {_cfg.CAMERA_RATE_HZ:g})"),
-    between_frames: Optional[str] = typer.Option(None, "--between-frames", help=" | ".join(_cfg.BETWEEN_FRAMES_MODES)
-                                                + f" (default: the scenario's, {_cfg.BETWEEN_FRAMES})"),
+    camera_rate: Optional[str] = typer.Option(None, "--camera-rate", help="camera frames per second (0 = a frame "
+                                              f"every integration step; default: the scenario's, {_cfg.CAMERA_RATE_HZ:g})"),
+    loop: Optional[str] = typer.Option(None, "--loop", help=_loop_help("preset") + "; default: the scenario's [loop]"),
+    between_frames: Optional[str] = typer.Option(None, "--between-frames", help=_loop_help("between_frames")),
+    gate_px: Optional[str] = typer.Option(None, "--gate-px", help=_loop_help("gate_px")),
+    gate_reset_frames: Optional[int] = typer.Option(None, "--gate-reset-frames", help=_loop_help("gate_reset_frames")),
+    odometry_scale: Optional[str] = typer.Option(None, "--odometry-scale", help=_loop_help("odometry_scale")),
+    odometry_heading_error_deg: Optional[str] = typer.Option(None, "--odometry-heading-error-deg",
+                                                             help=_loop_help("odometry_heading_error_deg")),
+    latency_ms: Optional[str] = typer.Option(None, "--latency-ms", help=_loop_help("latency_ms")),
+    stop: str = typer.Option("reach", "--stop", help="reach: stop at the first entry into the source disc; never: "
+                             "run to t_final and report when the dither-averaged position settles"),
+    t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon, s (default: the scenario's sim.t_final)"),
     seed: Optional[int] = typer.Option(None, "--seed", help="renderer / noise seed (default: sim.seed)"),
     start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
     baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": the non-hybrid baseline'),
@@ -447,8 +467,11 @@ def run_cmd(
     try:
         sc = load_scenario(scenario)
         sc = sc.replace(degrade=sc.degrade.with_text(degrade))
-        opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=camera_rate,
-                                         between_frames=between_frames, background=background, occlusion=occlusion,
+        opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=_rate(camera_rate), loop=loop,
+                                         between_frames=between_frames, gate_px=gate_px,
+                                         gate_reset_frames=gate_reset_frames, odometry_scale=odometry_scale,
+                                         odometry_heading_error_deg=odometry_heading_error_deg,
+                                         latency_ms=latency_ms, background=background, occlusion=occlusion,
                                          seed=seed, threads=threads,
                                          models_dir=None if models_dir is None else str(models_dir))
         start_px = _parse_start(start)
@@ -459,13 +482,15 @@ def run_cmd(
                 out = out.with_name(out.name.split("~")[0] + f"~{k}")
                 k += 1
         with output_folder(out, command="run", outputs=RUN_OUTPUTS, force=force):
-            res = run_closed_loop(sc, options=opts, start_px=start_px, baseline=baseline, progress=progress)
+            res = run_closed_loop(sc, options=opts, start_px=start_px, baseline=baseline, progress=progress,
+                                  stop=stop, t_final=t_final)
             paths = write_run_outputs(res, out, animation=animation)
     except (ValueError, RuntimeError) as exc:
         _fail(exc)
     s = res.summary()
-    keys = ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "frames",
-            "frames_without_estimate", "frames_per_model", "perception_rmse_px", "mean_ms_per_frame", "wall_time_s")
+    keys = ("reached", "collided", "time_to_source_s", "settle_time_s", "settled_radius_px", "min_clearance_px",
+            "jumps", "frames", "frames_without_estimate", "gated_frames", "frames_per_model", "perception_rmse_px",
+            "perception_rmse_accepted_px", "mean_ms_per_frame", "wall_time_s", "loop")
     Console().print_json(json.dumps({k: s.get(k) for k in keys}))
     _say_written(out, paths)
 
@@ -474,7 +499,19 @@ def run_cmd(
 def reproduce_cmd(
     out: Path = typer.Option(Path("runs/reproduce"), "--out", help="output folder (rerun with the same folder "
                              "to resume: finished runs are not recomputed)"),
-    camera_rate: float = typer.Option(_cfg.CAMERA_RATE_HZ, "--camera-rate", help="camera frames per second for every run"),
+    camera_rate: str = typer.Option(f"{_cfg.CAMERA_RATE_HZ:g}", "--camera-rate", help="camera frames per second "
+                                    "for every run (0 = a frame every integration step)"),
+    loops: str = typer.Option("robust,paper", "--loops", help="loop presets to run side by side (comma-separated; "
+                              "the first also runs the random starts and the priority comparison)"),
+    between_frames: Optional[str] = typer.Option(None, "--between-frames", help=_loop_help("between_frames")),
+    gate_px: Optional[str] = typer.Option(None, "--gate-px", help=_loop_help("gate_px")),
+    gate_reset_frames: Optional[int] = typer.Option(None, "--gate-reset-frames", help=_loop_help("gate_reset_frames")),
+    odometry_scale: Optional[str] = typer.Option(None, "--odometry-scale", help=_loop_help("odometry_scale")),
+    odometry_heading_error_deg: Optional[str] = typer.Option(None, "--odometry-heading-error-deg",
+                                                             help=_loop_help("odometry_heading_error_deg")),
+    latency_ms: Optional[str] = typer.Option(None, "--latency-ms", help=_loop_help("latency_ms")),
+    priorities: str = typer.Option("flow,jump", "--priorities", help="priorities to compare on the starts behind "
+                                   "the obstacle (comma-separated: flow, jump)"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
     eval_frames: int = typer.Option(200, "--eval-frames", help="Table-1 frames per background and occlusion setting"),
     workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),
@@ -513,9 +550,16 @@ def reproduce_cmd(
             extra["backgrounds"] = tuple(_split_names(backgrounds))
         if detectors:
             extra["detectors"] = tuple(_split_names(detectors))
-        cfg = ReproduceConfig(camera_rate_hz=camera_rate, t_final=t_final, eval_frames=eval_frames, workers=workers,
-                              seed=seed, animations=animations, degrade=degrade, random_starts=random_starts,
-                              saddle_comparison=saddle,
+        over = {k: v for k, v in dict(between_frames=between_frames, gate_px=gate_px,
+                                      gate_reset_frames=gate_reset_frames, odometry_scale=odometry_scale,
+                                      odometry_heading_error_deg=odometry_heading_error_deg,
+                                      latency_ms=latency_ms).items() if v is not None}
+        cfg = ReproduceConfig(camera_rate_hz=_rate(camera_rate), t_final=t_final, eval_frames=eval_frames,
+                              workers=workers, seed=seed, animations=animations, degrade=degrade,
+                              random_starts=random_starts, saddle_comparison=saddle,
+                              loops=tuple(v.strip() for v in loops.split(",") if v.strip()),
+                              loop_overrides=tuple(over.items()),
+                              priorities=tuple(v.strip() for v in priorities.split(",") if v.strip()),
                               sweeps=tuple(str(p) for p in (sweep or ())), sweep_max_runs=sweep_max_runs, **extra)
         with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                       TimeElapsedColumn(), console=console) as prog:

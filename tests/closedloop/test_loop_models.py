@@ -38,7 +38,8 @@ def test_hybrid_perception_in_the_loop_reaches_without_collision(background, occ
     assert set(s["frames_per_model"]) <= {"yolo", "rtdetr"}
     assert s["mean_ms_per_frame"] > 0
     # the estimates the controller accepted are accurate (gross errors were gated and counted)
-    assert s["perception_rmse_px"] < (1.5 if occlusion else 0.6), s
+    assert s["perception_rmse_accepted_px"] < (1.5 if occlusion else 0.6), s
+    assert s["perception_rmse_px"] >= s["perception_rmse_accepted_px"]
     assert s["frames_without_estimate"] < 0.2 * s["frames"]
 
 

@@ -40,17 +40,20 @@ def test_noisy_oracle_with_dropouts_and_outliers_reaches(start):
     # the dropped frames and the gated outliers are counted, not silently replaced
     assert s["frames_without_estimate"] == int((~frames["had_estimate"]).sum())
     assert 0.05 * s["frames"] < s["frames_without_estimate"] < 0.25 * s["frames"]
-    # accepted estimates carry only the Gaussian noise: sqrt(2) * 0.5 px RMS Euclidean
-    assert 0.5 < s["perception_rmse_px"] < 1.0
+    # accepted estimates carry only the Gaussian noise: sqrt(2) * 0.5 px RMS Euclidean; over all frames
+    # (what the noisy oracle said) the 20 px outliers count too
+    assert 0.5 < s["perception_rmse_accepted_px"] < 1.0
+    assert s["perception_rmse_px"] > 2.0 * s["perception_rmse_accepted_px"]
     assert s["gated_frames"] >= 1
 
 
 def test_gate_rejects_outliers_that_would_otherwise_reach_the_controller():
     base = dict(detector="noisy", noise_px=0.5, dropout_prob=0.0, outlier_prob=0.05, outlier_px=20.0, seed=1)
     gated = run_closed_loop(SCENE, options=LoopOptions(**base), t_final=5.0)
-    open_ = run_closed_loop(SCENE, options=LoopOptions(**base, gate_px=None), t_final=5.0)
-    e_gated = gated.sim.frames.error_px()
-    e_open = open_.sim.frames.error_px()
+    open_ = run_closed_loop(SCENE, options=LoopOptions(**base, gate_px="off"), t_final=5.0)
+    e_gated = gated.sim.frames.error_px(accepted_only=True)
+    e_open = open_.sim.frames.error_px(accepted_only=True)
+    assert np.nanmax(gated.sim.frames.error_px()) > 15.0  # the log keeps what the perception said
     assert np.nanmax(e_open) > 15.0          # outliers pass without the gate
     assert np.nanmax(e_gated) < 5.0          # and are rejected with it
     assert gated.summary()["gated_frames"] > 0

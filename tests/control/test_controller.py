@@ -130,7 +130,7 @@ def test_frame_rate_dropouts_and_dead_reckoning():
 def test_noisy_measurement_statistics_and_reproducibility():
     m = NoisyMeasurement(noise_px=0.5, dropout_prob=0.2, outlier_prob=0.05, outlier_px=20.0, seed=3)
     p = np.array([10.0, 20.0])
-    est = [m.frame(p, 0.001 * k, k) for k in range(4000)]
+    est = [m.frame(p, 0.001 * k, k)[0] for k in range(4000)]
     ok = np.array([e is not None for e in est])
     assert 0.17 < 1 - ok.mean() < 0.23
     E = np.array([e for e in est if e is not None]) - p
@@ -139,7 +139,7 @@ def test_noisy_measurement_statistics_and_reproducibility():
     inl = E[d < 5]
     assert np.std(inl, axis=0) == pytest.approx([0.5, 0.5], rel=0.1)
     m.reset()
-    est2 = [m.frame(p, 0.001 * k, k) for k in range(50)]
+    est2 = [m.frame(p, 0.001 * k, k)[0] for k in range(50)]
     assert all((a is None and b is None) or np.array_equal(a, b) for a, b in zip(est[:50], est2))
     with pytest.raises(ValueError, match="dropout_prob"):
         NoisyMeasurement(dropout_prob=1.5)

@@ -103,3 +103,26 @@ def test_the_cli_progress_bar_is_sized_by_the_plan_reproduce_runs(tmp_path, monk
     assert [j.name for j in planned].count("saddle__hybrid__smooth") == 1
     done, total = map(int, re.findall(r"(\d+)/(\d+)", res.output)[-1])
     assert done == total == len(ran)
+def test_plan_runs_the_paper_and_robust_loops_side_by_side_and_both_priorities():
+    import pytest
+
+    from sourceseek.world.scenario import ScenarioError
+
+    ev, loops = plan_jobs(ReproduceConfig(loop_overrides=(("latency_ms", 5.0),)), stalling_start_px=(10.0, 26.4))
+    by = {j.name: j for j in loops}
+    for bg in ("grassland", "ocean2"):
+        for occ in ("", "+occl"):
+            robust, paper = by[f"{bg}{occ}__hybrid"], by[f"{bg}{occ}__hybrid__paper"]
+            assert (robust.loop, paper.loop) == ("robust", "paper")
+            assert robust.camera_rate_hz == paper.camera_rate_hz  # like with like
+            assert dict(paper.loop_overrides) == {"latency_ms": 5.0}
+    assert {"behind__hybrid__smooth__paper", "saddle__hybrid__hybrid_controller__paper"} <= set(by)
+    jump = [j for j in loops if j.priority == "jump"]
+    assert {j.name for j in jump} == {f"{t}__{d}__hybrid_controller__jump_priority"
+                                      for t in ("behind", "saddle") for d in ("exact", "hybrid")}
+    with pytest.raises(ScenarioError, match="loop.preset"):
+        ReproduceConfig(loops=("robust", "ideal"))
+    with pytest.raises(ScenarioError, match="loop.latency_ms"):
+        ReproduceConfig(loop_overrides=(("latency_ms", -1.0),))
+    with pytest.raises(ScenarioError, match="priorities"):
+        ReproduceConfig(priorities=("flow", "sometimes"))

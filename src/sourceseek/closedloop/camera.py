@@ -8,15 +8,14 @@ idealisation) the loop
 2. runs the perception: YOLOv10, RT-DETR, the hybrid ECA selector, the oracle selector
    (needs the truth: a lower bound for any selector), or no camera at all ("exact", "noisy"),
 3. hands the estimate l(theta) (map px) to the controller's measurement input, which evaluates
-   the control law *and* the flow/jump sets at it (eq. 12). Between frames the estimate is held
-   (zero-order hold) or dead-reckoned (last estimate + the commanded displacement since that
-   frame, which the robot knows). A frame with no estimate keeps the previous (dead-reckoned)
-   estimate and is counted.
+   the control law *and* the flow/jump sets at it (eq. 12).
 
-An optional innovation gate (``gate_px``) rejects an estimate farther than ``gate_px`` from the
-value the loop predicted for that instant (the dead-reckoned estimate); a rejected frame counts as
-a frame without estimate. After ``gate_reset_frames`` consecutive rejections the next estimate is
-accepted whatever its distance, so the loop re-acquires after a real loss of track.
+What happens between the perception and the controller is the loop configuration
+(:class:`sourceseek.control.LoopConfig`, ``LoopOptions.loop``): the ``"paper"`` preset is eq. (12)
+literally (the latest estimate held between frames, no gate, no dead reckoning); ``"robust"``
+(the default) dead-reckons between frames and gates outliers; every safeguard (between-frames
+mode, gate radius, odometry error, latency) is its own override. A frame with no estimate, or one
+the gate rejects, keeps the previous (held or dead-reckoned) estimate and is counted.
 
 Everything is in map pixels; the controller's own conversion to units lives in
 :mod:`sourceseek.closedloop.simulate`.
@@ -24,25 +23,28 @@ Everything is in map pixels; the controller's own conversion to units lives in
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import numpy as np
 
 from .. import config
-from ..control import CallbackMeasurement, Measurement, NoisyMeasurement
+from ..control import CallbackMeasurement, FrameEstimate, LoopConfig, Measurement, NoisyMeasurement
 from ..limits import check_threads
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
 
-__all__ = ["DETECTORS", "LoopOptions", "PerceptionLog", "ClosedLoopResult", "make_measurement", "run_closed_loop"]
+__all__ = ["DETECTORS", "LoopOptions", "PerceptionLog", "ClosedLoopResult", "make_measurement", "run_closed_loop",
+           "LOOP_OVERRIDES"]
 
 DETECTORS = config.POSITION_SOURCES
 """Position sources of the loop (:data:`sourceseek.config.POSITION_SOURCES`)."""
 
 _STAGES = ("render", "eca", "pre", "infer", "post")
+
+LOOP_OVERRIDES = LoopConfig.option_names()
+"""The :class:`LoopOptions` fields that override the loop preset (None = the preset's value)."""
 
 
 @dataclass(frozen=True)
@@ -50,29 +52,32 @@ class LoopOptions:
     """How the loop perceives. Rates in Hz, distances in map px, probabilities in [0, 1].
 
     detector: one of :data:`DETECTORS`. camera_rate_hz: frames per second (0 = every step).
-    between_frames: "dead_reckoning" or "zoh". background: a shipped name or an image file
-    (default: the scenario's ``[world] background``). occlusion: test-time bubbles on/off
-    (default: the scenario's ``[world] occlusion``). seed: renderer/noise seed (default
-    ``sim.seed``). threads: onnxruntime intra-op threads. models_dir: a folder with
-    ``yolo.onnx``, ``rtdetr.onnx``, ``eca.onnx`` (default: the shipped models).
-    gate_px / gate_reset_frames: the innovation gate (None = off).
-    odometry_scale, odometry_heading_error_deg: dead reckoning integrates scale * Rot(error) * u
-    between frames (1, 0 = perfect odometry, the default; the plant itself is p' = u).
-    noise_px, dropout_prob, outlier_prob, outlier_px: the "noisy" oracle only.
+    loop: the loop preset ("robust", the default, or "paper") or a whole
+    :class:`~sourceseek.control.LoopConfig`; between_frames, gate_px ("off" = no gate),
+    gate_reset_frames, odometry_scale, odometry_heading_error_deg and latency_ms (ms or
+    "measured") override single settings of it (None = keep the preset's); the effective
+    configuration is :attr:`loop_config`. background: a shipped name or an image file (default:
+    the scenario's ``[world] background``). occlusion: test-time bubbles on/off (default: the
+    scenario's ``[world] occlusion``). seed: renderer/noise seed (default ``sim.seed``). threads:
+    onnxruntime intra-op threads. models_dir: a folder with ``yolo.onnx``, ``rtdetr.onnx``,
+    ``eca.onnx`` (default: the shipped models). noise_px, dropout_prob, outlier_prob,
+    outlier_px: the "noisy" oracle only.
     """
 
     detector: str = config.DETECTOR
     camera_rate_hz: float = config.CAMERA_RATE_HZ
-    between_frames: Literal["zoh", "dead_reckoning"] = config.BETWEEN_FRAMES
+    loop: Any = "robust"
+    between_frames: str | None = None
+    gate_px: Any = None
+    gate_reset_frames: int | None = None
+    odometry_scale: float | None = None
+    odometry_heading_error_deg: float | None = None
+    latency_ms: Any = None
     background: str | None = None
     occlusion: bool | None = None
     seed: int | None = None
     threads: int = 1
     models_dir: str | None = None
-    gate_px: float | None = 4.0
-    gate_reset_frames: int = 5
-    odometry_scale: float = 1.0
-    odometry_heading_error_deg: float = 0.0
     noise_px: float = 0.5
     dropout_prob: float = 0.1
     outlier_prob: float = 0.02
@@ -81,23 +86,27 @@ class LoopOptions:
     def __post_init__(self):
         config.check_choice(self.detector, DETECTORS, "loop.detector", what="detector")
         object.__setattr__(self, "camera_rate_hz", config.check_rate_hz(self.camera_rate_hz, "loop.camera_rate_hz"))
-        config.check_choice(self.between_frames, config.BETWEEN_FRAMES_MODES, "loop.between_frames", what="mode")
-        if self.gate_px is not None and not (math.isfinite(self.gate_px) and self.gate_px > 0):
-            raise ScenarioError("loop.gate_px", f"must be > 0 px or off, got {self.gate_px!r}",
-                                "give a distance in px (about 4x the detector's error), or None to disable")
-        if not (math.isfinite(self.odometry_scale) and self.odometry_scale > 0):
-            raise ScenarioError("loop.odometry_scale", f"must be > 0, got {self.odometry_scale!r}",
-                                "use 1.0 for perfect odometry, e.g. 1.05 for a 5% scale error")
-        if not math.isfinite(self.odometry_heading_error_deg):
-            raise ScenarioError("loop.odometry_heading_error_deg", f"must be finite, got {self.odometry_heading_error_deg!r}",
-                                "give an angle in degrees, 0 for perfect odometry")
         check_threads("loop.threads", self.threads)
+        object.__setattr__(self, "_loop", self._resolve_loop())
+
+    def _resolve_loop(self) -> LoopConfig:
+        over = {k: getattr(self, k) for k in LOOP_OVERRIDES}
+        if isinstance(self.loop, LoopConfig):
+            return replace(self.loop, **{k: v for k, v in over.items() if v is not None})
+        return LoopConfig.from_preset(self.loop, **over)
+
+    @property
+    def loop_config(self) -> LoopConfig:
+        """The effective loop configuration (preset + overrides)."""
+        return self._loop  # type: ignore[attr-defined]
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, **overrides) -> "LoopOptions":
-        """Options from the scenario's ``[camera]`` table, with keyword overrides (None = keep)."""
+        """Options from the scenario's ``[camera]`` and ``[loop]`` tables, with keyword overrides
+        (None = keep). A ``loop`` preset given here starts from that preset (the scenario's
+        ``[loop]`` keys are then ignored); single-setting overrides apply on top either way."""
         cam = scenario.camera
-        base = dict(detector=cam.detector, camera_rate_hz=cam.rate_hz, between_frames=cam.between_frames)
+        base: dict[str, Any] = dict(detector=cam.detector, camera_rate_hz=cam.rate_hz, loop=scenario.loop)
         base.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**base)
 
@@ -109,15 +118,13 @@ class PerceptionLog:
     model: list[str] = field(default_factory=list)
     confidence: list[float] = field(default_factory=list)
     n_detections: list[int] = field(default_factory=list)
-    gated: list[bool] = field(default_factory=list)
     out_of_view: int = 0
     timings_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in _STAGES + ("total",)})
 
-    def append(self, *, model: str, confidence: float, n_detections: int, gated: bool, timings: dict[str, float]):
+    def append(self, *, model: str, confidence: float, n_detections: int, timings: dict[str, float]):
         self.model.append(model)
         self.confidence.append(float(confidence))
         self.n_detections.append(int(n_detections))
-        self.gated.append(bool(gated))
         for s in self.timings_ms:
             self.timings_ms[s].append(float(timings.get(s, 0.0)))
 
@@ -145,91 +152,41 @@ class PerceptionLog:
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {"model": np.asarray(self.model, dtype="U8"), "confidence": np.asarray(self.confidence),
-               "n_detections": np.asarray(self.n_detections, dtype=np.int64), "gated": np.asarray(self.gated)}
+               "n_detections": np.asarray(self.n_detections, dtype=np.int64)}
         for s, v in self.timings_ms.items():
             out[f"ms_{s}"] = np.asarray(v)
         return out
 
 
-class _GatedMeasurement(CallbackMeasurement):
-    """A :class:`CallbackMeasurement` that keeps its own dead-reckoned prediction of the estimate
-    (from the previous accepted estimate and the commanded displacement) to gate outliers."""
-
-    def __init__(self, fn, *, rate_hz, between_frames, gate_px, gate_reset_frames, log: PerceptionLog,
-                 inner: Measurement | None = None):
-        super().__init__(fn, rate_hz=rate_hz, between_frames=between_frames)
-        self.inner = inner  # a measurement whose estimate() is fn; reset (re-seeded) with this one
-        self.gate_px = gate_px
-        self.gate_reset_frames = int(gate_reset_frames)
-        self.perception = log
-        self._rejected_in_row = 0
-        self._last_accepted: np.ndarray | None = None
-        self.n_gated = 0
-
-    def reset(self) -> None:
-        super().reset()
-        if self.inner is not None:
-            self.inner.reset()
-        self._rejected_in_row = 0
-        self._last_accepted = None
-        self.n_gated = 0
-
-    def estimate(self, true_px, t, frame_index):
-        est = super().estimate(true_px, t, frame_index)
-        prior = getattr(self, "prior_px", None)
-        if est is None or self.gate_px is None or prior is None:
-            return est
-        if float(np.hypot(*(np.asarray(est) - prior))) > self.gate_px and \
-                self._rejected_in_row < self.gate_reset_frames:
-            self._rejected_in_row += 1
-            self.n_gated += 1
-            if len(self.perception) and len(self.perception) == self.log.n_frames + 1:
-                self.perception.gated[-1] = True
-            return None
-        self._rejected_in_row = 0
-        return est
-
-    def describe(self) -> dict:
-        d = super().describe() if self.inner is None else self.inner.describe()
-        d.update(gate_px=self.gate_px, gate_reset_frames=self.gate_reset_frames, gated_frames=self.n_gated)
-        return d
-
-
-def make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measurement | None, PerceptionLog, Any]:
-    m, log, cam = _make_measurement(scenario, options)
-    for meas in (m, getattr(m, "inner", None)):
-        if meas is not None:
-            meas.odometry_scale = float(options.odometry_scale)
-            meas.odometry_heading_error_deg = float(options.odometry_heading_error_deg)
-    return m, log, cam
-
-
-def _make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measurement | None, PerceptionLog, Any]:
+def make_measurement(scenario: Scenario, options: LoopOptions, *,
+                     estimator: Any = None) -> tuple[Measurement | None, PerceptionLog, Any]:
     """The controller's measurement input for ``options``: ``(measurement, log, camera)``.
 
     "exact" gives ``measurement=None`` (true position, continuously); "noisy" a
     :class:`~sourceseek.control.NoisyMeasurement` at the camera rate; the perception
-    pipelines a camera-in-the-loop measurement that renders and detects at each frame.
+    pipelines a camera-in-the-loop measurement that renders and detects at each frame. Each
+    gets the effective :class:`~sourceseek.control.LoopConfig` of ``options``. ``estimator``: an
+    already loaded :func:`sourceseek.perception.load_estimator` result for ``options.detector``
+    (studies reuse one across runs), else it is loaded here.
     """
     log = PerceptionLog()
     seed = scenario.sim.seed if options.seed is None else int(options.seed)
     rate = options.camera_rate_hz or None
+    loop = options.loop_config
     if options.detector == "exact":
         return None, log, None
     if options.detector == "noisy":
-        noisy = NoisyMeasurement(noise_px=options.noise_px, dropout_prob=options.dropout_prob,
-                                 outlier_prob=options.outlier_prob, outlier_px=options.outlier_px, seed=seed,
-                                 rate_hz=rate, between_frames=options.between_frames)
-        m = _GatedMeasurement(noisy.estimate, rate_hz=rate, between_frames=options.between_frames,
-                              gate_px=options.gate_px, gate_reset_frames=options.gate_reset_frames, log=log,
-                              inner=noisy)
+        m = NoisyMeasurement(noise_px=options.noise_px, dropout_prob=options.dropout_prob,
+                             outlier_prob=options.outlier_prob, outlier_px=options.outlier_px, seed=seed,
+                             rate_hz=rate, loop=loop)
         return m, log, None
 
     from ..perception import load_estimator
     from ..world import Camera
 
-    est = load_estimator(options.detector, models_dir=options.models_dir, threads=options.threads,
-                         map_size_px=(scenario.map.width, scenario.map.height))
+    est = estimator if estimator is not None else load_estimator(
+        options.detector, models_dir=options.models_dir, threads=options.threads,
+        map_size_px=(scenario.map.width, scenario.map.height))
     check_map_fits_models(scenario, est, options.detector)
     world = scenario.world
     if options.background is not None:
@@ -243,8 +200,8 @@ def _make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measure
     def frame_fn(true_px: np.ndarray, t: float, frame_index: int):
         if not scen.map.contains(true_px):
             # the robot is out of the camera's view (the dither can carry it over the map edge):
-            # no image of it, so no estimate; counted, and the loop dead-reckons on
-            log.append(model="none", confidence=0.0, n_detections=0, gated=False, timings={})
+            # no image of it, so no estimate; counted, and the loop holds / dead-reckons on
+            log.append(model="none", confidence=0.0, n_detections=0, timings={})
             log.out_of_view += 1
             return None
         t0 = time.perf_counter()
@@ -253,13 +210,12 @@ def _make_measurement(scenario: Scenario, options: LoopOptions) -> tuple[Measure
         r = est.estimate(image, true_position_px=true_px) if oracle else est.estimate(image)
         timings = dict(r.timings_ms)
         timings["render"] = t_render
-        timings["total"] = t_render + float(r.timings_ms.get("total", 0.0))
-        log.append(model=r.model, confidence=r.confidence, n_detections=r.n_detections, gated=False,
-                   timings=timings)
-        return r.position_px
+        compute = float(r.timings_ms.get("total", 0.0))  # ECA + pre + infer + post: the perception's own time
+        timings["total"] = t_render + compute
+        log.append(model=r.model, confidence=r.confidence, n_detections=r.n_detections, timings=timings)
+        return FrameEstimate(r.position_px, compute)
 
-    m = _GatedMeasurement(frame_fn, rate_hz=rate, between_frames=options.between_frames,
-                          gate_px=options.gate_px, gate_reset_frames=options.gate_reset_frames, log=log)
+    m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop)
     return m, log, cam
 
 
@@ -339,7 +295,7 @@ class ClosedLoopResult:
         s = self.sim.summary()
         s["detector"] = self.options.detector
         s["camera_rate_hz"] = self.options.camera_rate_hz
-        s["between_frames"] = self.options.between_frames
+        s["between_frames"] = self.options.loop_config.between_frames
         s["background"] = (self.options.background or self.scenario.world.background)
         s["occlusion"] = bool(self.scenario.world.occlusion if self.options.occlusion is None
                               else self.options.occlusion)
@@ -347,14 +303,18 @@ class ClosedLoopResult:
         s.setdefault("frames_without_estimate", 0)
         s["frames_per_model"] = self.perception.model_counts()
         if self.sim.frames is not None:
-            err = self.sim.frames.error_px()
-            ok = np.isfinite(err)
-            s["perception_rmse_px"] = s.get("measurement_rmse_px")  # the simulator's RMSE of the same frames
-            s["perception_p95_error_px"] = float(np.percentile(err[ok], 95)) if ok.any() else None
+            # the simulator's error statistics of the same frames: over every frame with an estimate
+            # (what the perception said) and over the accepted ones (what reached the controller)
+            s["perception_rmse_px"] = s.get("measurement_rmse_px")
+            s["perception_p95_error_px"] = s.get("measurement_p95_error_px")
+            s["perception_rmse_accepted_px"] = s.get("measurement_rmse_accepted_px")
+            s["perception_p95_error_accepted_px"] = s.get("measurement_p95_error_accepted_px")
         else:
-            s["perception_rmse_px"] = 0.0 if self.options.detector == "exact" else None
+            zero = 0.0 if self.options.detector == "exact" else None
+            s["perception_rmse_px"] = s["perception_rmse_accepted_px"] = zero
         s["frames_out_of_view"] = int(self.perception.out_of_view)
-        s["gated_frames"] = int(getattr(self.sim.measurement, "n_gated", 0))
+        s["gated_frames"] = int(self.sim.frames.n_gated) if self.sim.frames is not None else 0
+        s["loop"] = self.options.loop_config.describe()
         means = self.perception.mean_ms(seen_only=True)
         s["mean_ms_per_frame"] = means["total"]
         s["mean_ms_per_stage"] = {k: v for k, v in means.items() if k != "total"}
@@ -372,11 +332,15 @@ def run_closed_loop(
     start_px=None,
     progress: bool | Callable[[float], None] = False,
     t_final: float | None = None,
+    stop: str = "reach",
+    lost_px: float | None = None,
+    estimator: Any = None,
 ) -> ClosedLoopResult:
-    """Run the scenario with the controller in the loop with the perception of ``options``."""
+    """Run the scenario with the controller in the loop with the perception of ``options``.
+    ``stop``, ``lost_px``: see :func:`sourceseek.closedloop.simulate.simulate`."""
     options = options or LoopOptions.from_scenario(scenario)
     t0 = time.perf_counter()
-    meas, log, cam = make_measurement(scenario, options)
+    meas, log, cam = make_measurement(scenario, options, estimator=estimator)
     sim = simulate(scenario, measurement=meas, baseline=baseline, progress=progress, start_px=start_px,
-                   t_final=t_final)
+                   t_final=t_final, stop=stop, lost_px=lost_px)
     return ClosedLoopResult(sim=sim, options=options, perception=log, camera=cam, wall_s=time.perf_counter() - t0)

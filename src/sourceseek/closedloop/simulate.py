@@ -87,35 +87,47 @@ def outward_mu_angle(scenario: Scenario, start_px) -> np.ndarray | float:
     return float(ang) if np.ndim(ang) == 0 else ang
 
 
-def scene_events(scenario: Scenario, *, batched: bool = False) -> list[Event]:
-    """Terminal events on the **true** position (state entries 0, 1; units):
-    ``reached`` (inside the source disc) and ``collided`` (inside an obstacle disc)."""
+STOPS = ("reach", "never")
+
+
+def scene_events(scenario: Scenario, *, batched: bool = False, stop: str = "reach",
+                 lost_px: float | None = None) -> list[Event]:
+    """Events on the **true** position (state entries 0, 1; units): ``collided`` (inside an
+    obstacle disc; terminal), ``reached`` (inside the source disc; terminal with ``stop="reach"``,
+    recorded only with ``"never"``) and, with ``lost_px``, ``lost`` (terminal: the robot is more
+    than ``lost_px`` outside the map, where the camera cannot see it)."""
     sx, sy = px_to_units(scenario.source.center)
     rs2 = (scenario.source.radius / PX_PER_UNIT) ** 2
     sx, sy = float(sx), float(sy)
-    if scenario.n_obstacles > 1:
-        discs = [(float(o.center[0]) / PX_PER_UNIT, float(o.center[1]) / PX_PER_UNIT, (o.radius / PX_PER_UNIT) ** 2)
-                 for o in scenario.obstacles]
-        if batched:
-            def hit_b(X, t, j):
-                out = np.zeros(X.shape[0], dtype=bool)
-                for ox, oy, ro2 in discs:
-                    out |= (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2
-                return out
-
-            return [Event("collided", hit_b),
-                    Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2)]
-        return [Event("collided", lambda x, t, j: any((x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2
-                                                      for ox, oy, ro2 in discs)),
-                Event("reached", lambda x, t, j: (x[0] - sx) ** 2 + (x[1] - sy) ** 2 <= rs2)]
-    ox, oy = px_to_units(scenario.obstacle.center)
-    ro2 = (scenario.obstacle.radius / PX_PER_UNIT) ** 2
-    ox, oy = float(ox), float(oy)
-    if batched:
+    term = stop == "reach"
+    discs = [(float(o.center[0]) / PX_PER_UNIT, float(o.center[1]) / PX_PER_UNIT, (o.radius / PX_PER_UNIT) ** 2)
+             for o in scenario.obstacles]
+    if batched and len(discs) == 1:
+        ((ox, oy, ro2),) = discs
         return [Event("collided", lambda X, t, j: (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2),
-                Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2)]
-    return [Event("collided", lambda x, t, j: (x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2),
-            Event("reached", lambda x, t, j: (x[0] - sx) ** 2 + (x[1] - sy) ** 2 <= rs2)]
+                Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2, terminal=term)]
+    if batched:
+        def hit_b(X, t, j):
+            out = np.zeros(X.shape[0], dtype=bool)
+            for ox, oy, ro2 in discs:
+                out |= (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2
+            return out
+
+        return [Event("collided", hit_b),
+                Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2, terminal=term)]
+    if len(discs) == 1:
+        ((ox, oy, ro2),) = discs
+        hit = lambda x, t, j: (x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2  # noqa: E731
+    else:
+        def hit(x, t, j):
+            return any((x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2 for ox, oy, ro2 in discs)
+    evs = [Event("collided", hit),
+           Event("reached", lambda x, t, j: (x[0] - sx) ** 2 + (x[1] - sy) ** 2 <= rs2, terminal=term)]
+    if lost_px is not None:
+        m = float(lost_px) / PX_PER_UNIT
+        w, h = scenario.map.width / PX_PER_UNIT, scenario.map.height / PX_PER_UNIT
+        evs.append(Event("lost", lambda x, t, j: x[0] < -m or x[1] < -m or x[0] > w + m or x[1] > h + m))
+    return evs
 
 
 @dataclass
@@ -181,7 +193,8 @@ class SimulationResult:
 
     @property
     def reached(self) -> bool:
-        return self.solution.event == "reached"
+        """The true position entered the source disc (at any time of the run)."""
+        return "reached" in self.solution.event_times
 
     @property
     def collided(self) -> bool:
@@ -189,7 +202,105 @@ class SimulationResult:
 
     @property
     def time_to_source_s(self) -> float | None:
+        """Time of the first entry into the source disc (s)."""
         return float(self.solution.event_times["reached"]) if self.reached else None
+
+    def averaged_position_px(self) -> tuple[np.ndarray, np.ndarray]:
+        """The dither-averaged true position: the mean of p over the last dither period 2 pi / omega,
+        ``(t, P_bar)`` for the arc points with t >= t0 + period (px)."""
+        t = self.solution.t
+        P = self.position_px
+        period = 2.0 * math.pi / float(self.scenario.controller.omega)
+        inc = 0.5 * (P[1:] + P[:-1]) * np.diff(t)[:, None]
+        C = np.vstack([np.zeros((1, 2)), np.cumsum(inc, axis=0)])
+        keep = t >= t[0] + period - 1e-12
+        tk = t[keep]
+        back = np.column_stack([np.interp(tk - period, t, C[:, i]) for i in range(2)])
+        return tk, (C[keep] - back) / period
+
+    def settling(self, *, window_s: float = 10.0) -> dict[str, Any]:
+        """Practical convergence: ``settle_time_s``, the time from which the dither-averaged position
+        stays inside the source disc until the end of the run (None if it is outside at the end);
+        ``settled_radius_px``, the largest distance of the averaged position from the source centre
+        over the last ``window_s`` seconds of the run (at most the time since settling): the radius it
+        settles within; ``settled_for_s``, how long it was observed to stay; ``final_avg_distance_px``."""
+        tk, Pb = self.averaged_position_px()
+        out: dict[str, Any] = {"settle_time_s": None, "settled_radius_px": None, "settled_for_s": 0.0,
+                               "final_avg_distance_px": None}
+        if tk.size == 0:
+            return out
+        d = np.hypot(*(Pb - np.asarray(self.scenario.source.center)).T)
+        out["final_avg_distance_px"] = float(d[-1])
+        inside = d <= self.scenario.source.radius
+        if not inside[-1]:
+            return out
+        outside = np.flatnonzero(~inside)
+        k = int(outside[-1]) + 1 if outside.size else 0
+        out["settle_time_s"] = float(tk[k])
+        tail = tk >= max(tk[k], tk[-1] - window_s)
+        out["settled_radius_px"] = float(d[tail].max())
+        out["settled_for_s"] = float(tk[-1] - tk[k])
+        return out
+
+    def clearance_certificate(self) -> dict[str, Any]:
+        """Safety over the whole hybrid arc (Theorem 1 ii), px. At every arc point, both sides of every
+        jump included, the clearance c (distance to the nearest obstacle's edge) is known; between grid points
+        the robot moves at most l_i = max |u| * dt_i over the step, with |u| = sqrt((a omega)^2 + (2k V_q / a)^2)
+        (u = a omega R mu - (2k/a) V mu, R mu ⊥ mu) taken at the controller's position input at both ends
+        of the step (exact: p_i, p_i+1; held: p_hat_i; dead-reckoned: p_hat_i and its value just before the
+        next frame; with several obstacles the global bound V <= v_max), so every point of the step has
+        clearance >= (c_i + c_i+1 - l_i) / 2.
+        ``chord_within_bound`` checks l_i against the step's actual displacement."""
+        sol = self.solution
+        X = sol.x
+        P = self.position_px
+        c = self.clearance_px
+        par = controller_params(self.scenario)
+        multi = self.n_obstacles > 1
+        seeker = None if multi else build_controller(self.scenario, baseline=self.baseline)
+        q = X[:, 4]
+        if self.p_hat_px is not None:
+            # the controller's input over step i runs from p_hat_i to its value just before the next frame
+            # resets it: held (ZOH) or p_hat_i + G (p_i+1 - p_i) (dead reckoning with odometry G)
+            ih = 4 + self.n_obstacles
+            H = X[:, ih:ih + 2]
+            loop = self.measurement.loop if self.measurement is not None else None
+            if loop is not None and loop.between_frames == "dead_reckoning":
+                th = math.radians(loop.odometry_heading_error_deg)
+                G = loop.odometry_scale * np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+                end = H[:-1] + (X[1:, 0:2] - X[:-1, 0:2]) @ G.T
+            else:
+                end = H[:-1]
+        else:
+            H = X[:, 0:2]
+            end = X[1:, 0:2]
+
+        def speed(pts, qq):
+            if multi:  # several obstacles: the global bound V <= v_max (valid, looser)
+                V = np.full(len(pts), par.v_max)
+            elif seeker.hybrid:
+                V = np.where(qq == 1.0, seeker.V(1, pts[:, 0], pts[:, 1]), seeker.V(2, pts[:, 0], pts[:, 1]))
+            else:
+                V = seeker.V(0, pts[:, 0], pts[:, 1])
+            return np.hypot(par.a * par.omega, 2.0 * par.k * V / par.a) * PX_PER_UNIT
+
+        sp0 = speed(H, q)
+        sp1 = speed(end, q[:-1]) if len(end) else np.array([])
+        dtk = np.diff(sol.t)
+        ell = np.maximum(sp0[:-1], sp1) * dtk
+        speed_all = np.concatenate([sp0, sp1])
+        chord = np.hypot(*(P[1:] - P[:-1]).T)
+        between = 0.5 * (c[:-1] + c[1:] - ell) if ell.size else np.array([c.min()])
+        jumps = np.flatnonzero(np.diff(sol.j) > 0)
+        at_jumps = np.concatenate([c[jumps], c[jumps + 1]]) if jumps.size else np.array([])
+        return {
+            "min_clearance_grid_px": float(c.min()),
+            "min_clearance_between_steps_px": float(min(between.min(), c.min())),
+            "min_clearance_at_jumps_px": float(at_jumps.min()) if at_jumps.size else None,
+            "max_speed_px_per_s": float(speed_all.max()),
+            "max_step_motion_bound_px": float(ell.max()) if ell.size else 0.0,
+            "chord_within_bound": bool(np.all(chord <= ell * (1 + 1e-9) + 1e-12)),
+        }
 
     @property
     def clearance_px(self) -> np.ndarray:
@@ -258,6 +369,10 @@ class SimulationResult:
             "warnings": list(sol.warnings),
             "wall_time_s": self.wall_s,
             "measurement": self.measurement.describe() if self.measurement is not None else {"kind": "exact"},
+            "priority": self.scenario.controller.priority,
+            "stop": self.extra.get("stop", "reach"),
+            "lost": sol.event == "lost",
+            "in_source_at_end": bool(self.scenario.source.contains(self.position_px[-1])),
         }
         if self.n_obstacles > 1:
             out["obstacles"] = self.n_obstacles
@@ -265,12 +380,23 @@ class SimulationResult:
         gr = self.scenario.guarantee_report()
         if not gr["met"]:
             out["guarantee_conditions"] = {k: v for k, v in gr.items() if k != "met"}
+        out.update(self.settling())
+        cert = self.clearance_certificate()
+        out["min_clearance_between_steps_px"] = cert["min_clearance_between_steps_px"]
+        out["min_clearance_at_jumps_px"] = cert["min_clearance_at_jumps_px"]
+        out["clearance_certificate"] = cert
         if self.frames is not None:
             out["frames"] = self.frames.n_frames
             out["frames_without_estimate"] = self.frames.n_missed
-            err = self.frames.error_px()
-            err = err[np.isfinite(err)]
-            out["measurement_rmse_px"] = float(np.sqrt(np.mean(err ** 2))) if err.size else None
+            out["frames_gated"] = self.frames.n_gated
+            out["frames_accepted"] = self.frames.n_accepted
+            st = self.frames.error_stats()
+            out["measurement_rmse_px"] = st["rmse_px"]
+            out["measurement_p95_error_px"] = st["p95_px"]
+            out["measurement_rmse_accepted_px"] = st["rmse_accepted_px"]
+            out["measurement_p95_error_accepted_px"] = st["p95_accepted_px"]
+            lat = np.asarray(self.frames.latency_s)
+            out["mean_latency_ms"] = float(lat.mean() * 1e3) if lat.size else 0.0
         return out
 
 
@@ -294,6 +420,8 @@ def simulate(
     dt: float | None = None,
     t_final: float | None = None,
     zeno_rate: float | None = 100.0,
+    stop: str = "reach",
+    lost_px: float | None = None,
 ) -> SimulationResult:
     """Run ``scenario`` and return a :class:`SimulationResult`.
 
@@ -302,9 +430,13 @@ def simulate(
     "smooth". progress: True for a rich progress bar, or a callable ``f(t_s)``.
     start_px, dt, t_final override the scenario (start validated against the scene).
     mu_angle: initial dither direction (radians); None = :func:`outward_mu_angle`.
-    The run stops when the robot reaches the source region or enters the obstacle
-    disc (true position), or at t_final.
+    The run stops when the robot enters the obstacle disc (true position), at t_final, and with
+    ``stop="reach"`` (default) when it first enters the source region; ``stop="never"`` runs on to
+    t_final (practical convergence: see :meth:`SimulationResult.settling`). ``lost_px``: also stop
+    when the robot is more than that far outside the map (for studies; None = never).
     """
+    if stop not in STOPS:
+        raise ScenarioError("stop", f"unknown stop rule {stop!r}", 'use "reach" or "never"')
     if start_px is not None:
         start_px = scenario.validate_start(start_px, "start_px")
     else:
@@ -332,7 +464,8 @@ def simulate(
     t0 = time.perf_counter()
     try:
         sol = solve(hds.system, x0, t_span=(0.0, t_final), dt=dt, j_max=scenario.sim.max_jumps,
-                    priority=seeker.params.priority, events=scene_events(scenario), zeno_rate=zeno_rate,
+                    priority=seeker.params.priority, events=scene_events(scenario, stop=stop, lost_px=lost_px),
+                    zeno_rate=zeno_rate,
                     progress=cb)
     finally:
         if prog is not None:
@@ -343,7 +476,7 @@ def simulate(
     return SimulationResult(scenario=scenario, baseline=baseline, solution=sol, stats=hds.stats,
                             measurement=None if (meas is None or meas.continuous) else meas,
                             start_px=tuple(start_px), wall_s=wall, frames=frames,
-                            extra={"dt": dt, "mu_angle": float(mu_angle)})
+                            extra={"dt": dt, "mu_angle": float(mu_angle), "stop": stop})
 
 
 # --------------------------------------------------------------------------- outputs

@@ -7,8 +7,9 @@
 - :class:`HybridSourceSeeker`, :class:`SmoothSourceSeeker`: ``build(measurement, dt=...)``
   gives the closed loop for :func:`sourceseek.hybrid.solve`, ``build_batch()`` the
   vectorised one for :func:`sourceseek.hybrid.solve_batch`;
-- measurements (:mod:`sourceseek.control.measurement`): exact, noisy, sampled (ZOH or
-  dead reckoning), and a per-frame callback for camera-in-the-loop perception.
+- measurements (:mod:`sourceseek.control.measurement`): exact, noisy, sampled, and a per-frame
+  callback for camera-in-the-loop perception, each with a :class:`LoopConfig` (the loop's
+  safeguards: between-frames mode, gate, odometry, latency; presets "paper" and "robust").
 
 Units: controller units (1 unit = 100 px) and seconds; measurements are in px.
 """
@@ -18,13 +19,14 @@ from .controller import (STATE_NAMES, STATE_NAMES_SAMPLED, ExtremumSeeker, Hybri
                          SeekerHDS, SeekerStats, SmoothSourceSeeker)
 from .fields import GaussianPlume, QuadraticField, SignalField
 from .geometry import Covering
-from .measurement import (CallbackMeasurement, ExactMeasurement, FrameFn, FrameLog, Measurement,
-                          NoisyMeasurement, SampledMeasurement)
+from .measurement import (ERROR_KINDS, LOOP_PRESETS, BoundedErrorMeasurement, CallbackMeasurement, ExactMeasurement, FrameEstimate, FrameFn, FrameLog,
+                          LoopConfig, LoopConfigError, Measurement, NoisyMeasurement, SampledMeasurement)
 
 __all__ = [
     "Covering", "barrier", "barrier_scalar", "SignalField", "QuadraticField", "GaussianPlume",
     "HybridESParams", "ExtremumSeeker", "HybridSourceSeeker", "SmoothSourceSeeker", "SeekerHDS", "SeekerStats",
     "STATE_NAMES", "STATE_NAMES_SAMPLED",
     "Measurement", "ExactMeasurement", "CallbackMeasurement", "SampledMeasurement", "NoisyMeasurement",
-    "FrameLog", "FrameFn",
+    "FrameLog", "FrameFn", "FrameEstimate", "LoopConfig", "LoopConfigError", "LOOP_PRESETS",
+    "BoundedErrorMeasurement", "ERROR_KINDS",
 ]

@@ -1,4 +1,4 @@
-"""Position measurements fed to the controller: the seam where perception plugs in.
+"""Position measurements fed to the controller: the one seam where perception plugs in.
 
 The hybrid controller evaluates its localisation functions, its control law *and*
 its flow/jump sets at the **measured** position p_hat, as in eq. (12) of the paper;
@@ -9,21 +9,31 @@ p_hat inside the HDS**. Camera frames are taken at t_k = t0 + k / rate_hz by the
 system's ``pre_flow`` hook (see :class:`sourceseek.hybrid.HybridSystem`), i.e. at
 the first integration grid point at or after t_k (at most one frame per step;
 ``rate_hz`` of 0 or None means a frame at every step). A frame is not a jump of the
-controller: ``j`` counts mode switches only. Between frames p_hat
+controller: ``j`` counts mode switches only.
 
-* stays constant (``between_frames="zoh"``, zero-order hold), or
-* integrates the commanded velocity, p_hat' = u (``"dead_reckoning"``: the
-  controller knows u, so p_hat = last frame's measurement + ∫ u dt since that frame).
+**The loop's safeguards** are the fields of one frozen :class:`LoopConfig`, given to the
+measurement's constructor (``loop=``); two presets name the ends of the range
+(:data:`LOOP_PRESETS`):
 
-A frame that yields no estimate (``None``, or NaN) leaves p_hat as it is (held or
-dead-reckoned) and is counted in the :class:`FrameLog`. p_hat(t0) is the known
-start position; frame 0 is taken at t0.
+* ``"paper"``: eq. (12) literally: the latest estimate is held between frames
+  (zero-order hold), no innovation gate, no dead reckoning, no latency;
+* ``"robust"``: the estimate is dead-reckoned between frames (p_hat' = G u with the
+  commanded velocity u; G = ``odometry_scale`` * Rot(``odometry_heading_error_deg``),
+  G = I is perfect odometry) and an innovation gate rejects an estimate farther than
+  ``gate_px`` from the estimate the controller holds at that frame; after
+  ``gate_reset_frames`` rejections in a row the next one is accepted whatever its distance.
 
-``latency_s`` > 0 delays each estimate: a frame captured at t_k (true position
-p(t_k)) is used at the first grid point at or after t_k + latency_s. With ZOH p_hat
-then jumps to the old measurement; with dead reckoning it becomes the measurement
-plus the dead-reckoned displacement since t_k (∫ u dt over [t_k, now]), so an exact
-but late measurement still gives p_hat = p. The log records capture times.
+``latency_ms`` delays each estimate: a frame captured at t_k (true position p(t_k)) reaches
+the controller at the first grid point at or after t_k + latency, either a fixed delay (ms) or
+``"measured"``: the perception's own measured compute time for that frame (what a
+:class:`FrameEstimate` reports; 0 for estimates that report none). With ZOH p_hat then jumps to
+the old measurement; with dead reckoning it becomes the measurement plus the dead-reckoned
+displacement since t_k, so an exact but late measurement still gives p_hat = p.
+
+A frame that yields no estimate (``None``, or NaN), or whose estimate the gate rejects,
+leaves p_hat as it is (held or dead-reckoned) and is counted in the :class:`FrameLog`, which
+keeps what the detector said (``measured_px``) for every frame, gated or not.
+p_hat(t0) is the known start position; frame 0 is taken at t0.
 
 :class:`ExactMeasurement` is the continuous special case p_hat = p (no held state;
 the RK4 stages use the true position).
@@ -34,46 +44,70 @@ converts with :mod:`sourceseek.units`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Any, Callable
 
 import numpy as np
 
 from .. import config
+from ..errors import ConfigError
+from ..loopconfig import LOOP_PRESETS, LoopConfig, LoopConfigError  # re-exported
 
 __all__ = [
+    "LoopConfig",
+    "LoopConfigError",
+    "LOOP_PRESETS",
+    "FrameEstimate",
     "Measurement",
     "ExactMeasurement",
     "CallbackMeasurement",
     "SampledMeasurement",
     "NoisyMeasurement",
+    "BoundedErrorMeasurement",
+    "ERROR_KINDS",
     "FrameLog",
     "FrameFn",
 ]
 
-FrameFn = Callable[[np.ndarray, float, int], "np.ndarray | None"]
-"""``fn(true_position_px (2,), t_s, frame_index) -> measured position px (2,) or None``."""
+FrameFn = Callable[[np.ndarray, float, int], "np.ndarray | FrameEstimate | None"]
+"""``fn(true_position_px (2,), t_s, frame_index) -> measured position px (2,), a FrameEstimate, or None``."""
+
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """What a perception returns for one frame: a position (px) or None, and the time it took (ms),
+    which ``latency_ms="measured"`` uses as the frame's latency."""
+
+    position_px: Any
+    compute_ms: float = 0.0
 
 
 @dataclass
 class FrameLog:
-    """One row per camera frame: time (s), frame index, true and measured position (px;
-    NaN when the frame gave no estimate) and whether it gave one."""
+    """One row per camera frame: time (s), frame index, true position and what the perception said
+    (px; NaN when the frame gave no estimate), whether it gave one, whether the gate rejected it,
+    and the latency it reached the controller with (s)."""
 
     t: list[float] = field(default_factory=list)
     frame_index: list[int] = field(default_factory=list)
     true_px: list[tuple[float, float]] = field(default_factory=list)
     measured_px: list[tuple[float, float]] = field(default_factory=list)
     had_estimate: list[bool] = field(default_factory=list)
+    gated: list[bool] = field(default_factory=list)
+    latency_s: list[float] = field(default_factory=list)
 
-    def append(self, t, k, true_px, measured_px):
+    def append(self, t, k, true_px, measured_px, gated: bool = False, latency_s: float = 0.0):
         ok = measured_px is not None
         self.t.append(float(t))
         self.frame_index.append(int(k))
         self.true_px.append((float(true_px[0]), float(true_px[1])))
         self.measured_px.append((float(measured_px[0]), float(measured_px[1])) if ok else (math.nan, math.nan))
         self.had_estimate.append(ok)
+        self.gated.append(bool(gated))
+        self.latency_s.append(float(latency_s))
 
     @property
     def n_frames(self) -> int:
@@ -84,6 +118,16 @@ class FrameLog:
         """Frames that yielded no estimate."""
         return self.n_frames - int(sum(self.had_estimate))
 
+    @property
+    def n_gated(self) -> int:
+        """Frames whose estimate the innovation gate rejected."""
+        return int(sum(self.gated))
+
+    @property
+    def n_accepted(self) -> int:
+        """Frames whose estimate reached the controller."""
+        return int(sum(h and not g for h, g in zip(self.had_estimate, self.gated)))
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {
             "t": np.asarray(self.t, dtype=float),
@@ -91,69 +135,131 @@ class FrameLog:
             "true_px": np.asarray(self.true_px, dtype=float).reshape(-1, 2),
             "measured_px": np.asarray(self.measured_px, dtype=float).reshape(-1, 2),
             "had_estimate": np.asarray(self.had_estimate, dtype=bool),
+            "gated": np.asarray(self.gated, dtype=bool),
+            "latency_s": np.asarray(self.latency_s, dtype=float),
         }
 
-    def error_px(self) -> np.ndarray:
-        """Euclidean measurement error per frame (px; NaN for frames without estimate)."""
+    def error_px(self, *, accepted_only: bool = False) -> np.ndarray:
+        """Euclidean perception error per frame (px; NaN for frames without an estimate, and with
+        ``accepted_only`` also for frames the gate rejected)."""
         a = self.arrays()
-        return np.hypot(*(a["measured_px"] - a["true_px"]).T)
+        e = np.hypot(*(a["measured_px"] - a["true_px"]).T)
+        if accepted_only:
+            e = np.where(a["gated"], np.nan, e)
+        return e
+
+    def error_stats(self) -> dict[str, Any]:
+        """RMSE and p95 of the perception error along the path (px), over all frames with an estimate
+        (what the perception said) and over the accepted ones (what reached the controller)."""
+        out: dict[str, Any] = {}
+        for tag, acc in (("", False), ("_accepted", True)):
+            e = self.error_px(accepted_only=acc)
+            e = e[np.isfinite(e)]
+            out[f"rmse{tag}_px"] = float(np.sqrt(np.mean(e ** 2))) if e.size else None
+            out[f"p95{tag}_px"] = float(np.percentile(e, 95)) if e.size else None
+            out[f"max{tag}_px"] = float(e.max()) if e.size else None
+        return out
 
 
 class Measurement:
     """Base class of position measurements.
 
-    Subclasses implement :meth:`estimate`. ``rate_hz`` (> 0: frames per second; 0 or
-    None: a frame every integration step) and ``between_frames`` ("zoh" or
-    "dead_reckoning") describe the sampling; ``continuous`` is True only for
-    :class:`ExactMeasurement`.
+    Subclasses implement :meth:`estimate` (a position in px, a :class:`FrameEstimate`, or None).
+    ``rate_hz`` (> 0: frames per second; 0 or None: a frame every integration step) is the
+    camera; ``loop`` (a :class:`LoopConfig`) holds every safeguard. ``between_frames`` and
+    ``latency_s`` are shorthands that override the corresponding ``loop`` fields; without
+    ``loop`` the measurement is a plain one (no gate; the class's default between-frames mode).
+    ``continuous`` is True only for :class:`ExactMeasurement`.
     """
 
     continuous: bool = False
+    default_between_frames: str = "zoh"
 
-    def __init__(self, *, rate_hz: float | None = None,
-                 between_frames: Literal["zoh", "dead_reckoning"] = "zoh", latency_s: float = 0.0):
-        if not (isinstance(latency_s, (int, float)) and math.isfinite(latency_s) and latency_s >= 0):
-            raise ValueError(f"latency_s must be >= 0 (seconds from capture to use), got {latency_s!r}")
-        self.latency_s = float(latency_s)
+    def __init__(self, *, rate_hz: float | None = None, between_frames: str | None = None,
+                 latency_s: float | None = None, loop: LoopConfig | None = None):
         if rate_hz is not None:
             rate_hz = config.check_rate_hz(rate_hz, "rate_hz")
-        config.check_choice(between_frames, config.BETWEEN_FRAMES_MODES, "between_frames", what="mode")
+        if latency_s is not None and not (isinstance(latency_s, (int, float)) and math.isfinite(latency_s)
+                                          and latency_s >= 0):
+            raise ConfigError("loop.latency_ms", f"latency_s must be >= 0 s, got {latency_s!r}",
+                                  "give the delay from capture to use in seconds (0 = none)")
+        if loop is None:
+            loop = LoopConfig(preset="custom", between_frames=between_frames or self.default_between_frames,
+                              gate_px=None)
+        elif not isinstance(loop, LoopConfig):
+            raise TypeError(f"loop must be a LoopConfig, got {type(loop).__name__}")
+        over = {}
+        if between_frames is not None:
+            over["between_frames"] = between_frames
+        if latency_s is not None:
+            over["latency_ms"] = float(latency_s) * 1e3
+        self.loop = dataclasses.replace(loop, **over) if over else loop
         self.rate_hz = rate_hz or None
-        self.between_frames = between_frames
         self.log = FrameLog()
-        # Dead-reckoning odometry: between frames the estimate integrates scale * Rot(heading error) * u
-        # (1.0 and 0 deg = perfect odometry, the default). Set these to study odometry error.
-        self.odometry_scale = 1.0
-        self.odometry_heading_error_deg = 0.0
+        self._rejected_in_row = 0
+
+    @property
+    def between_frames(self) -> str:
+        return self.loop.between_frames
 
     @property
     def dead_reckoning(self) -> bool:
-        return self.between_frames == "dead_reckoning"
+        return self.loop.between_frames == "dead_reckoning"
+
+    @property
+    def latency_s(self) -> float | None:
+        """The fixed latency (s), or None when each frame's measured perception time is used."""
+        return self.loop.fixed_latency_s()
+
+    @property
+    def n_gated(self) -> int:
+        return self.log.n_gated
 
     def reset(self) -> None:
-        """Start a new run: empty the frame log (subclasses may reset their state)."""
+        """Start a new run: empty the frame log and the gate's state (subclasses may reset theirs)."""
         self.log = FrameLog()
+        self._rejected_in_row = 0
 
-    def estimate(self, true_px: np.ndarray, t: float, frame_index: int) -> np.ndarray | None:
+    def estimate(self, true_px: np.ndarray, t: float, frame_index: int):
         raise NotImplementedError
 
-    def frame(self, true_px: np.ndarray, t: float, frame_index: int) -> np.ndarray | None:
-        """Take one frame: call :meth:`estimate`, sanitise (NaN -> None), log it."""
-        est = self.estimate(true_px, t, frame_index)
+    def frame(self, true_px: np.ndarray, t: float, frame_index: int,
+              prior_px: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
+        """Take one frame: call :meth:`estimate`, sanitise (NaN -> None), apply the gate against
+        ``prior_px`` (the estimate the controller holds now, px), log it. Returns the estimate the
+        controller may use (None: none, or rejected) and its latency (s)."""
+        raw = self.estimate(true_px, t, frame_index)
+        compute_ms = 0.0
+        if isinstance(raw, FrameEstimate):
+            raw, compute_ms = raw.position_px, float(raw.compute_ms)
+        est = raw
         if est is not None:
             est = np.asarray(est, dtype=float).reshape(-1)
             if est.shape != (2,):
                 raise ValueError(f"a measurement must be a position (x, y) in px or None, got shape {est.shape}")
             if not np.all(np.isfinite(est)):
                 est = None
-        self.log.append(t, frame_index, true_px, est)
-        return est
+        gated = False
+        gate = self.loop.gate_px
+        if est is not None and gate is not None and prior_px is not None:
+            if math.hypot(est[0] - prior_px[0], est[1] - prior_px[1]) > gate and \
+                    self._rejected_in_row < self.loop.gate_reset_frames:
+                gated = True
+                self._rejected_in_row += 1
+            else:
+                self._rejected_in_row = 0
+        fixed = self.loop.fixed_latency_s()
+        latency = compute_ms / 1e3 if fixed is None else fixed
+        self.log.append(t, frame_index, true_px, est, gated, latency)
+        return (None if gated else est), latency
 
     def describe(self) -> dict:
-        d = {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "between_frames": self.between_frames,
-             "latency_s": self.latency_s}
-        if self.dead_reckoning and (self.odometry_scale != 1.0 or self.odometry_heading_error_deg != 0.0):
-            d.update(odometry_scale=self.odometry_scale, odometry_heading_error_deg=self.odometry_heading_error_deg)
+        d = {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "loop": self.loop.describe(),
+             "gated_frames": self.n_gated}
+        # flat copies of the loop settings (older readers of summary.json)
+        d.update(between_frames=self.loop.between_frames, latency_ms=self.loop.latency_ms,
+                 gate_px=self.loop.to_dict()["gate_px"], odometry_scale=self.loop.odometry_scale,
+                 odometry_heading_error_deg=self.loop.odometry_heading_error_deg)
         return d
 
 
@@ -163,7 +269,7 @@ class ExactMeasurement(Measurement):
     continuous = True
 
     def __init__(self):
-        super().__init__(rate_hz=None, between_frames="zoh")
+        super().__init__(rate_hz=None, loop=LoopConfig(preset="custom", between_frames="zoh", gate_px=None))
 
     def estimate(self, true_px, t, frame_index):
         return np.asarray(true_px, dtype=float)
@@ -175,15 +281,32 @@ class ExactMeasurement(Measurement):
 class CallbackMeasurement(Measurement):
     """Generic camera-in-the-loop measurement: at each frame the solver calls
     ``fn(true_position_px, t, frame_index)``, which returns the measured position in
-    px or None (no detection). Put "render the camera image, run the detector" there.
+    px, a :class:`FrameEstimate` (position and compute time) or None (no detection).
+    Put "render the camera image, run the detector" there. ``reset`` (called at the start of
+    each run) also calls ``on_reset`` if given (e.g. to re-seed a noise generator).
     """
 
-    def __init__(self, fn: FrameFn, *, rate_hz: float | None = config.CAMERA_RATE_HZ,
-                 between_frames: Literal["zoh", "dead_reckoning"] = "dead_reckoning", latency_s: float = 0.0):
+    default_between_frames = "dead_reckoning"
+
+    def __init__(self, fn: FrameFn, *, rate_hz: float | None = config.CAMERA_RATE_HZ, between_frames: str | None = None,
+                 latency_s: float | None = None, loop: LoopConfig | None = None,
+                 on_reset: Callable[[], None] | None = None, describe_extra: dict | None = None):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s)
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
         self.fn = fn
+        self.on_reset = on_reset
+        self.describe_extra = dict(describe_extra or {})
+
+    def reset(self) -> None:
+        super().reset()
+        if self.on_reset is not None:
+            self.on_reset()
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d.update(self.describe_extra)
+        return d
 
     def estimate(self, true_px, t, frame_index):
         return self.fn(np.array(true_px, dtype=float), float(t), int(frame_index))
@@ -192,9 +315,9 @@ class CallbackMeasurement(Measurement):
 class SampledMeasurement(Measurement):
     """The exact position, but only at camera frames (``rate_hz``), held or dead-reckoned between."""
 
-    def __init__(self, *, rate_hz: float | None, between_frames: Literal["zoh", "dead_reckoning"] = "zoh",
-                 latency_s: float = 0.0):
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s)
+    def __init__(self, *, rate_hz: float | None, between_frames: str | None = None, latency_s: float | None = None,
+                 loop: LoopConfig | None = None):
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
 
     def estimate(self, true_px, t, frame_index):
         return np.array(true_px, dtype=float)
@@ -210,9 +333,9 @@ class NoisyMeasurement(Measurement):
 
     def __init__(self, *, noise_px: float = 0.5, dropout_prob: float = 0.0, outlier_prob: float = 0.0,
                  outlier_px: float = 20.0, seed: int | None = 0, rng: np.random.Generator | None = None,
-                 rate_hz: float | None = None, between_frames: Literal["zoh", "dead_reckoning"] = "zoh",
-                 latency_s: float = 0.0):
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s)
+                 rate_hz: float | None = None, between_frames: str | None = None, latency_s: float | None = None,
+                 loop: LoopConfig | None = None):
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
         for name, v in (("noise_px", noise_px), ("outlier_px", outlier_px)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"NoisyMeasurement.{name} must be >= 0, got {v!r}")
@@ -246,4 +369,56 @@ class NoisyMeasurement(Measurement):
         d = super().describe()
         d.update(noise_px=self.noise_px, dropout_prob=self.dropout_prob, outlier_prob=self.outlier_prob,
                  outlier_px=self.outlier_px, seed=self.seed)
+        return d
+
+
+ERROR_KINDS = ("random", "toward_obstacle", "away_from_source")
+
+
+class BoundedErrorMeasurement(Measurement):
+    """The exact position plus a perception error e of size exactly ``eps_px`` (Theorem 1's
+    |e| <= eps at its bound), per frame:
+
+    * ``"random"``: a uniformly random direction, independent per frame (seeded);
+    * ``"toward_obstacle"``: e points from the obstacle centre to the robot, so the perceived position
+      is eps farther from the obstacle than the robot: the barrier and the switching act late and
+      the controller steers the robot toward the obstacle (adversarial for safety);
+    * ``"away_from_source"``: e points from the robot to the source centre, so the perceived position
+      is eps closer to the source than the robot: the seeker settles up to eps short of it
+      (adversarial for convergence).
+
+    Centres in px. ``rate_hz``/``loop`` as for every measurement.
+    """
+
+    def __init__(self, *, eps_px: float, kind: str = "random", obstacle_center_px=(50.0, 30.0),
+                 source_center_px=(90.0, 30.0), seed: int | None = 0, rate_hz: float | None = None,
+                 between_frames: str | None = None, latency_s: float | None = None, loop: LoopConfig | None = None):
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
+        if not (isinstance(eps_px, (int, float)) and math.isfinite(eps_px) and eps_px >= 0):
+            raise LoopConfigError("eps_px", f"must be >= 0 px, got {eps_px!r}", "give an error size in px")
+        if kind not in ERROR_KINDS:
+            raise LoopConfigError("kind", f"unknown error kind {kind!r}", f"use one of {', '.join(ERROR_KINDS)}")
+        self.eps_px, self.kind, self.seed = float(eps_px), kind, seed
+        self.obstacle = np.asarray(obstacle_center_px, dtype=float)
+        self.source = np.asarray(source_center_px, dtype=float)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        super().reset()
+        self.rng = np.random.default_rng(self.seed)
+
+    def estimate(self, true_px, t, frame_index):
+        p = np.array(true_px, dtype=float)
+        if self.kind == "random":
+            ang = self.rng.uniform(0.0, 2 * math.pi)
+            d = np.array([math.cos(ang), math.sin(ang)])
+        else:
+            d = (p - self.obstacle) if self.kind == "toward_obstacle" else (self.source - p)
+            n = math.hypot(d[0], d[1])
+            d = d / n if n > 0 else np.zeros(2)
+        return p + self.eps_px * d
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d.update(eps_px=self.eps_px, error_kind=self.kind, seed=self.seed)
         return d

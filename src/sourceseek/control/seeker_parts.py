@@ -130,9 +130,10 @@ def _rk4_increments(p: HybridESParams, dt: float, Vs, stats: SeekerStats):
 
 def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
     """Dead reckoning's odometry model: the estimate integrates G u with G = scale * Rot(heading
-    error); returns (cos part, sin part, exact) where exact means G = I (the default)."""
-    og = float(getattr(meas, "odometry_scale", 1.0))
-    oth = math.radians(float(getattr(meas, "odometry_heading_error_deg", 0.0)))
+    error) (the measurement's :class:`~sourceseek.control.LoopConfig`); returns (cos part, sin part,
+    exact) where exact means G = I (the default)."""
+    og = meas.loop.odometry_scale
+    oth = math.radians(meas.loop.odometry_heading_error_deg)
     gc, gs = og * math.cos(oth), og * math.sin(oth)
     return gc, gs, (gc == 1.0 and gs == 0.0)
 
@@ -140,14 +141,15 @@ def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
 class _FrameSampler:
     """``pre_flow`` hook: takes camera frames at t0 + k / rate_hz (every step if rate is 0/None)
     and writes the estimate into p_hat (state entries ``ih``, ``ih + 1``: 5, 6 with one obstacle;
-    units), after ``latency_s``."""
+    units) once its latency has passed. The measurement decides (gate, latency) from its
+    :class:`~sourceseek.control.LoopConfig`; the sampler hands it the estimate the controller holds
+    at the frame (the gate's prior)."""
 
     def __init__(self, meas: Measurement, *, t0: float, dt: float, ih: int = 5):
         self.ih = int(ih)
         self.meas = meas
         self.t0 = float(t0)
         self.rate = meas.rate_hz
-        self.latency = float(getattr(meas, "latency_s", 0.0))
         self.dr = meas.dead_reckoning
         self.eps = 1e-9 * max(1.0, dt)
         self.k = 0
@@ -171,10 +173,8 @@ class _FrameSampler:
     def _capture(self, x, t):
         k = self.k
         a, b = self.ih, self.ih + 1
-        # The estimate the controller holds right now (held or dead-reckoned), px: a measurement
-        # may use it as its prediction, e.g. to gate outliers (closedloop.camera).
-        self.meas.prior_px = np.array((x[a] * PX_PER_UNIT, x[b] * PX_PER_UNIT))
-        est = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k)
+        prior = (x[a] * PX_PER_UNIT, x[b] * PX_PER_UNIT)  # the estimate the controller holds now, px
+        est, latency = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k, prior)
         if self.rate:
             k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
             self.k = k_next
@@ -185,9 +185,13 @@ class _FrameSampler:
         if est is None:
             return x
         mx, my = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
-        if self.latency > 0.0:
-            self.pending.append((t + self.latency, mx, my, x[a], x[b]))
+        if latency > 0.0:
+            # keep arrival order: a late frame never overwrites a newer one that arrived first
+            t_use = max(t + latency, self.pending[-1][0]) if self.pending else t + latency
+            self.pending.append((t_use, mx, my, x[a], x[b]))
             return x
+        if self.pending:  # a zero-latency frame supersedes every frame still in flight
+            self.pending.clear()
         y = list(x)
         y[a], y[b] = mx, my
         return y

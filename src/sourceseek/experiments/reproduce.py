@@ -1,7 +1,9 @@
 """``sourceseek reproduce``: the paper's experiments in one command, resumable and in parallel.
 
 What it runs (every closed-loop run compares the same position sources: YOLOv10 only, RT-DETR
-only, the hybrid ECA selector, the oracle selector and the exact position):
+only, the hybrid ECA selector, the oracle selector and the exact position; the Fig. 4 / Fig. 5 runs and
+the hybrid-vs-smooth comparison each in the robust loop (dead reckoning, innovation gate) and in the
+paper's loop (eq. 12: the latest estimate held, no gate), side by side, at the same camera rate):
 
 1. **Table 1** (grassland, Fig. 4(a)): the static perception evaluation of
    :mod:`sourceseek.perception.evaluate` (per background, clean and occluded) next to the
@@ -11,6 +13,9 @@ only, the hybrid ECA selector, the oracle selector and the exact position):
    several instants.
 4. **Hybrid vs smooth**: both controllers, hybrid perception in the loop, from a start behind the
    obstacle.
+5. **Priority**: the hybrid controller from the starts behind the obstacle under flow priority (the
+   default) and jump priority: jumps, clearance, time to source (lambda only matters under jump
+   priority: with flow priority a jump needs "not in C", which already implies "in D").
 
 Each run is a job of :mod:`sourceseek.experiments.runner`: it has its own folder under
 ``<out>/runs/``, is skipped when its ``done.json`` records the same spec (an interrupted
@@ -24,6 +29,7 @@ from __future__ import annotations
 import io
 import os
 import time
+import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
@@ -56,12 +62,14 @@ class LoopJob:
     start_px: tuple[float, float]
     baseline: str | None
     camera_rate_hz: float
-    between_frames: str
     seed: int
     t_final: float
     animation: bool
     snapshots: int  # camera-view snapshots to save (Fig. 5); 0 = none
     models_dir: str | None = None
+    loop: str = "robust"
+    loop_overrides: tuple = ()  # ((setting, value), ...) on top of the preset
+    priority: str | None = None  # None = the scenario's
 
 
 @dataclass(frozen=True)
@@ -82,7 +90,9 @@ class ReproduceConfig:
     eval_frames is the number of frames per background and occlusion condition of Table 1."""
 
     camera_rate_hz: float = _config.CAMERA_RATE_HZ
-    between_frames: str = _config.BETWEEN_FRAMES
+    loops: tuple[str, ...] = ("robust", "paper")
+    loop_overrides: tuple = ()  # ((LoopConfig setting, value), ...): applied to every loop
+    priorities: tuple[str, ...] = ("flow", "jump")
     t_final: float = 60.0
     seed: int = 0
     eval_frames: int = 200
@@ -112,10 +122,17 @@ class ReproduceConfig:
                                 "use 1, 2, ... or leave it out for one per core")
         if int(self.random_starts) != self.random_starts or self.random_starts < 0:
             raise ScenarioError("random_starts", f"must be an integer >= 0, got {self.random_starts!r}", "use e.g. 12")
-        _config.check_choice(self.between_frames, _config.BETWEEN_FRAMES_MODES, "between_frames", what="mode")
+        from ..loopconfig import LoopConfig
         from ..world.camera_model import parse_degrade
 
         object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
+        if not self.loops:
+            raise ScenarioError("loops", "no loop to run", 'use "robust", "paper" or both')
+        for lp in self.loops:
+            LoopConfig.from_preset(lp, **dict(self.loop_overrides))
+        for pr in self.priorities:
+            if pr not in ("flow", "jump"):
+                raise ScenarioError("priorities", f"unknown priority {pr!r}", 'use "flow" and/or "jump"')
 
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
@@ -128,30 +145,49 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
     start = tuple(float(v) for v in sc.robot.start)
     jobs: list[LoopJob] = []
 
-    def job(name, det, bg, occ, *, start_px=start, baseline=None, animation=False, snapshots=0):
-        return LoopJob(name=name, scenario_toml=toml, detector=det, background=bg, occlusion=occ,
-                       start_px=tuple(start_px), baseline=baseline, camera_rate_hz=float(config.camera_rate_hz),
-                       between_frames=config.between_frames, seed=int(config.seed), t_final=float(config.t_final),
-                       animation=animation, snapshots=snapshots, models_dir=config.models_dir)
+    over = tuple((str(k), v) for k, v in config.loop_overrides)
 
-    for bg in config.backgrounds:
-        for occ in (False, True):
-            for det in config.detectors:
-                if det == "exact" and occ:
-                    continue  # no camera: occlusion changes nothing
-                name = f"{bg}{'+occl' if occ else ''}/{det}"
-                anim = config.animations and det == "hybrid" and bg == config.backgrounds[0]
-                jobs.append(job(name.replace("/", "__"), det, bg, occ, animation=anim,
-                                snapshots=4 if (occ and det == "hybrid") else 0))
+    def job(name, det, bg, occ, *, start_px=start, baseline=None, animation=False, snapshots=0, loop="robust",
+            priority=None):
+        return LoopJob(name=name + loop_suffix(loop) + (f"__{priority}_priority" if priority else ""),
+                       scenario_toml=toml, detector=det, background=bg, occlusion=occ,
+                       start_px=tuple(start_px), baseline=baseline, camera_rate_hz=float(config.camera_rate_hz),
+                       seed=int(config.seed), t_final=float(config.t_final),
+                       animation=animation, snapshots=snapshots, models_dir=config.models_dir, loop=loop,
+                       loop_overrides=over, priority=priority)
+
+    main_loop = config.loops[0]
+    for loop in config.loops:
+        for bg in config.backgrounds:
+            for occ in (False, True):
+                for det in config.detectors:
+                    if det == "exact" and occ:
+                        continue  # no camera: occlusion changes nothing
+                    name = f"{bg}{'+occl' if occ else ''}/{det}"
+                    first = loop == main_loop
+                    anim = config.animations and first and det == "hybrid" and bg == config.backgrounds[0]
+                    jobs.append(job(name.replace("/", "__"), det, bg, occ, animation=anim, loop=loop,
+                                    snapshots=4 if (first and occ and det == "hybrid") else 0))
     bg0 = config.backgrounds[0]
     behind = {"behind": config.behind_start_px}
     if stalling_start_px is not None:
         behind["saddle"] = stalling_start_px
-    for tag, start_px in behind.items():
-        for det in ("exact", "hybrid"):
-            for base in (None, "smooth"):
-                label = "smooth" if base else "hybrid_controller"
-                jobs.append(job(f"{tag}__{det}__{label}", det, bg0, False, start_px=start_px, baseline=base))
+    for loop in config.loops:
+        for tag, start_px in behind.items():
+            for det in ("exact", "hybrid"):
+                if det == "exact" and loop != main_loop:
+                    continue  # exact positions: no camera, the loop settings change nothing
+                for base in (None, "smooth"):
+                    label = "smooth" if base else "hybrid_controller"
+                    jobs.append(job(f"{tag}__{det}__{label}", det, bg0, False, start_px=start_px, baseline=base,
+                                    loop=loop))
+    for pr in config.priorities:
+        if pr == sc.controller.priority:
+            continue  # the runs above already use the scenario's priority
+        for tag, start_px in behind.items():
+            for det in ("exact", "hybrid"):
+                jobs.append(job(f"{tag}__{det}__hybrid_controller", det, bg0, False, start_px=start_px,
+                                loop=main_loop, priority=pr))
     if config.random_starts:
         from .sweep import random_starts
 
@@ -163,6 +199,11 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
                  seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.model.to_text())
     return ev, jobs
+
+
+def loop_suffix(loop: str) -> str:
+    """Folder-name suffix of a loop's runs: none for the robust loop (the names of earlier versions)."""
+    return "" if loop == "robust" else f"__{loop}"
 
 
 def stalling_start(out: Path, config: ReproduceConfig, scenario: Scenario | None = None) -> tuple[float, float]:
@@ -196,15 +237,18 @@ def _limit_threads() -> None:
 
 def run_loop_job(job: LoopJob, folder: Path) -> dict:
     """Execute one :class:`LoopJob` into ``folder``; returns its summary."""
-    import tomllib
-
     _limit_threads()
     from ..closedloop.camera import LoopOptions, run_closed_loop
     from ..closedloop.figures import write_run_outputs
 
     sc = Scenario.from_dict(tomllib.loads(job.scenario_toml), origin=f"job {job.name}")
     sc = replace(sc, sim=replace(sc.sim, t_final=job.t_final, seed=job.seed))
-    opts = LoopOptions(detector=job.detector, camera_rate_hz=job.camera_rate_hz, between_frames=job.between_frames,
+    if job.priority:
+        sc = replace(sc, controller=replace(sc.controller, priority=job.priority))
+    from ..control.measurement import LoopConfig
+
+    opts = LoopOptions(detector=job.detector, camera_rate_hz=job.camera_rate_hz,
+                       loop=LoopConfig.from_preset(job.loop, **dict(job.loop_overrides)),
                        background=job.background, occlusion=job.occlusion, seed=job.seed, threads=1,
                        models_dir=job.models_dir)
     res = run_closed_loop(sc, options=opts, baseline=job.baseline, start_px=job.start_px)
@@ -362,6 +406,41 @@ def _loop_row(label: str, s: dict | None) -> list:
             f"{s.get('frames_without_estimate', 0)}/{s.get('frames', 0)}", _fmt(s.get("mean_ms_per_frame")), share]
 
 
+def _loops_text(config: ReproduceConfig) -> str:
+    from ..control.measurement import LoopConfig
+
+    parts = []
+    for lp in config.loops:
+        c = LoopConfig.from_preset(lp, **dict(config.loop_overrides))
+        gate = "no gate" if c.gate_px is None else f"{c.gate_px:g} px gate"
+        parts.append(f"{lp}: {c.between_frames.replace('_', ' ')} between frames, {gate}, latency {c.latency_ms} ms")
+    return "; ".join(parts)
+
+
+def _pair_row(label: str, runs: list[dict | None]) -> list:
+    """One position source, several loops side by side: reached / time / clearance / jumps / RMSE."""
+    row = [label]
+    for s in runs:
+        if s is None:
+            row += ["(not run)"] * 4
+            continue
+        row += [f"{_fmt(s.get('reached'))}{', COLLIDED' if s.get('collided') else ''}"
+                f"{', lost' if s.get('lost') else ''}",
+                _fmt(s.get("time_to_source_s")), f"{_fmt(s.get('min_clearance_px'))} / {s.get('jumps')}",
+                f"{_fmt(s.get('perception_rmse_px'), 3)} / {_fmt(s.get('perception_rmse_accepted_px'), 3)}"
+                f" ({s.get('gated_frames', 0)} gated, {s.get('frames_without_estimate', 0)} missed "
+                f"of {s.get('frames', 0)})"]
+    return row
+
+
+def _pair_header(loops) -> list[str]:
+    h = ["position source"]
+    for lp in loops:
+        h += [f"{lp}: reached", f"{lp}: time (s)", f"{lp}: min clearance (px) / jumps",
+              f"{lp}: RMSE all / accepted (px)"]
+    return h
+
+
 _LOOP_HEADER = ["position source", "reached", "collided", "time to source (s)", "min clearance (px)", "jumps",
                 "perception RMSE (px)", "frames w/o estimate", "ms / frame", "frames per model"]
 
@@ -373,7 +452,7 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
     rep.paragraph(
         f"Generated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {os.cpu_count()} CPU cores; "
         f"total wall time of this invocation {wall_s:.0f} s (finished runs are reused on a rerun). Camera at "
-        f"{config.camera_rate_hz:g} Hz with {config.between_frames.replace('_', ' ')} between frames; horizon "
+        f"{config.camera_rate_hz:g} Hz for every loop ({_loops_text(config)}); horizon "
         f"{config.t_final:g} s; seed {config.seed}. Distances in map px (map 100 x 60), times in s; perception RMSE "
         "is the Euclidean error of the per-frame estimates along the closed-loop path (frames with an estimate).")
     if failed:
@@ -398,28 +477,39 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
         rep.paragraph("Table 1 evaluation did not finish (see outcomes.json).")
 
     by_name = {j.name: j for j in loops}
+    main_loop = config.loops[0]
+    rep.paragraph(
+        "Each closed-loop table shows the loops side by side (" + _loops_text(config) + "). The paper's loop is "
+        "eq. (12) literally: the controller and both sets use the latest estimate, held between frames; the robust "
+        "loop adds dead reckoning and an innovation gate, which can hide what the perception does wrong. "
+        "Perception RMSE is the Euclidean error along the path over all frames with an estimate (what the "
+        "detector said) / over the accepted frames (what reached the controller).")
     for occ in (False, True):
         rep.heading("Fig. 5: closed loop with occlusion bubbles" if occ else
                     "Fig. 4 and Table 1 (closed loop): the four backgrounds")
         for bg in config.backgrounds:
             rows = []
             for det in config.detectors:
-                name = f"{bg}{'+occl' if occ else ''}__{det}"
-                if name in by_name:
-                    rows.append(_loop_row(DETECTOR_LABELS.get(det, det), _summary(out, name)))
-            rep.table(_LOOP_HEADER, rows, caption=f"{bg}{' with occlusions' if occ else ''}")
-            hyb = f"{bg}{'+occl' if occ else ''}__hybrid"
-            fig = out / "runs" / hyb / "trajectory.png"
-            if fig.is_file():
-                rep.figure(fig.relative_to(out), f"{bg}{' + occlusion' if occ else ''}: hybrid perception in the "
-                           "loop; true path solid, perceived path dashed, coloured by the chosen model")
+                base = f"{bg}{'+occl' if occ else ''}__{det}"
+                names = [base + loop_suffix(lp) for lp in config.loops]
+                if any(n in by_name for n in names):
+                    rows.append(_pair_row(DETECTOR_LABELS.get(det, det), [_summary(out, n) for n in names]))
+            rep.table(_pair_header(config.loops), rows, caption=f"{bg}{' with occlusions' if occ else ''}")
+            for lp in config.loops:
+                hyb = f"{bg}{'+occl' if occ else ''}__hybrid" + loop_suffix(lp)
+                fig = out / "runs" / hyb / "trajectory.png"
+                if fig.is_file():
+                    rep.figure(fig.relative_to(out), f"{bg}{' + occlusion' if occ else ''}, {lp} loop: hybrid "
+                               "perception; true path solid, perceived path dashed, coloured by the chosen model")
+            hyb = f"{bg}{'+occl' if occ else ''}__hybrid" + loop_suffix(main_loop)
             snap = out / "runs" / hyb / "snapshots.png"
             if snap.is_file():
                 rep.figure(snap.relative_to(out), f"{bg} + occlusion: camera view at several instants")
             if not occ and bg == config.backgrounds[0]:
                 xy = out / "runs" / hyb / "xy_vs_time.png"
                 if xy.is_file():
-                    rep.figure(xy.relative_to(out), "Fig. 2: perceived vs true x(t), y(t) (hybrid, grassland)")
+                    rep.figure(xy.relative_to(out), f"Fig. 2: perceived vs true x(t), y(t) (hybrid, grassland, "
+                               f"{main_loop} loop)")
                 gif = out / "runs" / hyb / "camera.gif"
                 if gif.is_file():
                     rep.paragraph(f"Animation of the camera view: {gif.relative_to(out).as_posix()}")
@@ -430,23 +520,53 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
         "obstruction the hybrid design removes). From a generic start such as the issue's "
         f"{config.behind_start_px} the rotating dither breaks the mirror symmetry and the smooth baseline "
         "gets round; from a start on the saddle's stable manifold (found by bisection, exact positions) "
-        "it stalls, and only perception noise eventually pushes it off. The hybrid controller reaches from both.")
+        "it stalls, and only perception noise eventually pushes it off.")
     for tag in ("behind", "saddle"):
         rows, start = [], None
         for det in ("exact", "hybrid"):
             for key, lab in (("hybrid_controller", "hybrid controller"), ("smooth", "smooth baseline")):
-                name = f"{tag}__{det}__{key}"
-                if name in by_name:
-                    start = by_name[name].start_px
-                    rows.append(_loop_row(f"{lab}, {DETECTOR_LABELS[det]}", _summary(out, name)))
+                names = [f"{tag}__{det}__{key}" + loop_suffix(lp) for lp in config.loops]
+                if det == "exact":
+                    names = [names[0]] + [None] * (len(names) - 1)  # no camera: one run
+                if names[0] in by_name:
+                    start = by_name[names[0]].start_px
+                    rows.append(_pair_row(f"{lab}, {DETECTOR_LABELS[det]}",
+                                          [_summary(out, n) if n else None for n in names]))
         if not rows:
             continue
-        rep.table(_LOOP_HEADER, rows, caption=f"start ({start[0]:.2f}, {start[1]:.12g}) px")
-        for key in ("hybrid_controller", "smooth"):
-            fig = out / "runs" / f"{tag}__hybrid__{key}" / "trajectory.png"
-            if fig.is_file():
-                rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from ({start[0]:.2f}, {start[1]:.4f}), "
-                           "hybrid perception in the loop")
+        rep.table(_pair_header(config.loops), rows, caption=f"start ({start[0]:.2f}, {start[1]:.12g}) px")
+        for lp in config.loops:
+            for key in ("hybrid_controller", "smooth"):
+                fig = out / "runs" / (f"{tag}__hybrid__{key}" + loop_suffix(lp)) / "trajectory.png"
+                if fig.is_file():
+                    rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from ({start[0]:.2f}, "
+                               f"{start[1]:.4f}), hybrid perception, {lp} loop")
+
+    prs = [p_ for p_ in config.priorities]
+    pri_jobs = [j for j in loops if j.priority]
+    if pri_jobs:
+        rep.heading("Flow priority vs jump priority")
+        sc_pr = Scenario.from_dict(tomllib.loads(loops[0].scenario_toml)).controller
+        rep.paragraph(
+            f"Where C and D overlap the solver flows (flow priority, the default here) or jumps (jump priority, "
+            f"the HDS convention). With chi = {sc_pr.chi:g}, lambda = {sc_pr.lam:g}: under flow priority a jump needs "
+            "'not in C', i.e. V_q > chi V_{3-q}, which already implies V_q >= (chi - lambda) V_{3-q}, so lambda has "
+            "no effect; only under jump priority does the band chi - lambda decide. Hybrid controller, "
+            f"{main_loop} loop.")
+        rows = []
+        for tag in ("behind", "saddle"):
+            for det in ("exact", "hybrid"):
+                base = f"{tag}__{det}__hybrid_controller" + loop_suffix(main_loop)
+                cells = [f"{tag} {DETECTOR_LABELS[det]}"]
+                for pr in prs:
+                    name = base if pr == sc_pr.priority else f"{base}__{pr}_priority"
+                    s_ = _summary(out, name) if (name in by_name) else None
+                    cells.append("n/a" if s_ is None else
+                                 f"{_fmt(s_.get('reached'))}, {_fmt(s_.get('time_to_source_s'))} s, "
+                                 f"{s_.get('jumps')} jumps, clearance {_fmt(s_.get('min_clearance_px'))} px")
+                rows.append(cells)
+        rep.table(["run"] + [f"{pr} priority: reached, time, jumps, clearance" for pr in prs], rows,
+                  caption="both priorities")
 
     rand = [j for j in loops if j.name.startswith("random")]
     if rand:

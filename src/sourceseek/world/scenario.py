@@ -13,6 +13,8 @@ can be read from / written to TOML::
     [source]     center = [90, 30]  radius = 7
     [controller] a = 0.05  k = 0.05  omega = 80  chi = 1.1  lam = 0.09
     [sim]        t_final = 60  dt = 0.001
+    [camera]     rate_hz = 50  detector = "hybrid"
+    [loop]       preset = "robust"  gate_px = 4  latency_ms = 0   (see sourceseek.control.LoopConfig)
 
 Unknown sections or keys are rejected (a typo must not silently fall back to a
 default). Every error is a :class:`ScenarioError` whose message names the field
@@ -41,6 +43,7 @@ import numpy as np
 
 from .. import config
 from ..errors import ConfigError, LimitError
+from ..loopconfig import LoopConfig
 
 __all__ = [
     "ScenarioError",
@@ -347,16 +350,19 @@ class WorldSpec:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """The camera in the loop: frame rate (Hz; 0 = a frame every integration step),
-    what happens between frames ("zoh" or "dead_reckoning"), and the detector."""
+    """The camera in the loop: frame rate (Hz; 0 = a frame every integration step) and the
+    detector. ``between_frames`` ("zoh" or "dead_reckoning") is kept for older files: it sets
+    ``[loop] between_frames`` (None = the loop preset's; giving both with different values is an error)."""
 
     rate_hz: float = config.CAMERA_RATE_HZ
-    between_frames: Literal["zoh", "dead_reckoning"] = config.BETWEEN_FRAMES
+    between_frames: Literal["zoh", "dead_reckoning"] | None = None
     detector: str = config.DETECTOR  # one of sourceseek.config.POSITION_SOURCES
 
     def __post_init__(self):
         object.__setattr__(self, "rate_hz", config.check_rate_hz(self.rate_hz, "camera.rate_hz"))
-        config.check_choice(self.between_frames, config.BETWEEN_FRAMES_MODES, "camera.between_frames", what="mode")
+        if self.between_frames is not None:
+            config.check_choice(self.between_frames, config.BETWEEN_FRAMES_MODES, "camera.between_frames",
+                                what="mode")
         config.check_choice(self.detector, config.POSITION_SOURCES, "camera.detector", what="detector")
 
 
@@ -467,6 +473,7 @@ _SECTIONS = {
     "world": WorldSpec,
     "camera": CameraSpec,
     "degrade": DegradeSpec,
+    "loop": LoopConfig,
 }
 
 
@@ -492,6 +499,7 @@ class Scenario:
     world: WorldSpec = dc_field(default_factory=WorldSpec)
     camera: CameraSpec = dc_field(default_factory=CameraSpec)
     degrade: DegradeSpec = dc_field(default_factory=DegradeSpec)
+    loop: LoopConfig = dc_field(default_factory=LoopConfig)
 
     def __post_init__(self):
         obs = self.obstacles
@@ -664,11 +672,21 @@ class Scenario:
                 raise ScenarioError(f"{section}.{sorted(bad)[0]}", f"unknown key in {origin}",
                                     f"use only the keys {', '.join(sorted(allowed))}")
             vals = dict(values)
+            if klass is LoopConfig:
+                continue  # below, after [camera] (whose between_frames it may take)
             if klass is DiscSpec:
                 vals.setdefault("center", (90.0, 30.0))
                 vals.setdefault("radius", 7.0)
                 vals["_section"] = section
             kwargs[section] = klass(**vals)
+        vals = dict(data.get("loop", {}))
+        cam_bf = kwargs["camera"].between_frames if "camera" in kwargs else None
+        if cam_bf is not None:
+            if vals.get("between_frames", cam_bf) != cam_bf:
+                raise ScenarioError("camera.between_frames", f"{cam_bf!r} contradicts loop.between_frames = "
+                                    f"{vals['between_frames']!r}", "keep only [loop] between_frames")
+            vals["between_frames"] = cam_bf
+        kwargs["loop"] = LoopConfig.from_preset(vals.pop("preset", "robust"), **vals)
         return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
@@ -684,6 +702,8 @@ class Scenario:
             if section == "obstacle":
                 obs = [table(o) for o in self.obstacles]
                 out[section] = obs[0] if len(obs) == 1 else obs
+            elif section == "loop":
+                out[section] = self.loop.to_dict()
             else:
                 out[section] = table(getattr(self, section))
         return out
