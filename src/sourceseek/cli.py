@@ -415,9 +415,26 @@ def _loop_help(name: str) -> str:
     return LoopConfig.help(name)
 
 
+def _cli_number(value: Optional[str]):
+    """Command-line text as a number when it is one; other text (e.g. "off", "measured", or a typo the
+    library then reports by field) unchanged."""
+    if value is None:
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        return value
+
+
 def _rate(value: Optional[str]) -> Optional[float]:
     """A camera rate from the command line (a number of Hz; 0 = every step), checked by field."""
-    return None if value is None else _cfg.check_rate_hz(value, "loop.camera_rate_hz")
+    return None if value is None else _cfg.check_rate_hz(_cli_number(value), "loop.camera_rate_hz")
+
+
+def _loop_overrides(**raw) -> dict:
+    """The loop options given on the command line (numbers converted), for LoopConfig.from_preset."""
+    return {k: (v if k in ("between_frames", "gate_reset_frames") else _cli_number(v))
+            for k, v in raw.items() if v is not None}
 
 
 @app.command("run")
@@ -468,10 +485,12 @@ def run_cmd(
         sc = load_scenario(scenario)
         sc = sc.replace(degrade=sc.degrade.with_text(degrade))
         opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=_rate(camera_rate), loop=loop,
-                                         between_frames=between_frames, gate_px=gate_px,
-                                         gate_reset_frames=gate_reset_frames, odometry_scale=odometry_scale,
-                                         odometry_heading_error_deg=odometry_heading_error_deg,
-                                         latency_ms=latency_ms, background=background, occlusion=occlusion,
+                                         **_loop_overrides(between_frames=between_frames, gate_px=gate_px,
+                                                           gate_reset_frames=gate_reset_frames,
+                                                           odometry_scale=odometry_scale,
+                                                           odometry_heading_error_deg=odometry_heading_error_deg,
+                                                           latency_ms=latency_ms),
+                                         background=background, occlusion=occlusion,
                                          seed=seed, threads=threads,
                                          models_dir=None if models_dir is None else str(models_dir))
         start_px = _parse_start(start)
@@ -550,10 +569,9 @@ def reproduce_cmd(
             extra["backgrounds"] = tuple(_split_names(backgrounds))
         if detectors:
             extra["detectors"] = tuple(_split_names(detectors))
-        over = {k: v for k, v in dict(between_frames=between_frames, gate_px=gate_px,
-                                      gate_reset_frames=gate_reset_frames, odometry_scale=odometry_scale,
-                                      odometry_heading_error_deg=odometry_heading_error_deg,
-                                      latency_ms=latency_ms).items() if v is not None}
+        over = _loop_overrides(between_frames=between_frames, gate_px=gate_px, gate_reset_frames=gate_reset_frames,
+                               odometry_scale=odometry_scale, odometry_heading_error_deg=odometry_heading_error_deg,
+                               latency_ms=latency_ms)
         cfg = ReproduceConfig(camera_rate_hz=_rate(camera_rate), t_final=t_final, eval_frames=eval_frames,
                               workers=workers, seed=seed, animations=animations, degrade=degrade,
                               random_starts=random_starts, saddle_comparison=saddle,

@@ -23,7 +23,7 @@ LoopConfigError = ConfigError
 
 
 def _number(name: str, value: Any, fix: str) -> float:
-    if isinstance(value, bool):
+    if isinstance(value, (bool, str)):  # strict: true or "4" is not a number (the CLI converts its text first)
         raise ConfigError(f"loop.{name}", f"expected a number, got {value!r}", fix)
     try:
         v = float(value)

@@ -94,6 +94,8 @@ def test_scenario_loop_table_and_camera_compatibility(tmp_path):
         Scenario.from_dict({"camera": {"between_frames": "zoh"}, "loop": {"between_frames": "dead_reckoning"}})
     with pytest.raises(ScenarioError, match="loop.gate_px"):
         Scenario.from_dict({"loop": {"gate_px": -1}})
+    with pytest.raises(ScenarioError, match="loop.gate_px.*expected a number"):
+        Scenario.from_dict({"loop": {"gate_px": "4"}})  # strict TOML types: a quoted number is not a number
     with pytest.raises(ScenarioError, match="loop.gating"):
         Scenario.from_dict({"loop": {"gating": 1}})
     opts = LoopOptions.from_scenario(sc, gate_px="off")

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -53,7 +53,7 @@ class LoopOptions:
 
     detector: one of :data:`DETECTORS`. camera_rate_hz: frames per second (0 = every step).
     loop: the loop preset ("robust", the default, or "paper") or a whole
-    :class:`~sourceseek.control.LoopConfig`; between_frames, gate_px ("off" = no gate),
+    :class:`~sourceseek.control.LoopConfig` (or its fields as a dict); between_frames, gate_px ("off" = no gate),
     gate_reset_frames, odometry_scale, odometry_heading_error_deg and latency_ms (ms or
     "measured") override single settings of it (None = keep the preset's); the effective
     configuration is :attr:`loop_config`. background: a shipped name or an image file (default:
@@ -91,6 +91,8 @@ class LoopOptions:
 
     def _resolve_loop(self) -> LoopConfig:
         over = {k: getattr(self, k) for k in LOOP_OVERRIDES}
+        if isinstance(self.loop, Mapping):  # a LoopConfig as a dict (dataclasses.asdict, JSON)
+            object.__setattr__(self, "loop", LoopConfig(**self.loop))
         if isinstance(self.loop, LoopConfig):
             return replace(self.loop, **{k: v for k, v in over.items() if v is not None})
         return LoopConfig.from_preset(self.loop, **over)

@@ -197,6 +197,7 @@ class Measurement:
         self.rate_hz = rate_hz or None
         self.log = FrameLog()
         self._rejected_in_row = 0
+        self.prior_px: np.ndarray | None = None  # the controller's estimate at the current frame (px)
 
     @property
     def between_frames(self) -> str:
@@ -226,8 +227,10 @@ class Measurement:
     def frame(self, true_px: np.ndarray, t: float, frame_index: int,
               prior_px: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
         """Take one frame: call :meth:`estimate`, sanitise (NaN -> None), apply the gate against
-        ``prior_px`` (the estimate the controller holds now, px), log it. Returns the estimate the
+        ``prior_px`` (the estimate the controller holds now, px; also kept as :attr:`prior_px` while
+        :meth:`estimate` runs, e.g. for a region of interest), log it. Returns the estimate the
         controller may use (None: none, or rejected) and its latency (s)."""
+        self.prior_px = None if prior_px is None else np.asarray(prior_px, dtype=float)
         raw = self.estimate(true_px, t, frame_index)
         compute_ms = 0.0
         if isinstance(raw, FrameEstimate):

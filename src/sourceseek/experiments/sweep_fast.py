@@ -341,7 +341,8 @@ class LockstepPerception:
 def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list):
     from dataclasses import replace
 
-    from ..closedloop.camera import ClosedLoopResult, LoopOptions, PerceptionLog, _GatedMeasurement
+    from ..closedloop.camera import ClosedLoopResult, LoopOptions, PerceptionLog
+    from ..control import CallbackMeasurement, FrameEstimate
     from ..closedloop.simulate import simulate
     from ..world import Camera
     from ..world.scenario import Scenario
@@ -366,26 +367,25 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
 
         def frame_fn(true_px, t, frame_index):
             if not scen.map.contains(true_px):
-                log.append(model="none", confidence=0.0, n_detections=0, gated=False, timings={})
+                log.append(model="none", confidence=0.0, n_detections=0, timings={})
                 log.out_of_view += 1
                 return None
             tr = time.perf_counter()
             image = cam.render(true_px, frame_index)
             t_render = (time.perf_counter() - tr) * 1e3
             m = holder["m"]
-            r = perc.request(slot, image, getattr(m, "prior_px", None), first=(m.log.n_frames == 0))
+            r = perc.request(slot, image, m.prior_px, first=(m.log.n_frames == 0))
             counts["full" if r["full_frame"] else "roi"] += 1
             tm = dict(r["timings"])
+            compute = float(tm["total"])  # the perception's own time (its share of the lockstep batch)
             tm["render"] = t_render
-            tm["total"] = tm["total"] + t_render
-            log.append(model=r["model"], confidence=r["confidence"], n_detections=r["n_detections"], gated=False,
-                       timings=tm)
-            return r["position_px"]
+            tm["total"] = compute + t_render
+            log.append(model=r["model"], confidence=r["confidence"], n_detections=r["n_detections"], timings=tm)
+            return FrameEstimate(r["position_px"], compute)
 
-        m = _GatedMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, between_frames=opts.between_frames,
-                              gate_px=opts.gate_px, gate_reset_frames=opts.gate_reset_frames, log=log)
-        m.odometry_scale = float(opts.odometry_scale)
-        m.odometry_heading_error_deg = float(opts.odometry_heading_error_deg)
+        # the same measurement seam as run_closed_loop: every loop setting (gate, between frames, odometry,
+        # latency) comes from the effective LoopConfig
+        m = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config)
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
         res = ClosedLoopResult(sim=sim, options=opts, perception=log, camera=cam, wall_s=time.perf_counter() - t0)
@@ -408,10 +408,10 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
 
 # LoopOptions fields the fast loop implements exactly as run_closed_loop does; any other field (an option added
 # to the loop later, e.g. a preset or latency) that is not at its default sends the run to the standard loop.
-FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "between_frames", "background", "occlusion", "seed",
-                                "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
-                                "odometry_heading_error_deg", "noise_px", "dropout_prob", "outlier_prob",
-                                "outlier_px"})
+FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "loop", "between_frames", "background", "occlusion",
+                                "seed", "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
+                                "odometry_heading_error_deg", "latency_ms", "noise_px", "dropout_prob",
+                                "outlier_prob", "outlier_px"})
 
 
 # Scenario sections the fast loop reads as run_closed_loop does; a section added later (e.g. a [loop] table)

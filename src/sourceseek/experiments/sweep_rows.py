@@ -46,7 +46,10 @@ def params_row(run: RunSpec) -> dict[str, Any]:
         else:
             row[f"axis.{k}"] = v
     for k, v in run.options.items():
-        row[f"options.{k}"] = v
+        if isinstance(v, Mapping):  # the loop configuration: one column per setting
+            row.update(flatten_summary(v, f"options.{k}."))
+        else:
+            row[f"options.{k}"] = v
     for sec, tab in run.scenario.items():
         # several [[obstacle]] tables: scenario.obstacle.0.center_x, scenario.obstacle.1.center_x, ...
         tables = [(f"{sec}.{i}", t) for i, t in enumerate(tab)] if isinstance(tab, list) else [(sec, tab)]
