@@ -12,7 +12,7 @@ import typer.main
 from sourceseek import config
 from sourceseek.cli import app
 from sourceseek.closedloop.camera import DETECTORS, LoopOptions
-from sourceseek.control import CallbackMeasurement
+from sourceseek.control import CallbackMeasurement, LoopConfig
 from sourceseek.experiments.reproduce import ReproduceConfig
 from sourceseek.perception.evaluate import EvalConfig
 from sourceseek.world.scenario import CameraSpec, Scenario, ScenarioError
@@ -26,8 +26,10 @@ def _cli_defaults(command: str) -> dict:
 def test_library_defaults_come_from_config():
     assert CameraSpec().rate_hz == LoopOptions().camera_rate_hz == ReproduceConfig().camera_rate_hz \
         == CallbackMeasurement(lambda p, t, k: p).rate_hz == config.CAMERA_RATE_HZ
-    assert CameraSpec().between_frames == LoopOptions().between_frames == ReproduceConfig().between_frames \
-        == config.BETWEEN_FRAMES
+    # between frames is a loop setting now: the robust preset's (LoopConfig's default); [camera] keeps an
+    # optional legacy key (None = the loop's) and LoopOptions an override (None = the preset's)
+    assert LoopConfig().between_frames == LoopOptions().loop_config.between_frames == config.BETWEEN_FRAMES
+    assert CameraSpec().between_frames is None and LoopOptions().between_frames is None
     assert CameraSpec().detector == LoopOptions().detector == config.DETECTOR
     assert EvalConfig().seed == config.EVAL_SEED
     assert EvalConfig().backgrounds == ReproduceConfig().backgrounds == config.PAPER_BACKGROUNDS
@@ -54,7 +56,8 @@ def test_cli_defaults_agree_with_the_library():
         cli = _cli_defaults(command)
         lib = {f.name: f.default for f in dataclasses.fields(cls)}
         for opt, fld in mapping.items():
-            assert cli[opt] == lib[fld], \
+            got = float(cli[opt]) if opt == "camera_rate" and command == "reproduce" else cli[opt]  # read as text
+            assert got == lib[fld], \
                 f"sourceseek {command} --{opt.replace('_', '-')}: {cli[opt]!r} != {cls.__name__}.{fld} {lib[fld]!r}"
     # `run` takes the camera settings from the scenario (None = keep), whose defaults are config's
     assert all(_cli_defaults("run")[o] is None for o in ("detector", "camera_rate", "between_frames"))
