@@ -3,6 +3,11 @@ batch throughput, and the ratio against eager ultralytics inference in the same 
 
     python benchmarks/bench_detectors.py [--frames 300] [--batch 16] [--threads 1]
         [--background grassland] [--json out.json] [--no-eager]
+        [--model NAME=PATH ...] [--regimes blur@1,lowlight@2,...] [--regime-backgrounds a,b]
+
+``--model NAME=PATH`` benchmarks another ONNX detector file beside the shipped ones in the same
+process (e.g. a retrained model against the shipped one). ``--regimes`` also measures accuracy
+(RMSE, misses, > 2 px) on degraded frames (sourceseek.perception.regimes) of ``--regime-backgrounds``.
 
 End to end = ``OnnxDetector.detect(image)``: resize/normalise, onnxruntime, decode, map back
 to map pixels (what the closed loop calls). RMSE is the Euclidean error (px) of the
@@ -38,10 +43,20 @@ def _rmse(est: list, truth: np.ndarray) -> dict:
             "max_err_px": float(np.max(e)), "no_detection": int(missed), "frames": len(est)}
 
 
-def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int, batch: int, eager: bool) -> dict:
+def _accuracy(det, frames: np.ndarray, truth: np.ndarray) -> dict:
+    est = [det.detect(img).detections.best_center_px() for img in frames]
+    err = np.array([np.inf if e is None else float(np.hypot(*(e - t))) for e, t in zip(est, truth)])
+    ok = np.isfinite(err)
+    return {"rmse_px": float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else float("nan"),
+            "miss_rate": float(1 - ok.mean()), "gross_rate": float(np.mean(err[ok] > 2.0)) if ok.any() else
+            float("nan"), "fail_rate": float(np.mean(~ok | (np.where(ok, err, 0) > 2.0))), "frames": int(len(err))}
+
+
+def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int, batch: int, eager: bool,
+               model_path=None, regime_sets=None) -> dict:
     from sourceseek.perception.detectors import MODELS_DIR, load_detector
 
-    det = load_detector(kind, threads=threads)
+    det = load_detector(kind, threads=threads, model_path=model_path)
     for img in frames[:10]:  # warm-up
         det.detect(img)
     ms, est, stage = [], [], {"pre": [], "infer": [], "post": []}
@@ -55,7 +70,9 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
     out = {"kind": kind, "onnx": {**_stats(ms), **_rmse(est, truth),
                                   "stages_mean_ms": {k: float(np.mean(v)) for k, v in stage.items()}},
            "network_input_hw": list(det.network_input_hw), "params": int(det.metadata.get("params", 0)),
-           "gflops": det.metadata.get("gflops")}
+           "gflops": det.metadata.get("gflops"), "model_path": str(det.model_path)}
+    if regime_sets:
+        out["regimes"] = {name: _accuracy(det, f, t) for name, (f, t) in regime_sets.items()}
     if batch > 0:
         n = (len(frames) // batch) * batch
         det.detect_batch(frames[:batch])
@@ -84,6 +101,8 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
         if kind == "yolo":
             model.model.model[-1].end2end = det.metadata.get("head") == "one2one"
         imgsz = int(det.metadata["imgsz"])
+        if kind == "rtdetr" and det.geometry.preprocess == "letterbox":
+            imgsz = list(det.network_input_hw)  # ultralytics' RT-DETR predictor stretches to imgsz: give it ours
         g = det.geometry  # give ultralytics the same canvas (our letterbox adds grey rows; exact, see tests)
         pad = int(g.pad_top * g.image_hw[0] / g.resized_hw[0]) if g.preprocess == "letterbox" else 0
         bgr = [np.pad(img[..., ::-1], ((pad, pad), (0, 0), (0, 0)), constant_values=114) for img in frames]
@@ -120,6 +139,10 @@ def main(argv=None) -> int:
     ap.add_argument("--kinds", default="yolo,rtdetr")
     ap.add_argument("--json", default=None)
     ap.add_argument("--no-eager", action="store_true")
+    ap.add_argument("--model", action="append", default=[], help="NAME=PATH: also benchmark this ONNX detector")
+    ap.add_argument("--regimes", default="", help="comma-separated regimes for the accuracy table, e.g. blur@1")
+    ap.add_argument("--regime-backgrounds", default="grassland,cracked_land,ocean1,ocean2")
+    ap.add_argument("--regime-frames", type=int, default=60, help="frames per regime and background")
     ap.add_argument("--write-cards", action="store_true",
                     help="(re)write the model cards perception/models/<kind>.md with these measurements")
     a = ap.parse_args(argv)
@@ -136,10 +159,34 @@ def main(argv=None) -> int:
     frames = np.stack([cam.render(p) for p in truth])
     results = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "date_utc": time.strftime("%Y-%m-%d %H:%M"),
                "background": a.background, "frames": a.frames, "threads": a.threads, "kinds": []}
-    for kind in a.kinds.split(","):
-        r = bench_kind(kind, frames, truth, threads=a.threads, batch=a.batch, eager=not a.no_eager)
+    regime_sets = {}
+    if a.regimes:
+        from sourceseek.perception.evaluate import render_condition
+
+        for reg in a.regimes.split(","):
+            fs, ts = [], []
+            for i, bg in enumerate(a.regime_backgrounds.split(",")):
+                f, t = render_condition(bg, reg, n_frames=a.regime_frames, scale=2, seed=a.seed + 101 * i)
+                fs.append(f)
+                ts.append(t)
+            regime_sets[reg] = (np.concatenate(fs), np.concatenate(ts))
+        results["regime_backgrounds"] = a.regime_backgrounds
+    todo = [(k, k, None) for k in a.kinds.split(",")]
+    for item in a.model:
+        name, _, path = item.partition("=")
+        from sourceseek.perception.detectors import OnnxDetector
+
+        todo.append((name, OnnxDetector(path).kind, path))
+    for name, kind, path in todo:
+        r = bench_kind(kind, frames, truth, threads=a.threads, batch=a.batch, eager=not a.no_eager and path is None,
+                       model_path=path, regime_sets=regime_sets)
+        r["name"] = name
         results["kinds"].append(r)
         o = r["onnx"]
+        for reg, acc in r.get("regimes", {}).items():
+            print(f"{name:12s} {reg:12s} RMSE {acc['rmse_px']:.3f} px  miss {acc['miss_rate']:.3f}  "
+                  f">2px {acc['gross_rate']:.3f}  miss-or-gross {acc['fail_rate']:.3f}  ({acc['frames']} frames)")
+        kind = name
         line = (f"{kind:7s} onnx  {o['mean_ms']:6.2f} ms mean  {o['p95_ms']:6.2f} ms p95  RMSE {o['rmse_px']:.3f} px  "
                 f"(no det {o['no_detection']}/{o['frames']})  stages {', '.join(f'{k} {v:.2f}' for k, v in o['stages_mean_ms'].items())}")
         print(line)
@@ -159,8 +206,11 @@ def main(argv=None) -> int:
         from sourceseek.perception.training import model_card_markdown
 
         for r in results["kinds"]:
+            if r.get("name") != r["kind"]:
+                continue  # only the shipped models get cards
             bench = {**r, "frames": a.frames, "background": a.background, "threads": a.threads,
-                     "machine": results["machine"]}
+                     "machine": results["machine"], "regime_backgrounds": a.regime_backgrounds,
+                     "regime_frames": a.regime_frames * len(a.regime_backgrounds.split(","))}
             path = default_model_path(r["kind"])
             card = path.with_suffix(".md")
             tmp = card.with_suffix(".md.tmp")

@@ -322,13 +322,16 @@ def train_cmd(
     seed: int = typer.Option(0, "--seed", help="Training seed."),
     no_resume: bool = typer.Option(False, "--no-resume", help="Refuse to continue an existing run in --out."),
     ship: bool = typer.Option(False, "--ship", help="Copy the exported model into the package's models/."),
+    init: Optional[Path] = typer.Option(None, "--init", help="Start a fresh detector run from this local "
+                                        "ultralytics checkpoint (e.g. the shipped models/rtdetr.pt)."),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
     from rich.console import Console
 
     from sourceseek.perception.training import train
 
-    options = {k: v for k, v in (("time_hours", time_hours), ("batch", batch)) if v is not None}
+    options = {k: v for k, v in (("time_hours", time_hours), ("batch", batch), ("init_weights", init))
+               if v is not None}
     if kind == "eca" and "batch" in options:
         options["batch_size"] = options.pop("batch")
     try:
@@ -353,8 +356,12 @@ def evaluate_cmd(
     out: Path = typer.Option(..., "--out", help="Folder for table1.md, table1.json, per_frame.csv, the plot."),
     background: Optional[List[str]] = typer.Option(None, "--background", help="Shipped name or image file "
                                                    "(repeatable; default: the paper's four backgrounds)."),
-    occlusion: str = typer.Option("both", "--occlusion", help="none | on | both (test-time occlusion bubbles)."),
-    frames: int = typer.Option(200, "--frames", help="Frames per background and occlusion setting."),
+    regime: Optional[List[str]] = typer.Option(None, "--regime", help="clean | occluded | mild | harsh | NAME@LEVEL "
+                                               "(NAME a camera-model effect such as defocus, motion_blur, noise, "
+                                               "low_light, jpeg; LEVEL 1 = its mild-preset value, 2 = harsh) | any "
+                                               "--degrade text; repeatable (default: clean, every effect at 1 and 2, "
+                                               "mild, harsh, occluded)."),
+    frames: int = typer.Option(100, "--frames", help="Frames per background and regime."),
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="Folder with yolo/rtdetr/eca.onnx "
                                               "(default: the shipped models)."),
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model."),
@@ -365,7 +372,8 @@ def evaluate_cmd(
         "; applied on top of the scenario's [degrade]", "")),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
-    """Table 1: RMSE (px) and ms/frame of YOLOv10, RT-DETR and the hybrid, per background, +/- occlusion."""
+    """Table 1: RMSE (px, also per axis), misses, gross errors and ms/frame of YOLOv10, RT-DETR and the hybrid,
+    per background, in the clean, degraded and occluded regimes."""
     from rich.console import Console
 
     from sourceseek.config import PAPER_BACKGROUNDS
@@ -373,9 +381,12 @@ def evaluate_cmd(
 
     console = Console()
     try:
-        cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS, occlusion=occlusion,
-                         n_frames=frames, seed=seed, threads=threads,
-                         models_dir=str(models_dir) if models_dir else None, batch_size=batch, degrade=degrade)
+        from sourceseek.perception.regimes import default_regimes
+
+        cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS,
+                         regimes=tuple(regime) if regime else default_regimes(), n_frames=frames, seed=seed,
+                         threads=threads, models_dir=str(models_dir) if models_dir else None, batch_size=batch,
+                         degrade=degrade)
         run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False, highlight=False),
                        force=force)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
@@ -532,7 +543,7 @@ def reproduce_cmd(
     priorities: str = typer.Option("flow,jump", "--priorities", help="priorities to compare on the starts behind "
                                    "the obstacle (comma-separated: flow, jump)"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
-    eval_frames: int = typer.Option(200, "--eval-frames", help="Table-1 frames per background and occlusion setting"),
+    eval_frames: int = typer.Option(40, "--eval-frames", help="Table-1 frames per background and regime"),
     workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),
     seed: int = typer.Option(0, "--seed", help="seed of the renderer and occlusions"),
     animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),

@@ -11,7 +11,8 @@ from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reprodu
 
 CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact"), t_final=1.0, eval_frames=6,
                       camera_rate_hz=20.0, workers=2, animations=False,
-                      saddle_comparison=False, random_starts=1)
+                      saddle_comparison=False, random_starts=1, degraded_loops=("harsh",),
+                      eval_regimes=("clean", "harsh", "occluded"))
 
 
 def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison():
@@ -22,6 +23,7 @@ def test_plan_covers_backgrounds_occlusions_detectors_and_the_smooth_comparison(
             assert f"{bg}__{det}" in names
             if det != "exact":
                 assert f"{bg}+occl__{det}" in names
+                assert {f"{bg}+mild__{det}", f"{bg}+harsh__{det}"} <= names  # the closed loop under both presets
     for tag in ("behind", "saddle"):
         for det in ("exact", "hybrid"):
             assert {f"{tag}__{det}__hybrid_controller", f"{tag}__{det}__smooth"} <= names
@@ -40,6 +42,7 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
     assert set(statuses.values()) == {"ok"}, statuses
     md = (tmp_path / "report.md").read_text()
     assert "Table 1" in md and "grassland" in md and "smooth baseline" in md
+    assert "camera harsh" in md and "Regimes side by side" in md
     assert "data:image/png;base64," in page.read_text()  # self-contained HTML
     # no temporary files anywhere: every write was atomic
     assert not [p for p in tmp_path.rglob(".*") if p.is_file()]

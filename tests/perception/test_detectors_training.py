@@ -50,12 +50,37 @@ def test_dataset_geometry_and_network_input(tiny_dataset):
     assert network_input_hw("yolo", (120, 200), 160, pad_rows=0) == (96, 160)  # exact x0.8, no padding
     assert network_input_hw("yolo", (120, 200), 160) == (128, 160)  # + 16 grey rows above and below
     assert network_input_hw("yolo", (120, 200), 128, pad_rows=0) == (96, 128)  # 77 rows padded to 96
-    assert network_input_hw("rtdetr", (120, 200), 128) == (128, 128)
+    assert network_input_hw("rtdetr", (120, 200), 160) == (128, 160)  # the same geometry as YOLOv10
     with pytest.raises(TrainError, match="data.yaml"):
         dataset_geometry(tiny_dataset / "nowhere")
 
 
+<<<<<<< HEAD
 @pytest.mark.slow
+=======
+def test_rtdetr_trains_letterboxed_as_served(tiny_dataset, yolo_config_dir):
+    """ultralytics' RTDETRDataset stretches 200 x 120 to a square; ours keeps the aspect ratio and pads
+    with grey rows, as YOLOv10 trains and as both are served (16 grey input rows above and below)."""
+    from ultralytics.cfg import get_cfg
+    from ultralytics.models.rtdetr.val import RTDETRDataset
+
+    from sourceseek.perception.training import letterbox_rtdetr_dataset_class
+
+    kw = dict(img_path=str(tiny_dataset / "images" / "train"), imgsz=160, augment=False, hyp=get_cfg(),
+              data={"names": {0: "robot"}, "channels": 3})
+    stretched, ours = RTDETRDataset(**kw), letterbox_rtdetr_dataset_class()(**kw)
+    assert stretched.load_image(0)[0].shape[:2] == (160, 160)
+    assert ours.load_image(0)[0].shape[:2] == (96, 160)  # x0.8 on both axes, like YOLOv10's input
+    item = ours[0]
+    img = item["img"].numpy()
+    assert img.shape == (3, 160, 160) and np.all(img[:, :32] == 114) and np.all(img[:, -32:] == 114)
+    # the box keeps the robot's aspect ratio; the stretch scales x by 0.64 and y by 1.067 (ratio 0.6)
+    w, h = item["bboxes"][0, 2:].tolist()
+    ws, hs = stretched[0]["bboxes"][0, 2:].tolist()
+    assert (w / h) * 0.6 == pytest.approx(ws / hs, rel=0.05)
+
+
+>>>>>>> 510419b (issue 10 perception: RT-DETR letterbox training/serving, benefit-vs-cost ECA on camera-model frames, evaluate by regime, reproduce under degraded cameras)
 @pytest.mark.parametrize("kind", ["yolo", "rtdetr"])
 def test_smoke_train_resume_export_and_serve(kind, tiny_dataset, yolo_config_dir, tmp_path):
     assert os.environ["YOLO_OFFLINE"] == "1"
@@ -98,6 +123,8 @@ def test_onnx_agrees_with_eager_ultralytics(kind, yolo_config_dir):
     if kind == "yolo":  # run the eager head the ONNX graph was exported with
         model.model.model[-1].end2end = det.metadata.get("head") == "one2one"
     imgsz = int(det.metadata["imgsz"])
+    if kind == "rtdetr" and det.geometry.preprocess == "letterbox":
+        imgsz = list(det.network_input_hw)  # ultralytics' RT-DETR predictor stretches to imgsz: give it ours
     g = det.geometry
     # our letterbox may add grey rows (pad_rows); give ultralytics the same canvas by padding the camera
     # image first (exact here: 20 camera rows = 16 input rows at x0.8, and bilinear taps line up)

@@ -24,27 +24,32 @@ needs_detectors = pytest.mark.skipif(not _shipped_detectors_present(),
                                      reason="shipped detectors (perception/models/{yolo,rtdetr}.onnx) not built yet")
 
 
-def test_oracle_rule_cases():
-    rule = OracleRule(tolerance_px=0.5, margin_px=0.25, miss_equivalent_px=2.0)
-    e_y = np.array([0.1, 0.6, 0.6, 2.0, INF, INF, 0.4, 3.0, INF, 15.0])
-    e_r = np.array([0.0, 0.3, 0.4, 1.7, 0.9, INF, INF, INF, 17.0, 3.0])
-    # 0: YOLO within tolerance -> YOLO even though RT-DETR is better
-    # 1: YOLO beyond tolerance, RT-DETR better by 0.3 > margin -> RT-DETR
-    # 2: better by only 0.2 < margin -> YOLO
-    # 3: better by 0.3 -> RT-DETR
-    # 4: YOLO misses (= 2 px), RT-DETR 0.9 px -> RT-DETR
-    # 5: both miss -> YOLO (cheaper)
-    # 6: RT-DETR misses, YOLO within tolerance -> YOLO
-    # 7: YOLO 3 px off, RT-DETR misses (= 2 px): a miss beats a wrong estimate -> RT-DETR
-    # 8: YOLO misses, RT-DETR 17 px off: the miss is better -> YOLO
-    # 9: both far off, RT-DETR less so -> RT-DETR
-    assert oracle_labels(e_y, e_r, rule).tolist() == [0, 1, 0, 1, 1, 0, 0, 1, 0, 1]
+def test_oracle_rule_benefit_against_cost():
+    # 6 ms extra at 0.05 px/ms: RT-DETR must be better by more than 0.3 px; a miss counts as 2 px
+    rule = OracleRule(miss_equivalent_px=2.0, px_per_ms=0.05, extra_ms=6.0)
+    assert rule.margin_px() == pytest.approx(0.3)
+    e_y = np.array([0.1, 0.6, 0.6, 2.0, INF, INF, 0.4, 3.0, INF, 15.0, 0.45])
+    e_r = np.array([0.0, 0.25, 0.35, 1.6, 0.9, INF, INF, INF, 17.0, 3.0, 0.1])
+    # 0: better by 0.1 < 0.3 -> YOLO (per-frame noise between two good estimates makes no label)
+    # 1: better by 0.35 -> RT-DETR; 2: by 0.25 -> YOLO; 3: by 0.4 -> RT-DETR
+    # 4: YOLO misses (= 2 px), RT-DETR 0.9 px -> RT-DETR; 5: both miss -> YOLO (cheaper)
+    # 6: RT-DETR misses -> YOLO; 7: YOLO 3 px off, RT-DETR misses (= 2 px) -> RT-DETR
+    # 8: YOLO misses, RT-DETR 17 px off: the miss is better -> YOLO; 9: both far off, RT-DETR less so -> RT-DETR
+    # 10: better by 0.35 -> RT-DETR
+    assert oracle_labels(e_y, e_r, rule).tolist() == [0, 1, 0, 1, 1, 0, 0, 1, 0, 1, 1]
+    # the price of a millisecond moves the margin: at 0.1 px/ms (0.6 px) frames 1, 3 and 10 go back to YOLO
+    dear = OracleRule(miss_equivalent_px=2.0, px_per_ms=0.1, extra_ms=6.0)
+    assert oracle_labels(e_y, e_r, dear).tolist() == [0, 0, 0, 0, 1, 0, 0, 1, 0, 1, 0]
     assert ECA_CLASSES == ("yolo", "rtdetr")
 
 
 def test_oracle_rule_validates():
-    with pytest.raises(EcaError, match="tolerance_px"):
-        OracleRule(tolerance_px=-1)
+    with pytest.raises(EcaError, match="px_per_ms"):
+        OracleRule(px_per_ms=-1)
+    with pytest.raises(EcaError, match="extra_ms"):
+        OracleRule(extra_ms=float("nan"))
+    with pytest.raises(EcaError, match="extra_ms unknown"):
+        OracleRule().margin_px()
     with pytest.raises(EcaError, match="shape"):
         oracle_labels(np.zeros(3), np.zeros(4))
 
@@ -69,6 +74,22 @@ def test_arch_counts_match_torch():
     assert n <= 300_000  # "a few hundred thousand parameters at most"
     out = model(torch.zeros((2, *arch.frame_hw, 3), dtype=torch.uint8))
     assert tuple(out.shape) == (2, 2)
+    plain = EcaArch(stats=False, hidden=0)
+    assert sum(p.numel() for p in build_torch_eca(plain).parameters()) == plain.count_params()
+    # the complexity measures respond to what they measure: noise raises the camera-resolution
+    # Laplacian, blur lowers it, darkening lowers the mean
+    rng = np.random.default_rng(0)
+    base = rng.integers(90, 160, size=(1, *arch.frame_hw, 3)).astype(np.float32)
+    from scipy.ndimage import gaussian_filter
+
+    smooth = gaussian_filter(base, sigma=(0, 3, 3, 0))
+    noisy = np.clip(smooth + rng.normal(0, 20, smooth.shape), 0, 255)
+    blurred = gaussian_filter(smooth, sigma=(0, 2, 2, 0))
+    dark = smooth * 0.4
+    st = {k: model.frame_stats(torch.from_numpy(v.astype(np.uint8)))[0].numpy()
+          for k, v in (("smooth", smooth), ("noisy", noisy), ("blurred", blurred), ("dark", dark))}
+    assert st["noisy"][4] > st["smooth"][4] > st["blurred"][4]
+    assert st["dark"][0] < st["smooth"][0]
     with pytest.raises(EcaError, match="pool"):
         EcaArch(frame_hw=(121, 200), pool=2)
 
@@ -104,6 +125,10 @@ def test_smoke_train_export_load_resume(tmp_path):
     assert m["n_val"] + m["n_train"] == 24
     assert 0.0 <= m["accuracy_vs_oracle"] <= 1.0
     assert m["onnx_max_abs_diff"] < 1e-4  # onnxruntime reproduces torch
+    assert 0.0 <= m["threshold"] <= 1.0 and len(m["threshold_sweep"]) > 3
+    assert m["rule"]["extra_ms"] > 0  # measured while labelling
+    z = np.load(tmp_path / "frames.npz")
+    assert set(z["degradation"].tolist()) - {""} <= {"noise", "blur", "lowlight", "saltpepper"}
     eca = EcaModel(res.onnx_path)
     frames = np.load(tmp_path / "frames.npz")["frames"][:5]
     p = eca.prob_rtdetr_batch(frames)
@@ -125,6 +150,7 @@ def test_smoke_train_export_load_resume(tmp_path):
     assert res2.metrics["epochs_done"] == 2 and res2.metrics["steps"] == 4
 
 
+<<<<<<< HEAD
 # Accuracy the shipped ECA must reach against the oracle on fresh frames (its held-out accuracy at
 # training time is in models/eca.md; this is a floor with room for sampling noise on 64 frames). It
 # must also stay within 5 points of the trivial "always YOLOv10" selector, which is strong here
@@ -135,24 +161,43 @@ SHIPPED_MIN_ACCURACY = 0.90
 @needs_detectors
 @pytest.mark.slow
 def test_shipped_eca_accuracy_vs_oracle_on_fresh_frames():
+=======
+def _shipped_eca_path():
+>>>>>>> 510419b (issue 10 perception: RT-DETR letterbox training/serving, benefit-vs-cost ECA on camera-model frames, evaluate by regime, reproduce under degraded cameras)
     from pathlib import Path
 
-    from sourceseek.perception.eca import (PAPER_BACKGROUNDS, default_eca_path, detector_positions, load_eca,
-                                           render_eca_frames)
+    from sourceseek.perception.eca import default_eca_path
 
     path = Path(MODELS_DIR) / "eca.onnx" if MODELS_DIR else default_eca_path()
     if not path.is_file():
         pytest.skip("shipped ECA not built yet")
-    eca = load_eca(path)
-    assert eca.input_shape == (120, 200, 3)
-    assert eca.arch.count_params() <= 300_000
-    rule = OracleRule(**eca.info["rule"])
-    data = render_eca_frames(64, backgrounds=list(PAPER_BACKGROUNDS), scale=2, seed=987_654, noise_fraction=0.5)
-    err = {k: position_errors_px(detector_positions(k, data.frames, models_dir=MODELS_DIR), data.positions_px)
-           for k in ECA_CLASSES}
-    labels = oracle_labels(err["yolo"], err["rtdetr"], rule)
-    pick = (eca.prob_rtdetr_batch(data.frames) >= eca.threshold).astype(int)
-    accuracy = float(np.mean(pick == labels))
-    always_yolo = float(np.mean(labels == 0))
-    assert accuracy >= SHIPPED_MIN_ACCURACY, (accuracy, labels.mean(), pick.mean())
-    assert accuracy >= always_yolo - 0.05, (accuracy, always_yolo)
+    return path
+
+
+@needs_detectors
+def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
+    """Easy: clean frames on the paper's backgrounds. Hard: the harsh low-light and blur regimes, where
+    YOLOv10 misses (checked on the same frames). The ECA must keep almost every easy frame on YOLOv10
+    and send most hard ones to RT-DETR; an ECA whose p_rtdetr is a per-background constant fails."""
+    from sourceseek.perception.eca import PAPER_BACKGROUNDS, detector_positions, load_eca
+    from sourceseek.perception.evaluate import render_condition
+
+    eca = load_eca(_shipped_eca_path())
+    easy, hard, truth = [], [], []
+    for i, bg in enumerate(PAPER_BACKGROUNDS):
+        easy.append(render_condition(bg, "clean", n_frames=8, scale=2, seed=4242 + i)[0])
+        for j, regime in enumerate(("lowlight@2", "blur@2")):
+            f, p = render_condition(bg, regime, n_frames=4, scale=2, seed=5252 + 10 * i + j)
+            hard.append(f)
+            truth.append(p)
+    easy, hard, truth = np.concatenate(easy), np.concatenate(hard), np.concatenate(truth)
+    est = detector_positions("yolo", hard, models_dir=MODELS_DIR)
+    yolo_fail = ~(position_errors_px(est, truth) <= 2.0)
+    assert yolo_fail.mean() >= 0.3, f"the hard frames are not hard for YOLOv10 (fails on {yolo_fail.mean():.0%})"
+    to_rtdetr_easy = float(np.mean(eca.prob_rtdetr_batch(easy) >= eca.threshold))
+    to_rtdetr_hard = float(np.mean(eca.prob_rtdetr_batch(hard) >= eca.threshold))
+    to_rtdetr_fail = float(np.mean(eca.prob_rtdetr_batch(hard[yolo_fail]) >= eca.threshold))
+    assert to_rtdetr_easy <= 0.05, to_rtdetr_easy
+    assert to_rtdetr_hard >= 0.4, to_rtdetr_hard
+    assert to_rtdetr_fail >= 0.7, to_rtdetr_fail
+

@@ -30,36 +30,81 @@ def test_summarize_metric_definitions():
     truth = np.array([[10.0, 10.0], [20.0, 20.0], [30.0, 30.0], [40.0, 40.0]])
     nan = [np.nan, np.nan]
     runs = {
-        # errors 0.3, 0.4, miss, 2.0
-        "yolo": _run([[10.3, 10], [20, 20.4], nan, [42, 40]], ["yolo"] * 4, [1, 2, 3, 4]),
+        # errors 0.3 (x), 0.4 (y), miss, 3.0 (x)
+        "yolo": _run([[10.3, 10], [20, 20.4], nan, [43, 40]], ["yolo"] * 4, [1, 2, 3, 4]),
         # errors 0.1, 0.1, 0.2, 0.1
         "rtdetr": _run([[10.1, 10], [20, 20.1], [30.2, 30], [40.1, 40]], ["rtdetr"] * 4, [5, 5, 5, 5]),
         # ECA picks rtdetr on frames 2 and 3 (p >= 0.5)
         "hybrid": _run([[10.3, 10], [20, 20.4], [30.2, 30], [40.1, 40]], ["yolo", "yolo", "rtdetr", "rtdetr"],
                        [1, 1, 6, 6], prob=[0.1, 0.2, 0.9, 0.6]),
     }
-    m = summarize(runs, truth, OracleRule(tolerance_px=0.5, margin_px=0.25, miss_equivalent_px=2.0))
+    m = summarize(runs, truth, OracleRule(miss_equivalent_px=2.0, px_per_ms=0.05, extra_ms=4.4))
     y = m["yolo"]
     assert y["miss_rate"] == pytest.approx(0.25) and y["n_estimates"] == 3
-    assert y["rmse_px"] == pytest.approx(np.sqrt((0.3 ** 2 + 0.4 ** 2 + 2.0 ** 2) / 3))
-    assert y["gross_rate"] == pytest.approx(1 / 3)
+    assert y["rmse_px"] == pytest.approx(np.sqrt((0.3 ** 2 + 0.4 ** 2 + 3.0 ** 2) / 3))
+    # per axis: x errors 0.3, 0, 3.0; y errors 0, 0.4, 0 (over the 3 estimates)
+    assert y["rmse_x_px"] == pytest.approx(np.sqrt((0.09 + 9.0) / 3))
+    assert y["rmse_y_px"] == pytest.approx(np.sqrt(0.16 / 3))
+    assert y["rmse_px"] ** 2 == pytest.approx(y["rmse_x_px"] ** 2 + y["rmse_y_px"] ** 2)
+    assert y["gross_rate"] == pytest.approx(1 / 3)  # one of 3 estimates > 2 px
+    assert y["fail_rate"] == pytest.approx(2 / 4)  # the miss and the gross error, of 4 frames
     assert y["ms_mean"] == pytest.approx(2.5)
     assert m["rtdetr"]["rmse_px"] == pytest.approx(np.sqrt((0.01 + 0.01 + 0.04 + 0.01) / 4))
+    assert m["rtdetr"]["gross_rate"] == 0.0
     h = m["hybrid"]
     assert h["share"] == {"yolo": 0.5, "rtdetr": 0.5}
-    # oracle labels: frame 0, 1 YOLO (within tolerance), 2 RT-DETR (YOLO missed), 3 RT-DETR (2.0 vs 0.1)
-    assert h["oracle_share_rtdetr"] == pytest.approx(0.5)
-    assert h["eca_accuracy"] == pytest.approx(1.0)
+    # labels (margin 0.22 px): frame 0 (0.2 better: less than the margin) YOLO, 1 (0.3 better) RT-DETR,
+    # 2 (YOLO missed) RT-DETR, 3 (3.0 vs 0.1) RT-DETR; the ECA picked 2 and 3
+    assert h["oracle_share_rtdetr"] == pytest.approx(0.75)
+    assert h["eca_accuracy"] == pytest.approx(0.75)
+    assert h["eca_precision"] == pytest.approx(1.0) and h["eca_recall"] == pytest.approx(2 / 3)
     o = m["oracle"]
-    assert o["rmse_px"] == pytest.approx(np.sqrt((0.09 + 0.16 + 0.04 + 0.01) / 4))
+    assert o["rmse_px"] == pytest.approx(np.sqrt((0.09 + 0.01 + 0.04 + 0.01) / 4))
     assert o["ms_mean"] == pytest.approx(2.5 + 5.0)
 
 
 def test_eval_config_validates():
-    with pytest.raises(ValueError, match="occlusion"):
-        EvalConfig(occlusion="sometimes")
+    with pytest.raises(ValueError, match="regime 'sometimes'.*unknown preset"):
+        EvalConfig(regimes=("clean", "sometimes"))
+    with pytest.raises(ValueError, match="level must be in"):
+        EvalConfig(regimes=("defocus@3",))
+    with pytest.raises(ValueError, match="unknown degradation 'blurr'"):
+        EvalConfig(regimes=("blurr@1",))
+    with pytest.raises(ValueError, match="twice"):
+        EvalConfig(regimes=("defocus@2", "defocus@2.0"))
     with pytest.raises(ValueError, match="estimators"):
         EvalConfig(estimators=("hybrid",))
+
+
+def test_regime_strings():
+    from sourceseek.perception.regimes import default_regimes, parse_regime, regime_model
+
+    assert parse_regime("defocus@1").text == "defocus=0.5" and parse_regime("defocus@2").text == "defocus=1"
+    assert parse_regime("motion_blur@2").text == "motion_blur=10ms"
+    assert parse_regime("jpeg@1.5").text == "jpeg=55"  # between the mild (80) and harsh (30) quality
+    assert parse_regime("defocus@2").name == "defocus@2" and parse_regime("occluded").text == "occlusion=3"
+    assert regime_model("harsh").to_text() == regime_model("harsh").to_text() != "clean"
+    assert regime_model("clean").is_identity and regime_model("occluded").occlusion_active
+    assert parse_regime("jpeg=30,defocus=0.5").kind == "custom"
+    regs = default_regimes()
+    assert regs[0] == "clean" and regs[-1] == "occluded" and "mild" in regs and "harsh" in regs
+    assert all(parse_regime(r) for r in regs) and len(regs) == len(set(regs))
+
+
+def test_regimes_render_what_they_name():
+    from sourceseek.perception.evaluate import render_condition
+
+    clean, pos = render_condition("grassland", "clean", n_frames=3, scale=2, seed=1)
+    again, _ = render_condition("grassland", "clean", n_frames=3, scale=2, seed=1)
+    assert np.array_equal(clean, again)  # deterministic
+    dark, pos2 = render_condition("grassland", "low_light@2", n_frames=3, scale=2, seed=1)
+    assert np.array_equal(pos, pos2)  # same positions, only the camera differs
+    assert dark.mean() < 0.6 * clean.mean()  # half the light
+    blur, _ = render_condition("grassland", "defocus@2", n_frames=3, scale=2, seed=1)
+    lap = lambda f: np.abs(np.diff(f.astype(float), 2, axis=2)).mean()  # noqa: E731
+    assert lap(blur) < 0.8 * lap(clean)
+    occl, _ = render_condition("grassland", "occluded", n_frames=3, scale=2, seed=1)
+    assert not np.array_equal(occl, clean)
 
 
 # Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
@@ -73,29 +118,34 @@ needs_all = pytest.mark.skipif(
 @needs_all
 @pytest.mark.slow
 def test_small_evaluation_end_to_end(tmp_path):
-    cfg = EvalConfig(backgrounds=("grassland",), occlusion="both", n_frames=8, batch_size=4, warmup=1,
+    regimes = ("clean", "harsh", "occluded")
+    cfg = EvalConfig(backgrounds=("grassland",), regimes=regimes, n_frames=6, batch_size=4, warmup=1,
                      models_dir=MODELS_DIR)
     logs: list[str] = []
     res = run_evaluation(cfg, out=tmp_path, log=logs.append)
-    for f in ("table1.md", "table1.json", "per_frame.csv", "error_vs_position.png"):
+    for f in ("table1.md", "table1.json", "per_frame.csv", "error_vs_position.png", "accuracy_vs_time.png"):
         assert (tmp_path / f).is_file(), f
     data = json.loads((tmp_path / "table1.json").read_text())
-    assert set(data["conditions"]) == {"grassland", "grassland+occl"}
-    agg = data["aggregates"]["clean grassland"]["metrics"]
-    h = agg["hybrid"]
+    assert set(data["conditions"]) == {"grassland", "grassland+harsh", "grassland+occluded"}
+    aggs = data["aggregates"]
+    assert {f"regime {r}" for r in regimes} <= set(aggs)
+    assert "clean grassland" in aggs and any(k.startswith("degraded") for k in aggs)
+    h = aggs["clean grassland"]["metrics"]["hybrid"]
     assert h["share"]["yolo"] + h["share"]["rtdetr"] == pytest.approx(1.0)
     assert 0.0 <= h["eca_accuracy"] <= 1.0
     assert h["ms_mean"] > 0 and h["ms_p95"] >= h["ms_mean"] * 0.5
     # the RMSE in the JSON is the one recomputed from the per-frame CSV
     rows = [r for r in csv.DictReader((tmp_path / "per_frame.csv").open()) if r["condition"] == "grassland"]
     errs = np.array([float(r["yolo_err_px"]) for r in rows if r["yolo_err_px"] != "miss"])
-    assert agg["yolo"]["rmse_px"] == pytest.approx(np.sqrt(np.mean(errs ** 2)), rel=1e-3)
-    assert "RMSE px" in (tmp_path / "table1.md").read_text()
+    assert aggs["clean grassland"]["metrics"]["yolo"]["rmse_px"] == pytest.approx(np.sqrt(np.mean(errs ** 2)),
+                                                                                 rel=1e-3)
+    md = (tmp_path / "table1.md").read_text()
+    assert "Regimes side by side" in md and "harsh" in md and "RMSE px (x / y)" in md
     assert res["throughput"]["hybrid"]["frames_per_s_batched"] > 0
     # a rerun resumes from the cached conditions
     logs.clear()
     run_evaluation(cfg, out=tmp_path, log=logs.append)
-    assert sum("resumed" in line for line in logs) == 2
+    assert sum("resumed" in line for line in logs) == 3
 
 
 def test_threshold_sweep_reselects_from_recorded_runs():
@@ -109,6 +159,12 @@ def test_threshold_sweep_reselects_from_recorded_runs():
     sweep = {r["threshold"]: r for r in threshold_sweep(runs, truth, thresholds=(0.0, 0.5, 1.01))}
     assert sweep[0.0]["share_rtdetr"] == 1.0 and sweep[0.0]["ms_estimated"] == pytest.approx(8.5)
     assert sweep[0.0]["rmse_px"] == pytest.approx(np.sqrt((0.01 + 0.09) / 2))
+    # at 0.5 the ECA's picks: RT-DETR on frame 0 (0.1 px), YOLO on frame 1 (0.1 px)
+    assert sweep[0.5]["rmse_px"] == pytest.approx(0.1) and sweep[0.5]["share_rtdetr"] == 0.5
+    # random routing at the same share: sqrt(0.5 mse_yolo + 0.5 mse_rtdetr)
+    mse_y, mse_r = (1.0 + 0.01) / 2, (0.01 + 0.09) / 2
+    assert sweep[0.5]["random_routing_rmse_px"] == pytest.approx(np.sqrt(0.5 * mse_y + 0.5 * mse_r))
+    assert sweep[1.01]["share_rtdetr"] == 0.0 and sweep[1.01]["gross_rate"] == 0.0
     assert sweep[1.01]["share_rtdetr"] == 0.0 and sweep[1.01]["rmse_px"] == pytest.approx(np.sqrt((1 + 0.01) / 2))
     assert sweep[0.5]["share_rtdetr"] == 0.5 and sweep[0.5]["ms_estimated"] == pytest.approx(0.5 + 5.0)
     assert sweep[0.5]["rmse_px"] == pytest.approx(0.1)

@@ -23,7 +23,8 @@ if TYPE_CHECKING:  # annotations only: camera.ClosedLoopResult.plot imports this
 
 __all__ = ["MODEL_COLOURS", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation", "write_run_outputs"]
 
-MODEL_COLOURS = {"yolo": "tab:orange", "rtdetr": "tab:cyan", "exact": "tab:green", "noisy": "tab:purple"}
+MODEL_COLOURS = {"yolo": "tab:blue", "rtdetr": "tab:green", "exact": "tab:gray", "noisy": "tab:purple"}
+"""Perceived-path colours by the model that produced each estimate (the paper's Fig. 4: blue YOLOv10, green RT-DETR)."""
 
 
 def _plt():
@@ -97,8 +98,8 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
             sel = ok & (models == name)
             # dashed: consecutive frames of the same model joined; gaps where another model ran
             Y = np.where(sel[:, None], M, np.nan)
-            ax.plot(Y[:, 0], Y[:, 1], ls="--", lw=0.5, alpha=0.75, color=MODEL_COLOURS.get(name, "m"), zorder=4,
-                    label=f"perceived ({name}, {int(sel.sum())} frames)")
+            ax.plot(Y[:, 0], Y[:, 1], ls="--", lw=0.9, marker=".", ms=1.8, alpha=0.85,
+                    color=MODEL_COLOURS.get(name, "m"), zorder=4, label=f"perceived ({name}, {int(sel.sum())} frames)")
         miss = ~ok
         if miss.any():
             T = fa["true_px"][miss]

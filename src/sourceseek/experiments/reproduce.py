@@ -82,6 +82,7 @@ class EvalJob:
     seed: int
     models_dir: str | None = None
     degrade: str = "clean"
+    regimes: tuple[str, ...] | None = None  # None: sourceseek.perception.regimes.default_regimes()
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ class ReproduceConfig:
     priorities: tuple[str, ...] = ("flow", "jump")
     t_final: float = 60.0
     seed: int = 0
-    eval_frames: int = 200
+    eval_frames: int = 40
     backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
     detectors: tuple[str, ...] = LOOP_DETECTORS
     behind_start_px: tuple[float, float] = (10.0, 30.0)
@@ -108,6 +109,8 @@ class ReproduceConfig:
     degrade: str = "clean"  # the world's camera model for every run and Table 1 (parse_degrade text)
     sweeps: tuple[str, ...] = ()  # sweep spec files to run into <out>/sweeps/<name> (see sourceseek sweep)
     sweep_max_runs: int | None = None  # per sweep and invocation (None = all); rerun to continue
+    degraded_loops: tuple[str, ...] = ("mild", "harsh")  # closed loop also under these camera models, every source
+    eval_regimes: tuple[str, ...] | None = None  # Table 1's regimes (None: all of perception.regimes)
 
     def __post_init__(self):
         from ..world.scenario import ScenarioError
@@ -133,6 +136,8 @@ class ReproduceConfig:
         for pr in self.priorities:
             if pr not in ("flow", "jump"):
                 raise ScenarioError("priorities", f"unknown priority {pr!r}", 'use "flow" and/or "jump"')
+        for text in self.degraded_loops:
+            parse_degrade(text, field_name="degraded_loops")
 
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
@@ -148,9 +153,9 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
     over = tuple((str(k), v) for k, v in config.loop_overrides)
 
     def job(name, det, bg, occ, *, start_px=start, baseline=None, animation=False, snapshots=0, loop="robust",
-            priority=None):
+            priority=None, scen_toml=None):
         return LoopJob(name=name + loop_suffix(loop) + (f"__{priority}_priority" if priority else ""),
-                       scenario_toml=toml, detector=det, background=bg, occlusion=occ,
+                       scenario_toml=scen_toml or toml, detector=det, background=bg, occlusion=occ,
                        start_px=tuple(start_px), baseline=baseline, camera_rate_hz=float(config.camera_rate_hz),
                        seed=int(config.seed), t_final=float(config.t_final),
                        animation=animation, snapshots=snapshots, models_dir=config.models_dir, loop=loop,
@@ -168,6 +173,15 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                     anim = config.animations and first and det == "hybrid" and bg == config.backgrounds[0]
                     jobs.append(job(name.replace("/", "__"), det, bg, occ, animation=anim, loop=loop,
                                     snapshots=4 if (first and occ and det == "hybrid") else 0))
+            if loop != main_loop:
+                continue
+            for text in config.degraded_loops:  # the closed loop under degraded cameras, every camera source
+                deg_toml = sc.replace(degrade=sc.degrade.with_text(text)).to_toml()
+                for det in config.detectors:
+                    if det == "exact":
+                        continue  # no camera: the degradation changes nothing
+                    jobs.append(job(f"{bg}+{_loop_tag(text)}__{det}", det, bg, False, scen_toml=deg_toml, loop=loop,
+                                    snapshots=3 if det == "hybrid" else 0))
     bg0 = config.backgrounds[0]
     behind = {"behind": config.behind_start_px}
     if stalling_start_px is not None:
@@ -197,13 +211,19 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                 jobs.append(job(f"random{i:02d}{'+occl' if occ else ''}__hybrid", "hybrid", bg0, occ,
                                 start_px=(float(p[0]), float(p[1]))))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
-                 seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.model.to_text())
+                 seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.model.to_text(),
+                 regimes=tuple(config.eval_regimes) if config.eval_regimes else None)
     return ev, jobs
 
 
 def loop_suffix(loop: str) -> str:
     """Folder-name suffix of a loop's runs: none for the robust loop (the names of earlier versions)."""
     return "" if loop == "robust" else f"__{loop}"
+
+
+def _loop_tag(text: str) -> str:
+    """A folder-name tag for a camera-model text ("harsh" -> "harsh", "jpeg=30" -> "jpeg-30")."""
+    return "".join(c if c.isalnum() or c in "_-" else "-" for c in text)
 
 
 def stalling_start(out: Path, config: ReproduceConfig, scenario: Scenario | None = None) -> tuple[float, float]:
@@ -299,8 +319,10 @@ def run_eval_job(job: EvalJob, folder: Path) -> dict:
     _limit_threads()
     from ..perception.evaluate import EvalConfig, run_evaluation
 
-    cfg = EvalConfig(backgrounds=job.backgrounds, occlusion="both", n_frames=job.n_frames, seed=job.seed,
-                     threads=1, models_dir=job.models_dir, degrade=job.degrade)
+    from ..perception.regimes import default_regimes
+
+    cfg = EvalConfig(backgrounds=job.backgrounds, n_frames=job.n_frames, seed=job.seed, threads=1,
+                     models_dir=job.models_dir, degrade=job.degrade, regimes=job.regimes or default_regimes())
     res = run_evaluation(cfg, out=folder, resume=True, log=lambda s: None)
     return {"table1_md": str(folder / "table1.md"), "aggregates": res.get("aggregates")}
 
@@ -467,12 +489,16 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                       "while the other worker process runs closed-loop jobs, so they are higher than the idle-machine "
                       "figures in benchmarks/RESULTS.md:")
         text = t1.read_text(encoding="utf-8")
-        rep.markdown(text.split("## Per condition")[0].replace("# Table 1: perception accuracy and time", "", 1),
-                     shift=1)
+        rep.markdown(text.split("## Per regime")[0].split("## Per condition")[0].replace(
+            "# Table 1: perception accuracy and time, clean, degraded and occluded", "", 1), shift=1)
         rep.paragraph(f"Per-condition tables: {t1.relative_to(out).as_posix()}.")
         png = out / "runs" / "table1" / "error_vs_position.png"
         if png.is_file():
             rep.figure(png.relative_to(out), "Perception error against position (static frames)")
+        png = out / "runs" / "table1" / "accuracy_vs_time.png"
+        if png.is_file():
+            rep.figure(png.relative_to(out), "Accuracy against time: the single models, the hybrid and its ECA "
+                       "threshold sweep (degraded and clean frames)")
     else:
         rep.paragraph("Table 1 evaluation did not finish (see outcomes.json).")
 
@@ -513,6 +539,33 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                 gif = out / "runs" / hyb / "camera.gif"
                 if gif.is_file():
                     rep.paragraph(f"Animation of the camera view: {gif.relative_to(out).as_posix()}")
+
+    if config.degraded_loops:
+        from ..world.camera_model import PRESET_TEXT, parse_degrade
+
+        rep.heading("Fig. 4 under camera degradations: the closed loop with every position source")
+        rep.paragraph("Camera models (the world's camera model, `--degrade` text): " + "; ".join(
+            f"{t}: {PRESET_TEXT.get(t) or parse_degrade(t).to_text()}" for t in config.degraded_loops)
+            + ". The perceived path is coloured by the detector that produced each frame's estimate (blue YOLOv10, "
+            "green RT-DETR), as in the paper's Fig. 4; red crosses are frames without an estimate.")
+        sfx = loop_suffix(config.loops[0])
+        for text in config.degraded_loops:
+            preset = _loop_tag(text)
+            for bg in config.backgrounds:
+                rows = []
+                for det in config.detectors:
+                    name = f"{bg}+{preset}__{det}{sfx}"
+                    if name in by_name:
+                        rows.append(_loop_row(DETECTOR_LABELS.get(det, det), _summary(out, name)))
+                if not rows:
+                    continue
+                rep.table(_LOOP_HEADER, rows, caption=f"{bg}, camera {preset}")
+                fig = out / "runs" / f"{bg}+{preset}__hybrid{sfx}" / "trajectory.png"
+                if fig.is_file():
+                    rep.figure(fig.relative_to(out), f"{bg}, camera {preset}: hybrid perception in the loop")
+                snap = out / "runs" / f"{bg}+{preset}__hybrid{sfx}" / "snapshots.png"
+                if snap.is_file() and bg == config.backgrounds[0]:
+                    rep.figure(snap.relative_to(out), f"{bg}, camera {preset}: camera view at several instants")
 
     rep.heading("Hybrid controller vs smooth baseline from behind the obstacle")
     rep.paragraph(

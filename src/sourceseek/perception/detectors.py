@@ -6,9 +6,10 @@ that fixes the whole geometry, so serving needs nothing but numpy and onnxruntim
 * ``image_hw``  — (H, W) of the camera image it expects: the map (60 x 100 px) rendered by
   :class:`sourceseek.world.Camera` at ``render_scale`` (2 -> 120 x 200);
 * ``input_hw``  — (H, W) of the network input;
-* ``preprocess`` — ``"letterbox"`` (YOLOv10: aspect-preserving resize, centred grey padding,
-  as ultralytics trains it) or ``"stretch"`` (RT-DETR: ultralytics trains and predicts it on an
-  image stretched to a square, so we do the same and undo each axis separately);
+* ``preprocess`` — ``"letterbox"`` (both shipped detectors: aspect-preserving resize, centred grey
+  padding, as ultralytics trains YOLO and as ``training.LetterboxRTDETRTrainer`` trains RT-DETR) or
+  ``"stretch"`` (ultralytics' own RT-DETR training stretches every image to a square; a model
+  trained that way is served the same way, each axis undone separately);
 * ``boxes``     — the output layout, (B, K, 6) either ``xyxy_input_px`` (YOLOv10 one-to-one
   head) or ``cxcywh_normalized`` (RT-DETR decoder), then score and class.
 

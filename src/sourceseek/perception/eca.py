@@ -5,18 +5,30 @@ a = (0, 1) (RT-DETR, the robust one). It is a stack of 3x3 convolutions with ReL
 pooling, a global average pool and one linear layer giving two logits; softmax gives
 ``p_rtdetr`` and the frame goes to RT-DETR when ``p_rtdetr >= threshold``.
 
-**Labels (the oracle, :class:`OracleRule`).** For each training frame with known robot position
-p (map px), both detectors run and their Euclidean position errors e_yolo, e_rtdetr (px) are
-measured. A miss (no estimate, or an off-map one) counts as an error of ``miss_equivalent_px``
-(2 px): in the closed loop a miss is bridged by dead reckoning, so it is better than a wrong
-estimate far away, but worse than a usable one. The label is RT-DETR iff
+**Labels: benefit against cost (the oracle, :class:`OracleRule`).** For each training frame with
+known robot position p (map px), both detectors run and their Euclidean position errors e_yolo,
+e_rtdetr (px) and their times are measured. A miss (no estimate, or an off-map one) counts as an
+error of ``miss_equivalent_px`` (2 px, the gross-error threshold: in the closed loop a miss is
+bridged by dead reckoning, so it is better than a wrong estimate far away, but no better than a
+gross error). The label is RT-DETR iff its benefit is worth its cost:
 
-* e_yolo > tolerance_px (0.5 px) **and** e_rtdetr < e_yolo - margin_px (0.25 px),
+    e_yolo - e_rtdetr > px_per_ms * extra_ms
 
-i.e. the fast model is kept unless it is wrong by more than the tolerance and the slow model is
-clearly better. So RT-DETR is picked when YOLOv10 misses and RT-DETR is within 1.75 px, or when
-YOLOv10 is off by more than 0.5 px and RT-DETR is 0.25 px better (a miss of RT-DETR counting as
-2 px); both missing gives YOLOv10.
+where ``extra_ms`` is RT-DETR's extra time per frame over YOLOv10 (measured while labelling) and
+``px_per_ms`` (0.05 px/ms) what a millisecond is worth; with RT-DETR ~6 ms slower the margin is
+~0.3 px, so per-frame noise in the errors of two good estimates (~0.1 px) never makes a label,
+while a YOLOv10 miss or gross error that RT-DETR avoids always does.
+
+**Frames.** Half clean, half through the world's camera model (:mod:`sourceseek.perception.regimes`):
+one effect (motion blur, defocus, sensor noise, low light, contrast, haze, glare, JPEG, shadow or
+haze band) or all of them at once, at a level between 0 and the harsh preset's, so the ECA sees
+where each degradation starts to matter; occlusions are test-time only, as in the paper.
+
+**Inputs.** The CNN sees the frame at map resolution; with ``EcaArch.stats`` it also gets six
+complexity measures computed from the frame inside the graph (log of: luminance mean and std,
+mean absolute horizontal/vertical gradient and Laplacian at camera resolution, the Laplacian at map
+resolution): noise raises the camera-resolution Laplacian, blur lowers it, low light lowers the
+mean and std. They are standardised with the training set's mean and std (stored in the graph).
 
 **Runtime.** Inference runs the exported ONNX graph with onnxruntime, no torch. The graph takes
 the raw uint8 frame (N, H, W, 3) and does the cast, the /255 scaling and an average-pool
@@ -51,6 +63,8 @@ __all__ = [
     "EcaModel",
     "EcaTrainResult",
     "oracle_labels",
+    "routing_sweep",
+    "benefit_px",
     "position_errors_px",
     "build_torch_eca",
     "export_eca_onnx",
@@ -60,7 +74,6 @@ __all__ = [
     "EcaFrames",
     "render_eca_frames",
     "detector_positions",
-    "train_noise_levels",
     "default_occlusion",
     "default_training_backgrounds",
     "paper_backgrounds",
@@ -88,28 +101,46 @@ class EcaError(SourceseekError, ValueError):
 
 @dataclass(frozen=True)
 class OracleRule:
-    """The per-frame oracle that labels which detector *should* have run (see the module docstring).
+    """The per-frame benefit-against-cost label (see the module docstring).
 
-    tolerance_px: YOLOv10's error (px, Euclidean) it may have before RT-DETR is considered.
-    margin_px: how much smaller RT-DETR's error must be (px) to count as "clearly better".
     miss_equivalent_px: the error a miss (no or off-map estimate) counts as (px).
+    px_per_ms: what one millisecond of extra computation is worth, in px of position error.
+    extra_ms: RT-DETR's extra time per frame over YOLOv10 (ms); None: measured when labelling.
+    RT-DETR iff e_yolo - e_rtdetr > px_per_ms * extra_ms.
     """
 
-    tolerance_px: float = 0.5
-    margin_px: float = 0.25
     miss_equivalent_px: float = 2.0
+    px_per_ms: float = 0.05
+    extra_ms: float | None = None
 
     def __post_init__(self):
-        for name in ("tolerance_px", "margin_px", "miss_equivalent_px"):
-            v = float(getattr(self, name))
+        for name in ("miss_equivalent_px", "px_per_ms") + (("extra_ms",) if self.extra_ms is not None else ()):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                v = float("nan")
             if not math.isfinite(v) or v < 0:
-                raise EcaError(f"OracleRule.{name}: must be a finite number >= 0, got {v!r}. "
-                               f"Fix: pass a distance in pixels such as 0.5")
+                raise EcaError(f"OracleRule.{name}: must be a finite number >= 0, got {getattr(self, name)!r}. "
+                               f"Fix: pass e.g. " + {"miss_equivalent_px": "2.0 (px)", "px_per_ms": "0.05 (px/ms)",
+                                                     "extra_ms": "6.0 (ms)"}[name])
             object.__setattr__(self, name, v)
 
+    def margin_px(self, extra_ms: float | None = None) -> float:
+        """The error reduction (px) RT-DETR must bring to be worth ``extra_ms`` (default: the rule's)."""
+        ms = self.extra_ms if extra_ms is None else float(extra_ms)
+        if ms is None:
+            raise EcaError("OracleRule.margin_px: extra_ms unknown. Fix: pass the measured extra ms of RT-DETR")
+        return self.px_per_ms * max(ms, 0.0)
+
+    def with_extra_ms(self, extra_ms: float) -> "OracleRule":
+        return dataclasses.replace(self, extra_ms=float(extra_ms))
+
     def describe(self) -> str:
-        return (f"RT-DETR iff e_yolo > {self.tolerance_px:g} px and e_rtdetr < e_yolo - {self.margin_px:g} px, "
-                f"a miss counting as an error of {self.miss_equivalent_px:g} px; otherwise YOLOv10")
+        ms = f"{self.extra_ms:.2f} ms" if self.extra_ms is not None else "extra_ms (measured)"
+        m = f" = {self.margin_px():.3f} px" if self.extra_ms is not None else ""
+        return (f"RT-DETR iff e_yolo - e_rtdetr > {self.px_per_ms:g} px/ms x {ms}{m}, a miss counting as an error "
+                f"of {self.miss_equivalent_px:g} px; otherwise YOLOv10")
 
 
 def position_errors_px(estimates_px: np.ndarray, truth_px: np.ndarray) -> np.ndarray:
@@ -121,18 +152,31 @@ def position_errors_px(estimates_px: np.ndarray, truth_px: np.ndarray) -> np.nda
     return err
 
 
-def oracle_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: OracleRule = OracleRule()) -> np.ndarray:
-    """Oracle labels (0 = YOLOv10, 1 = RT-DETR) from both detectors' errors (px; inf = no estimate)."""
+def oracle_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: OracleRule = OracleRule(extra_ms=6.0),
+                  *, extra_ms: float | None = None) -> np.ndarray:
+    """Oracle labels (0 = YOLOv10, 1 = RT-DETR) from both detectors' errors (px; inf = no estimate):
+    RT-DETR iff ``e_yolo - e_rtdetr > rule.margin_px(extra_ms)``, misses counted as ``miss_equivalent_px``."""
     ey = np.asarray(err_yolo_px, dtype=float)
     er = np.asarray(err_rtdetr_px, dtype=float)
     if ey.shape != er.shape:
         raise EcaError(f"oracle_labels: error arrays differ in shape {ey.shape} vs {er.shape}")
+    return (benefit_px(ey, er, rule) > rule.margin_px(extra_ms)).astype(np.int64)
+
+
+def benefit_px(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: OracleRule = OracleRule()) -> np.ndarray:
+    """e_yolo - e_rtdetr per frame (px), a miss counted as ``rule.miss_equivalent_px``."""
+    ey = np.asarray(err_yolo_px, dtype=float)
+    er = np.asarray(err_rtdetr_px, dtype=float)
     ey = np.where(np.isfinite(ey), ey, rule.miss_equivalent_px)
     er = np.where(np.isfinite(er), er, rule.miss_equivalent_px)
-    return ((ey > rule.tolerance_px) & (er < ey - rule.margin_px)).astype(np.int64)
+    return ey - er
 
 
 # --------------------------------------------------------------------------- architecture
+
+
+N_FRAME_STATS = 6
+"""Complexity measures the ECA computes from the frame (see the module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -140,12 +184,16 @@ class EcaArch:
     """ECA architecture. frame_hw: the camera frame (H, W) it takes (px of the rendered image);
     pool: average-pool factor applied first (frame px per ECA px; 2 maps a scale-2 frame to map
     resolution); widths: output channels of the 3x3 conv stages, each followed by 2x2 max pooling
-    except the last (which is followed by a global average pool); convs_per_stage: 3x3 convs per stage."""
+    except the last (which is followed by a global average pool); convs_per_stage: 3x3 convs per stage;
+    stats: also feed the six frame complexity measures to the head; hidden: width of a hidden layer
+    of the head (0: a single linear layer)."""
 
     frame_hw: tuple[int, int] = (120, 200)
     pool: int = 2
     widths: tuple[int, ...] = (8, 16, 32, 32)
     convs_per_stage: tuple[int, ...] = (1, 1, 1, 1)
+    stats: bool = True
+    hidden: int = 32
 
     def __post_init__(self):
         fh = tuple(int(v) for v in self.frame_hw)
@@ -159,15 +207,25 @@ class EcaArch:
         if int(self.pool) < 1 or fh[0] % int(self.pool) or fh[1] % int(self.pool):
             raise EcaError(f"EcaArch.pool: {self.pool!r} must be >= 1 and divide the frame size {fh}")
         object.__setattr__(self, "pool", int(self.pool))
+        if int(self.hidden) < 0:
+            raise EcaError(f"EcaArch.hidden: must be >= 0, got {self.hidden!r}")
+        object.__setattr__(self, "hidden", int(self.hidden))
+        object.__setattr__(self, "stats", bool(self.stats))
 
     def to_dict(self) -> dict[str, Any]:
         return {"frame_hw": list(self.frame_hw), "pool": self.pool, "widths": list(self.widths),
-                "convs_per_stage": list(self.convs_per_stage)}
+                "convs_per_stage": list(self.convs_per_stage), "stats": self.stats, "hidden": self.hidden}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "EcaArch":
+        # files written before the stats/hidden head have neither key
         return cls(frame_hw=tuple(d["frame_hw"]), pool=int(d["pool"]), widths=tuple(d["widths"]),
-                   convs_per_stage=tuple(d["convs_per_stage"]))
+                   convs_per_stage=tuple(d["convs_per_stage"]), stats=bool(d.get("stats", False)),
+                   hidden=int(d.get("hidden", 0)))
+
+    @property
+    def head_inputs(self) -> int:
+        return self.widths[-1] + (N_FRAME_STATS if self.stats else 0)
 
     def count_params(self) -> int:
         n, c = 0, 3
@@ -175,10 +233,13 @@ class EcaArch:
             for _ in range(k):
                 n += c * w * 9 + w
                 c = w
-        return n + c * 2 + 2
+        f = self.head_inputs
+        if self.hidden:
+            return n + f * self.hidden + self.hidden + self.hidden * 2 + 2
+        return n + f * 2 + 2
 
     def count_macs(self) -> int:
-        """Multiply-accumulates of one forward pass (convolutions and the linear layer)."""
+        """Multiply-accumulates of one forward pass (convolutions and the head)."""
         h, w_ = self.frame_hw[0] // self.pool, self.frame_hw[1] // self.pool
         macs, c = 0, 3
         for i, (w, k) in enumerate(zip(self.widths, self.convs_per_stage)):
@@ -187,13 +248,32 @@ class EcaArch:
                 c = w
             if i < len(self.widths) - 1:
                 h, w_ = h // 2, w_ // 2
-        return macs + c * 2
+        f = self.head_inputs
+        return macs + (f * self.hidden + self.hidden * 2 if self.hidden else f * 2)
 
 
 def build_torch_eca(arch: EcaArch = EcaArch()):
-    """The torch module (needs the [train] extra). Input: uint8 or float (N, H, W, 3) frames in [0, 255]."""
+    """The torch module (needs the [train] extra). Input: uint8 or float (N, H, W, 3) frames in [0, 255].
+    ``stats_mean``/``stats_std`` (buffers) standardise the log complexity measures; set them from the
+    training frames (:func:`frame_stats`) before training."""
     import torch
     from torch import nn
+
+    def log_stats(x):  # x: (N, 3, H, W) in [0, 1] at camera resolution
+        lum = 0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3]
+        mean = lum.mean(dim=(1, 2, 3))
+        std = (lum - mean[:, None, None, None]).pow(2).mean(dim=(1, 2, 3)).clamp_min(1e-12).sqrt()
+        gx = (lum[..., :, 1:] - lum[..., :, :-1]).abs().mean(dim=(1, 2, 3))
+        gy = (lum[..., 1:, :] - lum[..., :-1, :]).abs().mean(dim=(1, 2, 3))
+
+        def lap(z):
+            c = z[..., 1:-1, 1:-1]
+            return (4 * c - z[..., :-2, 1:-1] - z[..., 2:, 1:-1] - z[..., 1:-1, :-2] - z[..., 1:-1, 2:]).abs().mean(
+                dim=(1, 2, 3))
+
+        lap_cam = lap(lum)
+        lap_map = lap(nn.functional.avg_pool2d(lum, arch.pool)) if arch.pool > 1 else lap_cam
+        return torch.log(torch.stack([mean, std, gx, gy, lap_cam, lap_map], dim=1) + 1e-3)
 
     class EcaNet(nn.Module):
         def __init__(self, arch: EcaArch):
@@ -208,14 +288,24 @@ def build_torch_eca(arch: EcaArch = EcaArch()):
                 if i < len(arch.widths) - 1:
                     layers.append(nn.MaxPool2d(2))
             self.features = nn.Sequential(*layers)
-            self.head = nn.Linear(c, 2)
+            f = arch.head_inputs
+            self.head = (nn.Sequential(nn.Linear(f, arch.hidden), nn.ReLU(inplace=True), nn.Linear(arch.hidden, 2))
+                         if arch.hidden else nn.Linear(f, 2))
+            self.register_buffer("stats_mean", torch.zeros(N_FRAME_STATS))
+            self.register_buffer("stats_std", torch.ones(N_FRAME_STATS))
+
+        def frame_stats(self, frames):
+            x = frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
+            return log_stats(x)
 
         def forward(self, frames):
-            x = frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
-            if self.arch.pool > 1:
-                x = nn.functional.avg_pool2d(x, self.arch.pool)
+            x_full = frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
+            x = nn.functional.avg_pool2d(x_full, self.arch.pool) if self.arch.pool > 1 else x_full
             x = self.features(x)
             x = x.mean(dim=(2, 3))
+            if self.arch.stats:
+                z = (log_stats(x_full) - self.stats_mean) / self.stats_std
+                x = torch.cat([x, z], dim=1)
             return self.head(x)  # logits; softmax is applied in the exported graph
 
     return EcaNet(arch)
@@ -339,21 +429,6 @@ def export_eca_onnx(model, path: str | Path, *, threshold: float = 0.5, extra_in
 
 
 
-def train_noise_levels() -> tuple:
-    """Sensor disturbances drawn for the "noisy" ECA training frames (world ``NoiseSpec``s):
-    Gaussian noise of std 6 and 14 levels, blur of 0.6 map px with light noise, and low contrast
-    (0.7, -20 levels) with 1 % salt-and-pepper. The detectors train with milder noise (the world's
-    DEFAULT_TRAIN_NOISE), so several of these lie outside what they have seen."""
-    from sourceseek.world.disturbances import NoiseSpec
-
-    return (
-        NoiseSpec(gaussian_std=6.0),
-        NoiseSpec(gaussian_std=14.0),
-        NoiseSpec(gaussian_std=3.0, blur_sigma_px=0.6),
-        NoiseSpec(gaussian_std=8.0, salt_pepper=0.01, contrast=0.7, brightness=-20.0),
-    )
-
-
 def default_occlusion():
     """The test-time occlusion: the world's default :class:`OcclusionSpec` (3 translucent bubbles)."""
     from sourceseek.world.disturbances import OcclusionSpec
@@ -390,67 +465,83 @@ def make_camera(scenario, *, background: str, scale: int, noise=None, occlusion=
 @dataclass(frozen=True)
 class EcaFrames:
     """Frames for ECA training/evaluation: uint8 frames (N, H, W, 3), true positions (N, 2) map px,
-    background name and disturbance tags per frame."""
+    background name, degradation name ("" = clean; :mod:`~sourceseek.perception.regimes`) and level
+    (0 = clean .. 2 = harsh) per frame, and whether occlusion bubbles were on."""
 
     frames: np.ndarray
     positions_px: np.ndarray
     backgrounds: np.ndarray
-    noisy: np.ndarray
+    degradation: np.ndarray
+    level: np.ndarray
     occluded: np.ndarray
+
+    @property
+    def noisy(self) -> np.ndarray:
+        """Frames with a camera degradation."""
+        return self.degradation != ""
 
 
 def render_eca_frames(n_frames: int, *, backgrounds: Sequence[str], scale: int, seed: int,
-                      noise_fraction: float = 0.5, occlusion_fraction: float = 0.0,
+                      degraded_fraction: float = 0.5, max_level: float = 2.0, occlusion_fraction: float = 0.0,
                       progress: Callable[[int], None] | None = None) -> EcaFrames:
     """Render ``n_frames`` camera frames at positions uniform over the free map (sprite inside the
     map, clear of the obstacle: ``world.free_map_positions``), cycling through ``backgrounds``; a
-    ``noise_fraction`` of them with sensor noise/blur (one of :func:`train_noise_levels`), an
-    ``occlusion_fraction`` with occluders. Deterministic given ``seed``."""
+    ``degraded_fraction`` of them with one degradation of :mod:`~sourceseek.perception.regimes` at
+    a level of the training grid up to ``max_level`` (the effect "all" = every effect at once, i.e. the
+    camera model's presets and the levels between them), an ``occlusion_fraction`` with occluders.
+    Deterministic given ``seed``."""
+    from sourceseek.perception.regimes import degradation_text, random_degradation, regime_model
     from sourceseek.world.sampling import free_map_positions
 
     rng = np.random.default_rng(seed)
     scen = _scenario()
     positions = free_map_positions(scen, int(n_frames), np.random.default_rng([seed, 1]))
-    frames, pos, bgs, noisy, occl = [], [], [], [], []
-    levels = train_noise_levels()
-    cameras: dict[tuple[str, int, bool], Any] = {}
+    frames, bgs, degs, levels, occl = [], [], [], [], []
+    cameras: dict[tuple[str, str, float, bool], Any] = {}
     for i in range(int(n_frames)):
         bg = backgrounds[i % len(backgrounds)]
-        is_noisy = bool(rng.random() < noise_fraction)
-        noise_level = int(rng.integers(len(levels))) if is_noisy else -1
+        deg, level = random_degradation(rng, max_level=max_level) if rng.random() < degraded_fraction else ("", 0.0)
         is_occl = bool(rng.random() < occlusion_fraction)
-        key = (bg, noise_level, is_occl)
+        key = (bg, deg, level, is_occl)
         if key not in cameras:
+            text = degradation_text(deg, level) if deg else "clean"
+            model = regime_model(text if text else "clean", pool_size=16)
             cameras[key] = make_camera(scen, background=bg, scale=scale,
-                                       noise=levels[noise_level] if is_noisy else None,
                                        occlusion=default_occlusion() if is_occl else None,
+                                       degrade=None if model.is_identity else model,
                                        seed=seed * 7919 + len(cameras))
-        p = positions[i]
-        frames.append(cameras[key].render(p, frame_index=i))
-        pos.append(p)
+        frames.append(cameras[key].render(positions[i], frame_index=i))
         bgs.append(bg)
-        noisy.append(is_noisy)
+        degs.append(deg)
+        levels.append(level)
         occl.append(is_occl)
         if progress is not None:
             progress(1)
-    return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.array(noisy), np.array(occl))
+    return EcaFrames(np.stack(frames), np.asarray(positions, dtype=float), np.array(bgs), np.array(degs, dtype=str),
+                     np.array(levels, dtype=float), np.array(occl))
 
 
 def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: str | Path | None = None,
-                       threads: int = 1, progress: Callable[[int], None] | None = None) -> np.ndarray:
+                       threads: int = 1, progress: Callable[[int], None] | None = None,
+                       with_ms: bool = False):
     """Run one detector (through the same estimator code path as the closed loop) on every frame;
-    (N, 2) estimates in map px, NaN where there is no estimate."""
+    (N, 2) estimates in map px, NaN where there is no estimate; with ``with_ms`` also the (N,)
+    wall-clock ms of each ``estimate()`` call."""
     from sourceseek.perception.hybrid import load_estimator
 
     est = load_estimator(detector_name, models_dir=models_dir, threads=threads)
     out = np.full((len(frames), 2), np.nan)
+    ms = np.zeros(len(frames))
+    for f in frames[:3]:  # warm-up
+        est.estimate(f)
     for i, f in enumerate(frames):
         r = est.estimate(f)
+        ms[i] = r.timings_ms.get("total", 0.0)
         if r.position_px is not None:
             out[i] = r.position_px
         if progress is not None:
             progress(1)
-    return out
+    return (out, ms) if with_ms else out
 
 
 # --------------------------------------------------------------------------- training
@@ -525,7 +616,9 @@ def _load_dataset_dir(dataset_dir: Path, max_frames: int | None,
         noisy.append(any(float(r.get(k) or 0) > 0 for k in ("noise_gaussian_std", "noise_salt_pepper",
                                                              "noise_blur_sigma_px")))
         occl.append(float(r.get("n_bubbles") or 0) > 0)
-    return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.array(noisy), np.array(occl))
+    noisy = np.array(noisy)
+    return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.where(noisy, "dataset_noise", ""),
+                     noisy.astype(float), np.array(occl))
 
 
 def default_training_backgrounds() -> list[str]:
@@ -538,32 +631,38 @@ def default_training_backgrounds() -> list[str]:
 
 
 def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 30, resume: bool = True,
-              n_frames: int = 3000, backgrounds: Sequence[str] | None = None, noise_fraction: float = 0.5,
-              occlusion_fraction: float = 0.0, val_fraction: float = 0.25, rule: OracleRule = OracleRule(),
-              arch: EcaArch | None = None, models_dir: str | Path | None = None, threads: int = 1,
-              batch_size: int = 64, lr: float = 3e-3, class_weight: str | float = "sqrt", seed: int = 0,
-              max_steps: int | None = None, time_hours: float | None = None,
-              ship: bool = False, progress: bool = True, log: Callable[[str], None] = print) -> EcaTrainResult:
-    """Train the ECA on oracle labels computed with the detectors in ``models_dir`` (shipped ones by default).
+              n_frames: int = 4000, backgrounds: Sequence[str] | None = None, degraded_fraction: float = 0.5,
+              max_level: float = 2.0, occlusion_fraction: float = 0.0, val_fraction: float = 0.25,
+              rule: OracleRule = OracleRule(), arch: EcaArch | None = None, models_dir: str | Path | None = None,
+              threads: int = 1, batch_size: int = 64, lr: float = 3e-3, class_weight: str | float = "sqrt",
+              threshold: str | float = "auto", seed: int = 0, max_steps: int | None = None,
+              time_hours: float | None = None, ship: bool = False, progress: bool = True,
+              log: Callable[[str], None] = print) -> EcaTrainResult:
+    """Train the ECA on benefit-against-cost labels computed with the detectors in ``models_dir``
+    (shipped ones by default).
 
     Frames come from ``data`` (a ``sourceseek dataset`` export with ``manifest.csv``; only its val and
     test splits are used, since the detectors' errors on their own training images are optimistic)
     or, when None (recommended, and how the shipped ECA was made), are rendered on the fly with a
     fresh seed (``seed + ECA_RENDER_SEED_OFFSET``, away from the dataset exporter's seeds):
     ``n_frames`` frames over ``backgrounds`` (default: :func:`default_training_backgrounds`), a
-    ``noise_fraction`` with sensor noise/blur (complexity the ECA must recognise) and an
-    ``occlusion_fraction`` with occluders (default 0: as the paper, occlusions are test-time only).
+    ``degraded_fraction`` with one camera degradation at a random level up to ``max_level``
+    (:mod:`~sourceseek.perception.regimes`) and an ``occlusion_fraction`` with occluders (default 0:
+    as the paper, occlusions are test-time only).
+
+    Labels: :class:`OracleRule`; when ``rule.extra_ms`` is None it is RT-DETR's measured extra ms
+    per frame (median over these frames, batch 1, ``threads`` onnxruntime threads).
+    ``threshold``: the decision threshold on p_rtdetr stored in the model; "auto" picks, on the
+    held-out frames, the one minimising the rule's own cost, mean(error, a miss counted) +
+    px_per_ms x mean(ms); a number fixes it.
 
     Everything is cached in ``out`` so that an interrupted run resumes: ``frames.npz`` (frames and
-    truth), ``labels.npz`` (both detectors' estimates, errors and oracle labels), ``checkpoint.pt``
-    (epoch, weights, optimiser), then ``eca.onnx``, ``metrics.json`` and ``eca.md``. A held-out
-    ``val_fraction`` of the frames gives the ECA's accuracy against the oracle.
-    ``class_weight``: loss weight of the (rare) RT-DETR class: "sqrt" (sqrt of the inverse class
-    frequency, capped at 10; a compromise between accuracy and sending too many frames to the slow
-    model), "balanced" (inverse frequency, capped at 20) or a number. ``max_steps`` caps the
-    optimiser steps (smoke tests); ``time_hours`` caps the wall time of the epoch loop (checked after
-    each epoch). ``ship`` copies ``eca.onnx`` and ``eca.md``
-    into the package (``perception/models/``). Returns an :class:`EcaTrainResult`.
+    truth), ``labels.npz`` (both detectors' estimates and times), ``checkpoint.pt`` (epoch, weights,
+    optimiser), then ``eca.onnx``, ``metrics.json`` and ``eca.md``. ``class_weight``: loss weight of
+    the RT-DETR class: "sqrt" (sqrt of the inverse class frequency, capped at 10), "balanced"
+    (inverse frequency, capped at 20) or a number. ``max_steps`` caps the optimiser steps (smoke
+    tests); ``time_hours`` caps the wall time of the epoch loop (checked after each epoch). ``ship``
+    copies ``eca.onnx`` and ``eca.md`` into the package (``perception/models/``).
     """
     import torch
 
@@ -574,6 +673,15 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         raise EcaError(f"train_eca: epochs must be >= 1, got {epochs}")
     if not 0.0 < val_fraction < 1.0:
         raise EcaError(f"train_eca: val_fraction must be in (0, 1), got {val_fraction}")
+    if not 0.0 <= degraded_fraction <= 1.0:
+        raise EcaError(f"train_eca: degraded_fraction must be in [0, 1], got {degraded_fraction}")
+    if threshold != "auto":
+        try:
+            threshold = float(threshold)
+        except (TypeError, ValueError):
+            threshold = float("nan")
+        if not 0.0 <= threshold <= 1.0:
+            raise EcaError("train_eca: threshold must be 'auto' or a number in [0, 1]. Fix: e.g. threshold=0.5")
     from sourceseek.perception.hybrid import load_estimator
 
     # load both detectors first: a missing model fails here, before any rendering
@@ -592,13 +700,15 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     frames_path = out / "frames.npz"
     dataset_dir = data
     config = {"dataset_dir": str(dataset_dir) if dataset_dir else None, "n_frames": int(n_frames),
-              "backgrounds": list(backgrounds) if backgrounds else None, "noise_fraction": noise_fraction,
-              "occlusion_fraction": occlusion_fraction, "seed": seed, "scale": scale}
+              "backgrounds": list(backgrounds) if backgrounds else None, "degraded_fraction": degraded_fraction,
+              "max_level": max_level, "occlusion_fraction": occlusion_fraction, "seed": seed, "scale": scale,
+              "frames_version": 3}
     data = None
     if resume and frames_path.is_file():
         z = np.load(frames_path, allow_pickle=False)
-        if json.loads(str(z["config"])) == config:
-            data = EcaFrames(z["frames"], z["positions_px"], z["backgrounds"], z["noisy"], z["occluded"])
+        if "config" in z.files and json.loads(str(z["config"])) == config:
+            data = EcaFrames(z["frames"], z["positions_px"], z["backgrounds"], z["degradation"], z["level"],
+                             z["occluded"])
             log(f"resume: {len(data.frames)} frames from {frames_path}")
     if data is None:
         if dataset_dir is not None:
@@ -608,38 +718,44 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             with _progress_bar(progress) as bar:
                 task = bar.add_task("render frames", total=int(n_frames))
                 data = render_eca_frames(n_frames, backgrounds=bgs, scale=scale,
-                                         seed=seed + ECA_RENDER_SEED_OFFSET,
-                                         noise_fraction=noise_fraction, occlusion_fraction=occlusion_fraction,
+                                         seed=seed + ECA_RENDER_SEED_OFFSET, degraded_fraction=degraded_fraction,
+                                         max_level=max_level, occlusion_fraction=occlusion_fraction,
                                          progress=lambda k: bar.update(task, advance=k))
         atomic_save_npz(frames_path, frames=data.frames, positions_px=data.positions_px,
-                        backgrounds=data.backgrounds.astype(str), noisy=data.noisy, occluded=data.occluded,
-                        config=np.array(json.dumps(config)))
+                        backgrounds=data.backgrounds.astype(str), degradation=data.degradation.astype(str),
+                        level=data.level, occluded=data.occluded, config=np.array(json.dumps(config)))
     if data.frames.shape[1:] != tuple(frame_shape):
         raise EcaError(f"train_eca: frames have shape {data.frames.shape[1:]}, the detectors take {frame_shape}. "
                        f"Fix: export the dataset at render scale {scale}")
     n = len(data.frames)
 
-    # 2. oracle labels ----------------------------------------------------------------------
+    # 2. labels: both detectors' errors and times --------------------------------------------
     labels_path = out / "labels.npz"
     det_ids = _detector_ids(models_dir)
     lab = None
     if resume and labels_path.is_file():
         z = np.load(labels_path, allow_pickle=False)
-        if str(z["detectors"]) == json.dumps(det_ids) and len(z["est_yolo"]) == n:
+        if str(z["detectors"]) == json.dumps(det_ids) and len(z["est_yolo"]) == n and "ms_yolo" in z.files:
             lab = {k: z[k] for k in z.files}
             log(f"resume: detector estimates from {labels_path}")
     if lab is None:
         with _progress_bar(progress) as bar:
-            ests = {}
+            lab = {"detectors": np.array(json.dumps(det_ids))}
             for name in ECA_CLASSES:
-                task = bar.add_task(f"oracle: run {name}", total=n)
-                ests[name] = detector_positions(name, data.frames, models_dir=models_dir, threads=threads,
-                                                progress=lambda k, t=task: bar.update(t, advance=k))
-        lab = {"est_yolo": ests["yolo"], "est_rtdetr": ests["rtdetr"], "detectors": np.array(json.dumps(det_ids))}
+                task = bar.add_task(f"labels: run {name}", total=n)
+                lab[f"est_{name}"], lab[f"ms_{name}"] = detector_positions(
+                    name, data.frames, models_dir=models_dir, threads=threads, with_ms=True,
+                    progress=lambda k, t=task: bar.update(t, advance=k))
         atomic_save_npz(labels_path, **lab)
     err_y = position_errors_px(lab["est_yolo"], data.positions_px)
     err_r = position_errors_px(lab["est_rtdetr"], data.positions_px)
+    ms_y, ms_r = np.asarray(lab["ms_yolo"], float), np.asarray(lab["ms_rtdetr"], float)
+    if rule.extra_ms is None:
+        rule = rule.with_extra_ms(float(np.median(ms_r) - np.median(ms_y)))
     labels = oracle_labels(err_y, err_r, rule)
+    log(f"labels: {rule.describe()}; RT-DETR on {labels.mean():.1%} of the frames "
+        f"({labels[data.noisy].mean() if data.noisy.any() else float('nan'):.1%} of the degraded, "
+        f"{labels[~data.noisy].mean() if (~data.noisy).any() else float('nan'):.1%} of the clean)")
 
     rng = np.random.default_rng(seed + 1)
     order = rng.permutation(n)
@@ -652,9 +768,15 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, int(threads)))
     model = build_torch_eca(arch)
+    X = torch.from_numpy(data.frames)
+    Y = torch.from_numpy(labels)
+    if arch.stats:  # standardise the complexity measures with the training frames' statistics
+        with torch.no_grad():
+            st = torch.cat([model.frame_stats(X[train_idx[i:i + 256]]) for i in range(0, len(train_idx), 256)])
+            model.stats_mean.copy_(st.mean(0))
+            model.stats_std.copy_(st.std(0).clamp_min(1e-3))
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     n_pos = int(labels[train_idx].sum())
-    # Class weights: the RT-DETR class is rare; see the docstring.
     inv = (len(train_idx) - n_pos) / max(n_pos, 1)
     if class_weight == "sqrt":
         w1 = float(np.clip(math.sqrt(inv), 1.0, 10.0))
@@ -683,8 +805,6 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             log(f"resume: checkpoint at epoch {start_epoch}")
         else:
             log(f"{ckpt_path}: settings, frames or detectors differ; training from scratch")
-    X = torch.from_numpy(data.frames)
-    Y = torch.from_numpy(labels)
     sched_total = max(1, epochs * math.ceil(len(train_idx) / batch_size))
 
     def lr_at(step: int) -> float:  # cosine decay
@@ -732,26 +852,39 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
             atomic_write_with(ckpt_path, lambda p: torch.save(ck, p))
             bar.update(task, advance=1, description=f"train ECA: loss {tot / max(cnt, 1):.3f} val acc {acc:.3f}")
 
-    # 4. metrics on the held-out frames, threshold, export ----------------------------------
+    # 4. threshold, metrics on the held-out frames, export ----------------------------------
     pv = predict(val_idx)
-    threshold = 0.5
     yv = labels[val_idx]
-    pred = (pv >= threshold).astype(int)
-    metrics = _selection_metrics(pred, yv, err_y[val_idx], err_r[val_idx])
+    ev, rv, mv_y, mv_r = err_y[val_idx], err_r[val_idx], ms_y[val_idx], ms_r[val_idx]
+    sweep = routing_sweep(pv, yv, ev, rv, mv_y, mv_r, rule)
+    if threshold == "auto":
+        thr = float(min(sweep, key=lambda r: (r["cost"], -r["threshold"]))["threshold"])
+    else:
+        thr = float(threshold)
+    pred = (pv >= thr).astype(int)
+    metrics = _selection_metrics(pred, yv, ev, rv)
+    deg_v = data.degradation[val_idx]
     metrics.update({
         "n_frames": n, "n_train": int(len(train_idx)), "n_val": int(len(val_idx)),
-        "oracle_rule": rule.describe(), "oracle_rtdetr_share_train": float(labels[train_idx].mean()),
-        "class_weight_rtdetr": w1, "threshold": threshold, "epochs_done": len(history), "steps": steps_done,
+        "oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),
+        "oracle_rtdetr_share_train": float(labels[train_idx].mean()),
+        "ms_median": {"yolo": float(np.median(ms_y)), "rtdetr": float(np.median(ms_r))},
+        "class_weight_rtdetr": w1, "threshold": thr, "threshold_rule": threshold if threshold == "auto" else "fixed",
+        "threshold_sweep": sweep, "epochs_done": len(history), "steps": steps_done,
         "history": history, "arch": arch.to_dict(), "params": arch.count_params(), "macs": arch.count_macs(),
         "detectors": det_ids, "config": config, "wall_s": prev_wall + time.perf_counter() - t_start,
         "backgrounds_val": _per_group(pred, yv, data.backgrounds[val_idx]),
-        "val_noisy_acc": float(np.mean(pred[data.noisy[val_idx]] == yv[data.noisy[val_idx]]))
-        if data.noisy[val_idx].any() else None,
+        "degradations_val": _per_group(pred, yv, np.where(deg_v == "", "clean", deg_v)),
+        "clean_val": _selection_metrics(pred[deg_v == ""], yv[deg_v == ""], ev[deg_v == ""], rv[deg_v == ""])
+        if (deg_v == "").any() else None,
+        "degraded_val": _selection_metrics(pred[deg_v != ""], yv[deg_v != ""], ev[deg_v != ""], rv[deg_v != ""])
+        if (deg_v != "").any() else None,
     })
-    onnx_path = export_eca_onnx(model, out / "eca.onnx", threshold=threshold,
+    onnx_path = export_eca_onnx(model, out / "eca.onnx", threshold=thr,
                                 extra_info={"oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),
-                                            "val_accuracy_vs_oracle": metrics["accuracy_vs_oracle"]})
-    # ONNX and torch agree?
+                                            "val_accuracy_vs_oracle": metrics["accuracy_vs_oracle"],
+                                            "val_precision_rtdetr": metrics["precision_rtdetr"],
+                                            "val_recall_rtdetr": metrics["recall_rtdetr"]})
     ort_p = EcaModel(onnx_path).prob_rtdetr_batch(data.frames[val_idx[:64]])
     metrics["onnx_max_abs_diff"] = float(np.max(np.abs(ort_p - pv[:64])))
     atomic_write_json(out / "metrics.json", metrics)
@@ -764,10 +897,39 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         for src, dst in ((onnx_path, dest), (card, dest.with_name("eca.md"))):
             atomic_write_with(dst, lambda p, src=src: (shutil.copyfile(src, p), os.chmod(p, 0o644)))
         log(f"shipped {dest} and {dest.with_name('eca.md')}")
-    log(f"ECA: held-out accuracy vs oracle {metrics['accuracy_vs_oracle']:.3f} "
+    log(f"ECA: held-out accuracy vs oracle {metrics['accuracy_vs_oracle']:.3f}, RT-DETR precision "
+        f"{metrics['precision_rtdetr']:.3f} recall {metrics['recall_rtdetr']:.3f} at threshold {thr:.2f} "
         f"(RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}); "
         f"wrote {onnx_path}")
     return EcaTrainResult(onnx_path=onnx_path, card_path=card, metrics=metrics)
+
+
+SWEEP_THRESHOLDS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98)
+
+
+def routing_sweep(prob: np.ndarray, label: np.ndarray, err_y: np.ndarray, err_r: np.ndarray, ms_y: np.ndarray,
+                  ms_r: np.ndarray, rule: OracleRule, thresholds: Sequence[float] = SWEEP_THRESHOLDS
+                  ) -> list[dict[str, float]]:
+    """Per threshold on p_rtdetr: RT-DETR share, precision/recall for the frames where RT-DETR is
+    better (label 1), the selected RMSE (px, over estimates), miss and gross (> 2 px) rates, mean ms
+    (the picked detector's measured time) and the rule's cost mean(error, a miss counted) +
+    px_per_ms x mean(ms)."""
+    rows = []
+    big = rule.miss_equivalent_px
+    for t in thresholds:
+        pick = prob >= t
+        e = np.where(pick, err_r, err_y)
+        ms = np.where(pick, ms_r, ms_y)
+        tp = int((pick & (label == 1)).sum())
+        ok = np.isfinite(e)
+        rows.append({"threshold": float(t), "share_rtdetr": float(pick.mean()),
+                     "precision": float(tp / max(int(pick.sum()), 1)),
+                     "recall": float(tp / max(int(label.sum()), 1)),
+                     "rmse_px": _rmse(e), "miss_rate": float(1 - ok.mean()),
+                     "gross_rate": float(np.mean(e[ok] > 2.0)) if ok.any() else float("nan"),
+                     "ms_mean": float(ms.mean()),
+                     "cost": float(np.mean(np.where(ok, e, big)) + rule.px_per_ms * ms.mean())})
+    return rows
 
 
 def _rmse(e: np.ndarray) -> float:
@@ -781,6 +943,7 @@ def _selection_metrics(pred: np.ndarray, label: np.ndarray, err_y: np.ndarray, e
     ora_err = np.where(label == 1, err_r, err_y)
     tp = int(((pred == 1) & (label == 1)).sum())
     return {
+        "n": int(len(label)),
         "accuracy_vs_oracle": float(np.mean(pred == label)),
         "always_yolo_accuracy": float(np.mean(label == 0)),
         "recall_rtdetr": float(tp / max(int(label.sum()), 1)),
@@ -797,8 +960,11 @@ def _per_group(pred: np.ndarray, label: np.ndarray, groups: np.ndarray) -> dict[
     res = {}
     for g in sorted(set(groups.tolist())):
         m = groups == g
+        tp = int(((pred[m] == 1) & (label[m] == 1)).sum())
         res[str(g)] = {"n": int(m.sum()), "accuracy": float(np.mean(pred[m] == label[m])),
-                       "oracle_rtdetr_share": float(label[m].mean()), "eca_rtdetr_share": float(pred[m].mean())}
+                       "oracle_rtdetr_share": float(label[m].mean()), "eca_rtdetr_share": float(pred[m].mean()),
+                       "precision": float(tp / max(int(pred[m].sum()), 1)),
+                       "recall": float(tp / max(int(label[m].sum()), 1))}
     return res
 
 
@@ -814,26 +980,13 @@ def _detector_ids(models_dir: str | Path | None) -> dict[str, str]:
     return ids
 
 
-def _interpretation(metrics: Mapping[str, Any]) -> str:
-    acc, triv = metrics["accuracy_vs_oracle"], metrics["always_yolo_accuracy"]
-    share = metrics["eca_rtdetr_share"]
-    if share == 0.0:
-        return ("**Reading these numbers.** The ECA sends no held-out frame to RT-DETR, so its accuracy equals the "
-                f"always-YOLOv10 selector's ({triv:.3f}). The oracle prefers RT-DETR on only "
-                f"{metrics['oracle_rtdetr_share']:.1%} of frames, concentrated in noisy frames of a few backgrounds "
-                "where YOLOv10 fails on only a minority of them, so no frame reaches p_rtdetr >= the threshold: "
-                "the ECA has learned that YOLOv10 is the right call almost everywhere, and it does not find the rare "
-                "frames where it is not (RT-DETR recall 0).")
-    return (f"**Reading these numbers.** Accuracy {acc:.3f} against {triv:.3f} for always-YOLOv10; the ECA sends "
-            f"{share:.1%} of held-out frames to RT-DETR (oracle: {metrics['oracle_rtdetr_share']:.1%}).")
-
-
 def eca_model_card(metrics: Mapping[str, Any]) -> str:
     """The Markdown model card for a trained ECA."""
     a = metrics["arch"]
     cfg = metrics["config"]
     r, m = metrics["rmse_px"], metrics["miss_rate"]
     hist = metrics["history"]
+    ms = metrics.get("ms_median", {})
     lines = [
         "# ECA (Environmental Complexity Adapter) — model card",
         "",
@@ -843,51 +996,79 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         f"- input: the uint8 camera frame {a['frame_hw'][0]} x {a['frame_hw'][1]} x 3, average-pooled x{a['pool']} "
         f"inside the graph (to map resolution)",
         f"- 3x3 conv + ReLU stages of widths {a['widths']} ({a['convs_per_stage']} convs per stage), 2x2 max pool "
-        f"between stages, global average pool, linear 2, softmax",
+        f"between stages, global average pool"
+        + (f"; plus {N_FRAME_STATS} complexity measures computed from the frame in the graph (log of luminance mean "
+           "and std, mean |gradient| x and y and mean |Laplacian| at camera resolution, mean |Laplacian| at map "
+           "resolution; standardised with the training frames' statistics)" if a.get("stats") else "")
+        + (f"; head: linear {a['hidden']} + ReLU + linear 2, softmax" if a.get("hidden") else "; linear 2, softmax"),
         f"- parameters: {metrics['params']:,}; multiply-accumulates per frame: {metrics['macs']:,}",
-        f"- decision: RT-DETR iff p_rtdetr >= {metrics['threshold']:g}",
+        f"- decision: RT-DETR iff p_rtdetr >= {metrics['threshold']:.2f} "
+        + ("(chosen on the held-out frames as the threshold minimising the rule's cost, mean error with a miss "
+           "counted + px_per_ms x mean ms)" if metrics.get("threshold_rule") == "auto" else "(fixed)"),
         "",
-        "## Labels (oracle)",
+        "## Labels: benefit against cost",
         f"- {metrics['oracle_rule']}",
+        f"- measured median ms per frame while labelling (batch 1, the same CPU): YOLOv10 "
+        f"{ms.get('yolo', float('nan')):.2f}, RT-DETR {ms.get('rtdetr', float('nan')):.2f}",
         "- errors: Euclidean distance (px) between each detector's estimate (through the estimator code path) "
-        "and the rendered robot position; a miss or off-map estimate counts as the miss-equivalent error above",
+        "and the rendered robot position",
         f"- detectors used: {metrics['detectors']}",
         "",
         "## Data",
         f"- {metrics['n_frames']} frames ({metrics['n_train']} train, {metrics['n_val']} held out), "
         + (f"from {cfg['dataset_dir']}" if cfg.get("dataset_dir") else
-           f"rendered on the fly over backgrounds {cfg.get('backgrounds') or 'all shipped (paper four x2)'}, "
-           f"noise/blur on {cfg['noise_fraction']:.0%} of frames, occlusions on {cfg['occlusion_fraction']:.0%} "
-           f"(occlusions are test-time only unless this is > 0)"),
-        f"- RT-DETR share of the oracle labels (train): {metrics['oracle_rtdetr_share_train']:.3f}; "
+           f"rendered on the fly over backgrounds {cfg.get('backgrounds') or 'all shipped (paper four x2)'}; "
+           f"{cfg['degraded_fraction']:.0%} through the world's camera model (sourceseek.perception.regimes: one of "
+           f"motion blur, defocus, sensor noise, low light, contrast, haze, glare, JPEG, shadow, haze band, or all "
+           f"at once, 40 %) at levels {{0.5, 1, 1.5, 2}} up to {cfg['max_level']:g} (1 = the mild preset's value, "
+           f"2 = harsh), occlusions on {cfg['occlusion_fraction']:.0%} (test-time only unless > 0)"),
+        f"- RT-DETR share of the labels (train): {metrics['oracle_rtdetr_share_train']:.3f}; "
         f"class weight for RT-DETR {metrics['class_weight_rtdetr']:.2f}",
         "",
         "## Training",
         f"- {metrics['epochs_done']} epochs, {metrics['steps']} AdamW steps, cosine learning rate, random horizontal "
         f"flips; wall time {metrics['wall_s']:.0f} s over all sessions (including rendering and running both "
-        f"detectors for the labels, when not resumed from the cache) on a 2-core x86-64 CPU",
+        f"detectors for the labels, when not resumed from the cache) on a 2-core x86-64 CPU shared with other jobs",
         f"- final train loss {hist[-1]['train_loss']:.4f}" if hist else "- no epochs recorded",
         "",
-        "## Held-out metrics (against the oracle)",
-        f"- accuracy: **{metrics['accuracy_vs_oracle']:.3f}** (the trivial always-YOLOv10 selector: "
-        f"{metrics['always_yolo_accuracy']:.3f}); RT-DETR recall {metrics['recall_rtdetr']:.3f}, "
-        f"precision {metrics['precision_rtdetr']:.3f}",
-        f"- RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}",
+        "## Held-out metrics (against the labels)",
+        f"- frames where RT-DETR is better (label 1): **precision {metrics['precision_rtdetr']:.3f}, recall "
+        f"{metrics['recall_rtdetr']:.3f}**; accuracy {metrics['accuracy_vs_oracle']:.3f} (always-YOLOv10: "
+        f"{metrics['always_yolo_accuracy']:.3f})",
+        f"- RT-DETR share: labels {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}",
         f"- position RMSE (px, over frames with an estimate): YOLOv10 {r['yolo']:.3f}, RT-DETR {r['rtdetr']:.3f}, "
-        f"ECA-selected {r['eca']:.3f}, oracle-selected {r['oracle']:.3f}",
+        f"ECA-selected {r['eca']:.3f}, label-selected {r['oracle']:.3f}",
         f"- miss rate: YOLOv10 {m['yolo']:.3f}, RT-DETR {m['rtdetr']:.3f}, ECA-selected {m['eca']:.3f}, "
-        f"oracle-selected {m['oracle']:.3f}",
-        f"- ONNX vs torch max |p| difference: {metrics.get('onnx_max_abs_diff', float('nan')):.2e}",
-        "",
-        _interpretation(metrics),
-        "",
-        "Per background (held out):",
-        "",
-        "| background | n | accuracy | oracle RT-DETR share | ECA RT-DETR share |",
-        "|---|---|---|---|---|",
+        f"label-selected {m['oracle']:.3f}",
     ]
-    for bg, v in metrics["backgrounds_val"].items():
-        lines.append(f"| {bg} | {v['n']} | {v['accuracy']:.3f} | {v['oracle_rtdetr_share']:.3f} | "
-                     f"{v['eca_rtdetr_share']:.3f} |")
+    for key, title in (("clean_val", "clean held-out frames"), ("degraded_val", "degraded held-out frames")):
+        v = metrics.get(key)
+        if v:
+            lines.append(f"- {title} ({v['n']}): RT-DETR share labels {v['oracle_rtdetr_share']:.3f}, ECA "
+                         f"{v['eca_rtdetr_share']:.3f}; precision {v['precision_rtdetr']:.3f}, recall "
+                         f"{v['recall_rtdetr']:.3f}; RMSE YOLOv10 {v['rmse_px']['yolo']:.3f} / RT-DETR "
+                         f"{v['rmse_px']['rtdetr']:.3f} / ECA {v['rmse_px']['eca']:.3f} px")
+    lines += [f"- ONNX vs torch max |p| difference: {metrics.get('onnx_max_abs_diff', float('nan')):.2e}", "",
+              "Per degradation (held out):", "",
+              "| frames | n | label RT-DETR share | ECA RT-DETR share | precision | recall | accuracy |",
+              "|---|---|---|---|---|---|---|"]
+    for g, v in metrics.get("degradations_val", {}).items():
+        lines.append(f"| {g} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
+                     f"{v['precision']:.3f} | {v['recall']:.3f} | {v['accuracy']:.3f} |")
+    lines += ["", "Per background (held out):", "",
+              "| background | n | label RT-DETR share | ECA RT-DETR share | precision | recall | accuracy |",
+              "|---|---|---|---|---|---|---|"]
+    for g, v in metrics["backgrounds_val"].items():
+        lines.append(f"| {g} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
+                     f"{v['precision']:.3f} | {v['recall']:.3f} | {v['accuracy']:.3f} |")
+    if metrics.get("threshold_sweep"):
+        lines += ["", "Threshold sweep (held out; ms = the picked detector's measured ms while labelling, ECA "
+                  "excluded):", "",
+                  "| threshold | RT-DETR share | precision | recall | RMSE px | miss | > 2 px | ms | cost |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for row in metrics["threshold_sweep"]:
+            lines.append(f"| {row['threshold']:.2f} | {row['share_rtdetr']:.3f} | {row['precision']:.3f} | "
+                         f"{row['recall']:.3f} | {row['rmse_px']:.3f} | {row['miss_rate']:.3f} | "
+                         f"{row['gross_rate']:.3f} | {row['ms_mean']:.2f} | {row['cost']:.3f} |")
     lines += ["", "Rebuild: `sourceseek train eca --out DIR` (see README, perception).", ""]
     return "\n".join(lines)

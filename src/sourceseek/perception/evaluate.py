@@ -1,28 +1,31 @@
-"""The Table-1 evaluation: YOLOv10, RT-DETR and the hybrid, per background, with and without occlusions.
+"""Table 1: YOLOv10, RT-DETR and the hybrid, per background, in the clean, degraded and occluded regimes.
 
-For each condition (background x occlusion on/off) ``n_frames`` frames are rendered by the world
-camera at robot positions uniform over the free map (fresh seed, not the training seeds). Every
-estimator runs on the same frames through :func:`load_estimator` (the code path of the closed loop),
-one frame at a time (batch 1), after a short warm-up, the estimators taking turns in chunks of 25
-frames.
+For each condition (background x regime; regimes of :mod:`sourceseek.perception.regimes`:
+``clean``, each camera degradation ``NAME@LEVEL`` and ``occluded``) ``n_frames`` frames are
+rendered by the world camera at robot positions uniform over the free map (fresh seed, not the
+training seeds). Every estimator runs on the same frames through :func:`load_estimator` (the code
+path of the closed loop), one frame at a time (batch 1), after a short warm-up, the estimators
+taking turns in chunks of 25 frames.
 
-Metrics (all errors Euclidean, in map px, against the rendered position):
+Metrics (errors in map px against the rendered position):
 
-* ``rmse_px`` — root mean square error over the frames **with an estimate**; ``miss_rate`` — the share
-  of frames without one (no detection or off-map), reported next to it because a miss has no error;
-* ``median_px``, ``p95_px``, ``max_px``, ``gross_rate`` (share of estimates off by more than 1 px);
+* ``rmse_px`` — Euclidean RMSE over the frames **with an estimate**, and beside it ``rmse_x_px`` and
+  ``rmse_y_px`` (per axis; the paper does not say which it reports); ``miss_rate`` — the share of
+  frames without an estimate (no detection or off-map), reported next to it because a miss has no error;
+* ``median_px``, ``p95_px``, ``max_px``; ``gross_rate`` — share of the estimates off by more than
+  2 px; ``fail_rate`` — share of all frames that are a miss or a gross error;
 * ``ms_mean``, ``ms_p95`` — wall-clock ms of ``estimate()`` (pre-processing, inference, post-processing
   and, for the hybrid, the ECA); ``ms_stage`` — the mean of each stage;
-* hybrid: ``share`` of frames sent to each detector and ``eca_accuracy`` — agreement of the ECA's
-  pick with the oracle label (the rule stored in the ECA file, computed from the YOLOv10 and RT-DETR
-  errors on the same frames);
-* ``oracle`` — the per-frame best of both detectors (a lower bound for any selector; its time would
-  be the sum of both).
+* hybrid: ``share`` of frames sent to each detector; the ECA's ``precision``/``recall`` for the
+  frames where RT-DETR is better (the benefit-against-cost label stored in the ECA file, computed from
+  the YOLOv10 and RT-DETR errors on the same frames) and its agreement with that label;
+* ``oracle`` — the per-frame label-selected detector (a reference; its time would be the sum of both).
 
-Aggregates: "clean grassland" and "mixed" (the four paper backgrounds, half the frames occluded: the
-union of the occluded and clean conditions). Batched throughput (frames/s at ``batch_size``) is
-measured on the mixed frames. Outputs in ``out``: ``table1.md``, ``table1.json``, ``per_frame.csv``,
-``error_vs_position.png``; each condition is cached in ``out/conditions/`` so a rerun resumes.
+Aggregates: one per regime (over the backgrounds), "clean grassland", "degraded (all degradations
+and levels)" and "all frames". A threshold sweep (the hybrid's accuracy/time curve, re-selected from
+the recorded ECA outputs) and the random-routing curve are computed for the degraded and clean sets.
+Outputs in ``out``: ``table1.md``, ``table1.json``, ``per_frame.csv``, ``error_vs_position.png``,
+``accuracy_vs_time.png``; each condition is cached in ``out/conditions/`` so a rerun resumes.
 """
 
 from __future__ import annotations
@@ -37,15 +40,15 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from sourceseek.config import EVAL_SEED
+from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS
 from sourceseek.errors import ConfigError
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with, check_output_folder
 from sourceseek.limits import check_threads
-from sourceseek.perception.eca import (PAPER_BACKGROUNDS, OracleRule, default_occlusion, make_camera, oracle_labels,
-                                       position_errors_px)
+from sourceseek.perception.eca import OracleRule, make_camera, oracle_labels, position_errors_px
+from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 
-__all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "TARGETS", "table1_markdown", "summarize",
-           "threshold_sweep", "render_condition"]
+__all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
+           "render_condition", "GROSS_PX", "DEGRADED_SET", "check_targets"]
 
 PAPER_TABLE1 = {
     "yolo": {"rmse_px": 0.53, "ms_mean": 14.33},
@@ -54,16 +57,14 @@ PAPER_TABLE1 = {
 }
 """The paper's Table 1 (their hardware): position RMSE (px) and ms per frame."""
 
-TARGETS = {
-    "clean_grassland_hybrid_rmse_px": 0.15,
-    "clean_grassland_hybrid_ms": 6.0,
-    "mixed_hybrid_rmse_vs_best_single": 1.10,
-    "mixed_hybrid_time_vs_yolo": 1.30,
-}
-"""The issue's targets on this 2-core CPU (batch 1, end to end)."""
+GROSS_PX = 2.0
+"""An estimate off by more than this (map px) is a gross error."""
+
+DEGRADED_SET = "degraded (every camera degradation and level, presets included)"
+CLEAN_GRASS = "clean grassland"
 
 ESTIMATOR_LABELS = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
-                    "hybrid_fallback": "hybrid + fallback on miss", "oracle": "oracle selector (reference)"}
+                    "hybrid_fallback": "hybrid + fallback on miss", "oracle": "label-selected (reference)"}
 
 
 @dataclass(frozen=True)
@@ -71,22 +72,23 @@ class EvalConfig:
     """What to evaluate.
 
     backgrounds: shipped names or image files (default: the paper's four).
-    occlusion: "none" (clean only), "on" (occluded only) or "both" (each background clean and occluded).
+    regimes: regime strings of :mod:`sourceseek.perception.regimes` (default: clean, every
+    degradation at levels 1 and 2, occluded).
     n_frames: frames per condition (robot positions uniform over the free map). seed: test-set seed.
     threads: onnxruntime threads per model. models_dir: detectors + ECA folder (default: shipped).
     estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback").
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
-    degrade: the world's camera model for every frame (``sourceseek.world.parse_degrade`` text:
-      "clean", "mild", "harsh", "motion_blur=5ms,jpeg=30", ...; stored canonically).
+    degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
+      default "clean"; the regime's own items are applied on top of it; stored canonically).
     """
 
     backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
-    occlusion: str = "both"
-    n_frames: int = 200
+    regimes: tuple[str, ...] = default_regimes()
+    n_frames: int = 100
     seed: int = EVAL_SEED
     threads: int = 1
     models_dir: str | None = None
-    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "hybrid_fallback")
+    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid")
     batch_size: int = 16
     warmup: int = 10
     degrade: str = "clean"
@@ -95,17 +97,21 @@ class EvalConfig:
         from sourceseek.world.camera_model import parse_degrade
 
         object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
-        if self.occlusion not in ("none", "on", "both"):
-            raise ValueError(f"occlusion: {self.occlusion!r} is not one of none/on/both. Fix: pass --occlusion both")
         if int(self.n_frames) < 2:
             raise ValueError(f"n_frames: need at least 2 frames per condition, got {self.n_frames}")
         if not self.backgrounds:
             raise ValueError("backgrounds: empty. Fix: pass at least one --background NAME|FILE")
+        if not self.regimes:
+            raise ValueError("regimes: empty. Fix: pass at least one --regime (clean, occluded or NAME@LEVEL)")
+        regimes = tuple(parse_regime(r).name for r in self.regimes)  # raises a clear error for a bad one
+        if len(set(regimes)) != len(regimes):
+            raise ValueError(f"regimes: {list(self.regimes)} lists a regime twice. Fix: name each once")
         bad = [e for e in self.estimators if e not in ESTIMATOR_LABELS or e == "oracle"]
         if bad or "yolo" not in self.estimators or "rtdetr" not in self.estimators:
             raise ValueError(f"estimators: {list(self.estimators)} must include yolo and rtdetr and only "
                              f"yolo/rtdetr/hybrid/hybrid_fallback")
         object.__setattr__(self, "backgrounds", tuple(str(b) for b in self.backgrounds))
+        object.__setattr__(self, "regimes", regimes)
         object.__setattr__(self, "estimators", tuple(self.estimators))
         object.__setattr__(self, "n_frames", int(self.n_frames))
         if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 0:
@@ -115,35 +121,31 @@ class EvalConfig:
             raise ConfigError("warmup", f"must be an integer >= 0, got {self.warmup!r}", "use e.g. 10")
         check_threads("threads", self.threads)
 
-    def conditions(self) -> list[tuple[str, bool]]:
-        occ = {"none": [False], "on": [True], "both": [False, True]}[self.occlusion]
-        return [(bg, o) for bg in self.backgrounds for o in occ]
+    def conditions(self) -> list[tuple[str, str]]:
+        return [(bg, r) for bg in self.backgrounds for r in self.regimes]
 
 
-def _condition_name(bg: str, occluded: bool) -> str:
-    stem = Path(bg).stem if ("/" in bg or "." in bg) else bg
-    return f"{stem}{'+occl' if occluded else ''}"
+def _stem(bg: str) -> str:
+    return Path(bg).stem if ("/" in bg or "." in bg) else bg
 
 
-def render_condition(bg: str, occluded: bool, *, n_frames: int, scale: int, seed: int,
+def _condition_name(bg: str, regime: str) -> str:
+    return _stem(bg) if regime == "clean" else f"{_stem(bg)}+{regime}"
+
+
+def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: int,
                      scenario=None, degrade: str = "clean") -> tuple[np.ndarray, np.ndarray]:
     """(frames (N, H, W, 3) uint8, positions (N, 2) map px) for one test condition: positions
-    uniform over the free map (``world.free_map_positions``), the camera model ``degrade`` (text,
-    default none), occlusion bubbles if asked."""
-    from sourceseek.world.camera_model import parse_degrade
+    uniform over the free map (``world.free_map_positions``), the regime's camera model on top of
+    ``degrade`` (camera-model text)."""
     from sourceseek.world.sampling import free_map_positions
     from sourceseek.world.scenario import paper_scenario
 
     scen = scenario or paper_scenario()
     rng = np.random.default_rng(seed)
-    model = parse_degrade(degrade)
-    occlusion = default_occlusion() if occluded else None
-    if occlusion is not None and model.occlusion_active:
-        occlusion = None  # the camera model's bubbles
-    cam = make_camera(scen, background=bg, scale=scale, noise=None, occlusion=occlusion, seed=seed,
-                      degrade=model)
+    cam = make_camera(scen, background=bg, scale=scale, seed=seed, **regime_camera_kwargs(regime, base=degrade))
     pos = free_map_positions(scen, int(n_frames), rng)
-    # spread the frame indices so that the occlusion bubbles differ from frame to frame
+    # spread the frame indices so that the occlusion bubbles and the noise differ from frame to frame
     frame_idx = rng.integers(0, 100_000, n_frames)
     frames = np.stack([cam.render(p, frame_index=int(k)) for p, k in zip(pos, frame_idx)])
     return frames, pos
@@ -177,15 +179,27 @@ def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, ch
     return out
 
 
-def _err_stats(err: np.ndarray) -> dict[str, float]:
+def _nan_stats(n: int) -> dict[str, float]:
+    nan = float("nan")
+    return {"n": int(n), "n_estimates": 0, "miss_rate": 1.0 if n else nan, "rmse_px": nan, "rmse_x_px": nan,
+            "rmse_y_px": nan, "median_px": nan, "p95_px": nan, "max_px": nan, "gross_rate": nan,
+            "fail_rate": 1.0 if n else nan}
+
+
+def _err_stats(pos: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Error statistics of (N, 2) estimates (NaN rows = misses) against (N, 2) truth (map px)."""
+    d = np.asarray(pos, float) - np.asarray(truth, float)
+    err = np.hypot(d[:, 0], d[:, 1])
     ok = np.isfinite(err)
-    e = err[ok]
-    if len(e) == 0:
-        return {"n": int(len(err)), "n_estimates": 0, "miss_rate": 1.0, "rmse_px": float("nan"),
-                "median_px": float("nan"), "p95_px": float("nan"), "max_px": float("nan"), "gross_rate": float("nan")}
+    if not ok.any():
+        return _nan_stats(len(err))
+    e, dd = err[ok], d[ok]
     return {"n": int(len(err)), "n_estimates": int(ok.sum()), "miss_rate": float(1 - ok.mean()),
-            "rmse_px": float(np.sqrt(np.mean(e ** 2))), "median_px": float(np.median(e)),
-            "p95_px": float(np.percentile(e, 95)), "max_px": float(np.max(e)), "gross_rate": float(np.mean(e > 1.0))}
+            "rmse_px": float(np.sqrt(np.mean(e ** 2))), "rmse_x_px": float(np.sqrt(np.mean(dd[:, 0] ** 2))),
+            "rmse_y_px": float(np.sqrt(np.mean(dd[:, 1] ** 2))), "median_px": float(np.median(e)),
+            "p95_px": float(np.percentile(e, 95)), "max_px": float(np.max(e)),
+            "gross_rate": float(np.mean(e > GROSS_PX)),
+            "fail_rate": float(np.mean(~ok | (np.where(ok, err, 0.0) > GROSS_PX)))}
 
 
 def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, rule: OracleRule,
@@ -195,46 +209,56 @@ def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, r
     labels = oracle_labels(errs["yolo"], errs["rtdetr"], rule)
     out: dict[str, Any] = {}
     for k, v in runs.items():
-        m = _err_stats(errs[k])
+        m = _err_stats(v["pos"], truth)
         tot = v["ms_total"]
         m.update({"ms_mean": float(np.mean(tot)), "ms_p95": float(np.percentile(tot, 95)),
                   "ms_stage": {s: float(np.mean(v[f"ms_{s}"])) for s in ("eca", "pre", "infer", "post")}})
         if k.startswith("hybrid"):
             m["share"] = {d: float(np.mean(v["model"] == d)) for d in ("yolo", "rtdetr")}
             pick = (v["prob"] >= runs_threshold(v)).astype(int)
+            tp = int(((pick == 1) & (labels == 1)).sum())
             m["eca_share_rtdetr"] = float(pick.mean())
             m["eca_accuracy"] = float(np.mean(pick == labels))
+            m["eca_precision"] = float(tp / pick.sum()) if pick.sum() else float("nan")
+            m["eca_recall"] = float(tp / labels.sum()) if labels.sum() else float("nan")
             m["always_yolo_accuracy"] = float(np.mean(labels == 0))
             m["oracle_share_rtdetr"] = float(labels.mean())
         out[k] = m
-    best = np.where(labels == 1, errs["rtdetr"], errs["yolo"])
-    o = _err_stats(best)
+    best = np.where((labels == 1)[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"])
+    o = _err_stats(best, truth)
     o["ms_mean"] = float(np.mean(runs["yolo"]["ms_total"]) + np.mean(runs["rtdetr"]["ms_total"]))
     o["share"] = {"yolo": float(1 - labels.mean()), "rtdetr": float(labels.mean())}
     out["oracle"] = o
     return out
 
 
+SWEEP_THRESHOLDS = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98, 1.01)
+
+
 def threshold_sweep(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray,
-                    thresholds: Sequence[float] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9,
-                                                   0.95, 0.98, 1.01)) -> list[dict[str, float]]:
+                    thresholds: Sequence[float] = SWEEP_THRESHOLDS) -> list[dict[str, float]]:
     """What the hybrid would give at other ECA thresholds, from the recorded ECA outputs and the single
-    models' results on the same frames: RMSE (px, over estimates), miss rate, RT-DETR share and an
-    *estimated* ms/frame = mean ECA time + the picked model's measured time on that frame."""
+    models' results on the same frames: RMSE (px, over estimates), miss and gross rates, RT-DETR share,
+    an *estimated* ms/frame = mean ECA time + the picked model's measured time on that frame, and the
+    RMSE of *random* routing at the same share (sqrt of the share-weighted mean squared errors), the
+    baseline a selector must beat."""
     if "hybrid" not in runs:
         return []
     p = runs["hybrid"]["prob"]
-    ey = position_errors_px(runs["yolo"]["pos"], truth)
-    er = position_errors_px(runs["rtdetr"]["pos"], truth)
+    py, pr = runs["yolo"]["pos"], runs["rtdetr"]["pos"]
+    ey, er = position_errors_px(py, truth), position_errors_px(pr, truth)
     t_eca = float(np.mean(runs["hybrid"]["ms_eca"]))
+    mse_y = np.mean(ey[np.isfinite(ey)] ** 2) if np.isfinite(ey).any() else np.nan
+    mse_r = np.mean(er[np.isfinite(er)] ** 2) if np.isfinite(er).any() else np.nan
     out = []
     for thr in thresholds:
         pick = p >= thr
-        e = np.where(pick, er, ey)
-        st = _err_stats(e)
+        st = _err_stats(np.where(pick[:, None], pr, py), truth)
         ms = t_eca + float(np.mean(np.where(pick, runs["rtdetr"]["ms_total"], runs["yolo"]["ms_total"])))
+        s = float(pick.mean())
         out.append({"threshold": float(thr), "rmse_px": st["rmse_px"], "miss_rate": st["miss_rate"],
-                    "share_rtdetr": float(pick.mean()), "ms_estimated": ms})
+                    "gross_rate": st["gross_rate"], "fail_rate": st["fail_rate"], "share_rtdetr": s,
+                    "ms_estimated": ms, "random_routing_rmse_px": float(np.sqrt((1 - s) * mse_y + s * mse_r))})
     return out
 
 
@@ -264,10 +288,8 @@ def _throughput_single(est, frames: np.ndarray) -> float:
 
 def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume: bool = True,
                    log: Callable[[str], None] = print, force: bool = False) -> dict[str, Any]:
-    """Run the evaluation and write ``table1.md``, ``table1.json``, ``per_frame.csv`` and
-    ``error_vs_position.png`` to ``out``. Returns the JSON-able results dict."""
-    from sourceseek.perception.hybrid import load_estimator
-
+    """Run the evaluation and write ``table1.md``, ``table1.json``, ``per_frame.csv``,
+    ``error_vs_position.png`` and ``accuracy_vs_time.png`` to ``out``. Returns the JSON-able results."""
     from sourceseek.io import output_folder
 
     t_start = time.perf_counter()
@@ -280,7 +302,8 @@ def run_evaluation(config: EvalConfig = EvalConfig(), *, out: str | Path, resume
         return _run_evaluation(config, out, resume, log, t_start)
 
 
-EVAL_OUTPUTS = ("conditions", "table1.json", "table1.md", "per_frame.csv", "error_vs_position.png")
+EVAL_OUTPUTS = ("conditions", "table1.json", "table1.md", "per_frame.csv", "error_vs_position.png",
+                "accuracy_vs_time.png")
 """What :func:`run_evaluation` writes (``conditions/`` is the resumable cache; ``table1.md`` goes last)."""
 
 
@@ -300,127 +323,136 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
         ests[name] = load_estimator(kind, models_dir=config.models_dir, threads=config.threads,
                                     fallback_on_miss=(name == "hybrid_fallback"))
     scale = ests["yolo"].render_scale
-    rule = OracleRule()
+    rule = OracleRule(extra_ms=6.0)
     eca_info: dict[str, Any] = {}
-    if "hybrid" in ests:
-        eca = ests["hybrid"].eca
-        eca_info = {"path": str(eca.path), "threshold": ests["hybrid"].threshold, **{
-            k: v for k, v in eca.info.items() if k in ("oracle_rule", "val_accuracy_vs_oracle", "rule")}}
-        if "rule" in eca.info:
-            rule = OracleRule(**eca.info["rule"])
-    cfg_json = {**asdict(config), "backgrounds": list(config.backgrounds), "estimators": list(config.estimators),
-                "model_files": _model_ids(ests)}
+    hyb = next((ests[k] for k in ests if k.startswith("hybrid")), None)
+    if hyb is not None:
+        eca_info = {"path": str(hyb.eca.path), "threshold": hyb.threshold, **{
+            k: v for k, v in hyb.eca.info.items() if k in ("oracle_rule", "val_accuracy_vs_oracle", "rule")}}
+        if "rule" in hyb.eca.info:
+            try:
+                rule = OracleRule(**hyb.eca.info["rule"])
+                if rule.extra_ms is None:
+                    rule = rule.with_extra_ms(6.0)
+            except TypeError:  # an ECA file written with the earlier rule's fields
+                log(f"{hyb.eca.path}: its label rule {hyb.eca.info['rule']} predates the benefit/cost rule; "
+                    f"reporting against {rule.describe()}")
+    cfg_json = {**asdict(config), "backgrounds": list(config.backgrounds), "regimes": list(config.regimes),
+                "estimators": list(config.estimators), "model_files": _model_ids(ests)}
 
     cond_results: dict[str, Any] = {}
-    per_cond_runs: dict[str, dict] = {}
-    for ci, (bg, occluded) in enumerate(config.conditions()):
-        name = _condition_name(bg, occluded)
+    per_cond: dict[str, dict] = {}
+    for bg, regime in config.conditions():
+        name = _condition_name(bg, regime)
         cache = out / "conditions" / f"{name}.npz"
+        # the seed depends on the background and regime, not on the order in the config
+        seed = int(config.seed + (sum(map(ord, name)) * 7919) % 1_000_003)
+        key = json.dumps({**cfg_json, "condition": name, "seed_c": seed}, sort_keys=True)
         runs = None
         if resume and cache.is_file():
             z = np.load(cache, allow_pickle=False)
-            if str(z["config"]) == json.dumps(cfg_json, sort_keys=True):
+            if str(z["config"]) == key:
                 truth = z["truth"]
                 runs = {k: {f.split("/", 1)[1]: z[f] for f in z.files if f.startswith(k + "/")}
                         for k in config.estimators}
                 log(f"[{name}] resumed from {cache}")
         if runs is None:
             t0 = time.perf_counter()
-            frames, truth = render_condition(bg, occluded, n_frames=config.n_frames, scale=scale,
-                                             seed=config.seed + 1000 * ci, degrade=config.degrade)
+            frames, truth = render_condition(bg, regime, n_frames=config.n_frames, scale=scale, seed=seed,
+                                             degrade=config.degrade)
             t_render = time.perf_counter() - t0
             runs = _run_estimators(ests, frames, config.warmup)
             for k, est in ests.items():
                 if k.startswith("hybrid"):
                     runs[k]["threshold"] = np.array([est.threshold])
             flat = {f"{k}/{f}": v for k, r in runs.items() for f, v in r.items()}
-            atomic_save_npz(cache, truth=truth, config=np.array(json.dumps(cfg_json, sort_keys=True)), **flat)
+            atomic_save_npz(cache, truth=truth, config=np.array(key), **flat)
             log(f"[{name}] {config.n_frames} frames (render {t_render:.1f} s, run "
                 f"{time.perf_counter() - t0 - t_render:.1f} s)")
-        per_cond_runs[name] = {"runs": runs, "truth": truth, "background": bg, "occluded": occluded}
-        cond_results[name] = {"background": bg, "occluded": occluded, "metrics": summarize(runs, truth, rule)}
+        per_cond[name] = {"runs": runs, "truth": truth, "background": bg, "regime": regime}
+        cond_results[name] = {"background": bg, "regime": regime, "metrics": summarize(runs, truth, rule)}
         _log_condition(log, name, cond_results[name]["metrics"])
 
-    def merged(names: Sequence[str]) -> dict[str, Any] | None:
-        names = [n for n in names if n in per_cond_runs]
+    def merged(names: Sequence[str], sweep: bool = False) -> dict[str, Any] | None:
+        names = [n for n in names if n in per_cond]
         if not names:
             return None
-        truth = np.concatenate([per_cond_runs[n]["truth"] for n in names])
-        runs = {k: {f: np.concatenate([per_cond_runs[n]["runs"][k][f] for n in names])
-                    for f in per_cond_runs[names[0]]["runs"][k] if f != "threshold"}
+        truth = np.concatenate([per_cond[n]["truth"] for n in names])
+        runs = {k: {f: np.concatenate([per_cond[n]["runs"][k][f] for n in names])
+                    for f in per_cond[names[0]]["runs"][k] if f != "threshold"}
                 for k in config.estimators}
         for k in runs:
-            if "threshold" in per_cond_runs[names[0]]["runs"][k]:
-                runs[k]["threshold"] = per_cond_runs[names[0]]["runs"][k]["threshold"]
-        return {"conditions": names, "metrics": summarize(runs, truth, rule),
-                "threshold_sweep": threshold_sweep(runs, truth), "_runs": runs, "_truth": truth}
+            if "threshold" in per_cond[names[0]]["runs"][k]:
+                runs[k]["threshold"] = per_cond[names[0]]["runs"][k]["threshold"]
+        return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule),
+                "threshold_sweep": threshold_sweep(runs, truth) if sweep else [], "_runs": runs, "_truth": truth}
+
+    def where(pred) -> list[str]:
+        return [n for n, c in per_cond.items() if pred(c)]
 
     aggregates: dict[str, Any] = {}
-    grass = [n for n in per_cond_runs if per_cond_runs[n]["background"] == "grassland"
-             and not per_cond_runs[n]["occluded"]]
+    for regime in config.regimes:
+        aggregates[f"regime {regime}"] = merged(where(lambda c, r=regime: c["regime"] == r))
+    grass = where(lambda c: c["background"] == "grassland" and c["regime"] == "clean")
     if grass:
-        aggregates["clean grassland"] = merged(grass)
-    paper_conds = [n for n in per_cond_runs if per_cond_runs[n]["background"] in PAPER_BACKGROUNDS]
-    if config.occlusion == "both" and set(PAPER_BACKGROUNDS) <= set(config.backgrounds):
-        aggregates["mixed (4 paper backgrounds, half occluded)"] = merged(paper_conds)
-    clean = [n for n in per_cond_runs if not per_cond_runs[n]["occluded"]]
-    occl = [n for n in per_cond_runs if per_cond_runs[n]["occluded"]]
+        aggregates[CLEAN_GRASS] = merged(grass, sweep=True)
+    deg = where(lambda c: is_degraded(c["regime"]))
+    if deg:
+        aggregates[DEGRADED_SET] = merged(deg, sweep=True)
+    clean = where(lambda c: c["regime"] == "clean")
     if clean:
-        aggregates["all clean"] = merged(clean)
-    if occl:
-        aggregates["all occluded"] = merged(occl)
-    aggregates["all frames"] = merged(list(per_cond_runs))
+        aggregates["all clean"] = merged(clean, sweep=True)
+    aggregates["all frames"] = merged(list(per_cond), sweep=True)
+    aggregates = {k: v for k, v in aggregates.items() if v is not None}
 
-    # batched throughput on the mixed (or all) frames
     throughput: dict[str, Any] = {}
     if config.batch_size and config.batch_size > 1:
-        frames_tp, _ = _mixed_frames(config, scale, n=4 * config.batch_size)
+        frames_tp = _mixed_frames(config, scale, n=4 * config.batch_size)
         for k, est in ests.items():
             throughput[k] = {"batch": config.batch_size,
                              "frames_per_s_batched": _throughput(est, frames_tp, config.batch_size),
                              "frames_per_s_batch1": _throughput_single(est, frames_tp)}
 
-    targets = _check_targets(aggregates)
     results = {
         "config": cfg_json, "eca": eca_info, "oracle_rule": rule.describe(), "paper_table1": PAPER_TABLE1,
-        "targets": targets, "error_definition": "Euclidean distance (map px) between the estimate and the rendered "
-        "robot position; RMSE over frames with an estimate, misses reported as miss_rate",
+        "error_definition": "Euclidean distance (map px) between the estimate and the rendered robot position "
+        "(per-axis RMSE beside it); RMSE over frames with an estimate, misses reported as miss_rate; gross error: "
+        f"an estimate off by more than {GROSS_PX:g} px (gross_rate over estimates, fail_rate = miss or gross over "
+        "all frames)",
         "timing_definition": "wall-clock ms of one estimate() call at batch 1 (ECA + pre + infer + post), "
         f"onnxruntime intra-op threads = {config.threads}, after {config.warmup} warm-up frames",
-        "aggregates": {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in aggregates.items()
-                       if v is not None},
-        "conditions": cond_results, "throughput": throughput, "wall_s": time.perf_counter() - t_start,
-        "machine": _machine(),
+        "aggregates": {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in aggregates.items()},
+        "conditions": cond_results, "throughput": throughput, "machine": _machine(),
     }
+    results["targets"] = check_targets(results["aggregates"])
+    results["wall_s"] = time.perf_counter() - t_start
     atomic_write_json(out / "table1.json", results)
-    _write_per_frame(out / "per_frame.csv", per_cond_runs, config.estimators)
+    _write_per_frame(out / "per_frame.csv", per_cond, config.estimators)
     full = aggregates["all frames"]
     _plot_error_vs_position(out / "error_vs_position.png", full["_runs"], full["_truth"], config.estimators)
+    _plot_accuracy_vs_time(out / "accuracy_vs_time.png", results["aggregates"])
     atomic_write_text(out / "table1.md", table1_markdown(results))  # last: the completeness marker
     log(f"wrote {out / 'table1.md'} ({time.perf_counter() - t_start:.0f} s)")
     return results
 
 
-def _mixed_frames(config: EvalConfig, scale: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    frames, pos = [], []
+def _mixed_frames(config: EvalConfig, scale: int, n: int) -> np.ndarray:
+    frames = []
     conds = config.conditions()
     per = max(1, n // len(conds))
-    for ci, (bg, o) in enumerate(conds):
-        f, p = render_condition(bg, o, n_frames=per, scale=scale, seed=config.seed + 77 + ci, degrade=config.degrade)
-        frames.append(f)
-        pos.append(p)
-    return np.concatenate(frames), np.concatenate(pos)
+    for ci, (bg, r) in enumerate(conds):
+        frames.append(render_condition(bg, r, n_frames=per, scale=scale, seed=config.seed + 77 + ci,
+                                       degrade=config.degrade)[0])
+    return np.concatenate(frames)
 
 
 def _model_ids(ests) -> dict[str, str]:
     ids = {}
     for k, est in ests.items():
-        if hasattr(est, "detector"):
-            p = Path(est.detector.model_path)
-            ids[k] = f"{p}:{p.stat().st_size}:{int(p.stat().st_mtime)}"
-        elif hasattr(est, "eca"):
-            p = Path(est.eca.path)
-            ids[k] = f"{p}:{p.stat().st_size}:{int(p.stat().st_mtime)}"
+        paths = [est.detector.model_path] if hasattr(est, "detector") else []
+        if hasattr(est, "eca"):
+            paths = [est.eca.path] + [d.model_path for d in est.detectors.values()]
+        ids[k] = ";".join(f"{Path(p)}:{Path(p).stat().st_size}:{int(Path(p).stat().st_mtime)}" for p in paths)
     return ids
 
 
@@ -436,35 +468,47 @@ def _log_condition(log, name: str, metrics: Mapping[str, Any]) -> None:
     for k, m in metrics.items():
         if k == "oracle":
             continue
-        parts.append(f"{k} {m['rmse_px']:.3f}px/{m['ms_mean']:.2f}ms miss {m['miss_rate']:.2f}")
+        extra = f" RT-DETR {m['share']['rtdetr']:.2f}" if "share" in m else ""
+        parts.append(f"{k} {m['rmse_px']:.3f}px/{m['ms_mean']:.2f}ms miss {m['miss_rate']:.2f}{extra}")
     log(f"  {name}: " + "; ".join(parts))
 
 
-def _check_targets(aggregates: Mapping[str, Any]) -> dict[str, Any]:
+def check_targets(aggregates: Mapping[str, Any]) -> dict[str, Any]:
+    """The issue's targets that a Table-1 run can check (each with its measured figure and pass/fail)."""
     t: dict[str, Any] = {}
-    g = aggregates.get("clean grassland")
+    g = aggregates.get(CLEAN_GRASS)
     if g is not None and "hybrid" in g["metrics"]:
-        h = g["metrics"]["hybrid"]
-        t["clean grassland: hybrid RMSE <= 0.15 px"] = {"measured": h["rmse_px"],
-                                                        "pass": bool(h["rmse_px"] <= 0.15)}
-        t["clean grassland: hybrid <= 6 ms/frame (ECA incl.)"] = {"measured": h["ms_mean"],
-                                                                   "pass": bool(h["ms_mean"] <= 6.0)}
-    mx = aggregates.get("mixed (4 paper backgrounds, half occluded)")
-    if mx is not None and "hybrid" in mx["metrics"]:
-        m = mx["metrics"]
-        best = min(m["yolo"]["rmse_px"], m["rtdetr"]["rmse_px"])
-        ratio = m["hybrid"]["rmse_px"] / best
-        t["mixed: hybrid RMSE within 10% of the better single model"] = {
-            "measured": ratio, "hybrid_rmse_px": m["hybrid"]["rmse_px"], "best_single_rmse_px": best,
-            "pass": bool(ratio <= 1.10)}
-        tr = m["hybrid"]["ms_mean"] / m["yolo"]["ms_mean"]
-        t["mixed: hybrid time <= 1.3x YOLOv10"] = {"measured": tr, "hybrid_ms": m["hybrid"]["ms_mean"],
-                                                   "yolo_ms": m["yolo"]["ms_mean"], "pass": bool(tr <= 1.30)}
-        if "hybrid_fallback" in m:
-            fb = m["hybrid_fallback"]
-            t["mixed (fallback variant): RMSE ratio / time ratio"] = {
-                "measured": [fb["rmse_px"] / best, fb["ms_mean"] / m["yolo"]["ms_mean"]],
-                "pass": bool(fb["rmse_px"] / best <= 1.10 and fb["ms_mean"] / m["yolo"]["ms_mean"] <= 1.30)}
+        m = g["metrics"]
+        h = m["hybrid"]
+        t["clean grassland: hybrid RMSE <= 0.12 px"] = {"measured": h["rmse_px"], "pass": bool(h["rmse_px"] <= 0.12)}
+        r = h["ms_mean"] / m["yolo"]["ms_mean"]
+        t["clean grassland: hybrid ms <= 1.2x YOLOv10's"] = {"measured": r, "pass": bool(r <= 1.2)}
+    d = aggregates.get(DEGRADED_SET)
+    if d is not None and "hybrid" in d["metrics"]:
+        m = d["metrics"]
+        h, y, r = m["hybrid"], m["yolo"], m["rtdetr"]
+        best = min(y["rmse_px"], r["rmse_px"])
+        t["degraded: hybrid RMSE <= the better single model's"] = {
+            "measured": h["rmse_px"], "best_single": best, "pass": bool(h["rmse_px"] <= best)}
+        gbest = min(y["gross_rate"], r["gross_rate"])
+        t["degraded: hybrid gross-error rate <= the better single model's"] = {
+            "measured": h["gross_rate"], "best_single": gbest, "pass": bool(h["gross_rate"] <= gbest)}
+        fbest = min(y["fail_rate"], r["fail_rate"])
+        t["degraded (also): hybrid miss-or-gross rate <= the better single model's"] = {
+            "measured": h["fail_rate"], "best_single": fbest, "pass": bool(h["fail_rate"] <= fbest)}
+        ratio = h["ms_mean"] / r["ms_mean"]
+        t["degraded: hybrid ms <= 0.6x RT-DETR's"] = {"measured": ratio, "pass": bool(ratio <= 0.6)}
+        s = h["share"]["rtdetr"]
+        mse_mix = (1 - s) * y["rmse_px"] ** 2 + s * r["rmse_px"] ** 2
+        dom = bool(h["rmse_px"] <= r["rmse_px"] and h["ms_mean"] < r["ms_mean"]
+                   and h["rmse_px"] <= y["rmse_px"] and h["rmse_px"] <= np.sqrt(mse_mix))
+        t["degraded: hybrid dominates (RMSE <= both, faster than RT-DETR, below random routing at its share)"] = {
+            "measured": [h["rmse_px"], h["ms_mean"]], "pass": dom}
+        t["degraded: ECA sends 5-60 % of the frames to RT-DETR"] = {"measured": s, "pass": bool(0.05 <= s <= 0.60)}
+    c = aggregates.get("all clean")
+    if c is not None and "hybrid" in c["metrics"]:
+        s = c["metrics"]["hybrid"]["share"]["rtdetr"]
+        t["clean: ECA sends <= 5 % of the frames to RT-DETR"] = {"measured": s, "pass": bool(s <= 0.05)}
     return t
 
 
@@ -474,9 +518,13 @@ def _fmt(v, nd=3) -> str:
     return f"{v:.{nd}f}"
 
 
+def _pct(v) -> str:
+    return "n/a" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
+
+
 def _table(metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
-    rows = ["| model | RMSE px | miss rate | median px | p95 px | >1 px | mean ms | p95 ms | "
-            "ECA / pre / infer / post ms | share YOLO / RT-DETR | ECA acc. vs oracle |",
+    rows = ["| model | RMSE px (x / y) | miss | > 2 px | median px | p95 px | mean ms | p95 ms | "
+            "ECA / pre / infer / post ms | to RT-DETR | ECA precision / recall |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in list(estimators) + ["oracle"]:
         if k not in metrics:
@@ -484,15 +532,35 @@ def _table(metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
         m = metrics[k]
         st = m.get("ms_stage")
         stage = " / ".join(_fmt(st[s], 2) for s in ("eca", "pre", "infer", "post")) if st else "—"
-        share = (f"{m['share']['yolo']:.2f} / {m['share']['rtdetr']:.2f}" if "share" in m else
-                 ("1.00 / 0.00" if k == "yolo" else "0.00 / 1.00"))
-        acc = (f"{_fmt(m['eca_accuracy'])} (always-YOLO {_fmt(m['always_yolo_accuracy'])})"
-               if "eca_accuracy" in m else "—")
+        share = _pct(m["share"]["rtdetr"]) if "share" in m else ("0 %" if k == "yolo" else "100 %")
+        pr = f"{_fmt(m['eca_precision'], 2)} / {_fmt(m['eca_recall'], 2)}" if "eca_precision" in m else "—"
         ms_p95 = _fmt(m.get("ms_p95"), 2) if "ms_p95" in m else "—"
         ms_mean = _fmt(m["ms_mean"], 2) + (" (sum)" if k == "oracle" else "")
-        rows.append(f"| {ESTIMATOR_LABELS[k]} | {_fmt(m['rmse_px'])} | {_fmt(m['miss_rate'])} | "
-                    f"{_fmt(m['median_px'])} | {_fmt(m['p95_px'])} | {_fmt(m['gross_rate'])} | {ms_mean} | "
-                    f"{ms_p95} | {stage} | {share} | {acc} |")
+        rows.append(f"| {ESTIMATOR_LABELS[k]} | {_fmt(m['rmse_px'])} ({_fmt(m.get('rmse_x_px'))} / "
+                    f"{_fmt(m.get('rmse_y_px'))}) | {_pct(m['miss_rate'])} | {_pct(m['gross_rate'])} | "
+                    f"{_fmt(m['median_px'])} | {_fmt(m['p95_px'])} | {ms_mean} | {ms_p95} | {stage} | {share} | "
+                    f"{pr} |")
+    return rows
+
+
+def _side_by_side(aggs: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
+    """One row per model, one column group per regime: RMSE / miss / > 2 px / ms / to RT-DETR."""
+    cols = [k for k in aggs if k.startswith("regime ")]
+    if not cols:
+        return []
+    head = "| model | " + " | ".join(c.replace("regime ", "") for c in cols) + " |"
+    rows = [head, "|---|" + "---|" * len(cols)]
+    for k in estimators:
+        cells = []
+        for c in cols:
+            m = aggs[c]["metrics"].get(k)
+            if m is None:
+                cells.append("—")
+                continue
+            sh = f", {_pct(m['share']['rtdetr'])} RT-DETR" if "share" in m else ""
+            cells.append(f"{_fmt(m['rmse_px'])} px, miss {_pct(m['miss_rate'])}, >2 px {_pct(m['gross_rate'])}, "
+                         f"{_fmt(m['ms_mean'], 2)} ms{sh}")
+        rows.append(f"| {ESTIMATOR_LABELS[k]} | " + " | ".join(cells) + " |")
     return rows
 
 
@@ -500,62 +568,74 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
     """The Table-1 layout (Markdown) from :func:`run_evaluation`'s results."""
     cfg = results["config"]
     est = cfg["estimators"]
-    L = ["# Table 1: perception accuracy and time", "",
+    aggs = results["aggregates"]
+    L = ["# Table 1: perception accuracy and time, clean, degraded and occluded", "",
          f"- error: {results['error_definition']}",
          f"- time: {results['timing_definition']}",
-         f"- frames: {cfg['n_frames']} per condition, robot uniform over the free map (sprite inside the map, clear "
-         f"of the obstacle), seed {cfg['seed']}; camera model (--degrade): {cfg.get('degrade', 'clean')}; occlusions: the world's default OcclusionSpec "
-         f"(translucent bubbles, test time only)",
-         f"- oracle label: {results['oracle_rule']}",
+         f"- frames: {cfg['n_frames']} per background and regime, robot uniform over the free map (sprite inside the "
+         f"map, clear of the obstacle), seed {cfg['seed']}; camera model under every regime (--degrade): {cfg.get('degrade', 'clean')}; backgrounds {', '.join(cfg['backgrounds'])}; regimes "
+         f"{', '.join(cfg['regimes'])} (sourceseek.perception.regimes; occlusion bubbles are test-time only)",
+         f"- label (RT-DETR better, worth its cost): {results['oracle_rule']}",
          f"- machine: {results['machine']}", ""]
     if results.get("eca"):
         L += [f"- ECA: {results['eca'].get('path')} (threshold {results['eca'].get('threshold')})", ""]
-    L += ["## Paper (their hardware)", "", "| model | RMSE px | ms/frame |", "|---|---|---|"]
+    L += ["## Paper (their hardware, regime unstated)", "", "| model | RMSE px | ms/frame |", "|---|---|---|"]
     for k, v in results["paper_table1"].items():
         L.append(f"| {ESTIMATOR_LABELS[k]} | {v['rmse_px']} | {v['ms_mean']} |")
-    L += [""]
-    for name, agg in results["aggregates"].items():
-        L += [f"## {name}", ""] + _table(agg["metrics"], est) + [""]
-    sweep_on = next((n for n in ("mixed (4 paper backgrounds, half occluded)", "all frames")
-                     if results["aggregates"].get(n, {}).get("threshold_sweep")), None)
-    if sweep_on:
-        L += [f"## ECA threshold sweep ({sweep_on})", "",
-              "Re-selection from the recorded ECA outputs and the single models' results on the same frames; "
-              "ms is estimated (mean ECA time + the picked model's measured time), not timed end to end.", "",
-              "| threshold on p_rtdetr | RMSE px | miss rate | share RT-DETR | ms (est.) |", "|---|---|---|---|---|"]
-        for r in results["aggregates"][sweep_on]["threshold_sweep"]:
-            L.append(f"| {r['threshold']:.2f} | {_fmt(r['rmse_px'])} | {_fmt(r['miss_rate'])} | "
-                     f"{r['share_rtdetr']:.2f} | {r['ms_estimated']:.2f} |")
-        L += [""]
+    L += ["", "## Regimes side by side (all backgrounds of the run)", ""] + _side_by_side(aggs, est) + [""]
+    for name in (CLEAN_GRASS, DEGRADED_SET, "all clean", "all frames"):
+        if name in aggs:
+            L += [f"## {name} ({aggs[name]['n_frames']} frames)", ""] + _table(aggs[name]["metrics"], est) + [""]
+    for name in (DEGRADED_SET, "all clean"):
+        sw = aggs.get(name, {}).get("threshold_sweep")
+        if sw:
+            L += [f"## ECA threshold sweep ({name})", "",
+                  "Re-selection from the recorded ECA outputs and the single models' results on the same frames; "
+                  "ms is estimated (mean ECA time + the picked model's measured time), not timed end to end. "
+                  "Random routing: the RMSE of sending the same share to RT-DETR at random.", "",
+                  "| threshold on p_rtdetr | to RT-DETR | RMSE px | random routing RMSE px | miss | > 2 px | "
+                  "ms (est.) |", "|---|---|---|---|---|---|---|"]
+            for r in sw:
+                L.append(f"| {r['threshold']:.2f} | {_pct(r['share_rtdetr'])} | {_fmt(r['rmse_px'])} | "
+                         f"{_fmt(r['random_routing_rmse_px'])} | {_pct(r['miss_rate'])} | {_pct(r['gross_rate'])} | "
+                         f"{r['ms_estimated']:.2f} |")
+            L += [""]
     if results.get("targets"):
         L += ["## Targets", "", "| target | measured | pass |", "|---|---|---|"]
         for k, v in results["targets"].items():
             meas = v["measured"]
             meas_s = ", ".join(_fmt(x) for x in meas) if isinstance(meas, list) else _fmt(meas)
+            if "best_single" in v:
+                meas_s += f" (better single: {_fmt(v['best_single'])})"
             L.append(f"| {k} | {meas_s} | {'yes' if v['pass'] else '**no**'} |")
         L += [""]
     if results.get("throughput"):
-        L += ["## Throughput (frames/s, mixed frames)", "", "| model | batch 1 | batched |", "|---|---|---|"]
+        L += ["## Throughput (frames/s, frames of every condition)", "", "| model | batch 1 | batched |",
+              "|---|---|---|"]
         for k, v in results["throughput"].items():
             L.append(f"| {ESTIMATOR_LABELS[k]} | {v['frames_per_s_batch1']:.0f} | "
                      f"{v['frames_per_s_batched']:.0f} (batch {v['batch']}) |")
         L += [""]
+    L += ["## Per regime", ""]
+    for name, agg in aggs.items():
+        if name.startswith("regime "):
+            L += [f"### {name.replace('regime ', '')}", ""] + _table(agg["metrics"], est) + [""]
     L += ["## Per condition", ""]
     for name, c in results["conditions"].items():
         L += [f"### {name}", ""] + _table(c["metrics"], est) + [""]
     return "\n".join(L)
 
 
-def _write_per_frame(path: Path, per_cond_runs: Mapping[str, Any], estimators: Sequence[str]) -> None:
+def _write_per_frame(path: Path, per_cond: Mapping[str, Any], estimators: Sequence[str]) -> None:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["condition", "frame", "x_px", "y_px"] + [f"{k}_{f}" for k in estimators
-                                                          for f in ("x_px", "y_px", "err_px", "model", "ms")])
-    for name, c in per_cond_runs.items():
+    w.writerow(["condition", "regime", "frame", "x_px", "y_px"]
+               + [f"{k}_{f}" for k in estimators for f in ("x_px", "y_px", "err_px", "model", "ms")])
+    for name, c in per_cond.items():
         truth = c["truth"]
         errs = {k: position_errors_px(c["runs"][k]["pos"], truth) for k in estimators}
         for i in range(len(truth)):
-            row = [name, i, f"{truth[i, 0]:.4f}", f"{truth[i, 1]:.4f}"]
+            row = [name, c["regime"], i, f"{truth[i, 0]:.4f}", f"{truth[i, 1]:.4f}"]
             for k in estimators:
                 r = c["runs"][k]
                 row += [f"{r['pos'][i, 0]:.4f}", f"{r['pos'][i, 1]:.4f}",
@@ -563,6 +643,13 @@ def _write_per_frame(path: Path, per_cond_runs: Mapping[str, Any], estimators: S
                         f"{r['ms_total'][i]:.3f}"]
             w.writerow(row)
     atomic_write_text(path, buf.getvalue())
+
+
+def _savefig(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
 
 
 def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarray, estimators: Sequence[str]):
@@ -593,9 +680,37 @@ def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarr
     axes[-1].set_xlabel("x (px)")
     if sc is not None:
         fig.colorbar(sc, ax=list(axes), label="position error (px, log)")
+    _savefig(fig, path)
 
-    def write(p: Path):
-        fig.savefig(p, dpi=110, format="png")
 
-    atomic_write_with(path, write)
-    plt.close(fig)
+def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
+    """The accuracy/time plane: the single models, the hybrid, its threshold sweep and random routing."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sets = [n for n in (DEGRADED_SET, "all clean") if aggs.get(n, {}).get("threshold_sweep")]
+    if not sets:
+        return
+    fig, axes = plt.subplots(2, len(sets), figsize=(5.2 * len(sets), 7), squeeze=False, constrained_layout=True)
+    for j, name in enumerate(sets):
+        m, sw = aggs[name]["metrics"], aggs[name]["threshold_sweep"]
+        ms = [r["ms_estimated"] for r in sw]
+        for i, (key, lab) in enumerate((("rmse_px", "RMSE (px, over estimates)"),
+                                        ("fail_rate", "miss or > 2 px (share of frames)"))):
+            ax = axes[i, j]
+            ax.plot(ms, [r[key] for r in sw], "-", color="0.5", marker=".", label="hybrid, ECA threshold sweep")
+            if key == "rmse_px":
+                ax.plot(ms, [r["random_routing_rmse_px"] for r in sw], ":", color="0.6",
+                        label="random routing, same share")
+            for k, c, mk in (("yolo", "tab:blue", "s"), ("rtdetr", "tab:green", "^"), ("hybrid", "tab:red", "o")):
+                if k in m:
+                    ax.plot(m[k]["ms_mean"], m[k][key], mk, color=c, ms=8, label=ESTIMATOR_LABELS[k])
+            ax.set_xlabel("ms per frame (batch 1)")
+            ax.set_ylabel(lab)
+            ax.set_title(name, fontsize=9)
+            ax.grid(alpha=0.3)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=7)
+    _savefig(fig, path)

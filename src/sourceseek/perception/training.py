@@ -104,10 +104,11 @@ RECIPES: dict[str, DetectorRecipe] = {
     "yolo": DetectorRecipe("yolo", "yolov10n-sourceseek.yaml", imgsz=160, batch=32, epochs=20,
                            preprocess="letterbox", boxes="xyxy_input_px", head="one2many", pad_rows=16,
                            hyper=dict(_AUG)),
-    # ultralytics trains and predicts RT-DETR on images stretched to a square; 200x120 -> 128x128
-    # (x0.64, y1.067). We serve it the same way and undo each axis.
-    "rtdetr": DetectorRecipe("rtdetr", "rtdetr-tiny.yaml", imgsz=128, batch=16, epochs=10,
-                             preprocess="stretch", boxes="cxcywh_normalized", hyper=dict(_AUG)),
+    # RT-DETR gets YOLOv10's geometry: ultralytics' RTDETRDataset stretches every image to a square
+    # (200x120 -> 128x128 squeezed x by 0.64 in our first model); LetterboxRTDETRTrainer trains it
+    # letterboxed on the same 160 x 160 canvas as YOLOv10 and it is served on the same 128 x 160 input.
+    "rtdetr": DetectorRecipe("rtdetr", "rtdetr-tiny.yaml", imgsz=160, batch=16, epochs=20,
+                             preprocess="letterbox", boxes="cxcywh_normalized", pad_rows=16, hyper=dict(_AUG)),
 }
 
 
@@ -348,6 +349,64 @@ def _apply_small_box_prior(trainer) -> None:
         print(f"sourceseek: small-box DFL prior set on {n} box-regression layers", flush=True)
 
 
+def letterbox_rtdetr_dataset_class():
+    """ultralytics' ``RTDETRDataset`` with aspect-preserving loading (long side to ``imgsz``) instead
+    of the stretch to ``imgsz x imgsz``: its images reach the transforms as YOLO's do."""
+    from ultralytics.models.rtdetr.val import RTDETRDataset
+
+    class LetterboxRTDETRDataset(RTDETRDataset):
+        def load_image(self, i, rect_mode=True):
+            return super().load_image(i=i, rect_mode=True)
+
+    return LetterboxRTDETRDataset
+
+
+def _letterbox_rtdetr_trainer():
+    """An ultralytics RT-DETR trainer whose datasets letterbox (aspect kept, grey padding), as YOLO's do.
+
+    ultralytics' ``RTDETRDataset.load_image`` resizes with ``rect_mode=False``, i.e. stretches every
+    image to ``imgsz x imgsz``; ours loads with ``rect_mode=True`` (long side to ``imgsz``) so the
+    random affine (training) and LetterBox (validation) centre it on the square canvas with grey
+    padding: exactly the path YOLOv10 trains on, and the one :class:`DetectorGeometry` serves.
+    Built lazily so this module imports without ultralytics.
+    """
+    from copy import copy
+
+    from ultralytics.data.utils import get_split_fraction
+    from ultralytics.models.rtdetr.train import RTDETRTrainer
+    from ultralytics.models.rtdetr.val import RTDETRValidator
+    from ultralytics.utils import colorstr
+
+    LetterboxRTDETRDataset = letterbox_rtdetr_dataset_class()
+
+    def build(args, data, img_path, mode, batch, augment, split):
+        return LetterboxRTDETRDataset(
+            img_path=img_path, imgsz=args.imgsz, batch_size=batch, augment=augment, hyp=args, rect=False,
+            cache=args.cache or None, single_cls=args.single_cls or False, prefix=colorstr(f"{mode}: "),
+            classes=args.classes, data=data,
+            fraction=1.0 if data.get("complete") else get_split_fraction(args.fraction, split))
+
+    class LetterboxRTDETRValidator(RTDETRValidator):
+        def build_dataset(self, img_path, mode="val", batch=None):
+            return build(self.args, self.data, img_path, mode, batch, False, self.args.split or "val")
+
+    class LetterboxRTDETRTrainer(RTDETRTrainer):
+        def build_dataset(self, img_path, mode="train", batch=None):
+            return build(self.args, self.data, img_path, mode, batch, mode == "train",
+                         "train" if mode == "train" else self.args.split)
+
+        def get_validator(self):
+            return LetterboxRTDETRValidator(self.test_loader, save_dir=self.save_dir, args=copy(self.args),
+                                            _callbacks=self.callbacks)
+
+    return LetterboxRTDETRTrainer
+
+
+def _trainer_class(kind: str):
+    """The ultralytics trainer for ``kind`` (None: the model's default)."""
+    return _letterbox_rtdetr_trainer() if kind == "rtdetr" and RECIPES[kind].preprocess == "letterbox" else None
+
+
 def _model_class(kind: str):
     if kind == "yolo":
         from ultralytics import YOLO
@@ -363,7 +422,8 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
                    resume: bool = True, threads: int | None = None, seed: int = 0, fraction: float = 1.0,
                    patience: int = 100, export: bool = True, ship: bool = False,
                    config_dir: str | os.PathLike | None = None, val: bool = True,
-                   hyper: dict | None = None, calibrate: bool = True) -> TrainOutcome:
+                   hyper: dict | None = None, calibrate: bool = True,
+                   init_weights: str | os.PathLike | None = None) -> TrainOutcome:
     """Train one detector with ultralytics on CPU; resumable; export to ONNX; optionally ship.
 
     ``out``: run folder; ultralytics writes ``<out>/<kind>/`` (weights/last.pt, best.pt,
@@ -374,6 +434,9 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
     continues from it with its original arguments; a finished run is only re-exported.
     ``calibrate``: after export, measure the mean centre offset on the dataset's val split and
     store its correction in the model (:func:`calibrate_center_offset`).
+    ``init_weights``: a local ultralytics checkpoint (e.g. the shipped ``perception/models/rtdetr.pt``)
+    whose weights start a fresh run instead of the random initialisation of ``configs/*.yaml``;
+    its own training budget is recorded in the run state as ``init_from``.
     """
     if kind not in DETECTOR_KINDS:
         raise TrainError(f"unknown detector {kind!r}. Fix: use one of {', '.join(DETECTOR_KINDS)}")
@@ -400,22 +463,40 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
     elif last.is_file() and not resume:
         raise TrainError(f"{run_dir} already holds a training run. Fix: pass resume=True (--resume) to continue "
                          f"it, or choose another --out")
+    trainer = _trainer_class(kind)
     t0 = time.time()
+    pin_threads = None
+    if threads is not None:  # ultralytics' select_device resets torch to min(8, cores - 1) threads: restore ours
+        def pin_threads(_trainer, n=int(threads)):
+            torch.set_num_threads(n)
     if not finished:
         if last.is_file():
             model = cls(str(last))
-            model.train(resume=str(last), workers=0, device="cpu", plots=False)
+            if pin_threads is not None:
+                model.add_callback("on_pretrain_routine_end", pin_threads)
+            model.train(resume=str(last), workers=0, device="cpu", plots=False, trainer=trainer)
         else:
-            cfg = CONFIGS_DIR / recipe.config
-            model = cls(str(cfg))
-            if kind == "yolo":
+            if init_weights is not None:
+                init = Path(init_weights).resolve()
+                if not init.is_file():
+                    raise TrainError(f"init_weights {init_weights}: no such file. Fix: pass a local ultralytics "
+                                     f"checkpoint (.pt), e.g. {MODELS_DIR / (kind + '.pt')}")
+                model = cls(str(init))
+                state["init_from"] = {"weights": str(init), "train_info": _checkpoint_train_info(init)}
+            else:
+                model = cls(str(CONFIGS_DIR / recipe.config))
+            if kind == "yolo" and init_weights is None:
                 model.add_callback("on_pretrain_routine_end", _apply_small_box_prior)
+            if pin_threads is not None:
+                model.add_callback("on_pretrain_routine_end", pin_threads)
             args = dict(data=geo["data_yaml"], epochs=epochs, imgsz=imgsz, batch=batch, device="cpu", workers=0,
                         cache="ram", plots=False, amp=False, pretrained=False, project=str(out), name=kind,
                         exist_ok=True, seed=int(seed), deterministic=True, val=val, patience=int(patience),
                         fraction=float(fraction), optimizer="auto", verbose=True, save_period=-1)
             if time_hours:
                 args["time"] = float(time_hours)
+            if init_weights is not None:
+                args["pretrained"] = str(init)  # ultralytics drops the loaded weights when pretrained=False
             args.update(recipe.hyper)
             if hyper:
                 args.update(hyper)
@@ -423,7 +504,7 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
                          dataset=geo, started_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                          hyper={k: v for k, v in args.items() if k not in ("project", "data")})
             _write_json_atomic(_state_path(run_dir), state)
-            model.train(**args)
+            model.train(**args, trainer=trainer)
     wall = time.time() - t0
     state["wall_s"] = float(state.get("wall_s", 0.0)) + wall
     state["sessions"] = int(state.get("sessions", 0)) + (0 if finished else 1)
@@ -446,6 +527,16 @@ def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike
         if ship:
             shipped = ship_model(onnx_path, kind, weights)
     return TrainOutcome(kind, run_dir, weights, onnx_path, shipped, epochs_done, float(state["wall_s"]), info)
+
+
+def _checkpoint_train_info(path: Path) -> dict:
+    """The budget a local checkpoint was trained with (epochs, imgsz, and what else it recorded)."""
+    import torch
+
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    args = ck.get("train_args") or {}
+    return {k: args.get(k) for k in ("epochs", "imgsz", "batch", "time", "data") if k in args} | {
+        "epoch": ck.get("epoch"), "date": ck.get("date")}
 
 
 def _last_csv_row(path: Path) -> dict:
@@ -476,6 +567,7 @@ def _train_info(kind: str, geo: dict, state: dict, imgsz: int) -> dict:
         "torch": torch.__version__,
         "ultralytics": ultralytics.__version__,
         "last_metrics": state.get("last_metrics", {}),
+        "init_from": state.get("init_from"),
     }
 
 
@@ -669,7 +761,7 @@ _ARCH = {
     "rtdetr": ("RT-DETR-tiny (`configs/rtdetr-tiny.yaml`): YOLOv8n-like Conv/C2f backbone (16-256 channels, "
                "P3-P5), AIFI transformer layer on P5, RepC3 CCFM neck at 128 channels, RTDETRDecoder with "
                "hidden dim 128, 100 queries, 4 heads, 4 sampling points, 3 decoder layers, FFN 512. "
-               "Trained from scratch."),
+               "Trained here (no hub weights); see Training for the phases."),
 }
 
 
@@ -717,8 +809,19 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         f"imgsz {info.get('imgsz')}, batch {info.get('batch')}, epochs {info.get('epochs_done')} "
         f"(wall-time cap {info.get('time_hours')} h), wall time {float(info.get('wall_s', 0)) / 60:.1f} min on "
         f"{info.get('machine')} (shared with other jobs).",
-        "Augmentation: flips (both axes), HSV jitter, translate 0.1; no scale/mosaic/mixup (the sprite has a fixed "
-        "size).",
+    ]
+    init = info.get("init_from")
+    if init:
+        ti = init.get("train_info") or {}
+        lines += [
+            f"Initialised from `{Path(init['weights']).name}` (a local checkpoint, not a hub download), itself "
+            f"trained for {ti.get('epochs')} epochs at imgsz {ti.get('imgsz')} (batch {ti.get('batch')}, wall-time "
+            f"cap {ti.get('time')} h); **total budget: {(ti.get('epochs') or 0)} + {info.get('epochs_done')} "
+            "epochs, both phases on the same dataset**.",
+        ]
+    lines += [
+        "Augmentation (shared by both detectors, `training._AUG`): flips (both axes), HSV jitter, translate 0.1; "
+        "no scale/mosaic/mixup (the sprite has a fixed size).",
         "",
         "Last epoch validation (ultralytics, val split of the training dataset): "
         + ", ".join(f"{k.split('/')[-1]} {float(v):.3f}" for k, v in lm.items()
@@ -751,6 +854,14 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
             lines.append(f"| eager ultralytics (torch) | {e['mean_ms']:.2f} ms/frame, RMSE {e['rmse_px']:.3f} px; "
                          f"ONNX path {bench['speedup_vs_eager']:.1f}x faster, max centre difference "
                          f"{bench['onnx_vs_eager_max_diff_px']:.4f} px |")
+    if bench and bench.get("regimes"):
+        lines += ["", f"**Degraded frames** (`bench_detectors.py --regimes ...`, {bench.get('regime_frames', '')} "
+                  f"frames per regime over {bench.get('regime_backgrounds', 'the paper backgrounds')}; camera model "
+                  "of sourceseek.perception.regimes):", "",
+                  "| regime | RMSE px | miss | > 2 px | miss or > 2 px |", "|---|---|---|---|---|"]
+        for reg, a in bench["regimes"].items():
+            lines.append(f"| {reg} | {a['rmse_px']:.3f} | {a['miss_rate']:.3f} | {a['gross_rate']:.3f} | "
+                         f"{a['fail_rate']:.3f} |")
     lines += ["", f"Rebuild: `sourceseek dataset --out DATA ...` then `sourceseek train {kind} --data DATA --out RUN "
               "--ship` (copies `RUN/<kind>/<kind>.onnx` into `perception/models/`).", ""]
     return "\n".join(lines)
