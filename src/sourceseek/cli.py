@@ -31,7 +31,7 @@ _FIELD_TO_PARAM = {
     "occlusion.count": "occlusion_count", "occlusion.radius_px": "occlusion_radius",
     "occlusion.opacity": "occlusion_opacity", "occlusion.speed_px_per_frame": "occlusion_speed",
     "world.background": ("background", "backgrounds"), "backgrounds": "backgrounds", "n_frames": "frames", "batch_size": "batch",
-    "eval_frames": "eval_frames", "noise.gaussian_std": "gaussian_std",
+    "eval_frames": "eval_frames", "noise.gaussian_std": "gaussian_std", "regimes": "regime",
 }
 _DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
 _DEGRADE_HELP = ("camera model: a preset (clean, mild, harsh) and/or NAME=LEVEL items, comma-separated, e.g. "

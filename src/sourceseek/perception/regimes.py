@@ -28,12 +28,20 @@ from typing import Any
 
 import numpy as np
 
+from sourceseek.errors import ConfigError
+
 __all__ = ["LEVELS", "DEGRADATIONS", "DEFAULT_LEVELS", "Regime", "parse_regime", "degradation_text",
            "random_degradation", "default_regimes", "regime_camera_kwargs", "regime_model", "is_degraded", "RegimeError"]
 
 
-class RegimeError(ValueError):
-    """A regime string that names no known regime or an invalid level. The message says the fix."""
+class RegimeError(ConfigError):
+    """A regime string that names no known regime or an invalid level (field ``regimes``)."""
+
+    def __init__(self, problem: str, fix: str, field: str = "regimes"):
+        super().__init__(field, problem, fix)
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.problem, self.fix, self.field))
 
 
 LEVELS: dict[str, tuple[float, float, float]] = {
@@ -81,11 +89,10 @@ def degradation_text(name: str, level: float) -> str:
     if name == "all":
         return ",".join(t for t in (degradation_text(n, level) for n in LEVELS) if t) or "clean"
     if name not in LEVELS:
-        raise RegimeError(f"unknown degradation {name!r}. Fix: use one of {', '.join(LEVELS)} or all")
+        raise RegimeError(f"unknown degradation {name!r}", f"use one of {', '.join(LEVELS)} or all")
     level = float(level)
     if not (math.isfinite(level) and 0.0 <= level <= 2.0):
-        raise RegimeError(f"degradation {name}: level must be in [0, 2], got {level:g}. Fix: use 1 (mild) or 2 "
-                          f"(harsh)")
+        raise RegimeError(f"degradation {name}: level must be in [0, 2], got {level:g}", "use 1 (mild) or 2 (harsh)")
     if level == 0.0:
         return ""
     v0, v1, v2 = LEVELS[name]
@@ -113,22 +120,20 @@ def parse_regime(text: str) -> Regime:
     name, sep, lv = s.partition("@")
     if sep:
         if name not in LEVELS and name != "all":
-            raise RegimeError(f"regime {text!r}: unknown degradation {name!r}. Fix: NAME@LEVEL with NAME one of "
-                              f"{', '.join(LEVELS)}, e.g. 'defocus@2'")
+            raise RegimeError(f"regime {text!r}: unknown degradation {name!r}",
+                              f"write NAME@LEVEL with NAME one of {', '.join(LEVELS)}, e.g. 'defocus@2'")
         try:
             level = float(lv)
         except ValueError:
-            raise RegimeError(f"regime {text!r}: level {lv!r} is not a number. Fix: use 1 (mild) or 2 "
-                              f"(harsh)") from None
+            raise RegimeError(f"regime {text!r}: level {lv!r} is not a number", "use 1 (mild) or 2 (harsh)") from None
         if not (math.isfinite(level) and 0.0 < level <= 2.0):
-            raise RegimeError(f"regime {text!r}: level must be in (0, 2], got {level:g}. Fix: use 1 (mild) or 2 "
-                              f"(harsh)")
+            raise RegimeError(f"regime {text!r}: level must be in (0, 2], got {level:g}", "use 1 (mild) or 2 (harsh)")
         return Regime("degraded", degradation_text(name, level), name, level, label=f"{name}@{_level_str(level)}")
     try:
         model = parse_degrade(s, field_name="regime")
     except ScenarioError as exc:
-        raise RegimeError(f"regime {text!r}: expected clean, occluded, mild, harsh, NAME@LEVEL (NAME one of "
-                          f"{', '.join(LEVELS)}) or camera-model text ({exc})") from None
+        raise RegimeError(f"regime {text!r}: not clean, occluded, mild, harsh, NAME@LEVEL or camera-model text "
+                          f"({exc.problem})", f"use one of those, NAME one of {', '.join(LEVELS)}") from None
     return Regime("custom", model.to_text())
 
 
