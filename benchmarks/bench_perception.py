@@ -33,11 +33,11 @@ from sourceseek.perception.hybrid import load_estimator  # noqa: E402
 
 def frames_for(name: str, n: int, seed: int):
     if name == "clean grassland":
-        return render_condition("grassland", False, n_frames=n, scale=2, seed=seed)
+        return render_condition("grassland", "clean", n_frames=n, scale=2, seed=seed)
     fs, ps = [], []
-    conds = [(bg, occ) for bg in PAPER_BACKGROUNDS for occ in (False, True)]
-    for i, (bg, occ) in enumerate(conds):
-        f, p = render_condition(bg, occ, n_frames=max(1, n // len(conds)), scale=2, seed=seed + 10 * i)
+    conds = [(bg, regime) for bg in PAPER_BACKGROUNDS for regime in ("clean", "occluded")]
+    for i, (bg, regime) in enumerate(conds):
+        f, p = render_condition(bg, regime, n_frames=max(1, n // len(conds)), scale=2, seed=seed + 10 * i)
         fs.append(f)
         ps.append(p)
     return np.concatenate(fs), np.concatenate(ps)

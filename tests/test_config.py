@@ -43,7 +43,7 @@ CLI_TO_LIBRARY = {
                                     "workers": "workers", "seed": "seed", "animations": "animations",
                                     "degrade": "degrade", "random_starts": "random_starts",
                                     "saddle": "saddle_comparison"}),
-    "evaluate": (EvalConfig, {"occlusion": "occlusion", "frames": "n_frames", "threads": "threads", "batch": "batch_size",
+    "evaluate": (EvalConfig, {"frames": "n_frames", "threads": "threads", "batch": "batch_size",
                               "seed": "seed", "degrade": "degrade", "models_dir": "models_dir"}),
     "run": (LoopOptions, {"threads": "threads", "models_dir": "models_dir"}),
 }

@@ -55,9 +55,6 @@ def test_dataset_geometry_and_network_input(tiny_dataset):
         dataset_geometry(tiny_dataset / "nowhere")
 
 
-<<<<<<< HEAD
-@pytest.mark.slow
-=======
 def test_rtdetr_trains_letterboxed_as_served(tiny_dataset, yolo_config_dir):
     """ultralytics' RTDETRDataset stretches 200 x 120 to a square; ours keeps the aspect ratio and pads
     with grey rows, as YOLOv10 trains and as both are served (16 grey input rows above and below)."""
@@ -80,7 +77,7 @@ def test_rtdetr_trains_letterboxed_as_served(tiny_dataset, yolo_config_dir):
     assert (w / h) * 0.6 == pytest.approx(ws / hs, rel=0.05)
 
 
->>>>>>> 510419b (issue 10 perception: RT-DETR letterbox training/serving, benefit-vs-cost ECA on camera-model frames, evaluate by regime, reproduce under degraded cameras)
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["yolo", "rtdetr"])
 def test_smoke_train_resume_export_and_serve(kind, tiny_dataset, yolo_config_dir, tmp_path):
     assert os.environ["YOLO_OFFLINE"] == "1"

@@ -152,20 +152,7 @@ def test_smoke_train_export_load_resume(tmp_path):
     assert res2.metrics["epochs_done"] == 2 and res2.metrics["steps"] == 4
 
 
-<<<<<<< HEAD
-# Accuracy the shipped ECA must reach against the oracle on fresh frames (its held-out accuracy at
-# training time is in models/eca.md; this is a floor with room for sampling noise on 64 frames). It
-# must also stay within 5 points of the trivial "always YOLOv10" selector, which is strong here
-# because the oracle rarely prefers RT-DETR.
-SHIPPED_MIN_ACCURACY = 0.90
-
-
-@needs_detectors
-@pytest.mark.slow
-def test_shipped_eca_accuracy_vs_oracle_on_fresh_frames():
-=======
 def _shipped_eca_path():
->>>>>>> 510419b (issue 10 perception: RT-DETR letterbox training/serving, benefit-vs-cost ECA on camera-model frames, evaluate by regime, reproduce under degraded cameras)
     from pathlib import Path
 
     from sourceseek.perception.eca import default_eca_path
@@ -177,6 +164,7 @@ def _shipped_eca_path():
 
 
 @needs_detectors
+@pytest.mark.slow
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     """Easy: clean frames on the paper's backgrounds. Hard: the harsh low-light regime (half the light),
     where YOLOv10 misses and RT-DETR does not (checked for YOLOv10 on the same frames). The ECA must keep almost every easy frame on YOLOv10

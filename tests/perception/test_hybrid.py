@@ -164,8 +164,8 @@ def _frames(n=12, seed=3):
     from sourceseek.perception.evaluate import render_condition
 
     out = []
-    for i, (bg, occ) in enumerate((("grassland", False), ("ocean2", True), ("cracked_land", False))):
-        f, p = render_condition(bg, occ, n_frames=n // 3, scale=2, seed=seed + i)
+    for i, (bg, regime) in enumerate((("grassland", "clean"), ("ocean2", "occluded"), ("cracked_land", "clean"))):
+        f, p = render_condition(bg, regime, n_frames=n // 3, scale=2, seed=seed + i)
         out.append((f, p))
     return np.concatenate([f for f, _ in out]), np.concatenate([p for _, p in out])
 
