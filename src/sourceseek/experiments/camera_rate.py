@@ -349,8 +349,8 @@ def rate_table_markdown(results: Sequence[ModeThreshold]) -> str:
 
 
 def plot_success_vs_rate(results: Sequence[ModeThreshold], path: str | Path) -> Path:
-    """The figure: success rate (share of starts that reach with no collision) against camera rate,
-    one line per mode (solid: paper loop, dashed: robust loop)."""
+    """The figure: success rate (share of the starts that ran which reached with no collision) against
+    camera rate, one line per mode (solid: paper loop, dashed: robust loop; offset by up to +-0.03)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -360,11 +360,15 @@ def plot_success_vs_rate(results: Sequence[ModeThreshold], path: str | Path) -> 
 
     fig, ax = plt.subplots(figsize=(8.5, 4.8))
     colours = {"noisy": "0.3", "yolo": "tab:blue", "rtdetr": "tab:red", "hybrid": "tab:green"}
-    for r in results:
+    n = len(results)
+    for idx, r in enumerate(results):
         if not r.points:
             continue
         xs = [p.rate_hz for p in r.points]
-        ys = [(p.reached - p.collided) / p.n_starts for p in r.points]
+        # a run stops at its first entry into the source disc or into the obstacle, so "reached" runs did not
+        # collide; lines are offset by up to +-0.03 so that equal curves do not hide each other
+        off = 0.06 * (idx / max(1, n - 1) - 0.5)
+        ys = [p.reached / p.n_starts + off for p in r.points]
         ls = "-" if r.mode.loop == "paper" else "--"
         mk = "o" if r.mode.latency_ms == "measured" else "s"
         ax.plot(xs, ys, ls=ls, marker=mk, ms=4, color=colours.get(r.mode.detector, "k"), label=r.mode.name)
@@ -374,7 +378,8 @@ def plot_success_vs_rate(results: Sequence[ModeThreshold], path: str | Path) -> 
     ax.set_ylim(-0.05, 1.05)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    ax.set_title("Camera rate: solid = paper loop (eq. 12), dashed = robust loop", fontsize=9)
+    ax.set_title("Camera rate: solid = paper loop (eq. 12), dashed = robust loop (lines offset by up to 0.03)",
+                 fontsize=9)
     fig.tight_layout()
     import io
 
