@@ -543,7 +543,7 @@ def reproduce_cmd(
     priorities: str = typer.Option("flow,jump", "--priorities", help="priorities to compare on the starts behind "
                                    "the obstacle (comma-separated: flow, jump)"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
-    eval_frames: int = typer.Option(40, "--eval-frames", help="Table-1 frames per background and regime"),
+    eval_frames: int = typer.Option(20, "--eval-frames", help="Table-1 frames per background and regime"),
     workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),
     seed: int = typer.Option(0, "--seed", help="seed of the renderer and occlusions"),
     animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),

@@ -96,7 +96,7 @@ class ReproduceConfig:
     priorities: tuple[str, ...] = ("flow", "jump")
     t_final: float = 60.0
     seed: int = 0
-    eval_frames: int = 40
+    eval_frames: int = 20  # per background and regime: 24 regimes x 4 backgrounds = 1,920 frames
     backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
     detectors: tuple[str, ...] = LOOP_DETECTORS
     behind_start_px: tuple[float, float] = (10.0, 30.0)
