@@ -52,7 +52,7 @@ from .fields import QuadraticField, SignalField
 from .geometry import Covering
 from .measurement import ExactMeasurement, Measurement
 from .seeker_parts import (STATE_NAMES, STATE_NAMES_SAMPLED, SeekerHDS, SeekerStats, _FrameSampler,  # noqa: F401
-                           _rk4_increments, odometry_gain, state_names)
+                           _rk4_increments, odometry_gain, sqdist_to_cone, state_names)
 
 __all__ = [
     "HybridESParams",
@@ -324,19 +324,7 @@ class ExtremumSeeker:
             """Squared distance to the forbidden set; S = +1 (q=1) / -1 (q=2), scalar or array."""
             if not hybrid:
                 return cov.sqdist_to_diamond(X, Y)
-            dx = X - x0
-            dy = Y - y0
-            dy *= S
-            dy += r
-            u = dy + dx
-            dy -= dx
-            np.minimum(u, 0.0, out=u)
-            np.minimum(dy, 0.0, out=dy)
-            u *= u
-            dy *= dy
-            u += dy
-            u *= 0.5
-            return u
+            return sqdist_to_cone(X - x0, Y - y0, S, r)
 
         def Vb(S, X, Y, count=True):
             s = sqd(S, X, Y)

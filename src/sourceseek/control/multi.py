@@ -51,7 +51,8 @@ import numpy as np
 from ..hybrid import HybridSystem
 from .barrier import barrier
 from .measurement import ExactMeasurement, Measurement
-from .seeker_parts import SeekerHDS, SeekerStats, _FrameSampler, _rk4_increments, odometry_gain, state_names
+from .seeker_parts import (SeekerHDS, SeekerStats, _FrameSampler, _rk4_increments, odometry_gain, sqdist_to_cone,
+                           state_names)
 
 __all__ = ["multi_V", "multi_initial_mode", "scalar_V_multi", "build_multi", "build_multi_batch"]
 
@@ -240,19 +241,7 @@ def build_multi_batch(seeker):
         a scalar or (M, N) (ignored by the baseline, whose forbidden sets are the diamonds)."""
         if not hybrid:
             return np.stack([c.sqdist_to_diamond(X, Y) for c in seeker.coverings])
-        dx = X[None, :] - x0
-        dy = Y[None, :] - y0
-        dy *= S
-        dy += r0
-        u = dy + dx
-        dy -= dx
-        np.minimum(u, 0.0, out=u)
-        np.minimum(dy, 0.0, out=dy)
-        u *= u
-        dy *= dy
-        u += dy
-        u *= 0.5
-        return u
+        return sqdist_to_cone(X[None, :] - x0, Y[None, :] - y0, S, r0)
 
     def bar(s):
         """beta B(s) elementwise (0 beyond rho_b, inf at s <= 0), computed only where s < rho_b."""

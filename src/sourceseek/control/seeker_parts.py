@@ -128,6 +128,25 @@ def _rk4_increments(p: HybridESParams, dt: float, Vs, stats: SeekerStats):
     return increments
 
 
+def sqdist_to_cone(dx, dy, S, r):
+    """Squared distance (units^2) from offsets (dx, dy) = p - x0 to the complement of O_q, where
+    S = +1 for q = 1 and -1 for q = 2 and r is the diamond's L1 radius (units). O_q's two edges are
+    the half-planes S dy + r > -dx and S dy + r > dx, so the distance is the L2 norm of the two
+    (clipped) edge violations over sqrt 2. ``dy`` is overwritten; the hot-path kernel of the
+    batched barriers (single and several obstacles)."""
+    dy *= S
+    dy += r
+    u = dy + dx
+    dy -= dx
+    np.minimum(u, 0.0, out=u)
+    np.minimum(dy, 0.0, out=dy)
+    u *= u
+    dy *= dy
+    u += dy
+    u *= 0.5
+    return u
+
+
 def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
     """Dead reckoning's odometry model: the estimate integrates G u with G = scale * Rot(heading
     error) (the measurement's :class:`~sourceseek.control.LoopConfig`); returns (cos part, sin part,
