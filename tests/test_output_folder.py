@@ -96,10 +96,12 @@ def test_two_concurrent_runs_into_one_folder_never_mix(tmp_path):
     out = tmp_path / "o"
     env = {**os.environ, "PYTHONPATH": SRC}
     slow, fast = tmp_path / "a.toml", tmp_path / "b.toml"
-    slow.write_text("[robot]\nstart = [25, 5]\n[sim]\nt_final = 30\n")
+    # the first writer runs its whole 600 s horizon (--stop never): seconds of work, so it still holds the folder
+    # when the second one (a fresh interpreter) arrives, even on an idle machine
+    slow.write_text("[robot]\nstart = [25, 5]\n[sim]\nt_final = 600\n")
     fast.write_text("[robot]\nstart = [10, 50]\n[sim]\nt_final = 1\n")
     cmd = [sys.executable, "-m", "sourceseek.cli", "run", "--detector", "exact", "--no-progress", "--out", str(out)]
-    a = subprocess.Popen([*cmd, "--scenario", str(slow)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    a = subprocess.Popen([*cmd, "--scenario", str(slow), "--stop", "never"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True)
     t0 = time.monotonic()
     while not (out / LOCK_NAME).exists() and time.monotonic() - t0 < 60:

@@ -175,9 +175,12 @@ def test_a_second_ctrl_c_exits_at_once(tmp_path):
 
 @pytest.mark.slow
 def test_sigterm_on_a_single_process_run_unwinds_and_marks_the_folder(tmp_path):
-    proc = start(["-m", "sourceseek.cli", "run", "--detector", "noisy", "--out", "o", "--no-progress"], tmp_path)
+    # A 600 s horizon run to the end (--stop never): several seconds of work after the claim even on an idle
+    # machine, where the default run (stop at the source, ~0.1 s of simulation) finished before the signal came.
+    proc = start(["-m", "sourceseek.cli", "run", "--detector", "noisy", "--out", "o", "--no-progress",
+                  "--stop", "never", "--t-final", "600"], tmp_path)
     wait_for(lambda: (tmp_path / "o" / "INCOMPLETE").is_file(), 60, "the claim of --out")
-    time.sleep(1.0)
+    time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)
     out = proc.communicate(timeout=30)[0]
     assert proc.returncode == 143 and "interrupted (SIGTERM)" in out and "Traceback" not in out, out
