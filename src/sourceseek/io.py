@@ -42,7 +42,28 @@ import numpy as np
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz", "atomic_write_with",
            "read_json_or_none", "output_folder", "check_output_folder", "remove_outputs", "LOCK_NAME",
-           "INCOMPLETE_NAME"]
+           "INCOMPLETE_NAME", "read_toml_file"]
+
+
+def read_toml_file(path: str | Path, *, field: str, what: str, error: type | None = None) -> dict:
+    """Parse the TOML file ``path``; a folder, a missing file or bad TOML raises ``error`` (a
+    :class:`sourceseek.errors.ConfigError` subclass; default ConfigError) naming ``field`` and the fix.
+    ``what`` names the kind of file in the fixes (e.g. "scenario", "sweep spec")."""
+    import tomllib
+
+    from .errors import ConfigError
+
+    error = error or ConfigError
+    path = Path(path)
+    if path.is_dir():
+        raise error(field, f"{path} is a folder, not a {what} file",
+                    f"pass the path of a .toml file (e.g. FOLDER/{what.replace(' ', '_')}.toml)")
+    if not path.is_file():
+        raise error(field, f"no such file: {path}", f"pass the path of an existing {what} .toml file")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise error(field, f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
 
 
 def _umask_mode() -> int:

@@ -58,7 +58,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +68,7 @@ import numpy as np
 from ..world.scenario import Scenario, ScenarioError, load_scenario, paper_scenario
 
 from ..errors import ConfigError
+from ..io import read_toml_file
 
 __all__ = ["SweepSpecError", "Axis", "SweepSpec", "RunSpec", "load_spec", "spec_from_flags", "plan_runs",
            "SCENE_KEYS", "special_axes"]
@@ -401,12 +401,7 @@ def _check_values(spec: SweepSpec) -> None:
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec TOML."""
     path = Path(path)
-    if not path.is_file():
-        raise SweepSpecError("SPEC", f"no such file: {path}", "pass the path of a sweep spec .toml")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SweepSpecError("SPEC", f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
+    data = read_toml_file(path, field="SPEC", what="sweep spec", error=SweepSpecError)
     return build_spec(data, origin=str(path), base_dir=path.parent)
 
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, fields
 from dataclasses import field as dc_field
 from pathlib import Path
@@ -43,6 +42,7 @@ import numpy as np
 
 from .. import config
 from ..errors import ConfigError, LimitError
+from ..io import read_toml_file
 from ..loopconfig import LoopConfig
 
 __all__ = [
@@ -766,15 +766,7 @@ def load_scenario(path: str | Path | None) -> Scenario:
     if path is None:
         return paper_scenario()
     path = Path(path)
-    if path.is_dir():
-        raise ScenarioError("scenario", f"{path} is a folder, not a scenario file",
-                            "pass the path of a .toml file (e.g. FOLDER/scenario.toml)")
-    if not path.is_file():
-        raise ScenarioError("scenario", f"no such file: {path}", "pass the path of an existing .toml file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError("scenario", f"{path} is not valid TOML ({exc})", "fix the TOML syntax") from None
+    data = read_toml_file(path, field="scenario", what="scenario", error=ScenarioError)
     world = data.get("world")
     if isinstance(world, dict) and isinstance(world.get("background"), str):
         bg = Path(world["background"]).expanduser()
