@@ -224,6 +224,10 @@ def dataset_cmd(
     noise: Optional[str] = typer.Option(None, "--noise", help="'mild' (random mild camera noise per image; the "
                                         "default without --degrade) or 'none'"),
     degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
+    degrade_mix: Optional[str] = typer.Option(
+        None, "--degrade-mix", help="a camera model per image, seeded: 'random' / 'random:MAX' / 'random:MAX:P_CLEAN' "
+        "(one effect or all at a random level up to MAX in 0..2, clean with P_CLEAN = 0.25) or choices 'A|B|C' "
+        "(e.g. clean|mild|harsh); instead of --degrade and --noise (training data for detectors)"),
     gaussian_std: Optional[float] = typer.Option(None, "--gaussian-std", help="fixed Gaussian noise std (8-bit levels); overrides --noise"),
     trajectory_fraction: float = typer.Option(0.3, "--trajectory-fraction", help="share of positions along trajectories"),
     trajectory_points: Optional[Path] = typer.Option(None, "--trajectory-points", help=".npy or .csv of (x, y) px points, e.g. from closed-loop runs"),
@@ -245,6 +249,18 @@ def dataset_cmd(
         occ = (OcclusionSpec(count=occlusion_count, radius_px=occlusion_radius, opacity=occlusion_opacity,
                              speed_px_per_frame=occlusion_speed) if occlusion else None)
         model = sc.degrade.with_text(degrade).model
+        mix = None
+        if degrade_mix is not None:
+            from sourceseek.world.camera_levels import parse_degrade_mix
+
+            if not model.is_identity:
+                raise ScenarioError("--degrade-mix", "--degrade-mix and a camera model (--degrade or [degrade]) are both set",
+                                    "use one of them: the mixture's choices can hold any camera-model text")
+            if noise not in (None, "none") or gaussian_std is not None:
+                raise ScenarioError("--degrade-mix", "--degrade-mix and --noise/--gaussian-std are both set",
+                                    "drop --noise: the mixture's camera models have their own sensor noise")
+            mix = parse_degrade_mix(degrade_mix, field="--degrade-mix")
+            noise = "none"
         if not model.is_identity and (noise not in (None, "none") or gaussian_std is not None):
             raise ScenarioError("--noise", "--noise/--gaussian-std and a camera model (--degrade or [degrade]) "
                                 "are both set", "use the camera model's noise (e.g. --degrade mild,noise=20)")
@@ -265,7 +281,8 @@ def dataset_cmd(
         summary = export_dataset(out, n=n, backgrounds=_split_names(backgrounds), scale=scale, occlusion=occ,
                                  noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
                                  trajectory_points=pts, scenario=sc, progress=not quiet,
-                                 degrade=None if model.is_identity else model, force=force)
+                                 degrade=mix if mix is not None else None if model.is_identity else model,
+                                 force=force)
     except (ValueError, OSError) as exc:
         _fail(exc)
     _say(f"dataset {summary.out_dir}: {summary.n_images} images "

@@ -26,9 +26,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from sourceseek.errors import ConfigError
+from sourceseek.world.camera_levels import DEGRADATIONS, LEVELS, TRAIN_LEVEL_GRID  # noqa: F401 (re-exported)
+from sourceseek.world.camera_levels import degradation_text as _degradation_text
+from sourceseek.world.camera_levels import random_degradation  # noqa: F401 (re-exported)
 
 __all__ = ["LEVELS", "DEGRADATIONS", "DEFAULT_LEVELS", "Regime", "parse_regime", "degradation_text",
            "random_degradation", "default_regimes", "regime_camera_kwargs", "regime_model", "is_degraded", "RegimeError"]
@@ -44,22 +45,6 @@ class RegimeError(ConfigError):
         return (type(self), (self.problem, self.fix, self.field))
 
 
-LEVELS: dict[str, tuple[float, float, float]] = {
-    # name: (value when off, level 1 = the mild preset's, level 2 = the harsh preset's)
-    "motion_blur": (0.0, 5.0, 10.0),      # exposure, ms
-    "defocus": (0.0, 0.5, 1.0),           # blur-disc radius, map px
-    "noise": (400.0, 40.0, 12.0),         # SNR at mid-grey (interpolated in log; 400 ~ no visible noise)
-    "low_light": (1.0, 0.85, 0.5),        # light level
-    "contrast": (1.0, 0.9, 0.7),          # scene contrast
-    "haze": (0.0, 0.1, 0.3),              # haze density
-    "glare": (0.0, 0.15, 0.4),            # glare peak
-    "jpeg": (100.0, 80.0, 30.0),          # JPEG quality (off at level 0)
-    "shadow": (0.0, 0.3, 0.6),            # light lost in the cloud-shadow band
-    "haze_band": (0.0, 0.3, 0.6),         # haze density in the haze band
-}
-"""Per camera-model effect, its value at levels 0, 1 and 2 (see the module doc)."""
-
-DEGRADATIONS = tuple(LEVELS)
 DEFAULT_LEVELS = (1, 2)
 
 
@@ -84,25 +69,13 @@ def _level_str(level: float) -> str:
 
 
 def degradation_text(name: str, level: float) -> str:
-    """Camera-model text of effect ``name`` at ``level`` in [0, 2] (``"all"``: every effect), linear
-    between the values of :data:`LEVELS` (the SNR in log space; JPEG quality rounded, off at 0)."""
-    if name == "all":
-        return ",".join(t for t in (degradation_text(n, level) for n in LEVELS) if t) or "clean"
-    if name not in LEVELS:
-        raise RegimeError(f"unknown degradation {name!r}", f"use one of {', '.join(LEVELS)} or all")
-    level = float(level)
-    if not (math.isfinite(level) and 0.0 <= level <= 2.0):
-        raise RegimeError(f"degradation {name}: level must be in [0, 2], got {level:g}", "use 1 (mild) or 2 (harsh)")
-    if level == 0.0:
-        return ""
-    v0, v1, v2 = LEVELS[name]
-    a, b, t = (v0, v1, level) if level <= 1.0 else (v1, v2, level - 1.0)
-    v = math.exp((1 - t) * math.log(a) + t * math.log(b)) if name == "noise" else (1 - t) * a + t * b
-    if name == "motion_blur":
-        return f"motion_blur={v:.4g}ms"
-    if name == "jpeg":
-        return f"jpeg={int(round(v))}"
-    return f"{name}={v:.4g}"
+    """Camera-model text of effect ``name`` at ``level`` in [0, 2] (``"all"``: every effect); see
+    :func:`sourceseek.world.camera_levels.degradation_text` (the one home of the levels). Raises
+    :class:`RegimeError`."""
+    try:
+        return _degradation_text(name, level, field="regimes")
+    except ConfigError as exc:
+        raise RegimeError(exc.problem, exc.fix) from None
 
 
 def parse_regime(text: str) -> Regime:
@@ -161,15 +134,3 @@ def regime_camera_kwargs(regime: str | Regime, *, base: str | None = "clean") ->
     """The ``degrade=`` keyword of ``world.Camera`` for a regime (None for the identity)."""
     model = regime_model(regime, base=base)
     return {"degrade": None if model.is_identity else model}
-
-
-TRAIN_LEVEL_GRID = (0.5, 1.0, 1.5, 2.0)
-"""Levels the ECA's training frames draw from (a grid, so that the cameras can be reused)."""
-
-
-def random_degradation(rng: np.random.Generator, *, max_level: float = 2.0, p_all: float = 0.4) -> tuple[str, float]:
-    """An effect name (``"all"`` with probability ``p_all``) and a level from :data:`TRAIN_LEVEL_GRID`
-    up to ``max_level`` (ECA training frames)."""
-    grid = [lv for lv in TRAIN_LEVEL_GRID if lv <= max_level] or [max_level]
-    name = "all" if rng.random() < p_all else DEGRADATIONS[int(rng.integers(len(DEGRADATIONS)))]
-    return name, float(grid[int(rng.integers(len(grid)))])

@@ -39,6 +39,8 @@ from sourceseek.config import PAPER_BACKGROUNDS
 from sourceseek.io import atomic_write_bytes, check_output_folder, output_folder
 from sourceseek.limits import check_disk, check_memory
 
+from .camera_levels import DegradeMix
+from .camera_model import CameraModel, parse_degrade
 from .complexity import frame_complexity
 from .disturbances import NoiseRange, NoiseSpec, OcclusionSpec, apply_noise
 from .render import Camera
@@ -57,7 +59,7 @@ MANIFEST_COLUMNS = [
     "noise_gaussian_std", "noise_salt_pepper", "noise_blur_sigma_px", "noise_brightness", "noise_contrast",
     "occlusion", "occlusion_count", "occlusion_radius_px", "occlusion_opacity", "occlusion_intensity",
     "n_bubbles", "occluded_fraction", "texture_energy_local", "texture_energy_global", "robot_contrast",
-    "complexity_score",
+    "complexity_score", "camera_model",
 ]
 
 
@@ -113,7 +115,7 @@ def read_manifest(out_dir: str | Path) -> list[dict]:
                 if k in ("index", "scale", "image_width", "image_height", "frame_index", "n_bubbles",
                          "occlusion_count"):
                     out[k] = int(v)
-                elif k in ("file", "label_file", "split", "position_kind", "background", "occlusion"):
+                elif k in ("file", "label_file", "split", "position_kind", "background", "occlusion", "camera_model"):
                     out[k] = v
                 else:
                     out[k] = float(v)
@@ -166,7 +168,9 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     splits: (train, val, test) fractions, summing to 1.
     degrade: a :class:`~sourceseek.world.camera_model.CameraModel` applied to every image (seeded by
       ``seed`` and the image's frame index; motion blur at the dither's speed in a seeded
-      direction), or None. Not combinable with ``noise`` (pass ``noise=None``).
+      direction), a :class:`~sourceseek.world.camera_levels.DegradeMix` (a seeded camera model
+      per image, e.g. random effects and levels for training), or None. Not combinable with
+      ``noise`` (pass ``noise=None``). The manifest's ``camera_model`` column gives each image's.
     force: write into a folder holding files the export does not write (see :func:`sourceseek.io.output_folder`).
 
     Every option is checked (positions planned, memory and disk estimated) before anything is
@@ -184,8 +188,17 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     if noise is not None and not isinstance(noise, (NoiseSpec, NoiseRange)):
         raise ScenarioError("noise", f"expected a NoiseSpec, a NoiseRange or None, got {noise!r}",
                             "pass NoiseSpec(...) or NoiseRange(...)")
+    mix = degrade if isinstance(degrade, DegradeMix) else None
+    if mix is not None:
+        degrade = None
+    elif degrade is not None and not isinstance(degrade, CameraModel):
+        raise ScenarioError("degrade", f"expected a CameraModel, a DegradeMix or None, got {degrade!r}",
+                            "pass parse_degrade('mild') or parse_degrade_mix('random')")
     if degrade is not None and degrade.is_identity:
         degrade = None
+    if mix is not None and noise is not None:
+        raise ScenarioError("noise", "a fixed/random NoiseSpec and a camera-model mixture (degrade_mix) are both set",
+                            "pass noise=None and put the sensor noise in the camera models")
     if degrade is not None and noise is not None:
         raise ScenarioError("noise", "a fixed/random NoiseSpec and a camera model (degrade) are both set",
                             "pass noise=None and put the sensor noise in the camera model")
@@ -194,6 +207,8 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     # cameras (validates every background before anything is written)
     cams = [Camera(scenario, background=b, scale=scale, occlusion=occlusion, noise=None, seed=seed, degrade=degrade)
             for b in bgs]
+    mix_of = mix.plan(n, seed) if mix is not None else None
+    mix_models = {t: parse_degrade(t, field_name="degrade_mix") for t in sorted(set(mix_of or ()))}
     bg_names = [c.background_name for c in cams]
     shape = cams[0].image_shape
     box_w, box_h = cams[0].label_box_wh_px
@@ -207,6 +222,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         float(np.asarray(trajectory_points, dtype=float).sum()),
         "splits": list(splits),
         **({} if degrade is None else {"degrade": degrade.to_text()}),
+        **({} if mix is None else {"degrade_mix": mix.text}),
         "scene": {**{k: v for k, v in scenario.to_dict().items() if k in ("map", "obstacle", "source")},
                   "robot_size_px": scenario.robot.size_px}, "frame_index_range": int(frame_index_range),
     }
@@ -236,7 +252,8 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         atomic_write_bytes(cfg_path, json.dumps(config, indent=1).encode())
         return _render_all(out, n=n, cams=cams, bg_names=bg_names, shape=shape, box_wh=(box_w, box_h),
                            scenario=scenario, positions=positions, kinds=kinds, splits=splits, noise=noise,
-                           seed=seed, frame_index_range=frame_index_range, progress=progress)
+                           seed=seed, frame_index_range=frame_index_range, progress=progress,
+                           mix_of=mix_of, mix_models=mix_models, occlusion=occlusion)
 
 
 DATASET_OUTPUTS = ("images", "labels", "manifest.csv", "data.yaml", "config.json")
@@ -245,7 +262,7 @@ _ROW_BYTES = 3000  # memory per manifest row while the export runs (30 formatted
 
 
 def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positions, kinds, splits, noise, seed,
-                frame_index_range, progress) -> "DatasetSummary":
+                frame_index_range, progress, mix_of=None, mix_models=None, occlusion=None) -> "DatasetSummary":
     box_w, box_h = box_wh
     W, H = scenario.map.width, scenario.map.height
     plan_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xDA7A])
@@ -258,7 +275,12 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
     else:
         noise_of = [noise if noise is not None else NoiseSpec()] * n
 
-    rows = []
+    # with a camera-model mixture, images are rendered grouped by (background, camera model), so that
+    # only one such camera is alive at a time; the files and the manifest do not depend on the order
+    order = (range(n) if mix_of is None else
+             sorted(range(n), key=lambda i: (int(bg_of[i]), mix_of[i], i)))
+    mix_cam_key, mix_cam = None, None
+    rows = [None] * n
     written = skipped = 0
     per_split = {s: 0 for s in SPLITS}
     bar = None
@@ -274,9 +296,17 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
 
     t0 = time.perf_counter()
     try:
-        for i in range(n):
+        for done_count, i in enumerate(order):
             split = str(split_of[i])
             cam = cams[int(bg_of[i])]
+            if mix_of is not None:
+                key = (int(bg_of[i]), mix_of[i])
+                if key != mix_cam_key:
+                    model = mix_models[mix_of[i]]
+                    mix_cam_key = key
+                    mix_cam = Camera(scenario, background=cam.background, scale=cam.scale, occlusion=occlusion,
+                                     noise=None, seed=seed, degrade=None if model.is_identity else model)
+                cam = mix_cam
             p = (float(positions[i, 0]), float(positions[i, 1]))
             fi = int(frame_of[i])
             nz = noise_of[i]
@@ -301,7 +331,7 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
                 written += 1
             per_split[split] += 1
             occ = cam.occlusion
-            rows.append({
+            rows[i] = ({
                 "index": i, "file": img_rel, "label_file": lab_rel, "split": split,
                 "x_px": _fmt(p[0]), "y_px": _fmt(p[1]), "box_w_px": _fmt(box_w), "box_h_px": _fmt(box_h),
                 "position_kind": str(kinds[i]), "background": bg_names[int(bg_of[i])], "scale": cam.scale,
@@ -318,10 +348,12 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
                 "texture_energy_local": _fmt(cx.texture_energy_local),
                 "texture_energy_global": _fmt(cx.texture_energy_global),
                 "robot_contrast": _fmt(cx.robot_contrast), "complexity_score": _fmt(cx.score),
+                "camera_model": (mix_of[i] if mix_of is not None else
+                                 cam.degrade.to_text() if cam.degrade is not None else "none"),
             })
-            if bar is not None and (i % 25 == 0 or i == n - 1):
+            if bar is not None and (done_count % 25 == 0 or done_count == n - 1):
                 el = time.perf_counter() - t0
-                bar.update(task, completed=i + 1, rate=f"{(i + 1) / el:.0f}" if el > 0 else "")
+                bar.update(task, completed=done_count + 1, rate=f"{(done_count + 1) / el:.0f}" if el > 0 else "")
     finally:
         if bar is not None:
             bar.stop()
