@@ -115,3 +115,52 @@ def test_bad_inputs(tmp_path):
     with pytest.raises(ScenarioError, match="splits"):
         export_dataset(tmp_path / "z", n=5, splits=(0.5, 0.1, 0.1), progress=False)
     assert not (tmp_path / "z").exists()
+
+
+def test_degrade_mix_per_image_models_reproduce_and_resume(tmp_path):
+    """A camera-model mixture: each image's model is in the manifest, the image is exactly that model's
+    render (so the mixture is what it says), a rerun gives the same bytes, and resume repairs a gap."""
+    from sourceseek.world.camera_levels import parse_degrade_mix
+    from sourceseek.world.camera_model import parse_degrade
+
+    mix = parse_degrade_mix("random")
+    kw = dict(n=24, backgrounds=["grassland", "ocean2"], noise=None, seed=5, progress=False, degrade=mix)
+    a = export_dataset(tmp_path / "a", **kw)
+    rows = read_manifest(tmp_path / "a")
+    models = [r["camera_model"] for r in rows]
+    assert models == mix.plan(24, 5)
+    assert "clean" in models and len(set(models)) >= 5  # a mixture, not one model
+    for r in rows[:6]:
+        model = parse_degrade(r["camera_model"])
+        cam = Camera(SC, background=r["background"], scale=2, seed=5, degrade=None if model.is_identity else model)
+        want = cam.render((r["x_px"], r["y_px"]), r["frame_index"])
+        got = np.asarray(Image.open(tmp_path / "a" / r["file"]).convert("RGB"))
+        assert np.array_equal(got, want), r["camera_model"]
+    export_dataset(tmp_path / "b", **kw)
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    (tmp_path / "b" / rows[3]["file"]).unlink()
+    s = export_dataset(tmp_path / "b", **kw)
+    assert s.n_written == 1 and s.n_skipped == 23 and a.n_written == 24
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    # choices: only the named models occur
+    export_dataset(tmp_path / "c", **{**kw, "degrade": parse_degrade_mix("clean|harsh")})
+    assert {r["camera_model"] for r in read_manifest(tmp_path / "c")} == {"clean", "harsh"}
+
+
+@pytest.mark.parametrize("text, match", [("", "empty"), ("random:3", "outside"), ("random:x", "numbers"),
+                                         ("random:1:2", "clean share"), ("clean||mild", "empty choice"),
+                                         ("clean|mld", "did you mean 'mild'")])
+def test_degrade_mix_bad_text_names_the_field(text, match):
+    from sourceseek.world.camera_levels import parse_degrade_mix
+
+    with pytest.raises(ScenarioError, match=match) as info:
+        parse_degrade_mix(text)
+    assert info.value.field == "degrade_mix"
+
+
+def test_degrade_mix_refuses_noise(tmp_path):
+    from sourceseek.world.camera_levels import parse_degrade_mix
+
+    with pytest.raises(ScenarioError, match="both set"):
+        export_dataset(tmp_path / "z", n=5, degrade=parse_degrade_mix("random"), progress=False)
+    assert not (tmp_path / "z").exists()
