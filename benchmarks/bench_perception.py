@@ -26,9 +26,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from sourceseek.perception.eca import PAPER_BACKGROUNDS, position_errors_px  # noqa: E402
+from sourceseek.config import PAPER_BACKGROUNDS  # noqa: E402
+from sourceseek.perception.eca_training import position_errors_px  # noqa: E402
+from sourceseek.perception.estimators import load_estimator  # noqa: E402
 from sourceseek.perception.evaluate import render_condition  # noqa: E402
-from sourceseek.perception.hybrid import load_estimator  # noqa: E402
 
 
 def frames_for(name: str, n: int, seed: int):

@@ -31,7 +31,7 @@ def test_every_flat_name_is_its_home_modules_object():
     # the names the README promises, by their deep paths
     from sourceseek.closedloop.camera import run_closed_loop
     from sourceseek.hybrid import HybridSystem, solve
-    from sourceseek.perception.hybrid import load_estimator
+    from sourceseek.perception.estimators import load_estimator
     from sourceseek.world.scenario import load_scenario
     assert (ss.run_closed_loop, ss.solve, ss.HybridSystem, ss.load_estimator, ss.load_scenario) == \
         (run_closed_loop, solve, HybridSystem, load_estimator, load_scenario)

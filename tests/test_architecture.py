@@ -30,19 +30,18 @@ LAYERS = {
 """A package may import its own modules and packages of a lower layer only. ``hybrid`` imports nothing
 of ours at all (a generic HDS solver); the flat API ``sourceseek/__init__.py`` imports by name, lazily."""
 
-OFFLINE_PERCEPTION = {"training", "evaluate", "regimes", "calibration"}
+OFFLINE_PERCEPTION = {"training", "eca_training", "evaluate", "regimes", "calibration"}
 """Offline perception (training, labelling, evaluation): may import world. Everything else in
-perception is runtime and may not."""
+perception is runtime and may not, directly or through another module."""
 
-MIXED_PERCEPTION = {"eca"}
-"""Runtime and offline in one module (the ECA model beside its labelling and training): to be split
-(issue 8). Its world imports are all in the offline functions."""
+RUNTIME_PERCEPTION = {"perception", "detections", "detectors", "eca", "estimators", "thresholds"}
+"""The runtime perception (image in, position out; onnxruntime only). Listed, not derived, so that a new
+perception module has to be placed on one side or the other (test below)."""
 
-KNOWN_CYCLES = [{"sourceseek.perception.eca", "sourceseek.perception.hybrid"}]
-"""Circles still there, each with the reason (through imports inside functions). eca <-> hybrid: the
-estimators (hybrid.py) build the runtime EcaModel from eca.py, and eca.py's offline labelling and
-training run the estimators; it goes away when eca.py's runtime part is split from its training
-(issue 8)."""
+KNOWN_CYCLES: list[set[str]] = []
+"""Circles still there, each with the reason (through imports inside functions). None: the last one,
+perception.eca <-> perception.hybrid, went away when eca.py was split into the runtime ECA (eca) and its
+labelling and training (eca_training), and hybrid.py became estimators.py (issue 8)."""
 
 
 def _modules() -> dict[str, Path]:
@@ -145,7 +144,8 @@ def test_the_graph_is_read():
     assert "sourceseek.hybrid.solver" in GRAPH["sourceseek.closedloop.simulate"] or \
         "sourceseek.hybrid" in GRAPH["sourceseek.closedloop.simulate"]
     assert "sourceseek.errors" in GRAPH["sourceseek.config"]
-    assert "sourceseek.perception.hybrid" in GRAPH["sourceseek.perception.eca"]  # a lazy import counts
+    assert "sourceseek.perception.estimators" in GRAPH["sourceseek.perception.eca_training"]  # a lazy import counts
+    assert "sourceseek.world.sampling" in GRAPH["sourceseek.perception.eca_training"]  # so does a world one
 
 
 def test_no_import_circle_except_the_known_ones():
@@ -174,12 +174,53 @@ def test_imports_flow_down_the_layers():
     assert not bad, "imports against the layers (docs/architecture.md): " + ", ".join(sorted(bad))
 
 
+def _reachable(module: str) -> set[str]:
+    seen, todo = set(), [module]
+    while todo:
+        for d in GRAPH[todo.pop()]:
+            if d not in seen:
+                seen.add(d)
+                todo.append(d)
+    return seen
+
+
+def test_every_perception_module_is_runtime_or_offline():
+    names = {m.rsplit(".", 1)[-1] if m != "sourceseek.perception" else "perception"
+             for m in GRAPH if _package(m) == "perception"}
+    assert names == RUNTIME_PERCEPTION | OFFLINE_PERCEPTION, \
+        f"perception modules {sorted(names ^ (RUNTIME_PERCEPTION | OFFLINE_PERCEPTION))}: put each in " \
+        "RUNTIME_PERCEPTION or OFFLINE_PERCEPTION here (and in docs/architecture.md)"
+    assert not RUNTIME_PERCEPTION & OFFLINE_PERCEPTION
+
+
 def test_runtime_perception_imports_nothing_from_world():
-    runtime = [m for m in GRAPH if _package(m) == "perception"
-               and m.rsplit(".", 1)[-1] not in OFFLINE_PERCEPTION | MIXED_PERCEPTION]
-    assert {"sourceseek.perception.detectors", "sourceseek.perception.detections"} <= set(runtime)
-    bad = {m: sorted(d for d in GRAPH[m] if _package(d) == "world"
-                     or d.rsplit(".", 1)[-1] in OFFLINE_PERCEPTION and _package(d) == "perception")
+    runtime = sorted(m for m in GRAPH if _package(m) == "perception"
+                     and (m.rsplit(".", 1)[-1] in RUNTIME_PERCEPTION or m == "sourceseek.perception"))
+    assert {"sourceseek.perception.detectors", "sourceseek.perception.detections", "sourceseek.perception.eca",
+            "sourceseek.perception.estimators"} <= set(runtime)
+    # directly or through any chain of imports (lazy ones included): no world, no control, no offline perception
+    bad = {m: sorted(d for d in _reachable(m) if _package(d) in ("world", "control")
+                     or (_package(d) == "perception" and d.rsplit(".", 1)[-1] in OFFLINE_PERCEPTION))
            for m in runtime}
     bad = {m: v for m, v in bad.items() if v}
-    assert not bad, f"runtime perception imports world or offline perception: {bad}"
+    assert not bad, f"runtime perception imports world, control or offline perception: {bad}"
+
+
+def test_runtime_perception_runs_without_world():
+    """Importing the runtime perception and building the hybrid estimator (the shipped models) loads no
+    module of world (nor torch): checked in a fresh interpreter, so lazy imports that really run count."""
+    import subprocess
+    import sys
+
+    code = ("import sys, sourceseek.perception.estimators as e, sourceseek.perception.eca as eca\n"
+            "from sourceseek.perception.detectors import default_model_path\n"
+            "if all(p.is_file() for p in (default_model_path('yolo'), default_model_path('rtdetr'), "
+            "eca.default_eca_path())):\n"
+            "    import numpy as np\n"
+            "    est = e.load_estimator('hybrid')\n"
+            "    est.estimate(np.zeros(est.input_shape, np.uint8))\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('sourceseek.world', 'sourceseek.control', 'torch'))"
+            " or m in ('sourceseek.perception.eca_training', 'sourceseek.perception.training')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "PYTHONPATH": str(ROOT.parent)})
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -120,7 +120,7 @@ def test_misleading_fixes_are_gone(tmp_path):
 
 def test_the_uint8_hint_keeps_a_float_frame_visible():
     from sourceseek.perception import load_estimator
-    from sourceseek.perception.hybrid import EstimatorError
+    from sourceseek.perception.estimators import EstimatorError
 
     est = load_estimator("yolo")
     frame = np.full(est.input_shape, 0.5)  # a 0..1 float frame

@@ -424,7 +424,7 @@ def calibrate_cmd(
 
     from sourceseek.perception.calibration import calibrate_score_threshold, write_thresholds
     from sourceseek.perception.detectors import default_model_path
-    from sourceseek.perception.hybrid import detector_model_path
+    from sourceseek.perception.estimators import detector_model_path
 
     cals = [calibrate_score_threshold(k, model_path=detector_model_path(k, models_dir), target_fpr=target_fpr,
                                       max_miss_rate=max_miss_rate, seed=seed) for k in ("yolo", "rtdetr")]

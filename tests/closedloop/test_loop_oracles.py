@@ -88,7 +88,7 @@ def test_robot_out_of_view_is_counted_not_raised(monkeypatch):
     # Near the map edge the 5 px dither carries the robot outside the camera's view. Such frames give
     # no estimate and are counted; they never reach the detector (nor raise in the renderer).
     import sourceseek.perception as perception
-    from sourceseek.perception.hybrid import PositionEstimate
+    from sourceseek.perception.estimators import PositionEstimate
 
     seen = []
 

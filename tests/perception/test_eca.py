@@ -7,9 +7,9 @@ import os
 import numpy as np
 import pytest
 
-from sourceseek.perception.eca import (ECA_CLASSES, EcaArch, EcaError, EcaModel, OracleRule, oracle_labels,
-                                       position_errors_px)
-from sourceseek.perception.hybrid import detector_model_path
+from sourceseek.perception.eca import ECA_CLASSES, EcaArch, EcaError, EcaModel
+from sourceseek.perception.eca_training import OracleRule, oracle_labels, position_errors_px
+from sourceseek.perception.estimators import detector_model_path
 
 INF = np.inf
 # Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
@@ -114,7 +114,7 @@ def test_detector_file_is_not_an_eca():
 def test_smoke_train_export_load_resume(tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("onnx")
-    from sourceseek.perception.eca import train_eca
+    from sourceseek.perception.eca_training import train_eca
 
     logs: list[str] = []
     res = train_eca(out=tmp_path, n_frames=24, epochs=1, batch_size=8, max_steps=2,
@@ -170,7 +170,9 @@ def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     where YOLOv10 misses and RT-DETR does not (checked for YOLOv10 on the same frames). The ECA must keep almost every easy frame on YOLOv10
     and send a good share of the hard ones, and a majority of those YOLOv10 gets wrong, to RT-DETR; an ECA
     whose p_rtdetr is a per-background constant (the previous one: 0 % everywhere) fails."""
-    from sourceseek.perception.eca import PAPER_BACKGROUNDS, detector_positions, load_eca
+    from sourceseek.config import PAPER_BACKGROUNDS
+    from sourceseek.perception.eca import load_eca
+    from sourceseek.perception.eca_training import detector_positions
     from sourceseek.perception.evaluate import render_condition
 
     eca = load_eca(_shipped_eca_path())

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sourceseek.perception.eca import OracleRule, default_eca_path
+from sourceseek.perception.eca import default_eca_path
+from sourceseek.perception.eca_training import OracleRule
+from sourceseek.perception.estimators import detector_model_path
 from sourceseek.perception.evaluate import EvalConfig, run_evaluation, summarize
-from sourceseek.perception.hybrid import detector_model_path
 
 
 def _run(pos, model, ms, prob=None, threshold=0.5):

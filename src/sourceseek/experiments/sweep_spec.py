@@ -509,7 +509,7 @@ _FINGERPRINTS: dict[tuple, str] = {}
 def models_fingerprint(detector: str, models_dir: str | None) -> str | None:
     """sha256 (16 hex) of the model files a detector uses, so that retrained models give new run ids
     (a resumed sweep never mixes rows of two model versions); None for sources without models."""
-    from ..perception.hybrid import _eca_path, detector_model_path
+    from ..perception.estimators import _eca_path, detector_model_path
 
     kinds = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rtdetr", "eca"),
              "oracle": ("yolo", "rtdetr")}.get(detector)

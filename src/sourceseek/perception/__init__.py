@@ -15,18 +15,18 @@ from __future__ import annotations
 import importlib
 
 _LAZY = {
-    "load_estimator": "sourceseek.perception.hybrid",
-    "PositionEstimate": "sourceseek.perception.hybrid",
-    "EstimatorError": "sourceseek.perception.hybrid",
-    "HybridEstimator": "sourceseek.perception.hybrid",
-    "DetectorEstimator": "sourceseek.perception.hybrid",
-    "OracleEstimator": "sourceseek.perception.hybrid",
-    "ESTIMATOR_KINDS": "sourceseek.perception.hybrid",
+    "load_estimator": "sourceseek.perception.estimators",
+    "PositionEstimate": "sourceseek.perception.estimators",
+    "EstimatorError": "sourceseek.perception.estimators",
+    "HybridEstimator": "sourceseek.perception.estimators",
+    "DetectorEstimator": "sourceseek.perception.estimators",
+    "OracleEstimator": "sourceseek.perception.estimators",
+    "ESTIMATOR_KINDS": "sourceseek.perception.estimators",
     "EcaModel": "sourceseek.perception.eca",
     "EcaError": "sourceseek.perception.eca",
-    "OracleRule": "sourceseek.perception.eca",
     "load_eca": "sourceseek.perception.eca",
-    "train_eca": "sourceseek.perception.eca",
+    "OracleRule": "sourceseek.perception.eca_training",
+    "train_eca": "sourceseek.perception.eca_training",
 }
 
 __all__ = sorted(_LAZY)

@@ -44,7 +44,7 @@ from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS
 from sourceseek.errors import ConfigError
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with, check_output_folder
 from sourceseek.limits import check_threads
-from sourceseek.perception.eca import OracleRule, make_camera, oracle_labels, position_errors_px
+from sourceseek.perception.eca_training import OracleRule, make_camera, oracle_labels, position_errors_px
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
@@ -315,7 +315,7 @@ def _check_backgrounds(backgrounds) -> None:
 
 
 def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: float) -> dict[str, Any]:
-    from sourceseek.perception.hybrid import load_estimator
+    from sourceseek.perception.estimators import load_estimator
 
     ests = {}
     for name in config.estimators:

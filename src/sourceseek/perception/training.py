@@ -4,7 +4,7 @@ Needs the ``[train]`` extra (torch, ultralytics, onnx, onnxslim). The runtime pa
 (:mod:`sourceseek.perception.detectors`) never imports this module.
 
 Entry point :func:`train` dispatches ``"yolo" | "rtdetr" | "eca"`` (the ECA lives in
-:mod:`sourceseek.perception.eca`). For the detectors it
+:mod:`sourceseek.perception.eca_training`). For the detectors it
 
 1. configures ultralytics for offline use (:func:`configure_ultralytics`: ``YOLO_OFFLINE``,
    ``YOLO_AUTOINSTALL=False``, our own ``YOLO_CONFIG_DIR``, a local font so the Arial check
@@ -262,13 +262,13 @@ def train(kind: str, *, data: str | os.PathLike, out: str | os.PathLike, epochs:
 
     Detectors: see :func:`train_detector` (``options``: time_hours, imgsz, batch, fraction,
     patience, export, config_dir, log). ECA: forwards to
-    :func:`sourceseek.perception.eca.train_eca` with the same keywords (those left at None are
+    :func:`sourceseek.perception.eca_training.train_eca` with the same keywords (those left at None are
     not passed), so each trainer owns its own options.
     """
     if kind not in TRAIN_KINDS:
         raise TrainError(f"unknown model kind {kind!r}. Fix: use one of {', '.join(TRAIN_KINDS)}")
     if kind == "eca":
-        from sourceseek.perception.eca import train_eca
+        from sourceseek.perception.eca_training import train_eca
 
         kw = dict(data=data, out=out, epochs=epochs, resume=resume, threads=threads, seed=seed, ship=ship, **options)
         return train_eca(**{k: v for k, v in kw.items() if v is not None})

@@ -15,8 +15,8 @@ import pytest
 
 from sourceseek.perception.detections import DetectionResult, Detections
 from sourceseek.perception.eca import EcaError, default_eca_path
-from sourceseek.perception.hybrid import (DetectorEstimator, EstimatorError, HybridEstimator, OracleEstimator,
-                                          detector_model_path, load_estimator)
+from sourceseek.perception.estimators import (DetectorEstimator, EstimatorError, HybridEstimator, OracleEstimator,
+                                              detector_model_path, load_estimator)
 
 SHAPE = (120, 200, 3)
 # Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
