@@ -30,7 +30,7 @@ LAYERS = {
 """A package may import its own modules and packages of a lower layer only. ``hybrid`` imports nothing
 of ours at all (a generic HDS solver); the flat API ``sourceseek/__init__.py`` imports by name, lazily."""
 
-OFFLINE_PERCEPTION = {"training", "eca_training", "evaluate", "regimes", "calibration"}
+OFFLINE_PERCEPTION = {"training", "train_options", "eca_training", "evaluate", "regimes", "calibration"}
 """Offline perception (training, labelling, evaluation): may import world. Everything else in
 perception is runtime and may not, directly or through another module."""
 

@@ -32,6 +32,7 @@ _FIELD_TO_PARAM = {
     "occlusion.opacity": "occlusion_opacity", "occlusion.speed_px_per_frame": "occlusion_speed",
     "world.background": ("background", "backgrounds"), "backgrounds": "backgrounds", "n_frames": "frames", "batch_size": "batch",
     "eval_frames": "eval_frames", "noise.gaussian_std": "gaussian_std", "regimes": "regime",
+    "init_weights": "init",
 }
 _DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
 _DEGRADE_HELP = ("camera model: a preset (clean, mild, harsh) and/or NAME=LEVEL items, comma-separated, e.g. "
@@ -325,44 +326,70 @@ def backgrounds_cmd(
 # <<< end world >>>
 
 # <<< perception commands (train, evaluate, export) >>>
+_TRAIN_OPTIONS = {
+    # `sourceseek train` option -> (DetectorTrainOptions field, EcaTrainOptions field); None: not for that kind.
+    # Defaults and help come from those dataclasses (sourceseek.perception.train_options), the one home of both.
+    "epochs": ("epochs", "epochs"), "time_hours": ("time_hours", "time_hours"), "batch": ("batch", "batch_size"),
+    "imgsz": ("imgsz", None), "frames": (None, "n_frames"), "models_dir": (None, "models_dir"),
+    "threads": ("threads", "threads"), "seed": ("seed", "seed"), "init": ("init_weights", None),
+}
+
+
+def _train_help(option: str) -> str:
+    from sourceseek.perception.train_options import DetectorTrainOptions, EcaTrainOptions, option_help  # light
+
+    det, eca = _TRAIN_OPTIONS[option]
+    parts = ([("yolo, rtdetr: " if eca else "yolo, rtdetr only: ") + option_help(DetectorTrainOptions, det)]
+             if det else []) + ([("eca: " if det else "eca only: ") + option_help(EcaTrainOptions, eca)] if eca else [])
+    return ". ".join(parts) + "."
+
+
 @app.command("train")
 def train_cmd(
     kind: str = typer.Argument(..., help="yolo | rtdetr | eca"),
     data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder made by `sourceseek dataset` (has "
                                         "data.yaml); required for yolo/rtdetr, optional for eca."),
     out: Path = typer.Option(..., "--out", help="Run folder (checkpoints, logs, the exported ONNX)."),
-    epochs: Optional[int] = typer.Option(None, "--epochs", help="Epochs (default: the recipe's)."),
-    time_hours: Optional[float] = typer.Option(None, "--time-hours", help="Wall-time cap in hours (detectors; "
-                                               "ultralytics re-plans epochs and LR schedule to fit)."),
-    batch: Optional[int] = typer.Option(None, "--batch", help="Batch size (default: the recipe's)."),
-    threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (default: all cores)."),
-    seed: int = typer.Option(0, "--seed", help="Training seed."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help=_train_help("epochs")),
+    time_hours: Optional[float] = typer.Option(None, "--time-hours", help=_train_help("time_hours")),
+    batch: Optional[int] = typer.Option(None, "--batch", help=_train_help("batch")),
+    imgsz: Optional[int] = typer.Option(None, "--imgsz", help=_train_help("imgsz")),
+    frames: Optional[int] = typer.Option(None, "--frames", help=_train_help("frames")),
+    models_dir: Optional[Path] = typer.Option(None, "--models-dir", help=_train_help("models_dir")),
+    threads: Optional[int] = typer.Option(None, "--threads", help=_train_help("threads")),
+    seed: Optional[int] = typer.Option(None, "--seed", help=_train_help("seed")),
     no_resume: bool = typer.Option(False, "--no-resume", help="Refuse to continue an existing run in --out."),
     ship: bool = typer.Option(False, "--ship", help="Copy the exported model into the package's models/."),
-    init: Optional[Path] = typer.Option(None, "--init", help="Start a fresh detector run from this local "
-                                        "ultralytics checkpoint (e.g. the shipped models/rtdetr.pt)."),
+    init: Optional[Path] = typer.Option(None, "--init", help=_train_help("init")),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
-    from rich.console import Console
+    from sourceseek.errors import ConfigError
+    from sourceseek.perception.train_options import build_options
 
-    from sourceseek.perception.training import train
-
-    options = {k: v for k, v in (("time_hours", time_hours), ("batch", batch), ("init_weights", init))
-               if v is not None}
-    if kind == "eca" and "batch" in options:
-        options["batch_size"] = options.pop("batch")
+    given = {"epochs": epochs, "time_hours": time_hours, "batch": batch, "imgsz": imgsz, "frames": frames,
+             "models_dir": models_dir, "threads": threads, "seed": seed, "init": init}
     try:
-        if data is None and kind != "eca":
-            raise ValueError(f"--data is required for {kind}: make a dataset with `sourceseek dataset --out DIR`")
-        if threads is not None:
-            from sourceseek.limits import check_threads
+        col = 1 if kind == "eca" else 0
+        fields = {}
+        for opt, value in given.items():
+            name = _TRAIN_OPTIONS[opt][col]
+            if value is not None and name is None:
+                raise ConfigError(_TRAIN_OPTIONS[opt][1 - col], f"is not an option of `sourceseek train {kind}`",
+                                  f"leave it out (it applies to {'yolo and rtdetr' if col else 'eca'} only)")
+            if value is not None:
+                fields[name] = value
+        if no_resume:
+            fields["resume"] = False
+        if ship:
+            fields["ship"] = True
+        options = build_options(kind, **fields)  # every check, before --out is claimed
+        from sourceseek.perception.training import require_dataset, train
 
-            check_threads("threads", threads)
+        require_dataset(kind, data)
         from sourceseek.io import output_folder
 
         with output_folder(out, command="train", outputs=("*",), resumable=True, fresh=(), marker="the exported ONNX"):
-            result = train(kind, data=data, out=out, epochs=epochs, resume=not no_resume, threads=threads, seed=seed,
-                           ship=ship, **options)
+            result = train(kind, data=data, out=out, options=options)
     except (ValueError, RuntimeError, FileNotFoundError, ImportError) as exc:
         _fail(exc)
     _say(result)

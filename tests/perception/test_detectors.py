@@ -291,6 +291,6 @@ def test_cli_train_requires_a_dataset_for_detectors(tmp_path):
     from sourceseek.cli import app
 
     r = CliRunner().invoke(app, ["train", "yolo", "--out", str(tmp_path / "run")])
-    assert r.exit_code == 2 and "--data is required" in r.output
+    assert r.exit_code == 2 and "data (--data)" in r.output and "is required" in r.output, r.output
     r = CliRunner().invoke(app, ["train", "yolo11", "--data", str(tmp_path), "--out", str(tmp_path / "run")])
     assert r.exit_code == 2 and "yolo, rtdetr, eca" in r.output

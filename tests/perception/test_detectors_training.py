@@ -17,8 +17,8 @@ pytest.importorskip("ultralytics")
 pytest.importorskip("onnx")
 
 from sourceseek.perception.detectors import MODELS_DIR, OnnxDetector, default_model_path, load_detector  # noqa: E402
+from sourceseek.perception.train_options import RECIPES  # noqa: E402
 from sourceseek.perception.training import (  # noqa: E402
-    RECIPES,
     TrainError,
     configure_ultralytics,
     dataset_geometry,

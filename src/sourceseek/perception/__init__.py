@@ -27,6 +27,8 @@ _LAZY = {
     "load_eca": "sourceseek.perception.eca",
     "OracleRule": "sourceseek.perception.eca_training",
     "train_eca": "sourceseek.perception.eca_training",
+    "EcaTrainOptions": "sourceseek.perception.train_options",
+    "DetectorTrainOptions": "sourceseek.perception.train_options",
 }
 
 __all__ = sorted(_LAZY)

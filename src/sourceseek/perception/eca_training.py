@@ -43,10 +43,12 @@ from sourceseek.config import PAPER_BACKGROUNDS
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
 from sourceseek.perception.eca import (ECA_CLASSES, N_FRAME_STATS, EcaArch, EcaError, EcaModel, build_torch_eca,
                                        default_eca_path)
+from sourceseek.perception.train_options import EcaTrainOptions, build_options
 
 __all__ = [
     "OracleRule",
     "EcaTrainResult",
+    "EcaTrainOptions",
     "oracle_labels",
     "routing_sweep",
     "benefit_px",
@@ -388,16 +390,16 @@ def default_training_backgrounds() -> list[str]:
     return paper + paper + [b for b in list_backgrounds() if b not in paper]
 
 
-def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 30, resume: bool = True,
-              n_frames: int = 4000, backgrounds: Sequence[str] | None = None, degraded_fraction: float = 0.5,
-              max_level: float = 2.0, occlusion_fraction: float = 0.0, val_fraction: float = 0.25,
-              rule: OracleRule = OracleRule(), arch: EcaArch | None = None, models_dir: str | Path | None = None,
-              threads: int = 1, batch_size: int = 64, lr: float = 3e-3, class_weight: str | float = "sqrt",
-              threshold: str | float = "auto", seed: int = 0, max_steps: int | None = None,
-              time_hours: float | None = None, ship: bool = False, progress: bool = True,
-              log: Callable[[str], None] = print) -> EcaTrainResult:
-    """Train the ECA on benefit-against-cost labels computed with the detectors in ``models_dir``
+def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTrainOptions | None = None,
+              progress: bool = True, log: Callable[[str], None] = print, **keywords: Any) -> EcaTrainResult:
+    """Train the ECA on benefit-against-cost labels computed with the detectors in ``options.models_dir``
     (shipped ones by default).
+
+    ``options``: an :class:`~sourceseek.perception.train_options.EcaTrainOptions` (the one home of every
+    default, unit and check; default: its defaults), with ``keywords`` set on top of it (a keyword of
+    None keeps the option's value), so ``train_eca(out=O, n_frames=3000, epochs=30)`` is
+    ``train_eca(out=O, options=EcaTrainOptions(n_frames=3000, epochs=30))``. ``progress``: rich
+    progress bars; ``log``: where the status lines go.
 
     Frames come from ``data`` (a ``sourceseek dataset`` export with ``manifest.csv``; only its val and
     test splits are used, since the detectors' errors on their own training images are optimistic)
@@ -422,24 +424,19 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
     tests); ``time_hours`` caps the wall time of the epoch loop (checked after each epoch). ``ship``
     copies ``eca.onnx`` and ``eca.md`` into the package (``perception/models/``).
     """
+    o = build_options("eca", options, **keywords)  # every check, before anything is imported or written
+    epochs, resume, n_frames, backgrounds = o.epochs, o.resume, o.n_frames, o.backgrounds
+    degraded_fraction, max_level, occlusion_fraction = o.degraded_fraction, o.max_level, o.occlusion_fraction
+    val_fraction, rule, arch, models_dir, threads = o.val_fraction, o.rule, o.arch, o.models_dir, o.threads
+    batch_size, lr, class_weight, threshold, seed = o.batch_size, o.lr, o.class_weight, o.threshold, o.seed
+    max_steps, time_hours, ship = o.max_steps, o.time_hours, o.ship
+    if rule is None:
+        rule = OracleRule()
     import torch
 
     t_start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if epochs < 1:
-        raise EcaError(f"train_eca: epochs must be >= 1, got {epochs}")
-    if not 0.0 < val_fraction < 1.0:
-        raise EcaError(f"train_eca: val_fraction must be in (0, 1), got {val_fraction}")
-    if not 0.0 <= degraded_fraction <= 1.0:
-        raise EcaError(f"train_eca: degraded_fraction must be in [0, 1], got {degraded_fraction}")
-    if threshold != "auto":
-        try:
-            threshold = float(threshold)
-        except (TypeError, ValueError):
-            threshold = float("nan")
-        if not 0.0 <= threshold <= 1.0:
-            raise EcaError("train_eca: threshold must be 'auto' or a number in [0, 1]. Fix: e.g. threshold=0.5")
     from sourceseek.perception.estimators import load_estimator
 
     # load both detectors first: a missing model fails here, before any rendering
@@ -540,11 +537,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, epochs: int = 
         w1 = float(np.clip(math.sqrt(inv), 1.0, 10.0))
     elif class_weight == "balanced":
         w1 = float(np.clip(inv, 1.0, 20.0))
-    else:
-        try:
-            w1 = float(class_weight)
-        except (TypeError, ValueError):
-            raise EcaError(f"train_eca: class_weight {class_weight!r} is not 'sqrt', 'balanced' or a number") from None
+    else:  # a number (checked by EcaTrainOptions)
+        w1 = float(class_weight)
     loss_fn = torch.nn.CrossEntropyLoss(weight=torch.tensor([1.0, w1]))
     ckpt_path = out / "checkpoint.pt"
     train_cfg = {"lr": lr, "batch_size": batch_size, "class_weight": class_weight, "rule": dataclasses.asdict(rule),

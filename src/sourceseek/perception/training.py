@@ -22,7 +22,7 @@ Flips (both axes) are valid: the sprite is point-symmetric and the scene is top-
 
 from __future__ import annotations
 
-from sourceseek.errors import SourceseekError
+from sourceseek.errors import ConfigError, SourceseekError
 
 import json
 import math
@@ -31,9 +31,9 @@ import platform
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -45,12 +45,12 @@ from sourceseek.perception.detectors import (
     MODELS_DIR,
     DetectorGeometry,
 )
+from sourceseek.perception.train_options import RECIPES, TRAIN_KINDS, DetectorTrainOptions, build_options
 
 __all__ = [
     "TrainError",
-    "DetectorRecipe",
-    "RECIPES",
     "TrainOutcome",
+    "DetectorTrainOptions",
     "configure_ultralytics",
     "train",
     "train_detector",
@@ -61,55 +61,10 @@ __all__ = [
 ]
 
 CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
-TRAIN_KINDS = DETECTOR_KINDS + ("eca",)
 
 
 class TrainError(SourceseekError, RuntimeError):
     """Training or export cannot proceed. The message names the problem and the fix."""
-
-
-@dataclass(frozen=True)
-class DetectorRecipe:
-    """How one detector is trained. ``imgsz`` is ultralytics' square training size (px);
-    ``preprocess`` is how a camera image becomes the network input (see detectors.py)."""
-
-    kind: Literal["yolo", "rtdetr"]
-    config: str
-    imgsz: int
-    batch: int
-    epochs: int
-    preprocess: Literal["letterbox", "stretch"]
-    boxes: Literal["xyxy_input_px", "cxcywh_normalized"]
-    max_det: int = 10
-    head: Literal["one2one", "one2many"] = "one2one"
-    pad_rows: int = 0
-    hyper: dict = field(default_factory=dict)
-
-
-# Augmentations shared by both detectors: fixed sprite size, flips, mild colour jitter, small shifts.
-_AUG = dict(mosaic=0.0, mixup=0.0, cutmix=0.0, copy_paste=0.0, scale=0.0, degrees=0.0, shear=0.0,
-            perspective=0.0, translate=0.1, fliplr=0.5, flipud=0.5, hsv_h=0.015, hsv_s=0.5, hsv_v=0.3,
-            close_mosaic=0, warmup_epochs=1.0)
-
-RECIPES: dict[str, DetectorRecipe] = {
-    # 200x120 camera image -> exactly 160x96 (x0.8, no padding): the letterbox is exact and the
-    # network sees 1.6 input px per map px.
-    # Head: the dense one-to-many head + our NMS, which is what ultralytics' eager predictor runs
-    # for these checkpoints (their v10Detect is saved with end2end=False); "one2one" is the
-    # NMS-free head (B, max_det, 6).
-    # pad_rows: ultralytics trains on a square canvas, so every training image has grey rows above
-    # and below it; served on the bare 96 x 160 rectangle, the model missed or mislocated robots
-    # within ~4 px of the top/bottom map edge (12 of 300 frames at epoch 8). 16 grey rows each
-    # side (input 128 x 160) removed all of them for +1.5 ms.
-    "yolo": DetectorRecipe("yolo", "yolov10n-sourceseek.yaml", imgsz=160, batch=32, epochs=20,
-                           preprocess="letterbox", boxes="xyxy_input_px", head="one2many", pad_rows=16,
-                           hyper=dict(_AUG)),
-    # RT-DETR gets YOLOv10's geometry: ultralytics' RTDETRDataset stretches every image to a square
-    # (200x120 -> 128x128 squeezed x by 0.64 in our first model); LetterboxRTDETRTrainer trains it
-    # letterboxed on the same 160 x 160 canvas as YOLOv10 and it is served on the same 128 x 160 input.
-    "rtdetr": DetectorRecipe("rtdetr", "rtdetr-tiny.yaml", imgsz=160, batch=16, epochs=20,
-                             preprocess="letterbox", boxes="cxcywh_normalized", pad_rows=16, hyper=dict(_AUG)),
-}
 
 
 @dataclass(frozen=True)
@@ -255,25 +210,23 @@ def network_input_hw(kind: str, image_hw: tuple[int, int], imgsz: int, stride: i
 # --------------------------------------------------------------------------- training
 
 
-def train(kind: str, *, data: str | os.PathLike, out: str | os.PathLike, epochs: int | None = None,
-          resume: bool = True, threads: int | None = None, seed: int = 0, ship: bool = False,
-          **options: Any):
-    """Train ``kind`` ("yolo" | "rtdetr" | "eca") on the dataset ``data`` into ``out``.
+def train(kind: str, *, data: str | os.PathLike | None = None, out: str | os.PathLike, options=None,
+          **keywords: Any):
+    """Train ``kind`` ("yolo" | "rtdetr" | "eca") into ``out``, from the dataset ``data`` (required for the
+    detectors; for the ECA optional, see :func:`~sourceseek.perception.eca_training.train_eca`).
 
-    Detectors: see :func:`train_detector` (``options``: time_hours, imgsz, batch, fraction,
-    patience, export, config_dir, log). ECA: forwards to
-    :func:`sourceseek.perception.eca_training.train_eca` with the same keywords (those left at None are
-    not passed), so each trainer owns its own options.
+    ``options``: :class:`~sourceseek.perception.train_options.DetectorTrainOptions` for a detector,
+    :class:`~sourceseek.perception.train_options.EcaTrainOptions` for the ECA (default: their defaults);
+    ``keywords`` are set on top of them, e.g. ``train("yolo", data=D, out=O, epochs=1)``. Each trainer owns
+    its own options; a keyword the kind does not take raises :class:`~sourceseek.errors.ConfigError`.
     """
     if kind not in TRAIN_KINDS:
         raise TrainError(f"unknown model kind {kind!r}. Fix: use one of {', '.join(TRAIN_KINDS)}")
     if kind == "eca":
         from sourceseek.perception.eca_training import train_eca
 
-        kw = dict(data=data, out=out, epochs=epochs, resume=resume, threads=threads, seed=seed, ship=ship, **options)
-        return train_eca(**{k: v for k, v in kw.items() if v is not None})
-    return train_detector(kind, data=data, out=out, epochs=epochs, resume=resume, threads=threads, seed=seed,
-                          ship=ship, **options)
+        return train_eca(data, out=out, options=options, **keywords)
+    return train_detector(kind, data=data, out=out, options=options, **keywords)
 
 
 def _state_path(run_dir: Path) -> Path:
@@ -417,29 +370,40 @@ def _model_class(kind: str):
     return RTDETR
 
 
-def train_detector(kind: str, *, data: str | os.PathLike, out: str | os.PathLike, epochs: int | None = None,
-                   time_hours: float | None = None, imgsz: int | None = None, batch: int | None = None,
-                   resume: bool = True, threads: int | None = None, seed: int = 0, fraction: float = 1.0,
-                   patience: int = 100, export: bool = True, ship: bool = False,
-                   config_dir: str | os.PathLike | None = None, val: bool = True,
-                   hyper: dict | None = None, calibrate: bool = True,
-                   init_weights: str | os.PathLike | None = None) -> TrainOutcome:
+def require_dataset(kind: str, data: str | os.PathLike | None) -> None:
+    """A detector trains on a dataset: ``data`` may be None only for the ECA (which renders its frames)."""
+    if data is None and kind != "eca":
+        raise ConfigError("data", f"a dataset is required to train {kind}",
+                          "make one with `sourceseek dataset --out DIR` and pass that folder")
+
+
+def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.PathLike,
+                   options: DetectorTrainOptions | None = None, **keywords: Any) -> TrainOutcome:
     """Train one detector with ultralytics on CPU; resumable; export to ONNX; optionally ship.
 
-    ``out``: run folder; ultralytics writes ``<out>/<kind>/`` (weights/last.pt, best.pt,
-    results.csv). ``epochs``/``batch``/``imgsz`` default to :data:`RECIPES`; ``time_hours`` caps
-    the wall time (ultralytics re-plans the epochs and the LR schedule to fit it).
-    ``threads``: torch intra-op threads (default: all cores). ``hyper``: extra ultralytics
-    overrides (e.g. ``{"lr0": 1e-3}``). With ``resume`` and an unfinished ``last.pt`` training
-    continues from it with its original arguments; a finished run is only re-exported.
-    ``calibrate``: after export, measure the mean centre offset on the dataset's val split and
-    store its correction in the model (:func:`calibrate_center_offset`).
-    ``init_weights``: a local ultralytics checkpoint (e.g. the shipped ``perception/models/rtdetr.pt``)
-    whose weights start a fresh run instead of the random initialisation of ``configs/*.yaml``;
-    its own training budget is recorded in the run state as ``init_from``.
+    ``data``: a dataset folder made by ``sourceseek dataset`` (its ``data.yaml``). ``out``: run folder;
+    ultralytics writes ``<out>/<kind>/`` (weights/last.pt, best.pt, results.csv). ``options``: a
+    :class:`~sourceseek.perception.train_options.DetectorTrainOptions` (the one home of every default,
+    unit and check; default: its defaults), with ``keywords`` set on top of it (a keyword of None keeps
+    the option's value), so ``train_detector("yolo", data=D, out=O, epochs=1, batch=8)`` is
+    ``train_detector("yolo", data=D, out=O, options=DetectorTrainOptions(epochs=1, batch=8))``.
+
+    ``epochs``/``batch``/``imgsz`` left at None take the recipe's (:data:`RECIPES`); ``time_hours`` caps
+    the wall time (ultralytics re-plans the epochs and the LR schedule to fit it). With ``resume`` and an
+    unfinished ``last.pt`` training continues from it with its original arguments; a finished run is only
+    re-exported. ``calibrate``: after export, measure the mean centre offset on the dataset's val split
+    and store its correction in the model (:func:`calibrate_center_offset`). ``init_weights``: a local
+    ultralytics checkpoint (e.g. the shipped ``perception/models/rtdetr.pt``) whose weights start a fresh
+    run instead of the random initialisation of ``configs/*.yaml``; its own training budget is recorded
+    in the run state as ``init_from``.
     """
     if kind not in DETECTOR_KINDS:
         raise TrainError(f"unknown detector {kind!r}. Fix: use one of {', '.join(DETECTOR_KINDS)}")
+    o = build_options(kind, options, **keywords)
+    require_dataset(kind, data)
+    epochs, time_hours, imgsz, batch, resume, threads = o.epochs, o.time_hours, o.imgsz, o.batch, o.resume, o.threads
+    seed, fraction, patience, export, ship, config_dir = o.seed, o.fraction, o.patience, o.export, o.ship, o.config_dir
+    val, hyper, calibrate, init_weights = o.val, o.hyper, o.calibrate, o.init_weights
     recipe = RECIPES[kind]
     geo = dataset_geometry(data)
     configure_ultralytics(config_dir)
@@ -820,7 +784,7 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
             "epochs, both phases on the same dataset**.",
         ]
     lines += [
-        "Augmentation (shared by both detectors, `training._AUG`): flips (both axes), HSV jitter, translate 0.1; "
+        "Augmentation (shared by both detectors, `train_options._AUG`): flips (both axes), HSV jitter, translate 0.1; "
         "no scale/mosaic/mixup (the sprite has a fixed size).",
         "",
         "Last epoch validation (ultralytics, val split of the training dataset): "
