@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
-from sourceseek.closedloop.figures import write_run_outputs
+from sourceseek.closedloop.outputs import write_outputs
 from sourceseek.world.scenario import paper_scenario
 
 
@@ -36,7 +36,7 @@ def main() -> None:
         r = run_closed_loop(sc, options=LoopOptions(detector=a.detector, camera_rate_hz=a.camera_rate))
         t_loop = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as d:
-            write_run_outputs(r, d)
+            write_outputs(r, d)
         walls.append(time.perf_counter() - t0)
         s = r.summary()
         loops.append(t_loop)

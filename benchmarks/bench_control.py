@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from sourceseek.closedloop.simulate import build_controller, scene_events
+from sourceseek.closedloop.adapter import build_controller, scene_events
 from sourceseek.experiments.sweep import random_starts
 from sourceseek.hybrid import Event, HybridSystem, solve, solve_batch
 from sourceseek.units import px_to_units

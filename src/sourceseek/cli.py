@@ -152,6 +152,11 @@ _FORCE_HELP = ("write into an --out that holds files this command does not write
                "without it such a folder is refused")
 
 
+def _controller_help() -> str:
+    return ("controller gains as KEY=VALUE items, comma-separated, applied on top of the scenario's [controller] "
+            "table (e.g. k=0.1,omega=60); keys (default): " + _cfg.ControllerConfig.help())
+
+
 def _parse_start(start: Optional[str]):
     if start is None:
         return None
@@ -170,10 +175,12 @@ def _parse_start(start: Optional[str]):
 # <<< control commands (simulate) >>>
 @app.command("simulate")
 def simulate_cmd(
-    out: Path = typer.Option(..., "--out", help="output folder: summary.json, arc.npz, arc.csv, trajectory.png"),
+    out: Path = typer.Option(..., "--out", help="output folder: summary.json (written last), arc.npz, arc.csv, "
+                             "trajectory.png"),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
     baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": single potential, no switching'),
     start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
+    controller: Optional[str] = typer.Option(None, "--controller", help=_controller_help()),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
@@ -182,14 +189,16 @@ def simulate_cmd(
 
     from rich.console import Console
 
-    from sourceseek.closedloop.simulate import SIM_OUTPUTS, simulate, write_outputs
+    from sourceseek.closedloop.outputs import OUTPUTS, write_outputs
+    from sourceseek.closedloop.simulate import simulate
     from sourceseek.io import output_folder
     from sourceseek.world.scenario import load_scenario
 
     try:
         sc = load_scenario(scenario)
+        sc = sc.replace(controller=sc.controller.with_items(controller))
         start_px = _parse_start(start)
-        with output_folder(out, command="simulate", outputs=SIM_OUTPUTS, force=force):
+        with output_folder(out, command="simulate", outputs=OUTPUTS, force=force):
             res = simulate(sc, baseline=baseline, progress=progress, start_px=start_px)
             paths = write_outputs(res, out)
     except ValueError as exc:
@@ -517,6 +526,7 @@ def run_cmd(
     seed: Optional[int] = typer.Option(None, "--seed", help="renderer / noise seed (default: sim.seed)"),
     start: Optional[str] = typer.Option(None, "--start", help='override the start, "x,y" in px'),
     baseline: Optional[str] = typer.Option(None, "--baseline", help='"smooth": the non-hybrid baseline'),
+    controller: Optional[str] = typer.Option(None, "--controller", help=_controller_help()),
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model"),
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx, rtdetr.onnx, "
                                               "eca.onnx (default: the shipped models)"),
@@ -532,13 +542,13 @@ def run_cmd(
     from rich.console import Console
 
     from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
-    from sourceseek.closedloop.figures import RUN_OUTPUTS, write_run_outputs
+    from sourceseek.closedloop.outputs import OUTPUTS, write_outputs
     from sourceseek.io import output_folder
     from sourceseek.world.scenario import load_scenario
 
     try:
         sc = load_scenario(scenario)
-        sc = sc.replace(degrade=sc.degrade.with_text(degrade))
+        sc = sc.replace(degrade=sc.degrade.with_text(degrade), controller=sc.controller.with_items(controller))
         opts = LoopOptions.from_scenario(sc, detector=detector, camera_rate_hz=_rate(camera_rate), loop=loop,
                                          **_loop_overrides(between_frames=between_frames, gate_px=gate_px,
                                                            gate_reset_frames=gate_reset_frames,
@@ -555,10 +565,10 @@ def run_cmd(
             while out.exists():
                 out = out.with_name(out.name.split("~")[0] + f"~{k}")
                 k += 1
-        with output_folder(out, command="run", outputs=RUN_OUTPUTS, force=force):
+        with output_folder(out, command="run", outputs=OUTPUTS, force=force):
             res = run_closed_loop(sc, options=opts, start_px=start_px, baseline=baseline, progress=progress,
                                   stop=stop, t_final=t_final)
-            paths = write_run_outputs(res, out, animation=animation)
+            paths = write_outputs(res, out, animation=animation)
     except (ValueError, RuntimeError) as exc:
         _fail(exc)
     s = res.summary()

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
-from sourceseek.closedloop.figures import write_run_outputs
 from sourceseek.closedloop.simulate import simulate, write_outputs
 from sourceseek.experiments.sweep import random_starts, sweep_starts
 from sourceseek.world.scenario import load_scenario
@@ -69,7 +68,7 @@ def test_hybrid_perception_in_the_loop_with_two_obstacles(tmp_path):
     assert s["frames"] > 100 and s["frames_without_estimate"] - s["frames_out_of_view"] <= 0.02 * s["frames"]
     assert s["perception_rmse_px"] < 0.6                     # the rocks are scene; the detectors find the robot
     assert r.sim.p_hat_px.shape == r.sim.position_px.shape
-    out = write_run_outputs(r, tmp_path)
+    out = write_outputs(r, tmp_path)
     assert (tmp_path / "trajectory.png").exists() and out
 
 

@@ -41,7 +41,7 @@ def test_paper_scene_reaches_without_collision(tmp_path):
     on_disk = json.loads((tmp_path / "out" / "summary.json").read_text())
     for key in ("reached", "collided", "time_to_source_s", "min_clearance_px", "jumps", "final_position_px"):
         assert on_disk[key] == s[key]
-    arc = np.load(paths["arc_npz"])
+    arc = np.load(paths["arc"])
     np.testing.assert_allclose(arc["position_px"], res.position_px)
     assert paths["trajectory"].stat().st_size > 10_000
     header = (tmp_path / "out" / "arc.csv").read_text().splitlines()[0]

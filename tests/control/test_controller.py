@@ -161,16 +161,14 @@ def test_latency_delays_the_estimate():
         SampledMeasurement(rate_hz=10, latency_s=-1)
 
 
-def test_scenario_controller_defaults_match_the_controller_parameters():
-    # world.scenario.ControllerSpec (the TOML schema) and control.HybridESParams (the controller's own
-    # parameters) are separate so that world never imports control; their defaults must not drift apart.
-    import dataclasses
+def test_the_scenario_controller_table_is_the_controller_parameters():
+    # one home for the gains (sourceseek.config.ControllerConfig): the scenario's [controller] table and the
+    # controller's parameters are the same class, and the adapter hands the scenario's object over as it is
+    from sourceseek.closedloop.adapter import build_controller
+    from sourceseek.config import ControllerConfig
+    from sourceseek.world.scenario import ControllerSpec, paper_scenario
 
-    from sourceseek.control import HybridESParams
-    from sourceseek.world.scenario import ControllerSpec
-
-    spec, params = ControllerSpec(), HybridESParams()
-    shared = {f.name for f in dataclasses.fields(params)} & {f.name for f in dataclasses.fields(spec)}
-    assert {"a", "k", "omega", "chi", "lam", "rho_b", "barrier_gain", "priority", "v_floor"} <= shared
-    for name in shared:
-        assert getattr(spec, name) == getattr(params, name), name
+    assert ControllerSpec is HybridESParams is ControllerConfig
+    sc = paper_scenario().replace(controller=ControllerConfig(k=0.07, priority="jump", v_max=50.0))
+    for baseline in (None, "smooth"):
+        assert build_controller(sc, baseline=baseline).params is sc.controller

@@ -1,10 +1,15 @@
-"""Figures and the animation of a closed-loop run, in the paper's style. All axes in map px.
+"""Every figure of a run (the one home of plotting; matplotlib is imported on first use). All axes in map px.
 
+- :func:`plot_trajectory`: a simulated run on the map, the path coloured by the mode q
+  (``SimulationResult.plot``);
 - :func:`plot_paper_trajectory` (Fig. 4): the camera's background with obstacle and source, the
-  true path (solid) and the perceived path (dashed, coloured by the model the ECA chose).
-- :func:`plot_xy_vs_time` (Fig. 2): perceived vs true x(t) and y(t), with zoomed insets.
-- :func:`write_animation`: a GIF of the camera view with the estimate, the chosen model and q.
-- :func:`write_run_outputs`: everything a run writes (summary, arrays, figures, animation).
+  true path (solid) and the perceived path (dashed, coloured by the model the ECA chose)
+  (``ClosedLoopResult.plot``);
+- :func:`plot_xy_vs_time` (Fig. 2): perceived vs true x(t) and y(t), with zoomed insets;
+- :func:`write_animation`: a GIF of the camera view with the estimate, the chosen model and q;
+- :func:`map_axes`, :func:`draw_obstacles`: the map's axes and the obstacles with their coverings.
+
+The files of a run (these figures among them) are written by :func:`sourceseek.closedloop.outputs.write_outputs`.
 """
 
 from __future__ import annotations
@@ -15,13 +20,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..io import atomic_save_npz, atomic_write_bytes, atomic_write_json, remove_outputs
-from .simulate import draw_obstacles, map_axes
+from ..io import atomic_write_bytes
 
-if TYPE_CHECKING:  # annotations only: camera.ClosedLoopResult.plot imports this module
+if TYPE_CHECKING:  # annotations only: the results' .plot() import this module
+    from ..world.scenario import Scenario
     from .camera import ClosedLoopResult
+    from .simulate import SimulationResult
 
-__all__ = ["MODEL_COLOURS", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation", "write_run_outputs"]
+__all__ = ["MODEL_COLOURS", "plot_trajectory", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation",
+           "save_figure", "map_axes", "draw_obstacles"]
 
 MODEL_COLOURS = {"yolo": "tab:blue", "rtdetr": "tab:green", "exact": "tab:gray", "noisy": "tab:purple"}
 """Perceived-path colours by the model that produced each estimate (the paper's Fig. 4: blue YOLOv10, green RT-DETR)."""
@@ -36,7 +43,8 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path, dpi: int = 130) -> Path:
+def save_figure(fig, path: Path, dpi: int = 130) -> Path:
+    """Save ``fig`` to ``path`` atomically (format from the suffix) and close it."""
     buf = io.BytesIO()
     fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi)
     _plt().close(fig)
@@ -115,13 +123,15 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     return ax
 
 
-def plot_xy_vs_time(result: ClosedLoopResult):
-    """Fig. 2: perceived vs true x(t) and y(t) (px), each with a zoomed inset."""
+def plot_xy_vs_time(result: "ClosedLoopResult | SimulationResult"):
+    """Fig. 2: perceived vs true x(t) and y(t) (px), each with a zoomed inset. Takes a closed-loop
+    run or a simulated one with a sampled measurement."""
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
-    t = result.sim.t
-    P = result.sim.position_px
-    fa = result.sim.frames.arrays() if result.sim.frames is not None else None
+    sim = getattr(result, "sim", result)
+    t = sim.t
+    P = sim.position_px
+    fa = sim.frames.arrays() if sim.frames is not None else None
     for i, (ax, lab) in enumerate(zip(axes, ("x", "y"))):
         ax.plot(t, P[:, i], "k-", lw=0.8, label=f"true {lab}")
         if fa is not None and fa["t"].size:
@@ -141,8 +151,8 @@ def plot_xy_vs_time(result: ClosedLoopResult):
             ins.set_title(f"zoom t = {tt[0]:.2f}..{tt[-1]:.2f} s", fontsize=6)
     axes[-1].set_xlabel("t (s)")
     s = result.summary()
-    rmse = s.get("perception_rmse_px")
-    fig.suptitle(f"{s['detector']}: perception RMSE along the path "
+    rmse = s.get("perception_rmse_px", s.get("measurement_rmse_px"))
+    fig.suptitle(f"{s.get('detector') or s['measurement']['kind']}: perception RMSE along the path "
                  f"{'n/a' if rmse is None else f'{rmse:.3f} px'}", fontsize=9)
     fig.tight_layout()
     return fig
@@ -189,40 +199,60 @@ def write_animation(result: ClosedLoopResult, path: str | Path, *, max_frames: i
     return atomic_write_bytes(Path(path), buf.getvalue())
 
 
-RUN_OUTPUTS = ("summary.json", "arc.npz", "frames.npz", "trajectory.png", "xy_vs_time.png", "camera.gif")
-"""Every file :func:`write_run_outputs` may write (``summary.json`` last: the completeness marker)."""
+def map_axes(ax, scenario: "Scenario") -> None:
+    """Set ``ax`` to the map's extent in px, image orientation (y down), equal aspect."""
+    ax.set_xlim(0, scenario.map.width)
+    ax.set_ylim(scenario.map.height, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px, down)")
 
 
-def write_run_outputs(result: ClosedLoopResult, out_dir: str | Path, *, animation: bool = True) -> dict[str, Path]:
-    """Write a run's files into ``out_dir`` (each atomically): ``summary.json``, ``arc.npz``
-    (hybrid arc, px), ``frames.npz`` (per-frame log), ``trajectory.png`` (Fig. 4 style),
-    ``xy_vs_time.png`` (Fig. 2 style) and ``camera.gif``."""
-    plt = _plt()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    # the previous run's outputs go first (the summary, the completeness marker, before anything):
-    # a rerun that writes fewer files (no animation, no camera) leaves none of the earlier ones behind
-    remove_outputs(out, RUN_OUTPUTS)
-    paths: dict[str, Path] = {}
-    sol = result.sim.solution
-    arrays = dict(t=sol.t, j=sol.j, x=sol.x, position_px=result.sim.position_px, q=result.sim.q,
-                  jump_times=sol.jump_times)
-    if result.sim.p_hat_px is not None:
-        arrays["p_hat_px"] = result.sim.p_hat_px
-    paths["arc"] = atomic_save_npz(out / "arc.npz", **arrays)
-    fr = result.frame_arrays()
-    if fr:
-        paths["frames"] = atomic_save_npz(out / "frames.npz", **fr)
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    plot_paper_trajectory(result, ax=ax)
-    fig.tight_layout()
-    paths["trajectory"] = _save(fig, out / "trajectory.png")
-    if result.sim.frames is not None:
-        paths["xy_vs_time"] = _save(plot_xy_vs_time(result), out / "xy_vs_time.png")
-    if animation:
-        gif = write_animation(result, out / "camera.gif")
-        if gif is not None:
-            paths["animation"] = gif
-    # the summary goes last: its presence means the run's files are complete
-    paths["summary"] = atomic_write_json(out / "summary.json", result.summary())
-    return paths
+def draw_obstacles(ax, scenario: "Scenario", *, disc_colour: str | None = "0.25", diamond_colour: str = "k",
+                   ls: str = "--", lw: float = 1.0, labels: bool = False, numbers: bool | None = None) -> None:
+    """Every obstacle disc (skipped if ``disc_colour`` is None) with its covering diamond, px;
+    with several obstacles each is numbered as in error messages (obstacle[i])."""
+    from matplotlib.patches import Circle, Polygon
+
+    from ..world.scenario import diamond_vertices_px
+
+    numbers = scenario.n_obstacles > 1 if numbers is None else numbers
+    for i, o in enumerate(scenario.obstacles):
+        first = labels and i == 0
+        if disc_colour is not None:
+            ax.add_patch(Circle(o.center, o.radius, color=disc_colour, zorder=2, label="obstacle" if first else None))
+        ax.add_patch(Polygon(diamond_vertices_px(o.center, scenario.covering_radius_px(i)), closed=True, fill=False,
+                             ls=ls, ec=diamond_colour, lw=lw, zorder=2, label="covering diamond" if first else None))
+        if numbers:
+            ax.text(o.center[0], o.center[1], str(i), color="w", fontsize=7, ha="center", va="center", zorder=3)
+
+
+def plot_trajectory(result: "SimulationResult", ax=None, *, title: str | None = None):
+    """The run on the map (px, y down): obstacle, covering diamond, source region,
+    start, and the path coloured by mode q (grey for the smooth baseline)."""
+    if ax is None:
+        _, ax = _plt().subplots(figsize=(7.5, 4.8))
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Circle
+
+    sc = result.scenario
+    draw_obstacles(ax, sc, disc_colour="0.25", diamond_colour="k", ls="--", lw=1.0, labels=True)
+    ax.add_patch(Circle(sc.source.center, sc.source.radius, color="gold", alpha=0.5, zorder=1, label="source region"))
+    P = result.position_px
+    q = result.q
+    colors = {0: "0.4", 1: "tab:blue", 2: "tab:red"}
+    segs = np.stack([P[:-1], P[1:]], axis=1)
+    lc = LineCollection(segs, colors=[colors.get(int(v), "k") for v in q[:-1]], lw=0.6, zorder=3)
+    ax.add_collection(lc)
+    qlab = "" if sc.n_obstacles == 1 else " (nearest obstacle)"
+    for v, lab in ((1, "q = 1" + qlab), (2, "q = 2" + qlab), (0, "smooth baseline")):
+        if np.any(q == v):
+            ax.plot([], [], color=colors[v], label=lab)
+    ax.plot(*result.start_px, "k^", ms=7, zorder=4, label="start")
+    ax.plot(*P[-1], "ko", mfc="none", ms=6, zorder=4, label="end")
+    map_axes(ax, sc)
+    s = result.summary()
+    ax.set_title(title or (f"{s['controller']}: reached={s['reached']} collided={s['collided']} "
+                           f"jumps={s['jumps']} min clearance {s['min_clearance_px']:.1f} px"), fontsize=9)
+    ax.legend(loc="lower left", fontsize=7, ncol=3, framealpha=0.8)
+    return ax

@@ -2,8 +2,9 @@
 (or the smooth baseline), with exact positions or any
 :class:`~sourceseek.control.Measurement` (camera in the loop).
 
-The scenario is in pixels; :func:`build_controller` converts it once to controller
-units with :mod:`sourceseek.units`; results are reported back in pixels.
+The scenario is in pixels; :func:`~sourceseek.closedloop.adapter.build_controller` converts it once
+to controller units with :mod:`sourceseek.units`; results are reported back in pixels. Figures live in
+:mod:`.figures`, the run's files in :mod:`.outputs` (both re-exported here).
 
     from sourceseek.world.scenario import paper_scenario
     from sourceseek.closedloop.simulate import simulate, write_outputs
@@ -13,122 +14,35 @@ units with :mod:`sourceseek.units`; results are reported back in pixels.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from ..control import (Covering, ExtremumSeeker, GaussianPlume, HybridESParams, HybridSourceSeeker, Measurement,
-                       QuadraticField, SeekerStats, SmoothSourceSeeker)
+from ..control import Measurement, SeekerStats
 from ..control.measurement import FrameLog
-from ..hybrid import Event, HybridSolution, solve
-from ..hybrid.solution import atomic_path, dataframe
-from ..io import atomic_write_text, remove_outputs
+from ..hybrid import HybridSolution, solve
+from ..hybrid.solution import dataframe
 from ..limits import check_steps
 from ..units import PX_PER_UNIT, px_to_units
 from ..world.scenario import Scenario, ScenarioError
+from .adapter import BASELINES, STOPS, build_controller, outward_mu_angle, scene_events  # noqa: F401 (re-exported)
+from .figures import draw_obstacles, map_axes, plot_trajectory  # noqa: F401 (re-exported)
+from .outputs import OUTPUTS, write_outputs  # noqa: F401 (re-exported)
 
 __all__ = [
     "outward_mu_angle",
-    "controller_params",
     "build_controller",
     "scene_events",
     "SimulationResult",
     "simulate",
     "write_outputs",
     "plot_trajectory",
-    "atomic_write_text",
     "map_axes",
     "draw_obstacles",
 ]
-
-BASELINES = (None, "smooth")
-
-
-def controller_params(scenario: Scenario) -> HybridESParams:
-    """The scenario's [controller] table as :class:`HybridESParams` (already in units)."""
-    c = scenario.controller
-    kw: dict[str, Any] = dict(a=c.a, k=c.k, omega=c.omega, chi=c.chi, lam=c.lam, rho_b=c.rho_b,
-                              barrier_gain=c.barrier_gain, priority=c.priority, v_floor=c.v_floor)
-    for extra in ("v_max", "flow_below"):
-        if hasattr(c, extra):
-            kw[extra] = getattr(c, extra)
-    return HybridESParams(**kw)
-
-
-def build_controller(scenario: Scenario, *, baseline: str | None = None) -> ExtremumSeeker:
-    """The controller for ``scenario`` in controller units: the hybrid seeker, or the
-    smooth baseline with ``baseline="smooth"``."""
-    if baseline not in BASELINES:
-        raise ScenarioError("baseline", f"unknown baseline {baseline!r}", 'use "smooth" or leave it out')
-    covs = [Covering(tuple(px_to_units(o.center)), scenario.covering_radius_px(i) / PX_PER_UNIT)
-            for i, o in enumerate(scenario.obstacles)]
-    cov = covs[0] if len(covs) == 1 else covs
-    src = tuple(px_to_units(scenario.source.center))
-    if scenario.field.kind == "quadratic":
-        fld = QuadraticField(src)
-    else:
-        fld = GaussianPlume(src, scenario.field.sigma_px / PX_PER_UNIT)
-    klass = SmoothSourceSeeker if baseline == "smooth" else HybridSourceSeeker
-    return klass(controller_params(scenario), cov, fld)
-
-
-def outward_mu_angle(scenario: Scenario, start_px) -> np.ndarray | float:
-    """The default initial dither direction: mu0 points from the map centre to the start,
-    so that the first dither circle (radius a, centred at start - a mu0) lies on the map's
-    inner side of the start and the robot stays in the camera's view. Radians; one per
-    start for an (N, 2) array."""
-    P = np.asarray(start_px, dtype=float)
-    ang = np.arctan2(P[..., 1] - scenario.map.height / 2, P[..., 0] - scenario.map.width / 2)
-    return float(ang) if np.ndim(ang) == 0 else ang
-
-
-STOPS = ("reach", "never")
-
-
-def scene_events(scenario: Scenario, *, batched: bool = False, stop: str = "reach",
-                 lost_px: float | None = None) -> list[Event]:
-    """Events on the **true** position (state entries 0, 1; units): ``collided`` (inside an
-    obstacle disc; terminal), ``reached`` (inside the source disc; terminal with ``stop="reach"``,
-    recorded only with ``"never"``) and, with ``lost_px``, ``lost`` (terminal: the robot is more
-    than ``lost_px`` outside the map, where the camera cannot see it)."""
-    sx, sy = px_to_units(scenario.source.center)
-    rs2 = (scenario.source.radius / PX_PER_UNIT) ** 2
-    sx, sy = float(sx), float(sy)
-    term = stop == "reach"
-    discs = [(float(o.center[0]) / PX_PER_UNIT, float(o.center[1]) / PX_PER_UNIT, (o.radius / PX_PER_UNIT) ** 2)
-             for o in scenario.obstacles]
-    if batched and len(discs) == 1:
-        ((ox, oy, ro2),) = discs
-        return [Event("collided", lambda X, t, j: (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2),
-                Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2, terminal=term)]
-    if batched:
-        def hit_b(X, t, j):
-            out = np.zeros(X.shape[0], dtype=bool)
-            for ox, oy, ro2 in discs:
-                out |= (X[:, 0] - ox) ** 2 + (X[:, 1] - oy) ** 2 <= ro2
-            return out
-
-        return [Event("collided", hit_b),
-                Event("reached", lambda X, t, j: (X[:, 0] - sx) ** 2 + (X[:, 1] - sy) ** 2 <= rs2, terminal=term)]
-    if len(discs) == 1:
-        ((ox, oy, ro2),) = discs
-        hit = lambda x, t, j: (x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2  # noqa: E731
-    else:
-        def hit(x, t, j):
-            return any((x[0] - ox) ** 2 + (x[1] - oy) ** 2 <= ro2 for ox, oy, ro2 in discs)
-    evs = [Event("collided", hit),
-           Event("reached", lambda x, t, j: (x[0] - sx) ** 2 + (x[1] - sy) ** 2 <= rs2, terminal=term)]
-    if lost_px is not None:
-        m = float(lost_px) / PX_PER_UNIT
-        w, h = scenario.map.width / PX_PER_UNIT, scenario.map.height / PX_PER_UNIT
-        evs.append(Event("lost", lambda x, t, j: x[0] < -m or x[1] < -m or x[0] > w + m or x[1] > h + m))
-    return evs
-
 
 @dataclass
 class SimulationResult:
@@ -255,7 +169,7 @@ class SimulationResult:
         X = sol.x
         P = self.position_px
         c = self.clearance_px
-        par = controller_params(self.scenario)
+        par = self.scenario.controller
         multi = self.n_obstacles > 1
         seeker = None if multi else build_controller(self.scenario, baseline=self.baseline)
         q = X[:, 4]
@@ -341,7 +255,7 @@ class SimulationResult:
         return dataframe(self.to_dict(), "SimulationResult")
 
     def plot(self, ax=None, *, title: str | None = None):
-        """The run on the map (:func:`plot_trajectory`); returns the matplotlib Axes."""
+        """The run on the map (:func:`sourceseek.closedloop.figures.plot_trajectory`); returns the matplotlib Axes."""
         return plot_trajectory(self, ax, title=title)
 
     def summary(self) -> dict[str, Any]:
@@ -478,113 +392,3 @@ def simulate(
                             start_px=tuple(start_px), wall_s=wall, frames=frames,
                             extra={"dt": dt, "mu_angle": float(mu_angle), "stop": stop})
 
-
-# --------------------------------------------------------------------------- outputs
-
-
-def map_axes(ax, scenario: Scenario) -> None:
-    """Set ``ax`` to the map's extent in px, image orientation (y down), equal aspect."""
-    ax.set_xlim(0, scenario.map.width)
-    ax.set_ylim(scenario.map.height, 0)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (px)")
-    ax.set_ylabel("y (px, down)")
-
-
-def draw_obstacles(ax, scenario: Scenario, *, disc_colour: str | None = "0.25", diamond_colour: str = "k",
-                   ls: str = "--", lw: float = 1.0, labels: bool = False, numbers: bool | None = None) -> None:
-    """Every obstacle disc (skipped if ``disc_colour`` is None) with its covering diamond, px;
-    with several obstacles each is numbered as in error messages (obstacle[i])."""
-    from matplotlib.patches import Circle, Polygon
-
-    from ..world.scenario import diamond_vertices_px
-
-    numbers = scenario.n_obstacles > 1 if numbers is None else numbers
-    for i, o in enumerate(scenario.obstacles):
-        first = labels and i == 0
-        if disc_colour is not None:
-            ax.add_patch(Circle(o.center, o.radius, color=disc_colour, zorder=2, label="obstacle" if first else None))
-        ax.add_patch(Polygon(diamond_vertices_px(o.center, scenario.covering_radius_px(i)), closed=True, fill=False,
-                             ls=ls, ec=diamond_colour, lw=lw, zorder=2, label="covering diamond" if first else None))
-        if numbers:
-            ax.text(o.center[0], o.center[1], str(i), color="w", fontsize=7, ha="center", va="center", zorder=3)
-
-
-def plot_trajectory(result: SimulationResult, ax=None, *, title: str | None = None):
-    """The run on the map (px, y down): obstacle, covering diamond, source region,
-    start, and the path coloured by mode q (grey for the smooth baseline)."""
-    import matplotlib
-
-    if ax is None:
-        matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection
-    from matplotlib.patches import Circle
-
-    sc = result.scenario
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    draw_obstacles(ax, sc, disc_colour="0.25", diamond_colour="k", ls="--", lw=1.0, labels=True)
-    ax.add_patch(Circle(sc.source.center, sc.source.radius, color="gold", alpha=0.5, zorder=1, label="source region"))
-    P = result.position_px
-    q = result.q
-    colors = {0: "0.4", 1: "tab:blue", 2: "tab:red"}
-    segs = np.stack([P[:-1], P[1:]], axis=1)
-    lc = LineCollection(segs, colors=[colors.get(int(v), "k") for v in q[:-1]], lw=0.6, zorder=3)
-    ax.add_collection(lc)
-    qlab = "" if sc.n_obstacles == 1 else " (nearest obstacle)"
-    for v, lab in ((1, "q = 1" + qlab), (2, "q = 2" + qlab), (0, "smooth baseline")):
-        if np.any(q == v):
-            ax.plot([], [], color=colors[v], label=lab)
-    ax.plot(*result.start_px, "k^", ms=7, zorder=4, label="start")
-    ax.plot(*P[-1], "ko", mfc="none", ms=6, zorder=4, label="end")
-    map_axes(ax, sc)
-    s = result.summary()
-    ax.set_title(title or (f"{s['controller']}: reached={s['reached']} collided={s['collided']} "
-                           f"jumps={s['jumps']} min clearance {s['min_clearance_px']:.1f} px"), fontsize=9)
-    ax.legend(loc="lower left", fontsize=7, ncol=3, framealpha=0.8)
-    return ax
-
-
-SIM_OUTPUTS = ("summary.json", "arc.npz", "arc.csv", "trajectory.png")
-"""Every file :func:`write_outputs` writes (``summary.json`` last: the completeness marker)."""
-
-
-def write_outputs(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``summary.json``, ``arc.npz``, ``arc.csv`` and ``trajectory.png`` to ``out_dir``
-    (each atomically). Returns the paths."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    remove_outputs(out, SIM_OUTPUTS)  # the previous run's files, the summary (completeness marker) first
-    paths: dict[str, Path] = {}
-    summ = result.summary()
-    sol = result.solution
-    P = result.position_px
-    arrays: dict[str, Any] = dict(t=sol.t, j=sol.j, x=sol.x, state_names=np.array(sol.names()),
-                                  position_px=P, q=result.q, jump_times=sol.jump_times)
-    extra = {"x_px": P[:, 0], "y_px": P[:, 1]}
-    if result.p_hat_px is not None:
-        arrays["p_hat_px"] = result.p_hat_px
-        extra.update(phat_x_px=result.p_hat_px[:, 0], phat_y_px=result.p_hat_px[:, 1])
-    if result.frames is not None:
-        for k, v in result.frames.arrays().items():
-            arrays[f"frame_{k}"] = v
-    with atomic_path(out / "arc.npz", suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **arrays)
-    paths["arc_npz"] = out / "arc.npz"
-    paths["arc_csv"] = sol.to_csv(out / "arc.csv", extra=extra)
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    plot_trajectory(result, ax=ax)
-    fig.tight_layout()
-    with atomic_path(out / "trajectory.png", suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=130)
-    plt.close(fig)
-    paths["trajectory"] = out / "trajectory.png"
-    # the summary goes last: its presence means the run's files are complete
-    paths["summary"] = atomic_write_text(out / "summary.json", json.dumps(summ, indent=2) + "\n")
-    return paths

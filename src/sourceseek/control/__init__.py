@@ -15,8 +15,8 @@ Units: controller units (1 unit = 100 px) and seconds; measurements are in px.
 """
 
 from .barrier import barrier, barrier_scalar
-from .controller import (STATE_NAMES, STATE_NAMES_SAMPLED, ExtremumSeeker, HybridESParams, HybridSourceSeeker,
-                         SeekerHDS, SeekerStats, SmoothSourceSeeker)
+from .controller import (STATE_NAMES, STATE_NAMES_SAMPLED, ControllerConfig, ExtremumSeeker, HybridESParams,
+                         HybridSourceSeeker, SeekerHDS, SeekerStats, SmoothSourceSeeker)
 from .fields import GaussianPlume, QuadraticField, SignalField
 from .geometry import Covering
 from .measurement import (ERROR_KINDS, LOOP_PRESETS, BoundedErrorMeasurement, CallbackMeasurement, ExactMeasurement, FrameEstimate, FrameFn, FrameLog,
@@ -24,7 +24,7 @@ from .measurement import (ERROR_KINDS, LOOP_PRESETS, BoundedErrorMeasurement, Ca
 
 __all__ = [
     "Covering", "barrier", "barrier_scalar", "SignalField", "QuadraticField", "GaussianPlume",
-    "HybridESParams", "ExtremumSeeker", "HybridSourceSeeker", "SmoothSourceSeeker", "SeekerHDS", "SeekerStats",
+    "HybridESParams", "ControllerConfig", "ExtremumSeeker", "HybridSourceSeeker", "SmoothSourceSeeker", "SeekerHDS", "SeekerStats",
     "STATE_NAMES", "STATE_NAMES_SAMPLED",
     "Measurement", "ExactMeasurement", "CallbackMeasurement", "SampledMeasurement", "NoisyMeasurement",
     "FrameLog", "FrameFn", "FrameEstimate", "LoopConfig", "LoopConfigError", "LOOP_PRESETS",

@@ -41,11 +41,11 @@ makes it stall in front of the obstacle (or collide) from starts behind it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Sequence
 
 import numpy as np
 
+from ..config import ControllerConfig
 from ..hybrid import HybridSystem
 from .barrier import barrier
 from .fields import QuadraticField, SignalField
@@ -56,6 +56,7 @@ from .seeker_parts import (STATE_NAMES, STATE_NAMES_SAMPLED, SeekerHDS, SeekerSt
 
 __all__ = [
     "HybridESParams",
+    "ControllerConfig",
     "SeekerStats",
     "SeekerHDS",
     "ExtremumSeeker",
@@ -66,44 +67,12 @@ __all__ = [
     "state_names",
 ]
 
-@dataclass(frozen=True)
-class HybridESParams:
-    """Gains of the hybrid extremum seeker, controller units (1 unit = 100 px), seconds.
-
-    a: dither amplitude (units; 0.05 = 5 px). k: gain (1/s). omega: dither frequency
-    (rad/s). chi, lam: hysteresis (chi - lam > 1). rho_b: barrier activation, a
-    squared distance (units^2; 0.01 acts within 10 px). barrier_gain: beta.
-    priority: "jump" or "flow" where C and D overlap. v_floor: positive shift of V.
-    v_max: saturation of V (replaces +inf). flow_below: if > 0, always flow (never
-    jump) while V_q(p_hat) <= flow_below (a relaxation near the goal; 0 = off).
-    """
-
-    a: float = 0.05
-    k: float = 0.05
-    omega: float = 80.0
-    chi: float = 1.1
-    lam: float = 0.09
-    rho_b: float = 0.01
-    barrier_gain: float = 300.0
-    priority: Literal["jump", "flow"] = "flow"
-    v_floor: float = 1e-3
-    v_max: float = 100.0
-    flow_below: float = 0.0
-
-    def __post_init__(self):
-        for name in ("a", "k", "omega", "chi", "lam", "rho_b", "barrier_gain", "v_floor", "v_max"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"HybridESParams.{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.flow_below) and self.flow_below >= 0):
-            raise ValueError(f"HybridESParams.flow_below must be >= 0, got {self.flow_below!r}")
-        if self.chi - self.lam <= 1.0:
-            raise ValueError(f"HybridESParams: chi - lam must be > 1 (got {self.chi - self.lam:g}); "
-                             "raise chi or lower lam")
-        if self.priority not in ("jump", "flow"):
-            raise ValueError(f"HybridESParams.priority must be 'jump' or 'flow', got {self.priority!r}")
-        if self.v_max <= self.v_floor:
-            raise ValueError("HybridESParams.v_max must exceed v_floor")
+HybridESParams = ControllerConfig
+"""The controller's parameters: :class:`sourceseek.config.ControllerConfig` itself, the one home of
+the gains' defaults and checks (the scenario's ``[controller]`` table is the same class, so a
+scenario's gains reach the controller as they are, with no copy). Controller units (1 unit = 100 px),
+seconds; ``covering_margin_px`` is used by the scenario to size the coverings the controller is given.
+An invalid value raises :class:`sourceseek.errors.ConfigError` naming ``controller.<field>``."""
 
 
 class ExtremumSeeker:
@@ -114,7 +83,7 @@ class ExtremumSeeker:
     def __init__(self, params: HybridESParams, covering: "Covering | Sequence[Covering]",
                  field: SignalField | None = None):
         if not isinstance(params, HybridESParams):
-            raise TypeError(f"params must be HybridESParams, got {type(params).__name__}")
+            raise TypeError(f"params must be a ControllerConfig (HybridESParams), got {type(params).__name__}")
         covs = (covering,) if isinstance(covering, Covering) else tuple(covering)
         if not covs or not all(isinstance(c, Covering) for c in covs):
             raise TypeError("covering must be a Covering or a non-empty sequence of Coverings")

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..closedloop.simulate import build_controller, outward_mu_angle
+from ..closedloop.adapter import build_controller, outward_mu_angle
 from ..units import PX_PER_UNIT
 from ..world.scenario import Scenario, ScenarioError
 

@@ -50,7 +50,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..closedloop.simulate import build_controller
+from ..closedloop.adapter import build_controller
 from ..units import PX_PER_UNIT
 from ..world.scenario import Scenario, ScenarioError, paper_scenario
 

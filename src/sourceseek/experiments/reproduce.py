@@ -259,7 +259,7 @@ def run_loop_job(job: LoopJob, folder: Path) -> dict:
     """Execute one :class:`LoopJob` into ``folder``; returns its summary."""
     _limit_threads()
     from ..closedloop.camera import LoopOptions, run_closed_loop
-    from ..closedloop.figures import write_run_outputs
+    from ..closedloop.outputs import write_outputs
 
     sc = Scenario.from_dict(tomllib.loads(job.scenario_toml), origin=f"job {job.name}")
     sc = replace(sc, sim=replace(sc.sim, t_final=job.t_final, seed=job.seed))
@@ -272,7 +272,7 @@ def run_loop_job(job: LoopJob, folder: Path) -> dict:
                        background=job.background, occlusion=job.occlusion, seed=job.seed, threads=1,
                        models_dir=job.models_dir)
     res = run_closed_loop(sc, options=opts, baseline=job.baseline, start_px=job.start_px)
-    write_run_outputs(res, folder, animation=job.animation)
+    write_outputs(res, folder, animation=job.animation)
     if job.snapshots:
         _write_snapshots(res, folder / "snapshots.png", job.snapshots)
     return res.summary()

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..closedloop.simulate import build_controller, outward_mu_angle, scene_events
+from ..closedloop.adapter import build_controller, outward_mu_angle, scene_events
 from ..hybrid import BatchSolution, solve_batch
 from ..units import PX_PER_UNIT, px_to_units
 from ..world.sampling import random_starts  # noqa: F401  (lives in world: envs draws starts too)

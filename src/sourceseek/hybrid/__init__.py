@@ -19,9 +19,9 @@ Example, a bouncing ball::
     sol.jump_times, sol.termination, sol.plot("t")
 """
 
-from .solution import ChatteringWarning, HybridSolution, Termination, atomic_path
+from .solution import ChatteringWarning, HybridSolution, Termination
 from .solver import BatchSolution, rk4_step, solve, solve_batch
 from .system import Event, HybridSystem
 
 __all__ = ["HybridSystem", "Event", "solve", "solve_batch", "rk4_step", "HybridSolution", "BatchSolution",
-           "Termination", "ChatteringWarning", "atomic_path"]
+           "Termination", "ChatteringWarning"]

@@ -1,10 +1,15 @@
-"""Hybrid arcs: the solution object returned by :func:`sourceseek.hybrid.solve`."""
+"""Hybrid arcs: the solution object returned by :func:`sourceseek.hybrid.solve`.
+
+File export (:meth:`HybridSolution.to_csv`, :meth:`HybridSolution.to_npz`) writes where it is told,
+in place, as ``numpy.savetxt`` and ``numpy.savez_compressed`` do: this package is a generic solver
+that imports nothing of sourceseek and has no file policy of its own. sourceseek's commands write
+every result atomically through :mod:`sourceseek.io` (one set of atomic writers), e.g.
+``sourceseek.io.atomic_write_with(path, sol.to_csv)``, which hands these methods a temporary path.
+"""
 
 from __future__ import annotations
 
 import enum
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,7 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["Termination", "HybridSolution", "ChatteringWarning", "atomic_path"]
+__all__ = ["Termination", "HybridSolution", "ChatteringWarning"]
 
 
 class ChatteringWarning(UserWarning):
@@ -144,23 +149,24 @@ class HybridSolution:
         return out
 
     def to_npz(self, path: str | Path) -> Path:
-        """Write t, j, x, jump_times and the state names to ``path`` (.npz), atomically."""
+        """Write t, j, x, jump_times and the state names to ``path`` (.npz), in place (see the
+        module's note: for an atomic write use ``sourceseek.io.atomic_write_with(path, sol.to_npz)``)."""
         path = Path(path)
-        with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, t=self.t, j=self.j, x=self.x, jump_times=self.jump_times,
+        with open(path, "wb") as fh:  # an open file: numpy adds no ".npz" to a path without it
+            np.savez_compressed(fh, t=self.t, j=self.j, x=self.x, jump_times=self.jump_times,
                                 state_names=np.array(self.names()), termination=self.termination.value)
         return path
 
     def to_csv(self, path: str | Path, *, extra: dict[str, np.ndarray] | None = None) -> Path:
-        """Write the arc as CSV (columns t, j, state names, then ``extra`` columns), atomically."""
+        """Write the arc as CSV (columns t, j, state names, then ``extra`` columns) to ``path``, in place
+        (for an atomic write: ``sourceseek.io.atomic_write_with(path, sol.to_csv)``)."""
         cols = self.to_dict()
         if extra:
             cols.update(extra)
         names = list(cols)
         data = np.column_stack([np.asarray(cols[n], dtype=float) for n in names])
         path = Path(path)
-        with atomic_path(path, suffix=".csv") as tmp:
-            np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
         return path
 
     def to_pandas(self):
@@ -238,29 +244,3 @@ def _warn_chattering(sol: HybridSolution, zeno_rate: float | None, stacklevel: i
                "widen the hysteresis between C and D, use priority='flow', or reduce dt")
         sol.warnings.append(msg)
         warnings.warn(msg, ChatteringWarning, stacklevel=stacklevel)
-
-
-class atomic_path:
-    """Context manager yielding a temp file path next to ``path``; ``os.replace`` onto
-    ``path`` on success, removed on error (atomic writes)."""
-
-    def __init__(self, path: Path, suffix: str = ""):
-        self.path = Path(path)
-        self.suffix = suffix
-
-    def __enter__(self) -> str:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self.tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=self.suffix)
-        os.close(fd)
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            os.chmod(self.tmp, 0o644)  # mkstemp creates 0600
-            os.replace(self.tmp, self.path)
-        else:
-            try:
-                os.unlink(self.tmp)
-            except OSError:
-                pass
-        return False

@@ -73,35 +73,12 @@ field and the fix). Kept under this name for existing code."""
 # --------------------------------------------------------------------------- helpers
 
 
-def _type_name(value: Any) -> str:
-    """E.g. "a boolean true", "a string '5'" (TOML spelling for booleans)."""
-    kind = {bool: "a boolean", str: "a string", list: "an array", tuple: "an array", dict: "a table"}.get(
-        type(value), type(value).__name__)
-    shown = ("true" if value else "false") if isinstance(value, bool) else repr(value)
-    return f"{kind} {shown}"
-
-
-def _finite(name: str, value: Any) -> float:
-    """A finite float. Strict: a boolean (``true``) or a string (``"5"``) is not a number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        fix = "write a plain number"
-        if isinstance(value, str):
-            fix = f"write {value.strip()} without quotes" if _parses(value) else "write a plain number, e.g. 5"
-        raise ScenarioError(name, f"expected a number, got {_type_name(value)}", fix)
-    try:
-        v = float(value)
-    except OverflowError:
-        raise ScenarioError(name, f"{value!r} is too large for a float", "use a value below 1e300") from None
-    if not math.isfinite(v):
-        raise ScenarioError(name, f"must be finite, got {value!r}", "replace NaN/inf with a finite number")
-    return v
-
-
-def _parses(text: str) -> bool:
-    try:
-        return math.isfinite(float(text))
-    except ValueError:
-        return False
+# the strict number checks are the configuration layer's (one home; sourceseek.config)
+_type_name = config.type_name
+_parses = config.is_number_text
+_finite = config.check_number
+_positive = config.check_positive
+_nonneg = config.check_nonneg
 
 
 def _integer(name: str, value: Any, *, minimum: int | None = None, maximum: int | None = None) -> int:
@@ -115,24 +92,6 @@ def _integer(name: str, value: Any, *, minimum: int | None = None, maximum: int 
         raise ScenarioError(name, f"must be >= {minimum}, got {v}", f"use {minimum} or more")
     if maximum is not None and v > maximum:
         raise ScenarioError(name, f"must be <= {maximum:,}, got {v:,}", f"use at most {maximum:,}")
-    return v
-
-
-def _positive(name: str, value: Any, *, maximum: float | None = None, minimum: float = 0.0) -> float:
-    """A finite value > ``minimum`` (0 by default) and, if given, <= ``maximum``."""
-    v = _finite(name, value)
-    if v <= minimum:
-        raise ScenarioError(name, f"must be > {minimum:g}, got {v:g}",
-                            "use a strictly positive value" if minimum == 0 else f"use a value above {minimum:g}")
-    if maximum is not None and v > maximum:
-        raise ScenarioError(name, f"must be <= {maximum:g}, got {v:g}", f"use a value up to {maximum:g}")
-    return v
-
-
-def _nonneg(name: str, value: Any) -> float:
-    v = _finite(name, value)
-    if v < 0:
-        raise ScenarioError(name, f"must be >= 0, got {v:g}", "use zero or a positive value")
     return v
 
 
@@ -165,8 +124,7 @@ def _max_bubbles() -> int:
 
 MAX_MAP_PX = 100_000.0
 """Largest map side (px) a scenario may have (the paper's is 100 x 60; the shipped detectors need that)."""
-MAX_GAIN = 1e6
-"""Largest controller gain/frequency accepted (the paper's are below 100; 1e300 overflows in the first step)."""
+MAX_GAIN = config.MAX_GAIN
 
 
 # --------------------------------------------------------------------------- sections
@@ -216,55 +174,10 @@ class DiscSpec:
         return math.hypot(float(p[0]) - self.center[0], float(p[1]) - self.center[1]) <= self.radius
 
 
-@dataclass(frozen=True)
-class ControllerSpec:
-    """Gains of the hybrid extremum seeker, in **controller units** (1 unit = 100 px).
-
-    a: dither amplitude (units; 0.05 = 5 px). k: gradient gain (1/s). omega: dither
-    frequency (rad/s). chi, lam: hysteresis of the switching sets, chi - lam > 1.
-    rho_b: cut-off of the barrier B(s) = (s - rho_b)^2 log(1/s) on 0 < s < rho_b, 0 beyond
-    (s: squared distance, units^2; log(rho_b/s) if rho_b > 1), barrier_gain: its weight. covering_margin_px: extra clearance added to
-    the L1 diamond's radius rho*sqrt(2) (pixels). priority: which wins where C and D
-    overlap ("jump" is the HDS convention; "flow", the default, widens the effective
-    band from chi - lam to chi and cuts the dither-driven chattering).
-    v_floor: V is shifted to stay >= v_floor > 0 so that the ratio tests are meaningful.
-    v_max: V is saturated at v_max instead of +inf (saturations are counted).
-    flow_below: always flow (never switch) while V_q <= flow_below (0 = off).
-    Defaults rho_b = 0.01 (acts within 10 px), barrier_gain = 300: the printed
-    barrier (gain 1) is too weak against the 5 px dither (see the README, "control").
-    """
-
-    a: float = 0.05
-    k: float = 0.05
-    omega: float = 80.0
-    chi: float = 1.1
-    lam: float = 0.09
-    rho_b: float = 0.01
-    barrier_gain: float = 300.0
-    covering_margin_px: float = 1.0
-    priority: Literal["jump", "flow"] = "flow"
-    v_floor: float = 1e-3
-    v_max: float = 100.0
-    flow_below: float = 0.0
-
-    def __post_init__(self):
-        for name in ("a", "k", "omega", "rho_b", "barrier_gain", "v_floor", "v_max", "chi", "lam"):
-            object.__setattr__(self, name, _positive(f"controller.{name}", getattr(self, name), maximum=MAX_GAIN))
-        object.__setattr__(
-            self, "covering_margin_px", _nonneg("controller.covering_margin_px", self.covering_margin_px)
-        )
-        object.__setattr__(self, "flow_below", _nonneg("controller.flow_below", self.flow_below))
-        if self.v_max <= self.v_floor:
-            raise ScenarioError("controller.v_max", f"must exceed v_floor = {self.v_floor:g}, got {self.v_max:g}",
-                                "use a large cap such as 100")
-        if self.chi - self.lam <= 1.0:
-            raise ScenarioError(
-                "controller.chi",
-                f"chi - lam must be > 1 for the hysteresis to prevent Zeno behaviour, got "
-                f"chi - lam = {self.chi - self.lam:g}",
-                "raise chi or lower lam (the paper uses chi = 1.1, lam = 0.09)",
-            )
-        config.check_choice(self.priority, ("jump", "flow"), "controller.priority", what="rule")
+ControllerSpec = config.ControllerConfig
+"""The ``[controller]`` table: :class:`sourceseek.config.ControllerConfig` itself (gains in controller
+units, the covering margin in px; one home for the defaults and checks, which the controller takes as
+its parameters)."""
 
 
 @dataclass(frozen=True)
