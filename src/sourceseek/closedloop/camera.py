@@ -24,24 +24,21 @@ Everything is in map pixels; the controller's own conversion to units lives in
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from .. import config
-from ..control import CallbackMeasurement, FrameEstimate, LoopConfig, Measurement, NoisyMeasurement
+from ..control import CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig, Measurement, NoisyMeasurement
 from ..limits import check_threads
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
 
-__all__ = ["DETECTORS", "LoopOptions", "PerceptionLog", "ClosedLoopResult", "make_measurement", "run_closed_loop",
-           "LOOP_OVERRIDES"]
+__all__ = ["DETECTORS", "LoopOptions", "ClosedLoopResult", "make_measurement", "run_closed_loop", "LOOP_OVERRIDES"]
 
 DETECTORS = config.POSITION_SOURCES
 """Position sources of the loop (:data:`sourceseek.config.POSITION_SOURCES`)."""
-
-_STAGES = ("render", "eca", "pre", "infer", "post")
 
 LOOP_OVERRIDES = LoopConfig.option_names()
 """The :class:`LoopOptions` fields that override the loop preset (None = the preset's value)."""
@@ -113,56 +110,11 @@ class LoopOptions:
         return cls(**base)
 
 
-@dataclass
-class PerceptionLog:
-    """Per camera frame: which model ran, its confidence and each stage's wall time (ms)."""
-
-    model: list[str] = field(default_factory=list)
-    confidence: list[float] = field(default_factory=list)
-    n_detections: list[int] = field(default_factory=list)
-    out_of_view: int = 0
-    timings_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in _STAGES + ("total",)})
-
-    def append(self, *, model: str, confidence: float, n_detections: int, timings: dict[str, float]):
-        self.model.append(model)
-        self.confidence.append(float(confidence))
-        self.n_detections.append(int(n_detections))
-        for s in self.timings_ms:
-            self.timings_ms[s].append(float(timings.get(s, 0.0)))
-
-    def __len__(self) -> int:
-        return len(self.model)
-
-    def model_counts(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for m in self.model:
-            if m != "none":
-                out[m] = out.get(m, 0) + 1
-        return out
-
-    def mean_ms(self, *, seen_only: bool = False) -> dict[str, float]:
-        """Mean ms per frame of each stage (``seen_only``: over the frames that were rendered and
-        run through perception, leaving out the frames with the robot out of view)."""
-        keep = np.array([m != "none" for m in self.model], dtype=bool) if seen_only else None
-        out = {}
-        for s, v in self.timings_ms.items():
-            a = np.asarray(v, dtype=float)
-            if keep is not None and keep.size == a.size:
-                a = a[keep]
-            out[s] = float(a.mean()) if a.size else 0.0
-        return out
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        out = {"model": np.asarray(self.model, dtype="U8"), "confidence": np.asarray(self.confidence),
-               "n_detections": np.asarray(self.n_detections, dtype=np.int64)}
-        for s, v in self.timings_ms.items():
-            out[f"ms_{s}"] = np.asarray(v)
-        return out
-
-
 def make_measurement(scenario: Scenario, options: LoopOptions, *,
-                     estimator: Any = None) -> tuple[Measurement | None, PerceptionLog, Any]:
-    """The controller's measurement input for ``options``: ``(measurement, log, camera)``.
+                     estimator: Any = None) -> tuple[Measurement | None, Any]:
+    """The controller's measurement input for ``options``: ``(measurement, camera)``. Each frame's
+    perception report (model, confidence, detections, stage times, in view) goes into the
+    measurement's one per-frame record (:class:`~sourceseek.control.FrameLog`) with its position.
 
     "exact" gives ``measurement=None`` (true position, continuously); "noisy" a
     :class:`~sourceseek.control.NoisyMeasurement` at the camera rate; the perception
@@ -171,17 +123,16 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     already loaded :func:`sourceseek.perception.load_estimator` result for ``options.detector``
     (studies reuse one across runs), else it is loaded here.
     """
-    log = PerceptionLog()
     seed = scenario.sim.seed if options.seed is None else int(options.seed)
     rate = options.camera_rate_hz or None
     loop = options.loop_config
     if options.detector == "exact":
-        return None, log, None
+        return None, None
     if options.detector == "noisy":
         m = NoisyMeasurement(noise_px=options.noise_px, dropout_prob=options.dropout_prob,
                              outlier_prob=options.outlier_prob, outlier_px=options.outlier_px, seed=seed,
                              rate_hz=rate, loop=loop)
-        return m, log, None
+        return m, None
 
     from ..perception import load_estimator
     from ..world import Camera
@@ -203,9 +154,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         if not scen.map.contains(true_px):
             # the robot is out of the camera's view (the dither can carry it over the map edge):
             # no image of it, so no estimate; counted, and the loop holds / dead-reckons on
-            log.append(model="none", confidence=0.0, n_detections=0, timings={})
-            log.out_of_view += 1
-            return None
+            return OUT_OF_VIEW
         t0 = time.perf_counter()
         image = cam.render(true_px, frame_index)
         t_render = (time.perf_counter() - t0) * 1e3
@@ -214,11 +163,15 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         timings["render"] = t_render
         compute = float(r.timings_ms.get("total", 0.0))  # ECA + pre + infer + post: the perception's own time
         timings["total"] = t_render + compute
-        log.append(model=r.model, confidence=r.confidence, n_detections=r.n_detections, timings=timings)
-        return FrameEstimate(r.position_px, compute)
+        return FrameEstimate(r.position_px, compute, model=r.model, confidence=r.confidence,
+                             n_detections=r.n_detections, timings_ms=timings)
 
     m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop)
-    return m, log, cam
+    return m, cam
+
+
+OUT_OF_VIEW = FrameEstimate(None, 0.0, model="none", confidence=0.0, in_view=False)
+"""A camera frame with the robot out of the camera's view: no image of it, no estimate, no perception ran."""
 
 
 def check_map_fits_models(scenario: Scenario, estimator, detector: str) -> None:
@@ -242,11 +195,11 @@ def check_map_fits_models(scenario: Scenario, estimator, detector: str) -> None:
 
 @dataclass
 class ClosedLoopResult:
-    """A closed-loop run: the controller's :class:`SimulationResult` plus the perception log."""
+    """A closed-loop run: the controller's :class:`SimulationResult` (its :attr:`frames`, the one
+    per-frame record, holds what the perception did at each frame) and the loop's options and camera."""
 
     sim: SimulationResult
     options: LoopOptions
-    perception: PerceptionLog
     camera: Any = None
     wall_s: float = 0.0
 
@@ -254,12 +207,15 @@ class ClosedLoopResult:
     def scenario(self) -> Scenario:
         return self.sim.scenario
 
+    @property
+    def frames(self) -> FrameLog:
+        """The per-frame record (:class:`~sourceseek.control.FrameLog`; empty for exact positions)."""
+        return self.sim.frames if self.sim.frames is not None else FrameLog()
+
     def frame_arrays(self) -> dict[str, np.ndarray]:
-        """Per-frame arrays: t, true and measured px, had_estimate, plus the perception log's columns."""
-        out = self.sim.frames.arrays() if self.sim.frames is not None else {}
-        if len(self.perception):
-            out.update(self.perception.arrays())
-        return out
+        """Per-frame arrays (:meth:`FrameLog.arrays`: t, true and measured px, had_estimate, gated, latency,
+        model, confidence, detections, per-stage ms, in view); empty for exact positions."""
+        return self.sim.frames.arrays() if self.sim.frames is not None else {}
 
     def to_pandas(self, table: Literal["arc", "frames"] = "arc"):
         """A ``pandas.DataFrame`` (pandas is optional): ``"arc"`` the controller's arc
@@ -303,7 +259,8 @@ class ClosedLoopResult:
                               else self.options.occlusion)
         s.setdefault("frames", 0)
         s.setdefault("frames_without_estimate", 0)
-        s["frames_per_model"] = self.perception.model_counts()
+        fr = self.frames
+        s["frames_per_model"] = fr.model_counts()
         if self.sim.frames is not None:
             # the simulator's error statistics of the same frames: over every frame with an estimate
             # (what the perception said) and over the accepted ones (what reached the controller)
@@ -314,13 +271,13 @@ class ClosedLoopResult:
         else:
             zero = 0.0 if self.options.detector == "exact" else None
             s["perception_rmse_px"] = s["perception_rmse_accepted_px"] = zero
-        s["frames_out_of_view"] = int(self.perception.out_of_view)
+        s["frames_out_of_view"] = int(fr.out_of_view)
         s["gated_frames"] = int(self.sim.frames.n_gated) if self.sim.frames is not None else 0
         s["loop"] = self.options.loop_config.describe()
-        means = self.perception.mean_ms(seen_only=True)
+        means = fr.mean_ms(seen_only=True)
         s["mean_ms_per_frame"] = means["total"]
         s["mean_ms_per_stage"] = {k: v for k, v in means.items() if k != "total"}
-        s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(self.perception.timings_ms["total"]) / 1e3)
+        s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(fr.timings_ms["total"]) / 1e3)
         s["wall_time_s"] = self.wall_s
         s["loop_frames_per_s"] = (s["frames"] / self.sim.wall_s) if self.sim.wall_s > 0 and s["frames"] else None
         return s
@@ -342,7 +299,7 @@ def run_closed_loop(
     ``stop``, ``lost_px``: see :func:`sourceseek.closedloop.simulate.simulate`."""
     options = options or LoopOptions.from_scenario(scenario)
     t0 = time.perf_counter()
-    meas, log, cam = make_measurement(scenario, options, estimator=estimator)
+    meas, cam = make_measurement(scenario, options, estimator=estimator)
     sim = simulate(scenario, measurement=meas, baseline=baseline, progress=progress, start_px=start_px,
                    t_final=t_final, stop=stop, lost_px=lost_px)
-    return ClosedLoopResult(sim=sim, options=options, perception=log, camera=cam, wall_s=time.perf_counter() - t0)
+    return ClosedLoopResult(sim=sim, options=options, camera=cam, wall_s=time.perf_counter() - t0)

@@ -52,11 +52,10 @@ def save_figure(fig, path: Path, dpi: int = 130) -> Path:
 
 
 def _frame_models(result: ClosedLoopResult) -> np.ndarray:
-    n = result.sim.frames.n_frames if result.sim.frames is not None else 0
-    models = np.asarray(result.perception.model, dtype="U8")
-    if models.size != n:  # no perception log ("noisy" oracle): one colour
-        models = np.full(n, result.options.detector, dtype="U8")
-    return models
+    """The model of each frame; frames of a measurement that is no perception ("noisy") get its name."""
+    models = np.array(result.frames.model, dtype=object)
+    models[models == ""] = result.options.detector
+    return models.astype(str)
 
 
 def _dither_average(result: ClosedLoopResult) -> np.ndarray | None:

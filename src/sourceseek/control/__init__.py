@@ -19,7 +19,7 @@ from .controller import (STATE_NAMES, STATE_NAMES_SAMPLED, ControllerConfig, Ext
                          HybridSourceSeeker, SeekerHDS, SeekerStats, SmoothSourceSeeker)
 from .fields import GaussianPlume, QuadraticField, SignalField
 from .geometry import Covering
-from .measurement import (ERROR_KINDS, LOOP_PRESETS, BoundedErrorMeasurement, CallbackMeasurement, ExactMeasurement, FrameEstimate, FrameFn, FrameLog,
+from .measurement import (ERROR_KINDS, LOOP_PRESETS, BoundedErrorMeasurement, CallbackMeasurement, ExactMeasurement, FrameEstimate, FrameFn, FrameLog, FRAME_STAGES,
                           LoopConfig, LoopConfigError, Measurement, NoisyMeasurement, SampledMeasurement)
 
 __all__ = [
@@ -27,6 +27,6 @@ __all__ = [
     "HybridESParams", "ControllerConfig", "ExtremumSeeker", "HybridSourceSeeker", "SmoothSourceSeeker", "SeekerHDS", "SeekerStats",
     "STATE_NAMES", "STATE_NAMES_SAMPLED",
     "Measurement", "ExactMeasurement", "CallbackMeasurement", "SampledMeasurement", "NoisyMeasurement",
-    "FrameLog", "FrameFn", "FrameEstimate", "LoopConfig", "LoopConfigError", "LOOP_PRESETS",
+    "FrameLog", "FrameFn", "FrameEstimate", "FRAME_STAGES", "LoopConfig", "LoopConfigError", "LOOP_PRESETS",
     "BoundedErrorMeasurement", "ERROR_KINDS",
 ]

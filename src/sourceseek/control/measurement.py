@@ -33,6 +33,12 @@ displacement since t_k, so an exact but late measurement still gives p_hat = p.
 A frame that yields no estimate (``None``, or NaN), or whose estimate the gate rejects,
 leaves p_hat as it is (held or dead-reckoned) and is counted in the :class:`FrameLog`, which
 keeps what the detector said (``measured_px``) for every frame, gated or not.
+
+**One record per frame.** :class:`FrameLog` is the run's only per-frame record: time, frame
+index, true and measured position, had_estimate, gated, latency, and what the perception reports
+about the frame through its :class:`FrameEstimate` (model, confidence, number of detections, each
+stage's ms, whether the robot was in view). The simulator, the camera loop, the figures, the
+summaries and ``ClosedLoopResult.to_pandas("frames")`` all read it.
 p_hat(t0) is the known start position; frame 0 is taken at t0.
 
 :class:`ExactMeasurement` is the continuous special case p_hat = p (no held state;
@@ -69,6 +75,7 @@ __all__ = [
     "ERROR_KINDS",
     "FrameLog",
     "FrameFn",
+    "FRAME_STAGES",
 ]
 
 FrameFn = Callable[[np.ndarray, float, int], "np.ndarray | FrameEstimate | None"]
@@ -76,20 +83,36 @@ FrameFn = Callable[[np.ndarray, float, int], "np.ndarray | FrameEstimate | None"
 
 
 
+FRAME_STAGES: tuple[str, ...] = ("render", "eca", "pre", "infer", "post", "total")
+"""The per-frame stage times (ms) a :class:`FrameLog` keeps: rendering, the ECA, pre-processing,
+inference, post-processing and their total (0 for a stage a perception does not report)."""
+
+
 @dataclass(frozen=True)
 class FrameEstimate:
     """What a perception returns for one frame: a position (px) or None, and the time it took (ms),
-    which ``latency_ms="measured"`` uses as the frame's latency."""
+    which ``latency_ms="measured"`` uses as the frame's latency; optionally what it did, for the
+    frame's row of the :class:`FrameLog`: ``model`` (the detector that ran, "none" when nothing ran),
+    ``confidence``, ``n_detections``, ``timings_ms`` (per stage, see :data:`FRAME_STAGES`) and
+    ``in_view`` (False: the robot was out of the camera's view, so no image of it was taken)."""
 
     position_px: Any
     compute_ms: float = 0.0
+    model: str = ""
+    confidence: float = math.nan
+    n_detections: int = 0
+    timings_ms: Any = None
+    in_view: bool = True
 
 
 @dataclass
 class FrameLog:
-    """One row per camera frame: time (s), frame index, true position and what the perception said
-    (px; NaN when the frame gave no estimate), whether it gave one, whether the gate rejected it,
-    and the latency it reached the controller with (s)."""
+    """The run's one per-frame record, one row per camera frame: time (s), frame index, true position
+    and what the perception said (px; NaN when the frame gave no estimate), whether it gave one,
+    whether the gate rejected it, the latency it reached the controller with (s), and what the
+    perception reported (:class:`FrameEstimate`): the model that ran ("" when the measurement is no
+    perception, "none" when nothing ran), its confidence (NaN when not reported), the number of
+    detections, each stage's ms (:data:`FRAME_STAGES`) and whether the robot was in view."""
 
     t: list[float] = field(default_factory=list)
     frame_index: list[int] = field(default_factory=list)
@@ -98,8 +121,15 @@ class FrameLog:
     had_estimate: list[bool] = field(default_factory=list)
     gated: list[bool] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
+    model: list[str] = field(default_factory=list)
+    confidence: list[float] = field(default_factory=list)
+    n_detections: list[int] = field(default_factory=list)
+    in_view: list[bool] = field(default_factory=list)
+    timings_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in FRAME_STAGES})
 
-    def append(self, t, k, true_px, measured_px, gated: bool = False, latency_s: float = 0.0):
+    def append(self, t, k, true_px, measured_px, gated: bool = False, latency_s: float = 0.0, *,
+               model: str = "", confidence: float = math.nan, n_detections: int = 0,
+               timings_ms: dict[str, float] | None = None, in_view: bool = True):
         ok = measured_px is not None
         self.t.append(float(t))
         self.frame_index.append(int(k))
@@ -108,10 +138,42 @@ class FrameLog:
         self.had_estimate.append(ok)
         self.gated.append(bool(gated))
         self.latency_s.append(float(latency_s))
+        self.model.append(str(model))
+        self.confidence.append(float(confidence))
+        self.n_detections.append(int(n_detections))
+        self.in_view.append(bool(in_view))
+        tm = timings_ms or {}
+        for s, col in self.timings_ms.items():
+            col.append(float(tm.get(s, 0.0)))
 
     @property
     def n_frames(self) -> int:
         return len(self.t)
+
+    @property
+    def out_of_view(self) -> int:
+        """Frames with the robot out of the camera's view (no image of it, so no estimate)."""
+        return self.n_frames - int(sum(self.in_view))
+
+    def model_counts(self) -> dict[str, int]:
+        """Frames per perception model that ran (frames where none ran, or no perception, left out)."""
+        out: dict[str, int] = {}
+        for m in self.model:
+            if m not in ("", "none"):
+                out[m] = out.get(m, 0) + 1
+        return out
+
+    def mean_ms(self, *, seen_only: bool = False) -> dict[str, float]:
+        """Mean ms per frame of each stage (``seen_only``: over the frames that were rendered and run
+        through perception, leaving out those with the robot out of view); 0 without frames."""
+        keep = np.array([m != "none" for m in self.model], dtype=bool) if seen_only else None
+        out = {}
+        for s, v in self.timings_ms.items():
+            a = np.asarray(v, dtype=float)
+            if keep is not None:
+                a = a[keep]
+            out[s] = float(a.mean()) if a.size else 0.0
+        return out
 
     @property
     def n_missed(self) -> int:
@@ -137,6 +199,11 @@ class FrameLog:
             "had_estimate": np.asarray(self.had_estimate, dtype=bool),
             "gated": np.asarray(self.gated, dtype=bool),
             "latency_s": np.asarray(self.latency_s, dtype=float),
+            "model": np.asarray(self.model, dtype=str),
+            "confidence": np.asarray(self.confidence, dtype=float),
+            "n_detections": np.asarray(self.n_detections, dtype=np.int64),
+            **{f"ms_{s}": np.asarray(v, dtype=float) for s, v in self.timings_ms.items()},
+            "in_view": np.asarray(self.in_view, dtype=bool),
         }
 
     def error_px(self, *, accepted_only: bool = False) -> np.ndarray:
@@ -233,7 +300,10 @@ class Measurement:
         self.prior_px = None if prior_px is None else np.asarray(prior_px, dtype=float)
         raw = self.estimate(true_px, t, frame_index)
         compute_ms = 0.0
+        info: dict[str, Any] = {}
         if isinstance(raw, FrameEstimate):
+            info = dict(model=raw.model, confidence=raw.confidence, n_detections=raw.n_detections,
+                        timings_ms=raw.timings_ms, in_view=raw.in_view)
             raw, compute_ms = raw.position_px, float(raw.compute_ms)
         est = raw
         if est is not None:
@@ -253,7 +323,7 @@ class Measurement:
                 self._rejected_in_row = 0
         fixed = self.loop.fixed_latency_s()
         latency = compute_ms / 1e3 if fixed is None else fixed
-        self.log.append(t, frame_index, true_px, est, gated, latency)
+        self.log.append(t, frame_index, true_px, est, gated, latency, **info)
         return (None if gated else est), latency
 
     def describe(self) -> dict:

@@ -291,7 +291,7 @@ def _write_snapshots(result, path: Path, n: int) -> Path | None:
     from ..closedloop.figures import MODEL_COLOURS
 
     fa = result.sim.frames.arrays()
-    models = np.asarray(result.perception.model)
+    models = fa["model"]
     k = fa["t"].size
     idx = np.linspace(0, k - 1, n + 2).astype(int)[1:-1]
     sc = result.scenario
@@ -301,7 +301,7 @@ def _write_snapshots(result, path: Path, n: int) -> Path | None:
         ax.imshow(img, extent=(0, sc.map.width, sc.map.height, 0))
         ax.plot(*fa["true_px"][i], "o", mfc="none", mec="w", ms=8)
         m = fa["measured_px"][i]
-        lab = models[i] if i < models.size else result.options.detector
+        lab = models[i] or result.options.detector
         if np.all(np.isfinite(m)):
             ax.plot(*m, "x", color=MODEL_COLOURS.get(lab, "m"), ms=8, mew=2)
         ax.set_title(f"t = {fa['t'][i]:.2f} s, {lab if np.isfinite(m[0]) else 'no estimate'}", fontsize=8)

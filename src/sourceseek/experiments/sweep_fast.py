@@ -341,7 +341,7 @@ class LockstepPerception:
 def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list):
     from dataclasses import replace
 
-    from ..closedloop.camera import ClosedLoopResult, LoopOptions, PerceptionLog
+    from ..closedloop.camera import OUT_OF_VIEW, ClosedLoopResult, LoopOptions
     from ..control import CallbackMeasurement, FrameEstimate
     from ..closedloop.simulate import simulate
     from ..world import Camera
@@ -361,15 +361,12 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
         scen = replace(sc, world=world)
         seed = sc.sim.seed if opts.seed is None else int(opts.seed)
         cam = Camera.from_scenario(scen, scale=perc.est.render_scale, seed=seed)
-        log = PerceptionLog()
         counts = {"roi": 0, "full": 0}
         holder: dict[str, Any] = {}
 
         def frame_fn(true_px, t, frame_index):
             if not scen.map.contains(true_px):
-                log.append(model="none", confidence=0.0, n_detections=0, timings={})
-                log.out_of_view += 1
-                return None
+                return OUT_OF_VIEW
             tr = time.perf_counter()
             image = cam.render(true_px, frame_index)
             t_render = (time.perf_counter() - tr) * 1e3
@@ -380,15 +377,15 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
             compute = float(tm["total"])  # the perception's own time (its share of the lockstep batch)
             tm["render"] = t_render
             tm["total"] = compute + t_render
-            log.append(model=r["model"], confidence=r["confidence"], n_detections=r["n_detections"], timings=tm)
-            return FrameEstimate(r["position_px"], compute)
+            return FrameEstimate(r["position_px"], compute, model=r["model"], confidence=r["confidence"],
+                                 n_detections=r["n_detections"], timings_ms=tm)
 
         # the same measurement seam as run_closed_loop: every loop setting (gate, between frames, odometry,
         # latency) comes from the effective LoopConfig
         m = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config)
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
-        res = ClosedLoopResult(sim=sim, options=opts, perception=log, camera=cam, wall_s=time.perf_counter() - t0)
+        res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0)
         summ = res.summary()
         summ.pop("start_px", None)
         summ["roi_frames"] = counts["roi"]
