@@ -110,6 +110,52 @@ def test_robot_out_of_view_is_counted_not_raised(monkeypatch):
     assert s["frames_per_model"] == {"yolo": len(seen)}
 
 
+def test_one_per_frame_record_holds_what_the_perception_reported(monkeypatch):
+    # FrameLog is the run's only per-frame record: the measurement seam logs, in the same row as the
+    # position, the model, confidence, detections and stage times the perception reported; the summary,
+    # frame_arrays and to_pandas("frames") read that row
+    import sourceseek.perception as perception
+    from sourceseek.perception.estimators import PositionEstimate
+
+    class Scripted:  # a perception with a known report per frame
+        render_scale = 2
+
+        def __init__(self):
+            self.k = 0
+
+        def estimate(self, image):
+            self.k += 1
+            return PositionEstimate(position_px=np.array([25.0 + 0.01 * self.k, 5.0]),
+                                    model="rtdetr" if self.k % 3 == 0 else "yolo", confidence=0.5 + 1e-3 * self.k,
+                                    n_detections=1 + self.k % 2, off_map=False,
+                                    timings_ms={"eca": 0.25, "infer": 1.0, "total": 1.5})
+
+    monkeypatch.setattr(perception, "load_estimator", lambda *a, **k: Scripted())
+    res = run_closed_loop(SCENE, options=LoopOptions(detector="hybrid", camera_rate_hz=50.0, loop="paper"),
+                          t_final=1.0)
+    fr = res.frames
+    assert fr is res.sim.frames is res.sim.measurement.log
+    a = res.frame_arrays()
+    n = fr.n_frames
+    assert n == 51 and {len(v) for v in a.values()} == {n}
+    k = np.arange(1, n + 1)
+    assert list(a["model"]) == ["rtdetr" if i % 3 == 0 else "yolo" for i in k]
+    np.testing.assert_allclose(a["confidence"], 0.5 + 1e-3 * k)
+    np.testing.assert_array_equal(a["n_detections"], 1 + k % 2)
+    np.testing.assert_allclose(a["measured_px"][:, 0], 25.0 + 0.01 * k)  # the same row as the position
+    assert (a["ms_infer"] == 1.0).all() and (a["ms_pre"] == 0.0).all() and (a["ms_render"] > 0).all()
+    np.testing.assert_allclose(a["ms_total"], a["ms_render"] + 1.5)
+    assert a["in_view"].all() and a["had_estimate"].all()
+    s = res.summary()
+    assert s["frames_per_model"] == {"yolo": int(np.sum(k % 3 != 0)), "rtdetr": int(np.sum(k % 3 == 0))}
+    assert s["mean_ms_per_stage"]["infer"] == 1.0 and s["mean_ms_per_stage"]["eca"] == 0.25
+    assert s["frames_out_of_view"] == 0 and s["frames"] == n
+    pd = pytest.importorskip("pandas")
+    df = res.to_pandas("frames")
+    assert isinstance(df, pd.DataFrame) and len(df) == n and list(df["model"]) == list(a["model"])
+    assert {"true_px_x", "measured_px_y", "confidence", "ms_total", "gated", "latency_s"} <= set(df.columns)
+
+
 def test_odometry_error_enters_dead_reckoning_and_the_loop_still_reaches():
     kw = dict(detector="noisy", noise_px=0.0, dropout_prob=0.0, outlier_prob=0.0, camera_rate_hz=2.0)
     lag = lambda r: float(np.sqrt(np.mean(np.sum((r.sim.p_hat_px - r.sim.position_px) ** 2, axis=1))))
