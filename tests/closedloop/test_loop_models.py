@@ -72,3 +72,28 @@ def test_sourceseek_run_with_no_arguments_writes_its_files(tmp_path):
     assert s["detector"] == "hybrid" and s["background"] == "grassland"
     frames = np.load(out / "frames.npz")
     assert frames["t"].size == s["frames"]
+
+
+def test_a_motion_blurred_frame_is_estimated_at_the_mid_exposure_position():
+    # With motion blur (8 ms) the loop renders the robot streaked along its actual velocity over the exposure
+    # that ends at the frame, labels the frame with the mid-exposure position (4 ms old) and measures the
+    # detector's error against that label; the clean camera labels with the position at the frame.
+    blurred = SCENE.replace(degrade=SCENE.degrade.with_text("motion_blur=8ms"))
+    out = {}
+    for name, sc in (("clean", SCENE), ("blur", blurred)):
+        r = run_closed_loop(sc, options=LoopOptions(detector="yolo", loop="paper"), t_final=2.0)
+        fa, sol = r.frame_arrays(), r.sim.solution
+        at_frame = r.sim.position_px[np.searchsorted(sol.t, fa["t"] - 1e-12)]  # p(t_k) on the arc
+        ok = fa["had_estimate"]
+        out[name] = (fa, at_frame, ok, r.summary())
+    fa, at_frame, ok, s = out["clean"]
+    np.testing.assert_array_equal(fa["true_px"], at_frame)
+    assert "label_delay_ms" not in s["measurement"]
+    fa, at_frame, ok, s = out["blur"]
+    assert s["measurement"]["label_delay_ms"] == pytest.approx(4.0) and ok.sum() > 30
+    shift = np.hypot(*(fa["true_px"] - at_frame).T)
+    assert np.all((shift > 1.2) & (shift < 2.6))  # |u| x 4 ms, |u| >= a omega = 400 px/s
+    e_label = np.hypot(*(fa["measured_px"] - fa["true_px"]).T)[ok]
+    e_at_frame = np.hypot(*(fa["measured_px"] - at_frame).T)[ok]
+    assert e_label.mean() < 0.35 * e_at_frame.mean()  # the detector finds the streak's centre: the label
+    assert s["perception_rmse_px"] == pytest.approx(float(np.sqrt(np.mean(e_label ** 2))))

@@ -172,3 +172,51 @@ def test_the_scenario_controller_table_is_the_controller_parameters():
     sc = paper_scenario().replace(controller=ControllerConfig(k=0.07, priority="jump", v_max=50.0))
     for baseline in (None, "smooth"):
         assert build_controller(sc, baseline=baseline).params is sc.controller
+
+def test_a_motion_blurred_label_is_the_mid_exposure_position_and_enters_the_latency_path():
+    # A camera with a half exposure of d (Camera.label_delay_s): the frame taken at t_k is labelled with the
+    # mid-exposure position p(t_k) - u(t_k) d, u the robot's actual velocity at t_k. The measurement is asked
+    # about that position (with u, for the streak) and logs it; the estimate is d old when it is taken.
+    d, dt, rate = 0.004, 1e-3, 25.0
+    asked = []
+
+    def exact_label(p, t, k):  # a perfect perception of the label it is shown
+        asked.append((t, np.array(p), m.velocity_px_s.copy()))
+        return p
+
+    for between in ("zoh", "dead_reckoning"):
+        asked.clear()
+        m = CallbackMeasurement(exact_label, rate_hz=rate, between_frames=between, label_delay_s=d)
+        _, h, sol = run((0.25, 0.05), t=1.0, measurement=m, events=())
+        P = sol.x[:, 0:2] * 100.0
+        assert len(asked) == m.log.n_frames == 26
+        for (t, label, v), logged in zip(asked, m.log.true_px):
+            i = int(round(t / dt))
+            assert sol.t[i] == pytest.approx(t, abs=1e-12)
+            if i >= 2:  # the robot's velocity as the shutter closes (second-order backward difference), px/s
+                bd = (3 * P[i] - 4 * P[i - 1] + P[i - 2]) / (2 * dt)
+                assert np.hypot(*(v - bd)) < 3.0
+            assert np.hypot(*v) > 300.0  # the dither alone moves it at a omega = 400 px/s
+            np.testing.assert_allclose(label, P[i] - v * d, atol=1e-9)  # mid-exposure, d before t_k
+            np.testing.assert_allclose(logged, label, atol=1e-12)  # the log compares estimates with the label
+        if between == "zoh":  # eq. (12) with a delayed sensor: the held estimate is the d-old label
+            for t, label, _ in asked[:-1]:  # (the last frame is the arc's last point)
+                i = int(round(t / dt))
+                np.testing.assert_allclose(sol.x[i + 1, 5:7] * 100.0, label, atol=1e-9)
+        else:  # dead reckoning refers the label to the estimate of t_k - d: an exact label leaves no error
+            np.testing.assert_allclose(sol.x[:, 5:7], sol.x[:, 0:2], atol=1e-12)
+    # the delay adds to a latency: arriving 20 ms after t_k, the d-old label is still exactly compensated
+    m = CallbackMeasurement(exact_label, rate_hz=rate, between_frames="dead_reckoning", label_delay_s=d,
+                            latency_s=0.02)
+    _, _, sol = run((0.25, 0.05), t=1.0, measurement=m, events=())
+    np.testing.assert_allclose(sol.x[:, 5:7], sol.x[:, 0:2], atol=1e-12)
+    # ... and without the delay handling the same labels would leave the estimate u d behind
+    lag = SampledMeasurement(rate_hz=rate, between_frames="zoh", label_delay_s=d)
+    _, _, sol = run((0.25, 0.05), t=1.0, measurement=lag, events=())
+    gap = np.hypot(*((sol.x[41, 5:7] - sol.x[40, 0:2]) * 100.0))
+    assert 1.2 < gap < 2.5  # |u| d = 400-600 px/s x 4 ms
+    assert "label_delay_ms" in lag.describe() and "label_delay_ms" not in SampledMeasurement(rate_hz=rate).describe()
+    with pytest.raises(ValueError, match="label_delay_s"):
+        SampledMeasurement(rate_hz=rate, label_delay_s=-1.0)
+    with pytest.raises(ValueError, match="velocity_px_s"):
+        SampledMeasurement(rate_hz=rate, label_delay_s=d).frame(np.array([10.0, 20.0]), 0.0, 0)

@@ -150,13 +150,21 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     cam = Camera.from_scenario(scen, scale=est.render_scale, seed=seed)
     oracle = options.detector == "oracle"
 
+    # The camera's timing: with motion blur the frame shows the robot smeared over the exposure that ends
+    # when the frame is taken, so its label is the mid-exposure position, Camera.label_delay_s old. The
+    # measurement knows that delay (it enters the latency path) and asks about the mid-exposure position,
+    # with the robot's actual velocity at the frame (m.velocity_px_s), which the render streaks along.
+    # A clean camera (no motion blur) has no delay and renders as before.
+    delay = cam.label_delay_s
+    m: CallbackMeasurement
+
     def frame_fn(true_px: np.ndarray, t: float, frame_index: int):
         if not scen.map.contains(true_px):
             # the robot is out of the camera's view (the dither can carry it over the map edge):
             # no image of it, so no estimate; counted, and the loop holds / dead-reckons on
             return OUT_OF_VIEW
         t0 = time.perf_counter()
-        image = cam.render(true_px, frame_index)
+        image = cam.render(true_px, frame_index, velocity_px_s=m.velocity_px_s if delay > 0 else None)
         t_render = (time.perf_counter() - t0) * 1e3
         r = est.estimate(image, true_position_px=true_px) if oracle else est.estimate(image)
         timings = dict(r.timings_ms)
@@ -166,7 +174,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         return FrameEstimate(r.position_px, compute, model=r.model, confidence=r.confidence,
                              n_detections=r.n_detections, timings_ms=timings)
 
-    m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop)
+    m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop, label_delay_s=delay)
     return m, cam
 
 

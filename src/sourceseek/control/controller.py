@@ -52,7 +52,7 @@ from .fields import QuadraticField, SignalField
 from .geometry import Covering
 from .measurement import ExactMeasurement, Measurement
 from .seeker_parts import (STATE_NAMES, STATE_NAMES_SAMPLED, SeekerHDS, SeekerStats, _FrameSampler,  # noqa: F401
-                           _rk4_increments, odometry_gain, sqdist_to_cone, state_names)
+                           _rk4_increments, odometry_gain, sqdist_to_cone, state_names, velocity_fn)
 
 __all__ = [
     "HybridESParams",
@@ -255,7 +255,8 @@ class ExtremumSeeker:
 
         pre_flow = None
         if sampled:
-            pre_flow = _FrameSampler(meas, t0=t0, dt=dt)
+            pre_flow = _FrameSampler(meas, t0=t0, dt=dt,
+                                     velocity=velocity_fn(p, Vset, ix, iy, lambda x: int(x[4])))
             meas.reset()
 
         names = STATE_NAMES if mode == "exact" else STATE_NAMES_SAMPLED

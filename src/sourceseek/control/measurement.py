@@ -30,6 +30,21 @@ the controller at the first grid point at or after t_k + latency, either a fixed
 the old measurement; with dead reckoning it becomes the measurement plus the dead-reckoned
 displacement since t_k, so an exact but late measurement still gives p_hat = p.
 
+**Exposure: the label is the position at mid-exposure** (``label_delay_s``, the camera's
+``Camera.label_delay_s`` = half its motion-blur exposure). A frame taken at t_k (the shutter
+closes at t_k) shows the robot smeared over [t_k - T, t_k]; its label, what a detector finds and
+what its error is measured against, is the mid-exposure position p(t_k - d), d = T / 2. The
+frame clock hands the measurement the robot's actual velocity u(t_k) (its commanded velocity:
+p' = u), and with constant velocity over the half exposure (as the camera draws the streak) the
+label is p(t_k) - u d: that is the position :meth:`Measurement.estimate` is asked about (a camera
+renders it with that velocity) and the one the :class:`FrameLog` records as the true position.
+The estimate is therefore d old when the frame is taken: the delay enters the latency path
+(:class:`sourceseek.control.seeker_parts._FrameSampler`). With ZOH p_hat jumps to the old
+measurement (eq. 12 with a delayed sensor); with dead reckoning the estimate is referred to the
+dead-reckoned estimate of t_k - d, p_hat(t_k) - G u d, and p_hat becomes the measurement plus the
+dead-reckoned displacement since then; ``latency_ms`` adds on top, counted from t_k. With
+``label_delay_s = 0`` (no motion blur, the default) nothing of this runs.
+
 A frame that yields no estimate (``None``, or NaN), or whose estimate the gate rejects,
 leaves p_hat as it is (held or dead-reckoned) and is counted in the :class:`FrameLog`, which
 keeps what the detector said (``measured_px``) for every frame, gated or not.
@@ -236,6 +251,8 @@ class Measurement:
     camera; ``loop`` (a :class:`LoopConfig`) holds every safeguard. ``between_frames`` and
     ``latency_s`` are shorthands that override the corresponding ``loop`` fields; without
     ``loop`` the measurement is a plain one (no gate; the class's default between-frames mode).
+    ``label_delay_s`` (s, >= 0): how old a frame's label is when the frame is taken, half the
+    exposure of a motion-blurred camera (see the module doc); 0 = none.
     ``continuous`` is True only for :class:`ExactMeasurement`.
     """
 
@@ -243,9 +260,13 @@ class Measurement:
     default_between_frames: str = "zoh"
 
     def __init__(self, *, rate_hz: float | None = None, between_frames: str | None = None,
-                 latency_s: float | None = None, loop: LoopConfig | None = None):
+                 latency_s: float | None = None, loop: LoopConfig | None = None, label_delay_s: float = 0.0):
         if rate_hz is not None:
             rate_hz = config.check_rate_hz(rate_hz, "rate_hz")
+        if isinstance(label_delay_s, bool) or not isinstance(label_delay_s, (int, float)) or \
+                not (math.isfinite(label_delay_s) and label_delay_s >= 0):
+            raise ConfigError("label_delay_s", f"must be a number >= 0 s, got {label_delay_s!r}",
+                              "give half the camera's exposure in seconds (Camera.label_delay_s), 0 = none")
         if latency_s is not None and not (isinstance(latency_s, (int, float)) and math.isfinite(latency_s)
                                           and latency_s >= 0):
             raise ConfigError("loop.latency_ms", f"latency_s must be >= 0 s, got {latency_s!r}",
@@ -262,9 +283,11 @@ class Measurement:
             over["latency_ms"] = float(latency_s) * 1e3
         self.loop = dataclasses.replace(loop, **over) if over else loop
         self.rate_hz = rate_hz or None
+        self.label_delay_s = float(label_delay_s)
         self.log = FrameLog()
         self._rejected_in_row = 0
         self.prior_px: np.ndarray | None = None  # the controller's estimate at the current frame (px)
+        self.velocity_px_s: np.ndarray | None = None  # the robot's velocity at the current frame (px/s)
 
     @property
     def between_frames(self) -> str:
@@ -292,12 +315,23 @@ class Measurement:
         raise NotImplementedError
 
     def frame(self, true_px: np.ndarray, t: float, frame_index: int,
-              prior_px: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
+              prior_px: np.ndarray | None = None, velocity_px_s=None) -> tuple[np.ndarray | None, float]:
         """Take one frame: call :meth:`estimate`, sanitise (NaN -> None), apply the gate against
         ``prior_px`` (the estimate the controller holds now, px; also kept as :attr:`prior_px` while
         :meth:`estimate` runs, e.g. for a region of interest), log it. Returns the estimate the
-        controller may use (None: none, or rejected) and its latency (s)."""
+        controller may use (None: none, or rejected) and its latency from capture to use (s).
+
+        ``true_px`` is the robot's position when the frame is taken (t). With ``label_delay_s`` > 0,
+        ``velocity_px_s`` (the robot's velocity at t, px/s; kept as :attr:`velocity_px_s` while
+        :meth:`estimate` runs, for a camera's motion blur) is required, and :meth:`estimate` is asked
+        about, and the log records, the mid-exposure position ``true_px - velocity_px_s * label_delay_s``."""
         self.prior_px = None if prior_px is None else np.asarray(prior_px, dtype=float)
+        self.velocity_px_s = None if velocity_px_s is None else np.asarray(velocity_px_s, dtype=float).reshape(2)
+        if self.label_delay_s > 0.0:
+            if self.velocity_px_s is None:
+                raise ValueError("a measurement with label_delay_s > 0 needs velocity_px_s, the robot's velocity at "
+                                 "the frame (px/s), to place the mid-exposure label")
+            true_px = np.asarray(true_px, dtype=float) - self.velocity_px_s * self.label_delay_s
         raw = self.estimate(true_px, t, frame_index)
         compute_ms = 0.0
         info: dict[str, Any] = {}
@@ -329,6 +363,8 @@ class Measurement:
     def describe(self) -> dict:
         d = {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "loop": self.loop.describe(),
              "gated_frames": self.n_gated}
+        if self.label_delay_s > 0.0:  # only with motion blur (clean runs' summaries are unchanged)
+            d["label_delay_ms"] = self.label_delay_s * 1e3
         # flat copies of the loop settings (older readers of summary.json)
         d.update(between_frames=self.loop.between_frames, latency_ms=self.loop.latency_ms,
                  gate_px=self.loop.to_dict()["gate_px"], odometry_scale=self.loop.odometry_scale,
@@ -355,7 +391,9 @@ class CallbackMeasurement(Measurement):
     """Generic camera-in-the-loop measurement: at each frame the solver calls
     ``fn(true_position_px, t, frame_index)``, which returns the measured position in
     px, a :class:`FrameEstimate` (position and compute time) or None (no detection).
-    Put "render the camera image, run the detector" there. ``reset`` (called at the start of
+    Put "render the camera image, run the detector" there. With ``label_delay_s`` > 0 the position
+    passed is the mid-exposure label and :attr:`velocity_px_s` the robot's velocity (render the
+    frame with it: ``camera.render(p, k, velocity_px_s=m.velocity_px_s)``). ``reset`` (called at the start of
     each run) also calls ``on_reset`` if given (e.g. to re-seed a noise generator).
     """
 
@@ -363,10 +401,12 @@ class CallbackMeasurement(Measurement):
 
     def __init__(self, fn: FrameFn, *, rate_hz: float | None = config.CAMERA_RATE_HZ, between_frames: str | None = None,
                  latency_s: float | None = None, loop: LoopConfig | None = None,
-                 on_reset: Callable[[], None] | None = None, describe_extra: dict | None = None):
+                 on_reset: Callable[[], None] | None = None, describe_extra: dict | None = None,
+                 label_delay_s: float = 0.0):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop,
+                         label_delay_s=label_delay_s)
         self.fn = fn
         self.on_reset = on_reset
         self.describe_extra = dict(describe_extra or {})
@@ -389,8 +429,9 @@ class SampledMeasurement(Measurement):
     """The exact position, but only at camera frames (``rate_hz``), held or dead-reckoned between."""
 
     def __init__(self, *, rate_hz: float | None, between_frames: str | None = None, latency_s: float | None = None,
-                 loop: LoopConfig | None = None):
-        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
+                 loop: LoopConfig | None = None, label_delay_s: float = 0.0):
+        super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop,
+                         label_delay_s=label_delay_s)
 
     def estimate(self, true_px, t, frame_index):
         return np.array(true_px, dtype=float)

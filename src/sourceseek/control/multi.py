@@ -52,7 +52,7 @@ from ..hybrid import HybridSystem
 from .barrier import barrier
 from .measurement import ExactMeasurement, Measurement
 from .seeker_parts import (SeekerHDS, SeekerStats, _FrameSampler, _rk4_increments, odometry_gain, sqdist_to_cone,
-                           state_names)
+                           state_names, velocity_fn)
 
 __all__ = ["multi_V", "multi_initial_mode", "scalar_V_multi", "build_multi", "build_multi_batch"]
 
@@ -207,7 +207,8 @@ def build_multi(seeker, measurement: Measurement | None = None, *, dt: float, t0
 
     pre_flow = None
     if sampled:
-        pre_flow = _FrameSampler(meas, t0=t0, dt=dt, ih=ih)
+        pre_flow = _FrameSampler(meas, t0=t0, dt=dt, ih=ih, velocity=velocity_fn(
+            p, scalar_V_multi(seeker, None), ix, iy, lambda x: tuple(x[iq:ih])))
         meas.reset()
     names = state_names(M, sampled)
     sys_ = HybridSystem(flow_map=None, jump_map=jump_map, flow_set=lambda x, t, j: sets(x, t, j)[0],

@@ -19,7 +19,8 @@ from .measurement import Measurement
 if TYPE_CHECKING:
     from .controller import ExtremumSeeker, HybridESParams
 
-__all__ = ["STATE_NAMES", "STATE_NAMES_SAMPLED", "state_names", "SeekerStats", "SeekerHDS", "odometry_gain"]
+__all__ = ["STATE_NAMES", "STATE_NAMES_SAMPLED", "state_names", "SeekerStats", "SeekerHDS", "odometry_gain",
+           "velocity_fn"]
 
 STATE_NAMES = ("px", "py", "mu1", "mu2", "q")
 """State layout with exact positions: position (units), dither mu, mode q (0 for the baseline)."""
@@ -147,6 +148,21 @@ def sqdist_to_cone(dx, dy, S, r):
     return u
 
 
+def velocity_fn(p: HybridESParams, V, ix: int, iy: int, modes):
+    """``velocity(x) -> (ux, uy)``: the robot's velocity at the state ``x`` (units/s), u = a omega R mu
+    - (2k/a) V_q(p_hat) mu with p_hat = (x[ix], x[iy]) and the mode ``modes(x)``: the first RK4 stage
+    of :func:`_rk4_increments` (p' = u exactly). ``V`` must be an uncounted copy (the frame clock asks,
+    the control law's saturation counter must not change)."""
+    aw, g = p.a * p.omega, 2.0 * p.k / p.a
+
+    def velocity(x):
+        v = V(modes(x), x[ix], x[iy])
+        m1, m2 = x[2], x[3]
+        return aw * m2 - g * v * m1, -aw * m1 - g * v * m2
+
+    return velocity
+
+
 def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
     """Dead reckoning's odometry model: the estimate integrates G u with G = scale * Rot(heading
     error) (the measurement's :class:`~sourceseek.control.LoopConfig`); returns (cos part, sin part,
@@ -162,14 +178,22 @@ class _FrameSampler:
     and writes the estimate into p_hat (state entries ``ih``, ``ih + 1``: 5, 6 with one obstacle;
     units) once its latency has passed. The measurement decides (gate, latency) from its
     :class:`~sourceseek.control.LoopConfig`; the sampler hands it the estimate the controller holds
-    at the frame (the gate's prior)."""
+    at the frame (the gate's prior) and, when the frame's label is ``meas.label_delay_s`` old (motion
+    blur: the mid-exposure position), the robot's velocity from ``velocity(x)`` (units/s, see
+    :func:`velocity_fn`), and refers a dead-reckoned estimate to the dead-reckoned estimate of
+    t - delay (p_hat - G u delay) on arrival (:mod:`sourceseek.control.measurement`)."""
 
-    def __init__(self, meas: Measurement, *, t0: float, dt: float, ih: int = 5):
+    def __init__(self, meas: Measurement, *, t0: float, dt: float, ih: int = 5, velocity=None):
         self.ih = int(ih)
         self.meas = meas
         self.t0 = float(t0)
         self.rate = meas.rate_hz
         self.dr = meas.dead_reckoning
+        self.delay = float(getattr(meas, "label_delay_s", 0.0))
+        if self.delay > 0.0 and velocity is None:
+            raise ValueError("a measurement with label_delay_s > 0 needs the system's velocity(x) in the frame sampler")
+        self.velocity = velocity
+        self.gc, self.gs, _ = odometry_gain(meas)
         self.eps = 1e-9 * max(1.0, dt)
         self.k = 0
         self.next_t = self.t0
@@ -193,7 +217,13 @@ class _FrameSampler:
         k = self.k
         a, b = self.ih, self.ih + 1
         prior = (x[a] * PX_PER_UNIT, x[b] * PX_PER_UNIT)  # the estimate the controller holds now, px
-        est, latency = self.meas.frame(np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT)), t, k, prior)
+        true_px = np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT))
+        d = self.delay
+        if d > 0.0:  # the label is the mid-exposure position: the measurement needs the robot's velocity
+            ux, uy = self.velocity(x)
+            est, latency = self.meas.frame(true_px, t, k, prior, velocity_px_s=(ux * PX_PER_UNIT, uy * PX_PER_UNIT))
+        else:
+            est, latency = self.meas.frame(true_px, t, k, prior)
         if self.rate:
             k_next = max(k + 1, int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1)
             self.k = k_next
@@ -204,13 +234,20 @@ class _FrameSampler:
         if est is None:
             return x
         mx, my = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
+        phx, phy = x[a], x[b]  # the dead-reckoned estimate of the instant the measurement is of
+        if d > 0.0 and self.dr:  # ... d earlier: p_hat(t - d) = p_hat(t) - G u d (constant u over the half exposure)
+            phx -= (self.gc * ux - self.gs * uy) * d
+            phy -= (self.gs * ux + self.gc * uy) * d
         if latency > 0.0:
             # keep arrival order: a late frame never overwrites a newer one that arrived first
             t_use = max(t + latency, self.pending[-1][0]) if self.pending else t + latency
-            self.pending.append((t_use, mx, my, x[a], x[b]))
+            self.pending.append((t_use, mx, my, phx, phy))
             return x
         if self.pending:  # a zero-latency frame supersedes every frame still in flight
             self.pending.clear()
         y = list(x)
-        y[a], y[b] = mx, my
+        if d > 0.0 and self.dr:
+            y[a], y[b] = mx + (x[a] - phx), my + (x[b] - phy)
+        else:
+            y[a], y[b] = mx, my
         return y

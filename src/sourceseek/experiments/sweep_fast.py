@@ -367,10 +367,10 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
         def frame_fn(true_px, t, frame_index):
             if not scen.map.contains(true_px):
                 return OUT_OF_VIEW
+            m = holder["m"]  # with motion blur: true_px is the mid-exposure label, streaked along the robot's velocity
             tr = time.perf_counter()
-            image = cam.render(true_px, frame_index)
+            image = cam.render(true_px, frame_index, velocity_px_s=m.velocity_px_s if m.label_delay_s > 0 else None)
             t_render = (time.perf_counter() - tr) * 1e3
-            m = holder["m"]
             r = perc.request(slot, image, m.prior_px, first=(m.log.n_frames == 0))
             counts["full" if r["full_frame"] else "roi"] += 1
             tm = dict(r["timings"])
@@ -382,7 +382,8 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
 
         # the same measurement seam as run_closed_loop: every loop setting (gate, between frames, odometry,
         # latency) comes from the effective LoopConfig
-        m = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config)
+        m = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config,
+                                label_delay_s=cam.label_delay_s)
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
         res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0)
