@@ -37,7 +37,7 @@ _FIELD_TO_PARAM = {
 _DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
 _DEGRADE_HELP = ("camera model: a preset (clean, mild, harsh) and/or NAME=LEVEL items, comma-separated, e.g. "
                  "harsh,jpeg=50 or motion_blur=5ms,noise=20; applied on top of the scenario's [degrade] "
-                 "(README, world)")
+                 "(docs/world.md)")
 
 
 def _flag_label(field: Optional[str], command) -> Optional[str]:
@@ -679,7 +679,7 @@ def sweep_cmd(
     t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon of each run (s)"),
     seed: int = typer.Option(0, "--seed", help="seed of every random axis (flags mode)"),
     fast: bool = typer.Option(False, "--fast/--no-fast", help="flags mode: the fast loop (region-of-interest "
-                              "detection, see README 'Sweeps')"),
+                              "detection, see docs/sweeps.md)"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler, "
                                             "e.g. tcp://HOST:8786 (default: a LocalCluster on this machine)"),
     workers: Optional[int] = typer.Option(None, "--workers", help="LocalCluster worker processes (default: cores)"),

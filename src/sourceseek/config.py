@@ -184,7 +184,7 @@ class ControllerConfig:
     ``covering_margin_px`` is the one field in pixels: the scenario adds it to each obstacle's
     covering radius (the controller itself receives the covering, already in units).
     Defaults rho_b = 0.01 (acts within 10 px) and barrier_gain = 300: the printed barrier (gain 1)
-    is too weak against the 5 px dither (README, "control"); priority "flow" (not the HDS
+    is too weak against the 5 px dither (docs/control.md); priority "flow" (not the HDS
     convention "jump") widens the effective band from chi - lam to chi and cuts the dither-driven
     chattering.
     """

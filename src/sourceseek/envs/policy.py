@@ -16,7 +16,7 @@ Per step of length dt, with p_hat the observation's ``position`` (px, converted 
 
 The action is in px/s (the environment's unit). With exact positions and dt = 1 ms this
 reproduces :func:`sourceseek.closedloop.simulate.simulate` (RK4) to within a few hundredths of a
-second in the time to the source (measured: see the README, "Gymnasium environment").
+second in the time to the source (measured: see docs/obstacles-and-gym.md).
 """
 
 from __future__ import annotations

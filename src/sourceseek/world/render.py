@@ -4,7 +4,7 @@ Coordinates: map pixels, origin at the top-left corner of the map, x right, y do
 render pixel (row i, column j) covers map area [j/s, (j+1)/s) x [i/s, (i+1)/s) for render
 scale s, so its centre is ((j + 0.5)/s, (i + 0.5)/s).
 
-What is drawn (see README, section "world"):
+What is drawn (see docs/world.md):
 
 * the background (shipped name, file or array; crop/resize rule in :mod:`.background`);
 * the obstacle disc, dark grey (RGB 30, 30, 34) at 90 % opacity;
