@@ -88,11 +88,13 @@ def test_a_motion_blurred_frame_is_estimated_at_the_mid_exposure_position():
         out[name] = (fa, at_frame, ok, r.summary())
     fa, at_frame, ok, s = out["clean"]
     np.testing.assert_array_equal(fa["true_px"], at_frame)
-    assert "label_delay_ms" not in s["measurement"]
+    assert "label_delay_ms" not in s["measurement"] and np.isnan(fa["velocity_px_s"]).all()
     fa, at_frame, ok, s = out["blur"]
     assert s["measurement"]["label_delay_ms"] == pytest.approx(4.0) and ok.sum() > 30
     shift = np.hypot(*(fa["true_px"] - at_frame).T)
     assert np.all((shift > 1.2) & (shift < 2.6))  # |u| x 4 ms, |u| >= a omega = 400 px/s
+    # the record keeps the velocity each frame was rendered with, so the animation re-renders it as taken
+    np.testing.assert_allclose(at_frame - fa["velocity_px_s"] * 0.004, fa["true_px"], atol=1e-9)
     e_label = np.hypot(*(fa["measured_px"] - fa["true_px"]).T)[ok]
     e_at_frame = np.hypot(*(fa["measured_px"] - at_frame).T)[ok]
     assert e_label.mean() < 0.35 * e_at_frame.mean()  # the detector finds the streak's centre: the label

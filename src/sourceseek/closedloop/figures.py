@@ -6,6 +6,7 @@
   true path (solid) and the perceived path (dashed, coloured by the model the ECA chose)
   (``ClosedLoopResult.plot``);
 - :func:`plot_xy_vs_time` (Fig. 2): perceived vs true x(t) and y(t), with zoomed insets;
+- :func:`plot_camera_snapshots` (Fig. 5): the camera view at several instants with the estimate;
 - :func:`write_animation`: a GIF of the camera view with the estimate, the chosen model and q;
 - :func:`map_axes`, :func:`draw_obstacles`: the map's axes and the obstacles with their coverings.
 
@@ -27,7 +28,8 @@ if TYPE_CHECKING:  # annotations only: the results' .plot() import this module
     from .camera import ClosedLoopResult
     from .simulate import SimulationResult
 
-__all__ = ["MODEL_COLOURS", "plot_trajectory", "plot_paper_trajectory", "plot_xy_vs_time", "write_animation",
+__all__ = ["MODEL_COLOURS", "plot_trajectory", "plot_paper_trajectory", "plot_xy_vs_time", "plot_camera_snapshots",
+           "write_animation",
            "save_figure", "map_axes", "draw_obstacles"]
 
 MODEL_COLOURS = {"yolo": "tab:blue", "rtdetr": "tab:green", "exact": "tab:gray", "noisy": "tab:purple"}
@@ -157,6 +159,39 @@ def plot_xy_vs_time(result: "ClosedLoopResult | SimulationResult"):
     return fig
 
 
+def _rerender(cam, fa, i: int, p):
+    """Frame ``i`` as the loop took it: rendering is a pure function of the state; a motion-blurred frame
+    also of the robot's velocity at the frame, which the record keeps (NaN when the camera needed none)."""
+    v = fa["velocity_px_s"][i]
+    return cam.render(p, int(fa["frame_index"][i]), velocity_px_s=v if np.all(np.isfinite(v)) else None)
+
+
+def plot_camera_snapshots(result: ClosedLoopResult, n: int):
+    """Fig. 5: the camera view (with the occlusion bubbles of that frame) at ``n`` instants, with the
+    true position (white circle) and the estimate (cross, coloured by model); None without a camera."""
+    if result.camera is None or result.sim.frames is None or result.sim.frames.n_frames == 0:
+        return None
+    plt = _plt()
+    fa = result.sim.frames.arrays()
+    models = _frame_models(result)
+    k = fa["t"].size
+    idx = np.linspace(0, k - 1, n + 2).astype(int)[1:-1]
+    sc = result.scenario
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.4))
+    for ax, i in zip(np.atleast_1d(axes), idx):
+        ax.imshow(_rerender(result.camera, fa, i, fa["true_px"][i]), extent=(0, sc.map.width, sc.map.height, 0))
+        ax.plot(*fa["true_px"][i], "o", mfc="none", mec="w", ms=8)
+        m = fa["measured_px"][i]
+        lab = models[i]
+        if np.all(np.isfinite(m)):
+            ax.plot(*m, "x", color=MODEL_COLOURS.get(lab, "m"), ms=8, mew=2)
+        ax.set_title(f"t = {fa['t'][i]:.2f} s, {lab if np.isfinite(m[0]) else 'no estimate'}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    return fig
+
+
 def write_animation(result: ClosedLoopResult, path: str | Path, *, max_frames: int = 120, fps: int = 12,
                     upscale: int = 3) -> Path | None:
     """A GIF of the camera view (re-rendered from the logged true positions: rendering is a pure
@@ -178,7 +213,7 @@ def write_animation(result: ClosedLoopResult, path: str | Path, *, max_frames: i
     for i in idx:
         p = fa["true_px"][i]
         # a robot the dither carried over the map edge is out of the camera's view: the frame shows no robot
-        img = cam.render(p if result.scenario.map.contains(p) else None, int(fa["frame_index"][i]))
+        img = _rerender(cam, fa, i, p if result.scenario.map.contains(p) else None)
         im = Image.fromarray(img).resize((img.shape[1] * upscale, img.shape[0] * upscale), Image.NEAREST)
         d = ImageDraw.Draw(im)
         m = fa["measured_px"][i]

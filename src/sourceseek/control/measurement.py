@@ -141,10 +141,13 @@ class FrameLog:
     n_detections: list[int] = field(default_factory=list)
     in_view: list[bool] = field(default_factory=list)
     timings_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in FRAME_STAGES})
+    velocity_px_s: list[tuple[float, float]] = field(default_factory=list)
+    """The robot's velocity at the frame (px/s) where the measurement needed it (a motion-blurred
+    camera, ``label_delay_s`` > 0), else NaN: with it a frame can be re-rendered as it was taken."""
 
     def append(self, t, k, true_px, measured_px, gated: bool = False, latency_s: float = 0.0, *,
                model: str = "", confidence: float = math.nan, n_detections: int = 0,
-               timings_ms: dict[str, float] | None = None, in_view: bool = True):
+               timings_ms: dict[str, float] | None = None, in_view: bool = True, velocity_px_s=None):
         ok = measured_px is not None
         self.t.append(float(t))
         self.frame_index.append(int(k))
@@ -160,6 +163,8 @@ class FrameLog:
         tm = timings_ms or {}
         for s, col in self.timings_ms.items():
             col.append(float(tm.get(s, 0.0)))
+        self.velocity_px_s.append((math.nan, math.nan) if velocity_px_s is None else
+                                  (float(velocity_px_s[0]), float(velocity_px_s[1])))
 
     @property
     def n_frames(self) -> int:
@@ -219,6 +224,7 @@ class FrameLog:
             "n_detections": np.asarray(self.n_detections, dtype=np.int64),
             **{f"ms_{s}": np.asarray(v, dtype=float) for s, v in self.timings_ms.items()},
             "in_view": np.asarray(self.in_view, dtype=bool),
+            "velocity_px_s": np.asarray(self.velocity_px_s, dtype=float).reshape(-1, 2),
         }
 
     def error_px(self, *, accepted_only: bool = False) -> np.ndarray:
@@ -357,7 +363,7 @@ class Measurement:
                 self._rejected_in_row = 0
         fixed = self.loop.fixed_latency_s()
         latency = compute_ms / 1e3 if fixed is None else fixed
-        self.log.append(t, frame_index, true_px, est, gated, latency, **info)
+        self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s, **info)
         return (None if gated else est), latency
 
     def describe(self) -> dict:

@@ -26,7 +26,6 @@ self-contained ``report.html``) is rebuilt from the runs' files at the end.
 
 from __future__ import annotations
 
-import io
 import os
 import time
 import tomllib
@@ -37,7 +36,7 @@ from typing import Callable
 import numpy as np
 
 from .. import config as _config
-from ..io import atomic_write_bytes, atomic_write_json, read_json_or_none
+from ..io import atomic_write_json, read_json_or_none
 from ..world.scenario import Scenario, paper_scenario
 from .report import Report
 from .runner import JobOutcome, run_jobs
@@ -279,39 +278,11 @@ def run_loop_job(job: LoopJob, folder: Path) -> dict:
 
 
 def _write_snapshots(result, path: Path, n: int) -> Path | None:
-    """Fig. 5: the camera view (with the occlusion bubbles of that frame) at ``n`` instants,
-    with the true position (white circle) and the estimate (cross, coloured by model)."""
-    if result.camera is None or result.sim.frames is None or result.sim.frames.n_frames == 0:
-        return None
-    import matplotlib
+    """Fig. 5 (:func:`sourceseek.closedloop.figures.plot_camera_snapshots`) into ``path``, atomically."""
+    from ..closedloop.figures import plot_camera_snapshots, save_figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from ..closedloop.figures import MODEL_COLOURS
-
-    fa = result.sim.frames.arrays()
-    models = fa["model"]
-    k = fa["t"].size
-    idx = np.linspace(0, k - 1, n + 2).astype(int)[1:-1]
-    sc = result.scenario
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.4))
-    for ax, i in zip(np.atleast_1d(axes), idx):
-        img = result.camera.render(fa["true_px"][i], int(fa["frame_index"][i]))
-        ax.imshow(img, extent=(0, sc.map.width, sc.map.height, 0))
-        ax.plot(*fa["true_px"][i], "o", mfc="none", mec="w", ms=8)
-        m = fa["measured_px"][i]
-        lab = models[i] or result.options.detector
-        if np.all(np.isfinite(m)):
-            ax.plot(*m, "x", color=MODEL_COLOURS.get(lab, "m"), ms=8, mew=2)
-        ax.set_title(f"t = {fa['t'][i]:.2f} s, {lab if np.isfinite(m[0]) else 'no estimate'}", fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    fig = plot_camera_snapshots(result, n)
+    return None if fig is None else save_figure(fig, path, dpi=120)
 
 
 def run_eval_job(job: EvalJob, folder: Path) -> dict:
