@@ -33,6 +33,12 @@ def test_roi_crop_is_a_window_of_the_network_input_and_finds_the_same_boxes(yolo
         assert r0 % 32 == 0 and c0 % 32 == 0
         full = yolo.geometry.to_input(im[None])[0].transpose(1, 2, 0) * 255.0
         np.testing.assert_allclose(roi._crop_input(im, r0, c0), full[r0:r0 + 64, c0:c0 + 64], atol=1e-3)
+    origins = [roi._origin(p) for p in P]
+    small = RoiDetector(yolo, crop_hw=(32, 32), align=8)  # the fast loop's default crop, centred within 4 px
+    for r in (roi, small):
+        o = [r._origin(p) for p in P]
+        np.testing.assert_array_equal(r.crops_batch(ims, o), np.stack([r._crop_input(im, *q) for im, q in zip(ims, o)]))
+    assert origins == [roi._origin(p) for p in P]
     res, tm = roi.detect_batch(ims, P + 0.8)  # a prediction 1.1 px off
     assert set(tm) == {"pre", "infer", "post"}
     for r, im, p in zip(res, ims, P):
@@ -51,13 +57,20 @@ def test_lockstep_batches_give_the_standard_loop(tmp_path):
     std = build_spec({"sweep": base, "options": {"detector": "hybrid"}, "axes": axes})
     fast = build_spec({"sweep": {**base, "fast": True, "lockstep": 2, "roi": False}, "options": {"detector": "hybrid"},
                        "axes": axes})
+    threads = build_spec({"sweep": {**base, "fast": True, "lockstep": 2, "roi": False, "vector": False},
+                          "options": {"detector": "hybrid"}, "axes": axes})
     rows_std = execute_runs([r.to_dict() for r in plan_runs(std)])
-    rows_fast = execute_runs([r.to_dict() for r in plan_runs(fast)])
-    for a, b in zip(rows_std, rows_fast):
+    rows_fast = execute_runs([r.to_dict() for r in plan_runs(fast)])  # one scene: the vectorised driver
+    rows_thr = execute_runs([r.to_dict() for r in plan_runs(threads)])  # one thread per run
+    assert [r["fast.driver"] for r in rows_fast] == ["vector"] * 2 and "fast.driver" not in rows_thr[0]
+    for a, b in [(a, b) for a, b, c in zip(rows_std, rows_fast, rows_thr) for b in (b, c)]:
         assert a["status"] == b["status"] == "ok", (a.get("error"), b.get("error"))
         assert b["lockstep_batch"] == 2 and b["roi_full_frames"] == b["frames"] - b["frames_out_of_view"]
-        assert (a["start_x_px"], a["frames"], a["jumps"]) == (b["start_x_px"], b["frames"], b["jumps"])
+        assert (a["start_x_px"], a["frames"], a["jumps"], a["steps"], a["termination"], a["frames_gated"]) == \
+            (b["start_x_px"], b["frames"], b["jumps"], b["steps"], b["termination"], b["frames_gated"])
         assert b["final_position_x_px"] == pytest.approx(a["final_position_x_px"], abs=1e-3)
+        assert b["final_position_y_px"] == pytest.approx(a["final_position_y_px"], abs=1e-3)
+        assert b["min_clearance_px"] == pytest.approx(a["min_clearance_px"], abs=1e-3)
         assert b["perception_rmse_px"] == pytest.approx(a["perception_rmse_px"], abs=1e-3)
     roi = build_spec({"sweep": {**base, "fast": True, "lockstep": 2}, "options": {"detector": "hybrid"}, "axes": axes})
     rows_roi = execute_runs([r.to_dict() for r in plan_runs(roi)])
@@ -93,3 +106,37 @@ def test_loop_settings_the_fast_loop_does_not_know_send_the_run_to_the_standard_
     later = {**paper_scenario().to_dict(), "loop": {"preset": "robust"}}
     assert sweep_fast._unsupported_options({**opts, "gate_reset_frames": 7}, later) == ["gate_reset_frames", "[loop]"]
     assert sweep_fast._unsupported_options(opts, paper_scenario().to_dict()) == []  # at its default: fine
+
+
+@pytest.mark.parametrize("between_frames", ["dead_reckoning", "zoh"])
+def test_the_batched_sampled_controller_steps_as_the_scalar_one(between_frames):
+    from sourceseek.closedloop.simulate import build_controller
+    from sourceseek.control import LoopConfig, SampledMeasurement
+    from sourceseek.world.scenario import paper_scenario
+
+    meas = SampledMeasurement(rate_hz=50.0, loop=LoopConfig(between_frames=between_frames))
+    seeker = build_controller(paper_scenario())
+    hds = seeker.build(meas, dt=1e-3)
+    scalar = hds.system
+    rng = np.random.default_rng(1)
+    n = 64
+    ang = rng.uniform(0, 2 * np.pi, n)
+    P = np.column_stack([rng.uniform(0.05, 0.95, n), rng.uniform(0.05, 0.55, n)])
+    X = np.column_stack([P, np.cos(ang), np.sin(ang), rng.integers(1, 3, n).astype(float),
+                         P + rng.normal(0, 0.01, (n, 2))])  # p_hat a little off p
+    X[:4, 5:7] = [(0.5, 0.3), (0.46, 0.3), (0.5, 0.26), (0.55, 0.3)]  # near and at the obstacle: V saturates
+    batch = seeker.build_batch(meas, per_copy_stats=n)
+    C, D, vq = batch.system.sets(X, 0.0, np.zeros(n))
+    Y = batch.system.flow_step(np.asfortranarray(X), 0.0, np.zeros(n), 1e-3, vq)
+    sat = []
+    for i in range(n):
+        c, d, v = scalar.sets(list(X[i]), 0.0, 0)
+        assert (bool(C[i]), bool(D[i])) == (c, d) and vq[i] == pytest.approx(v, rel=1e-12)
+        before = hds.stats.v_saturated
+        np.testing.assert_allclose(scalar.flow_step(list(X[i]), 0.0, 0, 1e-3, v), Y[i], rtol=0, atol=1e-13)
+        sat.append(hds.stats.v_saturated - before)
+    np.testing.assert_array_equal(batch.stats.v_saturated, sat)
+    assert sum(sat) > 0
+    if between_frames == "zoh":
+        np.testing.assert_array_equal(Y[:, 5:7], X[:, 5:7])
+

@@ -265,16 +265,38 @@ class ExtremumSeeker:
                             name=type(self).__name__)
         return SeekerHDS(system=sys_, stats=stats, seeker=self, measurement=meas, state_names=names)
 
-    def build_batch(self) -> SeekerHDS:
-        """Vectorised closed loop with exact positions, for :func:`sourceseek.hybrid.solve_batch`
-        (state rows laid out as :data:`STATE_NAMES`). Same arithmetic as :meth:`build`,
-        written to keep the number of numpy operations per step small."""
+    def build_batch(self, measurement: Measurement | None = None, *, per_copy_stats: int | None = None) -> SeekerHDS:
+        """Vectorised closed loop, for :func:`sourceseek.hybrid.solve_batch` (exact positions, state
+        rows laid out as :data:`STATE_NAMES`) or for a lockstep driver of sampled measurements
+        (``measurement`` a sampled :class:`Measurement`: rows laid out as :data:`STATE_NAMES_SAMPLED`;
+        u, C and D at p_hat, which is dead-reckoned with the same increment or held, as in
+        :meth:`build`; the frames themselves are the driver's business: no ``pre_flow`` here).
+        Same arithmetic as :meth:`build`, written to keep the number of numpy operations per step
+        small. ``per_copy_stats=N``: ``stats.v_saturated`` is an (N,) array of counts per state row
+        (rows must then be passed in full, N at a time)."""
         if self.multi:
+            if measurement is not None and not measurement.continuous:
+                raise NotImplementedError("the batched system with a sampled measurement has one obstacle")
             from .multi import build_multi_batch
 
             return build_multi_batch(self)
         p = self.params
         stats = SeekerStats()
+        sampled = measurement is not None and not measurement.continuous
+        moving = (not sampled) or measurement.dead_reckoning
+        if sampled:
+            gc, gs, exact_odometry = odometry_gain(measurement)
+        if per_copy_stats is not None:
+            stats.v_saturated = np.zeros(int(per_copy_stats), dtype=np.int64)
+
+        def count(mask, rows=None):
+            """Add the saturations flagged by ``mask`` (over ``rows``, or all rows)."""
+            if per_copy_stats is None:
+                stats.v_saturated += int(np.count_nonzero(mask))
+            elif rows is None:
+                stats.v_saturated += mask
+            else:
+                np.add.at(stats.v_saturated, rows[mask], 1)
         a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
         aw, g = a * omega, 2.0 * k / a
         rho, gain, floor, vmax = p.rho_b, p.barrier_gain, p.v_floor, p.v_max
@@ -296,7 +318,7 @@ class ExtremumSeeker:
                 return cov.sqdist_to_diamond(X, Y)
             return sqdist_to_cone(X - x0, Y - y0, S, r)
 
-        def Vb(S, X, Y, count=True):
+        def Vb(S, X, Y, counted=True):
             s = sqd(S, X, Y)
             if quad:
                 c = X - fcx
@@ -321,14 +343,14 @@ class ExtremumSeeker:
                 out *= gain
                 out += c[act]
                 out[s[act] <= 0.0] = vmax
-                if count:
-                    stats.v_saturated += int(np.count_nonzero(out >= vmax))
+                if counted:
+                    count(out >= vmax, act)
                 np.minimum(out, vmax, out=out)
                 c[act] = out
             if c.max() > vmax:  # far-field saturation (not reached on the map with the shipped fields)
                 sat = c > vmax
-                if count:
-                    stats.v_saturated += int(np.count_nonzero(sat))
+                if counted:
+                    count(sat)
                 c[sat] = vmax
             return c
 
@@ -336,6 +358,8 @@ class ExtremumSeeker:
 
         def flow_step(Xs, t, j, h, aux=None):
             px, py, m1, m2, Q = Xs[:, 0], Xs[:, 1], Xs[:, 2], Xs[:, 3], Xs[:, 4]
+            if sampled:  # u at p_hat: the stages move p_hat (dead reckoning) or hold it (ZOH)
+                px, py = Xs[:, 5], Xs[:, 6]
             rc = rot_cache.get(h)
             if rc is None:
                 rc = rot_cache[h] = (math.cos(0.5 * omega * h), math.sin(0.5 * omega * h),
@@ -350,14 +374,20 @@ class ExtremumSeeker:
             out = np.empty(Xs.shape, order="F")
             ax, ay = out[:, 0], out[:, 1]  # accumulate k1 + 2 k2 + 2 k3 + k4 in place
 
+            held = []
+
             def stage(qx, qy, e1, e2, v0=None):
-                if v0 is None:
+                if held:  # ZOH: V at the held estimate for every stage
+                    gv = held[0]
+                elif v0 is None:
                     gv = Vb(S, qx, qy)
                     gv *= g
                 else:  # V_q at the step's start, from the sets
                     if v0.max() >= vmax:
-                        stats.v_saturated += int(np.count_nonzero(v0 >= vmax))
+                        count(v0 >= vmax)
                     gv = v0 * g
+                if not moving and not held:
+                    held.append(gv)
                 kx = e1 * gv
                 np.subtract(aw * e2, kx, out=kx)
                 ky = e2 * gv
@@ -379,8 +409,19 @@ class ExtremumSeeker:
             ay += ky
             ax *= h / 6.0
             ay *= h / 6.0
-            ax += px
-            ay += py
+            if sampled:
+                dx, dy = ax.copy(), ay.copy()
+                if not moving:
+                    out[:, 5], out[:, 6] = px, py
+                elif exact_odometry:
+                    out[:, 5], out[:, 6] = px + dx, py + dy
+                else:
+                    out[:, 5], out[:, 6] = px + (gc * dx - gs * dy), py + (gs * dx + gc * dy)
+                ax += Xs[:, 0]
+                ay += Xs[:, 1]
+            else:
+                ax += px
+                ay += py
             out[:, 2] = f1
             out[:, 3] = f2
             out[:, 4] = Q
@@ -390,7 +431,7 @@ class ExtremumSeeker:
             n = Xs.shape[0]
             if not hybrid:
                 return np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
-            px, py, Q = Xs[:, 0], Xs[:, 1], Xs[:, 4]
+            px, py, Q = (Xs[:, 5], Xs[:, 6], Xs[:, 4]) if sampled else (Xs[:, 0], Xs[:, 1], Xs[:, 4])
             two = Q != 1.0
             if two.any():
                 v1 = Vb(1.0, px, py, False)
@@ -412,11 +453,12 @@ class ExtremumSeeker:
             Y[:, 4] = 3.0 - Y[:, 4]
             return Y
 
+        names = STATE_NAMES_SAMPLED if sampled else STATE_NAMES
         sys_ = HybridSystem(flow_map=None, jump_map=jump_map, flow_set=lambda X, t, j: sets(X, t, j)[0],
                             jump_set=lambda X, t, j: sets(X, t, j)[1], flow_step=flow_step, sets=sets,
-                            state_names=STATE_NAMES, name=type(self).__name__ + "[batch]")
-        return SeekerHDS(system=sys_, stats=stats, seeker=self, measurement=None, state_names=STATE_NAMES,
-                         batched=True)
+                            state_names=names, name=type(self).__name__ + "[batch]")
+        return SeekerHDS(system=sys_, stats=stats, seeker=self, measurement=measurement if sampled else None,
+                         state_names=names, batched=True)
 
 
 class HybridSourceSeeker(ExtremumSeeker):

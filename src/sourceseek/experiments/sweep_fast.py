@@ -5,19 +5,25 @@ innovation-gated, dead-reckoned measurement, the same summary), with two changes
 frames are perceived, each an option of the sweep (``[sweep] fast = true``, ``lockstep = B``,
 ``roi = true|false``):
 
-- **lockstep** (``lockstep = B``, default 8): the B runs of one task each run in a thread; at every
-  camera frame a run renders its own frame and waits; when every unfinished run is waiting, the
-  frames go through the perception as one batch (the ECA on B frames in one call, then each
-  detector on its share in one call). The controller code and its arithmetic are unchanged; only
-  the inference is shared. Runs in one task must share the detector and models.
+- **lockstep** (``lockstep = B``, default 8; the benchmark uses 32): the B runs of one task are
+  perceived as one batch at every camera frame (the ECA on chunks of ``ECA_CHUNK`` frames, then each
+  detector on its share in one call). Runs that share the scene's controller and loop (same obstacle,
+  source, gains, dt, horizon, loop settings, rate; starts, seeds, backgrounds and occlusion may differ)
+  are advanced by the **vectorised driver** (:mod:`sourceseek.experiments.sweep_lockstep`, ``vector =
+  true``, the default): one numpy state for the B robots, the standard loop's solver rules, frame
+  sampler and measurement per robot. Other runs (random scenes, several obstacles, odometry errors)
+  each run in a thread with the scalar controller, and only the inference is shared. Runs in one
+  task must share the detector and models.
 - **region of interest** (``roi = true``, the default with ``fast``): YOLOv10 (chosen by the ECA, or
   alone) runs on a crop of the network input around the loop's *predicted* position (the
-  dead-reckoned estimate at that instant, the value the innovation gate compares against), 64 x 64
-  input px (80 x 80 camera px, 40 x 40 map px) aligned to the detector's largest stride (32), so the
-  crop's anchor grid is the full frame's. The frame is run at full size instead (**re-acquisition**)
-  on the first frame, when the crop finds nothing, when the best box lies within 4 input px of an
-  inner crop edge, or when its centre is off the map. RT-DETR (fixed-size transformer input) always
-  runs on the full frame. Counted per run: ``roi_frames``, ``roi_full_frames``.
+  dead-reckoned estimate at that instant, the value the innovation gate compares against):
+  ``roi_px = 32`` (default; 32 x 32 input px = 20 x 20 map px, its origin on the stride-8 grid, so
+  the crop is centred on the prediction within 4 px) or ``roi_px = 64`` (64 x 64 input px, origin on
+  the stride-32 grid: the full frame's anchor grid, the robot anywhere in the middle half). The
+  frame is run at full size instead (**re-acquisition**) on the first frame, when the crop finds
+  nothing, when the best box lies within 4 input px of an inner crop edge, or when a box centre is
+  off the map. RT-DETR (fixed-size transformer input) always runs on the full frame. Counted per
+  run: ``roi_frames``, ``roi_full_frames``.
 
 The static accuracy of ROI against full-frame detection, and the closed-loop outcomes with both,
 are measured in ``benchmarks/bench_sweep.py`` (results in ``benchmarks/RESULTS.md``).
@@ -34,12 +40,23 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .sweep_lockstep import frame_estimate, run_camera
+from .sweep_spec import ROI_DEFAULT_PX
+
 __all__ = ["RoiDetector", "LockstepPerception", "execute_fast", "int8_model", "FAST_DETECTORS"]
 
 FAST_DETECTORS = ("yolo", "rtdetr", "hybrid")
 ROI_HW = (64, 64)
 ROI_ALIGN = 32
 ROI_EDGE_PX = 4.0
+ROI_SIZES = {32: 8, 64: 32}
+"""``[sweep] roi_px``: the square crop's side in network-input px -> the grid its origin snaps to. 64 snaps to
+the largest stride (32: the crop's anchor grid is the full frame's, the robot anywhere in the middle half);
+32 snaps to the finest stride (8: the crop is centred on the prediction within 4 px, the anchor grid of the
+stride-8 head is the full frame's). Accuracy of both beside full frame: benchmarks/bench_sweep.py."""
+ECA_CHUNK = 4
+"""The ECA runs on at most this many frames per onnxruntime call: its per-frame cost grows with the
+batch beyond a few frames (its camera-resolution tensors leave the core's cache), unlike YOLO's."""
 
 _CACHE: dict[tuple, Any] = {}
 
@@ -108,6 +125,38 @@ class RoiDetector:
         out[np.ix_(rv, cv)] = b
         return out
 
+    def crops_batch(self, images: np.ndarray, origins: Sequence[tuple[int, int]]) -> np.ndarray:
+        """The network-input windows of all frames at once, (B, h, w, 3) float32: the same taps and
+        float arithmetic as :meth:`_crop_input` (which it equals exactly), gathered in one pass."""
+        from ..perception.detectors import PAD_VALUE
+
+        g = self.g
+        ch, cw = self.crop_hw
+        o = np.asarray(origins, dtype=np.int64).reshape(-1, 2)
+        rows = o[:, :1] + np.arange(ch)[None, :] - g.pad_top  # (B, h) rows of the resized image
+        cols = o[:, 1:] + np.arange(cw)[None, :] - g.pad_left
+        rv = (rows >= 0) & (rows < g.resized_hw[0])
+        cv = (cols >= 0) & (cols < g.resized_hw[1])
+        rr = np.clip(rows, 0, g.resized_hw[0] - 1)
+        cc = np.clip(cols, 0, g.resized_hw[1] - 1)
+        y0, y1, wy = (t[rr] for t in self._ty)
+        x0, x1, wx = (t[cc] for t in self._tx)
+        bi = np.arange(len(o))[:, None, None]
+        Y0, Y1, X0, X1 = y0[:, :, None], y1[:, :, None], x0[:, None, :], x1[:, None, :]
+        wyb = wy[:, :, None, None]
+        a0 = images[bi, Y0, X0].astype(np.float32)  # (B, h, w, 3): rows y0 / y1 at columns x0 / x1
+        a0 += (images[bi, Y1, X0].astype(np.float32) - a0) * wyb
+        a1 = images[bi, Y0, X1].astype(np.float32)
+        a1 += (images[bi, Y1, X1].astype(np.float32) - a1) * wyb
+        a1 -= a0
+        a1 *= wx[:, None, :, None]
+        a0 += a1
+        np.rint(a0, out=a0)
+        if not (rv.all() and cv.all()):
+            inside = rv[:, :, None] & cv[:, None, :]
+            a0[~inside] = PAD_VALUE
+        return a0
+
     def detect_batch(self, images: np.ndarray, centers_px: np.ndarray):
         """Per frame: the crop's DetectionResult (map px), or None if the robot was lost; timings ms/frame."""
         from ..perception.detections import DetectionResult
@@ -116,7 +165,7 @@ class RoiDetector:
         b = len(images)
         t0 = time.perf_counter()
         origins = [self._origin(c) for c in centers_px]
-        x = np.stack([self._crop_input(images[i], *origins[i]) for i in range(b)])
+        x = self.crops_batch(np.asarray(images), origins)
         x = np.ascontiguousarray(x.transpose(0, 3, 1, 2))
         x *= np.float32(1.0 / 255.0)
         t1 = time.perf_counter()
@@ -247,13 +296,14 @@ def _int8_session(det):
 class LockstepPerception:
     """Batches the frames of several runs (threads) and perceives them together (ECA, detectors, ROI)."""
 
-    def __init__(self, estimator, n_runs: int, *, roi: bool, int8: bool = False):
+    def __init__(self, estimator, n_runs: int, *, roi: bool, int8: bool = False, roi_px: int = ROI_DEFAULT_PX):
         self.est = estimator
         self.kind = estimator.kind
         self.roi = None
         if roi and self.kind in ("yolo", "hybrid"):
             yolo = estimator.detector if self.kind == "yolo" else estimator.detectors["yolo"]
-            self.roi = RoiDetector(yolo, session=_int8_session(yolo) if int8 else None)
+            self.roi = RoiDetector(yolo, crop_hw=(roi_px, roi_px), align=ROI_SIZES[int(roi_px)],
+                                   session=_int8_session(yolo) if int8 else None)
         self._cv = threading.Condition()
         self._pending: dict[int, tuple] = {}
         self._results: dict[int, Any] = {}
@@ -283,20 +333,24 @@ class LockstepPerception:
     def _flush(self) -> None:
         reqs, self._pending = self._pending, {}
         try:
-            out = self._process(reqs)
+            out = self.perceive(reqs)
         except BaseException as exc:  # hand the error to every waiting run
             out = {k: exc for k in reqs}
         self._results.update(out)
         self.batches += 1
         self._cv.notify_all()
 
-    def _process(self, reqs: dict[int, tuple]) -> dict[int, dict]:
+    def perceive(self, reqs: dict[int, tuple]) -> dict[int, dict]:
+        """Perceive one batch: ``reqs`` maps a run's slot to ``(image, prior_px or None, first frame)``;
+        returns per slot the estimate (position_px, model, confidence, n_detections, per-frame timings
+        of this batch, full_frame)."""
         ids = list(reqs)
         images = np.stack([reqs[i][0] for i in ids])
         b = len(ids)
         t0 = time.perf_counter()
         if self.kind == "hybrid":
-            probs = self.est.eca.prob_rtdetr_batch(images)
+            eca = self.est.eca
+            probs = np.concatenate([eca.prob_rtdetr_batch(images[k:k + ECA_CHUNK]) for k in range(0, b, ECA_CHUNK)])
             models = np.where(probs >= self.est.threshold, "rtdetr", "yolo")
             dets = self.est.detectors
         else:
@@ -339,28 +393,15 @@ class LockstepPerception:
 
 
 def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list):
-    from dataclasses import replace
-
-    from ..closedloop.camera import OUT_OF_VIEW, ClosedLoopResult, LoopOptions
-    from ..control import CallbackMeasurement, FrameEstimate
+    from ..closedloop.camera import OUT_OF_VIEW, ClosedLoopResult
+    from ..control import CallbackMeasurement
     from ..closedloop.simulate import simulate
-    from ..world import Camera
-    from ..world.scenario import Scenario
     from .sweep_rows import flatten_summary, params_row
 
     row = params_row(run)
     t0 = time.perf_counter()
     try:
-        sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
-        opts = LoopOptions(**run.options)
-        world = sc.world
-        if opts.background is not None:
-            world = replace(world, background=opts.background)
-        if opts.occlusion is not None:
-            world = replace(world, occlusion=bool(opts.occlusion))
-        scen = replace(sc, world=world)
-        seed = sc.sim.seed if opts.seed is None else int(opts.seed)
-        cam = Camera.from_scenario(scen, scale=perc.est.render_scale, seed=seed)
+        sc, opts, scen, cam = run_camera(run, perc.est.render_scale)
         counts = {"roi": 0, "full": 0}
         holder: dict[str, Any] = {}
 
@@ -373,12 +414,7 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
             t_render = (time.perf_counter() - tr) * 1e3
             r = perc.request(slot, image, m.prior_px, first=(m.log.n_frames == 0))
             counts["full" if r["full_frame"] else "roi"] += 1
-            tm = dict(r["timings"])
-            compute = float(tm["total"])  # the perception's own time (its share of the lockstep batch)
-            tm["render"] = t_render
-            tm["total"] = compute + t_render
-            return FrameEstimate(r["position_px"], compute, model=r["model"], confidence=r["confidence"],
-                                 n_detections=r["n_detections"], timings_ms=tm)
+            return frame_estimate(r, t_render)
 
         # the same measurement seam as run_closed_loop: every loop setting (gate, between frames, odometry,
         # latency) comes from the effective LoopConfig
@@ -437,8 +473,14 @@ def _unsupported_options(options, scenario=None) -> list[str]:
 
 def execute_fast(runs: Sequence) -> list[dict]:
     """Rows of ``runs`` (RunSpecs) with the fast loop: runs of a perception detector in lockstep
-    groups (same detector and models), the others (exact, noisy, oracle) with the standard loop."""
+    groups (same detector and models), the others (exact, noisy, oracle) with the standard loop.
+    Runs that share the scene's controller and loop (:func:`~sourceseek.experiments.sweep_lockstep.lockstep_key`)
+    go through the vectorised driver (``[sweep] vector = true``, the default), the others through
+    one thread per run."""
+    from .sweep_lockstep import lockstep_key, vectorisable
     from .sweep_rows import execute_one
+
+    vector_ok = all(bool(r.fast.get("vector", True)) for r in runs)
 
     out: dict[str, dict] = {}
     groups: dict[tuple, list] = {}
@@ -450,15 +492,36 @@ def execute_fast(runs: Sequence) -> list[dict]:
             row["fast.fallback"] = f"standard loop: the fast loop does not implement {', '.join(unknown)}"
             out[r.run_id] = row
         elif det in FAST_DETECTORS:
-            groups.setdefault((det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
-                               bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False))), []).append(r)
+            key = (det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
+                   bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False)),
+                   int(r.fast.get("roi_px", ROI_DEFAULT_PX)))
+            if vector_ok and vectorisable(r):
+                key = key + (lockstep_key(r),)
+            groups.setdefault(key, []).append(r)
         else:
             out[r.run_id] = execute_one(r)
-    for (det, models_dir, threads, roi, int8), rs in groups.items():
+    # a vectorised group of one run gains nothing over the threaded lockstep: merge those back
+    merged: dict[tuple, list] = {}
+    for key, rs in groups.items():
+        vec = len(key) == 7 and len(rs) > 1
+        merged.setdefault(key[:6] + ((key[6],) if vec else (None,)), []).extend(rs)
+    for key, rs in merged.items():
+        (det, models_dir, threads, roi, int8, roi_px), vector = key[:6], key[6] is not None
         w = float(rs[0].scenario["map"]["width"])
         h = float(rs[0].scenario["map"]["height"])
         est = _estimator(det, models_dir, threads, (w, h))
-        perc = LockstepPerception(est, len(rs), roi=roi, int8=int8)
+        perc = LockstepPerception(est, len(rs), roi=roi, int8=int8, roi_px=roi_px)
+        if vector:
+            from .sweep_lockstep import run_lockstep
+
+            vrows = run_lockstep(rs, perc)
+            if vrows is not None:
+                for r, row in zip(rs, vrows):
+                    row["lockstep_batch"] = len(rs)
+                    row["fast.driver"] = "vector"
+                    out[r.run_id] = row
+                continue
+            perc = LockstepPerception(est, len(rs), roi=roi, int8=int8, roi_px=roi_px)
         rows: list = [None] * len(rs)
         errors: list = []
         threads_ = [threading.Thread(target=_fast_run, args=(r, perc, k, rows, errors), daemon=True)

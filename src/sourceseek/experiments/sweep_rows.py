@@ -60,7 +60,7 @@ def params_row(run: RunSpec) -> dict[str, Any]:
                 else:
                     row[f"scenario.{name}.{k}"] = v
     row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
-    for k in ("fast", "roi", "lockstep", "int8"):
+    for k in ("fast", "roi", "lockstep", "int8", "vector", "roi_px"):
         if k in run.fast:
             row[f"fast.{k}"] = run.fast[k]
     return row

@@ -77,7 +77,8 @@ SCENE_KEYS = ("obstacle_x_px", "obstacle_y_px", "obstacle_radius_px", "source_x_
               "source_radius_px")
 _RANDOM_KINDS = ("uniform", "log_uniform", "integers", "choice")
 _SPECIAL = ("start", "scene", "baseline", "degrade")
-FAST_KEYS = ("fast", "roi", "lockstep", "int8")  # [sweep] keys that select the fast loop (see sweep_fast)
+FAST_KEYS = ("fast", "roi", "lockstep", "int8", "vector", "roi_px")  # [sweep] keys that select the fast loop (see sweep_fast)
+ROI_DEFAULT_PX = 32  # the fast loop's ROI crop side (network-input px) when [sweep] roi_px is not given
 
 
 def special_axes() -> tuple[str, ...]:
@@ -341,13 +342,16 @@ def build_spec(data: Mapping[str, Any], *, origin: str = "<dict>", base_dir: Pat
                                                       for v in ax.values))
         axes.append(ax)
     fast = {k: sw[k] for k in FAST_KEYS if k in sw}
-    for k in ("fast", "roi", "int8"):
+    for k in ("fast", "roi", "int8", "vector"):
         if k in fast and not isinstance(fast[k], bool):
             raise SweepSpecError(f"sweep.{k}", f"expected true or false, got {fast[k]!r}", f"write {k} = true")
     if "lockstep" in fast and (isinstance(fast["lockstep"], bool) or not isinstance(fast["lockstep"], int)
                                or fast["lockstep"] < 1):
         raise SweepSpecError("sweep.lockstep", f"expected an integer >= 1, got {fast['lockstep']!r}",
                              "write lockstep = 8 (runs advanced together per task)")
+    if "roi_px" in fast and fast["roi_px"] not in (32, 64):
+        raise SweepSpecError("sweep.roi_px", f"expected 32 or 64 (network-input px), got {fast['roi_px']!r}",
+                             "write roi_px = 32 (the default) or 64")
     if fast and not fast.get("fast") and set(fast) - {"fast"}:
         raise SweepSpecError(f"sweep.{sorted(set(fast) - {'fast'})[0]}", "is an option of the fast loop",
                              "add fast = true to [sweep], or remove it")
@@ -539,6 +543,11 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
     from ..closedloop.camera import LoopOptions
 
     option_fields = _loop_option_fields()
+    # the fast loop's ROI crop size is pinned in the run ids (its default changed from 64 to 32 px): a resumed
+    # sweep never mixes rows perceived with two crop sizes
+    fast_payload = dict(spec.fast)
+    if fast_payload.get("fast") and fast_payload.get("roi", True):
+        fast_payload.setdefault("roi_px", ROI_DEFAULT_PX)
     by_name = {a.name: a for a in spec.axes}
     start_ax, scene_ax = by_name.get("start"), by_name.get("scene")
     if scene_ax is not None:
@@ -581,7 +590,7 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                     run_sc.validate_start(st, "axes.start")
                 resolved = dataclasses.asdict(LoopOptions.from_scenario(run_sc, **opts))
                 payload = {"scenario": run_sc.to_dict(), "baseline": baseline, "t_final": spec.t_final,
-                           "fast": dict(spec.fast)}
+                           "fast": fast_payload}
                 if "seed" not in opts:
                     resolved["seed"] = _stable_seed(spec.seed, payload, {k: v for k, v in resolved.items()
                                                                          if k != "seed"})

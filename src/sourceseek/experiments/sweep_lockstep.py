@@ -1,0 +1,431 @@
+"""The vectorised lockstep driver of the fast sweep loop: B runs of one scene as one numpy state.
+
+:func:`run_lockstep` advances B closed-loop runs that share the scene's controller (obstacle,
+source, field, gains, ``dt``, horizon, loop configuration, camera rate, baseline) on one time grid:
+the controller's flow step, flow and jump sets are evaluated for all B robots at once
+(:meth:`~sourceseek.control.controller.ExtremumSeeker.build_batch` with the sampled measurement),
+and at every camera frame the B frames go through the perception as one batch
+(:meth:`sourceseek.experiments.sweep_fast.LockstepPerception.perceive`). The runs may differ in
+their start, renderer seed, background and occlusion.
+
+Semantics are those of :func:`sourceseek.closedloop.simulate.simulate` with the camera-in-the-loop
+measurement, step for step:
+
+- the solver's rules of :func:`sourceseek.hybrid.solve` (flow or jump priority, the jump sub-steps at
+  one grid time, the horizons ``t_final`` / ``j_max`` / ``max_steps``, a state in neither C nor D, a
+  non-finite state, the terminal events ``collided`` and ``reached`` on the true position), per robot;
+  every robot flows once per grid time unless it has ended, so all robots share the grid time;
+- each robot's frames go through its own :class:`~sourceseek.control.CallbackMeasurement` and the
+  same frame sampler as the standard loop (``_FrameSampler``: frame clock, gate prior, latency,
+  dead-reckoned or held estimate), so gate decisions, latencies and the frame log are the standard
+  loop's code;
+- each robot gets its own :class:`~sourceseek.hybrid.HybridSolution` (the full arc, jump times,
+  event times, chattering warning) and its own saturation count, so its summary is computed by the
+  same :meth:`ClosedLoopResult.summary` as any run.
+
+What differs from the standard loop is floating-point order only (numpy over robots instead of
+Python floats; the batched onnxruntime calls), which moves positions by ~1e-12 px per step; the
+tests compare outcomes, frames, jumps and positions with the standard loop. Wall times per run are
+the group's wall time divided by B (the runs share every step).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "run_camera"]
+
+
+def frame_estimate(r: dict, t_render_ms: float):
+    """One perceived frame (``r`` from :meth:`~sourceseek.experiments.sweep_fast.LockstepPerception.perceive`)
+    as the measurement's FrameEstimate, the frame log's row included: compute time = the perception's own
+    share of the lockstep batch, render excluded, as in the standard loop."""
+    from ..control import FrameEstimate
+
+    tm = dict(r["timings"])
+    compute = float(tm["total"])
+    tm["render"] = t_render_ms
+    tm["total"] = compute + t_render_ms
+    return FrameEstimate(r["position_px"], compute, model=r["model"], confidence=r["confidence"],
+                         n_detections=r["n_detections"], timings_ms=tm)
+
+
+def vectorisable(run) -> bool:
+    """Whether the vectorised driver implements ``run``: one obstacle (the batched controller has one
+    mode), perfect odometry or ZOH, a camera rate > 0 (frames on a shared clock)."""
+    sc = run.scenario
+    obstacles = sc.get("obstacle")
+    if isinstance(obstacles, list) and len(obstacles) != 1:
+        return False
+    o = run.options
+    if not o.get("camera_rate_hz"):
+        return False
+    return True
+
+
+def lockstep_key(run) -> str:
+    """Runs with the same key share the controller, the grid and the loop: one vectorised group.
+    Everything but the start, the renderer seed, the background, the occlusion and the render-only
+    tables (world, camera, degrade) must be equal."""
+    import json
+
+    sc = {k: v for k, v in run.scenario.items() if k not in ("robot", "world", "camera", "degrade")}
+    sim = dict(sc.get("sim", {}))
+    sim.pop("seed", None)
+    sc["sim"] = sim
+    opts = {k: v for k, v in run.options.items() if k not in ("seed", "background", "occlusion")}
+    return json.dumps({"sc": sc, "o": opts, "b": run.baseline, "t": run.t_final}, sort_keys=True, default=str)
+
+
+def run_lockstep(runs: Sequence, perc) -> list[dict] | None:
+    """Rows of ``runs`` (RunSpecs with one :func:`lockstep_key`), advanced together; ``perc`` is the
+    group's :class:`~sourceseek.experiments.sweep_fast.LockstepPerception`. A run whose setup raises
+    becomes an error row; an error inside the shared loop makes every run of the group an error row.
+    None when a run needs what this driver does not implement (a camera with motion blur): run the
+    group with the threaded lockstep instead."""
+    import traceback
+
+    from .sweep_rows import params_row
+
+    t_start = time.perf_counter()
+    rows: list[dict | None] = [None] * len(runs)
+    setups: list[tuple[int, Any]] = []
+    for k, run in enumerate(runs):
+        try:
+            setups.append((k, _setup(run, perc)))
+        except NotVectorised:
+            return None
+        except Exception as exc:
+            row = params_row(run)
+            row.update(status="error", error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}",
+                       run_wall_s=0.0)
+            rows[k] = row
+    if setups:
+        try:
+            results = _advance([s for _, s in setups], perc)
+            wall = time.perf_counter() - t_start
+            for (k, s), res in zip(setups, results):
+                rows[k] = _row(runs[k], s, res, wall / len(setups))
+        except Exception as exc:
+            msg = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
+            for k, _ in setups:
+                row = params_row(runs[k])
+                row.update(status="error", error=msg, run_wall_s=time.perf_counter() - t_start)
+                rows[k] = row
+    return rows  # type: ignore[return-value]
+
+
+class NotVectorised(Exception):
+    """A run of the group needs something the vectorised driver does not implement (the group then runs
+    in the threaded lockstep)."""
+
+
+class _Robot:
+    """One run of the group: its scene, options, camera, measurement and frame sampler."""
+
+    def __init__(self, sc, opts, cam, meas, sampler, start_px, mu_angle):
+        self.sc, self.opts, self.cam, self.meas, self.sampler = sc, opts, cam, meas, sampler
+        self.start_px, self.mu_angle = start_px, mu_angle
+        self.counts = {"roi": 0, "full": 0}
+        self.now: dict | None = None  # this frame's perception result, set before the sampler runs
+
+
+def run_camera(run, render_scale: float):
+    """A sweep run's scenario, LoopOptions, the scenario as the camera sees it (background and occlusion
+    of the options applied) and its Camera (renderer seed: the options' or ``sim.seed``), as
+    :func:`~sourceseek.closedloop.camera.make_measurement` builds them."""
+    from ..closedloop.camera import LoopOptions
+    from ..world import Camera
+    from ..world.scenario import Scenario
+
+    sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
+    opts = LoopOptions(**run.options)
+    world = sc.world
+    if opts.background is not None:
+        world = replace(world, background=opts.background)
+    if opts.occlusion is not None:
+        world = replace(world, occlusion=bool(opts.occlusion))
+    scen = replace(sc, world=world)
+    seed = sc.sim.seed if opts.seed is None else int(opts.seed)
+    return sc, opts, scen, Camera.from_scenario(scen, scale=render_scale, seed=seed)
+
+
+def _setup(run, perc) -> _Robot:
+    from ..closedloop.camera import OUT_OF_VIEW
+    from ..closedloop.simulate import outward_mu_angle
+    from ..control import CallbackMeasurement
+    from ..control.seeker_parts import _FrameSampler
+
+    sc, opts, scen, cam = run_camera(run, perc.est.render_scale)
+    if cam.label_delay_s > 0:  # motion blur: the frame's label and render need the robot's velocity
+        raise NotVectorised("a camera with motion blur")
+    holder: dict[str, _Robot] = {}
+
+    def frame_fn(true_px, t, frame_index):
+        rb = holder["r"]
+        if not scen.map.contains(true_px):
+            return OUT_OF_VIEW
+        r, rb.now = rb.now, None
+        if r is None:
+            raise RuntimeError(f"lockstep: frame {frame_index} of run {run.run_id} was not perceived")
+        rb.counts["full" if r["full_frame"] else "roi"] += 1
+        return frame_estimate(r, r["render_ms"])
+
+    meas = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config,
+                               label_delay_s=cam.label_delay_s)
+    dt = float(sc.sim.dt)
+    sampler = _FrameSampler(meas, t0=0.0, dt=dt)
+    meas.reset()
+    start = sc.robot.start
+    rb = _Robot(scen, opts, cam, meas, sampler, tuple(float(v) for v in start), float(outward_mu_angle(sc, start)))
+    rb.sc_controller = sc  # the scenario as simulate() gets it (the world tables only matter to the camera)
+    rb.baseline = run.baseline
+    rb.t_final = float(sc.sim.t_final if run.t_final is None else run.t_final)
+    holder["r"] = rb
+    return rb
+
+
+def _advance(robots: list[_Robot], perc) -> list[dict]:
+    """The shared solver loop (see the module docstring). Returns per robot the arc and its end."""
+    from ..closedloop.simulate import build_controller, scene_events
+    from ..hybrid.solution import Termination
+    from ..limits import check_steps
+    from ..units import PX_PER_UNIT, px_to_units
+
+    B = len(robots)
+    sc = robots[0].sc_controller
+    run0 = robots[0]
+    baseline = getattr(run0, "baseline", None)
+    dt = float(sc.sim.dt)
+    t_end = float(run0.t_final)
+    check_steps(t_end, dt, field="t_final")
+    seeker = build_controller(sc, baseline=baseline)
+    hds = seeker.build_batch(run0.meas, per_copy_stats=B)
+    sysb = hds.system
+    sets, G, step = sysb.sets, sysb.jump_map, sysb.flow_step
+    vsat = hds.stats.v_saturated
+    j_max = int(sc.sim.max_jumps)
+    jump_first = seeker.params.priority == "jump"
+    evs = scene_events(sc, batched=True, stop="reach")
+    starts = np.array([px_to_units(r.start_px) for r in robots], dtype=float)
+    X = np.asfortranarray(hds.initial_state(starts, mu_angle=np.array([r.mu_angle for r in robots])))
+    n = X.shape[1]
+    eps_t = 1e-12 * max(1.0, abs(t_end))
+    max_steps = int(math.ceil(t_end / dt)) * 2 + 4 * j_max + 16
+    W, H = sc.map.width, sc.map.height
+
+    alive = np.ones(B, dtype=bool)
+    jj = np.zeros(B, dtype=np.int64)
+    n_steps = np.zeros(B, dtype=np.int64)
+    cause: list[Any] = [None] * B
+    event_name: list[str | None] = [None] * B
+    event_times: list[dict[str, float]] = [{} for _ in range(B)]
+    jump_times: list[list[float]] = [[] for _ in range(B)]
+    vsat_end = np.zeros(B, dtype=np.int64)
+    rec_t: list[float] = []
+    rec_x: list[np.ndarray] = []
+    rec_j: list[np.ndarray] = []
+    rec_m: list[np.ndarray] = []
+    t_final = np.zeros(B)
+
+    def finish(mask, why, t):
+        for i in np.flatnonzero(mask & alive):
+            cause[i] = why
+            vsat_end[i] = vsat[i]
+            t_final[i] = t
+        alive[mask] = False
+
+    def record(t, mask):
+        rec_t.append(t)
+        rec_x.append(X.copy())
+        rec_j.append(jj.copy())
+        rec_m.append(mask.copy())
+
+    def after_change(mask, t):
+        """solve()'s checks after a step or jump: finite state, then the events in order."""
+        if not np.isfinite(X.sum()):
+            bad = mask & ~np.isfinite(X).all(axis=1)
+            if bad.any():
+                finish(bad, Termination.NON_FINITE, t)
+        live = mask & alive
+        for e in evs:
+            hit = live & np.asarray(e.fn(X, t, jj), dtype=bool)
+            if not hit.any():
+                continue
+            for i in np.flatnonzero(hit):
+                if e.name in event_times[i] and not e.terminal:
+                    continue
+                event_times[i].setdefault(e.name, t)
+                if e.terminal:
+                    event_name[i] = e.name
+            if e.terminal and hit.any():
+                finish(hit, Termination.EVENT, t)
+                live &= ~hit
+
+    samplers = [r.sampler for r in robots]
+    next_frame = [0.0]  # the earliest next frame time of any robot (all share the clock: one value)
+    pending_any = [False]
+
+    def frames(t, mask):
+        """The frame sampler (pre_flow) of every robot in ``mask``, with the due frames perceived as one batch."""
+        if t < next_frame[0] and not pending_any[0]:
+            return
+        due, capture = [], []
+        for i in np.flatnonzero(mask):
+            s = samplers[i]
+            if t >= s.next_t - s.eps:
+                due.append(i)
+                capture.append(i)
+            elif s.pending:
+                due.append(i)
+        if due:
+            reqs = {}
+            render_ms = {}
+            for i in capture:
+                rb = robots[i]
+                s = rb.sampler
+                true_px = np.array((X[i, 0] * PX_PER_UNIT, X[i, 1] * PX_PER_UNIT))
+                if not rb.sc.map.contains(true_px):
+                    continue
+                tr = time.perf_counter()
+                image = rb.cam.render(true_px, s.k)
+                render_ms[i] = (time.perf_counter() - tr) * 1e3
+                prior = (X[i, 5] * PX_PER_UNIT, X[i, 6] * PX_PER_UNIT)
+                reqs[i] = (image, prior, rb.meas.log.n_frames == 0)
+            if reqs:
+                out = perc.perceive(reqs)
+                for i, r in out.items():
+                    r["render_ms"] = render_ms[i]
+                    robots[i].now = r
+            for i in due:
+                x = samplers[i](X[i].tolist(), t, int(jj[i]))
+                X[i, 5], X[i, 6] = x[5], x[6]
+        live = [samplers[i] for i in np.flatnonzero(alive)]
+        next_frame[0] = min((s.next_t - s.eps for s in live), default=math.inf)
+        pending_any[0] = any(s.pending for s in live)
+
+    t, t_base, k_grid = 0.0, 0.0, 0
+    frames(t, alive)
+    record(t, alive)
+    after_change(alive.copy(), t)
+    aux = np.zeros(B)
+    ticks = 0  # grid times passed: every live robot has had ticks + (its jumps) solver iterations
+    all_alive = bool(alive.all())
+    with np.errstate(all="ignore"):
+        while alive.any():
+            if ticks + 1 + int(jj[alive].max()) > max_steps or t >= t_end - eps_t or int(jj[alive].max()) >= j_max:
+                slow = True  # a horizon is near: the per-robot bookkeeping of solve()
+            else:
+                slow = False
+                C, D, vq = sets(X, t, jj)
+                jump = (D & alive) if jump_first else (D & ~C & alive)
+                if jump.any() or not C[alive].all():
+                    slow = True
+                else:
+                    flowing = alive
+                    aux = vq
+            if slow:
+                need = alive.copy()
+                flowing = np.zeros(B, dtype=bool)
+                while need.any():
+                    n_iter = ticks + 1 + jj  # solve()'s loop counter of each robot at this iteration
+                    over = need & (n_iter > max_steps)
+                    if over.any():
+                        finish(over, Termination.MAX_STEPS, t)
+                        need &= alive
+                    if t >= t_end - eps_t:
+                        finish(need, Termination.T_HORIZON, t)
+                        break
+                    jh = need & (jj >= j_max)
+                    if jh.any():
+                        finish(jh, Termination.J_HORIZON, t)
+                        need &= alive
+                    if not need.any():
+                        break
+                    C, D, vq = sets(X, t, jj)
+                    C, D = np.asarray(C, dtype=bool), np.asarray(D, dtype=bool)
+                    jump = (need & D) if jump_first else (need & D & ~C)
+                    if jump.any():
+                        X[jump] = G(X[jump], t, jj[jump])
+                        jj[jump] += 1
+                        for i in np.flatnonzero(jump):
+                            jump_times[i].append(t)
+                        record(t, jump)
+                        after_change(jump, t)
+                    rest = need & ~jump
+                    left = rest & ~D & ~C
+                    if left.any():
+                        finish(left, Termination.LEFT_SETS, t)
+                    fl = rest & ~left
+                    flowing |= fl
+                    aux[fl] = vq[fl]
+                    need = jump & alive
+                flowing &= alive
+                if not flowing.any():
+                    continue
+            h = dt if t + dt <= t_end + eps_t else t_end - t
+            Xn = step(X, t, jj, h, aux)
+            if all_alive and flowing is alive:
+                X = Xn
+            else:
+                X[flowing] = Xn[flowing]
+            if h == dt:
+                k_grid += 1
+                t = t_base + k_grid * dt
+            else:
+                t = t + h
+                t_base, k_grid = t, 0
+            ticks += 1
+            n_steps[flowing] += 1
+            frames(t, flowing)
+            record(t, flowing)
+            after_change(flowing, t)
+            all_alive = bool(alive.all())
+    T = np.asarray(rec_t)
+    Xr = np.stack(rec_x)
+    Jr = np.stack(rec_j)
+    Mr = np.stack(rec_m)
+    out = []
+    for i in range(B):
+        sel = Mr[:, i]
+        out.append({"t": T[sel], "x": Xr[sel, i, :n], "j": Jr[sel, i], "jump_times": np.asarray(jump_times[i]),
+                    "cause": cause[i], "event": event_name[i], "event_times": event_times[i],
+                    "n_steps": int(n_steps[i]), "v_saturated": int(vsat_end[i]), "t_final": float(t_final[i]),
+                    "state_names": tuple(sysb.state_names), "baseline": baseline, "dt": dt})
+    return out
+
+
+def _row(run, rb: _Robot, res: dict, wall_s: float) -> dict:
+    from ..closedloop.camera import ClosedLoopResult
+    from ..closedloop.simulate import SimulationResult
+    from ..control import SeekerStats
+    from ..hybrid.solution import HybridSolution, Termination, _jump_rate, _warn_chattering
+    from .sweep_rows import flatten_summary, params_row
+
+    row = params_row(run)
+    cause = res["cause"]
+    msg = cause.advice if cause is not Termination.EVENT else \
+        f"terminal event {res['event']!r} fired at t={res['t_final']:g}"
+    jt = res["jump_times"]
+    sol = HybridSolution(t=res["t"], j=res["j"].astype(np.int64), x=res["x"], jump_times=jt, termination=cause,
+                         message=msg, event=res["event"], event_times=res["event_times"], n_steps=res["n_steps"],
+                         max_jump_rate=_jump_rate(jt, 1.0), zeno_window=1.0, state_names=res["state_names"])
+    _warn_chattering(sol, 100.0)
+    sim = SimulationResult(scenario=rb.sc_controller, baseline=res["baseline"], solution=sol,
+                           stats=SeekerStats(v_saturated=res["v_saturated"]), measurement=rb.meas,
+                           start_px=rb.start_px, wall_s=wall_s, frames=rb.meas.log,
+                           extra={"dt": res["dt"], "mu_angle": rb.mu_angle, "stop": "reach"})
+    cl = ClosedLoopResult(sim=sim, options=rb.opts, camera=rb.cam, wall_s=wall_s)
+    summ = cl.summary()
+    summ.pop("start_px", None)
+    summ["roi_frames"] = rb.counts["roi"]
+    summ["roi_full_frames"] = rb.counts["full"]
+    row.update(flatten_summary(summ))
+    row["status"], row["error"] = "ok", None
+    row["run_wall_s"] = wall_s
+    return row
