@@ -1,19 +1,31 @@
-"""Sweep throughput: where the time goes per frame, the fast loop vs `sourceseek run` in a shell loop.
+"""Sweep throughput: runs/hour of paper-length runs on 2 workers, against `sourceseek run` in a shell loop.
 
-    python benchmarks/bench_sweep.py [--runs 32] [--shell-runs 3] [--out runs/bench_sweep]
+    python benchmarks/bench_sweep.py            # the headline table (about 6 min on the idle 2-core machine)
+    python benchmarks/bench_sweep.py --quick    # the same table from fewer runs (about 2 min)
 
-All in one process and one invocation, so that the ratios compare like with like on a shared CPU:
+One invocation, one process tree, so that every ratio compares like with like on the same CPU:
 
-1. per-frame split of the standard loop (`run_closed_loop`, hybrid, 50 Hz, paper start) and of the
-   fast loop (lockstep 8, ROI, fp32 and int8): render, ECA, pre, infer, post, controller;
-2. baseline: `sourceseek run --no-animation` from the paper start in a shell loop, two loops in
-   parallel (one per core), seconds per run -> runs/hour on 2 cores;
-3. `sourceseek sweep` on a 2-worker LocalCluster: paper-length runs (start (25, 5), one renderer seed
-   per run), standard loop and fast loop -> runs/hour;
-4. accuracy: static ROI vs full-frame YOLO RMSE on the four paper backgrounds, clean and occluded
-   (fp32 and int8), and the closed-loop outcomes of the fast loop vs the standard loop on the same runs.
+1. **baseline**: ``sourceseek run --no-animation`` (the paper's scene from (25, 5), hybrid perception at
+   50 Hz, the default robust loop, until reach or t_final) in two shell loops in parallel (one per core),
+   interpreter start and model loading included: runs/hour on 2 cores; half of its runs before the
+   headline sweep, half after it;
+2. **headline**: ``sourceseek sweep``'s fast loop (vectorised lockstep of 32 runs, ROI 32 px, fp32) on a
+   2-worker LocalCluster: the same paper-length run, one renderer seed per run (seed axis):
+   runs/hour = runs / the sweep's compute wall (cluster start, model loading and shutdown included),
+   and the ratio to the shell loop; target 10,000 runs/hour;
+3. **accuracy beside it** (the same seeds): the fast loop with full frames (lockstep 32, no ROI) and the
+   standard loop (``run_closed_loop`` per run, no lockstep): reach, collisions, time to source, min
+   clearance and perception RMSE of every run, matched by seed;
+4. **random starts**: the fast loop over random starts of the paper scene (run lengths differ, so the
+   lockstep batches thin out as runs end): runs/hour and camera frames/s;
+5. **static ROI accuracy**: YOLOv10 on 32 px and 64 px crops vs the full frame on the four paper
+   backgrounds, clean and occluded (RMSE, max error, frames without estimate).
 
-Writes ``<out>/bench_sweep.json`` and prints a Markdown summary for benchmarks/RESULTS.md.
+Two throughput figures per row: **wall** (runs/hour as measured: the headline) and **CPU** (2 x 3600 s /
+the CPU seconds per run, for the shell loop of the whole process trees, for a sweep of its worker tasks,
+model loading included): what 2 fully available cores would give, a figure that a CPU shared with other
+jobs inflates much less than wall time. Prints the table for benchmarks/RESULTS.md (machine, date, load average before and after) and writes
+``<out>/bench_sweep.json``.
 """
 
 from __future__ import annotations
@@ -22,6 +34,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -30,74 +43,114 @@ from pathlib import Path
 
 import numpy as np
 
-
-def per_frame_standard():
-    from sourceseek.closedloop.camera import LoopOptions, run_closed_loop
-    from sourceseek.world.scenario import paper_scenario
-
-    res = run_closed_loop(paper_scenario(), options=LoopOptions(detector="hybrid"))
-    s = res.summary()
-    frames = s["frames"]
-    split = dict(s["mean_ms_per_stage"])
-    split["controller"] = s["controller_wall_s"] * 1e3 / frames
-    return {"wall_s": s["wall_time_s"], "frames": frames, "ms_per_frame": split,
-            "ms_per_frame_total": s["wall_time_s"] * 1e3 / frames, "reached": s["reached"],
-            "time_to_source_s": s["time_to_source_s"], "perception_rmse_px": s["perception_rmse_px"]}
+LOCKSTEP = 32
 
 
-def paper_spec(n: int, fast: dict | None, name: str):
+def paper_spec(n: int, fast: dict | None, name: str, *, random_starts: int | None = None):
+    """Paper-length runs: the paper's scene from (25, 5) with seeds 0..n-1 (or ``random_starts`` starts)."""
     from sourceseek.experiments.sweep_spec import build_spec
 
+    axes = ({"start": {"random": random_starts}} if random_starts else
+            {"start": {"values": [[25.0, 5.0]]}, "seed": {"values": list(range(n))}})
     return build_spec({"sweep": {"name": name, "seed": 0, **(fast or {})}, "options": {"detector": "hybrid"},
-                       "axes": {"start": {"values": [[25.0, 5.0]]}, "seed": {"values": list(range(n))}}})
+                       "axes": axes})
 
 
-def sweep_rate(spec, out: Path):
+def sweep_rate(spec, out: Path) -> dict:
     from sourceseek.experiments.sweep_run import read_rows, run_sweep
 
     res = run_sweep(spec, out, workers=2)
-    rows = read_rows(out)
     meta = json.loads((out / "sweep.json").read_text())
-    return {"runs": res.computed, "compute_wall_s": meta["compute_wall_s"], "runs_per_hour": res.runs_per_hour,
-            "rows": rows}
+    rows = read_rows(out)
+    ok = [r for r in rows if r["status"] == "ok"]
+    frames = sum(int(r["frames"]) for r in ok)
+    cpu = float(np.mean([r["task_cpu_s"] for r in ok])) if ok else None
+    return {"runs": res.computed, "ok": len(ok), "compute_wall_s": meta["compute_wall_s"],
+            "runs_per_hour": res.runs_per_hour, "cpu_s_per_run": cpu,
+            "runs_per_hour_cpu": 2 * 3600.0 / cpu if cpu else None, "frames_per_s": frames / meta["compute_wall_s"],
+            "frames_mean": frames / max(len(ok), 1), "reached": sum(bool(r["reached"]) for r in ok),
+            "collided": sum(bool(r["collided"]) for r in ok),
+            "roi_full_frames_mean": float(np.mean([r.get("roi_full_frames") or 0 for r in ok])) if ok else None,
+            "errors": [r.get("error") for r in rows if r["status"] != "ok"][:2], "rows": rows}
 
 
-def shell_loop(n: int, out: Path):
-    """Two `sourceseek run` shell loops in parallel (one per core): seconds per run and runs/hour."""
-    exe = [sys.executable, "-m", "sourceseek.cli"]
-    script = "; ".join(f"{' '.join(exe)} run --no-animation --no-progress --seed {{L}}{k} --out {out}/L{{L}}_{k} "
-                       f">/dev/null" for k in range(n))
+def shell_loop(n: int, out: Path, tag: str) -> dict:
+    """Two `sourceseek run` shell loops in parallel (one per core): wall, CPU time of the whole process
+    trees (interpreter start, imports, model loading, figures included), runs."""
+    import resource
+
+    exe = f"{sys.executable} -m sourceseek.cli"
+    script = "; ".join(f"{exe} run --no-animation --no-progress --seed {{L}}{k} --out {out}/{tag}L{{L}}_{k} >/dev/null"
+                       for k in range(n))
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     procs = [subprocess.Popen(["bash", "-c", script.replace("{L}", str(loop))], env=os.environ.copy())
              for loop in range(2)]
     for p in procs:
         p.wait()
     wall = time.perf_counter() - t0
-    ok = sum((out / f"L{loop}_{k}" / "summary.json").is_file() for loop in range(2) for k in range(n))
-    return {"runs": ok, "wall_s": wall, "s_per_run_per_core": 2 * wall / max(ok, 1) if ok else None,
-            "runs_per_hour": 3600.0 * ok / wall}
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    summaries = [json.loads(p.read_text()) for p in sorted(out.glob(f"{tag}L*/summary.json"))]
+    return {"runs": len(summaries), "wall_s": wall, "cpu_s": cpu, "summaries": summaries}
 
 
-def static_roi_accuracy(n: int = 200):
-    import onnxruntime as ort
+def shell_total(parts: list[dict]) -> dict:
+    runs = sum(p["runs"] for p in parts)
+    wall = sum(p["wall_s"] for p in parts)
+    cpu = sum(p["cpu_s"] for p in parts) / max(runs, 1)
+    ss = [s for p in parts for s in p["summaries"]]
+    return {"runs": runs, "wall_s": wall, "runs_per_hour": 3600.0 * runs / wall, "cpu_s_per_run": cpu,
+            "runs_per_hour_cpu": 2 * 3600.0 / cpu, "reached": sum(bool(s.get("reached")) for s in ss),
+            "time_to_source_s": sorted({s.get("time_to_source_s") for s in ss}, key=str),
+            "parts": [{k: v for k, v in p.items() if k != "summaries"} for p in parts]}
 
-    from sourceseek.experiments.sweep_fast import RoiDetector, int8_model
+
+def compare(a_rows, b_rows) -> dict:
+    """Per-run outcomes of two sweeps over the same seeds: same (reached, collided), largest differences."""
+    by = {r["axis.seed"]: r for r in b_rows if r["status"] == "ok"}
+    pairs = [(r, by[r["axis.seed"]]) for r in a_rows if r["status"] == "ok" and r["axis.seed"] in by]
+
+    def dmax(key):
+        d = [abs(p[key] - q[key]) for p, q in pairs if p.get(key) is not None and q.get(key) is not None]
+        return max(d) if d else None
+
+    return {"runs": len(pairs), "same_outcome": sum((p["reached"], p["collided"]) == (q["reached"], q["collided"])
+                                                    for p, q in pairs),
+            "max_dt_source_s": dmax("time_to_source_s"), "max_d_rmse_px": dmax("perception_rmse_px"),
+            "max_d_clearance_px": dmax("min_clearance_px"),
+            "max_d_final_px": max((float(np.hypot(p["final_position_x_px"] - q["final_position_x_px"],
+                                                  p["final_position_y_px"] - q["final_position_y_px"]))
+                                   for p, q in pairs), default=None)}
+
+
+def summary_stats(rows) -> dict:
+    ok = [r for r in rows if r["status"] == "ok"]
+    col = lambda k: np.array([r[k] for r in ok if r.get(k) is not None], dtype=float)  # noqa: E731
+    tts, rmse, clr = col("time_to_source_s"), col("perception_rmse_px"), col("min_clearance_px")
+    return {"n": len(ok), "reached": sum(bool(r["reached"]) for r in ok), "collided": sum(bool(r["collided"]) for r in ok),
+            "time_to_source_median_s": float(np.median(tts)) if tts.size else None,
+            "rmse_median_px": float(np.median(rmse)) if rmse.size else None,
+            "rmse_max_px": float(rmse.max()) if rmse.size else None,
+            "min_clearance_px": float(clr.min()) if clr.size else None}
+
+
+def static_roi_accuracy(n: int) -> dict:
+    from sourceseek.experiments.sweep_fast import ROI_SIZES, RoiDetector
     from sourceseek.perception import load_estimator
-    from sourceseek.perception.detectors import cpu_session_options
     from sourceseek.world import Camera
     from sourceseek.world.scenario import paper_scenario
 
     yolo = load_estimator("yolo").detector
-    rois = {"fp32": RoiDetector(yolo)}
-    try:
-        s8 = ort.InferenceSession(str(int8_model(yolo)), sess_options=cpu_session_options(1),
-                                  providers=["CPUExecutionProvider"])
-        rois["int8"] = RoiDetector(yolo, session=s8)
-    except Exception as exc:  # no onnx package
-        print("int8 skipped:", exc)
+    rois = {f"roi{s}": RoiDetector(yolo, crop_hw=(s, s), align=a) for s, a in ROI_SIZES.items()}
     rng = np.random.default_rng(11)
     P = np.column_stack([rng.uniform(3, 97, n), rng.uniform(3, 57, n)])
-    pert = P + rng.normal(0, 0.7, P.shape)  # the loop's prediction error is well below this
+    pred = P + rng.normal(0, 0.7, P.shape)  # a prediction error above the loop's (dead reckoning: ~0.1 px)
+
+    def err(d, p):
+        j = d.best()
+        return np.nan if j is None else float(np.hypot(*(d.centers_px[j] - p)))
+
     out = {}
     for bg in ("grassland", "cracked_land", "ocean1", "ocean2"):
         for occ in (False, True):
@@ -105,115 +158,110 @@ def static_roi_accuracy(n: int = 200):
             sc = replace(sc, world=replace(sc.world, background=bg, occlusion=occ))
             cam = Camera.from_scenario(sc, scale=2, seed=3)
             ims = np.stack([cam.render(p, i) for i, p in enumerate(P)])
-
-            def err(d, p):
-                j = d.best()
-                return np.nan if j is None else float(np.hypot(*(d.centers_px[j] - p)))
-
             row = {"full": np.array([err(yolo.detect(im).detections, p) for im, p in zip(ims, P)])}
             for name, r in rois.items():
-                rr, _ = r.detect_batch(ims, pert)
+                rr, _ = r.detect_batch(ims, pred)
                 row[name] = np.array([np.nan if x is None else err(x.detections, p) for x, p in zip(rr, P)])
             out[f"{bg}{' + occlusion' if occ else ''}"] = {
-                k: {"rmse_px": float(np.sqrt(np.nanmean(v ** 2))), "p95_px": float(np.nanpercentile(v, 95)),
+                k: {"rmse_px": float(np.sqrt(np.nanmean(v ** 2))), "max_px": float(np.nanmax(v)),
                     "no_estimate": int(np.isnan(v).sum())} for k, v in row.items()}
     return out
 
 
-def compare_rows(a, b):
-    """Closed-loop outcomes of two sweeps over the same runs (matched by the seed axis)."""
-    by = {r["axis.seed"]: r for r in b}
-    same_outcome = dt = drmse = 0
-    n = 0
-    dts, drs = [], []
-    for r in a:
-        q = by.get(r["axis.seed"])
-        if q is None:
-            continue
-        n += 1
-        same_outcome += (r["reached"], r["collided"]) == (q["reached"], q["collided"])
-        if r["time_to_source_s"] is not None and q["time_to_source_s"] is not None:
-            dts.append(abs(r["time_to_source_s"] - q["time_to_source_s"]))
-        drs.append((r["perception_rmse_px"], q["perception_rmse_px"]))
-    drs = np.array(drs, dtype=float)
-    return {"runs": n, "same_outcome": same_outcome, "max_abs_dt_source_s": max(dts) if dts else None,
-            "rmse_px_mean": [float(drs[:, 0].mean()), float(drs[:, 1].mean())] if len(drs) else None}
+def fmt(v, spec=".2f"):
+    return "–" if v is None else format(v, spec)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=32, help="paper-length runs of the fast sweep")
-    ap.add_argument("--std-runs", type=int, default=8, help="paper-length runs of the standard sweep")
-    ap.add_argument("--shell-runs", type=int, default=3, help="`sourceseek run` calls per shell loop (2 loops)")
+    ap.add_argument("--quick", action="store_true", help="fewer runs (about 2 min idle): the same table")
+    ap.add_argument("--runs", type=int, help="paper-length runs of the headline sweep (default 256; quick 64)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_sweep"))
     a = ap.parse_args(argv)
-    import shutil
-
+    q = a.quick
+    n_fast = a.runs or (2 * LOCKSTEP if q else 8 * LOCKSTEP)
+    n_full = LOCKSTEP if not q else 8
+    n_std = 8 if not q else 2
+    n_shell = 2 if not q else 1  # per shell loop, before and after the headline sweep: 4 x n_shell runs
+    n_random = 4 * LOCKSTEP if not q else 2 * LOCKSTEP
+    n_static = 200 if not q else 40
     shutil.rmtree(a.out, ignore_errors=True)
     a.out.mkdir(parents=True)
     t0 = time.time()
-    res = {"machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
-           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-           "load_before": os.getloadavg()}
-    print("standard loop, one run ...", flush=True)
-    res["standard_one_run"] = per_frame_standard()
-    print("shell loop ...", flush=True)
-    res["shell_loop"] = shell_loop(a.shell_runs, a.out / "shell")
+    res = {"machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
+           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_before": os.getloadavg(),
+           "quick": q, "lockstep": LOCKSTEP}
     sweeps = {}
-    for name, n, fast in (("standard", a.std_runs, None),
-                          ("fast_roi_fp32", a.runs, {"fast": True, "lockstep": 8}),
-                          ("fast_roi_int8", a.runs, {"fast": True, "lockstep": 8, "int8": True}),
-                          ("fast_full_frame", a.std_runs, {"fast": True, "lockstep": 8, "roi": False})):
-        print(f"sweep {name} ({n} runs) ...", flush=True)
-        if fast and fast.get("int8"):
-            from sourceseek.experiments.sweep_fast import int8_model
-            from sourceseek.perception import load_estimator
-
-            int8_model(load_estimator("yolo").detector)  # build the cached int8 model outside the timing
-        sweeps[name] = sweep_rate(paper_spec(n, fast, f"bench-{name}"), a.out / name)
-    std_rows = sweeps["standard"]["rows"]
-    res["sweeps"] = {}
+    fast = {"fast": True, "lockstep": LOCKSTEP}
+    shells = []
+    # the shell loop runs before and after the headline sweep (half each), so that a load that changes
+    # during the benchmark weighs on both sides of the ratio
+    for name, n, extra, rs in (("shell", n_shell, None, None), ("fast_roi32", n_fast, {}, None),
+                               ("shell", n_shell, None, None),
+                               ("fast_full_frame", n_full, {"roi": False}, None),
+                               ("standard", n_std, None, None),
+                               ("fast_roi32_random_starts", n_random, {}, n_random)):
+        if name == "shell":
+            print(f"shell loop: 2 x {n} `sourceseek run` ...", flush=True)
+            shells.append(shell_loop(n, a.out / "shell", f"p{len(shells)}"))
+            continue
+        print(f"sweep {name}: {n} runs ...", flush=True)
+        spec = paper_spec(n, None if extra is None else {**fast, **extra}, f"bench-{name}", random_starts=rs)
+        sweeps[name] = sweep_rate(spec, a.out / name)
+    sh = res["shell_loop"] = shell_total(shells)
     for name, s in sweeps.items():
-        rows = s.pop("rows")
-        ok = [r for r in rows if r["status"] == "ok"]
-        split = {k.split(".", 1)[1]: float(np.mean([r[k] for r in ok])) for k in ok[0] if k.startswith("mean_ms_per_stage.")}
-        s["ms_per_frame_split"] = split
-        s["frames_mean"] = float(np.mean([r["frames"] for r in ok]))
-        s["reached"] = sum(bool(r["reached"]) for r in ok)
-        s["collided"] = sum(bool(r["collided"]) for r in ok)
-        s["vs_standard"] = compare_rows(rows, std_rows) if name != "standard" else None
-        s["roi_full_frames_mean"] = float(np.mean([r.get("roi_full_frames") or 0 for r in ok]))
-        s["ratio_vs_shell_loop"] = s["runs_per_hour"] / res["shell_loop"]["runs_per_hour"]
-        res["sweeps"][name] = s
-    print("static ROI accuracy ...", flush=True)
-    res["static_roi_accuracy"] = static_roi_accuracy()
+        s["ratio_vs_shell_loop"] = s["runs_per_hour"] / sh["runs_per_hour"] if s["runs_per_hour"] else None
+        s["cpu_ratio_vs_shell_loop"] = sh["cpu_s_per_run"] / s["cpu_s_per_run"] if s["cpu_s_per_run"] else None
+        s["stats"] = summary_stats(s["rows"])
+    head = sweeps["fast_roi32"]["rows"]
+    res["accuracy"] = {"fast_roi32 vs standard": compare(head, sweeps["standard"]["rows"]),
+                       "fast_roi32 vs fast_full_frame": compare(head, sweeps["fast_full_frame"]["rows"]),
+                       "fast_full_frame vs standard": compare(sweeps["fast_full_frame"]["rows"],
+                                                              sweeps["standard"]["rows"])}
+    res["sweeps"] = {k: {kk: vv for kk, vv in s.items() if kk != "rows"} for k, s in sweeps.items()}
+    print(f"static ROI accuracy: {n_static} frames x 8 conditions ...", flush=True)
+    res["static_roi_accuracy"] = static_roi_accuracy(n_static)
     res["load_after"] = os.getloadavg()
     res["bench_wall_s"] = time.time() - t0
     (a.out / "bench_sweep.json").write_text(json.dumps(res, indent=2, default=float))
-    sh = res["shell_loop"]
-    print(f"\n{res['date']}, {res['machine']}, load average before/after {res['load_before'][0]:.1f} / "
-          f"{res['load_after'][0]:.1f} (CPU shared with other developers)\n")
-    print(f"`sourceseek run` shell loop, 2 in parallel: {sh['runs']} runs in {sh['wall_s']:.1f} s = "
-          f"{sh['runs_per_hour']:.0f} runs/hour")
-    print("| sweep (2-worker LocalCluster, paper-length runs) | runs | runs/hour | x shell loop | ms/frame: render / "
-          "eca / pre / infer / post | reached | same outcome as standard | max |dt source| (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+
+    lb, la = res["load_before"], res["load_after"]
+    print(f"\n{res['date']}, {res['machine']}; load average (1/5/15 min) before {lb[0]:.1f}/{lb[1]:.1f}/{lb[2]:.1f}, "
+          f"after {la[0]:.1f}/{la[1]:.1f}/{la[2]:.1f}; benchmark wall {res['bench_wall_s'] / 60:.1f} min"
+          f"{' (--quick)' if q else ''}\n")
+    print("| paper-length runs, 2 cores | runs | runs/hour (wall) | x shell loop | CPU s per run | runs/hour at 2 full "
+          "cores (CPU) | x shell loop (CPU) | frames/s | reached | collided | time to source median (s) | perception "
+          "RMSE median / max (px) | full-frame re-acquisitions per run |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print(f"| `sourceseek run --no-animation`, 2 shell loops | {sh['runs']} | {sh['runs_per_hour']:,.0f} | 1.00 | "
+          f"{sh['cpu_s_per_run']:.2f} | {sh['runs_per_hour_cpu']:,.0f} | 1.00 | – | "
+          f"{sh['reached']}/{sh['runs']} | – | {', '.join(fmt(v, '.3f') for v in sh['time_to_source_s'])} | – | – |")
+    labels = {"fast_roi32": f"**sweep, fast loop: vectorised lockstep {LOCKSTEP}, ROI 32 px, fp32**",
+              "fast_full_frame": f"sweep, fast loop: vectorised lockstep {LOCKSTEP}, full frame",
+              "standard": "sweep, standard loop (`run_closed_loop` per run)",
+              "fast_roi32_random_starts": "sweep, fast loop (ROI 32), random starts (lengths differ)"}
     for name, s in res["sweeps"].items():
-        sp = s["ms_per_frame_split"]
-        vs = s["vs_standard"]
-        print(f"| {name} | {s['runs']} | {s['runs_per_hour']:.0f} | {s['ratio_vs_shell_loop']:.2f} | "
-              + " / ".join(f"{sp.get(k, 0):.2f}" for k in ("render", "eca", "pre", "infer", "post"))
-              + f" | {s['reached']}/{s['runs']} | "
-              + (f"{vs['same_outcome']}/{vs['runs']} | {vs['max_abs_dt_source_s']}" if vs else "– | –") + " |")
-    one = res["standard_one_run"]
-    print(f"\nstandard loop, one run in this process: {one['wall_s']:.2f} s, {one['frames']} frames, ms/frame "
-          + ", ".join(f"{k} {v:.2f}" for k, v in one["ms_per_frame"].items()))
-    print("\n| static YOLO, 200 frames | full frame RMSE / p95 / no estimate | ROI fp32 | ROI int8 |")
+        st = s["stats"]
+        print(f"| {labels[name]} | {s['runs']} | {s['runs_per_hour']:,.0f} | {fmt(s['ratio_vs_shell_loop'])} | "
+              f"{fmt(s['cpu_s_per_run'], '.3f')} | {fmt(s['runs_per_hour_cpu'], ',.0f')} | "
+              f"{fmt(s['cpu_ratio_vs_shell_loop'])} | {s['frames_per_s']:,.0f} | {s['reached']}/{s['ok']} | {s['collided']} | "
+              f"{fmt(st['time_to_source_median_s'], '.3f')} | {fmt(st['rmse_median_px'], '.3f')} / "
+              f"{fmt(st['rmse_max_px'], '.3f')} | {fmt(s['roi_full_frames_mean'], '.1f')} |")
+    print("\n| same seeds | runs | same (reached, collided) | max abs difference: time to source (s) / perception "
+          "RMSE (px) / min clearance (px) / final position (px) |")
+    print("|---|---|---|---|")
+    for k, c in res["accuracy"].items():
+        print(f"| {k} | {c['runs']} | {c['same_outcome']}/{c['runs']} | {fmt(c['max_dt_source_s'], '.3f')} / "
+              f"{fmt(c['max_d_rmse_px'], '.4f')} / {fmt(c['max_d_clearance_px'], '.3f')} / "
+              f"{fmt(c['max_d_final_px'], '.3f')} |")
+    print(f"\n| static YOLOv10, {n_static} frames | full frame RMSE / max / no estimate (px) | ROI 32 px | ROI 64 px |")
     print("|---|---|---|---|")
     for cond, d in res["static_roi_accuracy"].items():
-        cells = [f"{d[k]['rmse_px']:.3f} / {d[k]['p95_px']:.3f} / {d[k]['no_estimate']}" if k in d else "–"
-                 for k in ("full", "fp32", "int8")]
+        cells = [f"{d[k]['rmse_px']:.3f} / {d[k]['max_px']:.2f} / {d[k]['no_estimate']}" for k in ("full", "roi32", "roi64")]
         print(f"| {cond} | " + " | ".join(cells) + " |")
+    errs = [e for s in res["sweeps"].values() for e in s["errors"]]
+    if errs:
+        print("\nERRORS:", *errs, sep="\n")
 
 
 if __name__ == "__main__":

@@ -39,6 +39,9 @@ from .sweep_spec import RunSpec, SweepSpec, plan_runs
 __all__ = ["execute_runs", "run_sweep", "consolidate", "read_rows", "flatten_summary", "SweepOutcome"]
 
 SHARDS = "shards"
+LOCKSTEP_DEFAULT = 32
+"""Runs per task of the fast loop without ``[sweep] lockstep``: one lockstep batch (fewer when there are
+fewer runs than 32 per worker, so that every worker gets a task)."""
 
 
 # --------------------------------------------------------------------------- one run (worker side)
@@ -49,6 +52,7 @@ def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     free of client state, so a dask worker (local or remote) can run it; errors become rows with
     ``status="error"`` rather than exceptions, so one bad run does not stop a sweep."""
     limit_threads()
+    cpu0 = time.process_time()
     specs = [r if isinstance(r, RunSpec) else RunSpec(**r) for r in runs]
     fast = [s for s in specs if s.fast.get("fast")]
     rows: dict[str, dict] = {}
@@ -61,6 +65,9 @@ def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         if s.run_id in rows:
             continue
         rows[s.run_id] = execute_one(s)
+    cpu = (time.process_time() - cpu0) / max(len(specs), 1)
+    for r in rows.values():
+        r["task_cpu_s"] = cpu  # this task's CPU time (all threads, model loading included) per run
     return [rows[s.run_id] for s in specs]
 
 
@@ -178,7 +185,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
 
     scheduler: ``"tcp://HOST:8786"`` of an existing dask cluster (None: a LocalCluster with
     ``workers`` processes, default one per core). client: an existing ``dask.distributed.Client``
-    (tests). chunk_size: runs per task (default: 1, or the lockstep batch of the fast loop).
+    (tests). chunk_size: runs per task (default: 1, or the lockstep batch of the fast loop: ``[sweep]
+    lockstep``, else :data:`LOCKSTEP_DEFAULT` or fewer, so that every worker gets a task).
     on_start(info): called once with planned/todo counts and the dashboard address.
     on_row(row, done, total): called after each shard is written. retry_errors: recompute runs
     whose stored row has status "error". max_runs: compute at most this many missing runs.
@@ -235,8 +243,9 @@ def _run_sweep(spec, out: Path, *, scheduler, workers, chunk_size, client, on_st
     computed = errors = 0
     interrupted = False
     dashboard = None
+    auto_chunk = chunk_size is None and bool(spec.fast.get("fast")) and "lockstep" not in spec.fast
     if chunk_size is None:
-        chunk_size = int(spec.fast.get("lockstep", 8)) if spec.fast.get("fast") else 1
+        chunk_size = int(spec.fast.get("lockstep", LOCKSTEP_DEFAULT)) if spec.fast.get("fast") else 1
     if chunk_size > 1:  # lockstep batches share one perception pipeline: keep runs of one detector together
         todo.sort(key=lambda r: (str(r.options.get("detector")), str(r.options.get("models_dir")), r.index))
     cluster = None
@@ -261,6 +270,8 @@ def _run_sweep(spec, out: Path, *, scheduler, workers, chunk_size, client, on_st
         if on_start:
             on_start({"planned": len(runs), "todo": len(todo), "reused": reused, "dashboard": dashboard,
                       "scheduler": scheduler or ("local" if todo else None), "workers": n_workers or 0})
+        if todo and auto_chunk:  # the default batch, but never fewer tasks than workers
+            chunk_size = max(1, min(chunk_size, -(-len(todo) // max(1, n_workers or workers or os.cpu_count() or 1))))
         if todo:
             futures = [client.submit(execute_runs, [r.to_dict() for r in ch], key=f"sweep-{ch[0].run_id}-{len(ch)}",
                                      pure=False, retries=2)
