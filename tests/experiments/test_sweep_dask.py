@@ -15,7 +15,7 @@ from sourceseek.experiments.sweep_run import read_rows, run_sweep
 from sourceseek.experiments.sweep_spec import build_spec, plan_runs
 
 # timing columns differ between identical runs; everything else must not
-_TIMING = ("run_wall_s", "wall_time_s", "controller_wall_s", "loop_frames_per_s", "mean_ms_per_frame")
+_TIMING = ("run_wall_s", "wall_time_s", "controller_wall_s", "loop_frames_per_s", "mean_ms_per_frame", "task_cpu_s")
 
 
 def _spec(n_starts=6, seed=3, **axes):
