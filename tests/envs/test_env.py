@@ -128,3 +128,24 @@ def test_example_script_runs():
     out = subprocess.run([sys.executable, str(ROOT / "examples" / "gym_hybrid_policy.py"), "--episodes", "1"],
                          capture_output=True, text=True, timeout=120, check=True).stdout
     assert "HybridESPolicy" in out and "reached=True" in out
+
+
+def test_a_motion_blurred_camera_frame_is_taken_at_mid_exposure():
+    # the env's camera, like the loop's: the frame after a step shows the robot streaked along the velocity it
+    # moved with, labelled at mid-exposure (Camera.label_delay_s = 4 ms before the frame); clean: no change
+    from sourceseek.world import Camera
+
+    sc = paper_scenario()
+    blurred = sc.replace(degrade=sc.degrade.with_text("motion_blur=8ms"))
+    u = np.array([300.0, 120.0])
+    for scen, delay in ((sc, 0.0), (blurred, 0.004)):
+        env = SourceSeekEnv(scenario=scen, observation="image", position_source="exact", camera_rate_hz=50.0)
+        env.reset(seed=3)
+        for _ in range(20):  # 20 ms: the next frame is taken after the 20th step
+            obs, *_ = env.step(u)
+        p = env.unwrapped._p if hasattr(env, "unwrapped") else env._p
+        cam = Camera.from_scenario(scen, scale=2, seed=env._seed_camera)
+        want = cam.render(p - u * delay, 1, velocity_px_s=u if delay else None)
+        np.testing.assert_array_equal(obs["image"], want)
+        if delay:  # the streak is the one of the robot's velocity, not of the seeded default direction
+            assert not np.array_equal(obs["image"], cam.render(p, 1))

@@ -157,17 +157,23 @@ class SourceSeekEnv(gym.Env):
             self._camera_seed = self._seed_camera
         return self._camera
 
-    def _render_at(self, p) -> np.ndarray:
+    def _render_at(self, p, velocity_px_s=None) -> np.ndarray:
         cam = self._cam()
         if not self.scenario.map.contains(p):  # the robot is out of the camera's view
             return cam.render(None, self._frame)
-        return cam.render(p, self._frame)
+        return cam.render(p, self._frame, velocity_px_s=velocity_px_s)
 
     def _camera_frame(self) -> None:
-        """A camera frame: refresh the image (if observed) and the position estimate."""
+        """A camera frame: refresh the image (if observed) and the position estimate. With a
+        motion-blurred camera (``Camera.label_delay_s`` = d > 0) the frame shows the robot streaked along
+        its velocity (the last action) over the exposure that ends now, its label is the mid-exposure
+        position p - u d, and a detector's estimate, d old, is dead-reckoned to now (+ u d), as in
+        :mod:`sourceseek.control.measurement`."""
         needs_image = self.observation_mode != "position" or self._detector is not None
+        d = self._cam().label_delay_s if needs_image else 0.0
+        label, v = (self._p, None) if d == 0.0 else (self._p - self._u * d, self._u)
         if needs_image:
-            self._image = self._render_at(self._p)
+            self._image = self._render_at(label, v)
         self._counters["frames"] += 1
         if self.position_source == "exact":
             self._phat = self._p.copy()
@@ -175,8 +181,10 @@ class SourceSeekEnv(gym.Env):
             self._phat = self._p + self._rng_noise.normal(0.0, self.noise_px, 2)
         else:
             est = None
-            if self.scenario.map.contains(self._p):
+            if self.scenario.map.contains(label):
                 est = self._detector.estimate(self._image).position_px
+                if est is not None and d > 0.0:
+                    est = np.asarray(est, dtype=float) + self._u * d
             else:  # the dither carried the robot over the map edge: no image of it
                 self._counters["frames_out_of_view"] += 1
             if est is None:
@@ -221,6 +229,7 @@ class SourceSeekEnv(gym.Env):
         else:
             start = self.scenario.robot.start
         self._p = np.array(start, dtype=float)
+        self._u = np.zeros(2)  # the velocity of the last step (px/s): at rest before the first
         self._phat = self._p.copy()
         self._t, self._k, self._frame, self._next_frame_t = 0.0, 0, 0, 0.0
         self._counters = {"frames": 0, "frames_without_estimate": 0, "frames_out_of_view": 0, "actions_clipped": 0}
@@ -245,6 +254,7 @@ class SourceSeekEnv(gym.Env):
         j0 = self._J(self._p)
         h = min(self.dt, self.t_final - self._t)
         self._p = self._p + u * h
+        self._u = u
         self._phat = self._phat + u * h  # dead reckoning: the robot knows the velocity it commanded
         self._k += 1
         self._t = self._k * self.dt if h == self.dt else self.t_final
