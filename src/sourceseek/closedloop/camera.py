@@ -18,7 +18,7 @@ mode, gate radius, odometry error, latency) is its own override. A frame with no
 the gate rejects, keeps the previous (held or dead-reckoned) estimate and is counted.
 
 Everything is in map pixels; the controller's own conversion to units lives in
-:mod:`sourceseek.closedloop.simulate`.
+:mod:`sourceseek.closedloop.adapter`.
 """
 
 from __future__ import annotations
