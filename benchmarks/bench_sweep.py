@@ -1,7 +1,7 @@
 """Sweep throughput: runs/hour of paper-length runs on 2 workers, against `sourceseek run` in a shell loop.
 
-    python benchmarks/bench_sweep.py            # the headline table (about 6 min on the idle 2-core machine)
-    python benchmarks/bench_sweep.py --quick    # the same table from fewer runs (about 2 min)
+    python benchmarks/bench_sweep.py            # the headline table (expected about 6 min on the idle 2-core machine)
+    python benchmarks/bench_sweep.py --quick    # the same table from fewer runs (27 min at load 6-8 on 2 cores)
 
 One invocation, one process tree, so that every ratio compares like with like on the same CPU:
 
@@ -174,7 +174,7 @@ def fmt(v, spec=".2f"):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer runs (about 2 min idle): the same table")
+    ap.add_argument("--quick", action="store_true", help="fewer runs: the same table")
     ap.add_argument("--runs", type=int, help="paper-length runs of the headline sweep (default 256; quick 64)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_sweep"))
     a = ap.parse_args(argv)
