@@ -729,6 +729,37 @@ _ARCH = {
 }
 
 
+def _dataset_recipe_text(data_yaml) -> str:
+    """The ``sourceseek dataset`` command that made a dataset, from its ``config.json`` (a model card's
+    data line); the folder's own words when the file is not there any more."""
+    cfg_path = Path(str(data_yaml or "")).parent / "config.json"
+    try:
+        cfg = json.loads(cfg_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return "`sourceseek dataset` (its config.json is not on this machine)"
+    bgs = cfg.get("backgrounds") or []
+    cmd = f"sourceseek dataset --n {cfg.get('n')} --seed {cfg.get('seed')}"
+    if cfg.get("degrade_mix"):
+        cmd += f" --degrade-mix {cfg['degrade_mix']}"
+        from sourceseek.world.camera_levels import TRAIN_LEVEL_GRID, parse_degrade_mix
+
+        mix = parse_degrade_mix(cfg["degrade_mix"])
+        levels = ", ".join(f"{lv:g}" for lv in TRAIN_LEVEL_GRID if lv <= mix.max_level)
+        what = (f"a seeded camera model per image, in the manifest's camera_model column: {100 * mix.p_clean:.0f} % "
+                f"clean, the rest one effect or all of them at a level in {{{levels}}}, sourceseek.world.camera_levels"
+                if mix.is_random else f"camera models {mix.text}, one per image")
+    elif cfg.get("degrade"):
+        cmd += f" --degrade {cfg['degrade']}"
+        what = f"camera model {cfg['degrade']}"
+    else:
+        cmd += " --noise mild" if str(cfg.get("noise", "")).startswith("NoiseRange") else " --noise none"
+        what = "mild random camera noise per image" if "NoiseRange" in str(cfg.get("noise")) else "no camera noise"
+    cmd += f" -b {','.join(bgs)}" if len(bgs) <= 4 else f" -b <all {len(bgs)} shipped backgrounds>"
+    occ = "occlusion bubbles" if cfg.get("occlusion") else "no occlusions"
+    return (f"`{cmd}` ({what}; {occ}; {100 * float(cfg.get('trajectory_fraction', 0)):.0f} % of the positions "
+            "along trajectories)")
+
+
 def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | None = None) -> str:
     """A model card (Markdown) from the model's metadata and, if given, a benchmark result of
     ``benchmarks/bench_detectors.py`` for this kind."""
@@ -768,8 +799,7 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         f"`sourceseek train {kind} --data DATA --out RUN` (ultralytics {info.get('ultralytics')}, torch "
         f"{info.get('torch')}, CPU, offline, `plots=False`, `amp=False`, `pretrained=False`).",
         f"Data: `{info.get('dataset')}` — {info.get('n_train_images')} training images made with "
-        "`sourceseek dataset --n 2500 --seed 0 --noise mild -b <all 10 shipped backgrounds>` (clean scenes, no "
-        "occlusions, mild random camera noise per image; 30 % of the positions along trajectories).",
+        f"{_dataset_recipe_text(info.get('dataset'))}.",
         f"imgsz {info.get('imgsz')}, batch {info.get('batch')}, epochs {info.get('epochs_done')} "
         f"(wall-time cap {info.get('time_hours')} h), wall time {float(info.get('wall_s', 0)) / 60:.1f} min on "
         f"{info.get('machine')} (shared with other jobs).",
@@ -780,8 +810,9 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         lines += [
             f"Initialised from `{Path(init['weights']).name}` (a local checkpoint, not a hub download), itself "
             f"trained for {ti.get('epochs')} epochs at imgsz {ti.get('imgsz')} (batch {ti.get('batch')}, wall-time "
-            f"cap {ti.get('time')} h); **total budget: {(ti.get('epochs') or 0)} + {info.get('epochs_done')} "
-            "epochs, both phases on the same dataset**.",
+            f"cap {ti.get('time')} h) on `{ti.get('data')}`; **total budget: {(ti.get('epochs') or 0)} + "
+            f"{info.get('epochs_done')} epochs**"
+            + (", both phases on the same dataset." if str(ti.get("data")) == str(info.get("dataset")) else "."),
         ]
     lines += [
         "Augmentation (shared by both detectors, `train_options._AUG`): flips (both axes), HSV jitter, translate 0.1; "
