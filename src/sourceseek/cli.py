@@ -239,6 +239,7 @@ def dataset_cmd(
         "(one effect or all at a random level up to MAX in 0..2, clean with P_CLEAN = 0.25) or choices 'A|B|C' "
         "(e.g. clean|mild|harsh); instead of --degrade and --noise (training data for detectors)"),
     gaussian_std: Optional[float] = typer.Option(None, "--gaussian-std", help="fixed Gaussian noise std (8-bit levels); overrides --noise"),
+    negatives: int = typer.Option(0, "--negatives", help="extra robot-free images (hard negatives, empty labels)"),
     trajectory_fraction: float = typer.Option(0.3, "--trajectory-fraction", help="share of positions along trajectories"),
     trajectory_points: Optional[Path] = typer.Option(None, "--trajectory-points", help=".npy or .csv of (x, y) px points, e.g. from closed-loop runs"),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
@@ -292,7 +293,7 @@ def dataset_cmd(
                                  noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
                                  trajectory_points=pts, scenario=sc, progress=not quiet,
                                  degrade=mix if mix is not None else None if model.is_identity else model,
-                                 force=force)
+                                 force=force, negatives=negatives)
     except (ValueError, OSError) as exc:
         _fail(exc)
     _say(f"dataset {summary.out_dir}: {summary.n_images} images "

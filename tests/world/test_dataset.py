@@ -164,3 +164,29 @@ def test_degrade_mix_refuses_noise(tmp_path):
     with pytest.raises(ScenarioError, match="both set"):
         export_dataset(tmp_path / "z", n=5, degrade=parse_degrade_mix("random"), progress=False)
     assert not (tmp_path / "z").exists()
+
+
+def test_negatives_are_robot_free_and_leave_the_positives_unchanged(tmp_path):
+    """Hard negatives: empty label files, no robot in the image (it equals the robot-free render), NaN
+    positions in the manifest; the first n images are byte-identical to an export without them."""
+    from sourceseek.world.camera_levels import parse_degrade_mix
+    from sourceseek.world.camera_model import parse_degrade
+
+    kw = dict(n=12, backgrounds=["grassland", "ocean2"], noise=None, seed=3, progress=False,
+              degrade=parse_degrade_mix("random"))
+    export_dataset(tmp_path / "a", **kw)
+    s = export_dataset(tmp_path / "b", negatives=6, **kw)
+    assert s.n_images == 18
+    rows = read_manifest(tmp_path / "b")
+    pos = read_manifest(tmp_path / "a")
+    for r0, r1 in zip(pos, rows[:12]):
+        assert (tmp_path / "a" / r0["file"]).read_bytes() == (tmp_path / "b" / r1["file"]).read_bytes()
+    for r in rows[12:]:
+        assert r["position_kind"] == "none" and np.isnan(r["x_px"]) and np.isnan(r["y_px"])
+        assert (tmp_path / "b" / r["label_file"]).read_text() == ""
+        model = parse_degrade(r["camera_model"])
+        cam = Camera(SC, background=r["background"], scale=2, seed=3, degrade=None if model.is_identity else model)
+        got = np.asarray(Image.open(tmp_path / "b" / r["file"]).convert("RGB"))
+        assert np.array_equal(got, cam.render(None, r["frame_index"]))
+    with pytest.raises(ScenarioError, match="robot-free"):
+        export_dataset(tmp_path / "c", negatives=-1, **kw)

@@ -154,7 +154,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
                    trajectory_fraction: float = 0.3, trajectory_points=None,
                    splits: Sequence[float] = (0.8, 0.1, 0.1), scenario: Scenario | None = None,
                    progress: bool = True, frame_index_range: int = 100_000, degrade=None,
-                   force: bool = False) -> DatasetSummary:
+                   force: bool = False, negatives: int = 0) -> DatasetSummary:
     """Write a YOLO-format dataset of ``n`` rendered frames (see the module doc for the layout).
 
     backgrounds: shipped names and/or image paths, cycled over the images in a seeded random
@@ -172,6 +172,10 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
       per image, e.g. random effects and levels for training), or None. Not combinable with
       ``noise`` (pass ``noise=None``). The manifest's ``camera_model`` column gives each image's.
     force: write into a folder holding files the export does not write (see :func:`sourceseek.io.output_folder`).
+    negatives: extra images without the robot (hard negatives: the scene, its backgrounds and camera
+      models, nothing to find), with empty label files; indices n .. n + negatives - 1, their own
+      seeded plan (the first n images are the same as without them). Manifest: position NaN,
+      ``position_kind`` "none".
 
     Every option is checked (positions planned, memory and disk estimated) before anything is
     written; the folder is claimed for the export (locked) and ``data.yaml`` is written last.
@@ -180,6 +184,10 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         raise ScenarioError("n", f"the number of images must be a positive integer, got {n!r}",
                             "ask for at least one image, e.g. --n 2000")
     n = int(n)
+    if isinstance(negatives, bool) or not isinstance(negatives, (int, np.integer)) or negatives < 0:
+        raise ScenarioError("negatives", f"the number of robot-free images must be an integer >= 0, got {negatives!r}",
+                            "ask for e.g. --negatives 300 (or 0)")
+    negatives = int(negatives)
     splits = _check_splits(splits)
     scenario = paper_scenario() if scenario is None else scenario
     bgs = list(PAPER_BACKGROUNDS if backgrounds is None else backgrounds)
@@ -207,7 +215,8 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     # cameras (validates every background before anything is written)
     cams = [Camera(scenario, background=b, scale=scale, occlusion=occlusion, noise=None, seed=seed, degrade=degrade)
             for b in bgs]
-    mix_of = mix.plan(n, seed) if mix is not None else None
+    mix_of = (mix.plan(n, seed) + mix.plan(negatives, seed + 0x4E6) if negatives else mix.plan(n, seed)) \
+        if mix is not None else None
     mix_models = {t: parse_degrade(t, field_name="degrade_mix") for t in sorted(set(mix_of or ()))}
     bg_names = [c.background_name for c in cams]
     shape = cams[0].image_shape
@@ -221,6 +230,7 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         "trajectory_points": None if trajectory_points is None else
         float(np.asarray(trajectory_points, dtype=float).sum()),
         "splits": list(splits),
+        **({"negatives": negatives} if negatives else {}),
         **({} if degrade is None else {"degrade": degrade.to_text()}),
         **({} if mix is None else {"degrade_mix": mix.text}),
         "scene": {**{k: v for k, v in scenario.to_dict().items() if k in ("map", "obstacle", "source")},
@@ -229,11 +239,11 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     # ---- every option is checked before anything is written: a refused call leaves the folder as it was
     if progress and n >= 100_000:
         print(f"dataset: planning {n:,} positions ...", file=sys.stderr, flush=True)
-    check_memory("n", n * _ROW_BYTES, f"the manifest of {n:,} images", "lower n, or export in several folders")
+    check_memory("n", (n + negatives) * _ROW_BYTES, f"the manifest of {n:,} images", "lower n, or export in several folders")
     positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
                                         trajectory_points=trajectory_points)
     png = len(_png_bytes(cams[0].render((float(positions[0, 0]), float(positions[0, 1])), 0)))
-    check_disk("n", out, n * (png + 600), f"{n:,} images of about {png / 1024:.0f} KB",
+    check_disk("n", out, (n + negatives) * (png + 600), f"{n:,} images of about {png / 1024:.0f} KB",
                "lower n or free disk space")
     cfg_path = out / "config.json"
     if cfg_path.is_file():
@@ -253,8 +263,20 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         return _render_all(out, n=n, cams=cams, bg_names=bg_names, shape=shape, box_wh=(box_w, box_h),
                            scenario=scenario, positions=positions, kinds=kinds, splits=splits, noise=noise,
                            seed=seed, frame_index_range=frame_index_range, progress=progress,
-                           mix_of=mix_of, mix_models=mix_models, occlusion=occlusion)
+                           mix_of=mix_of, mix_models=mix_models, occlusion=occlusion, negatives=negatives)
 
+
+@dataclass(frozen=True)
+class _NoRobotComplexity:  # the complexity columns of a robot-free image
+    n_bubbles: int = 0
+    occluded_fraction: float = math.nan
+    texture_energy_local: float = math.nan
+    texture_energy_global: float = math.nan
+    robot_contrast: float = math.nan
+    score: float = math.nan
+
+
+_NO_COMPLEXITY = _NoRobotComplexity()
 
 DATASET_OUTPUTS = ("images", "labels", "manifest.csv", "data.yaml", "config.json")
 """Everything :func:`export_dataset` writes; ``data.yaml`` goes last (the completeness marker)."""
@@ -262,13 +284,22 @@ _ROW_BYTES = 3000  # memory per manifest row while the export runs (30 formatted
 
 
 def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positions, kinds, splits, noise, seed,
-                frame_index_range, progress, mix_of=None, mix_models=None, occlusion=None) -> "DatasetSummary":
+                frame_index_range, progress, mix_of=None, mix_models=None, occlusion=None,
+                negatives=0) -> "DatasetSummary":
     box_w, box_h = box_wh
     W, H = scenario.map.width, scenario.map.height
     plan_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xDA7A])
     split_of = _split_of(n, splits, plan_rng)
     bg_of = plan_rng.permutation(np.arange(n) % len(cams))
     frame_of = plan_rng.integers(0, max(1, int(frame_index_range)), n)
+    if negatives:  # robot-free images: their own plan, so that the first n images do not change
+        neg_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x4E6A])
+        split_of = np.concatenate([split_of, _split_of(negatives, splits, neg_rng)])
+        bg_of = np.concatenate([bg_of, neg_rng.permutation(np.arange(negatives) % len(cams))])
+        frame_of = np.concatenate([frame_of, neg_rng.integers(0, max(1, int(frame_index_range)), negatives)])
+        positions = np.concatenate([positions, np.full((negatives, 2), np.nan)])
+        kinds = np.concatenate([np.asarray(kinds, dtype=object), np.array(["none"] * negatives, dtype=object)])
+    n_pos, n = n, n + negatives
     noise_rng_plan = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9015])
     if isinstance(noise, NoiseRange):
         noise_of = [noise.sample(noise_rng_plan) for _ in range(n)]
@@ -314,9 +345,12 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
             img_rel = f"images/{split}/{name}.png"
             lab_rel = f"labels/{split}/{name}.txt"
             img_path, lab_path = out / img_rel, out / lab_rel
-            label = f"0 {p[0] / W:.12f} {p[1] / H:.12f} {box_w / W:.12f} {box_h / H:.12f}\n"
+            robot = i < n_pos
+            if not robot:
+                p = None
+            label = f"0 {p[0] / W:.12f} {p[1] / H:.12f} {box_w / W:.12f} {box_h / H:.12f}\n" if robot else ""
             clean = cam.render(p, fi, disturbed=False)
-            cx = frame_complexity(cam, p, fi, noise=nz, clean_image=clean)
+            cx = frame_complexity(cam, p, fi, noise=nz, clean_image=clean) if robot else _NO_COMPLEXITY
             done = (img_path.exists() and lab_path.exists() and _valid_png(img_path, shape)
                     and lab_path.read_text(encoding="utf-8") == label)
             if done:
@@ -333,7 +367,7 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
             occ = cam.occlusion
             rows[i] = ({
                 "index": i, "file": img_rel, "label_file": lab_rel, "split": split,
-                "x_px": _fmt(p[0]), "y_px": _fmt(p[1]), "box_w_px": _fmt(box_w), "box_h_px": _fmt(box_h),
+                "x_px": _fmt(p[0] if robot else math.nan), "y_px": _fmt(p[1] if robot else math.nan), "box_w_px": _fmt(box_w), "box_h_px": _fmt(box_h),
                 "position_kind": str(kinds[i]), "background": bg_names[int(bg_of[i])], "scale": cam.scale,
                 "image_width": shape[1], "image_height": shape[0], "frame_index": fi,
                 "noise_gaussian_std": _fmt(nz.gaussian_std), "noise_salt_pepper": _fmt(nz.salt_pepper),
