@@ -166,12 +166,12 @@ def _shipped_eca_path():
 @needs_detectors
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the paper's behaviour is not reproduced by the detectors shipped on 2026-12-15 (session 2): fine-tuned on "
-    "the same degraded mixture, RT-DETR is the more accurate detector (clean grassland 0.093 vs 0.120 px) but, at "
-    "its calibrated score threshold (0.868, set by false boxes on robot-free textures), it misses more degraded "
-    "frames than YOLOv10 (24 % vs 21 % of the ECA's degraded frames), so the benefit-against-cost labels choose "
-    "it on 1.4 % of the frames and the shipped ECA routes none (perception/models/eca.md). Remove this marker "
-    "when a retrained pair passes."))
+    "the paper's behaviour is not reproduced by the detectors shipped on 2026-12-15 (session 2): trained on the "
+    "same degraded mixture, RT-DETR is the more accurate detector (clean ECA frames 0.119 vs 0.136 px RMSE) but, "
+    "at its calibrated score threshold (0.868, set by false boxes on robot-free frames), it misses more degraded "
+    "frames than YOLOv10 (24.2 % vs 20.6 % of the ECA's degraded frames), so the benefit-against-cost labels "
+    "choose it on 1.9 % of the frames and the shipped ECA routes none (perception/models/eca.md). Remove this "
+    "marker when a retrained pair passes."))
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     """Easy: clean frames on the paper's backgrounds. Hard: every camera effect at level 1.5 (between the
     mild and harsh presets), where YOLOv10 misses (checked on the same frames). The ECA must keep almost every
