@@ -7,7 +7,7 @@ the same data, the same augmentations (``train_options._AUG``) and, in phases 2 
    (YOLOv10n 23 epochs / 0.42 h cap, RT-DETR-tiny 14 epochs / 0.6 h; the shipped RT-DETR's phase 1 was trained
    at 128 x 128 stretched, today's recipe letterboxes it as in phases 2 and 3);
 2. ``data/det_mix``: 3,000 frames, a seeded camera model per frame (``--degrade-mix random``: 25 % clean, one
-   effect or all of them at a level up to harsh), letterboxed for both (caps 0.5 h / 0.95 h: 18 / 13 epochs here);
+   effect or all of them at a level up to harsh), letterboxed for both (caps 0.5 h / 0.95 h: 18 / 14 epochs here);
 3. (tried, **not shipped**) ``data/det_mix_neg``: the same 3,000 frames plus 600 robot-free hard negatives
    (``--negatives 600``; caps 0.3 h / 0.5 h: 11 / 7 epochs here). It lowered YOLOv10's calibrated threshold
    (0.641 -> 0.423) and its misses, but the lower threshold lets false boxes through on harsh frames (degraded
