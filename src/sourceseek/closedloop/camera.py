@@ -109,6 +109,16 @@ class LoopOptions:
         base.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**base)
 
+    def camera_scenario(self, scenario: Scenario) -> Scenario:
+        """The scenario as the camera sees it: these options' ``background`` and ``occlusion`` (when
+        set) replace the scenario's ``[world]`` ones."""
+        world = scenario.world
+        if self.background is not None:
+            world = replace(world, background=self.background)
+        if self.occlusion is not None:
+            world = replace(world, occlusion=bool(self.occlusion))
+        return replace(scenario, world=world)
+
 
 def make_measurement(scenario: Scenario, options: LoopOptions, *,
                      estimator: Any = None) -> tuple[Measurement | None, Any]:
@@ -141,12 +151,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         options.detector, models_dir=options.models_dir, threads=options.threads,
         map_size_px=(scenario.map.width, scenario.map.height))
     check_map_fits_models(scenario, est, options.detector)
-    world = scenario.world
-    if options.background is not None:
-        world = replace(world, background=options.background)
-    if options.occlusion is not None:
-        world = replace(world, occlusion=bool(options.occlusion))
-    scen = replace(scenario, world=world)
+    scen = options.camera_scenario(scenario)
     cam = Camera.from_scenario(scen, scale=est.render_scale, seed=seed)
     oracle = options.detector == "oracle"
 

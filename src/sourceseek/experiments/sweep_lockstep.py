@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -145,12 +144,7 @@ def run_camera(run, render_scale: float):
 
     sc = Scenario.from_dict(run.scenario, origin=f"run {run.run_id}")
     opts = LoopOptions(**run.options)
-    world = sc.world
-    if opts.background is not None:
-        world = replace(world, background=opts.background)
-    if opts.occlusion is not None:
-        world = replace(world, occlusion=bool(opts.occlusion))
-    scen = replace(sc, world=world)
+    scen = opts.camera_scenario(sc)
     seed = sc.sim.seed if opts.seed is None else int(opts.seed)
     return sc, opts, scen, Camera.from_scenario(scen, scale=render_scale, seed=seed)
 
