@@ -11,7 +11,7 @@ frames are perceived, each an option of the sweep (``[sweep] fast = true``, ``lo
   source, gains, dt, horizon, loop settings, rate; starts, seeds, backgrounds and occlusion may differ)
   are advanced by the **vectorised driver** (:mod:`sourceseek.experiments.sweep_lockstep`, ``vector =
   true``, the default): one numpy state for the B robots, the standard loop's solver rules, frame
-  sampler and measurement per robot. Other runs (random scenes, several obstacles, odometry errors)
+  sampler and measurement per robot, motion blur included. Other runs (random scenes, several obstacles)
   each run in a thread with the scalar controller, and only the inference is shared. Runs in one
   task must share the detector and models.
 - **region of interest** (``roi = true``, the default with ``fast``): YOLOv10 (chosen by the ECA, or
@@ -514,14 +514,11 @@ def execute_fast(runs: Sequence) -> list[dict]:
         if vector:
             from .sweep_lockstep import run_lockstep
 
-            vrows = run_lockstep(rs, perc)
-            if vrows is not None:
-                for r, row in zip(rs, vrows):
-                    row["lockstep_batch"] = len(rs)
-                    row["fast.driver"] = "vector"
-                    out[r.run_id] = row
-                continue
-            perc = LockstepPerception(est, len(rs), roi=roi, int8=int8, roi_px=roi_px)
+            for r, row in zip(rs, run_lockstep(rs, perc)):
+                row["lockstep_batch"] = len(rs)
+                row["fast.driver"] = "vector"
+                out[r.run_id] = row
+            continue
         rows: list = [None] * len(rs)
         errors: list = []
         threads_ = [threading.Thread(target=_fast_run, args=(r, perc, k, rows, errors), daemon=True)

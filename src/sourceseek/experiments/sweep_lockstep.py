@@ -19,6 +19,11 @@ measurement, step for step:
   same frame sampler as the standard loop (``_FrameSampler``: frame clock, gate prior, latency,
   dead-reckoned or held estimate), so gate decisions, latencies and the frame log are the standard
   loop's code;
+- a motion-blurred camera (``Camera.label_delay_s`` = d > 0, the ``mild`` and ``harsh`` presets) as in
+  :func:`~sourceseek.closedloop.camera.make_measurement`: at a frame the robot's velocity u comes from the
+  sampler's own ``velocity(x)`` (u at p_hat and the mode, the standard loop's function), the frame is
+  rendered at the mid-exposure label p - u d streaked along u (out of view when the label is off the map),
+  and the sampler refers the estimate to t - d (the half-exposure delay in the latency path);
 - each robot gets its own :class:`~sourceseek.hybrid.HybridSolution` (the full arc, jump times,
   event times, chattering warning) and its own saturation count, so its summary is computed by the
   same :meth:`ClosedLoopResult.summary` as any run.
@@ -81,12 +86,10 @@ def lockstep_key(run) -> str:
     return json.dumps({"sc": sc, "o": opts, "b": run.baseline, "t": run.t_final}, sort_keys=True, default=str)
 
 
-def run_lockstep(runs: Sequence, perc) -> list[dict] | None:
+def run_lockstep(runs: Sequence, perc) -> list[dict]:
     """Rows of ``runs`` (RunSpecs with one :func:`lockstep_key`), advanced together; ``perc`` is the
     group's :class:`~sourceseek.experiments.sweep_fast.LockstepPerception`. A run whose setup raises
-    becomes an error row; an error inside the shared loop makes every run of the group an error row.
-    None when a run needs what this driver does not implement (a camera with motion blur): run the
-    group with the threaded lockstep instead."""
+    becomes an error row; an error inside the shared loop makes every run of the group an error row."""
     import traceback
 
     from .sweep_rows import params_row
@@ -97,8 +100,6 @@ def run_lockstep(runs: Sequence, perc) -> list[dict] | None:
     for k, run in enumerate(runs):
         try:
             setups.append((k, _setup(run, perc)))
-        except NotVectorised:
-            return None
         except Exception as exc:
             row = params_row(run)
             row.update(status="error", error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}",
@@ -117,11 +118,6 @@ def run_lockstep(runs: Sequence, perc) -> list[dict] | None:
                 row.update(status="error", error=msg, run_wall_s=time.perf_counter() - t_start)
                 rows[k] = row
     return rows  # type: ignore[return-value]
-
-
-class NotVectorised(Exception):
-    """A run of the group needs something the vectorised driver does not implement (the group then runs
-    in the threaded lockstep)."""
 
 
 class _Robot:
@@ -153,30 +149,30 @@ def _setup(run, perc) -> _Robot:
     from ..closedloop.camera import OUT_OF_VIEW
     from ..closedloop.simulate import outward_mu_angle
     from ..control import CallbackMeasurement
-    from ..control.seeker_parts import _FrameSampler
 
     sc, opts, scen, cam = run_camera(run, perc.est.render_scale)
-    if cam.label_delay_s > 0:  # motion blur: the frame's label and render need the robot's velocity
-        raise NotVectorised("a camera with motion blur")
     holder: dict[str, _Robot] = {}
 
     def frame_fn(true_px, t, frame_index):
+        # with motion blur true_px is the mid-exposure label the measurement computed from the velocity the
+        # sampler handed it; the driver rendered the frame at the label it computed the same way (checked)
         rb = holder["r"]
         if not scen.map.contains(true_px):
             return OUT_OF_VIEW
         r, rb.now = rb.now, None
         if r is None:
             raise RuntimeError(f"lockstep: frame {frame_index} of run {run.run_id} was not perceived")
+        if not np.array_equal(r["label_px"], true_px):
+            raise RuntimeError(f"lockstep: frame {frame_index} of run {run.run_id} was rendered at "
+                               f"{tuple(r['label_px'])} px, the measurement asks about {tuple(true_px)} px")
         rb.counts["full" if r["full_frame"] else "roi"] += 1
         return frame_estimate(r, r["render_ms"])
 
     meas = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config,
                                label_delay_s=cam.label_delay_s)
-    dt = float(sc.sim.dt)
-    sampler = _FrameSampler(meas, t0=0.0, dt=dt)
     meas.reset()
     start = sc.robot.start
-    rb = _Robot(scen, opts, cam, meas, sampler, tuple(float(v) for v in start), float(outward_mu_angle(sc, start)))
+    rb = _Robot(scen, opts, cam, meas, None, tuple(float(v) for v in start), float(outward_mu_angle(sc, start)))
     rb.sc_controller = sc  # the scenario as simulate() gets it (the world tables only matter to the camera)
     rb.baseline = run.baseline
     rb.t_final = float(sc.sim.t_final if run.t_final is None else run.t_final)
@@ -187,6 +183,7 @@ def _setup(run, perc) -> _Robot:
 def _advance(robots: list[_Robot], perc) -> list[dict]:
     """The shared solver loop (see the module docstring). Returns per robot the arc and its end."""
     from ..closedloop.simulate import build_controller, scene_events
+    from ..control.seeker_parts import _FrameSampler, velocity_fn
     from ..hybrid.solution import Termination
     from ..limits import check_steps
     from ..units import PX_PER_UNIT, px_to_units
@@ -200,6 +197,12 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
     check_steps(t_end, dt, field="t_final")
     seeker = build_controller(sc, baseline=baseline)
     hds = seeker.build_batch(run0.meas, per_copy_stats=B)
+    # each robot's frame sampler as ExtremumSeeker.build makes it: with motion blur it asks the robot's velocity
+    # at the frame of the same scalar velocity(x) (u at p_hat and the mode), so labels and delays are the standard
+    # loop's; the robots share the controller (one lockstep key), hence one velocity function
+    velocity = velocity_fn(seeker.params, seeker.scalar_V(None), 5, 6, lambda x: int(x[4]))
+    for r in robots:
+        r.sampler = _FrameSampler(r.meas, t0=0.0, dt=dt, velocity=velocity)
     sysb = hds.system
     sets, G, step = sysb.sets, sysb.jump_map, sysb.flow_step
     vsat = hds.stats.v_saturated
@@ -280,21 +283,29 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
         if due:
             reqs = {}
             render_ms = {}
+            labels = {}
             for i in capture:
                 rb = robots[i]
                 s = rb.sampler
                 true_px = np.array((X[i, 0] * PX_PER_UNIT, X[i, 1] * PX_PER_UNIT))
+                vel = None
+                if s.delay > 0.0:  # motion blur: Measurement.frame's mid-exposure label, from the sampler's velocity
+                    ux, uy = s.velocity(X[i].tolist())
+                    vel = np.asarray((ux * PX_PER_UNIT, uy * PX_PER_UNIT), dtype=float).reshape(2)
+                    true_px = true_px - vel * s.delay
                 if not rb.sc.map.contains(true_px):
                     continue
                 tr = time.perf_counter()
-                image = rb.cam.render(true_px, s.k)
+                image = rb.cam.render(true_px, s.k, velocity_px_s=vel)  # streaked along the velocity
                 render_ms[i] = (time.perf_counter() - tr) * 1e3
+                labels[i] = true_px
                 prior = (X[i, 5] * PX_PER_UNIT, X[i, 6] * PX_PER_UNIT)
                 reqs[i] = (image, prior, rb.meas.log.n_frames == 0)
             if reqs:
                 out = perc.perceive(reqs)
                 for i, r in out.items():
                     r["render_ms"] = render_ms[i]
+                    r["label_px"] = labels[i]
                     robots[i].now = r
             for i in due:
                 x = samplers[i](X[i].tolist(), t, int(jj[i]))
