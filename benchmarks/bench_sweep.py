@@ -12,7 +12,8 @@ One invocation, one process tree, so that every ratio compares like with like on
 2. **headline**: ``sourceseek sweep``'s fast loop (vectorised lockstep of 32 runs, ROI 32 px, fp32) on a
    2-worker LocalCluster: the same paper-length run, one renderer seed per run (seed axis):
    runs/hour = runs / the sweep's compute wall (cluster start, model loading and shutdown included),
-   and the ratio to the shell loop; target 10,000 runs/hour;
+   and the ratio to the shell loop; target 10,000 runs/hour; the same runs again with the ECA deciding
+   every 5th frame (``eca_interval = 5``: detectors at 50 Hz, the ECA at 10 Hz, its choice held between);
 3. **accuracy beside it** (the same seeds): the fast loop with full frames (lockstep 32, no ROI) and the
    standard loop (``run_closed_loop`` per run, no lockstep): reach, collisions, time to source, min
    clearance and perception RMSE of every run, matched by seed;
@@ -46,14 +47,19 @@ import numpy as np
 LOCKSTEP = 32
 
 
-def paper_spec(n: int, fast: dict | None, name: str, *, random_starts: int | None = None):
-    """Paper-length runs: the paper's scene from (25, 5) with seeds 0..n-1 (or ``random_starts`` starts)."""
+def paper_spec(n: int, fast: dict | None, name: str, *, random_starts: int | None = None, options: dict | None = None):
+    """Paper-length runs: the paper's scene from (25, 5) with seeds 0..n-1 (or ``random_starts`` starts);
+    ``options``: LoopOptions fields on top of hybrid perception."""
     from sourceseek.experiments.sweep_spec import build_spec
 
     axes = ({"start": {"random": random_starts}} if random_starts else
             {"start": {"values": [[25.0, 5.0]]}, "seed": {"values": list(range(n))}})
-    return build_spec({"sweep": {"name": name, "seed": 0, **(fast or {})}, "options": {"detector": "hybrid"},
-                       "axes": axes})
+    return build_spec({"sweep": {"name": name, "seed": 0, **(fast or {})},
+                       "options": {"detector": "hybrid", **(options or {})}, "axes": axes})
+
+
+ECA_INTERVAL = 5
+"""The ECA-hold row: the ECA re-decides every 5th camera frame (10 Hz at 50 Hz), detectors on every frame."""
 
 
 def sweep_rate(spec, out: Path) -> dict:
@@ -196,7 +202,9 @@ def main(argv=None):
     shells = []
     # the shell loop runs before and after the headline sweep (half each), so that a load that changes
     # during the benchmark weighs on both sides of the ratio
+    options = {"fast_roi32_eca5": {"eca_interval": ECA_INTERVAL}}
     for name, n, extra, rs in (("shell", n_shell, None, None), ("fast_roi32", n_fast, {}, None),
+                               ("fast_roi32_eca5", n_fast, {}, None),
                                ("shell", n_shell, None, None),
                                ("fast_full_frame", n_full, {"roi": False}, None),
                                ("standard", n_std, None, None),
@@ -206,7 +214,8 @@ def main(argv=None):
             shells.append(shell_loop(n, a.out / "shell", f"p{len(shells)}"))
             continue
         print(f"sweep {name}: {n} runs ...", flush=True)
-        spec = paper_spec(n, None if extra is None else {**fast, **extra}, f"bench-{name}", random_starts=rs)
+        spec = paper_spec(n, None if extra is None else {**fast, **extra}, f"bench-{name}", random_starts=rs,
+                          options=options.get(name))
         sweeps[name] = sweep_rate(spec, a.out / name)
     sh = res["shell_loop"] = shell_total(shells)
     for name, s in sweeps.items():
@@ -215,6 +224,7 @@ def main(argv=None):
         s["stats"] = summary_stats(s["rows"])
     head = sweeps["fast_roi32"]["rows"]
     res["accuracy"] = {"fast_roi32 vs standard": compare(head, sweeps["standard"]["rows"]),
+                       f"fast_roi32_eca{ECA_INTERVAL} vs fast_roi32": compare(sweeps["fast_roi32_eca5"]["rows"], head),
                        "fast_roi32 vs fast_full_frame": compare(head, sweeps["fast_full_frame"]["rows"]),
                        "fast_full_frame vs standard": compare(sweeps["fast_full_frame"]["rows"],
                                                               sweeps["standard"]["rows"])}
@@ -237,6 +247,7 @@ def main(argv=None):
           f"{sh['cpu_s_per_run']:.2f} | {sh['runs_per_hour_cpu']:,.0f} | 1.00 | – | "
           f"{sh['reached']}/{sh['runs']} | – | {', '.join(fmt(v, '.3f') for v in sh['time_to_source_s'])} | – | – |")
     labels = {"fast_roi32": f"**sweep, fast loop: vectorised lockstep {LOCKSTEP}, ROI 32 px, fp32**",
+              "fast_roi32_eca5": f"sweep, fast loop, ROI 32 px, ECA every {ECA_INTERVAL} frames (`eca_interval = {ECA_INTERVAL}`)",
               "fast_full_frame": f"sweep, fast loop: vectorised lockstep {LOCKSTEP}, full frame",
               "standard": "sweep, standard loop (`run_closed_loop` per run)",
               "fast_roi32_random_starts": "sweep, fast loop (ROI 32), random starts (lengths differ)"}

@@ -531,6 +531,8 @@ def run_cmd(
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model"),
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx, rtdetr.onnx, "
                                               "eca.onnx (default: the shipped models)"),
+    eca_interval: int = typer.Option(1, "--eca-interval", help="hybrid: camera frames between two ECA decisions "
+                                     "(1 = every frame, the paper's; the chosen detector is held in between)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
     degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
@@ -557,7 +559,7 @@ def run_cmd(
                                                            odometry_heading_error_deg=odometry_heading_error_deg,
                                                            latency_ms=latency_ms),
                                          background=background, occlusion=occlusion,
-                                         seed=seed, threads=threads,
+                                         seed=seed, threads=threads, eca_interval=eca_interval,
                                          models_dir=None if models_dir is None else str(models_dir))
         start_px = _parse_start(start)
         if out is None:

@@ -140,3 +140,41 @@ def test_the_batched_sampled_controller_steps_as_the_scalar_one(between_frames):
     if between_frames == "zoh":
         np.testing.assert_array_equal(Y[:, 5:7], X[:, 5:7])
 
+
+
+def test_eca_interval_holds_the_choice_in_the_fast_loop_as_in_the_standard_loop(monkeypatch):
+    """With an ECA whose output is a hash of the frame (so that the choice changes from frame to frame, and is
+    the same for the same frame in both loops), ``eca_interval = 4`` must give the same runs in the vectorised
+    driver as in the standard loop, and differ from ``eca_interval = 1`` (the hold is real)."""
+    from sourceseek.experiments import sweep_fast
+    from sourceseek.perception import eca as eca_mod
+
+    def hashed(self, frames):
+        frames = np.asarray(frames)
+        frames = frames[None] if frames.ndim == 3 else frames
+        return np.array([float(int(f.astype(np.int64).sum()) % 2) for f in frames])
+
+    monkeypatch.setattr(eca_mod.EcaModel, "prob_rtdetr_batch", hashed)
+    monkeypatch.setattr(sweep_fast, "_CACHE", {})
+    base = {"name": "e", "seed": 3, "t_final": 0.6}
+    axes = {"start": {"random": 2}}
+
+    def rows(fast, interval):
+        sweep = {**base, "fast": True, "lockstep": 2, "roi": False} if fast else base
+        spec = build_spec({"sweep": sweep, "options": {"detector": "hybrid", "eca_interval": interval}, "axes": axes})
+        return execute_runs([r.to_dict() for r in plan_runs(spec)])
+
+    std4, fast4, std1 = rows(False, 4), rows(True, 4), rows(False, 1)
+    assert [r["fast.driver"] for r in fast4] == ["vector"] * 2
+    for a, b, c in zip(std4, fast4, std1):
+        assert a["status"] == b["status"] == c["status"] == "ok", (a.get("error"), b.get("error"))
+        ya, ra = a.get("frames_per_model.yolo", 0), a.get("frames_per_model.rtdetr", 0)
+        assert ya > 0 and ra > 0, "the hashed ECA should split the frames between the detectors"
+        assert (ya, ra) == (b.get("frames_per_model.yolo", 0), b.get("frames_per_model.rtdetr", 0))
+        assert (a["frames"], a["jumps"], a["steps"], a["termination"]) == (b["frames"], b["jumps"], b["steps"],
+                                                                              b["termination"])
+        assert b["final_position_x_px"] == pytest.approx(a["final_position_x_px"], abs=1e-3)
+        assert b["perception_rmse_px"] == pytest.approx(a["perception_rmse_px"], abs=1e-3)
+        # runs of 4 frames share one decision: the split is not the every-frame one
+        assert (ya, ra) != (c.get("frames_per_model.yolo", 0), c.get("frames_per_model.rtdetr", 0))
+        assert a["frames"] - a["frames_out_of_view"] == ya + ra

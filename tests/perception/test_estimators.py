@@ -15,7 +15,8 @@ import pytest
 
 from sourceseek.perception.detections import DetectionResult, Detections
 from sourceseek.perception.eca import EcaError, default_eca_path
-from sourceseek.perception.estimators import (DetectorEstimator, EstimatorError, HybridEstimator, OracleEstimator,
+from sourceseek.perception.estimators import (DetectorEstimator, EcaSchedule, EstimatorError, HybridEstimator,
+                                              OracleEstimator,
                                               detector_model_path, load_estimator)
 
 SHAPE = (120, 200, 3)
@@ -120,6 +121,50 @@ def test_hybrid_routes_by_eca_output_and_falls_back():
     np.testing.assert_allclose(r.position_px, [52, 41])
     assert r.timings_ms["infer"] == pytest.approx(0.4)  # both detectors' time is counted
     assert h.counters["fallback"] == 1
+
+
+class SequenceEca(FixedEca):
+    """An ECA whose outputs follow a sequence, one per call (counts its calls)."""
+
+    def __init__(self, ps):
+        self.ps = list(ps)
+        self.calls = 0
+
+    def prob_rtdetr(self, frame):
+        self.calls += 1
+        return self.ps[(self.calls - 1) % len(self.ps)]
+
+
+def test_eca_schedule_runs_the_eca_every_interval_frames_and_holds_its_choice():
+    yolo = FixedDetector([[10, 10, 14, 12]], [0.9])
+    rtdetr = FixedDetector([[50, 40, 54, 42]], [0.8])
+    eca = SequenceEca([0.9, 0.1, 0.9])  # one output per ECA call
+    h = HybridEstimator(eca, {"yolo": yolo, "rtdetr": rtdetr})
+    sched = EcaSchedule(3)
+    got = [h.estimate(_frame(), schedule=sched) for _ in range(7)]
+    assert eca.calls == 3  # frames 0, 3, 6 of the run
+    # the ECA's outputs on those frames: 0.9 (rtdetr), 0.1 (yolo), 0.9 (rtdetr); held in between
+    assert [r.model for r in got] == ["rtdetr"] * 3 + ["yolo"] * 3 + ["rtdetr"]
+    assert [r.eca_prob_rtdetr for r in got] == [0.9] * 3 + [0.1] * 3 + [0.9]
+    assert (yolo.calls, rtdetr.calls) == (3, 4)  # only the held detector ran on the frames in between
+    # interval 1 (and no schedule) run the ECA on every frame
+    eca1 = SequenceEca([0.9, 0.1])
+    h1 = HybridEstimator(eca1, {"yolo": yolo, "rtdetr": rtdetr})
+    s1 = EcaSchedule(1)
+    assert [h1.estimate(_frame(), schedule=s1).model for _ in range(4)] == ["rtdetr", "yolo"] * 2
+    assert [h1.estimate(_frame()).model for _ in range(2)] == ["rtdetr", "yolo"] and eca1.calls == 6
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "3", None])
+def test_eca_interval_must_be_a_positive_integer(bad):
+    from sourceseek.closedloop.camera import LoopOptions
+    from sourceseek.errors import ConfigError
+
+    with pytest.raises(EstimatorError, match="eca_interval.*Fix"):
+        EcaSchedule(bad)
+    with pytest.raises(ConfigError) as e:
+        LoopOptions(detector="hybrid", eca_interval=bad)
+    assert e.value.field == "loop.eca_interval" and "every frame" in str(e.value)
 
 
 def test_hybrid_rejects_mismatched_eca():

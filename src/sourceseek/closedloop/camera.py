@@ -31,6 +31,7 @@ import numpy as np
 
 from .. import config
 from ..control import CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig, Measurement, NoisyMeasurement
+from ..errors import ConfigError
 from ..limits import check_threads
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
@@ -58,7 +59,9 @@ class LoopOptions:
     scenario's ``[world] occlusion``). seed: renderer/noise seed (default ``sim.seed``). threads:
     onnxruntime intra-op threads. models_dir: a folder with ``yolo.onnx``, ``rtdetr.onnx``,
     ``eca.onnx`` (default: the shipped models). noise_px, dropout_prob, outlier_prob,
-    outlier_px: the "noisy" oracle only.
+    outlier_px: the "noisy" oracle only. eca_interval: "hybrid" only, camera frames between two ECA
+    decisions (1 = every frame, the paper's; k: the ECA runs on a run's first perceived frame and every
+    k-th after it, the detector it chose being used in between; :class:`~sourceseek.perception.EcaSchedule`).
     """
 
     detector: str = config.DETECTOR
@@ -79,9 +82,15 @@ class LoopOptions:
     dropout_prob: float = 0.1
     outlier_prob: float = 0.02
     outlier_px: float = 20.0
+    eca_interval: int = 1
 
     def __post_init__(self):
         config.check_choice(self.detector, DETECTORS, "loop.detector", what="detector")
+        v = self.eca_interval
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or int(v) < 1:
+            raise ConfigError("loop.eca_interval", f"must be an integer >= 1 (camera frames between two ECA "
+                              f"decisions), got {v!r}", "use 1 (every frame, the paper's) or e.g. 5")
+        object.__setattr__(self, "eca_interval", int(v))
         object.__setattr__(self, "camera_rate_hz", config.check_rate_hz(self.camera_rate_hz, "loop.camera_rate_hz"))
         check_threads("loop.threads", self.threads)
         object.__setattr__(self, "_loop", self._resolve_loop())
@@ -162,6 +171,11 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     # A clean camera (no motion blur) has no delay and renders as before.
     delay = cam.label_delay_s
     m: CallbackMeasurement
+    schedule = None
+    if options.detector == "hybrid":  # this run's ECA schedule (every frame unless eca_interval > 1)
+        from ..perception.estimators import EcaSchedule
+
+        schedule = EcaSchedule(options.eca_interval)
 
     def frame_fn(true_px: np.ndarray, t: float, frame_index: int):
         if not scen.map.contains(true_px):
@@ -171,7 +185,12 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         t0 = time.perf_counter()
         image = cam.render(true_px, frame_index, velocity_px_s=m.velocity_px_s if delay > 0 else None)
         t_render = (time.perf_counter() - t0) * 1e3
-        r = est.estimate(image, true_position_px=true_px) if oracle else est.estimate(image)
+        if oracle:
+            r = est.estimate(image, true_position_px=true_px)
+        elif schedule is not None and schedule.interval > 1:
+            r = est.estimate(image, schedule=schedule)
+        else:
+            r = est.estimate(image)
         timings = dict(r.timings_ms)
         timings["render"] = t_render
         compute = float(r.timings_ms.get("total", 0.0))  # ECA + pre + infer + post: the perception's own time

@@ -296,9 +296,12 @@ def _int8_session(det):
 class LockstepPerception:
     """Batches the frames of several runs (threads) and perceives them together (ECA, detectors, ROI)."""
 
-    def __init__(self, estimator, n_runs: int, *, roi: bool, int8: bool = False, roi_px: int = ROI_DEFAULT_PX):
+    def __init__(self, estimator, n_runs: int, *, roi: bool, int8: bool = False, roi_px: int = ROI_DEFAULT_PX,
+                 eca_interval: int = 1):
         self.est = estimator
         self.kind = estimator.kind
+        self.eca_interval = int(eca_interval)
+        self._schedules: dict[int, Any] = {}  # per run slot: its EcaSchedule (hybrid), as make_measurement's
         self.roi = None
         if roi and self.kind in ("yolo", "hybrid"):
             yolo = estimator.detector if self.kind == "yolo" else estimator.detectors["yolo"]
@@ -349,9 +352,26 @@ class LockstepPerception:
         b = len(ids)
         t0 = time.perf_counter()
         if self.kind == "hybrid":
+            from ..perception.estimators import EcaSchedule
+
             eca = self.est.eca
-            probs = np.concatenate([eca.prob_rtdetr_batch(images[k:k + ECA_CHUNK]) for k in range(0, b, ECA_CHUNK)])
-            models = np.where(probs >= self.est.threshold, "rtdetr", "yolo")
+            scheds = []
+            for i in ids:
+                if reqs[i][2] or i not in self._schedules:  # a run's first frame: a new schedule
+                    self._schedules[i] = EcaSchedule(self.eca_interval)
+                scheds.append(self._schedules[i])
+            due = np.array([s.due() for s in scheds], dtype=bool)
+            probs = np.array([s.held[1] if s.held is not None else np.nan for s in scheds])
+            models = np.array([s.held[0] if s.held is not None else "yolo" for s in scheds], dtype=object)
+            idx = np.flatnonzero(due)
+            if len(idx):
+                sub = images[idx]
+                p = np.concatenate([eca.prob_rtdetr_batch(sub[k:k + ECA_CHUNK]) for k in range(0, len(idx), ECA_CHUNK)])
+                for j, k in enumerate(idx):
+                    probs[k] = p[j]
+                    models[k] = "rtdetr" if p[j] >= self.est.threshold else "yolo"
+                    scheds[k].record(models[k], p[j])
+            models = models.astype(str)
             dets = self.est.detectors
         else:
             probs = None
@@ -445,7 +465,7 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
 FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "loop", "between_frames", "background", "occlusion",
                                 "seed", "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
                                 "odometry_heading_error_deg", "latency_ms", "noise_px", "dropout_prob",
-                                "outlier_prob", "outlier_px"})
+                                "outlier_prob", "outlier_px", "eca_interval"})
 
 
 # Scenario sections the fast loop reads as run_closed_loop does; a section added later (e.g. a [loop] table)
@@ -494,7 +514,7 @@ def execute_fast(runs: Sequence) -> list[dict]:
         elif det in FAST_DETECTORS:
             key = (det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
                    bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False)),
-                   int(r.fast.get("roi_px", ROI_DEFAULT_PX)))
+                   int(r.fast.get("roi_px", ROI_DEFAULT_PX)), int(r.options.get("eca_interval", 1)))
             if vector_ok and vectorisable(r):
                 key = key + (lockstep_key(r),)
             groups.setdefault(key, []).append(r)
@@ -503,14 +523,15 @@ def execute_fast(runs: Sequence) -> list[dict]:
     # a vectorised group of one run gains nothing over the threaded lockstep: merge those back
     merged: dict[tuple, list] = {}
     for key, rs in groups.items():
-        vec = len(key) == 7 and len(rs) > 1
-        merged.setdefault(key[:6] + ((key[6],) if vec else (None,)), []).extend(rs)
+        vec = len(key) == 8 and len(rs) > 1
+        merged.setdefault(key[:7] + ((key[7],) if vec else (None,)), []).extend(rs)
     for key, rs in merged.items():
-        (det, models_dir, threads, roi, int8, roi_px), vector = key[:6], key[6] is not None
+        (det, models_dir, threads, roi, int8, roi_px, eca_interval), vector = key[:7], key[7] is not None
         w = float(rs[0].scenario["map"]["width"])
         h = float(rs[0].scenario["map"]["height"])
         est = _estimator(det, models_dir, threads, (w, h))
-        perc = LockstepPerception(est, len(rs), roi=roi, int8=int8, roi_px=roi_px)
+        perc = LockstepPerception(est, len(rs), roi=roi, int8=int8, roi_px=roi_px,
+                                  eca_interval=eca_interval)
         if vector:
             from .sweep_lockstep import run_lockstep
 

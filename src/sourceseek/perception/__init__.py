@@ -19,6 +19,7 @@ _LAZY = {
     "PositionEstimate": "sourceseek.perception.estimators",
     "EstimatorError": "sourceseek.perception.estimators",
     "HybridEstimator": "sourceseek.perception.estimators",
+    "EcaSchedule": "sourceseek.perception.estimators",
     "DetectorEstimator": "sourceseek.perception.estimators",
     "OracleEstimator": "sourceseek.perception.estimators",
     "ESTIMATOR_KINDS": "sourceseek.perception.estimators",

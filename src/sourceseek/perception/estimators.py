@@ -37,6 +37,7 @@ __all__ = [
     "PositionEstimate",
     "DetectorEstimator",
     "HybridEstimator",
+    "EcaSchedule",
     "OracleEstimator",
     "load_estimator",
     "detector_model_path",
@@ -222,6 +223,36 @@ class DetectorEstimator(_Base):
         return out
 
 
+class EcaSchedule:
+    """When the hybrid's ECA runs within one run (one per run; state, not a parameter).
+
+    ``interval``: the ECA runs on the run's first perceived frame and then on every ``interval``-th
+    perceived frame; in between, the detector it chose last is used again and the ECA is skipped. 1 (the
+    default, the paper's) runs it on every frame. The choice depends on the scene's complexity where the
+    robot is (background, camera degradation), which changes on the time scale of the robot's motion, not
+    from frame to frame: at 50 Hz an interval of 5 re-decides 10 times a second. Call :meth:`due` once per
+    perceived frame, then :meth:`record` when it said True."""
+
+    __slots__ = ("interval", "frames", "held")
+
+    def __init__(self, interval: int = 1):
+        if isinstance(interval, bool) or not isinstance(interval, (int, np.integer)) or int(interval) < 1:
+            raise EstimatorError(f"eca_interval: must be an integer >= 1 (camera frames between ECA decisions), "
+                                 f"got {interval!r}. Fix: use 1 (every frame, the paper's) or e.g. 5")
+        self.interval = int(interval)
+        self.frames = 0  # perceived frames so far in this run
+        self.held: tuple[str, float] | None = None  # (model, p_rtdetr) of the last decision
+
+    def due(self) -> bool:
+        """Whether the ECA runs on this frame (counts the frame)."""
+        k = self.frames
+        self.frames += 1
+        return self.held is None or k % self.interval == 0
+
+    def record(self, model: str, p_rtdetr: float) -> None:
+        self.held = (str(model), float(p_rtdetr))
+
+
 class HybridEstimator(_Base):
     """The paper's hybrid perception: ECA -> the detector it picks -> estimate."""
 
@@ -248,12 +279,19 @@ class HybridEstimator(_Base):
         self.fallback_on_miss = bool(fallback_on_miss)
         super().__init__(input_shape=shape, render_scale=detectors["yolo"].render_scale, map_size_px=map_size_px)
 
-    def estimate(self, image: np.ndarray) -> PositionEstimate:
+    def estimate(self, image: np.ndarray, *, schedule: "EcaSchedule | None" = None) -> PositionEstimate:
+        """One frame. ``schedule``: the run's :class:`EcaSchedule` (None: the ECA runs on this frame); on a
+        frame where it is not due the held choice is used and the ECA does not run (``timings_ms["eca"]`` 0)."""
         t0 = time.perf_counter()
         image = self._check(image)
-        p = self.eca.prob_rtdetr(image)
+        if schedule is not None and not schedule.due():
+            model, p = schedule.held
+        else:
+            p = self.eca.prob_rtdetr(image)
+            model = "rtdetr" if p >= self.threshold else "yolo"
+            if schedule is not None:
+                schedule.record(model, p)
         t_eca = (time.perf_counter() - t0) * 1e3
-        model = "rtdetr" if p >= self.threshold else "yolo"
         res = self.detectors[model].detect(image)
         pos, conf, n, off = self._from_result(res, model)
         results = [res]
