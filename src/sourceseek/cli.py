@@ -371,6 +371,9 @@ def train_cmd(
     no_resume: bool = typer.Option(False, "--no-resume", help="Refuse to continue an existing run in --out."),
     ship: bool = typer.Option(False, "--ship", help="Copy the exported model into the package's models/."),
     init: Optional[Path] = typer.Option(None, "--init", help=_train_help("init")),
+    labels: Optional[str] = typer.Option(None, "--labels", help="eca only: frame (each frame's own benefit of "
+                                         "RT-DETR, the default) | condition (its expected benefit over the frame's "
+                                         "camera condition)"),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
     from sourceseek.errors import ConfigError
@@ -388,6 +391,13 @@ def train_cmd(
                                   f"leave it out (it applies to {'yolo and rtdetr' if col else 'eca'} only)")
             if value is not None:
                 fields[name] = value
+        if labels is not None:
+            if kind != "eca":
+                raise ConfigError("--labels", f"is not an option of `sourceseek train {kind}`", "leave it out "
+                                  "(it applies to eca only)")
+            from sourceseek.perception.eca_training import OracleRule
+
+            fields["rule"] = OracleRule(expected_over=labels)
         if no_resume:
             fields["resume"] = False
         if ship:

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sourceseek.perception.eca import ECA_CLASSES, EcaArch, EcaError, EcaModel
-from sourceseek.perception.eca_training import OracleRule, oracle_labels, position_errors_px
+from sourceseek.perception.eca_training import (OracleRule, condition_keys, condition_labels, oracle_labels,
+                                                position_errors_px)
 from sourceseek.perception.estimators import detector_model_path
 
 INF = np.inf
@@ -52,6 +53,42 @@ def test_oracle_rule_validates():
         OracleRule().margin_px()
     with pytest.raises(EcaError, match="shape"):
         oracle_labels(np.zeros(3), np.zeros(4))
+
+
+def test_condition_labels_use_the_expected_benefit_of_the_frames_camera_condition():
+    rule = OracleRule(extra_ms=6.0, expected_over="condition", min_condition_frames=4)  # margin 0.3 px
+    inf = np.inf
+    # noise@2: YOLOv10 misses every other frame, RT-DETR never (mean benefit (2 - 0.1) / 2 ~ 0.95 px > 0.3)
+    ey = [inf, 0.1, inf, 0.1, inf, 0.1] + [0.1, 0.12, 0.1, 0.1] + [inf, 0.1]
+    er = [0.1] * 6 + [0.1, 0.1, 0.1, 0.12] + [0.1, inf]
+    cond = condition_keys(["noise"] * 6 + [""] * 4 + ["haze"] * 2, [2.0] * 6 + [0.0] * 4 + [1.0] * 2, [False] * 12)
+    assert list(cond[[0, 6, 10]]) == ["noise@2", "clean", "haze@1"]
+    labels, table = condition_labels(ey, er, cond, rule)
+    # every noise@2 frame goes to RT-DETR, also those where YOLOv10 found the robot; clean frames never
+    assert labels[:6].tolist() == [1] * 6 and labels[6:10].tolist() == [0] * 4
+    # haze@1 has 2 < 4 frames: per-frame labels (frame 10: YOLOv10 missed; frame 11: RT-DETR missed)
+    assert labels[10:].tolist() == [1, 0]
+    rec = {c["condition"]: c for c in table}
+    assert rec["noise@2"]["label"] == 1 and rec["noise@2"]["mean_benefit_px"] == pytest.approx((1.9 + 0) / 2)
+    assert rec["haze@1"]["label"] is None and rec["clean"]["label"] == 0
+    # per-frame labels of the same errors: only the missed frames
+    assert oracle_labels(ey, er, OracleRule(extra_ms=6.0))[:6].tolist() == [1, 0] * 3
+    # fitted on a subset: frames outside it are labelled by their condition's mean over the subset
+    fit = np.array([1, 3, 5, 0, 6, 7, 8, 9])  # noise@2 frames 1, 3, 5 (found) and 0 (missed): mean 0.475 > 0.3
+    lab2, _ = condition_labels(ey, er, cond, rule, fit_idx=fit)
+    assert lab2[:6].tolist() == [1] * 6
+    fit = np.array([1, 3, 5, 2, 6, 7, 8, 9])[:3].tolist() + [6, 7, 8, 9]  # noise@2 only found frames: 3 < 4
+    lab3, t3 = condition_labels(ey, er, cond, rule, fit_idx=np.array(fit))
+    assert lab3[:6].tolist() == [1, 0] * 3 and {c["condition"]: c for c in t3}["noise@2"]["label"] is None
+
+
+def test_condition_rule_options_are_checked():
+    with pytest.raises(EcaError, match="expected_over.*Fix"):
+        OracleRule(expected_over="scene")
+    with pytest.raises(EcaError, match="min_condition_frames"):
+        OracleRule(expected_over="condition", min_condition_frames=0)
+    with pytest.raises(EcaError, match="3 condition keys for 2 frames"):
+        condition_labels([0.1, 0.1], [0.1, 0.1], ["a", "b", "c"], OracleRule(extra_ms=1.0, expected_over="condition"))
 
 
 def test_position_errors_euclidean_and_misses():
@@ -150,6 +187,14 @@ def test_smoke_train_export_load_resume(tmp_path):
     assert "resume: 24 frames" in joined and "resume: detector estimates" in joined
     assert "resume: checkpoint at epoch 1" in joined
     assert res2.metrics["epochs_done"] == 2 and res2.metrics["steps"] == 4
+    # labels from the expected benefit per camera condition: recorded per condition, stated in the card
+    res3 = train_eca(out=tmp_path / "cond", n_frames=24, epochs=1, batch_size=8, max_steps=1,
+                     backgrounds=["grassland", "ocean2"], models_dir=MODELS_DIR, progress=False, log=logs.append,
+                     rule=OracleRule(expected_over="condition", min_condition_frames=2))
+    conds = res3.metrics["conditions"]
+    assert conds and sum(c["n"] for c in conds) == res3.metrics["n_train"]
+    assert "clean" in {c["condition"] for c in conds}
+    assert "conditions labelled RT-DETR" in res3.card_path.read_text()
 
 
 def _shipped_eca_path():

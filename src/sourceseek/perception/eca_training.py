@@ -50,6 +50,8 @@ __all__ = [
     "EcaTrainResult",
     "EcaTrainOptions",
     "oracle_labels",
+    "condition_labels",
+    "condition_keys",
     "routing_sweep",
     "benefit_px",
     "position_errors_px",
@@ -67,6 +69,8 @@ __all__ = [
 ]
 
 ECA_RENDER_SEED_OFFSET = 7_000_000
+EXPECTED_OVER = ("frame", "condition")
+"""What the label's benefit is averaged over (:attr:`OracleRule.expected_over`)."""
 """Added to ``train_eca``'s seed for the frames it renders, so they never repeat a dataset export's."""
 
 
@@ -81,13 +85,28 @@ class OracleRule:
     px_per_ms: what one millisecond of extra computation is worth, in px of position error.
     extra_ms: RT-DETR's extra time per frame over YOLOv10 (ms); None: measured when labelling.
     RT-DETR iff e_yolo - e_rtdetr > px_per_ms * extra_ms.
+    expected_over: "frame" (the benefit is each frame's own e_yolo - e_rtdetr) or "condition" (its
+    expected value: the mean over the labelling frames of the same camera condition, i.e. degradation,
+    level and occlusion, so that every frame of a condition where RT-DETR is worth its cost on average is
+    labelled RT-DETR, and the per-frame luck of two detectors on one frame makes no label);
+    min_condition_frames: a condition with fewer labelling frames keeps the per-frame labels.
     """
 
     miss_equivalent_px: float = 2.0
     px_per_ms: float = 0.05
     extra_ms: float | None = None
+    expected_over: str = "frame"
+    min_condition_frames: int = 20
 
     def __post_init__(self):
+        if self.expected_over not in EXPECTED_OVER:
+            raise EcaError(f"OracleRule.expected_over: {self.expected_over!r} is not one of {', '.join(EXPECTED_OVER)}. "
+                           f"Fix: 'frame' (each frame's own errors) or 'condition' (the mean over the frames of its "
+                           f"camera condition)")
+        m = self.min_condition_frames
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
+            raise EcaError(f"OracleRule.min_condition_frames: must be an integer >= 1, got {m!r}. Fix: e.g. 20")
+        object.__setattr__(self, "min_condition_frames", int(m))
         for name in ("miss_equivalent_px", "px_per_ms") + (("extra_ms",) if self.extra_ms is not None else ()):
             v = getattr(self, name)
             try:
@@ -113,7 +132,10 @@ class OracleRule:
     def describe(self) -> str:
         ms = f"{self.extra_ms:.2f} ms" if self.extra_ms is not None else "extra_ms (measured)"
         m = f" = {self.margin_px():.3f} px" if self.extra_ms is not None else ""
-        return (f"RT-DETR iff e_yolo - e_rtdetr > {self.px_per_ms:g} px/ms x {ms}{m}, a miss counting as an error "
+        what = ("e_yolo - e_rtdetr" if self.expected_over == "frame" else
+                f"the mean of e_yolo - e_rtdetr over the frame's camera condition (degradation, level, occlusion; "
+                f"conditions with fewer than {self.min_condition_frames} labelling frames: the frame's own)")
+        return (f"RT-DETR iff {what} > {self.px_per_ms:g} px/ms x {ms}{m}, a miss counting as an error "
                 f"of {self.miss_equivalent_px:g} px; otherwise YOLOv10")
 
 
@@ -135,6 +157,43 @@ def oracle_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: Orac
     if ey.shape != er.shape:
         raise EcaError(f"oracle_labels: error arrays differ in shape {ey.shape} vs {er.shape}")
     return (benefit_px(ey, er, rule) > rule.margin_px(extra_ms)).astype(np.int64)
+
+
+def condition_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, conditions: Sequence[str],
+                     rule: OracleRule, *, fit_idx: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """Labels from the *expected* benefit per camera condition (``rule.expected_over == "condition"``).
+
+    ``conditions``: one key per frame (e.g. ``"noise@2"``); the mean benefit of a condition is taken over
+    its frames among ``fit_idx`` (default: all; pass the training split so the held-out frames do not
+    label themselves) and every frame of that condition gets label 1 iff it exceeds ``rule.margin_px()``.
+    A condition with fewer than ``rule.min_condition_frames`` fitting frames keeps per-frame labels.
+    Returns the labels and one record per condition (key, n, mean benefit px, label or None = per frame)."""
+    cond = np.asarray(conditions, dtype=str)
+    b = benefit_px(err_yolo_px, err_rtdetr_px, rule)
+    if cond.shape != b.shape:
+        raise EcaError(f"condition_labels: {cond.shape[0]} condition keys for {b.shape[0]} frames")
+    fit = np.zeros(len(b), dtype=bool)
+    fit[np.arange(len(b)) if fit_idx is None else np.asarray(fit_idx, dtype=int)] = True
+    margin = rule.margin_px()
+    labels = (b > margin).astype(np.int64)  # per frame, kept where a condition has too few frames
+    table = []
+    for key in sorted(set(cond.tolist())):
+        m = cond == key
+        n_fit = int((m & fit).sum())
+        mean = float(b[m & fit].mean()) if n_fit else float("nan")
+        lab = None
+        if n_fit >= rule.min_condition_frames:
+            lab = int(mean > margin)
+            labels[m] = lab
+        table.append({"condition": key, "n": n_fit, "mean_benefit_px": mean, "label": lab})
+    return labels, table
+
+
+def condition_keys(degradation: Sequence[str], level: Sequence[float], occluded: Sequence[bool]) -> np.ndarray:
+    """The camera condition of each frame: ``"clean"``, ``"noise@1.5"``, ``"all@2+occluded"``, ..."""
+    return np.array([f"{d or 'clean'}{'' if not d else f'@{float(lv):g}'}{'+occluded' if o else ''}"
+                     for d, lv, o in zip(degradation, level, occluded)])
 
 
 def benefit_px(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, rule: OracleRule = OracleRule()) -> np.ndarray:
@@ -507,17 +566,21 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     ms_y, ms_r = np.asarray(lab["ms_yolo"], float), np.asarray(lab["ms_rtdetr"], float)
     if rule.extra_ms is None:
         rule = rule.with_extra_ms(float(np.median(ms_r) - np.median(ms_y)))
-    labels = oracle_labels(err_y, err_r, rule)
-    log(f"labels: {rule.describe()}; RT-DETR on {labels.mean():.1%} of the frames "
-        f"({labels[data.noisy].mean() if data.noisy.any() else float('nan'):.1%} of the degraded, "
-        f"{labels[~data.noisy].mean() if (~data.noisy).any() else float('nan'):.1%} of the clean)")
-
     rng = np.random.default_rng(seed + 1)
     order = rng.permutation(n)
     n_val = max(1, int(round(val_fraction * n)))
     val_idx, train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
     if len(train_idx) == 0:
         raise EcaError(f"train_eca: only {n} frames; need more than the validation share")
+    condition_table: list[dict[str, Any]] = []
+    if rule.expected_over == "condition":  # expected benefit per camera condition, fitted on the training split
+        labels, condition_table = condition_labels(err_y, err_r, condition_keys(data.degradation, data.level,
+                                                                                data.occluded), rule, fit_idx=train_idx)
+    else:
+        labels = oracle_labels(err_y, err_r, rule)
+    log(f"labels: {rule.describe()}; RT-DETR on {labels.mean():.1%} of the frames "
+        f"({labels[data.noisy].mean() if data.noisy.any() else float('nan'):.1%} of the degraded, "
+        f"{labels[~data.noisy].mean() if (~data.noisy).any() else float('nan'):.1%} of the clean)")
 
     # 3. train -----------------------------------------------------------------------------
     torch.manual_seed(seed)
@@ -625,6 +688,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
         "threshold_sweep": sweep, "epochs_done": len(history), "steps": steps_done,
         "history": history, "arch": arch.to_dict(), "params": arch.count_params(), "macs": arch.count_macs(),
         "detectors": det_ids, "config": config, "wall_s": prev_wall + time.perf_counter() - t_start,
+        "conditions": condition_table,
         "backgrounds_val": _per_group(pred, yv, data.backgrounds[val_idx]),
         "degradations_val": _per_group(pred, yv, np.where(deg_v == "", "clean", deg_v)),
         "clean_val": _selection_metrics(pred[deg_v == ""], yv[deg_v == ""], ev[deg_v == ""], rv[deg_v == ""])
@@ -732,6 +796,19 @@ def _detector_ids(models_dir: str | Path | None) -> dict[str, str]:
     return ids
 
 
+def _condition_lines(table: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Card lines for condition-expected labels: the conditions labelled RT-DETR and the closest others."""
+    if not table:
+        return []
+    pos = [c for c in table if c["label"] == 1]
+    rest = sorted((c for c in table if c["label"] == 0), key=lambda c: -c["mean_benefit_px"])[:5]
+    fmt = lambda c: f"{c['condition']} ({c['n']} frames, {c['mean_benefit_px']:+.3f} px)"  # noqa: E731
+    return [f"- conditions labelled RT-DETR (expected benefit over the training frames): "
+            f"{', '.join(fmt(c) for c in pos) if pos else 'none'}; closest of the others: "
+            f"{', '.join(fmt(c) for c in rest) if rest else 'none'}; per-frame labels kept for "
+            f"{sum(c['label'] is None for c in table)} conditions with too few frames"]
+
+
 def eca_model_card(metrics: Mapping[str, Any]) -> str:
     """The Markdown model card for a trained ECA."""
     a = metrics["arch"]
@@ -765,6 +842,7 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "- errors: Euclidean distance (px) between each detector's estimate (through the estimator code path) "
         "and the rendered robot position",
         f"- detectors used: {metrics['detectors']}",
+        *_condition_lines(metrics.get("conditions") or []),
         "",
         "## Data",
         f"- {metrics['n_frames']} frames ({metrics['n_train']} train, {metrics['n_val']} held out), "
