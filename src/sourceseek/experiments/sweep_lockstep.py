@@ -61,7 +61,8 @@ def frame_estimate(r: dict, t_render_ms: float):
 
 def vectorisable(run) -> bool:
     """Whether the vectorised driver implements ``run``: one obstacle (the batched controller has one
-    mode), perfect odometry or ZOH, a camera rate > 0 (frames on a shared clock)."""
+    mode) and a camera rate > 0 (frames on a shared clock); any loop preset, odometry error, latency and
+    camera model (motion blur included)."""
     sc = run.scenario
     obstacles = sc.get("obstacle")
     if isinstance(obstacles, list) and len(obstacles) != 1:
