@@ -10,13 +10,14 @@ from sourceseek.experiments.sweep_rows import execute_one
 from sourceseek.experiments.sweep_run import execute_runs
 from sourceseek.experiments.sweep_spec import build_spec, plan_runs
 
-# starts near the source so that the runs reach within the short horizon (robust: 3.05 s and 4.87 s, paper:
-# 6.03 s and 6.92 s, measured); (70, 30) and (80, 40) pass the obstacle's covering: the robust loop switches
-# mode 107 times from (70, 30), the paper loop 10 times from (80, 40), so the jump path is compared too
+# starts near the source so that the runs reach within the short horizon (measured: robust mild 3.05 s and
+# 4.87 s, paper mild 6.03 s and 6.92 s, paper clean 5.01 s and 9.51 s); one start of each case passes the obstacle's
+# covering (mode switches: 107 robust mild from (70, 30), 10 paper mild from (80, 40), 81 paper clean from
+# (74, 42)), so the jump path is compared too
 CASES = {
     "robust-mild": ("robust", "mild", [[82.0, 18.0], [70.0, 30.0]], 5.0),
     "paper-mild": ("paper", "mild", [[82.0, 18.0], [80.0, 40.0]], 7.5),
-    "paper-clean": ("paper", "clean", [[82.0, 18.0], [80.0, 40.0]], 7.5),
+    "paper-clean": ("paper", "clean", [[82.0, 18.0], [74.0, 42.0]], 10.0),
 }
 
 
