@@ -374,6 +374,9 @@ def train_cmd(
     labels: Optional[str] = typer.Option(None, "--labels", help="eca only: frame (each frame's own benefit of "
                                          "RT-DETR, the default) | condition (its expected benefit over the frame's "
                                          "camera condition)"),
+    px_per_ms: Optional[float] = typer.Option(None, "--px-per-ms", help="eca only: what one millisecond of extra "
+                                              "computation is worth in px of position error (default 0.05; the "
+                                              "paper's Table 1 trade RT-DETR vs YOLOv10 is 0.016)"),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
     from sourceseek.errors import ConfigError
@@ -391,13 +394,15 @@ def train_cmd(
                                   f"leave it out (it applies to {'yolo and rtdetr' if col else 'eca'} only)")
             if value is not None:
                 fields[name] = value
-        if labels is not None:
+        rule_fields = {k: v for k, v in (("expected_over", labels), ("px_per_ms", px_per_ms)) if v is not None}
+        if rule_fields:
             if kind != "eca":
-                raise ConfigError("--labels", f"is not an option of `sourceseek train {kind}`", "leave it out "
+                flag = "--labels" if labels is not None else "--px-per-ms"
+                raise ConfigError(flag, f"is not an option of `sourceseek train {kind}`", "leave it out "
                                   "(it applies to eca only)")
             from sourceseek.perception.eca_training import OracleRule
 
-            fields["rule"] = OracleRule(expected_over=labels)
+            fields["rule"] = OracleRule(**rule_fields)
         if no_resume:
             fields["resume"] = False
         if ship:

@@ -248,3 +248,18 @@ def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     est_r = detector_positions("rtdetr", hard[yolo_fail], models_dir=MODELS_DIR)
     assert np.mean(position_errors_px(est_r, truth[yolo_fail]) <= 2.0) > 0.5  # and RT-DETR gets them right
 
+
+
+def test_cli_label_rule_options_are_checked(tmp_path):
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+
+    r = CliRunner().invoke(app, ["train", "yolo", "--data", str(tmp_path), "--out", str(tmp_path / "y"),
+                                 "--px-per-ms", "0.02"])
+    assert r.exit_code != 0 and "--px-per-ms" in r.output and "eca only" in r.output
+    r = CliRunner().invoke(app, ["train", "eca", "--out", str(tmp_path / "e"), "--labels", "scene"])
+    assert r.exit_code != 0 and "expected_over" in r.output and "condition" in r.output
+    r = CliRunner().invoke(app, ["train", "eca", "--out", str(tmp_path / "e"), "--px-per-ms", "-1"])
+    assert r.exit_code != 0 and "px_per_ms" in r.output
+    assert not (tmp_path / "e").exists()  # checked before the output folder is claimed
