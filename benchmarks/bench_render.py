@@ -10,7 +10,9 @@
    renderer and for the same sprite snapped to the nearest render pixel.
 5. The camera model (``--degrade``): frames/s at scale 2 for each effect, the presets and
    everything on, interleaved in chunks with the clean ``Camera.render`` baseline (the ratio is
-   robust to the machine's load; wall and process CPU time both reported).
+   robust to the machine's load; wall and process CPU time both reported); ``harsh`` and
+   everything on also through ``camera_pipeline.py`` as it was before the 2026-12-20 speed-up
+   (commit 50606bd, loaded from git into the same process; frames checked byte-identical).
 6. The camera model's regions: the robot's contrast-to-noise ratio on open ground, in the shadow
    band and in the haze band.
 
@@ -84,6 +86,27 @@ CAMERA_MODEL_VARIANTS = {  # single effects at the harsh preset's levels, then t
 }
 
 
+BEFORE_REV = "50606bd"  # main before the camera model's per-frame speed-up (2026-12-20)
+
+
+def pipeline_before():
+    """``sourceseek.world.camera_pipeline`` as it was at BEFORE_REV, loaded from git into this
+    process (None outside a git checkout that has it), so before and after run interleaved."""
+    import subprocess
+    import types
+
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+    try:
+        src = subprocess.run(["git", "-C", root, "show", f"{BEFORE_REV}:src/sourceseek/world/camera_pipeline.py"],
+                             capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    mod = types.ModuleType("sourceseek.world._camera_pipeline_before")
+    mod.__package__ = "sourceseek.world"
+    exec(compile(src, f"camera_pipeline.py@{BEFORE_REV}", "exec"), mod.__dict__)
+    return mod
+
+
 def interleaved_rates(fns: dict, rounds: int, chunk: int) -> dict:
     """frames/s (wall, CPU) of each ``fn(i)``, run in turns of ``chunk`` frames for ``rounds``
     rounds so that a change in machine load hits them alike."""
@@ -118,6 +141,16 @@ def bench_camera_model(pts, rounds: int) -> None:
         cam.render(pts[0], 0)
         builds[name] = time.perf_counter() - t
         fns[name] = (lambda c: (lambda i: c.render(pts[i % len(pts)], i)))(cam)
+    before = pipeline_before()
+    if before is not None:
+        for name in ("harsh", "ALL (harsh,occlusion=3,texture=cracked_land)"):
+            cam = Camera(SC, background="ocean2", scale=2, seed=1, degrade=parse_degrade(CAMERA_MODEL_VARIANTS[name]))
+            old = before.DegradedRenderer(cam, cam.degrade, cam.seed)
+            old_fn = (lambda c, o: (lambda i: o.render(o.exposure_samples(pts[i % len(pts)], o.default_velocity(i)),
+                                                       i)))(cam, old)
+            for i in range(50):  # the same frames, byte for byte
+                assert np.array_equal(old_fn(i), cam.render(pts[i % len(pts)], i)), (name, i)
+            fns[f"{name}, before ({BEFORE_REV}: the same camera, frames checked equal)"] = old_fn
     res = interleaved_rates(fns, rounds, 100)
     base_wall = res["clean Camera.render (baseline)"][0]
     for name, (wall, cpu) in res.items():

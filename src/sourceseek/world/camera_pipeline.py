@@ -1,7 +1,7 @@
 """The camera model's per-frame pipeline (see :mod:`.camera_model` for the physics and order).
 
-Speed (a frame must cost well under 0.2 ms at scale 2): everything that does not move is done
-once per camera.
+Speed (the target is 0.2 ms a frame at scale 2, everything on): everything that does not move is
+done once per camera.
 
 * The scene affine map: shadow band, contrast, haze (uniform and band), glare and light level
   are all per-pixel affine, ``I' = G(x) * I + O(x)``; G and O are precomputed, applied to the
@@ -15,6 +15,16 @@ once per camera.
   table of normals at a per-frame offset), quantised and JPEG-compressed together (packed side
   by side into one small image: with 4:4:4 chroma JPEG blocks are independent, so this is the
   same as compressing the whole frame).
+
+Per frame (measured 2026-12-20, everything on, ~0.3 ms CPU at scale 2, ``benchmarks/RESULTS.md``)
+the cost is numpy's per-call overhead on small arrays and libjpeg's per-image set-up, so the
+per-frame code keeps the calls few without changing any arithmetic (frames are byte-identical to
+the path before, tests/world/test_camera_speed.py): the exposure samples and their template
+cells in plain Python (:meth:`DegradedRenderer.render_at`), the phase templates cut to their
+non-zero rows and columns, the dirty blocks gathered directly in the layout the JPEG codec takes
+(8 rows x n blocks side by side), the background bands by one ``take``, and JPEG through Pillow's
+codec objects without the file plumbing (:class:`JpegCodec`, ~0.08 ms of the frame, of which
+libjpeg's own encode + decode set-up is most).
 
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
@@ -34,7 +44,6 @@ _M64 = (1 << 64) - 1
 _STREAM_POOL, _STREAM_BLOCKS, _STREAM_Z, _STREAM_PLACE = 0xCA3E01, 0xCA3E02, 0xCA3E03, 0xCA3E04
 _RT_LEN = 1 << 16
 _Z_LEN = 1 << 20
-_JPEG_ROW_BLOCKS = 128
 _MAX_STREAK_SAMPLES = 64
 _STREAK_SPACING = 1.0  # render px between exposure samples (the sprite's edge ramp is 1 render px wide)
 _PHASES = 16  # motion-blur samples are drawn on a 1/16-render-pixel grid (templates, see _streak_templates)
@@ -74,15 +83,92 @@ def jpeg_roundtrip_reference(img: np.ndarray, quality: int) -> np.ndarray:
 
 
 def jpeg_blocks(blocks: np.ndarray, quality: int) -> np.ndarray:
-    """JPEG round trip of (n, 8, 8, 3) uint8 blocks, packed into rows of at most 128 blocks."""
+    """JPEG round trip of (n, 8, 8, 3) uint8 blocks, packed side by side into one 8-row image
+    (with 4:4:4 chroma the blocks are independent: the same pixels as compressing each where it is)."""
     n = len(blocks)
-    c = min(n, _JPEG_ROW_BLOCKS)
-    rows = -(-n // c)
-    if rows * c != n:
-        blocks = np.concatenate([blocks, np.zeros((rows * c - n, 8, 8, 3), np.uint8)])
-    grid = blocks.reshape(rows, c, 8, 8, 3).transpose(0, 2, 1, 3, 4).reshape(rows * 8, c * 8, 3)
-    dec = jpeg_roundtrip(grid, quality)
-    return dec.reshape(rows, 8, c, 8, 3).transpose(0, 2, 1, 3, 4).reshape(rows * c, 8, 8, 3)[:n]
+    grid = np.ascontiguousarray(blocks.transpose(1, 0, 2, 3)).reshape(8, n * 8, 3)
+    return jpeg_codec(quality)(grid).reshape(8, n, 8, 3).transpose(1, 0, 2, 3)
+
+
+class JpegCodec:
+    """The JPEG round trip of :func:`jpeg_roundtrip` (Pillow's libjpeg, ``quality``, 4:4:4) through
+    Pillow's codec objects directly: the encoder configured exactly as ``Image.save`` configures it
+    (its ``encoderconfig``, captured from one ordinary save at this quality) and the decoder that
+    ``Image.frombytes(..., "jpeg")`` uses, without the file and image-object plumbing (~0.05 ms a
+    call less). Built once per quality (:func:`jpeg_codec`); it checks itself against
+    :func:`jpeg_roundtrip` on a test image (noise and smooth ramps) and falls back to that path
+    if the two differ in any pixel or Pillow's private codec API is not there (``fast`` says which)."""
+
+    def __init__(self, quality: int):
+        self.quality = int(quality)
+        self.fast = False
+        try:
+            from PIL import Image
+
+            ref = Image.new("RGB", (8, 8))
+            ref.save(io.BytesIO(), format="JPEG", quality=self.quality, subsampling=0)
+            self._cfg = tuple(ref.encoderconfig)
+            self._core = Image.core
+            rng = np.random.default_rng(0x1BE6)
+            test = np.empty((16, 8 * 40, 3), np.uint8)
+            test[:8] = rng.integers(0, 256, (8, 8 * 40, 3))
+            ramp = np.linspace(0, 255, 8 * 40)
+            test[8:] = np.stack([ramp, ramp[::-1], np.full_like(ramp, 128)], axis=1)[None].astype(np.uint8)
+            test[8:, ::7] = 250
+            self.fast = bool(np.array_equal(self._roundtrip(test), jpeg_roundtrip(test, self.quality)))
+        except Exception:  # noqa: BLE001 -- any failure of the private API: use the ordinary path
+            self.fast = False
+
+    def _roundtrip(self, img: np.ndarray) -> np.ndarray:
+        h, w = img.shape[:2]
+        ext = (0, 0, w, h)
+        core = self._core
+        im = core.new("RGB", (w, h))
+        d = core.raw_decoder("RGB", "RGB")
+        d.setimage(im, ext)
+        if d.decode(img.tobytes())[0] >= 0:
+            raise ValueError("raw decode: not enough image data")
+        e = core.jpeg_encoder("RGB", "RGB", *self._cfg)
+        try:
+            e.setimage(im, ext)
+            chunks = []
+            while True:
+                _, err, data = e.encode(3 * w * h + 4096)
+                chunks.append(data)
+                if err:
+                    break
+            if err < 0:
+                raise OSError(f"JPEG encoder error {err}")
+        finally:
+            e.cleanup()
+        out = core.new("RGB", (w, h))
+        d = core.jpeg_decoder("RGB", "RGB", "")
+        d.setimage(out, ext)
+        st = d.decode(chunks[0] if len(chunks) == 1 else b"".join(chunks))
+        d.cleanup()
+        if st[0] >= 0 or st[1] != 0:
+            raise ValueError("JPEG decode failed")
+        e = core.raw_encoder("RGB", "RGB")
+        e.setimage(out, ext)
+        _, err, data = e.encode(3 * w * h + 16)
+        if err <= 0:
+            raise ValueError("raw encode incomplete")
+        return np.frombuffer(data, np.uint8).reshape(h, w, 3)
+
+    def __call__(self, img: np.ndarray) -> np.ndarray:
+        """The decoded (H, W, 3) uint8 image (read-only when ``fast``)."""
+        return self._roundtrip(img) if self.fast else jpeg_roundtrip(img, self.quality)
+
+
+_CODECS: dict = {}
+
+
+def jpeg_codec(quality: int) -> JpegCodec:
+    """The process-wide :class:`JpegCodec` for ``quality``."""
+    c = _CODECS.get(int(quality))
+    if c is None:
+        c = _CODECS[int(quality)] = JpegCodec(quality)
+    return c
 
 
 def disc_kernel(radius_render_px: float) -> np.ndarray:
@@ -257,18 +343,30 @@ class DegradedRenderer:
                 f = self._noisy(f, z)
             u = self._quantise(f)
             if self.quality is not None:
-                u = jpeg_roundtrip(u, self.quality)
+                u = jpeg_codec(self.quality)(u)
             pool[m] = u.reshape(self.nbh, 8, self.Wp, 3)
         self.pool = pool
         if M > 1:
             self.rtab = np.random.default_rng([self.seed & 0xFFFFFFFF, _STREAM_BLOCKS]).integers(
                 0, M, _RT_LEN + self.nbh).astype(np.intp)
             self.band_ids = np.arange(self.nbh, dtype=np.intp)
+            # the same gather as pool[rtab[o:o + nbh], band_ids], as one take over (realisation, band) rows
+            self._pool_bands = self.pool.reshape(M * self.nbh, 8 * self.Wp * 3)
+            self._rtab_rows = self.rtab * self.nbh
         if self.noise_ab is not None:
             self.z_len = max(_Z_LEN, 4 * self.nb * 192)
             self.ztab = np.random.default_rng([self.seed & 0xFFFFFFFF, _STREAM_Z]).standard_normal(
                 self.z_len + self.Hp * self.Wp * 3, dtype=np.float32)
         self._templates = None
+        self._templates_cut = None
+        self._clamp_cache: dict = {}
+        self._arange = np.arange(0, dtype=np.intp)
+        self._dirty = np.zeros((self.nbh, self.nbw), bool)
+        # the work buffer as (8 rows, block row, block column, 8 columns, 3): a gather over
+        # (block row, block column) gives the blocks side by side, the layout the JPEG codec takes
+        self._work_t = self._work.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
+        self._seed_mix = _splitmix(self.seed & _M64)
+        self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
         # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
         self._sprite_rgb = np.stack(camera.SPRITE_RGB, axis=1).astype(np.float32)  # (3 ch, 3 layers)
 
@@ -379,6 +477,18 @@ class DegradedRenderer:
                                                     .transpose(1, 0, 2, 3, 4)), R)
         return self._templates
 
+    def _cropped_templates(self):
+        """The templates cut to the rows and columns where any phase is non-zero (adding the rest
+        adds exact zeros): a list indexed by qy * Q + qx of (4, h, w) arrays, and the cut (r0, c0)."""
+        if self._templates_cut is None:
+            T, R = self._streak_templates()
+            nz = np.abs(T).max(axis=(0, 1, 2)) > 0
+            rows, cols = np.flatnonzero(nz.any(axis=1)), np.flatnonzero(nz.any(axis=0))
+            r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+            cut = [np.ascontiguousarray(T[qy, qx, :, r0:r1, c0:c1]) for qy in range(_PHASES) for qx in range(_PHASES)]
+            self._templates_cut = (cut, r0, c0, r1 - r0, c1 - c0)
+        return self._templates_cut
+
     def quantised_samples(self, pts: np.ndarray) -> np.ndarray:
         """Where the motion-blur samples are drawn: ``pts`` rounded to the 1/Q-render-pixel phase
         grid (at most 1/(2 Q scale) map px away); a single sample is drawn exactly."""
@@ -388,67 +498,122 @@ class DegradedRenderer:
         X = np.asarray(pts, dtype=np.float64) * s
         return (np.floor(X) + (np.floor((X - np.floor(X)) * _PHASES) + 0.5) / _PHASES) / s
 
-    def _paint_robot(self, F: np.ndarray, pts: np.ndarray):
-        cam = self.cam
-        s = cam.scale
-        r = cam._reach
-        H, W = self.H, self.W
-        j0 = max(0, int(math.floor((pts[:, 0].min() - r) * s)))
-        j1 = min(W, int(math.ceil((pts[:, 0].max() + r) * s)) + 1)
-        i0 = max(0, int(math.floor((pts[:, 1].min() - r) * s)))
-        i1 = min(H, int(math.ceil((pts[:, 1].max() + r) * s)) + 1)
-        if j0 >= j1 or i0 >= i1:
-            return None
+    def _sample_list(self, x: float, y: float, vx: float, vy: float) -> list:
+        """:meth:`exposure_samples` as a list of (x, y) Python floats (the same arithmetic, no arrays)."""
+        T = self.model.motion_blur.exposure_s
+        if T <= 0:
+            return [(x, y)]
+        sx, sy = vx * T, vy * T
+        length = float(np.hypot(sx, sy)) * self.cam.scale
+        if length == 0:
+            return [(x, y)]
+        K = int(min(_MAX_STREAK_SAMPLES, max(2, math.ceil(length / _STREAK_SPACING) + 1)))
+        out = []
+        for k in range(K):
+            u = (k + 0.5) / K - 0.5
+            out.append((x + u * sx, y + u * sy))
+        return out
+
+    def _robot_weights(self, pts: list, i0: int, i1: int, j0: int, j1: int) -> np.ndarray:
+        """The sprite's compositing weights (4, i1 - i0, j1 - j0) on the patch, averaged over the
+        exposure samples ``pts`` (map px); layer 0 is the background's weight."""
         K = len(pts)
         if K == 1:  # exact sub-pixel sprite
-            m = self._sprite_weights(self._xc32[j0:j1], self._yc32[i0:i1], pts[:, 0], pts[:, 1])[0]
-        else:  # the exposure samples from the phase templates, accumulated on the unclipped extent
-            T, R = self._streak_templates()
-            cells = []
-            for x, y in (pts * s).tolist():
-                jx, jy = math.floor(x), math.floor(y)
-                cells.append((jx, jy, min(int((x - jx) * _PHASES), _PHASES - 1),
-                              min(int((y - jy) * _PHASES), _PHASES - 1)))
-            jxs = [c[0] for c in cells]
-            jys = [c[1] for c in cells]
-            bmin, amin = min(jxs), min(jys)
-            a0, b0 = amin - R, bmin - R
-            acc = np.zeros((4, max(jys) - amin + 2 * R + 1, max(jxs) - bmin + 2 * R + 1), np.float32)
-            acc[0] = K
-            n = 2 * R + 1
-            for jx, jy, qx, qy in cells:  # template origin (pixel jy - R) in the accumulator
-                acc[:, jy - amin:jy - amin + n, jx - bmin:jx - bmin + n] += T[qy, qx]
-            # the patch [i0, i1) x [j0, j1) inside the accumulator (which covers it: reach + 1 px)
-            m = acc[:, i0 - a0:i1 - a0, j0 - b0:j1 - b0]
-            m *= np.float32(1.0 / K)
+            return self._sprite_weights(self._xc32[j0:j1], self._yc32[i0:i1], np.array([pts[0][0]]),
+                                        np.array([pts[0][1]]))[0]
+        # the exposure samples from the phase templates, accumulated on the unclipped extent
+        s = self.cam.scale
+        cut, r0, c0, th, tw = self._cropped_templates()
+        R = self._templates[1]
+        cells = []
+        for x, y in pts:
+            x, y = x * s, y * s
+            jx, jy = math.floor(x), math.floor(y)
+            cells.append((jx, jy, min(int((y - jy) * _PHASES), _PHASES - 1) * _PHASES
+                          + min(int((x - jx) * _PHASES), _PHASES - 1)))
+        bmin = min(c[0] for c in cells)
+        amin = min(c[1] for c in cells)
+        acc = np.zeros((4, max(c[1] for c in cells) - amin + 2 * R + 1, max(c[0] for c in cells) - bmin + 2 * R + 1),
+                       np.float32)
+        acc[0] = K
+        for jx, jy, q in cells:  # template origin (pixel jy - R) in the accumulator, cut at (r0, c0)
+            a, b = jy - amin + r0, jx - bmin + c0
+            v = acc[:, a:a + th, b:b + tw]
+            np.add(v, cut[q], out=v)
+        # the patch [i0, i1) x [j0, j1) inside the accumulator (which covers it: reach + 1 px)
+        a0, b0 = amin - R, bmin - R
+        m = acc[:, i0 - a0:i1 - a0, j0 - b0:j1 - b0]
+        m *= np.float32(1.0 / K)
+        return m
+
+    def _patch_bounds(self, pts: list):
+        s = self.cam.scale
+        r = self.cam._reach
+        xs = [p[0] for p in pts]
+        ys = [p[1] for p in pts]
+        j0 = max(0, int(math.floor((min(xs) - r) * s)))
+        j1 = min(self.W, int(math.ceil((max(xs) + r) * s)) + 1)
+        i0 = max(0, int(math.floor((min(ys) - r) * s)))
+        i1 = min(self.H, int(math.ceil((max(ys) + r) * s)) + 1)
+        return i0, i1, j0, j1
+
+    def _paint_robot(self, F: np.ndarray, pts):
+        """Composite the (motion-blurred) robot into the pre-sensor frame F; returns the rectangle
+        (i0, i1, j0, j1) of F that changed, or None.
+
+        The patch is the scene composited with the sprite (weights from :meth:`_robot_weights`),
+        affine-mapped; with defocus the frame differs from the blurred static layer within the
+        kernel radius of the patch, and that window is re-blurred from the scene around it
+        (:meth:`SeparableKernel.apply_small`)."""
+        if isinstance(pts, np.ndarray):
+            pts = [tuple(p) for p in pts.tolist()]
+        i0, i1, j0, j1 = self._patch_bounds(pts)
+        if j0 >= j1 or i0 >= i1:
+            return None
+        m = self._robot_weights(pts, i0, i1, j0, j1)
         base = self.scene[i0:i1, j0:j1]
+        kr = self.kr
         hw = m.shape[1] * m.shape[2]
         patch = base * m[0][..., None]
         patch += (self._sprite_rgb @ m[1:].reshape(3, hw)).T.reshape(base.shape)
         if not self.identity_affine:
             patch *= self.G[i0:i1, j0:j1]
             patch += self.O[i0:i1, j0:j1]
-        kr = self.kr
         if kr == 0:
             F[i0:i1, j0:j1] = patch
             return i0, i1, j0, j1
         # the blurred frame differs from the blurred static layer within kr of the patch; that
         # output needs the scene within 2 kr (edge-replicated beyond the image, as for the static layer)
+        H, W = self.H, self.W
         oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
         wi0, wi1, wj0, wj1 = oi0 - kr, oi1 + kr, oj0 - kr, oj1 + kr
         ci0, ci1, cj0, cj1 = max(0, wi0), min(H, wi1), max(0, wj0), min(W, wj1)
         win = self.scene_aff[ci0:ci1, cj0:cj1].copy()
         win[i0 - ci0:i1 - ci0, j0 - cj0:j1 - cj0] = patch
         if (ci0, ci1, cj0, cj1) != (wi0, wi1, wj0, wj1):  # edge replication beyond the image ('nearest')
-            rows = np.clip(np.arange(wi0, wi1), 0, H - 1) - ci0
-            cols = np.clip(np.arange(wj0, wj1), 0, W - 1) - cj0
-            win = win[rows[:, None], cols[None, :]]
+            win = self._replicate_edges(win, wi0, wi1, wj0, wj1, ci0, cj0)
         F[oi0:oi1, oj0:oj1] = self.kernel.apply_small(win)
         return oi0, oi1, oj0, oj1
 
+    def _replicate_edges(self, win: np.ndarray, wi0: int, wi1: int, wj0: int, wj1: int, ci0: int, cj0: int):
+        """The window [wi0, wi1) x [wj0, wj1) from its part inside the image (``win``, origin (ci0,
+        cj0)), the rows and columns beyond the image copied from the edge ('nearest')."""
+        return win.take(self._clamped(wi0, wi1, self.H, ci0), axis=0).take(self._clamped(wj0, wj1, self.W, cj0), axis=1)
+
+    def _clamped(self, a0: int, a1: int, n: int, c0: int) -> np.ndarray:
+        """Indices a0..a1-1 clamped to [0, n), minus c0 (a window's edge replication; cached)."""
+        key = (a0, a1, n, c0)
+        ix = self._clamp_cache.get(key)
+        if ix is None:
+            if len(self._clamp_cache) > 4096:
+                self._clamp_cache.clear()
+            ix = self._clamp_cache[key] = np.clip(np.arange(a0, a1), 0, n - 1) - c0
+        return ix
+
     # ------------------------------------------------------------------ frame
     def _bubbles(self, F: np.ndarray, bubbles) -> list:
-        """Composite the bubbles onto F; their alphas are computed in one batch over boxes of a common size."""
+        """Composite the bubbles onto F; their alphas are computed in one batch over boxes of a
+        common size. Returns the boxes (i0, i1, j0, j1) they changed."""
         s = self.cam.scale
         boxes = []
         for b in bubbles:
@@ -466,9 +631,7 @@ class DegradedRenderer:
         if wm > len(self._xe) - self.W or hm > len(self._ye) - self.H:  # (a bubble larger than planned for)
             self._xe = (np.arange(self.W + wm) + 0.5).astype(np.float32) / np.float32(s)
             self._ye = (np.arange(self.H + hm) + 0.5).astype(np.float32) / np.float32(s)
-        # boxes near the edge are shorter: their coordinates run on beyond the image
-        xs = np.stack([self._xe[j0:j0 + wm] for _, _, j0, _, _ in boxes])
-        ys = np.stack([self._ye[i0:i0 + hm] for i0, _, _, _, _ in boxes])
+        xs, ys = self._box_coordinates(boxes, hm, wm)
         par = np.array([(b.x, b.y, -b.opacity * s, b.opacity * (0.5 + b.radius * s), b.opacity)
                         for *_, b in boxes], np.float32).T
         xs -= par[0][:, None]
@@ -492,10 +655,19 @@ class DegradedRenderer:
             rects.append((i0, i1, j0, j1))
         return rects
 
-    def pre_noise(self, pts: np.ndarray | None, frame_index: int):
+    def _box_coordinates(self, boxes: list, hm: int, wm: int):
+        """Pixel-centre coordinates (map px, float32) of each box's columns (n, wm) and rows (n, hm)
+        from its origin on (boxes near the edge are shorter: their coordinates run on beyond the image)."""
+        ar = self._arange
+        if len(ar) < max(hm, wm):
+            ar = self._arange = np.arange(max(hm, wm), dtype=np.intp)
+        org = np.array([(j0, i0) for i0, _, j0, _, _ in boxes], np.intp)
+        return self._xe[org[:, :1] + ar[:wm]], self._ye[org[:, 1:] + ar[:hm]]
+
+    def pre_noise(self, pts, frame_index: int):
         """The frame before the sensor, padded (Hp, Wp, 3) float32 (a work buffer, valid until the
         next call), and the block-aligned rectangles (i0, i1, j0, j1) where it differs from the
-        static layer's."""
+        static layer's. ``pts``: the exposure samples ((K, 2) array or list of (x, y), map px) or None."""
         F = self._work
         for i0, i1, j0, j1 in self._painted:
             F[i0:i1, j0:j1] = self.pre_pad[i0:i1, j0:j1]
@@ -509,34 +681,52 @@ class DegradedRenderer:
         # the 8 x 8 blocks they touch
         return F, [(i0 // 8 * 8, -(-i1 // 8) * 8, j0 // 8 * 8, -(-j1 // 8) * 8) for i0, i1, j0, j1 in painted]
 
-    def render(self, pts: np.ndarray | None, frame_index: int) -> np.ndarray:
+    def _frame_hashes(self, frame_index: int) -> tuple[int, int]:
+        """(frame_hash(seed, k, 1), frame_hash(seed, k, 2)), sharing the first two mixing rounds."""
+        h = _splitmix(self._seed_mix ^ (int(frame_index) & _M64))
+        return _splitmix(h ^ 1), _splitmix(h ^ 2)
+
+    def render_at(self, x: float, y: float, velocity, frame_index: int) -> np.ndarray:
+        """The frame with the robot's mid-exposure position (x, y) and velocity (map px/s):
+        ``render(exposure_samples((x, y), velocity), frame_index)`` without the arrays."""
+        return self.render(self._sample_list(x, y, float(velocity[0]), float(velocity[1])), frame_index)
+
+    def render(self, pts, frame_index: int) -> np.ndarray:
         F, rects = self.pre_noise(pts, frame_index)
+        h1, h2 = self._frame_hashes(frame_index)
         # background: each 8-row band of the frame from one of the M precomputed realisations
         if self.M > 1:
-            o1 = frame_hash(self.seed, frame_index, 1) % _RT_LEN
-            out = self.pool[self.rtab[o1:o1 + self.nbh], self.band_ids].reshape(self.Hp, self.Wp, 3)
+            o1 = h1 % _RT_LEN
+            rows = self._rtab_rows[o1:o1 + self.nbh] + self.band_ids
+            out = self._pool_bands.take(rows, axis=0).reshape(self.Hp, self.Wp, 3)
         else:
             out = self.pool[0].reshape(self.Hp, self.Wp, 3).copy()
         if len(rects) == 1 and self.quality is None:  # one rectangle: process it in place
             i0, i1, j0, j1 = rects[0]
             f = F[i0:i1, j0:j1]
             if self.noise_ab is not None:
-                o2 = frame_hash(self.seed, frame_index, 2) % self.z_len
+                o2 = h2 % self.z_len
                 f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
             out[i0:i1, j0:j1] = self._quantise(f)
         elif rects:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
-            dirty = np.zeros((self.nbh, self.nbw), bool)
+            dirty = self._dirty
+            dirty[:] = False
             for i0, i1, j0, j1 in rects:
                 dirty[i0 // 8:i1 // 8, j0 // 8:j1 // 8] = True
             bi, bj = np.nonzero(dirty)
-            f = F.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj]  # (n, 8, 8, 3)
+            n = len(bi)
+            # blocks side by side: (8 rows, n blocks, 8 columns, 3), in the block order (bi, bj)
+            f = self._work_t[:, bi, bj]
             if self.noise_ab is not None:
-                o2 = frame_hash(self.seed, frame_index, 2) % self.z_len
-                f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
-            u = self._quantise(f)
+                o2 = h2 % self.z_len
+                z = self.ztab[o2:o2 + f.size].reshape(n, 8, 8, 3).transpose(1, 0, 2, 3)
+                f = self._noisy(f, z)
+            np.clip(f, 0, 255, out=f)
+            f += np.float32(0.5)
+            u = f.astype(np.uint8)  # _quantise
             if self.quality is not None:
-                u = jpeg_blocks(u, self.quality)
-            out.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj] = u
+                u = self._jpeg(u.reshape(8, n * 8, 3)).reshape(8, n, 8, 3)
+            out.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)[:, bi, bj] = u
         img = out
         if self.Hp != self.H or self.Wp != self.W:
             img = np.ascontiguousarray(img[:self.H, :self.W])

@@ -348,7 +348,7 @@ class Camera:
             x, y = self._check_p(p_px)
             v = (pipe.default_velocity(int(frame_index)) if velocity_px_s is None
                  else self._check_v(velocity_px_s))
-            return pipe.render(pipe.exposure_samples((x, y), v), int(frame_index))
+            return pipe.render_at(x, y, v, int(frame_index))
         if velocity_px_s is not None:
             self._check_v(velocity_px_s)
         img = self._static_u8.copy()

@@ -1,0 +1,121 @@
+"""The camera model's per-frame pipeline as it was before the 2026-12-20 speed-up (commit 50606bd),
+the reference the fast path is tested against (tests/world/test_camera_speed.py).
+
+:class:`ReferenceRenderer` is the current :class:`DegradedRenderer` with the pieces the speed-up
+rewrote put back as they were: the exposure samples as an array (``exposure_samples``), the
+motion-blur accumulation over the whole phase templates, the window's edge replication and the
+bubbles' box coordinates by fancy indexing / stacking, the frame hashes one by one, the sensor
+stage over blocks gathered as (n, 8, 8, 3) and JPEG through ``Image.save`` / ``Image.frombytes`` in
+rows of at most 128 blocks. What the speed-up left alone (static layer, affine map, pools, noise
+tables, the sprite's compositing, the defocus window's blur, the bubbles' alphas) is shared. Not
+for use outside the tests."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sourceseek.world.camera_pipeline import DegradedRenderer, frame_hash, jpeg_roundtrip
+
+_RT_LEN = 1 << 16
+_JPEG_ROW_BLOCKS = 128
+_PHASES = 16
+
+
+def jpeg_blocks(blocks: np.ndarray, quality: int) -> np.ndarray:
+    """JPEG round trip of (n, 8, 8, 3) uint8 blocks, packed into rows of at most 128 blocks."""
+    n = len(blocks)
+    c = min(n, _JPEG_ROW_BLOCKS)
+    rows = -(-n // c)
+    if rows * c != n:
+        blocks = np.concatenate([blocks, np.zeros((rows * c - n, 8, 8, 3), np.uint8)])
+    grid = blocks.reshape(rows, c, 8, 8, 3).transpose(0, 2, 1, 3, 4).reshape(rows * 8, c * 8, 3)
+    dec = jpeg_roundtrip(grid, quality)
+    return dec.reshape(rows, 8, c, 8, 3).transpose(0, 2, 1, 3, 4).reshape(rows * c, 8, 8, 3)[:n]
+
+
+class ReferenceRenderer(DegradedRenderer):
+    """The pre-speed-up per-frame path on the same camera (same tables, pools and seeds)."""
+
+    def render_at(self, x, y, velocity, frame_index):
+        return self.render(self.exposure_samples((x, y), velocity), frame_index)
+
+    def _robot_weights(self, pts, i0, i1, j0, j1):
+        pts = np.asarray(pts, dtype=np.float64)
+        s = self.cam.scale
+        K = len(pts)
+        if K == 1:
+            return self._sprite_weights(self._xc32[j0:j1], self._yc32[i0:i1], pts[:, 0], pts[:, 1])[0]
+        T, R = self._streak_templates()
+        cells = []
+        for x, y in (pts * s).tolist():
+            jx, jy = math.floor(x), math.floor(y)
+            cells.append((jx, jy, min(int((x - jx) * _PHASES), _PHASES - 1),
+                          min(int((y - jy) * _PHASES), _PHASES - 1)))
+        jxs = [c[0] for c in cells]
+        jys = [c[1] for c in cells]
+        bmin, amin = min(jxs), min(jys)
+        a0, b0 = amin - R, bmin - R
+        acc = np.zeros((4, max(jys) - amin + 2 * R + 1, max(jxs) - bmin + 2 * R + 1), np.float32)
+        acc[0] = K
+        n = 2 * R + 1
+        for jx, jy, qx, qy in cells:
+            acc[:, jy - amin:jy - amin + n, jx - bmin:jx - bmin + n] += T[qy, qx]
+        m = acc[:, i0 - a0:i1 - a0, j0 - b0:j1 - b0]
+        m *= np.float32(1.0 / K)
+        return m
+
+    def _replicate_edges(self, win, wi0, wi1, wj0, wj1, ci0, cj0):
+        rows = np.clip(np.arange(wi0, wi1), 0, self.H - 1) - ci0
+        cols = np.clip(np.arange(wj0, wj1), 0, self.W - 1) - cj0
+        return win[rows[:, None], cols[None, :]]
+
+    def _box_coordinates(self, boxes, hm, wm):
+        return (np.stack([self._xe[j0:j0 + wm] for _, _, j0, _, _ in boxes]),
+                np.stack([self._ye[i0:i0 + hm] for i0, _, _, _, _ in boxes]))
+
+    def render(self, pts: np.ndarray | None, frame_index: int) -> np.ndarray:
+        F, rects = self.pre_noise(pts, frame_index)
+        # background: each 8-row band of the frame from one of the M precomputed realisations
+        if self.M > 1:
+            o1 = frame_hash(self.seed, frame_index, 1) % _RT_LEN
+            out = self.pool[self.rtab[o1:o1 + self.nbh], self.band_ids].reshape(self.Hp, self.Wp, 3)
+        else:
+            out = self.pool[0].reshape(self.Hp, self.Wp, 3).copy()
+        if len(rects) == 1 and self.quality is None:  # one rectangle: process it in place
+            i0, i1, j0, j1 = rects[0]
+            f = F[i0:i1, j0:j1]
+            if self.noise_ab is not None:
+                o2 = frame_hash(self.seed, frame_index, 2) % self.z_len
+                f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
+            out[i0:i1, j0:j1] = self._quantise(f)
+        elif rects:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
+            dirty = np.zeros((self.nbh, self.nbw), bool)
+            for i0, i1, j0, j1 in rects:
+                dirty[i0 // 8:i1 // 8, j0 // 8:j1 // 8] = True
+            bi, bj = np.nonzero(dirty)
+            f = F.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj]  # (n, 8, 8, 3)
+            if self.noise_ab is not None:
+                o2 = frame_hash(self.seed, frame_index, 2) % self.z_len
+                f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
+            u = self._quantise(f)
+            if self.quality is not None:
+                u = jpeg_blocks(u, self.quality)
+            out.reshape(self.nbh, 8, self.nbw, 8, 3)[bi, :, bj] = u
+        img = out
+        if self.Hp != self.H or self.Wp != self.W:
+            img = np.ascontiguousarray(img[:self.H, :self.W])
+        return img
+
+
+def reference_for(pipe: DegradedRenderer) -> ReferenceRenderer:
+    """A :class:`ReferenceRenderer` on the same built state as ``pipe`` (tables, pools, static
+    layers: no second build), with its own work buffer."""
+    ref = ReferenceRenderer.__new__(ReferenceRenderer)
+    ref.__dict__.update(pipe.__dict__)
+    ref._work = pipe.pre_pad.copy()
+    ref._work_t = ref._work.reshape(pipe.nbh, 8, pipe.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
+    ref._painted = []
+    ref._dirty = np.zeros_like(pipe._dirty)
+    return ref

@@ -1,0 +1,133 @@
+"""The camera model's fast per-frame path (2026-12-20) against the path it replaced
+(tests/world/reference_pipeline.py): the same pixels (tolerance 0: byte-identical frames), the
+same noise statistics, frames a pure function of (seed, frame index), and the direct JPEG codec
+equal to Pillow's ordinary file path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sourceseek.world import Camera, OcclusionSpec, paper_scenario, parse_degrade
+from sourceseek.world import camera_pipeline as CP
+from sourceseek.world.camera_pipeline import JpegCodec, jpeg_codec, jpeg_roundtrip_reference
+
+from reference_pipeline import reference_for  # tests/world, on sys.path under pytest's default import mode
+
+SC = paper_scenario()
+GREY = np.full((60, 100, 3), 128, np.uint8)
+EDGES = [(0.3, 0.2), (99.9, 59.9), (0.0, 30.0), (50.0, 0.1), (99.5, 1.0), (2.0, 58.0), (100.0, 60.0)]
+
+
+def _cam(text, *, scale=2, background="grassland", seed=5, pool=4):
+    model = dataclasses.replace(parse_degrade(text), pool_size=pool)  # a small pool: a fast build
+    return Camera(SC, background=background, scale=scale, seed=seed, degrade=model)
+
+
+@pytest.mark.parametrize("text,scale", [
+    ("harsh,occlusion=3,texture=cracked_land", 2),  # everything on (the benchmark's ALL)
+    ("harsh,occlusion=3,jpeg=off", 2),
+    ("mild,occlusion=4", 1),
+    ("defocus=0.8,occlusion=3,jpeg=50", 1),  # no noise: the static layer has knife-edge .5 values
+    ("motion_blur=20ms,defocus=1.2,jpeg=60", 3),
+    ("noise=10", 2),
+])
+def test_fast_path_is_byte_identical_to_the_reference(text, scale):
+    cam = _cam(text, scale=scale)
+    pipe = cam.pipeline()
+    ref = reference_for(pipe)
+    rng = np.random.default_rng(11)
+    pts = EDGES + [tuple(p) for p in rng.uniform((0, 0), (100, 60), (14, 2))]
+    for k, p in enumerate(pts):
+        for v in (pipe.default_velocity(k), (0.0, 0.0), (-900.0, 350.0)):
+            got = cam.render(p, k, velocity_px_s=v)
+            want = ref.render(ref.exposure_samples(p, v), k)
+            assert np.array_equal(got, want), (text, scale, p, v, int(np.abs(got.astype(int) - want).max()))
+    assert np.array_equal(cam.render(None, 3), ref.render(None, 3))
+    path = [(30.0, 20.0), (31.0, 20.5), (33.0, 21.0)]
+    img, label = cam.render_path(path, 4)
+    samples = np.asarray([label]) if cam.exposure_s == 0 else ref.path_samples(np.asarray(path))
+    assert np.array_equal(img, ref.render(samples, 4))
+
+
+def test_frames_are_a_pure_function_of_seed_and_frame_index():
+    """The work buffer and caches carry nothing from one frame to the next: frame k rendered after
+    any other frames equals frame k from a fresh camera."""
+    text = "harsh,occlusion=3,texture=cracked_land"
+    a = _cam(text)
+    seq = [((20.0, 30.0), 0), ((0.5, 59.5), 7), ((77.7, 11.1), 3), ((20.0, 30.0), 0), ((45.0, 2.0), 7)]
+    first = [a.render(p, k) for p, k in seq]
+    assert np.array_equal(first[0], first[3])
+    for (p, k), img in zip(seq, first):
+        assert np.array_equal(img, _cam(text).render(p, k))
+    assert not np.array_equal(first[1], a.render((0.5, 59.5), 8))
+    assert not np.array_equal(first[1], _cam(text, seed=6).render((0.5, 59.5), 7))
+
+
+def test_fresh_block_noise_has_the_asked_statistics():
+    """Bubbles the colour of the uniform background change no value before the sensor, but their
+    blocks take fresh noise per frame (not the static pool's): both have the std of
+    var = A I + B at I = 128, and the SNR asked at mid-grey."""
+    model = dataclasses.replace(parse_degrade("noise=16"), occlusion=OcclusionSpec(count=6, radius_px=9, intensity=128,
+                                                                                    opacity=1.0, duty=1.0))
+    cam = Camera(SC, background=GREY, scale=2, seed=1, degrade=model)
+    pipe = cam.pipeline()
+    a_, b_ = model.noise.variance_coefficients()
+    expect = np.sqrt(a_ * 128 + b_)
+    fresh, pool = [], []
+    for k in range(6):
+        img = cam.render(None, k).astype(float) - 128
+        _, rects = pipe.pre_noise(None, k)
+        dirty = np.zeros(img.shape[:2], bool)
+        for i0, i1, j0, j1 in rects:
+            dirty[i0:i1, j0:j1] = True
+        dirty[:, 150:] = False  # the obstacle and the source
+        clean = ~dirty
+        clean[:, 80:] = False
+        fresh.append(img[dirty])
+        pool.append(img[clean])
+    fresh, pool = np.concatenate(fresh), np.concatenate(pool)
+    assert fresh.size > 20_000 and pool.size > 20_000
+    for x in (fresh, pool):
+        assert abs(x.mean()) < 0.2
+        assert x.std() == pytest.approx(expect, rel=0.04)
+    # the SNR asked is at mid-grey (127.5): 127.5 / std there; at 128 the shot noise is a hair larger
+    assert 127.5 / np.sqrt(a_ * 127.5 + b_) == pytest.approx(16.0)
+    assert fresh.std() / pool.std() == pytest.approx(1.0, abs=0.04)
+
+
+@pytest.mark.parametrize("quality", [1, 25, 40, 75, 95, 100])
+def test_direct_jpeg_codec_equals_pillow_file_path(quality):
+    codec = JpegCodec(quality)
+    assert codec.fast, "Pillow's codec objects are expected to be usable here (else the speed figures do not hold)"
+    rng = np.random.default_rng(quality)
+    for shape in ((8, 8, 3), (8, 8 * 57, 3), (24, 40, 3), (120, 200, 3)):
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        img[:, : shape[1] // 2] = np.linspace(0, 255, shape[1] // 2)[None, :, None].astype(np.uint8)
+        assert np.array_equal(codec(img), jpeg_roundtrip_reference(img, quality))
+    assert jpeg_codec(quality) is jpeg_codec(quality)
+
+
+def test_jpeg_codec_falls_back_when_pillow_internals_differ(monkeypatch):
+    from PIL import Image
+
+    class Broken:
+        def __getattr__(self, name):
+            raise AttributeError(name)
+
+    monkeypatch.setattr(Image, "core", Broken())
+    codec = JpegCodec(30)
+    monkeypatch.undo()
+    assert not codec.fast
+    img = np.random.default_rng(0).integers(0, 256, (16, 24, 3), dtype=np.uint8)
+    assert np.array_equal(codec(img), jpeg_roundtrip_reference(img, 30))
+
+
+def test_jpeg_blocks_packs_side_by_side():
+    rng = np.random.default_rng(3)
+    blocks = rng.integers(0, 256, (37, 8, 8, 3), dtype=np.uint8)
+    out = CP.jpeg_blocks(blocks, 35)
+    for k in (0, 17, 36):  # each block compresses as it would alone (4:4:4: blocks are independent)
+        assert np.array_equal(out[k], jpeg_roundtrip_reference(blocks[k], 35))
