@@ -371,12 +371,12 @@ def train_cmd(
     no_resume: bool = typer.Option(False, "--no-resume", help="Refuse to continue an existing run in --out."),
     ship: bool = typer.Option(False, "--ship", help="Copy the exported model into the package's models/."),
     init: Optional[Path] = typer.Option(None, "--init", help=_train_help("init")),
-    labels: Optional[str] = typer.Option(None, "--labels", help="eca only: frame (each frame's own benefit of "
-                                         "RT-DETR, the default) | condition (its expected benefit over the frame's "
-                                         "camera condition)"),
+    labels: Optional[str] = typer.Option(None, "--labels", help="eca only: condition (RT-DETR's expected benefit "
+                                         "over the frame's camera condition, the default) | frame (each frame's own "
+                                         "benefit)"),
     px_per_ms: Optional[float] = typer.Option(None, "--px-per-ms", help="eca only: what one millisecond of extra "
-                                              "computation is worth in px of position error (default 0.05; the "
-                                              "paper's Table 1 trade RT-DETR vs YOLOv10 is 0.016)"),
+                                              "computation is worth in px of position error (default 0.016: the "
+                                              "paper's Table 1 trade between RT-DETR and YOLOv10)"),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
     from sourceseek.errors import ConfigError

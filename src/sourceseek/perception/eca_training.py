@@ -14,9 +14,12 @@ gross error). The label is RT-DETR iff its benefit is worth its cost:
     e_yolo - e_rtdetr > px_per_ms * extra_ms
 
 where ``extra_ms`` is RT-DETR's extra time per frame over YOLOv10 (measured while labelling) and
-``px_per_ms`` (0.05 px/ms) what a millisecond is worth; with RT-DETR ~6 ms slower the margin is
-~0.3 px, so per-frame noise in the errors of two good estimates (~0.1 px) never makes a label,
-while a YOLOv10 miss or gross error that RT-DETR avoids always does.
+``px_per_ms`` what a millisecond is worth: by default the paper's own Table 1 trade, 0.016 px/ms
+(:data:`PAPER_PX_PER_MS`), so with RT-DETR ~5.5 ms slower the margin is ~0.09 px. By default the benefit
+is its **expected** value over the frame's camera condition (degradation, level, occlusion: the mean over
+the training frames of that condition, ``expected_over = "condition"``), so every frame of a condition
+where RT-DETR pays on average is labelled RT-DETR and the luck of two detectors on one frame makes no
+label; ``expected_over = "frame"`` uses each frame's own errors (the rule before 2026-12-20, with 0.05 px/ms).
 
 **Frames.** Half clean, half through the world's camera model (:mod:`sourceseek.perception.regimes`):
 one effect (motion blur, defocus, sensor noise, low light, contrast, haze, glare, JPEG, shadow or
@@ -66,9 +69,13 @@ __all__ = [
     "make_camera",
     "eca_model_card",
     "ECA_RENDER_SEED_OFFSET",
+    "PAPER_PX_PER_MS",
 ]
 
 ECA_RENDER_SEED_OFFSET = 7_000_000
+PAPER_PX_PER_MS = round((0.53 - 0.11) / (40.52 - 14.33), 3)
+"""0.016 px/ms: the paper's Table 1 exchange rate between the two detectors, (YOLOv10's RMSE - RT-DETR's) /
+(RT-DETR's ms - YOLOv10's) = 0.42 px / 26.19 ms, i.e. the price at which its RT-DETR breaks even with its YOLOv10."""
 EXPECTED_OVER = ("frame", "condition")
 """What the label's benefit is averaged over (:attr:`OracleRule.expected_over`)."""
 """Added to ``train_eca``'s seed for the frames it renders, so they never repeat a dataset export's."""
@@ -82,7 +89,9 @@ class OracleRule:
     """The per-frame benefit-against-cost label (see the module docstring).
 
     miss_equivalent_px: the error a miss (no or off-map estimate) counts as (px).
-    px_per_ms: what one millisecond of extra computation is worth, in px of position error.
+    px_per_ms: what one millisecond of extra computation is worth, in px of position error; default
+    :data:`PAPER_PX_PER_MS`, the price the paper's Table 1 puts on RT-DETR's accuracy (0.016 px/ms; until
+    2026-12-20 the default was 0.05, at which our RT-DETR is never worth its time).
     extra_ms: RT-DETR's extra time per frame over YOLOv10 (ms); None: measured when labelling.
     RT-DETR iff e_yolo - e_rtdetr > px_per_ms * extra_ms.
     expected_over: "frame" (the benefit is each frame's own e_yolo - e_rtdetr) or "condition" (its
@@ -93,9 +102,9 @@ class OracleRule:
     """
 
     miss_equivalent_px: float = 2.0
-    px_per_ms: float = 0.05
+    px_per_ms: float = PAPER_PX_PER_MS
     extra_ms: float | None = None
-    expected_over: str = "frame"
+    expected_over: str = "condition"
     min_condition_frames: int = 20
 
     def __post_init__(self):
@@ -700,7 +709,9 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
                                 extra_info={"oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),
                                             "val_accuracy_vs_oracle": metrics["accuracy_vs_oracle"],
                                             "val_precision_rtdetr": metrics["precision_rtdetr"],
-                                            "val_recall_rtdetr": metrics["recall_rtdetr"]})
+                                            "val_recall_rtdetr": metrics["recall_rtdetr"],
+                                            "conditions_rtdetr": [c["condition"] for c in condition_table
+                                                                  if c["label"] == 1]})
     ort_p = EcaModel(onnx_path).prob_rtdetr_batch(data.frames[val_idx[:64]])
     metrics["onnx_max_abs_diff"] = float(np.max(np.abs(ort_p - pv[:64])))
     atomic_write_json(out / "metrics.json", metrics)
