@@ -1,4 +1,4 @@
-"""Rebuild the shipped detectors (YOLOv10n and RT-DETR-tiny) as they were made on 2026-12-15.
+"""Rebuild the shipped detectors (YOLOv10n of 2026-12-15 and RT-DETR-tiny of 2026-12-20) as they were made.
 
 Three phases on the CPU, each one continuing from the previous phase's checkpoint (``--init``); both detectors get
 the same data, the same augmentations (``train_options._AUG``) and, in phases 2 and 3, the same optimiser settings:
@@ -12,7 +12,11 @@ the same data, the same augmentations (``train_options._AUG``) and, in phases 2 
    (``--negatives 600``; caps 0.3 h / 0.5 h: 11 / 7 epochs here). It lowered YOLOv10's calibrated threshold
    (0.641 -> 0.423) and its misses, but the lower threshold lets false boxes through on harsh frames (degraded
    mixed set: RMSE 1.19 px, 0.1 % gross errors, against 0.145 px and none), and RT-DETR's threshold stayed at
-   0.87. The shipped models are phase 2's: ``--phase 1 --phase 2``.
+   0.87. Not shipped; phase 4 continues from phase 2.
+4. ``data/det_mix`` again (the same 3,000 frames as phase 2), **RT-DETR only**, continuing from phase 2's
+   checkpoint with the same optimiser settings for a wall-time cap of 1.1 h (17 epochs here, 2026-12-20, one
+   torch thread, the other core shared): the longer training the issue asks of the transformer. YOLOv10 stays at
+   phase 2. The shipped models are YOLOv10 of phase 2 and RT-DETR of phase 4: ``--phase 1 --phase 2 --phase 4``.
 
     python scripts/train_detectors.py --root data --runs runs [--phase 1|2|3] [--ship]
 
@@ -34,8 +38,11 @@ DATASETS = {
     1: ("det", ["--n", "2500", "--seed", "0", "--noise", "mild"]),
     2: ("det_mix", ["--n", "3000", "--seed", "1", "--degrade-mix", "random"]),
     3: ("det_mix_neg", ["--n", "3000", "--seed", "1", "--degrade-mix", "random", "--negatives", "600"]),
+    4: ("det_mix", ["--n", "3000", "--seed", "1", "--degrade-mix", "random"]),
 }
-HOURS = {1: {"yolo": 0.42, "rtdetr": 0.6}, 2: {"yolo": 0.5, "rtdetr": 0.95}, 3: {"yolo": 0.3, "rtdetr": 0.5}}
+HOURS = {1: {"yolo": 0.42, "rtdetr": 0.6}, 2: {"yolo": 0.5, "rtdetr": 0.95}, 3: {"yolo": 0.3, "rtdetr": 0.5},
+         4: {"rtdetr": 1.1}}
+INIT_PHASE = {2: 1, 3: 2, 4: 2}  # the phase whose checkpoint each phase continues from
 FINE_TUNE = {"warmup_epochs": 0.0, "optimizer": "AdamW", "lr0": 0.0005}  # phases 2 and 3, both detectors
 
 
@@ -43,25 +50,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--root", type=Path, default=Path("data"), help="datasets folder")
     ap.add_argument("--runs", type=Path, default=Path("runs"), help="training runs folder")
-    ap.add_argument("--phase", type=int, choices=(1, 2, 3), action="append", help="phases to run (default 1 and 2, the shipped models)")
+    ap.add_argument("--phase", type=int, choices=(1, 2, 3, 4), action="append",
+                    help="phases to run (default 1, 2 and 4: the shipped models)")
     ap.add_argument("--ship", action="store_true", help="copy the last phase's models into the package")
     a = ap.parse_args(argv)
     import sourceseek.perception.training  # noqa: F401  (fails early without the [train] extra)
 
-    phases = sorted(a.phase or (1, 2))
+    phases = sorted(a.phase or (1, 2, 4))
     for ph in phases:
         name, opts = DATASETS[ph]
         data = a.root / name
         subprocess.run([sys.executable, "-m", "sourceseek.cli", "dataset", "--out", str(data), *opts, "-b", BACKGROUNDS,
                         "--quiet"], check=True)
         procs = []
-        for kind in ("yolo", "rtdetr"):  # one process per detector, one torch thread each, side by side
-            init = None if ph == 1 else a.runs / f"phase{ph - 1}" / kind / kind / "weights" / "best.pt"
+        for kind in HOURS[ph]:  # one process per detector, one torch thread each, side by side
+            init = None if ph == 1 else a.runs / f"phase{INIT_PHASE[ph]}" / kind / kind / "weights" / "best.pt"
             code = (f"from sourceseek.perception.training import train_detector; "
                     f"train_detector({kind!r}, data={str(data)!r}, out={str(a.runs / f'phase{ph}' / kind)!r}, "
                     f"epochs=60 if {ph} > 1 else None, time_hours={HOURS[ph][kind]}, threads=1, seed=0, "
                     f"init_weights={None if init is None else str(init)!r}, "
-                    f"hyper={FINE_TUNE if ph > 1 else None!r}, ship={a.ship and ph == phases[-1]})")
+                    f"hyper={FINE_TUNE if ph > 1 else None!r}, "
+                    f"ship={a.ship and ph == max(p for p in phases if kind in HOURS[p])})")
             procs.append(subprocess.Popen([sys.executable, "-c", code]))
         if any(p.wait() for p in procs):
             print(f"phase {ph}: a training failed; rerun to resume", file=sys.stderr)

@@ -211,12 +211,14 @@ def _shipped_eca_path():
 @needs_detectors
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the paper's behaviour is not reproduced by the detectors shipped on 2026-12-15 (session 2): trained on the "
-    "same degraded mixture, RT-DETR is the more accurate detector (clean ECA frames 0.119 vs 0.136 px RMSE) but, "
-    "at its calibrated score threshold (0.868, set by false boxes on robot-free frames), it misses more degraded "
-    "frames than YOLOv10 (24.2 % vs 20.6 % of the ECA's degraded frames), so the benefit-against-cost labels "
-    "choose it on 1.9 % of the frames and the shipped ECA routes none (perception/models/eca.md). Remove this "
-    "marker when a retrained pair passes."))
+    "the paper's behaviour is not reproduced by the models shipped on 2026-12-20 (session 3): RT-DETR, trained "
+    "for 45 epochs, is the more accurate detector (Table 1, degraded: 0.106 vs 0.145 px RMSE) and misses about as "
+    "often as YOLOv10 (7.6 % vs 6.8 %), so its expected benefit at the paper's price (0.016 px/ms x 5.5 ms = "
+    "0.088 px) exceeds the margin only in six camera conditions (contrast@2, defocus@1.5 and @2, haze@1.5, "
+    "haze_band@1.5, shadow@1.5; 13.5 % of the degraded training frames), by 0.02-0.12 px; the ECA does not "
+    "recognise them well enough (held-out precision 0.61 at recall 0.15 for p >= 0.5) for routing to pay, so its "
+    "cost-optimal threshold (0.98) routes none (perception/models/eca.md). Remove this marker when a retrained "
+    "pair passes."))
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     """Easy: clean frames on the paper's backgrounds. Hard: every camera effect at level 1.5 (between the
     mild and harsh presets), where YOLOv10 misses (checked on the same frames). The ECA must keep almost every
