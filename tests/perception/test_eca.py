@@ -163,7 +163,9 @@ def test_smoke_train_export_load_resume(tmp_path):
     assert 0.0 <= m["accuracy_vs_oracle"] <= 1.0
     assert m["onnx_max_abs_diff"] < 1e-4  # onnxruntime reproduces torch
     assert 0.0 <= m["threshold"] <= 1.0 and len(m["threshold_sweep"]) > 3
-    assert m["rule"]["extra_ms"] > 0  # measured while labelling
+    # measured while labelling: RT-DETR's extra median ms, 0 when timing noise makes it look faster
+    diff = m["ms_median"]["rtdetr"] - m["ms_median"]["yolo"]
+    assert m["rule"]["extra_ms"] == pytest.approx(max(0.0, diff))
     z = np.load(tmp_path / "frames.npz")
     from sourceseek.perception.regimes import DEGRADATIONS
 

@@ -574,7 +574,9 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     err_r = position_errors_px(lab["est_rtdetr"], data.positions_px)
     ms_y, ms_r = np.asarray(lab["ms_yolo"], float), np.asarray(lab["ms_rtdetr"], float)
     if rule.extra_ms is None:
-        rule = rule.with_extra_ms(float(np.median(ms_r) - np.median(ms_y)))
+        # RT-DETR's extra time; timing noise on a loaded machine (or a faster RT-DETR) can make the difference of
+        # the medians negative: then RT-DETR costs nothing extra and the margin is 0
+        rule = rule.with_extra_ms(max(0.0, float(np.median(ms_r) - np.median(ms_y))))
     rng = np.random.default_rng(seed + 1)
     order = rng.permutation(n)
     n_val = max(1, int(round(val_fraction * n)))
