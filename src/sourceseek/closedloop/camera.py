@@ -172,7 +172,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     delay = cam.label_delay_s
     m: CallbackMeasurement
     schedule = None
-    if options.detector == "hybrid":  # this run's ECA schedule (every frame unless eca_interval > 1)
+    if options.detector == "hybrid" and options.eca_interval > 1:  # this run's ECA schedule (else: every frame)
         from ..perception.estimators import EcaSchedule
 
         schedule = EcaSchedule(options.eca_interval)
@@ -187,7 +187,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         t_render = (time.perf_counter() - t0) * 1e3
         if oracle:
             r = est.estimate(image, true_position_px=true_px)
-        elif schedule is not None and schedule.interval > 1:
+        elif schedule is not None:
             r = est.estimate(image, schedule=schedule)
         else:
             r = est.estimate(image)

@@ -351,7 +351,12 @@ class LockstepPerception:
         images = np.stack([reqs[i][0] for i in ids])
         b = len(ids)
         t0 = time.perf_counter()
-        if self.kind == "hybrid":
+        if self.kind == "hybrid" and self.eca_interval == 1:  # the ECA on every frame (the paper's)
+            eca = self.est.eca
+            probs = np.concatenate([eca.prob_rtdetr_batch(images[k:k + ECA_CHUNK]) for k in range(0, b, ECA_CHUNK)])
+            models = np.where(probs >= self.est.threshold, "rtdetr", "yolo")
+            dets = self.est.detectors
+        elif self.kind == "hybrid":  # each run's EcaSchedule, as make_measurement's
             from ..perception.estimators import EcaSchedule
 
             eca = self.est.eca
