@@ -12,11 +12,13 @@
    everything on, interleaved in chunks with the clean ``Camera.render`` baseline (the ratio is
    robust to the machine's load; wall and process CPU time both reported); ``harsh`` and
    everything on also through ``camera_pipeline.py`` as it was before the 2026-12-20 speed-up
-   (commit 50606bd, loaded from git into the same process; frames checked byte-identical).
+   (commit 50606bd, loaded from git into the same process; frames checked byte-identical); everything on
+   batched (``Camera.render_many``, 64 frames a call) and over 16 cameras one frame each (``render_frames``,
+   the lockstep sweep's pattern) against single frames on the same cameras (``--only batch``: just these).
 6. The camera model's regions: the robot's contrast-to-noise ratio on open ground, in the shadow
    band and in the haze band.
 
-Usage: ``python benchmarks/bench_render.py [--quick] [--only camera_model]``
+Usage: ``python benchmarks/bench_render.py [--quick] [--only camera_model|batch]``
 """
 
 from __future__ import annotations
@@ -109,21 +111,66 @@ def pipeline_before():
 
 def interleaved_rates(fns: dict, rounds: int, chunk: int) -> dict:
     """frames/s (wall, CPU) of each ``fn(i)``, run in turns of ``chunk`` frames for ``rounds``
-    rounds so that a change in machine load hits them alike."""
+    rounds so that a change in machine load hits them alike. A ``fn`` with an attribute ``frames``
+    renders that many frames (i .. i + frames - 1) per call (a batch)."""
     tot = {k: [0.0, 0.0, 0] for k in fns}
     i = 0
     for fn in fns.values():
         fn(0)
     for _ in range(rounds):
         for k, fn in fns.items():
+            per = getattr(fn, "frames", 1)
+            calls = max(1, chunk // per)
             w0, c0 = time.perf_counter(), time.process_time()
-            for _ in range(chunk):
+            for _ in range(calls):
                 fn(i)
-                i += 1
+                i += per
             tot[k][0] += time.perf_counter() - w0
             tot[k][1] += time.process_time() - c0
-            tot[k][2] += chunk
+            tot[k][2] += calls * per
     return {k: (n / w, n / c) for k, (w, c, n) in tot.items()}
+
+
+BATCH = 64  # frames per Camera.render_many call in the batched rows
+N_CAMERAS = 16  # cameras (seeds) in the lockstep-like rows: one frame of each per step, as a sweep's robots
+
+
+def batched(fn, frames: int):
+    fn.frames = frames
+    return fn
+
+
+def batch_rows(pts) -> dict:
+    """Everything on, the batched path against the single-frame path on the same camera(s): one camera
+    rendering batches of BATCH frames (``Camera.render_many``), and N_CAMERAS cameras of different
+    seeds one frame each per call (``render_frames``, the lockstep sweep's pattern) against a loop of
+    ``Camera.render``; frames checked byte-identical first."""
+    from sourceseek.world import render_frames
+
+    text = CAMERA_MODEL_VARIANTS["ALL (harsh,occlusion=3,texture=cracked_land)"]
+    cam = Camera(SC, background="ocean2", scale=2, seed=1, degrade=parse_degrade(text))
+    cams = [Camera(SC, background="ocean2", scale=2, seed=100 + c, degrade=parse_degrade(text))
+            for c in range(N_CAMERAS)]
+    n = len(pts)
+
+    def many(i):
+        return cam.render_many([pts[(i + m) % n] for m in range(BATCH)], list(range(i, i + BATCH)))
+
+    def step(i):
+        return render_frames([(c, pts[(i + m) % n], i, None) for m, c in enumerate(cams)])
+
+    def step_loop(i):
+        return [c.render(pts[(i + m) % n], i) for m, c in enumerate(cams)]
+
+    for i in (0, 7 * BATCH):
+        assert all(np.array_equal(a, cam.render(pts[(i + m) % n], i + m)) for m, a in enumerate(many(i)))
+        assert all(np.array_equal(a, b) for a, b in zip(step(i), step_loop(i)))
+    return {
+        f"ALL, single frames (Camera.render), seed 1 camera": lambda i: cam.render(pts[i % n], i),
+        f"ALL, batched: Camera.render_many, {BATCH} frames a call (frames checked equal)": batched(many, BATCH),
+        f"ALL, {N_CAMERAS} cameras one frame each: loop of Camera.render": batched(step_loop, N_CAMERAS),
+        f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)": batched(step, N_CAMERAS),
+    }
 
 
 def bench_camera_model(pts, rounds: int) -> None:
@@ -151,7 +198,8 @@ def bench_camera_model(pts, rounds: int) -> None:
             for i in range(50):  # the same frames, byte for byte
                 assert np.array_equal(old_fn(i), cam.render(pts[i % len(pts)], i)), (name, i)
             fns[f"{name}, before ({BEFORE_REV}: the same camera, frames checked equal)"] = old_fn
-    res = interleaved_rates(fns, rounds, 100)
+    fns.update(batch_rows(pts))
+    res = interleaved_rates(fns, rounds, 128)
     base_wall = res["clean Camera.render (baseline)"][0]
     for name, (wall, cpu) in res.items():
         b = f", camera build + first frame {builds[name] * 1e3:.0f} ms" if name in builds else ""
@@ -190,11 +238,22 @@ def region_contrast() -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", choices=["camera_model"], default=None)
+    ap.add_argument("--only", choices=["camera_model", "batch"], default=None)
     args = ap.parse_args()
     nf = 2000 if args.quick else 20000
     rng = np.random.default_rng(0)
     pts = free_map_positions(SC, 4096, rng)
+    if args.only == "batch":  # the batched rows against the clean frame and single frames only
+        print("## 5b. camera model, everything on, scale 2: batched vs single frames (frames/s: wall | CPU)")
+        clean = Camera(SC, background="ocean2", scale=2)
+        fns = {"clean Camera.render (baseline)": lambda i: clean.render(pts[i % len(pts)], i)}
+        fns.update(batch_rows(pts))
+        res = interleaved_rates(fns, 5 if args.quick else 30, 128)
+        base_wall, base_cpu = res["clean Camera.render (baseline)"]
+        for name, (wall, cpu) in res.items():
+            print(f"{name}: {wall:,.0f} | {cpu:,.0f} frames/s, {base_cpu / cpu:.2f}x the clean frame's CPU time")
+        print(f"(load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
+        return
     if args.only == "camera_model":
         bench_camera_model(pts, 5 if args.quick else 30)
         region_contrast()

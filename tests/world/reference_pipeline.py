@@ -7,8 +7,9 @@ motion-blur accumulation over the whole phase templates, the window's edge repli
 bubbles' box coordinates by fancy indexing / stacking, the frame hashes one by one, the sensor
 stage over blocks gathered as (n, 8, 8, 3) and JPEG through ``Image.save`` / ``Image.frombytes`` in
 rows of at most 128 blocks. What the speed-up left alone (static layer, affine map, pools, noise
-tables, the sprite's compositing, the defocus window's blur, the bubbles' alphas) is shared. Not
-for use outside the tests."""
+tables, the sprite's compositing, the defocus window's blur) is shared; the bubbles' compositing
+(``_bubbles``, which session 4 split into the boxes and alphas that the batched path shares) is kept
+here as it was before that split. Not for use outside the tests."""
 
 from __future__ import annotations
 
@@ -70,6 +71,50 @@ class ReferenceRenderer(DegradedRenderer):
         rows = np.clip(np.arange(wi0, wi1), 0, self.H - 1) - ci0
         cols = np.clip(np.arange(wj0, wj1), 0, self.W - 1) - cj0
         return win[rows[:, None], cols[None, :]]
+
+    def _bubbles(self, F: np.ndarray, bubbles) -> list:  # frozen as of 5b3beb1 (session 4 split it up)
+        """Composite the bubbles onto F; their alphas are computed in one batch over boxes of a
+        common size. Returns the boxes (i0, i1, j0, j1) they changed."""
+        s = self.cam.scale
+        boxes = []
+        for b in bubbles:
+            r = b.radius + 1.0 / s
+            j0 = max(0, int(math.floor((b.x - r) * s)))
+            j1 = min(self.W, int(math.ceil((b.x + r) * s)) + 1)
+            i0 = max(0, int(math.floor((b.y - r) * s)))
+            i1 = min(self.H, int(math.ceil((b.y + r) * s)) + 1)
+            if j0 < j1 and i0 < i1:
+                boxes.append((i0, i1, j0, j1, b))
+        if not boxes:
+            return []
+        hm = max(i1 - i0 for i0, i1, _, _, _ in boxes)
+        wm = max(j1 - j0 for _, _, j0, j1, _ in boxes)
+        if wm > len(self._xe) - self.W or hm > len(self._ye) - self.H:  # (a bubble larger than planned for)
+            self._xe = (np.arange(self.W + wm) + 0.5).astype(np.float32) / np.float32(s)
+            self._ye = (np.arange(self.H + hm) + 0.5).astype(np.float32) / np.float32(s)
+        xs, ys = self._box_coordinates(boxes, hm, wm)
+        par = np.array([(b.x, b.y, -b.opacity * s, b.opacity * (0.5 + b.radius * s), b.opacity)
+                        for *_, b in boxes], np.float32).T
+        xs -= par[0][:, None]
+        ys -= par[1][:, None]
+        par = par[2:]
+        xs *= xs
+        ys *= ys
+        d = xs[:, None, :] + ys[:, :, None]
+        np.sqrt(d, out=d)
+        d *= par[0][:, None, None]
+        d += par[1][:, None, None]
+        np.maximum(d, 0, out=d)
+        np.minimum(d, par[2][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
+        a = d[..., None]
+        rects = []
+        for k, (i0, i1, j0, j1, _) in enumerate(boxes):
+            f = F[i0:i1, j0:j1]
+            t = self.bubble_rgb[i0:i1, j0:j1] - f
+            t *= a[k, :i1 - i0, :j1 - j0]
+            f += t
+            rects.append((i0, i1, j0, j1))
+        return rects
 
     def _box_coordinates(self, boxes, hm, wm):
         return (np.stack([self._xe[j0:j0 + wm] for _, _, j0, _, _ in boxes]),

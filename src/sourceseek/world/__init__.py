@@ -15,12 +15,12 @@ from .background import fit_to_map, list_backgrounds, load_background
 from .complexity import FrameComplexity, frame_complexity
 from .disturbances import NO_NOISE, Bubble, NoiseSpec, OcclusionSpec
 from .camera_model import PRESETS, CameraModel, degrade_from_table, parse_degrade
-from .render import Camera, SpriteGeometry
+from .render import Camera, SpriteGeometry, render_frames
 from .sampling import free_map_positions, is_free, random_trajectories, sample_positions
 from .scenario import Scenario, ScenarioError, load_scenario, paper_scenario
 
 __all__ = [
-    "Camera", "SpriteGeometry", "list_backgrounds", "load_background", "fit_to_map",
+    "Camera", "SpriteGeometry", "render_frames", "list_backgrounds", "load_background", "fit_to_map",
     "NoiseSpec", "OcclusionSpec", "Bubble", "NO_NOISE",
     "CameraModel", "PRESETS", "parse_degrade", "degrade_from_table",
     "FrameComplexity", "frame_complexity",

@@ -26,6 +26,10 @@ non-zero rows and columns, the dirty blocks gathered directly in the layout the 
 codec objects without the file plumbing (:class:`JpegCodec`, ~0.08 ms of the frame, of which
 libjpeg's own encode + decode set-up is most).
 
+Batches (:meth:`DegradedRenderer.render_many`, :func:`render_requests`; session 4): the same frames, the
+per-frame fixed costs (the sensor stage and JPEG of the dirty blocks, the background bands, the scatter)
+paid once per chunk of frames; frames painted in their own work slots, restored block by block.
+
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
 (camera, seed, frame index, robot position, velocity).
@@ -365,6 +369,8 @@ class DegradedRenderer:
         # the work buffer as (8 rows, block row, block column, 8 columns, 3): a gather over
         # (block row, block column) gives the blocks side by side, the layout the JPEG codec takes
         self._work_t = self._work.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
+        self._pre_t = self.pre_pad.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
+        self._arena = None  # the batch path's work slots (_slots)
         self._seed_mix = _splitmix(self.seed & _M64)
         self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
         # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
@@ -614,18 +620,38 @@ class DegradedRenderer:
     def _bubbles(self, F: np.ndarray, bubbles) -> list:
         """Composite the bubbles onto F; their alphas are computed in one batch over boxes of a
         common size. Returns the boxes (i0, i1, j0, j1) they changed."""
+        boxes = self._bubble_boxes(bubbles)
+        if not boxes:
+            return []
+        a = self._bubble_alphas(boxes)
+        rects = []
+        for k, (i0, i1, j0, j1, _) in enumerate(boxes):
+            f = F[i0:i1, j0:j1]
+            t = self.bubble_rgb[i0:i1, j0:j1] - f
+            t *= a[k, :i1 - i0, :j1 - j0]
+            f += t
+            rects.append((i0, i1, j0, j1))
+        return rects
+
+    def _bubble_boxes(self, bubbles) -> list:
+        """The bubbles' boxes (i0, i1, j0, j1, bubble) on the frame (those inside it)."""
         s = self.cam.scale
+        W, H = self.W, self.H
         boxes = []
         for b in bubbles:
             r = b.radius + 1.0 / s
             j0 = max(0, int(math.floor((b.x - r) * s)))
-            j1 = min(self.W, int(math.ceil((b.x + r) * s)) + 1)
+            j1 = min(W, int(math.ceil((b.x + r) * s)) + 1)
             i0 = max(0, int(math.floor((b.y - r) * s)))
-            i1 = min(self.H, int(math.ceil((b.y + r) * s)) + 1)
+            i1 = min(H, int(math.ceil((b.y + r) * s)) + 1)
             if j0 < j1 and i0 < i1:
                 boxes.append((i0, i1, j0, j1, b))
-        if not boxes:
-            return []
+        return boxes
+
+    def _bubble_alphas(self, boxes: list) -> np.ndarray:
+        """The alphas (n, hm, wm, 1) float32 of the boxes over their common size (hm, wm) (an
+        elementwise function of each pixel's coordinates: the same values for any batch of boxes)."""
+        s = self.cam.scale
         hm = max(i1 - i0 for i0, i1, _, _, _ in boxes)
         wm = max(j1 - j0 for _, _, j0, j1, _ in boxes)
         if wm > len(self._xe) - self.W or hm > len(self._ye) - self.H:  # (a bubble larger than planned for)
@@ -645,15 +671,7 @@ class DegradedRenderer:
         d += par[1][:, None, None]
         np.maximum(d, 0, out=d)
         np.minimum(d, par[2][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
-        a = d[..., None]
-        rects = []
-        for k, (i0, i1, j0, j1, _) in enumerate(boxes):
-            f = F[i0:i1, j0:j1]
-            t = self.bubble_rgb[i0:i1, j0:j1] - f
-            t *= a[k, :i1 - i0, :j1 - j0]
-            f += t
-            rects.append((i0, i1, j0, j1))
-        return rects
+        return d[..., None]
 
     def _box_coordinates(self, boxes: list, hm: int, wm: int):
         """Pixel-centre coordinates (map px, float32) of each box's columns (n, wm) and rows (n, hm)
@@ -731,3 +749,181 @@ class DegradedRenderer:
         if self.Hp != self.H or self.Wp != self.W:
             img = np.ascontiguousarray(img[:self.H, :self.W])
         return img
+
+    # ------------------------------------------------------------------ batches
+    def render_many(self, items) -> np.ndarray:
+        """The frames of ``items``, a sequence of (pts, frame_index) as :meth:`render` takes them,
+        as one (N, H, W, 3) uint8 array: the same pixels as ``[render(pts, k) for pts, k in items]``
+        (tested byte for byte), with the per-frame fixed costs paid once per chunk of up to
+        :attr:`batch_chunk` frames: the bubbles composited in one gather / scatter per bubble index,
+        the dirty 8 x 8 blocks of all frames noised, quantised and JPEG-compressed together, the
+        background bands taken and the blocks scattered back in one call each."""
+        items = list(items)
+        out = np.empty((len(items), self.Hp, self.Wp, 3), np.uint8)
+        for c0 in range(0, len(items), self.batch_chunk):
+            st = self._batch_sensor(items[c0:c0 + self.batch_chunk], out[c0:c0 + self.batch_chunk])
+            if self.quality is not None and st[1] is not None:
+                st = (st[0], _jpeg_packed(self._jpeg, st[1])) + st[2:]
+            self._batch_finish(st)
+        if self.Hp != self.H or self.Wp != self.W:
+            out = np.ascontiguousarray(out[:, :self.H, :self.W])
+        return out
+
+    batch_chunk = 16  # frames a batch works on at once (each needs a pre-sensor frame buffer: Hp x Wp x 3 float32)
+
+    def _slots(self, n: int) -> np.ndarray:
+        """Work buffers for n frames: flat (S Hp Wp + 1, 3) float32, slot m the padded pre-sensor
+        frame (equal to ``pre_pad`` outside what a batch paints; restored block by block after it),
+        the last pixel a scratch target for the bubbles' padded gathers."""
+        npix = self.Hp * self.Wp
+        a = self._arena
+        if a is None or len(a) < n * npix + 1:
+            a = np.empty((n * npix + 1, 3), np.float32)
+            a[:n * npix].reshape(n, self.Hp, self.Wp, 3)[:] = self.pre_pad
+            a[-1] = 0
+            self._arena = a
+        return a
+
+    def _batch_sensor(self, items: list, out: np.ndarray):
+        """Everything of a batch before JPEG: the pre-sensor frames painted in the work slots, the
+        dirty blocks gathered (then the slots restored), noised and quantised; ``out`` (n, Hp, Wp, 3)
+        filled with the background pool's bands. Returns (out, u, bm, bi, bj): u the (8, G, 8, 3)
+        uint8 dirty blocks (block g of frame bm[g] at block (bi[g], bj[g])), or None when none."""
+        n = len(items)
+        Hp, Wp, nbh, nbw = self.Hp, self.Wp, self.nbh, self.nbw
+        npix = Hp * Wp
+        A = self._slots(n)
+        slots = A[:n * npix].reshape(n, Hp, Wp, 3)
+        try:
+            rects_per = []
+            boxes: list = []  # (frame, box), each frame's bubbles in order
+            hashes = []
+            for m, (pts, k) in enumerate(items):
+                k = int(k)
+                hashes.append(self._frame_hashes(k))
+                rects = []
+                if pts is not None:
+                    r = self._paint_robot(slots[m], pts)
+                    if r is not None:
+                        rects.append(r)
+                if self.bubble_rgb is not None:
+                    for box in self._bubble_boxes(self.cam.bubbles(k)):
+                        boxes.append((m, box))
+                        rects.append(box[:4])
+                rects_per.append(rects)
+            if boxes:
+                self._batch_bubbles(slots, boxes)
+            dirty = np.zeros((n, nbh, nbw), bool)
+            rect_mode = []  # frames whose one rectangle is noised in place (row-major noise) by render()
+            for m, rects in enumerate(rects_per):
+                for i0, i1, j0, j1 in rects:
+                    dirty[m, i0 // 8:-(-i1 // 8), j0 // 8:-(-j1 // 8)] = True
+                if len(rects) == 1 and self.quality is None:
+                    i0, i1, j0, j1 = rects[0]
+                    rect_mode.append((m, i0 // 8 * 8, j0 // 8 * 8, (-(-j1 // 8) - j0 // 8) * 8))
+            bm, bi, bj = np.nonzero(dirty)
+            G = len(bm)
+            st = (out, None, bm, bi, bj)
+            at = slots.reshape(n, nbh, 8, nbw, 8, 3).transpose(2, 0, 1, 3, 4, 5)
+            if G:
+                f = at[:, bm, bi, bj]  # (8, G, 8, 3), a copy
+                at[:, bm, bi, bj] = self._pre_t[:, bi, bj]  # the slots restored
+        except BaseException:
+            self._arena = None  # a half-painted batch: rebuild the slots next time
+            raise
+        # the background: each frame's 8-row bands from the pool, all frames in one take
+        if self.M > 1:
+            o1 = np.array([h1 % _RT_LEN for h1, _ in hashes], np.intp)
+            rows = self._rtab_rows[o1[:, None] + self.band_ids] + self.band_ids
+            self._pool_bands.take(rows.reshape(-1), axis=0, out=out.reshape(n * nbh, -1))
+        else:
+            out[:] = self.pool[0].reshape(Hp, Wp, 3)
+        if not G:
+            return st
+        if self.noise_ab is not None:
+            # the noise table offsets of render(): block b of a frame takes ztab[o2 + 192 b:], rows 24 apart;
+            # a frame noised in place (one rectangle, no JPEG) takes it row-major over its rectangle
+            counts = dirty.sum(axis=(1, 2)).tolist()
+            rect_of = {m: (i0, j0, w) for m, i0, j0, w in rect_mode}
+            zt = self.ztab
+            parts = []
+            for m, c in enumerate(counts):
+                if not c:
+                    continue
+                o2 = hashes[m][1] % self.z_len
+                if m in rect_of:  # (hb 8, wb 8, 3) row-major, to blocks in (bi, bj) order
+                    wb = rect_of[m][2] // 8
+                    parts.append(zt[o2:o2 + c * 192].reshape(c // wb, 8, wb, 8, 3).transpose(0, 2, 1, 3, 4)
+                                 .reshape(c, 8, 8, 3))
+                else:
+                    parts.append(zt[o2:o2 + c * 192].reshape(c, 8, 8, 3))
+            z = (np.concatenate(parts) if len(parts) > 1 else parts[0]).transpose(1, 0, 2, 3)
+            f = self._noisy(f, z)
+        np.clip(f, 0, 255, out=f)
+        f += np.float32(0.5)
+        return (out, f.astype(np.uint8), bm, bi, bj)
+
+    def _batch_bubbles(self, slots: np.ndarray, boxes: list) -> None:
+        """Composite the batch's bubbles, ``boxes`` a list of (frame, box) in each frame's bubble
+        order, into the work slots: the alphas of all boxes in one batch (:meth:`_bubble_alphas`),
+        then each box as :meth:`_bubbles` composites it."""
+        a = self._bubble_alphas([box for _, box in boxes])
+        rgb = self.bubble_rgb
+        for k, (m, (i0, i1, j0, j1, _)) in enumerate(boxes):
+            f = slots[m, i0:i1, j0:j1]
+            t = rgb[i0:i1, j0:j1] - f
+            t *= a[k, :i1 - i0, :j1 - j0]
+            f += t
+
+    def _batch_finish(self, st) -> None:
+        out, u, bm, bi, bj = st
+        if u is not None:
+            out.reshape(len(out), self.nbh, 8, self.nbw, 8, 3).transpose(2, 0, 1, 3, 4, 5)[:, bm, bi, bj] = u
+
+
+_JPEG_MAX_BLOCKS = 4096  # blocks side by side in one JPEG image (32,768 px wide; libjpeg allows 65,500)
+
+
+def _jpeg_packed(codec: JpegCodec, u: np.ndarray) -> np.ndarray:
+    """JPEG round trip of (8, G, 8, 3) uint8 blocks side by side (in images of at most 4,096 blocks)."""
+    G = u.shape[1]
+    if G <= _JPEG_MAX_BLOCKS:
+        return codec(u.reshape(8, G * 8, 3)).reshape(8, G, 8, 3)
+    return np.concatenate([_jpeg_packed(codec, np.ascontiguousarray(u[:, g:g + _JPEG_MAX_BLOCKS]))
+                           for g in range(0, G, _JPEG_MAX_BLOCKS)], axis=1)
+
+
+def render_requests(pipes_items) -> list:
+    """Frames of several cameras in one call: ``pipes_items`` a sequence of (DegradedRenderer,
+    pts, frame_index); returns the frames (H, W, 3) uint8 in that order, each the pixels of
+    ``pipe.render(pts, frame_index)``. Requests of one renderer go through :meth:`DegradedRenderer.render_many`'s
+    batch stages together, and the dirty blocks of all renderers with the same JPEG quality
+    through one JPEG round trip."""
+    groups: dict = {}
+    for n, (pipe, pts, k) in enumerate(pipes_items):
+        groups.setdefault(id(pipe), (pipe, []))[1].append((n, pts, k))
+    result: list = [None] * sum(len(g[1]) for g in groups.values())
+    by_quality: dict = {}
+    done = []
+    for pipe, reqs in groups.values():
+        for c0 in range(0, len(reqs), pipe.batch_chunk):
+            chunk = reqs[c0:c0 + pipe.batch_chunk]
+            out = np.empty((len(chunk), pipe.Hp, pipe.Wp, 3), np.uint8)
+            st = pipe._batch_sensor([(pts, k) for _, pts, k in chunk], out)
+            done.append((pipe, chunk, st))
+            if pipe.quality is not None and st[1] is not None:
+                by_quality.setdefault(pipe.quality, []).append(len(done) - 1)
+    for q, ids in by_quality.items():
+        us = [done[i][2][1] for i in ids]
+        dec = _jpeg_packed(jpeg_codec(q), np.concatenate(us, axis=1) if len(us) > 1 else us[0])
+        g0 = 0
+        for i, u in zip(ids, us):
+            pipe, chunk, st = done[i]
+            done[i] = (pipe, chunk, (st[0], dec[:, g0:g0 + u.shape[1]]) + st[2:])
+            g0 += u.shape[1]
+    for pipe, chunk, st in done:
+        pipe._batch_finish(st)
+        out = st[0]
+        for m, (n, _, _) in enumerate(chunk):
+            result[n] = out[m, :pipe.H, :pipe.W] if (pipe.Hp, pipe.Wp) != (pipe.H, pipe.W) else out[m]
+    return result

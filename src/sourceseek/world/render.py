@@ -37,7 +37,7 @@ from .disturbances import Bubble, NoiseSpec, OcclusionSpec, apply_noise, bubbles
 from .scenario import Scenario, ScenarioError
 from ..units import PX_PER_UNIT
 
-__all__ = ["Camera", "SpriteGeometry", "write_preview", "OBSTACLE_RGB", "SOURCE_RGB"]
+__all__ = ["Camera", "SpriteGeometry", "render_frames", "write_preview", "OBSTACLE_RGB", "SOURCE_RGB"]
 
 OBSTACLE_RGB = (30.0, 30.0, 34.0)
 OBSTACLE_OPACITY = 0.9
@@ -368,6 +368,38 @@ class Camera:
             return img
         return self._disturb(img, int(frame_index))
 
+    def _pipeline_request(self, p_px, frame_index, velocity_px_s):
+        """(pipeline, exposure samples or None, frame index) of one camera-model frame, as :meth:`render` draws it."""
+        pipe = self.pipeline()
+        k = int(frame_index)
+        if p_px is None:
+            return pipe, None, k
+        x, y = self._check_p(p_px)
+        vx, vy = pipe.default_velocity(k) if velocity_px_s is None else self._check_v(velocity_px_s)
+        return pipe, pipe._sample_list(x, y, float(vx), float(vy)), k
+
+    def render_many(self, positions, frame_indices, velocities_px_s=None) -> np.ndarray:
+        """The frames ``render(positions[n], frame_indices[n], velocity_px_s=velocities_px_s[n])``
+        as one (N, H, W, 3) uint8 array, the same pixels (tested byte for byte). With a camera model
+        the frames are rendered as a batch (:meth:`~sourceseek.world.camera_pipeline.DegradedRenderer.render_many`:
+        the bubbles, the sensor noise, quantisation and JPEG of all frames' changed blocks and the
+        background in a few calls per chunk of frames), ~2-3x the single-frame rate with everything
+        on; without one, frame by frame. A position may be None (no robot); ``velocities_px_s``
+        None (or a None entry) takes the default velocity, as :meth:`render`."""
+        n = len(positions)
+        if len(frame_indices) != n or (velocities_px_s is not None and len(velocities_px_s) != n):
+            raise ScenarioError("frame_indices", f"{n} positions but {len(frame_indices)} frame indices"
+                                + ("" if velocities_px_s is None else f" and {len(velocities_px_s)} velocities"),
+                                "pass one frame index (and velocity) per position")
+        vs = [None] * n if velocities_px_s is None else velocities_px_s
+        if self.degrade is None:
+            out = np.empty((n,) + self.image_shape, np.uint8)
+            for m in range(n):
+                out[m] = self.render(positions[m], frame_indices[m], velocity_px_s=vs[m])
+            return out
+        reqs = [self._pipeline_request(positions[m], frame_indices[m], vs[m])[1:] for m in range(n)]
+        return self.pipeline().render_many(reqs)
+
     def render_path(self, path_px, frame_index: int = 0) -> tuple[np.ndarray, tuple[float, float]]:
         """The frame of a robot that moves along ``path_px`` (K, 2) during the exposure, the K
         points taken at equal time steps from shutter open to close: ``(image, label_px)`` with
@@ -415,6 +447,29 @@ class Camera:
         return (f"Camera(background={self.background_name!r}, scale={self.scale}, image_shape={self.image_shape}, "
                 f"occlusion={self.occlusion!r}, noise={self.noise!r}, seed={self.seed}, "
                 f"degrade={'None' if self.degrade is None else repr(self.degrade.to_text())})")
+
+
+def render_frames(requests) -> list[np.ndarray]:
+    """Frames of several cameras in one call (e.g. one per robot of a lockstep sweep):
+    ``requests`` a sequence of (camera, p_px, frame_index, velocity_px_s or None); returns the
+    frames (H, W, 3) uint8 in that order, each the pixels of ``camera.render(p_px, frame_index,
+    velocity_px_s=...)`` (tested byte for byte). The camera-model frames go through the batch path
+    (:func:`~sourceseek.world.camera_pipeline.render_requests`): the frames of one camera as one
+    batch, and the changed blocks of all cameras with the same JPEG quality through one JPEG round
+    trip; cameras without a camera model render frame by frame."""
+    from .camera_pipeline import render_requests
+
+    out: list = [None] * len(requests)
+    batch, where = [], []
+    for n, (cam, p, k, v) in enumerate(requests):
+        if cam.degrade is None:
+            out[n] = cam.render(p, k, velocity_px_s=v)
+        else:
+            batch.append(cam._pipeline_request(p, k, v))
+            where.append(n)
+    for n, img in zip(where, render_requests(batch) if batch else []):
+        out[n] = img
+    return out
 
 
 def write_preview(path, *, scale: int = 2, scenario: Scenario | None = None, columns: int = 2) -> None:

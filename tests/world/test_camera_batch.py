@@ -1,0 +1,123 @@
+"""The camera model's batched path (``Camera.render_many``, ``render_frames``; session 4) against the
+single-frame path: the same pixels (tolerance 0) for every model, scale and kind of frame, across
+chunk boundaries and several cameras, and no state carried from one batch to the next."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sourceseek.errors import ConfigError
+from sourceseek.world import Camera, OcclusionSpec, paper_scenario, parse_degrade, render_frames
+
+SC = paper_scenario()
+EDGES = [(0.3, 0.2), (99.9, 59.9), (0.0, 30.0), (50.0, 0.1), (99.5, 1.0), (2.0, 58.0), (100.0, 60.0), (0.0, 0.0)]
+
+
+def _cam(text, *, scale=2, background="grassland", seed=5, pool=4):
+    model = dataclasses.replace(parse_degrade(text), pool_size=pool)
+    return Camera(SC, background=background, scale=scale, seed=seed, degrade=model)
+
+
+def _requests(n, seed=11):
+    """Positions (edges, random, None), frame indices (repeats, out of order) and velocities (default,
+    zero, fast)."""
+    rng = np.random.default_rng(seed)
+    pos = EDGES + [tuple(p) for p in rng.uniform((0, 0), (100, 60), (n - len(EDGES), 2))]
+    pos[5] = None
+    ks = [int(k) for k in rng.integers(0, 500, n)]
+    ks[3] = ks[9] = 17
+    vs = [None, (0.0, 0.0), (-900.0, 350.0), (120.0, -40.0)] * (n // 4 + 1)
+    return pos[:n], ks, vs[:n]
+
+
+MODELS = [
+    ("harsh,occlusion=3,texture=cracked_land", 2),  # everything on (the benchmark's ALL)
+    ("harsh,occlusion=3,jpeg=off", 2),
+    ("mild,occlusion=4", 1),  # padded frames (60 x 100 is not a multiple of 8)
+    ("defocus=0.8,occlusion=3,jpeg=50", 1),
+    ("motion_blur=20ms,defocus=1.2,jpeg=60", 3),
+    ("noise=10", 2),  # one rectangle, no JPEG: noised in place, row-major noise
+    ("noise=10,occlusion=2", 3),
+    ("occlusion=3", 2),  # no noise: a pool of one
+    ("low_light=0.6,haze=0.2,glare=0.3,shadow=0.5", 2),
+]
+
+
+@pytest.mark.parametrize("text,scale", MODELS)
+def test_render_many_is_byte_identical_to_render(text, scale):
+    cam = _cam(text, scale=scale)
+    cam.pipeline().batch_chunk = 7  # several chunks, the last one short
+    pos, ks, vs = _requests(40)
+    many = cam.render_many(pos, ks, vs)
+    assert many.shape == (40,) + cam.image_shape and many.dtype == np.uint8
+    for m in range(40):
+        want = cam.render(pos[m], ks[m], velocity_px_s=vs[m])
+        assert np.array_equal(many[m], want), (text, scale, m, pos[m], vs[m],
+                                               int(np.abs(many[m].astype(int) - want).max()))
+
+
+def test_render_many_overlapping_bubbles():
+    """Many large bubbles: the boxes of one frame overlap and are composited in turn (as in render),
+    and the common box size of the batch's alphas is larger than any one frame's."""
+    model = dataclasses.replace(parse_degrade("harsh"), pool_size=4,
+                                occlusion=OcclusionSpec(count=9, radius_px=14, duty=1.0, opacity=0.8))
+    cam = Camera(SC, background="grassland", scale=2, seed=2, degrade=model)
+    pos, ks, vs = _requests(24, seed=5)
+    many = cam.render_many(pos, ks, vs)
+    for m in range(24):
+        assert np.array_equal(many[m], cam.render(pos[m], ks[m], velocity_px_s=vs[m])), m
+
+
+def test_render_many_default_chunk_and_no_state_between_batches():
+    """Frame k is the same whichever batch it is in, in whatever order, and single frames after a batch
+    equal those of a fresh camera."""
+    text = "harsh,occlusion=3,texture=cracked_land"
+    cam = _cam(text)
+    pos, ks, vs = _requests(70, seed=3)
+    a = cam.render_many(pos, ks, vs)
+    order = np.random.default_rng(0).permutation(70)
+    b = cam.render_many([pos[i] for i in order], [ks[i] for i in order], [vs[i] for i in order])
+    assert np.array_equal(a[order], b)
+    fresh = _cam(text)
+    for m in (0, 5, 33, 69):
+        assert np.array_equal(cam.render(pos[m], ks[m], velocity_px_s=vs[m]), a[m])
+        assert np.array_equal(fresh.render(pos[m], ks[m], velocity_px_s=vs[m]), a[m])
+    assert cam.render_many([], []).shape == (0,) + cam.image_shape
+    other = _cam(text, seed=6).render_many(pos[:4], ks[:4], vs[:4])
+    assert not any(np.array_equal(other[m], a[m]) for m in range(4))
+
+
+def test_render_frames_across_cameras():
+    """Several cameras (models, JPEG qualities, scales, one without a model) in one call: each frame
+    is its camera's render; the blocks of cameras with the same quality share one JPEG round trip."""
+    cams = [_cam("harsh,occlusion=3"), _cam("mild", seed=9, background="ocean2"), _cam("harsh,jpeg=75"),
+            _cam("noise=10", scale=1), Camera(SC, background="ocean1", scale=2, occlusion=OcclusionSpec(count=2)),
+            _cam("mild,occlusion=2", seed=5)]  # same settings as the first but another model: its own renderer
+    pos, ks, vs = _requests(48, seed=8)
+    reqs = [(cams[m % len(cams)], pos[m], ks[m], vs[m]) for m in range(48)]
+    got = render_frames(reqs)
+    assert len(got) == 48
+    for m, (cam, p, k, v) in enumerate(reqs):
+        assert np.array_equal(got[m], cam.render(p, k, velocity_px_s=v)), (m, cam)
+    assert render_frames([]) == []
+
+
+def test_render_many_without_a_camera_model():
+    cam = Camera(SC, background="grassland", scale=2, occlusion=OcclusionSpec(count=3))
+    pos, ks, _ = _requests(10)
+    many = cam.render_many(pos, ks)
+    for m in range(10):
+        assert np.array_equal(many[m], cam.render(pos[m], ks[m]))
+
+
+def test_render_many_bad_input_names_the_field():
+    cam = _cam("mild")
+    with pytest.raises(ConfigError, match="frame_indices"):
+        cam.render_many([(1.0, 1.0), (2.0, 2.0)], [0])
+    with pytest.raises(ConfigError, match="p_px"):
+        cam.render_many([(1.0, 1.0), (200.0, 2.0)], [0, 1])
+    with pytest.raises(ConfigError, match="velocity_px_s"):
+        cam.render_many([(1.0, 1.0)], [0], [(np.nan, 0.0)])
