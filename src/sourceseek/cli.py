@@ -690,7 +690,7 @@ def sweep_cmd(
                              "rows are computed)"),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (flags mode; default: paper)"),
     starts: Optional[int] = typer.Option(None, "--starts", help="random starts over the free map (flags mode)"),
-    detector: Optional[str] = typer.Option(None, "--detector", help="yolo | rtdetr | hybrid | oracle | exact | noisy"),
+    detector: Optional[str] = typer.Option(None, "--detector", help=" | ".join(_cfg.POSITION_SOURCES)),
     background: Optional[str] = typer.Option(None, "--background", help="shipped background name or image file"),
     occlusion: Optional[bool] = typer.Option(None, "--occlusion/--no-occlusion", help="test-time occlusion bubbles"),
     camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second"),

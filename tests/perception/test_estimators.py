@@ -15,8 +15,8 @@ import pytest
 
 from sourceseek.perception.detections import DetectionResult, Detections
 from sourceseek.perception.eca import EcaError, default_eca_path
-from sourceseek.perception.estimators import (DetectorEstimator, EcaSchedule, EstimatorError, HybridEstimator,
-                                              OracleEstimator,
+from sourceseek.perception.estimators import (CASCADE_ESCALATE_BELOW, CascadeEstimator, DetectorEstimator,
+                                              EcaSchedule, EstimatorError, HybridEstimator, OracleEstimator,
                                               detector_model_path, load_estimator)
 
 SHAPE = (120, 200, 3)
@@ -121,6 +121,76 @@ def test_hybrid_routes_by_eca_output_and_falls_back():
     np.testing.assert_allclose(r.position_px, [52, 41])
     assert r.timings_ms["infer"] == pytest.approx(0.4)  # both detectors' time is counted
     assert h.counters["fallback"] == 1
+
+
+def test_cascade_escalates_on_miss_and_low_score_only():
+    rtdetr = FixedDetector([[50, 40, 54, 42]], [0.8])
+    sure, unsure = FixedDetector([[10, 10, 14, 12]], [0.9]), FixedDetector([[10, 10, 14, 12]], [0.7])
+    # a confident YOLOv10 box: RT-DETR does not run, the estimate is YOLOv10's
+    c = CascadeEstimator({"yolo": sure, "rtdetr": rtdetr}, escalate_below=0.8)
+    r = c.estimate(_frame())
+    assert r.model == "yolo" and not r.escalated and rtdetr.calls == 0 and r.eca_prob_rtdetr is None
+    np.testing.assert_allclose(r.position_px, [12, 11])
+    assert r.timings_ms["eca"] == 0.0 and r.timings_ms["infer"] == pytest.approx(0.2)
+    # a box below escalate_below: RT-DETR runs and its estimate is used; both detectors' time counted
+    c = CascadeEstimator({"yolo": unsure, "rtdetr": rtdetr}, escalate_below=0.8)
+    r = c.estimate(_frame())
+    assert r.model == "rtdetr" and r.escalated and rtdetr.calls == 1 and r.confidence == pytest.approx(0.8)
+    np.testing.assert_allclose(r.position_px, [52, 41])
+    assert r.timings_ms["infer"] == pytest.approx(0.4) and r.timings_ms["total"] >= 0
+    # the default escalates misses only: the same unsure box is kept
+    assert CASCADE_ESCALATE_BELOW == 0.0
+    c = CascadeEstimator({"yolo": unsure, "rtdetr": rtdetr})
+    r = c.estimate(_frame())
+    assert r.model == "yolo" and not r.escalated and rtdetr.calls == 1
+    # a YOLOv10 miss (no box, or off the map) escalates; RT-DETR also missing: no estimate, YOLOv10's record
+    empty, off = FixedDetector(np.zeros((0, 4)), []), FixedDetector([[98, 58, 106, 66]], [0.95])
+    for y in (empty, off):
+        c = CascadeEstimator({"yolo": y, "rtdetr": rtdetr})
+        r = c.estimate(_frame())
+        assert r.escalated and r.model == "rtdetr" and c.counters["escalated"] == 1
+    c = CascadeEstimator({"yolo": empty, "rtdetr": empty})
+    r = c.estimate(_frame())
+    assert r.escalated and r.position_px is None and r.model == "yolo" and c.counters["no_detection"] == 1
+    # batched = one by one
+    c = CascadeEstimator({"yolo": unsure, "rtdetr": rtdetr}, escalate_below=0.8)
+    rb = c.estimate_batch(np.stack([_frame(), _frame(10)]))
+    assert [x.model for x in rb] == ["rtdetr", "rtdetr"] and all(x.escalated for x in rb)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, "high", float("nan"), True])
+def test_cascade_rejects_bad_threshold(bad):
+    d = FixedDetector([[10, 10, 14, 12]], [0.9])
+    with pytest.raises(EstimatorError, match="escalate_below"):
+        CascadeEstimator({"yolo": d, "rtdetr": d}, escalate_below=bad)
+    with pytest.raises(EstimatorError, match="rtdetr"):
+        CascadeEstimator({"yolo": d})
+
+
+@needs_detectors
+def test_shipped_cascade_matches_its_parts():
+    """With the shipped models: the cascade's estimate is YOLOv10's where YOLOv10 is sure and RT-DETR's where it
+    escalated and RT-DETR found the robot, frame by frame (harsh frames, so that both branches are taken)."""
+    from sourceseek.perception.evaluate import render_condition
+
+    frames, _ = render_condition("grassland", "harsh", n_frames=24, scale=2, seed=5)
+    y = load_estimator("yolo", models_dir=MODELS_DIR)
+    rt = load_estimator("rtdetr", models_dir=MODELS_DIR)
+    c = load_estimator("cascade", models_dir=MODELS_DIR, escalate_below=0.8)
+    n_esc = 0
+    for f, rb in zip(frames, c.estimate_batch(frames)):
+        r, ry, rr = c.estimate(f), y.estimate(f), rt.estimate(f)
+        want_esc = ry.position_px is None or ry.confidence < 0.8
+        assert r.escalated == rb.escalated == want_esc
+        n_esc += want_esc
+        want = rr if (want_esc and rr.position_px is not None) else ry
+        assert r.model == rb.model == ("rtdetr" if want is rr else "yolo")
+        if want.position_px is None:
+            assert r.position_px is None and rb.position_px is None
+        else:
+            np.testing.assert_allclose(r.position_px, want.position_px, atol=1e-6)
+            np.testing.assert_allclose(rb.position_px, want.position_px, atol=1e-3)
+    assert 0 < n_esc < len(frames)  # both branches taken
 
 
 class SequenceEca(FixedEca):

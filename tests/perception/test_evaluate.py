@@ -143,10 +143,46 @@ def test_small_evaluation_end_to_end(tmp_path):
     md = (tmp_path / "table1.md").read_text()
     assert "Regimes side by side" in md and "harsh" in md and "RMSE px (x / y)" in md
     assert res["throughput"]["hybrid"]["frames_per_s_batched"] > 0
+    # the cascade ran, and its escalate-below sweep (recomputed from the single models' recorded results) gives,
+    # at the cascade's own threshold, exactly the cascade's measured accuracy and routing
+    deg = next(k for k in aggs if k.startswith("degraded"))
+    c = aggs[deg]["metrics"]["cascade"]
+    sw0 = next(r for r in aggs[deg]["cascade_sweep"] if r["escalate_below"] == 0.0)
+    assert sw0["ran_rtdetr"] == pytest.approx(c["ran_rtdetr"]) and c["ran_rtdetr"] > 0
+    assert sw0["rmse_px"] == pytest.approx(c["rmse_px"], abs=1e-4)
+    assert sw0["miss_rate"] == pytest.approx(c["miss_rate"])
+    assert "Cascade threshold sweep" in md and "cascade: degraded: ECA sends 5-60 %" in md
     # a rerun resumes from the cached conditions
     logs.clear()
     run_evaluation(cfg, out=tmp_path, log=logs.append)
     assert sum("resumed" in line for line in logs) == 3
+
+
+def test_cascade_sweep_recomposes_from_recorded_runs():
+    from sourceseek.perception.evaluate import cascade_sweep
+
+    truth = np.array([[10.0, 10.0], [20.0, 20.0], [30.0, 30.0]])
+    nan = [np.nan, np.nan]
+    # YOLOv10: 1 px off at score 0.9, 0.5 px off at score 0.7, a miss; RT-DETR: 0.1 px off each, ms 2 vs 8
+    runs = {"yolo": _run([[11.0, 10], [20, 20.5], nan], ["yolo"] * 3, [2, 2, 2]),
+            "rtdetr": _run([[10.1, 10], [20, 20.1], [30, 30.1]], ["rtdetr"] * 3, [8, 8, 8])}
+    runs["yolo"]["conf"] = np.array([0.9, 0.7, 0.0])
+    rule = OracleRule(miss_equivalent_px=2.0, px_per_ms=0.01)
+    sw = {r["escalate_below"]: r for r in cascade_sweep(runs, truth, rule, thresholds=(0.0, 0.8, 1.01))}
+    # 0: the miss only -> errors 1, 0.5, 0.1; RT-DETR on 1 frame of 3
+    assert sw[0.0]["ran_rtdetr"] == pytest.approx(1 / 3) and sw[0.0]["miss_rate"] == 0.0
+    assert sw[0.0]["rmse_px"] == pytest.approx(np.sqrt((1 + 0.25 + 0.01) / 3))
+    assert sw[0.0]["ms_estimated"] == pytest.approx(2 + 8 / 3)
+    assert sw[0.0]["expected_cost_px"] == pytest.approx((1 + 0.5 + 0.1) / 3 + 0.01 * (2 + 8 / 3))
+    # 0.8: frames 1 and 2 escalate -> errors 1, 0.1, 0.1
+    assert sw[0.8]["ran_rtdetr"] == pytest.approx(2 / 3)
+    assert sw[0.8]["rmse_px"] == pytest.approx(np.sqrt((1 + 0.01 + 0.01) / 3))
+    # 1.01: RT-DETR everywhere
+    assert sw[1.01]["ran_rtdetr"] == 1.0 and sw[1.01]["rmse_px"] == pytest.approx(0.1)
+    assert sw[1.01]["ms_estimated"] == pytest.approx(10.0)
+    # a YOLOv10 run recorded without scores gives no sweep
+    del runs["yolo"]["conf"]
+    assert cascade_sweep(runs, truth, rule) == []
 
 
 def test_threshold_sweep_reselects_from_recorded_runs():

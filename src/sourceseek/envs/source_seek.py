@@ -24,7 +24,7 @@ of the wrong shape or with NaN/inf is an error that names the field and the fix.
 
 The position estimate comes from ``position_source``: "exact" (the true position), "noisy" (the
 true position + Gaussian noise of ``noise_px``), or a perception pipeline "yolo", "rtdetr",
-"hybrid" (the shipped ONNX models on the rendered frame). Estimates (and images) are refreshed at
+"hybrid", "cascade" (the shipped ONNX models on the rendered frame). Estimates (and images) are refreshed at
 camera frames, ``camera_rate_hz`` (0 = every step); between frames the estimate is dead-reckoned
 from the actions taken (last estimate + sum of u * dt), and a frame without a detection keeps the
 dead-reckoned estimate (counted in ``info``: ``frames_without_estimate``, of which ``frames_out_of_view``
@@ -57,7 +57,7 @@ from ..world.scenario import Scenario, ScenarioError, paper_scenario
 __all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES"]
 
 OBSERVATIONS = ("position", "image", "both")
-POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid")
+POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade")
 
 
 class SourceSeekEnv(gym.Env):
@@ -114,7 +114,7 @@ class SourceSeekEnv(gym.Env):
         self._field = build_controller(sc).field  # J in controller units (values only)
         self._detector = None
         self._scale = int(image_scale)
-        if position_source in ("yolo", "rtdetr", "hybrid"):
+        if position_source in ("yolo", "rtdetr", "hybrid", "cascade"):
             from ..perception import load_estimator
 
             self._detector = load_estimator(position_source, models_dir=models_dir,

@@ -4,7 +4,7 @@ Detectors (YOLOv10, RT-DETR) served with onnxruntime, the Environmental Complexi
 that picks one per frame, and the hybrid estimator the closed loop uses::
 
     from sourceseek.perception import load_estimator, PositionEstimate
-    est = load_estimator("hybrid")          # or "yolo", "rtdetr", "oracle"
+    est = load_estimator("hybrid")          # or "yolo", "rtdetr", "cascade", "oracle"
     r = est.estimate(frame)                 # PositionEstimate; position_px None = no estimate
 
 Names are imported lazily so that ``import sourceseek.perception`` stays cheap and never needs torch.
@@ -22,6 +22,8 @@ _LAZY = {
     "EcaSchedule": "sourceseek.perception.estimators",
     "DetectorEstimator": "sourceseek.perception.estimators",
     "OracleEstimator": "sourceseek.perception.estimators",
+    "CascadeEstimator": "sourceseek.perception.estimators",
+    "CASCADE_ESCALATE_BELOW": "sourceseek.perception.estimators",
     "ESTIMATOR_KINDS": "sourceseek.perception.estimators",
     "EcaModel": "sourceseek.perception.eca",
     "EcaError": "sourceseek.perception.eca",

@@ -3,7 +3,7 @@
 This is the perception step l(theta) of the closed loop: a camera frame in, a position estimate
 in **map pixels** (origin top-left, x right, y down) out. Every estimator has the same interface::
 
-    est = load_estimator("yolo" | "rtdetr" | "hybrid" | "oracle", models_dir=None, threads=1)
+    est = load_estimator("yolo" | "rtdetr" | "hybrid" | "cascade" | "oracle", models_dir=None, threads=1)
     est.input_shape        # (H, W, 3): the uint8 frame it takes
     est.render_scale       # render pixels per map pixel of that frame
     r = est.estimate(frame)            # -> PositionEstimate; the oracle also needs true_position_px=
@@ -15,6 +15,13 @@ outside the map (``map_size_px``), the estimate is None with ``off_map=True`` (a
 **The hybrid** runs the ECA on the frame, then only the detector it picks (the paper's
 mechanism). With ``fallback_on_miss=True`` it additionally runs the other detector when the
 picked one finds nothing (off by default, so that the timing is the paper's mechanism).
+
+**The cascade** (our extension, not the paper's mechanism; :class:`CascadeEstimator`) decides from
+the fast detector's own output instead of a separate network: YOLOv10 runs on every frame, and
+RT-DETR as well where YOLOv10 finds nothing (no box, or the best box off the map) or where its best
+box scores below ``escalate_below``; the estimate is RT-DETR's where RT-DETR finds the robot, else
+YOLOv10's. Its default threshold (:data:`CASCADE_ESCALATE_BELOW`) escalates only YOLOv10's misses:
+that is what the paper's price of a millisecond buys (measured, docs/perception.md).
 
 Timings (``PositionEstimate.timings_ms``, wall-clock ms of this call): ``eca`` (ECA, 0 for single
 detectors), ``pre``/``infer``/``post`` (the detector's stages; summed over both detectors where two
@@ -39,12 +46,21 @@ __all__ = [
     "HybridEstimator",
     "EcaSchedule",
     "OracleEstimator",
+    "CascadeEstimator",
+    "CASCADE_ESCALATE_BELOW",
     "load_estimator",
     "detector_model_path",
     "ESTIMATOR_KINDS",
 ]
 
-ESTIMATOR_KINDS = ("yolo", "rtdetr", "hybrid", "oracle")
+ESTIMATOR_KINDS = ("yolo", "rtdetr", "hybrid", "cascade", "oracle")
+
+CASCADE_ESCALATE_BELOW: float = 0.0
+"""Default of :class:`CascadeEstimator`'s ``escalate_below`` (a box score in [0, 1]): RT-DETR runs on a frame
+where YOLOv10's best box scores below it, and on every frame where YOLOv10 gives no estimate. 0 escalates
+only the misses. Chosen on 1,760 degraded training frames (seed 777, 2026-12-20) at the paper's price of a
+millisecond (``eca_training.PAPER_PX_PER_MS``, a miss counted as 2 px): every higher threshold cost more
+(see docs/perception.md, "The cascade"); ``sourceseek evaluate`` reports the sweep over thresholds."""
 _STAGES = ("eca", "pre", "infer", "post", "total")
 
 
@@ -65,6 +81,8 @@ class PositionEstimate:
     timings_ms: {"eca", "pre", "infer", "post", "total"} wall-clock milliseconds of this call.
     eca_prob_rtdetr: the ECA's softmax output for RT-DETR (hybrid only, else None).
     fallback: the hybrid's pick found nothing and the other detector's estimate is used.
+    escalated: the cascade ran RT-DETR on this frame too (YOLOv10 gave no estimate, or its best box scored below
+        ``escalate_below``); ``model`` says whose estimate is used.
     """
 
     position_px: np.ndarray | None
@@ -75,6 +93,7 @@ class PositionEstimate:
     timings_ms: Mapping[str, float] = field(default_factory=dict)
     eca_prob_rtdetr: float | None = None
     fallback: bool = False
+    escalated: bool = False
 
     @property
     def has_estimate(self) -> bool:
@@ -127,7 +146,7 @@ class _Base:
         self.render_scale = render_scale
         self.map_size_px = (float(map_size_px[0]), float(map_size_px[1]))
         self.counters: dict[str, int] = {"frames": 0, "no_detection": 0, "off_map": 0, "yolo": 0, "rtdetr": 0,
-                                         "fallback": 0}
+                                         "fallback": 0, "escalated": 0}
 
     def _check(self, image) -> np.ndarray:
         if not isinstance(image, np.ndarray):
@@ -174,6 +193,8 @@ class _Base:
             self.counters["no_detection" if not r.off_map else "off_map"] += 1
         if r.fallback:
             self.counters["fallback"] += 1
+        if r.escalated:
+            self.counters["escalated"] += 1
         return r
 
     def reset_counters(self) -> None:
@@ -262,14 +283,7 @@ class HybridEstimator(_Base):
                  threshold: float | None = None, fallback_on_miss: bool = False):
         from sourceseek.perception.eca import EcaError
 
-        missing = [k for k in ("yolo", "rtdetr") if k not in detectors]
-        if missing:
-            raise EstimatorError(f"hybrid estimator: detectors {missing} missing; pass both 'yolo' and 'rtdetr'")
-        shapes = {k: _frame_shape(d) for k, d in detectors.items()}
-        if len(set(shapes.values())) != 1:
-            raise EstimatorError(f"hybrid estimator: the detectors take different frames {shapes}. Fix: export both "
-                                 f"for the same render scale and input size")
-        shape = shapes["yolo"]
+        shape = _pair_frame_shape(detectors, "hybrid")
         if tuple(eca.input_shape) != shape:
             raise EcaError(f"the ECA ({eca.path}) was exported for frames {eca.input_shape}, the detectors take "
                            f"{shape}. Fix: retrain the ECA with these detectors (`sourceseek train eca`)")
@@ -351,6 +365,75 @@ class HybridEstimator(_Base):
         return out
 
 
+class CascadeEstimator(_Base):
+    """YOLOv10 first, RT-DETR where YOLOv10 is unsure (our extension of the paper's hybrid; see the module
+    docstring). The choice reads YOLOv10's own output on the frame: RT-DETR also runs where YOLOv10 gives no
+    estimate (no box, or its best box's centre off the map) or its best box scores below ``escalate_below``
+    (a score in [0, 1]; default :data:`CASCADE_ESCALATE_BELOW`, misses only). The estimate is RT-DETR's
+    where RT-DETR finds the robot on the map, else YOLOv10's. Timings add both detectors' stages where both
+    ran (``timings_ms["eca"]`` is 0: there is no separate selector network)."""
+
+    kind = "cascade"
+
+    def __init__(self, detectors: Mapping[str, Any], *, map_size_px: tuple[float, float] = (100.0, 60.0),
+                 escalate_below: float | None = None):
+        shape = _pair_frame_shape(detectors, "cascade")
+        thr = CASCADE_ESCALATE_BELOW if escalate_below is None else escalate_below
+        try:
+            thr_f = float(thr)
+        except (TypeError, ValueError):
+            thr_f = float("nan")
+        if isinstance(thr, bool) or not (0.0 <= thr_f <= 1.0):
+            raise EstimatorError(f"cascade estimator: escalate_below must be a box score in [0, 1], got {thr!r}. "
+                                 f"Fix: 0 (escalate YOLOv10's misses only, the default), e.g. 0.8, or 1 (RT-DETR "
+                                 f"on every frame)")
+        self.detectors = dict(detectors)
+        self.escalate_below = thr_f
+        super().__init__(input_shape=shape, render_scale=detectors["yolo"].render_scale, map_size_px=map_size_px)
+
+    def _escalate(self, pos, conf) -> bool:
+        return pos is None or conf < self.escalate_below
+
+    def _combine(self, res_y, res_r) -> PositionEstimate:
+        """Both stages' results (``res_r`` None: RT-DETR did not run) -> the estimate (timings without total)."""
+        pos, conf, n, off = self._from_result(res_y, "yolo")
+        model, parts = "yolo", [res_y]
+        if res_r is not None:
+            parts.append(res_r)
+            pos2, conf2, n2, off2 = self._from_result(res_r, "rtdetr")
+            if pos2 is not None:
+                model, pos, conf, n, off = "rtdetr", pos2, conf2, n2, off2
+        return PositionEstimate(pos, model, conf, n, off, _stage_times(*parts), escalated=res_r is not None)
+
+    def estimate(self, image: np.ndarray) -> PositionEstimate:
+        t0 = time.perf_counter()
+        image = self._check(image)
+        res_y = self.detectors["yolo"].detect(image)
+        pos, conf, _, _ = self._from_result(res_y, "yolo")
+        res_r = self.detectors["rtdetr"].detect(image) if self._escalate(pos, conf) else None
+        r = self._combine(res_y, res_r)
+        r.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
+        return self._count(r)
+
+    def estimate_batch(self, images) -> list[PositionEstimate]:
+        """Batched cascade: YOLOv10 on the whole batch, then RT-DETR on the escalated frames in one call.
+        Timings are per-frame shares of the batch (total)."""
+        t0 = time.perf_counter()
+        images = self._check_batch(images)
+        res_y = self.detectors["yolo"].detect_batch(images)
+        esc = [i for i, res in enumerate(res_y) if self._escalate(*self._from_result(res, "yolo")[:2])]
+        res_r: dict[int, Any] = {}
+        if esc:
+            res_r = dict(zip(esc, self.detectors["rtdetr"].detect_batch(images[esc])))
+        total = (time.perf_counter() - t0) * 1e3 / len(images)
+        out = []
+        for i, ry in enumerate(res_y):
+            r = self._combine(ry, res_r.get(i))
+            r.timings_ms["total"] = total
+            out.append(self._count(r))
+        return out
+
+
 class OracleEstimator(_Base):
     """Baseline: runs both detectors and keeps the estimate closer to the true position (needs the truth).
 
@@ -401,17 +484,32 @@ def _frame_shape(detector) -> tuple[int, int, int]:
     return shape
 
 
+def _pair_frame_shape(detectors: Mapping[str, Any], kind: str) -> tuple[int, int, int]:
+    """The one (H, W, 3) frame both detectors of a two-detector estimator take (else a clear error)."""
+    missing = [k for k in ("yolo", "rtdetr") if k not in detectors]
+    if missing:
+        raise EstimatorError(f"{kind} estimator: detectors {missing} missing; pass both 'yolo' and 'rtdetr'")
+    shapes = {k: _frame_shape(d) for k, d in detectors.items()}
+    if len(set(shapes.values())) != 1:
+        raise EstimatorError(f"{kind} estimator: the detectors take different frames {shapes}. Fix: export both "
+                             f"for the same render scale and input size")
+    return shapes["yolo"]
+
+
 def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: int = 1,
                    map_size_px: tuple[float, float] | None = None, eca_path: str | Path | None = None,
-                   threshold: float | None = None, fallback_on_miss: bool = False):
+                   threshold: float | None = None, fallback_on_miss: bool = False,
+                   escalate_below: float | None = None):
     """Build a position estimator from ONNX models (onnxruntime, no torch).
 
-    kind: "yolo", "rtdetr", "hybrid" (ECA + both detectors) or "oracle" (both detectors, truth-based pick).
+    kind: "yolo", "rtdetr", "hybrid" (ECA + both detectors), "cascade" (YOLOv10, then RT-DETR where YOLOv10 is
+    unsure; :class:`CascadeEstimator`) or "oracle" (both detectors, truth-based pick).
     models_dir: folder holding ``yolo.onnx`` / ``rtdetr.onnx`` / ``eca.onnx`` (default: the shipped models).
     threads: onnxruntime intra-op threads per detector (the ECA always uses one). map_size_px: (width, height) of the map (px);
     default: the one the detectors were exported for (100 x 60).
     eca_path: overrides the ECA file; threshold: overrides its stored decision threshold on p_rtdetr;
-    fallback_on_miss: hybrid only, see the module docstring.
+    fallback_on_miss: hybrid only, see the module docstring. escalate_below: cascade only (default
+    :data:`CASCADE_ESCALATE_BELOW`).
     """
     from sourceseek.perception.detectors import load_detector
 
@@ -429,6 +527,8 @@ def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: 
     map_size_px = map_size_px or detectors["yolo"].map_size_px
     if kind == "oracle":
         return OracleEstimator(detectors, map_size_px=map_size_px)
+    if kind == "cascade":
+        return CascadeEstimator(detectors, map_size_px=map_size_px, escalate_below=escalate_below)
     from sourceseek.perception.eca import EcaModel
 
     # The ECA always runs on one thread: it is tiny, and an idle multi-thread pool spinning right after the

@@ -64,7 +64,8 @@ DEGRADED_SET = "degraded (every camera degradation and level, presets included)"
 CLEAN_GRASS = "clean grassland"
 
 ESTIMATOR_LABELS = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
-                    "hybrid_fallback": "hybrid + fallback on miss", "oracle": "label-selected (reference)"}
+                    "hybrid_fallback": "hybrid + fallback on miss",
+                    "cascade": "cascade (YOLOv10, RT-DETR where unsure)", "oracle": "label-selected (reference)"}
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ class EvalConfig:
     degradation at levels 1 and 2, occluded).
     n_frames: frames per condition (robot positions uniform over the free map). seed: test-set seed.
     threads: onnxruntime threads per model. models_dir: detectors + ECA folder (default: shipped).
-    estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback").
+    estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback", "cascade").
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
     degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
       default "clean"; the regime's own items are applied on top of it; stored canonically).
@@ -88,7 +89,7 @@ class EvalConfig:
     seed: int = EVAL_SEED
     threads: int = 1
     models_dir: str | None = None
-    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid")
+    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "cascade")
     batch_size: int = 16
     warmup: int = 10
     degrade: str = "clean"
@@ -109,7 +110,7 @@ class EvalConfig:
         bad = [e for e in self.estimators if e not in ESTIMATOR_LABELS or e == "oracle"]
         if bad or "yolo" not in self.estimators or "rtdetr" not in self.estimators:
             raise ValueError(f"estimators: {list(self.estimators)} must include yolo and rtdetr and only "
-                             f"yolo/rtdetr/hybrid/hybrid_fallback")
+                             f"yolo/rtdetr/hybrid/hybrid_fallback/cascade")
         object.__setattr__(self, "backgrounds", tuple(str(b) for b in self.backgrounds))
         object.__setattr__(self, "regimes", regimes)
         object.__setattr__(self, "estimators", tuple(self.estimators))
@@ -161,6 +162,7 @@ def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, ch
         for f in frames[: min(warmup, n)]:
             est.estimate(f)
         out[k] = {"pos": np.full((n, 2), np.nan), "model": np.empty(n, dtype=object), "prob": np.full(n, np.nan),
+                  "conf": np.zeros(n), "escalated": np.zeros(n, bool),
                   **{f"ms_{s}": np.zeros(n) for s in ("eca", "pre", "infer", "post", "total")}}
     for c0 in range(0, n, chunk):
         for k, est in ests.items():
@@ -169,7 +171,9 @@ def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, ch
                 r = est.estimate(frames[i])
                 if r.position_px is not None:
                     rec["pos"][i] = r.position_px
+                    rec["conf"][i] = r.confidence
                 rec["model"][i] = r.model
+                rec["escalated"][i] = r.escalated
                 if r.eca_prob_rtdetr is not None:
                     rec["prob"][i] = r.eca_prob_rtdetr
                 for s in ("eca", "pre", "infer", "post", "total"):
@@ -223,6 +227,14 @@ def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, r
             m["eca_recall"] = float(tp / labels.sum()) if labels.sum() else float("nan")
             m["always_yolo_accuracy"] = float(np.mean(labels == 0))
             m["oracle_share_rtdetr"] = float(labels.mean())
+        if k == "cascade":
+            # share: whose estimate is used; ran_rtdetr: the frames RT-DETR ran on (what the routing costs)
+            m["share"] = {d: float(np.mean(v["model"] == d)) for d in ("yolo", "rtdetr")}
+            esc = np.asarray(v["escalated"], bool) if "escalated" in v else (v["model"] == "rtdetr")
+            m["ran_rtdetr"] = float(np.mean(esc))
+            tp = int((esc & (labels == 1)).sum())
+            m["eca_precision"] = float(tp / esc.sum()) if esc.sum() else float("nan")
+            m["eca_recall"] = float(tp / labels.sum()) if labels.sum() else float("nan")
         out[k] = m
     best = np.where((labels == 1)[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"])
     o = _err_stats(best, truth)
@@ -259,6 +271,39 @@ def threshold_sweep(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndar
         out.append({"threshold": float(thr), "rmse_px": st["rmse_px"], "miss_rate": st["miss_rate"],
                     "gross_rate": st["gross_rate"], "fail_rate": st["fail_rate"], "share_rtdetr": s,
                     "ms_estimated": ms, "random_routing_rmse_px": float(np.sqrt((1 - s) * mse_y + s * mse_r))})
+    return out
+
+
+CASCADE_THRESHOLDS = (0.0, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.01)
+
+
+def cascade_sweep(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, rule: OracleRule,
+                  thresholds: Sequence[float] = CASCADE_THRESHOLDS) -> list[dict[str, float]]:
+    """What the cascade gives at each ``escalate_below``, from the single models' recorded results on the same
+    frames (YOLOv10's estimate and box score, RT-DETR's estimate, each one's measured ms): RMSE (px, over
+    estimates), miss / gross / fail rates, the share of frames RT-DETR runs on, an *estimated* ms per frame
+    (YOLOv10's + RT-DETR's on the escalated frames) and the expected cost per frame at ``rule``'s price,
+    mean(min(error, miss_equivalent_px), a miss counting as miss_equivalent_px) + px_per_ms x ms, the figure
+    :data:`~sourceseek.perception.estimators.CASCADE_ESCALATE_BELOW` was chosen by. 1.01 = RT-DETR on every
+    frame."""
+    if "conf" not in runs["yolo"]:
+        return []
+    py, pr = runs["yolo"]["pos"], runs["rtdetr"]["pos"]
+    conf = np.asarray(runs["yolo"]["conf"], float)
+    y_miss = ~np.isfinite(py).all(axis=1)
+    r_hit = np.isfinite(pr).all(axis=1)
+    ms_y, ms_r = runs["yolo"]["ms_total"], runs["rtdetr"]["ms_total"]
+    out = []
+    for thr in thresholds:
+        esc = y_miss | (conf < thr)
+        pos = np.where((esc & r_hit)[:, None], pr, py)
+        st = _err_stats(pos, truth)
+        err = position_errors_px(pos, truth)
+        ms = float(np.mean(ms_y + np.where(esc, ms_r, 0.0)))
+        cost = float(np.mean(np.minimum(err, rule.miss_equivalent_px))) + rule.px_per_ms * ms
+        out.append({"escalate_below": float(thr), "ran_rtdetr": float(esc.mean()), "rmse_px": st["rmse_px"],
+                    "miss_rate": st["miss_rate"], "gross_rate": st["gross_rate"], "fail_rate": st["fail_rate"],
+                    "ms_estimated": ms, "expected_cost_px": cost})
     return out
 
 
@@ -385,7 +430,8 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
             if "threshold" in per_cond[names[0]]["runs"][k]:
                 runs[k]["threshold"] = per_cond[names[0]]["runs"][k]["threshold"]
         return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule),
-                "threshold_sweep": threshold_sweep(runs, truth) if sweep else [], "_runs": runs, "_truth": truth}
+                "threshold_sweep": threshold_sweep(runs, truth) if sweep else [],
+                "cascade_sweep": cascade_sweep(runs, truth, rule) if sweep else [], "_runs": runs, "_truth": truth}
 
     def where(pred) -> list[str]:
         return [n for n, c in per_cond.items() if pred(c)]
@@ -474,19 +520,33 @@ def _log_condition(log, name: str, metrics: Mapping[str, Any]) -> None:
 
 
 def check_targets(aggregates: Mapping[str, Any]) -> dict[str, Any]:
-    """The issue's targets that a Table-1 run can check (each with its measured figure and pass/fail)."""
+    """The issue's targets that a Table-1 run can check (each with its measured figure and pass/fail), for the
+    hybrid (the paper's ECA; keys as they are) and, where it ran, the cascade (keys prefixed "cascade: ";
+    its routing share is the share of frames RT-DETR runs on)."""
+    t: dict[str, Any] = {}
+    for k, prefix in (("hybrid", ""), ("cascade", "cascade: ")):
+        t.update({prefix + key: v for key, v in _targets_for(aggregates, k).items()})
+    return t
+
+
+def _routed(m: Mapping[str, Any]) -> float:
+    """The share of frames sent to RT-DETR: the frames it ran on (cascade) or was picked for (hybrid)."""
+    return float(m["ran_rtdetr"]) if "ran_rtdetr" in m else float(m["share"]["rtdetr"])
+
+
+def _targets_for(aggregates: Mapping[str, Any], k: str) -> dict[str, Any]:
     t: dict[str, Any] = {}
     g = aggregates.get(CLEAN_GRASS)
-    if g is not None and "hybrid" in g["metrics"]:
+    if g is not None and k in g["metrics"]:
         m = g["metrics"]
-        h = m["hybrid"]
+        h = m[k]
         t["clean grassland: hybrid RMSE <= 0.12 px"] = {"measured": h["rmse_px"], "pass": bool(h["rmse_px"] <= 0.12)}
         r = h["ms_mean"] / m["yolo"]["ms_mean"]
         t["clean grassland: hybrid ms <= 1.2x YOLOv10's"] = {"measured": r, "pass": bool(r <= 1.2)}
     d = aggregates.get(DEGRADED_SET)
-    if d is not None and "hybrid" in d["metrics"]:
+    if d is not None and k in d["metrics"]:
         m = d["metrics"]
-        h, y, r = m["hybrid"], m["yolo"], m["rtdetr"]
+        h, y, r = m[k], m["yolo"], m["rtdetr"]
         best = min(y["rmse_px"], r["rmse_px"])
         t["degraded: hybrid RMSE <= the better single model's"] = {
             "measured": h["rmse_px"], "best_single": best, "pass": bool(h["rmse_px"] <= best)}
@@ -498,7 +558,7 @@ def check_targets(aggregates: Mapping[str, Any]) -> dict[str, Any]:
             "measured": h["fail_rate"], "best_single": fbest, "pass": bool(h["fail_rate"] <= fbest)}
         ratio = h["ms_mean"] / r["ms_mean"]
         t["degraded: hybrid ms <= 0.6x RT-DETR's"] = {"measured": ratio, "pass": bool(ratio <= 0.6)}
-        s = h["share"]["rtdetr"]
+        s = _routed(h)
         mse_mix = (1 - s) * y["rmse_px"] ** 2 + s * r["rmse_px"] ** 2
         dom = bool(h["rmse_px"] <= r["rmse_px"] and h["ms_mean"] < r["ms_mean"]
                    and h["rmse_px"] <= y["rmse_px"] and h["rmse_px"] <= np.sqrt(mse_mix))
@@ -506,8 +566,8 @@ def check_targets(aggregates: Mapping[str, Any]) -> dict[str, Any]:
             "measured": [h["rmse_px"], h["ms_mean"]], "pass": dom}
         t["degraded: ECA sends 5-60 % of the frames to RT-DETR"] = {"measured": s, "pass": bool(0.05 <= s <= 0.60)}
     c = aggregates.get("all clean")
-    if c is not None and "hybrid" in c["metrics"]:
-        s = c["metrics"]["hybrid"]["share"]["rtdetr"]
+    if c is not None and k in c["metrics"]:
+        s = _routed(c["metrics"][k])
         t["clean: ECA sends <= 5 % of the frames to RT-DETR"] = {"measured": s, "pass": bool(s <= 0.05)}
     return t
 
@@ -533,6 +593,8 @@ def _table(metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
         st = m.get("ms_stage")
         stage = " / ".join(_fmt(st[s], 2) for s in ("eca", "pre", "infer", "post")) if st else "—"
         share = _pct(m["share"]["rtdetr"]) if "share" in m else ("0 %" if k == "yolo" else "100 %")
+        if "ran_rtdetr" in m:
+            share = f"{_pct(m['ran_rtdetr'])} ran, {share} used"
         pr = f"{_fmt(m['eca_precision'], 2)} / {_fmt(m['eca_recall'], 2)}" if "eca_precision" in m else "—"
         ms_p95 = _fmt(m.get("ms_p95"), 2) if "ms_p95" in m else "—"
         ms_mean = _fmt(m["ms_mean"], 2) + (" (sum)" if k == "oracle" else "")
@@ -599,6 +661,24 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
                 L.append(f"| {r['threshold']:.2f} | {_pct(r['share_rtdetr'])} | {_fmt(r['rmse_px'])} | "
                          f"{_fmt(r['random_routing_rmse_px'])} | {_pct(r['miss_rate'])} | {_pct(r['gross_rate'])} | "
                          f"{r['ms_estimated']:.2f} |")
+            L += [""]
+    for name in (DEGRADED_SET, "all clean"):
+        sw = aggs.get(name, {}).get("cascade_sweep")
+        if sw:
+            L += [f"## Cascade threshold sweep ({name})", "",
+                  "RT-DETR runs where YOLOv10 gives no estimate or its best box scores below the threshold "
+                  "(1.01: every frame). From the single models' recorded results on the same frames; ms is "
+                  "estimated (YOLOv10's + RT-DETR's on the escalated frames). Expected cost: mean error with a miss "
+                  "(and any error above it) counted as the rule's miss error, plus the rule's px per ms x ms; the "
+                  "lowest cost is in bold.", "",
+                  "| escalate below | RT-DETR runs on | RMSE px | miss | > 2 px | miss or > 2 px | ms (est.) | "
+                  "expected cost px |", "|---|---|---|---|---|---|---|---|"]
+            best = min(r["expected_cost_px"] for r in sw)
+            for r in sw:
+                c = f"{r['expected_cost_px']:.4f}"
+                L.append(f"| {r['escalate_below']:.2f} | {_pct(r['ran_rtdetr'])} | {_fmt(r['rmse_px'])} | "
+                         f"{_pct(r['miss_rate'])} | {_pct(r['gross_rate'])} | {_pct(r['fail_rate'])} | "
+                         f"{r['ms_estimated']:.2f} | {('**' + c + '**') if r['expected_cost_px'] == best else c} |")
             L += [""]
     if results.get("targets"):
         L += ["## Targets", "", "| target | measured | pass |", "|---|---|---|"]
@@ -684,7 +764,8 @@ def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarr
 
 
 def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
-    """The accuracy/time plane: the single models, the hybrid, its threshold sweep and random routing."""
+    """The accuracy/time plane: the single models, the hybrid, its threshold sweep and random routing, the
+    cascade and its escalate-below sweep."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -701,10 +782,15 @@ def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
                                         ("fail_rate", "miss or > 2 px (share of frames)"))):
             ax = axes[i, j]
             ax.plot(ms, [r[key] for r in sw], "-", color="0.5", marker=".", label="hybrid, ECA threshold sweep")
+            csw = aggs[name].get("cascade_sweep") or []
+            if csw:
+                ax.plot([r["ms_estimated"] for r in csw], [r[key] for r in csw], "--", color="tab:purple",
+                        marker=".", label="cascade, escalate-below sweep")
             if key == "rmse_px":
                 ax.plot(ms, [r["random_routing_rmse_px"] for r in sw], ":", color="0.6",
                         label="random routing, same share")
-            for k, c, mk in (("yolo", "tab:blue", "s"), ("rtdetr", "tab:green", "^"), ("hybrid", "tab:red", "o")):
+            for k, c, mk in (("yolo", "tab:blue", "s"), ("rtdetr", "tab:green", "^"), ("hybrid", "tab:red", "o"),
+                             ("cascade", "tab:purple", "D")):
                 if k in m:
                     ax.plot(m[k]["ms_mean"], m[k][key], mk, color=c, ms=8, label=ESTIMATOR_LABELS[k])
             ax.set_xlabel("ms per frame (batch 1)")
