@@ -134,6 +134,17 @@ def test_clopper_pearson_and_report(tmp_path, client):
 
     (row,) = headline_rows(tmp_path)  # what reproduce's report shows per sweep folder
     assert row[0] == "t" and row[1] == "4 of 4"
+    # a second sweep of the same loop preset: a pooled row over both (6 runs), whose bound is the pooled one
+    spec2 = build_spec({"sweep": {"name": "u", "seed": 2, "t_final": 6.0},
+                        "options": {"detector": "noisy", "camera_rate_hz": 50}, "axes": {"start": {"random": 2}}})
+    run_sweep(spec2, tmp_path / "u", client=client)
+    rows = headline_rows(tmp_path)
+    assert [r[0] for r in rows[:2]] == ["t", "u"] and rows[1][1] == "2 of 2"
+    assert rows[2][0] == "all 2 sweeps, robust loop (pooled: t, u)" and rows[2][1] == "6"  # fails if not pooled
+    from sourceseek.experiments.sweep_report import _pct, group_stats, load_rows
+
+    both = load_rows(tmp_path / "r") + load_rows(tmp_path / "u")
+    assert rows[2][4] == _pct(upper_bound_one_sided(group_stats(both)["collided"], 6))
 
 
 def test_degrade_axis_applies_camera_model_text_then_keys():

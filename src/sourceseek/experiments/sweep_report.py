@@ -298,19 +298,34 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
 
 
 def headline_rows(folder: str | Path) -> list[list]:
-    """One summary row per sweep folder under ``folder`` (each with a runs.parquet): for reproduce's report."""
+    """One summary row per sweep folder under ``folder`` (each with a runs.parquet): for reproduce's report.
+    Where two or more sweeps ran the same loop preset, a pooled row per preset follows ("all N sweeps,
+    LOOP loop"): the collision bound over every run of that loop together (0 of 1,200 gives at most 0.25 %)."""
     out = []
     folder = Path(folder)
+    pooled: dict[str, tuple[list[str], list[dict]]] = {}
     for sub in sorted(p for p in folder.iterdir() if (p / "runs.parquet").is_file()) if folder.is_dir() else []:
         rows = load_rows(sub)
         meta = read_json_or_none(sub / "sweep.json") or {}
-        s = group_stats(rows)
-        out.append([meta.get("name", sub.name), f"{s['ok']} of {meta.get('planned', '?')}",
-                     f"{s['reached']} ({_pct(s['reach_rate'])}) {_ci(s['reach_ci95'])}",
-                     f"{s['collided']} ({_pct(s['collision_rate'])})", _pct(s["collision_upper95_one_sided"]),
-                     _num(s["time_to_source_median_s"]), _num(s["time_to_source_p95_s"]),
-                     _num(s["min_clearance_min_px"]), s["errors"]])
+        name = meta.get("name", sub.name)
+        out.append(_headline_row(name, f"{group_stats(rows)['ok']} of {meta.get('planned', '?')}", rows))
+        for preset, rs in _groups(rows, ["options.loop.preset"]).items():
+            names, acc = pooled.setdefault(str(preset[0] or "robust"), ([], []))
+            names.append(name)
+            acc.extend(rs)
+    for preset, (names, rows) in sorted(pooled.items()):
+        if len(names) > 1:
+            out.append(_headline_row(f"all {len(names)} sweeps, {preset} loop (pooled: {', '.join(names)})",
+                                     f"{group_stats(rows)['ok']}", rows))
     return out
+
+
+def _headline_row(name: str, done: str, rows: Sequence[dict]) -> list:
+    s = group_stats(rows)
+    return [name, done, f"{s['reached']} ({_pct(s['reach_rate'])}) {_ci(s['reach_ci95'])}",
+            f"{s['collided']} ({_pct(s['collision_rate'])})", _pct(s["collision_upper95_one_sided"]),
+            _num(s["time_to_source_median_s"]), _num(s["time_to_source_p95_s"]),
+            _num(s["min_clearance_min_px"]), s["errors"]]
 
 
 HEADLINE_HEADER = ["sweep", "runs done", "reached (95 % CI)", "collided", "collision ≤ (95 %, one-sided)",
