@@ -7,9 +7,9 @@ motion-blur accumulation over the whole phase templates, the window's edge repli
 bubbles' box coordinates by fancy indexing / stacking, the frame hashes one by one, the sensor
 stage over blocks gathered as (n, 8, 8, 3) and JPEG through ``Image.save`` / ``Image.frombytes`` in
 rows of at most 128 blocks. What the speed-up left alone (static layer, affine map, pools, noise
-tables, the sprite's compositing, the defocus window's blur) is shared; the bubbles' compositing
-(``_bubbles``, which session 4 split into the boxes and alphas that the batched path shares) is kept
-here as it was before that split. Not for use outside the tests."""
+tables, the sprite's weights for one sample, the defocus window's blur) is shared; the robot's and the
+bubbles' compositing (``_paint_robot``, ``_bubbles``, which session 4 split into the pieces the batched
+path shares) are kept here as they were before that split. Not for use outside the tests."""
 
 from __future__ import annotations
 
@@ -66,6 +66,44 @@ class ReferenceRenderer(DegradedRenderer):
         m = acc[:, i0 - a0:i1 - a0, j0 - b0:j1 - b0]
         m *= np.float32(1.0 / K)
         return m
+
+    def _paint_robot(self, F: np.ndarray, pts):  # frozen as of 5b3beb1 (session 4 split it up)
+        """Composite the (motion-blurred) robot into the pre-sensor frame F; returns the rectangle
+        (i0, i1, j0, j1) of F that changed, or None.
+
+        The patch is the scene composited with the sprite (weights from :meth:`_robot_weights`),
+        affine-mapped; with defocus the frame differs from the blurred static layer within the
+        kernel radius of the patch, and that window is re-blurred from the scene around it
+        (:meth:`SeparableKernel.apply_small`)."""
+        if isinstance(pts, np.ndarray):
+            pts = [tuple(p) for p in pts.tolist()]
+        i0, i1, j0, j1 = self._patch_bounds(pts)
+        if j0 >= j1 or i0 >= i1:
+            return None
+        m = self._robot_weights(pts, i0, i1, j0, j1)
+        base = self.scene[i0:i1, j0:j1]
+        kr = self.kr
+        hw = m.shape[1] * m.shape[2]
+        patch = base * m[0][..., None]
+        patch += (self._sprite_rgb @ m[1:].reshape(3, hw)).T.reshape(base.shape)
+        if not self.identity_affine:
+            patch *= self.G[i0:i1, j0:j1]
+            patch += self.O[i0:i1, j0:j1]
+        if kr == 0:
+            F[i0:i1, j0:j1] = patch
+            return i0, i1, j0, j1
+        # the blurred frame differs from the blurred static layer within kr of the patch; that
+        # output needs the scene within 2 kr (edge-replicated beyond the image, as for the static layer)
+        H, W = self.H, self.W
+        oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
+        wi0, wi1, wj0, wj1 = oi0 - kr, oi1 + kr, oj0 - kr, oj1 + kr
+        ci0, ci1, cj0, cj1 = max(0, wi0), min(H, wi1), max(0, wj0), min(W, wj1)
+        win = self.scene_aff[ci0:ci1, cj0:cj1].copy()
+        win[i0 - ci0:i1 - ci0, j0 - cj0:j1 - cj0] = patch
+        if (ci0, ci1, cj0, cj1) != (wi0, wi1, wj0, wj1):  # edge replication beyond the image ('nearest')
+            win = self._replicate_edges(win, wi0, wi1, wj0, wj1, ci0, cj0)
+        F[oi0:oi1, oj0:oj1] = self.kernel.apply_small(win)
+        return oi0, oi1, oj0, oj1
 
     def _replicate_edges(self, win, wi0, wi1, wj0, wj1, ci0, cj0):
         rows = np.clip(np.arange(wi0, wi1), 0, self.H - 1) - ci0

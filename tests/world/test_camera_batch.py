@@ -59,6 +59,21 @@ def test_render_many_is_byte_identical_to_render(text, scale):
                                                int(np.abs(many[m].astype(int) - want).max()))
 
 
+def test_render_many_mixed_weight_paths():
+    """A chunk whose frames take different paths to the sprite's weights: accumulated together
+    (2..16 samples, small accumulator), frame by frame (a larger accumulator than the limit, more than
+    16 samples) and the exact single-sample sprite (zero velocity)."""
+    cam = _cam("harsh,occlusion=2", seed=4)
+    pipe = cam.pipeline()
+    pipe._BATCH_MAX_AREA = 355  # some of these streaks exceed it (their accumulators: 330 to 380 px)
+    rng = np.random.default_rng(2)
+    pos = [tuple(p) for p in rng.uniform((0, 0), (100, 60), (30, 2))]
+    vs = [None, (0.0, 0.0), (-900.0, 350.0), None, (300.0, 300.0), (0.0, -500.0)] * 5
+    many = cam.render_many(pos, list(range(30)), vs)
+    for m in range(30):
+        assert np.array_equal(many[m], cam.render(pos[m], m, velocity_px_s=vs[m])), (m, vs[m])
+
+
 def test_render_many_overlapping_bubbles():
     """Many large bubbles: the boxes of one frame overlap and are composited in turn (as in render),
     and the common box size of the batch's alphas is larger than any one frame's."""
@@ -95,11 +110,12 @@ def test_render_frames_across_cameras():
     is its camera's render; the blocks of cameras with the same quality share one JPEG round trip."""
     cams = [_cam("harsh,occlusion=3"), _cam("mild", seed=9, background="ocean2"), _cam("harsh,jpeg=75"),
             _cam("noise=10", scale=1), Camera(SC, background="ocean1", scale=2, occlusion=OcclusionSpec(count=2)),
-            _cam("mild,occlusion=2", seed=5)]  # same settings as the first but another model: its own renderer
-    pos, ks, vs = _requests(48, seed=8)
-    reqs = [(cams[m % len(cams)], pos[m], ks[m], vs[m]) for m in range(48)]
+            _cam("mild,occlusion=2", seed=5),  # the same sensor as the second camera's: its blocks share a JPEG
+            _cam("harsh,occlusion=3", seed=8, background="cracked_land")]  # the first camera's model, another seed
+    pos, ks, vs = _requests(49, seed=8)
+    reqs = [(cams[m % len(cams)], pos[m], ks[m], vs[m]) for m in range(49)]
     got = render_frames(reqs)
-    assert len(got) == 48
+    assert len(got) == 49
     for m, (cam, p, k, v) in enumerate(reqs):
         assert np.array_equal(got[m], cam.render(p, k, velocity_px_s=v)), (m, cam)
     assert render_frames([]) == []

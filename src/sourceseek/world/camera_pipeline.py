@@ -371,6 +371,7 @@ class DegradedRenderer:
         self._work_t = self._work.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._pre_t = self.pre_pad.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._arena = None  # the batch path's work slots (_slots)
+        self._cut_index: dict = {}
         self._seed_mix = _splitmix(self.seed & _M64)
         self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
         # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
@@ -383,14 +384,7 @@ class DegradedRenderer:
         return self.kernel.apply_nearest(img)
 
     def _noisy(self, f: np.ndarray, z: np.ndarray) -> np.ndarray:
-        a, b = self.noise_ab
-        sd = np.maximum(f, np.float32(0))
-        sd *= np.float32(a)
-        sd += np.float32(b)
-        np.sqrt(sd, out=sd)
-        sd *= z
-        sd += f
-        return sd
+        return _noisy_ab(f, z, self.noise_ab)
 
     @staticmethod
     def _quantise(f: np.ndarray) -> np.ndarray:
@@ -493,6 +487,7 @@ class DegradedRenderer:
             r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
             cut = [np.ascontiguousarray(T[qy, qx, :, r0:r1, c0:c1]) for qy in range(_PHASES) for qx in range(_PHASES)]
             self._templates_cut = (cut, r0, c0, r1 - r0, c1 - c0)
+            self._cut_stack = np.stack(cut).reshape(len(cut), -1)  # (phases, 4 h w): the batch's gather
         return self._templates_cut
 
     def quantised_samples(self, pts: np.ndarray) -> np.ndarray:
@@ -576,7 +571,10 @@ class DegradedRenderer:
         i0, i1, j0, j1 = self._patch_bounds(pts)
         if j0 >= j1 or i0 >= i1:
             return None
-        m = self._robot_weights(pts, i0, i1, j0, j1)
+        return self._paint_weights(F, self._robot_weights(pts, i0, i1, j0, j1), i0, i1, j0, j1)
+
+    def _paint_weights(self, F: np.ndarray, m: np.ndarray, i0: int, i1: int, j0: int, j1: int):
+        """:meth:`_paint_robot` from the sprite's weights ``m`` (4, i1 - i0, j1 - j0) on the patch."""
         base = self.scene[i0:i1, j0:j1]
         kr = self.kr
         hw = m.shape[1] * m.shape[2]
@@ -649,8 +647,9 @@ class DegradedRenderer:
         return boxes
 
     def _bubble_alphas(self, boxes: list) -> np.ndarray:
-        """The alphas (n, hm, wm, 1) float32 of the boxes over their common size (hm, wm) (an
-        elementwise function of each pixel's coordinates: the same values for any batch of boxes)."""
+        """The alphas (n, hm, wm, 3) float32 of the boxes over their common size (hm, wm), repeated
+        over the 3 channels (an elementwise function of each pixel's coordinates: the same values for
+        any batch of boxes, and those of the frozen :meth:`_bubbles` of tests/world/reference_pipeline.py)."""
         s = self.cam.scale
         hm = max(i1 - i0 for i0, i1, _, _, _ in boxes)
         wm = max(j1 - j0 for _, _, j0, j1, _ in boxes)
@@ -665,13 +664,15 @@ class DegradedRenderer:
         par = par[2:]
         xs *= xs
         ys *= ys
-        d = xs[:, None, :] + ys[:, :, None]
+        # each column's value three times (one per colour channel): the same numbers, and the
+        # compositing multiplies by them without a broadcast over channels (3x faster in numpy)
+        d = np.repeat(xs, 3, axis=1)[:, None, :] + ys[:, :, None]
         np.sqrt(d, out=d)
         d *= par[0][:, None, None]
         d += par[1][:, None, None]
         np.maximum(d, 0, out=d)
         np.minimum(d, par[2][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
-        return d[..., None]
+        return d.reshape(len(boxes), hm, wm, 3)
 
     def _box_coordinates(self, boxes: list, hm: int, wm: int):
         """Pixel-centre coordinates (map px, float32) of each box's columns (n, wm) and rows (n, hm)
@@ -704,6 +705,14 @@ class DegradedRenderer:
         h = _splitmix(self._seed_mix ^ (int(frame_index) & _M64))
         return _splitmix(h ^ 1), _splitmix(h ^ 2)
 
+    def _dirty_blocks(self, rects: list):
+        """(bi, bj): the 8 x 8 blocks covered by the block-aligned rectangles, in row-major order."""
+        dirty = self._dirty
+        dirty[:] = False
+        for i0, i1, j0, j1 in rects:
+            dirty[i0 // 8:i1 // 8, j0 // 8:j1 // 8] = True
+        return np.nonzero(dirty)
+
     def render_at(self, x: float, y: float, velocity, frame_index: int) -> np.ndarray:
         """The frame with the robot's mid-exposure position (x, y) and velocity (map px/s):
         ``render(exposure_samples((x, y), velocity), frame_index)`` without the arrays."""
@@ -727,11 +736,7 @@ class DegradedRenderer:
                 f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
             out[i0:i1, j0:j1] = self._quantise(f)
         elif rects:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
-            dirty = self._dirty
-            dirty[:] = False
-            for i0, i1, j0, j1 in rects:
-                dirty[i0 // 8:i1 // 8, j0 // 8:j1 // 8] = True
-            bi, bj = np.nonzero(dirty)
+            bi, bj = self._dirty_blocks(rects)
             n = len(bi)
             # blocks side by side: (8 rows, n blocks, 8 columns, 3), in the block order (bi, bj)
             f = self._work_t[:, bi, bj]
@@ -754,17 +759,12 @@ class DegradedRenderer:
     def render_many(self, items) -> np.ndarray:
         """The frames of ``items``, a sequence of (pts, frame_index) as :meth:`render` takes them,
         as one (N, H, W, 3) uint8 array: the same pixels as ``[render(pts, k) for pts, k in items]``
-        (tested byte for byte), with the per-frame fixed costs paid once per chunk of up to
-        :attr:`batch_chunk` frames: the bubbles composited in one gather / scatter per bubble index,
-        the dirty 8 x 8 blocks of all frames noised, quantised and JPEG-compressed together, the
-        background bands taken and the blocks scattered back in one call each."""
+        (tested byte for byte), the per-frame fixed costs paid once per chunk of up to
+        :attr:`batch_chunk` frames (:meth:`_batch_paint`, :func:`_sensor_stage`)."""
         items = list(items)
         out = np.empty((len(items), self.Hp, self.Wp, 3), np.uint8)
         for c0 in range(0, len(items), self.batch_chunk):
-            st = self._batch_sensor(items[c0:c0 + self.batch_chunk], out[c0:c0 + self.batch_chunk])
-            if self.quality is not None and st[1] is not None:
-                st = (st[0], _jpeg_packed(self._jpeg, st[1])) + st[2:]
-            self._batch_finish(st)
+            _sensor_stage([self._batch_paint(items[c0:c0 + self.batch_chunk], out[c0:c0 + self.batch_chunk])])
         if self.Hp != self.H or self.Wp != self.W:
             out = np.ascontiguousarray(out[:, :self.H, :self.W])
         return out
@@ -772,40 +772,36 @@ class DegradedRenderer:
     batch_chunk = 16  # frames a batch works on at once (each needs a pre-sensor frame buffer: Hp x Wp x 3 float32)
 
     def _slots(self, n: int) -> np.ndarray:
-        """Work buffers for n frames: flat (S Hp Wp + 1, 3) float32, slot m the padded pre-sensor
-        frame (equal to ``pre_pad`` outside what a batch paints; restored block by block after it),
-        the last pixel a scratch target for the bubbles' padded gathers."""
-        npix = self.Hp * self.Wp
+        """Work buffers for n frames (n, Hp, Wp, 3) float32, each the padded pre-sensor frame (equal to
+        ``pre_pad`` outside what a batch paints; restored block by block after it)."""
         a = self._arena
-        if a is None or len(a) < n * npix + 1:
-            a = np.empty((n * npix + 1, 3), np.float32)
-            a[:n * npix].reshape(n, self.Hp, self.Wp, 3)[:] = self.pre_pad
-            a[-1] = 0
+        if a is None or len(a) < n:
+            a = np.empty((n, self.Hp, self.Wp, 3), np.float32)
+            a[:] = self.pre_pad
             self._arena = a
-        return a
+        return a[:n]
 
-    def _batch_sensor(self, items: list, out: np.ndarray):
-        """Everything of a batch before JPEG: the pre-sensor frames painted in the work slots, the
-        dirty blocks gathered (then the slots restored), noised and quantised; ``out`` (n, Hp, Wp, 3)
-        filled with the background pool's bands. Returns (out, u, bm, bi, bj): u the (8, G, 8, 3)
-        uint8 dirty blocks (block g of frame bm[g] at block (bi[g], bj[g])), or None when none."""
+    def _batch_paint(self, items: list, out: np.ndarray) -> tuple:
+        """A chunk's frames up to the sensor: the robots and bubbles painted in the work slots, the
+        dirty 8 x 8 blocks gathered (then the slots restored), ``out`` (n, Hp, Wp, 3) filled with the
+        background pool's bands. Returns (self, out, f, zparts, bm, bi, bj): f the (8, G, 8, 3)
+        float32 dirty blocks (block g of frame bm[g] at block (bi[g], bj[g])) or None when there are
+        none, zparts the noise of each frame's blocks as render() draws it ((g, 8, 8, 3) views of the
+        noise table, in block order) or None without sensor noise."""
         n = len(items)
-        Hp, Wp, nbh, nbw = self.Hp, self.Wp, self.nbh, self.nbw
-        npix = Hp * Wp
-        A = self._slots(n)
-        slots = A[:n * npix].reshape(n, Hp, Wp, 3)
+        if n == 1:
+            return self._single_paint(items[0], out)
+        nbh, nbw = self.nbh, self.nbw
+        slots = self._slots(n)
         try:
             rects_per = []
             boxes: list = []  # (frame, box), each frame's bubbles in order
             hashes = []
+            robot = self._batch_robot(slots, items)
             for m, (pts, k) in enumerate(items):
                 k = int(k)
                 hashes.append(self._frame_hashes(k))
-                rects = []
-                if pts is not None:
-                    r = self._paint_robot(slots[m], pts)
-                    if r is not None:
-                        rects.append(r)
+                rects = [] if robot[m] is None else [robot[m]]
                 if self.bubble_rgb is not None:
                     for box in self._bubble_boxes(self.cam.bubbles(k)):
                         boxes.append((m, box))
@@ -814,22 +810,25 @@ class DegradedRenderer:
             if boxes:
                 self._batch_bubbles(slots, boxes)
             dirty = np.zeros((n, nbh, nbw), bool)
-            rect_mode = []  # frames whose one rectangle is noised in place (row-major noise) by render()
+            rect_mode = {}  # frames whose one rectangle render() noises in place (row-major noise)
             for m, rects in enumerate(rects_per):
                 for i0, i1, j0, j1 in rects:
                     dirty[m, i0 // 8:-(-i1 // 8), j0 // 8:-(-j1 // 8)] = True
                 if len(rects) == 1 and self.quality is None:
-                    i0, i1, j0, j1 = rects[0]
-                    rect_mode.append((m, i0 // 8 * 8, j0 // 8 * 8, (-(-j1 // 8) - j0 // 8) * 8))
+                    j0, j1 = rects[0][2:]
+                    rect_mode[m] = -(-j1 // 8) - j0 // 8  # its width in blocks
             bm, bi, bj = np.nonzero(dirty)
-            G = len(bm)
-            st = (out, None, bm, bi, bj)
-            at = slots.reshape(n, nbh, 8, nbw, 8, 3).transpose(2, 0, 1, 3, 4, 5)
-            if G:
-                f = at[:, bm, bi, bj]  # (8, G, 8, 3), a copy
-                at[:, bm, bi, bj] = self._pre_t[:, bi, bj]  # the slots restored
+            f = None
+            if len(bm):  # (8, G, 8, 3): row r of block (m, bi, bj) is the 24 floats of slot row 8 bi + r at 8 bj
+                ri = ((bm * self.Hp + bi * 8)[None, :] + _AR8) * nbw + bj[None, :]
+                f = slots.reshape(-1, 24).take(ri, axis=0).reshape(8, len(bm), 8, 3)
+            pre = self.pre_pad
+            for m, rects in enumerate(rects_per):  # the slots restored where painted
+                sl = slots[m]
+                for i0, i1, j0, j1 in rects:
+                    sl[i0:i1, j0:j1] = pre[i0:i1, j0:j1]
         except BaseException:
-            self._arena = None  # a half-painted batch: rebuild the slots next time
+            self._arena = None  # a half-painted chunk: rebuild the slots next time
             raise
         # the background: each frame's 8-row bands from the pool, all frames in one take
         if self.M > 1:
@@ -837,31 +836,154 @@ class DegradedRenderer:
             rows = self._rtab_rows[o1[:, None] + self.band_ids] + self.band_ids
             self._pool_bands.take(rows.reshape(-1), axis=0, out=out.reshape(n * nbh, -1))
         else:
-            out[:] = self.pool[0].reshape(Hp, Wp, 3)
-        if not G:
-            return st
-        if self.noise_ab is not None:
-            # the noise table offsets of render(): block b of a frame takes ztab[o2 + 192 b:], rows 24 apart;
-            # a frame noised in place (one rectangle, no JPEG) takes it row-major over its rectangle
-            counts = dirty.sum(axis=(1, 2)).tolist()
-            rect_of = {m: (i0, j0, w) for m, i0, j0, w in rect_mode}
+            out[:] = self.pool[0].reshape(self.Hp, self.Wp, 3)
+        zparts = None
+        if f is not None and self.noise_ab is not None:
+            # render()'s noise: block b of a frame takes ztab[o2 + 192 b:] (rows 24 apart); a frame noised
+            # in place (one rectangle, no JPEG) takes it row-major over its rectangle
             zt = self.ztab
-            parts = []
-            for m, c in enumerate(counts):
+            zparts = []
+            for m, c in enumerate(dirty.sum(axis=(1, 2)).tolist()):
                 if not c:
                     continue
                 o2 = hashes[m][1] % self.z_len
-                if m in rect_of:  # (hb 8, wb 8, 3) row-major, to blocks in (bi, bj) order
-                    wb = rect_of[m][2] // 8
-                    parts.append(zt[o2:o2 + c * 192].reshape(c // wb, 8, wb, 8, 3).transpose(0, 2, 1, 3, 4)
-                                 .reshape(c, 8, 8, 3))
-                else:
-                    parts.append(zt[o2:o2 + c * 192].reshape(c, 8, 8, 3))
-            z = (np.concatenate(parts) if len(parts) > 1 else parts[0]).transpose(1, 0, 2, 3)
-            f = self._noisy(f, z)
-        np.clip(f, 0, 255, out=f)
-        f += np.float32(0.5)
-        return (out, f.astype(np.uint8), bm, bi, bj)
+                z = zt[o2:o2 + c * 192]
+                wb = rect_mode.get(m)
+                if wb is None:
+                    zparts.append(z.reshape(c, 8, 8, 3))
+                else:  # (hb 8, wb 8, 3) row-major, to blocks in (bi, bj) order
+                    zparts.append(z.reshape(c // wb, 8, wb, 8, 3).transpose(0, 2, 1, 3, 4).reshape(c, 8, 8, 3))
+        return (self, out, f, zparts, bm, bi, bj)
+
+    def _single_paint(self, item, out: np.ndarray) -> tuple:
+        """:meth:`_batch_paint` of one frame, painted as :meth:`render` paints it (:meth:`pre_noise`,
+        its work buffer restored lazily at the next frame)."""
+        pts, k = item
+        k = int(k)
+        F, rects = self.pre_noise(pts, k)
+        h1, h2 = self._frame_hashes(k)
+        if self.M > 1:
+            o1 = h1 % _RT_LEN
+            self._pool_bands.take(self._rtab_rows[o1:o1 + self.nbh] + self.band_ids, axis=0,
+                                  out=out.reshape(self.nbh, -1))
+        else:
+            out[0] = self.pool[0].reshape(self.Hp, self.Wp, 3)
+        if not rects:
+            return (self, out, None, None, (), (), ())
+        bi, bj = self._dirty_blocks(rects)
+        c = len(bi)
+        f = self._work_t[:, bi, bj]
+        zparts = None
+        if self.noise_ab is not None:
+            o2 = h2 % self.z_len
+            z = self.ztab[o2:o2 + c * 192]
+            if len(rects) == 1 and self.quality is None:  # noised in place by render(): row-major over the rectangle
+                wb = (rects[0][3] - rects[0][2]) // 8
+                zparts = [z.reshape(c // wb, 8, wb, 8, 3).transpose(0, 2, 1, 3, 4).reshape(c, 8, 8, 3)]
+            else:
+                zparts = [z.reshape(c, 8, 8, 3)]
+        return (self, out, f, zparts, np.zeros(c, np.intp), bi, bj)
+
+    _BATCH_MAX_K = 16  # motion-blur samples up to which a batch accumulates a frame's weights with the others'
+    _BATCH_MAX_AREA = 1600  # and accumulator area (render px)
+
+    def _batch_robot(self, slots: np.ndarray, items: list) -> list:
+        """Paint each item's robot into its slot as :meth:`_paint_robot` does; returns each frame's
+        changed rectangle or None. The frames with 2..16 exposure samples get their weights from
+        :meth:`_batch_weights` (all at once), the others (one sample, long streaks) frame by frame."""
+        rects: list = [None] * len(items)
+        sel = []
+        for m, (pts, _) in enumerate(items):
+            if pts is None:
+                continue
+            if isinstance(pts, np.ndarray):
+                pts = [tuple(p) for p in pts.tolist()]
+            if 2 <= len(pts) <= self._BATCH_MAX_K:
+                sel.append((m, pts))
+            else:
+                rects[m] = self._paint_robot(slots[m], pts)
+        if len(sel) == 1:  # nothing to share
+            rects[sel[0][0]] = self._paint_robot(slots[sel[0][0]], sel[0][1])
+        elif sel:
+            for m, pts, w, b in self._batch_weights(sel):
+                rects[m] = None if w is None else self._paint_weights(slots[m], w, *b)
+        return rects
+
+    def _batch_weights(self, sel: list) -> list:
+        """:meth:`_patch_bounds` and :meth:`_robot_weights` of several frames at once, ``sel`` a list
+        of (slot, pts) with 2..16 samples each: the same float64 cell arithmetic (vectorised), and the
+        same float32 sums in the same order (the background layer starts at K, the samples' templates
+        are added in turn, then the patch is scaled by 1/K) as one sequential ``add.reduce`` over a
+        stack (frame, K + 1, 4, h, w) holding each sample's cut template at its place and zeros
+        elsewhere (adding 0 changes no value; numpy reduces a non-innermost axis in order). Returns
+        (slot, pts, weights (4, i1 - i0, j1 - j0) or None when the patch is empty, (i0, i1, j0, j1));
+        frames whose accumulator would exceed 1,600 px are done by :meth:`_robot_weights`."""
+        s = self.cam.scale
+        reach = self.cam._reach
+        cut, r0, c0, th, tw = self._cropped_templates()
+        R = self._templates[1]
+        Ks = [len(p) for _, p in sel]
+        P = np.array([xy for _, p in sel for xy in p], np.float64)  # (sum K, 2) map px
+        starts = np.cumsum([0] + Ks[:-1])
+        lo = np.minimum.reduceat(P, starts, axis=0)
+        hi = np.maximum.reduceat(P, starts, axis=0)
+        # _patch_bounds
+        j0 = np.maximum(np.floor((lo[:, 0] - reach) * s), 0).astype(np.intp).tolist()
+        j1 = np.minimum(np.ceil((hi[:, 0] + reach) * s) + 1, self.W).astype(np.intp).tolist()
+        i0 = np.maximum(np.floor((lo[:, 1] - reach) * s), 0).astype(np.intp).tolist()
+        i1 = np.minimum(np.ceil((hi[:, 1] + reach) * s) + 1, self.H).astype(np.intp).tolist()
+        # the samples' template cells (_robot_weights)
+        X = P * s
+        J = np.floor(X)
+        Q = np.minimum(((X - J) * _PHASES).astype(np.intp), _PHASES - 1)
+        J = J.astype(np.intp)
+        q = Q[:, 1] * _PHASES + Q[:, 0]
+        bmin, amin = np.minimum.reduceat(J, starts, axis=0).T
+        bmax, amax = np.maximum.reduceat(J, starts, axis=0).T
+        ha = amax - amin + 2 * R + 1
+        wa = bmax - bmin + 2 * R + 1
+        ok = (ha * wa <= self._BATCH_MAX_AREA).tolist()
+        out = []
+        keep = []
+        for t, (m, pts) in enumerate(sel):
+            b = (i0[t], i1[t], j0[t], j1[t])
+            if b[0] >= b[1] or b[2] >= b[3]:
+                out.append((m, pts, None, b))
+            elif not ok[t]:
+                out.append((m, pts, self._robot_weights(pts, *b), b))
+            else:
+                keep.append(t)
+        if not keep:
+            return out
+        if len(keep) < len(sel):
+            idx = np.concatenate([np.arange(starts[t], starts[t] + Ks[t]) for t in keep])
+            J, q = J[idx], q[idx]
+            amin, bmin, ha, wa = amin[keep], bmin[keep], ha[keep], wa[keep]
+        Kk = np.array([Ks[t] for t in keep], np.intp)
+        n = len(keep)
+        Ha, Wa, Kx = int(ha.max()), int(wa.max()), int(Kk.max())
+        plane = 4 * Ha * Wa
+        frame = np.repeat(np.arange(n), Kk)
+        k = np.arange(len(frame)) - np.repeat(np.cumsum(Kk) - Kk, Kk)
+        offs = (frame * (Kx + 1) + k + 1) * plane + (J[:, 1] - amin[frame] + r0) * Wa + J[:, 0] - bmin[frame] + c0
+        idx0 = self._cut_index.get((Ha, Wa))
+        if idx0 is None:
+            if len(self._cut_index) > 256:
+                self._cut_index.clear()
+            L, rr, cc = np.meshgrid(np.arange(4), np.arange(th), np.arange(tw), indexing="ij")
+            idx0 = self._cut_index[(Ha, Wa)] = (L * (Ha * Wa) + rr * Wa + cc).reshape(-1)
+        S = np.zeros((n, Kx + 1, 4, Ha, Wa), np.float32)
+        S[:, 0, 0] = Kk.astype(np.float32)[:, None, None]
+        S.reshape(-1)[offs[:, None] + idx0] = self._cut_stack[q]
+        acc = np.add.reduce(S, axis=1)  # (n, 4, Ha, Wa)
+        acc *= (1.0 / Kk).astype(np.float32)[:, None, None, None]
+        a0 = (amin - R).tolist()
+        b0 = (bmin - R).tolist()
+        for u, t in enumerate(keep):
+            m, pts = sel[t]
+            out.append((m, pts, acc[u, :, i0[t] - a0[u]:i1[t] - a0[u], j0[t] - b0[u]:j1[t] - b0[u]],
+                        (i0[t], i1[t], j0[t], j1[t])))
+        return out
 
     def _batch_bubbles(self, slots: np.ndarray, boxes: list) -> None:
         """Composite the batch's bubbles, ``boxes`` a list of (frame, box) in each frame's bubble
@@ -875,12 +997,7 @@ class DegradedRenderer:
             t *= a[k, :i1 - i0, :j1 - j0]
             f += t
 
-    def _batch_finish(self, st) -> None:
-        out, u, bm, bi, bj = st
-        if u is not None:
-            out.reshape(len(out), self.nbh, 8, self.nbw, 8, 3).transpose(2, 0, 1, 3, 4, 5)[:, bm, bi, bj] = u
-
-
+_AR8 = np.arange(8, dtype=np.intp)[:, None]
 _JPEG_MAX_BLOCKS = 4096  # blocks side by side in one JPEG image (32,768 px wide; libjpeg allows 65,500)
 
 
@@ -893,37 +1010,66 @@ def _jpeg_packed(codec: JpegCodec, u: np.ndarray) -> np.ndarray:
                            for g in range(0, G, _JPEG_MAX_BLOCKS)], axis=1)
 
 
+def _noisy_ab(f: np.ndarray, z: np.ndarray, ab) -> np.ndarray:
+    """f + sqrt(A max(f, 0) + B) z in float32, (A, B) = ``ab`` (:meth:`DegradedRenderer._noisy`)."""
+    a, b = ab
+    sd = np.maximum(f, np.float32(0))
+    sd *= np.float32(a)
+    sd += np.float32(b)
+    np.sqrt(sd, out=sd)
+    sd *= z
+    sd += f
+    return sd
+
+
+def _sensor_stage(parts: list) -> None:
+    """The sensor and JPEG for painted chunks (:meth:`DegradedRenderer._batch_paint`), possibly of
+    several renderers: each chunk's dirty blocks noised and quantised together (elementwise: the
+    values of render()), then the blocks of all chunks with the same JPEG quality through one JPEG
+    round trip (with 4:4:4 chroma JPEG blocks are independent: the pixels of compressing each frame
+    alone), then scattered into each chunk's frames."""
+    by_q: dict = {}
+    for p in parts:
+        pipe, out, f, zparts = p[:4]
+        if f is None:
+            continue
+        if zparts is not None:
+            z = zparts[0] if len(zparts) == 1 else np.concatenate(zparts)
+            f = _noisy_ab(f, z.transpose(1, 0, 2, 3), pipe.noise_ab)
+        np.clip(f, 0, 255, out=f)
+        f += np.float32(0.5)
+        by_q.setdefault(pipe.quality, []).append((p, f.astype(np.uint8)))
+    for q, pu in by_q.items():
+        if q is not None:
+            dec = _jpeg_packed(jpeg_codec(q), pu[0][1] if len(pu) == 1 else np.concatenate([u for _, u in pu], axis=1))
+            g0 = 0
+            for k, (p, u) in enumerate(pu):
+                pu[k] = (p, dec[:, g0:g0 + u.shape[1]])
+                g0 += u.shape[1]
+        for (pipe, out, _, _, bm, bi, bj), u in pu:
+            out.reshape(len(out), pipe.nbh, 8, pipe.nbw, 8, 3).transpose(2, 0, 1, 3, 4, 5)[:, bm, bi, bj] = u
+
+
 def render_requests(pipes_items) -> list:
     """Frames of several cameras in one call: ``pipes_items`` a sequence of (DegradedRenderer,
     pts, frame_index); returns the frames (H, W, 3) uint8 in that order, each the pixels of
-    ``pipe.render(pts, frame_index)``. Requests of one renderer go through :meth:`DegradedRenderer.render_many`'s
-    batch stages together, and the dirty blocks of all renderers with the same JPEG quality
-    through one JPEG round trip."""
+    ``pipe.render(pts, frame_index)``. The requests of one renderer are painted as chunks of a batch
+    (:meth:`DegradedRenderer._batch_paint`), then the dirty blocks of all renderers with the same
+    sensor go through the sensor stage and one JPEG round trip together (:func:`_sensor_stage`)."""
     groups: dict = {}
     for n, (pipe, pts, k) in enumerate(pipes_items):
         groups.setdefault(id(pipe), (pipe, []))[1].append((n, pts, k))
-    result: list = [None] * sum(len(g[1]) for g in groups.values())
-    by_quality: dict = {}
-    done = []
+    result: list = [None] * len(pipes_items)
+    parts, chunks = [], []
     for pipe, reqs in groups.values():
         for c0 in range(0, len(reqs), pipe.batch_chunk):
             chunk = reqs[c0:c0 + pipe.batch_chunk]
             out = np.empty((len(chunk), pipe.Hp, pipe.Wp, 3), np.uint8)
-            st = pipe._batch_sensor([(pts, k) for _, pts, k in chunk], out)
-            done.append((pipe, chunk, st))
-            if pipe.quality is not None and st[1] is not None:
-                by_quality.setdefault(pipe.quality, []).append(len(done) - 1)
-    for q, ids in by_quality.items():
-        us = [done[i][2][1] for i in ids]
-        dec = _jpeg_packed(jpeg_codec(q), np.concatenate(us, axis=1) if len(us) > 1 else us[0])
-        g0 = 0
-        for i, u in zip(ids, us):
-            pipe, chunk, st = done[i]
-            done[i] = (pipe, chunk, (st[0], dec[:, g0:g0 + u.shape[1]]) + st[2:])
-            g0 += u.shape[1]
-    for pipe, chunk, st in done:
-        pipe._batch_finish(st)
-        out = st[0]
+            parts.append(pipe._batch_paint([(pts, k) for _, pts, k in chunk], out))
+            chunks.append(chunk)
+    _sensor_stage(parts)
+    for (pipe, out, *_), chunk in zip(parts, chunks):
+        crop = (pipe.Hp, pipe.Wp) != (pipe.H, pipe.W)
         for m, (n, _, _) in enumerate(chunk):
-            result[n] = out[m, :pipe.H, :pipe.W] if (pipe.Hp, pipe.Wp) != (pipe.H, pipe.W) else out[m]
+            result[n] = out[m, :pipe.H, :pipe.W] if crop else out[m]
     return result
