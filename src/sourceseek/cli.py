@@ -470,14 +470,43 @@ def calibrate_cmd(
     target_fpr: float = typer.Option(0.01, "--target-fpr", help="false positives allowed on robot-free frames"),
     max_miss_rate: float = typer.Option(0.01, "--max-miss-rate", help="robot frames the threshold may lose"),
     seed: int = typer.Option(0, "--seed", help="seed of the calibration frames"),
+    background: Optional[list[str]] = typer.Option(None, "--background", help="scene mode: calibrate for this "
+                                                   "background (your own image file or a shipped name; repeat for "
+                                                   "several) on labelled robot frames; needs --out"),
+    degrade: str = typer.Option("harsh", "--degrade", help="scene mode: also calibrate under this camera model "
+                                "(preset or NAME=LEVEL items; default harsh: the bound on wrong estimates holds only "
+                                "for the conditions calibrated on, so calibrate for the worst camera you expect)"),
+    max_gross_rate: float = typer.Option(0.0, "--max-gross-rate", help="scene mode: share of robot frames allowed "
+                                         "an estimate more than 2 px off"),
+    out: Optional[Path] = typer.Option(None, "--out", help="scene mode: the models folder to write (the models "
+                                       "with the scene's thresholds; use it as --models-dir)"),
 ) -> None:
-    """Calibrate the detectors' score thresholds on robot-free frames; stores score_thresholds.json beside them."""
+    """Calibrate the detectors' score thresholds: on robot-free frames (stored beside the models), or for your
+    own scene (--background FILE --out DIR) on labelled robot frames of it."""
     import json
 
-    from sourceseek.perception.calibration import calibrate_score_threshold, write_thresholds
+    from sourceseek.perception.calibration import (calibrate_scene_threshold, calibrate_score_threshold,
+                                                   write_scene_models, write_thresholds)
     from sourceseek.perception.detectors import default_model_path
     from sourceseek.perception.estimators import detector_model_path
 
+    if background:
+        if out is None:
+            _fail(ValueError("--out: scene mode (--background) writes a models folder. Fix: pass --out DIR, then "
+                             "use --models-dir DIR with run / evaluate / sweep"))
+        try:
+            cals = [calibrate_scene_threshold(k, backgrounds=background, model_path=detector_model_path(k, models_dir),
+                                              degrade=degrade, max_gross_rate=max_gross_rate, seed=seed)
+                    for k in ("yolo", "rtdetr")]
+        except (ValueError, FileNotFoundError) as exc:
+            _fail(exc)
+        path = write_scene_models(cals, out, models_dir=models_dir)
+        for c in cals:
+            _say(f"{c.kind}: threshold {c.threshold:g} (stored {c.stored_threshold:g}); held-out robot frames "
+                 f"({c.n_heldout}): miss {100 * c.miss_rate:.1f} % (stored: {100 * c.miss_rate_stored:.1f} %), "
+                 f"> 2 px {100 * c.gross_rate:.1f} % (stored: {100 * c.gross_rate_stored:.1f} %)")
+        _say(f"wrote {path}; use --models-dir {out}")
+        return
     cals = [calibrate_score_threshold(k, model_path=detector_model_path(k, models_dir), target_fpr=target_fpr,
                                       max_miss_rate=max_miss_rate, seed=seed) for k in ("yolo", "rtdetr")]
     path = write_thresholds(cals, models_dir if models_dir is not None else default_model_path("yolo").parent)

@@ -45,3 +45,64 @@ def test_calibration_reproduces_the_stored_threshold_and_measures_the_rates(tmp_
     write_thresholds([calibrate_score_threshold("yolo", model_path=copy, max_miss_rate=0.0)], tmp_path)
     t = stored_threshold(copy)
     assert t is not None and load_detector("yolo", model_path=copy).conf_threshold == t
+
+
+def test_scene_threshold_is_the_smallest_with_few_enough_wrong_estimates():
+    from sourceseek.perception.calibration import scene_threshold
+
+    # best boxes: right at 0.9, wrong (5 px off) at 0.8, right at 0.7 and 0.3, a miss
+    score = np.array([0.9, 0.8, 0.7, 0.3, 0.0])
+    err = np.array([0.1, 5.0, 0.2, 0.1, np.inf])
+    assert scene_threshold(score, err, 0.0) == 0.9  # the wrong box at 0.8 must go: everything below goes too
+    assert scene_threshold(score, err, 0.2) == UNCALIBRATED_THRESHOLD  # one wrong of five is allowed: keep all
+    # every candidate wrong: nothing admissible but 1.0
+    assert scene_threshold(np.array([0.9, 0.6]), np.array([3.0, 4.0]), 0.0) == 1.0
+    # rounded down to 0.001, and the box at the rounded threshold is still kept
+    assert scene_threshold(np.array([0.85678, 0.5]), np.array([0.1, 9.0]), 0.0) == 0.856
+
+
+@pytest.mark.slow
+def test_scene_calibration_writes_a_models_folder_the_estimators_load(tmp_path):
+    from sourceseek.perception.calibration import calibrate_scene_threshold, write_scene_models
+    from sourceseek.perception.thresholds import model_sha256, read_thresholds
+
+    cals = [calibrate_scene_threshold(k, backgrounds=["grassland"], degrade="mild", n_per_condition=6, seed=3)
+            for k in ("yolo", "rtdetr")]
+    for c in cals:
+        assert UNCALIBRATED_THRESHOLD <= c.threshold <= 1.0 and c.degrade != "clean"
+        assert c.n_calibration + c.n_heldout == 6 * 4  # clean, occluded, mild, mild + occluded
+        assert c.stored_threshold == stored_threshold(default_model_path(c.kind))
+        assert 0.0 <= c.miss_rate <= 1.0 and 0.0 <= c.gross_rate_stored <= 1.0
+    path = write_scene_models(cals, tmp_path / "scene")
+    table = read_thresholds(path)
+    for c in cals:
+        model = tmp_path / "scene" / default_model_path(c.kind).name
+        assert model_sha256(model) == model_sha256(default_model_path(c.kind))  # the same network
+        assert table[model.name]["scene"] and table[model.name]["threshold"] == c.threshold
+        assert load_detector(c.kind, model_path=model).conf_threshold == c.threshold
+    est = load_estimator("cascade", models_dir=tmp_path / "scene")
+    assert est.detectors["rtdetr"].conf_threshold == cals[1].threshold
+    load_estimator("hybrid", models_dir=tmp_path / "scene")  # the ECA came along
+    # rewriting is idempotent
+    assert write_scene_models(cals, tmp_path / "scene") == path
+
+
+def test_scene_calibration_rejects_bad_input():
+    from sourceseek.errors import ConfigError
+    from sourceseek.perception.calibration import calibrate_scene_threshold
+
+    for kw, field in (({"backgrounds": []}, "backgrounds"), ({"backgrounds": "grassland"}, "backgrounds"),
+                      ({"backgrounds": ["grassland"], "max_gross_rate": 1.5}, "max_gross_rate"),
+                      ({"backgrounds": ["grassland"], "n_per_condition": 2}, "n_per_condition")):
+        with pytest.raises(ConfigError) as err:
+            calibrate_scene_threshold("yolo", **kw)
+        assert err.value.field == field
+
+
+def test_calibrate_cli_scene_mode_needs_out():
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+
+    res = CliRunner().invoke(app, ["calibrate", "--background", "grassland"])
+    assert res.exit_code == 2 and "--out" in res.output

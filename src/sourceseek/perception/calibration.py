@@ -12,6 +12,16 @@ threshold is therefore a **stored, calibrated parameter** of each model file, no
   (by seed) calibrate: the threshold is the smallest score above a ``1 - target_fpr`` share of
   their best boxes (and above the uncalibrated 0.25); the other half measures the
   false-positive rate honestly, and the robot frames measure what it costs (missed robots).
+* :func:`calibrate_scene_threshold` calibrates for **a user's own scene** instead (``sourceseek calibrate
+  --background FILE --out DIR``): a background the detectors never saw can score the robot lower than any
+  training background did (on the shaded relief of ``benchmarks/make_unseen_background.py`` the shipped
+  RT-DETR threshold, 0.879, drops 18 % of clean frames and 68 % under ``mild``). Since the world renders the
+  robot at known positions, the threshold is chosen on labelled frames of that scene: the smallest score
+  at which at most ``max_gross_rate`` of the robot frames give a wrong estimate (the best box more than 2 px
+  off); a frame's outcome is its best box, so misses grow and gross errors shrink as the threshold rises, and
+  the smallest admissible one keeps the most estimates. Half of the frames (by seed) calibrate, the other
+  half measures. :func:`write_scene_models` puts the models and those thresholds into a folder for
+  ``--models-dir``.
 * :func:`write_thresholds` stores the result in ``score_thresholds.json`` next to the models,
   keyed by the model file's SHA-256; :func:`stored_threshold` reads it back. ``load_detector``
   uses the stored value for a model whose hash matches and the uncalibrated 0.25 otherwise (a
@@ -30,7 +40,9 @@ import numpy as np
 from sourceseek.io import atomic_write_json
 
 __all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "ThresholdCalibration", "robot_free_frames", "robot_frames",
-           "calibrate_score_threshold", "write_thresholds", "stored_threshold", "model_sha256"]
+           "calibrate_score_threshold", "write_thresholds", "stored_threshold", "model_sha256",
+           "SceneCalibration", "calibrate_scene_threshold", "scene_threshold", "write_scene_models",
+           "SCENE_GROSS_PX"]
 
 from sourceseek.perception.thresholds import (THRESHOLDS_FILE, UNCALIBRATED_THRESHOLD, model_sha256,
                                               read_thresholds, stored_threshold)
@@ -72,22 +84,30 @@ def robot_free_frames(shape: tuple[int, int, int], *, seed: int = 0, scale: int 
     return {"blank": blank, "noise": noise, "texture": texture}
 
 
-def robot_frames(*, n_per_condition: int = 12, seed: int = 0, scale: int = 2) -> tuple[list[np.ndarray], np.ndarray]:
-    """Frames with the robot (paper backgrounds, clean and occluded) and the true positions (px)."""
+def robot_frames(*, n_per_condition: int = 12, seed: int = 0, scale: int = 2, backgrounds=None,
+                 degrade: str = "clean") -> tuple[list[np.ndarray], np.ndarray]:
+    """Frames with the robot and the true positions (px): each background (default: the paper's four;
+    shipped names or image files) clean and with occlusion bubbles, and, where ``degrade`` (camera-model
+    text, e.g. "mild") is not "clean", under that camera model with and without the bubbles as well."""
     from sourceseek.config import PAPER_BACKGROUNDS
     from sourceseek.world import Camera, paper_scenario
+    from sourceseek.world.camera_model import parse_degrade
     from sourceseek.world.disturbances import OcclusionSpec
     from sourceseek.world.sampling import sample_positions
 
     sc = paper_scenario()
     pos, _ = sample_positions(sc, n_per_condition, seed=int(seed) + 17, trajectory_fraction=0.0)
+    cams = [None] if parse_degrade(degrade).to_text() == "clean" else [None, parse_degrade(degrade)]
     frames, truth = [], []
-    for bg in PAPER_BACKGROUNDS:
-        for occ in (None, OcclusionSpec()):
-            cam = Camera(sc, background=bg, scale=scale, occlusion=occ, seed=int(seed))
-            for i, p in enumerate(pos):
-                frames.append(cam.render((float(p[0]), float(p[1])), 1000 * int(seed) + i))
-                truth.append(p)
+    for bg in (PAPER_BACKGROUNDS if backgrounds is None else tuple(backgrounds)):
+        for model in cams:
+            for occ in (None, OcclusionSpec()):
+                cam = Camera(sc, background=bg, scale=scale, occlusion=occ, seed=int(seed), degrade=model)
+                for i, p in enumerate(pos):
+                    # velocity along x at the dither's speed, for a motion-blurred camera (ignored otherwise)
+                    frames.append(cam.render((float(p[0]), float(p[1])), 1000 * int(seed) + i,
+                                             **({"velocity_px_s": (400.0, 0.0)} if model is not None else {})))
+                    truth.append(p)
     return frames, np.asarray(truth, dtype=float)
 
 
@@ -179,6 +199,146 @@ def write_thresholds(calibrations: list[ThresholdCalibration], models_dir: str |
         model = Path(c.extra["model"])
         table[model.name] = {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,
                              "calibrated": time.strftime("%Y-%m-%d"),
+                             "measured": {**c.to_dict(), "extra": {**c.extra, "model": model.name}}}
+    atomic_write_json(path, table)
+    return path
+
+
+# ------------------------------------------------------------------ a user's own scene
+
+SCENE_GROSS_PX = 2.0
+"""A scene-calibration frame whose best box is more than this (map px) off is a wrong estimate (Table 1's
+gross error)."""
+
+
+@dataclass(frozen=True)
+class SceneCalibration:
+    """A threshold calibrated on labelled robot frames of a scene (:func:`calibrate_scene_threshold`).
+    Rates are fractions of the held-out robot frames: at the scene threshold and at the model's stored one."""
+
+    kind: str
+    threshold: float
+    stored_threshold: float
+    max_gross_rate: float
+    backgrounds: tuple[str, ...]
+    degrade: str
+    miss_rate: float
+    gross_rate: float
+    miss_rate_stored: float
+    gross_rate_stored: float
+    n_calibration: int
+    n_heldout: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["backgrounds"] = list(self.backgrounds)
+        return d
+
+
+def _best_boxes(detector, frames, truth) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's best box: (score, error in map px); no box: (0, inf)."""
+    score, err = np.zeros(len(frames)), np.full(len(frames), np.inf)
+    for i, (f, t) in enumerate(zip(frames, truth)):
+        d = detector.detect(f).detections
+        j = d.best()
+        if j is not None:
+            score[i] = float(d.confidence[j])
+            err[i] = float(np.hypot(*(np.asarray(d.centers_px[j], float) - t)))
+    return score, err
+
+
+def _rates(score: np.ndarray, err: np.ndarray, t: float) -> tuple[float, float]:
+    """(miss rate, gross rate) over all frames at threshold ``t``: the best box kept iff its score >= t."""
+    kept = score >= t
+    return float(np.mean(~kept)), float(np.mean(kept & (err > SCENE_GROSS_PX)))
+
+
+def scene_threshold(score: np.ndarray, err: np.ndarray, max_gross_rate: float) -> float:
+    """The smallest threshold (>= 0.25, a candidate score rounded down to 0.001) at which at most
+    ``max_gross_rate`` of the frames keep a best box more than :data:`SCENE_GROSS_PX` off. ``score``, ``err``:
+    each frame's best box (score, error px; no box: 0, inf). Gross errors only fall as the threshold rises (a
+    frame keeps its best box or loses it) and misses only grow, so the smallest admissible candidate keeps the
+    most estimates. 1.0 where even the highest candidate is not admissible."""
+    score, err = np.asarray(score, float), np.asarray(err, float)
+    for cand in np.unique(np.concatenate([[UNCALIBRATED_THRESHOLD], score[score >= UNCALIBRATED_THRESHOLD]])):
+        t = max(UNCALIBRATED_THRESHOLD, float(np.floor(float(cand) * 1000) / 1000))
+        if _rates(score, err, t)[1] <= max_gross_rate:
+            return t
+    return 1.0
+
+
+def calibrate_scene_threshold(kind: str, *, backgrounds, model_path: str | Path | None = None,
+                              degrade: str = "harsh", max_gross_rate: float = 0.0, n_per_condition: int = 100,
+                              seed: int = 0, threads: int = 1) -> SceneCalibration:
+    """The score threshold of detector ``kind`` for a scene (see the module doc): robot frames rendered on
+    ``backgrounds`` (shipped names or image files; clean, occluded and, if given, under ``degrade``), every
+    candidate box scored; the threshold is the smallest at which at most ``max_gross_rate`` of the
+    calibration half gives an estimate more than 2 px off (never below 0.25). Measured on the other half,
+    beside the model's stored threshold."""
+    from sourceseek.errors import ConfigError
+    from sourceseek.perception.detectors import load_detector
+
+    if isinstance(backgrounds, str) or not backgrounds:
+        raise ConfigError("backgrounds", f"need one or more backgrounds (names or image files), got {backgrounds!r}",
+                          "pass --background FILE (repeat for several)")
+    if not 0.0 <= float(max_gross_rate) < 1.0:
+        raise ConfigError("max_gross_rate", f"must be in [0, 1), got {max_gross_rate!r}", "use e.g. 0.01")
+    if isinstance(n_per_condition, bool) or int(n_per_condition) != n_per_condition or n_per_condition < 4:
+        raise ConfigError("n_per_condition", f"must be an integer >= 4, got {n_per_condition!r}", "use e.g. 40")
+    stored = load_detector(kind, model_path=model_path, threads=threads)
+    det = load_detector(kind, model_path=model_path, threads=threads, conf_threshold=0.02)  # see every candidate
+    frames, truth = robot_frames(n_per_condition=int(n_per_condition), seed=int(seed) + 1, scale=det.render_scale,
+                                 backgrounds=tuple(str(b) for b in backgrounds), degrade=degrade)
+    score, err = _best_boxes(det, frames, truth)
+    cal = np.random.default_rng([int(seed), 0x5CE7E]).random(len(score)) < 0.5
+    t = scene_threshold(score[cal], err[cal], max_gross_rate)
+    miss, gross = _rates(score[~cal], err[~cal], t)
+    miss_s, gross_s = _rates(score[~cal], err[~cal], float(stored.conf_threshold))
+    from sourceseek.world.camera_model import parse_degrade
+
+    return SceneCalibration(
+        kind=kind, threshold=t, stored_threshold=float(stored.conf_threshold), max_gross_rate=float(max_gross_rate),
+        backgrounds=tuple(str(b) for b in backgrounds), degrade=parse_degrade(degrade).to_text(),
+        miss_rate=miss, gross_rate=gross, miss_rate_stored=miss_s, gross_rate_stored=gross_s,
+        n_calibration=int(cal.sum()), n_heldout=int((~cal).sum()),
+        extra={"seed": int(seed), "model": str(det.model_path), "n_per_condition": int(n_per_condition),
+               "gross_px": SCENE_GROSS_PX})
+
+
+def write_scene_models(calibrations: list[SceneCalibration], out: str | Path, *,
+                       models_dir: str | Path | None = None) -> Path:
+    """A models folder for ``--models-dir``: the detectors and the ECA of ``models_dir`` (default: the shipped
+    ones; hard-linked where the file system allows, else copied) with ``score_thresholds.json`` holding the
+    scene thresholds. Returns the thresholds file."""
+    import os
+    import shutil
+
+    from sourceseek.perception.estimators import _eca_path, detector_model_path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    srcs = [detector_model_path(k, models_dir) for k in ("yolo", "rtdetr")] + [_eca_path(models_dir, None)]
+    for src in srcs:
+        dst = out / src.name
+        if dst.exists() and dst.stat().st_size == src.stat().st_size and model_sha256(dst) == model_sha256(src):
+            continue
+        tmp = out / f".{src.name}.tmp"
+        tmp.unlink(missing_ok=True)
+        try:
+            os.link(src, tmp)
+        except OSError:
+            shutil.copy2(src, tmp)
+        os.replace(tmp, dst)
+        card = src.with_suffix(".md")
+        if card.is_file():
+            shutil.copy2(card, out / card.name)
+    path = out / THRESHOLDS_FILE
+    table = read_thresholds(path)
+    for c in calibrations:
+        model = out / Path(c.extra["model"]).name
+        table[model.name] = {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,
+                             "calibrated": time.strftime("%Y-%m-%d"), "scene": True,
                              "measured": {**c.to_dict(), "extra": {**c.extra, "model": model.name}}}
     atomic_write_json(path, table)
     return path
