@@ -141,13 +141,16 @@ class RoiDetector:
         cc = np.clip(cols, 0, g.resized_hw[1] - 1)
         y0, y1, wy = (t[rr] for t in self._ty)
         x0, x1, wx = (t[cc] for t in self._tx)
-        bi = np.arange(len(o))[:, None, None]
-        Y0, Y1, X0, X1 = y0[:, :, None], y1[:, :, None], x0[:, None, :], x1[:, None, :]
+        B, H, W, C = images.shape
+        px = images.reshape(B * H * W, C)  # the pixels as rows: one flat take per tap beats 3-d fancy indexing
+        base = (np.arange(B) * (H * W))[:, None, None]
+        r0, r1 = base + y0[:, :, None] * W, base + y1[:, :, None] * W
+        X0, X1 = x0[:, None, :], x1[:, None, :]
         wyb = wy[:, :, None, None]
-        a0 = images[bi, Y0, X0].astype(np.float32)  # (B, h, w, 3): rows y0 / y1 at columns x0 / x1
-        a0 += (images[bi, Y1, X0].astype(np.float32) - a0) * wyb
-        a1 = images[bi, Y0, X1].astype(np.float32)
-        a1 += (images[bi, Y1, X1].astype(np.float32) - a1) * wyb
+        a0 = px.take(r0 + X0, axis=0).astype(np.float32)  # (B, h, w, 3): rows y0 / y1 at columns x0 / x1
+        a0 += (px.take(r1 + X0, axis=0).astype(np.float32) - a0) * wyb
+        a1 = px.take(r0 + X1, axis=0).astype(np.float32)
+        a1 += (px.take(r1 + X1, axis=0).astype(np.float32) - a1) * wyb
         a1 -= a0
         a1 *= wx[:, None, :, None]
         a0 += a1
@@ -177,12 +180,10 @@ class RoiDetector:
         res = []
         ch, cw = self.crop_hw
         H, W = self.g.input_hw
+        decoded = det.decode_dense_batch(out, [(c0, r0) for r0, c0 in origins])  # = _decode_dense per frame
         for i in range(b):
             r0, c0 = origins[i]
-            o = out[i].astype(np.float64, copy=True)
-            o[0] += c0
-            o[1] += r0
-            d, n_off = det._decode_dense(o)
+            d, n_off = decoded[i]
             j = d.best()
             lost = j is None or n_off > 0
             if not lost:

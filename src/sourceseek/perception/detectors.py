@@ -181,6 +181,18 @@ class DetectorGeometry:
         return out
 
 
+def _detections(xyxy: np.ndarray, confidence: np.ndarray, class_id: np.ndarray) -> Detections:
+    """A :class:`Detections` of arrays the caller has checked as ``Detections.__post_init__`` would (finite,
+    x1 <= x2, y1 <= y2, shapes (N, 4), (N,), (N,), dtypes float64 / float64 / int64), without checking again:
+    read-only copies, as the checked constructor stores them."""
+    d = object.__new__(Detections)
+    for name, v in (("xyxy", xyxy), ("confidence", confidence), ("class_id", class_id)):
+        a = np.array(v, copy=True)
+        a.setflags(write=False)
+        object.__setattr__(d, name, a)
+    return d
+
+
 def _iou_one(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     iw = np.maximum(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0)
     ih = np.maximum(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0)
@@ -446,6 +458,103 @@ class OnnxDetector:
                          cls.astype(np.int64))
         w, h = self.map_size_px
         return det, int(det.off_map_mask(w, h).sum())
+
+    def decode_dense_batch(self, outs: np.ndarray, offsets=None) -> list[tuple[Detections, int]]:
+        """``[self._decode_dense(o) for o in outs]`` for a batch of dense-head outputs (B, 4 + nc, A), computed
+        for the whole batch in one numpy pass, with the same boxes, scores and classes to the last bit
+        (``tests/perception/test_detectors.py`` compares the two). ``offsets``: (B, 2) input px (column, row)
+        added to each frame's box centres (cx, cy) in float64 before decoding (the crop origins of
+        :class:`~sourceseek.experiments.sweep_fast.RoiDetector`).
+
+        Same arithmetic, element for element: the scores and boxes, greedy NMS (the highest remaining score
+        first, ties to the lower anchor, suppressing IoU > ``iou_threshold``) one kept box per frame per
+        iteration, and box fusion as masked running sums over the anchors in their order (numpy sums fewer
+        than 8 terms sequentially, as the running sum does). A frame the running sums do not reproduce (a
+        fusion of 8 or more boxes, numpy's pairwise order) or whose boxes the reference would refuse
+        (non-finite, x2 < x1) is decoded by :meth:`_decode_dense` itself."""
+        outs = np.asarray(outs)
+        if outs.ndim != 3 or outs.shape[1] < 5:
+            raise ModelFileError(f"{self.model_path}: unexpected output shape {outs.shape}, expected "
+                                 f"(B, 4 + nc, anchors). Rebuild it: {rebuild_command(self.kind)}")
+        B, _, A = outs.shape
+        O = outs.astype(np.float64)
+        if offsets is not None:
+            off = np.asarray(offsets, dtype=np.float64).reshape(B, 2)
+            O[:, 0] += off[:, :1]
+            O[:, 1] += off[:, 1:]
+        conf = self.conf_threshold
+        S = O[:, 4:]
+        cls = np.argmax(S, axis=1)  # (B, A)
+        score = np.take_along_axis(S, cls[:, None], axis=1)[:, 0]
+        with np.errstate(invalid="ignore", over="ignore"):
+            finite = np.isfinite(score)
+            strong = finite & (score >= conf)
+            has = strong.any(axis=1)
+            floor = min(self.fuse_min_score, conf) if self.box_fusion else conf
+            cand = finite & (score >= floor)
+            cx, cy, bw, bh = O[:, 0], O[:, 1], O[:, 2], O[:, 3]
+            x1, y1, x2, y2 = cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2
+            area = np.maximum(x2 - x1, 0) * np.maximum(y2 - y1, 0)
+            rows = np.arange(B)
+            remaining = strong.copy()
+            kept: list[np.ndarray] = []  # per NMS iteration: the anchor kept in each frame, -1 when none
+            while remaining.any():
+                live = remaining.any(axis=1)
+                i = np.argmax(np.where(remaining, score, -np.inf), axis=1)
+                kept.append(np.where(live, i, -1))
+                bx1, by1, bx2, by2 = (v[rows, i][:, None] for v in (x1, y1, x2, y2))
+                iw = np.maximum(np.minimum(bx2, x2) - np.maximum(bx1, x1), 0)
+                ih = np.maximum(np.minimum(by2, y2) - np.maximum(by1, y1), 0)
+                inter = iw * ih
+                iou = inter / np.maximum(area[rows, i][:, None] + area - inter, 1e-12)
+                remaining &= iou <= self.iou_threshold
+                remaining[rows, i] = False
+            K = np.stack(kept, axis=1) if kept else np.full((B, 0), -1)  # (B, iterations)
+            n_keep = (K >= 0).sum(axis=1)
+            Kc = np.maximum(K, 0)
+            boxes = np.stack([x1, y1, x2, y2], axis=2)  # (B, A, 4)
+            fallback = np.zeros(B, dtype=bool)
+            if self.box_fusion and K.shape[1]:
+                a0 = area[rows[:, None], Kc]  # (B, iterations): the kept boxes' areas as _iou_one computes them
+                kb = boxes[rows[:, None], Kc]  # (B, iterations, 4)
+                iw = np.maximum(np.minimum(kb[:, :, None, 2], x2[:, None]) - np.maximum(kb[:, :, None, 0], x1[:, None]), 0)
+                ih = np.maximum(np.minimum(kb[:, :, None, 3], y2[:, None]) - np.maximum(kb[:, :, None, 1], y1[:, None]), 0)
+                inter = iw * ih
+                iou = inter / np.maximum(a0[:, :, None] + area[:, None] - inter, 1e-12)
+                sel = (iou > self.fuse_iou) & (cls[:, None] == cls[rows[:, None], Kc][:, :, None]) & cand[:, None]
+                sel &= (K >= 0)[:, :, None]  # (B, iterations, A)
+                w = np.where(sel, score[:, None], 0.0)
+                num = np.cumsum(np.where(sel[..., None], boxes[:, None] * w[..., None], 0.0), axis=2)[:, :, -1]
+                den = np.cumsum(w, axis=2)[:, :, -1]
+                fused = num / np.where(den > 0, den, 1.0)[..., None]  # (B, iterations, 4)
+                nsel = sel.sum(axis=2)
+                fallback |= ((nsel >= 8) | ((K >= 0) & (nsel == 0))).any(axis=1)
+                fallback |= (sel[..., None] & ~np.isfinite(boxes[:, None])).any(axis=(1, 2, 3))
+            else:
+                fused = boxes[rows[:, None], Kc]
+            m = (self.geometry.input_xyxy_to_map(fused.reshape(-1, 4)) + self.center_correction_px).reshape(fused.shape)
+            valid = K >= 0
+            fallback |= (valid[..., None] & ~np.isfinite(m)).any(axis=(1, 2))
+            fallback |= (valid & ((m[..., 2] < m[..., 0]) | (m[..., 3] < m[..., 1]))).any(axis=1)
+            ctr_x, ctr_y = (m[..., 0] + m[..., 2]) / 2.0, (m[..., 1] + m[..., 3]) / 2.0
+            w_px, h_px = self.map_size_px
+            offmap = valid & ((ctr_x < 0) | (ctr_x > w_px) | (ctr_y < 0) | (ctr_y > h_px))
+            n_off = offmap.sum(axis=1)
+            kscore = score[rows[:, None], Kc]
+            kcls = cls[rows[:, None], Kc].astype(np.int64)
+        res: list[tuple[Detections, int]] = []
+        empty = None
+        for b in range(B):
+            if fallback[b]:
+                res.append(self._decode_dense(O[b]))
+            elif not has[b]:
+                if empty is None:
+                    empty = Detections.empty()  # immutable: one for every frame without a box
+                res.append((empty, 0))
+            else:
+                k = int(n_keep[b])
+                res.append((_detections(m[b, :k], kscore[b, :k], kcls[b, :k]), int(n_off[b])))
+        return res
 
     def _count(self, det: Detections, n_off: int) -> None:
         c = self.counters
