@@ -98,15 +98,20 @@ def robot_frames(*, n_per_condition: int = 12, seed: int = 0, scale: int = 2, ba
     sc = paper_scenario()
     pos, _ = sample_positions(sc, n_per_condition, seed=int(seed) + 17, trajectory_fraction=0.0)
     cams = [None] if parse_degrade(degrade).to_text() == "clean" else [None, parse_degrade(degrade)]
+    vel_rng = np.random.default_rng([int(seed), 0xB10])
     frames, truth = [], []
     for bg in (PAPER_BACKGROUNDS if backgrounds is None else tuple(backgrounds)):
         for model in cams:
             for occ in (None, OcclusionSpec()):
                 cam = Camera(sc, background=bg, scale=scale, occlusion=occ, seed=int(seed), degrade=model)
                 for i, p in enumerate(pos):
-                    # velocity along x at the dither's speed, for a motion-blurred camera (ignored otherwise)
-                    frames.append(cam.render((float(p[0]), float(p[1])), 1000 * int(seed) + i,
-                                             **({"velocity_px_s": (400.0, 0.0)} if model is not None else {})))
+                    # a motion-blurred camera: the dither's speed (a * omega = 400 px/s) in a direction drawn per
+                    # frame, as the dither turns the robot's velocity around the circle
+                    vel = None
+                    if model is not None:
+                        ang = float(vel_rng.uniform(0.0, 2.0 * np.pi))
+                        vel = (DITHER_SPEED_PX_S * np.cos(ang), DITHER_SPEED_PX_S * np.sin(ang))
+                    frames.append(cam.render((float(p[0]), float(p[1])), 1000 * int(seed) + i, velocity_px_s=vel))
                     truth.append(p)
     return frames, np.asarray(truth, dtype=float)
 
@@ -205,6 +210,9 @@ def write_thresholds(calibrations: list[ThresholdCalibration], models_dir: str |
 
 
 # ------------------------------------------------------------------ a user's own scene
+
+DITHER_SPEED_PX_S = 400.0
+"""The robot's speed under the paper's dither, a * omega (px/s): the motion blur of the scene calibration frames."""
 
 SCENE_GROSS_PX = 2.0
 """A scene-calibration frame whose best box is more than this (map px) off is a wrong estimate (Table 1's
