@@ -121,6 +121,22 @@ def test_render_frames_across_cameras():
     assert render_frames([]) == []
 
 
+def test_render_frames_one_frame_per_camera():
+    """The lockstep sweep's pattern: many cameras, one frame each (painted by the single-frame path,
+    the JPEG shared by cameras of one quality), over several steps; frames without any dirty block
+    (no robot, no bubble) and a camera noised in place (one rectangle, no JPEG) included."""
+    cams = [_cam("harsh,occlusion=3,texture=cracked_land", seed=20 + c) for c in range(4)]
+    cams += [_cam("noise=10", seed=3), _cam("mild", seed=4, scale=1), _cam("jpeg=40,defocus=0.8", seed=6)]
+    rng = np.random.default_rng(4)
+    for step in range(6):
+        pos = [tuple(p) for p in rng.uniform((0, 0), (100, 60), (len(cams), 2))]
+        if step == 2:
+            pos[4] = pos[6] = None  # robot out of view: no dirty block at all for these two
+        reqs = [(c, pos[m], 10 * step + m, None if m % 2 else (250.0, -120.0)) for m, c in enumerate(cams)]
+        for m, (img, (c, p, k, v)) in enumerate(zip(render_frames(reqs), reqs)):
+            assert np.array_equal(img, c.render(p, k, velocity_px_s=v)), (step, m)
+
+
 def test_render_many_without_a_camera_model():
     cam = Camera(SC, background="grassland", scale=2, occlusion=OcclusionSpec(count=3))
     pos, ks, _ = _requests(10)

@@ -371,6 +371,10 @@ class DegradedRenderer:
         self._work_t = self._work.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._pre_t = self.pre_pad.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._arena = None  # the batch path's work slots (_slots)
+        # channel-first copies for the robot's compositing (_paint_weights); G broadcast over channels
+        self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
+        self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
+        self._O_cf = np.ascontiguousarray(self.O.transpose(2, 0, 1))
         self._cut_index: dict = {}
         self._seed_mix = _splitmix(self.seed & _M64)
         self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
@@ -575,14 +579,17 @@ class DegradedRenderer:
 
     def _paint_weights(self, F: np.ndarray, m: np.ndarray, i0: int, i1: int, j0: int, j1: int):
         """:meth:`_paint_robot` from the sprite's weights ``m`` (4, i1 - i0, j1 - j0) on the patch."""
-        base = self.scene[i0:i1, j0:j1]
-        kr = self.kr
-        hw = m.shape[1] * m.shape[2]
-        patch = base * m[0][..., None]
-        patch += (self._sprite_rgb @ m[1:].reshape(3, hw)).T.reshape(base.shape)
+        # composited channel-first (3, h, w): the same float32 operations per element as in (h, w, 3),
+        # without numpy's slow broadcasts over a trailing axis of 3 and the transposed copy of the
+        # sprite's colour product
+        h, w = m.shape[1], m.shape[2]
+        patch = self._scene_cf[:, i0:i1, j0:j1] * m[0]
+        patch += (self._sprite_rgb @ m[1:].reshape(3, h * w)).reshape(3, h, w)
         if not self.identity_affine:
-            patch *= self.G[i0:i1, j0:j1]
-            patch += self.O[i0:i1, j0:j1]
+            patch *= self._G_cf[:, i0:i1, j0:j1]
+            patch += self._O_cf[:, i0:i1, j0:j1]
+        patch = patch.transpose(1, 2, 0)
+        kr = self.kr
         if kr == 0:
             F[i0:i1, j0:j1] = patch
             return i0, i1, j0, j1
@@ -664,15 +671,19 @@ class DegradedRenderer:
         par = par[2:]
         xs *= xs
         ys *= ys
-        # each column's value three times (one per colour channel): the same numbers, and the
-        # compositing multiplies by them without a broadcast over channels (3x faster in numpy)
-        d = np.repeat(xs, 3, axis=1)[:, None, :] + ys[:, :, None]
+        d = xs[:, None, :] + ys[:, :, None]
         np.sqrt(d, out=d)
         d *= par[0][:, None, None]
         d += par[1][:, None, None]
         np.maximum(d, 0, out=d)
         np.minimum(d, par[2][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
-        return d.reshape(len(boxes), hm, wm, 3)
+        # the same numbers once per colour channel: the compositing then multiplies without a
+        # broadcast over the channels (which numpy runs ~3x slower)
+        a = np.empty(d.shape + (3,), np.float32)
+        a[..., 0] = d
+        a[..., 1] = d
+        a[..., 2] = d
+        return a
 
     def _box_coordinates(self, boxes: list, hm: int, wm: int):
         """Pixel-centre coordinates (map px, float32) of each box's columns (n, wm) and rows (n, hm)
