@@ -114,6 +114,7 @@ def interleaved_rates(fns: dict, rounds: int, chunk: int) -> dict:
     rounds so that a change in machine load hits them alike. A ``fn`` with an attribute ``frames``
     renders that many frames (i .. i + frames - 1) per call (a batch)."""
     tot = {k: [0.0, 0.0, 0] for k in fns}
+    turns: dict = {k: [] for k in fns}
     i = 0
     for fn in fns.values():
         fn(0)
@@ -126,8 +127,11 @@ def interleaved_rates(fns: dict, rounds: int, chunk: int) -> dict:
                 fn(i)
                 i += per
             tot[k][0] += time.perf_counter() - w0
-            tot[k][1] += time.process_time() - c0
+            c = time.process_time() - c0
+            tot[k][1] += c
             tot[k][2] += calls * per
+            turns[k].append(calls * per / c if c > 0 else float("inf"))
+    interleaved_rates.turns = {k: sorted(v) for k, v in turns.items()}  # per-turn CPU frames/s, ascending
     return {k: (n / w, n / c) for k, (w, c, n) in tot.items()}
 
 
@@ -250,8 +254,12 @@ def main() -> None:
         fns.update(batch_rows(pts))
         res = interleaved_rates(fns, 5 if args.quick else 30, 128)
         base_wall, base_cpu = res["clean Camera.render (baseline)"]
+        turns = interleaved_rates.turns
+        print("(CPU columns: over all turns; median turn; best turn)")
         for name, (wall, cpu) in res.items():
-            print(f"{name}: {wall:,.0f} | {cpu:,.0f} frames/s, {base_cpu / cpu:.2f}x the clean frame's CPU time")
+            t = turns[name]
+            print(f"{name}: {wall:,.0f} | {cpu:,.0f} | {t[len(t) // 2]:,.0f} | {t[-1]:,.0f} frames/s, "
+                  f"{base_cpu / cpu:.2f}x the clean frame's CPU time")
         print(f"(load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
         return
     if args.only == "camera_model":

@@ -27,8 +27,9 @@ codec objects without the file plumbing (:class:`JpegCodec`, ~0.08 ms of the fra
 libjpeg's own encode + decode set-up is most).
 
 Batches (:meth:`DegradedRenderer.render_many`, :func:`render_requests`; session 4): the same frames, the
-per-frame fixed costs (the sensor stage and JPEG of the dirty blocks, the background bands, the scatter)
-paid once per chunk of frames; frames painted in their own work slots, restored block by block.
+per-frame fixed costs paid once per chunk of frames (the motion-blur weights, the bubbles' alphas, the sensor
+stage and JPEG of the dirty blocks, the background bands, the scatter); frames painted in their own work
+slots, restored where painted; across renderers one JPEG round trip per quality (:func:`_sensor_stage`).
 
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
