@@ -178,3 +178,112 @@ def test_eca_interval_holds_the_choice_in_the_fast_loop_as_in_the_standard_loop(
         # runs of 4 frames share one decision: the split is not the every-frame one
         assert (ya, ra) != (c.get("frames_per_model.yolo", 0), c.get("frames_per_model.rtdetr", 0))
         assert a["frames"] - a["frames_out_of_view"] == ya + ra
+
+
+def _roi_reference(roi, images, centers_px):
+    """RoiDetector.detect_batch frame by frame, as it was before the batched decode (kept here as the reference):
+    per-frame origins, decode, best centre and edge checks."""
+    det = roi.det
+    origins = [roi._origin(c) for c in centers_px]
+    x = np.ascontiguousarray(roi.crops_batch(np.asarray(images), origins).transpose(0, 3, 1, 2))
+    x *= np.float32(1.0 / 255.0)
+    out = det._run(x)
+    ch, cw = roi.crop_hw
+    H, W = roi.g.input_hw
+    res = []
+    for i in range(len(images)):
+        r0, c0 = origins[i]
+        o = out[i].astype(np.float64, copy=True)
+        o[0] += c0
+        o[1] += r0
+        d, n_off = det._decode_dense(o)
+        j = d.best()
+        lost = j is None or n_off > 0
+        if not lost:
+            u, v = roi._input_center(d.centers_px[j])
+            e = roi.edge_px
+            lost = ((c0 > 0 and u - c0 < e) or (c0 + cw < W and c0 + cw - u < e)
+                    or (r0 > 0 and v - r0 < e) or (r0 + ch < H and r0 + ch - v < e))
+        if REASONS is not None and j is not None:
+            u, v = roi._input_center(d.centers_px[j])
+            e = roi.edge_px
+            REASONS.update(k for k, hit in (("off_map", n_off > 0), ("left", c0 > 0 and u - c0 < e),
+                                            ("right", c0 + cw < W and c0 + cw - u < e), ("top", r0 > 0 and v - r0 < e),
+                                            ("bottom", r0 + ch < H and r0 + ch - v < e)) if hit)
+        res.append(None if lost else (d, n_off))
+    return origins, res
+
+
+REASONS: set | None = None  # why the reference lost frames (filled by the test below)
+
+
+def test_batched_roi_detection_is_the_per_frame_roi_detection(yolo, monkeypatch):
+    """The batched origins, decode and lost checks of RoiDetector.detect_batch give the per-frame reference's
+    crops, boxes and lost frames exactly (predictions up to 4 px off: crops that lose the robot, edges, corners)."""
+    from dataclasses import replace
+
+    from sourceseek.experiments.sweep_fast import ROI_SIZES
+    from sourceseek.world import Camera
+    from sourceseek.world.scenario import paper_scenario
+
+    global REASONS
+    REASONS = set()
+    rng = np.random.default_rng(3)
+    lost = kept = 0
+    for bg in ("grassland", "ocean2"):
+        sc = paper_scenario()
+        cam = Camera.from_scenario(replace(sc, world=replace(sc.world, background=bg)), scale=2, seed=5)
+        P = np.column_stack([rng.uniform(2, 98, 60), rng.uniform(2, 58, 60)])
+        P[:8] = [(0, 0), (100, 60), (0.3, 59.5), (99.2, 0.4), (0, 30), (100, 20), (40, 0), (60, 60)]  # off-map boxes
+        ims = np.stack([cam.render(p, i) for i, p in enumerate(P)])
+        pred = P + rng.uniform(-4, 4, P.shape)
+        # the robot near an edge of the crop: 6.5-9 map px off the prediction along x or along y
+        off = rng.uniform(6.5, 9, 40) * rng.choice([-1, 1], 40)
+        pred[20:40, 0] += off[:20]
+        pred[40:60, 1] += off[20:]
+        pred[4:8] = [(-3, -3), (104, 63), (50.0, 30.0), (12.5, 7.5)]  # off the map; on the .5 rounding of the grid
+        for side, align in ROI_SIZES.items():
+            roi = RoiDetector(yolo, crop_hw=(side, side), align=align)
+            grid = np.column_stack([np.linspace(-5, 105, 221), np.linspace(-5, 65, 221)])  # every half px
+            assert roi._origins(grid).tolist() == [list(roi._origin(c)) for c in grid]
+            origins, ref = _roi_reference(roi, ims, pred)
+            got, tm = roi.detect_batch(ims, pred)
+            assert roi._origins(pred).tolist() == [list(o) for o in origins]
+            for r, g in zip(ref, got):
+                assert (r is None) == (g is None)
+                if r is None:
+                    lost += 1
+                    continue
+                kept += 1
+                assert g.n_off_map == r[1]
+                np.testing.assert_array_equal(g.detections.xyxy, r[0].xyxy)
+                np.testing.assert_array_equal(g.detections.confidence, r[0].confidence)
+    assert lost > 5 and kept > 100
+    # the network's boxes anywhere in and around the crop (a stand-in for YOLO's output: one strong box per frame,
+    # centre up to 3 px outside the crop), so that every way to lose a crop occurs, off-map boxes included
+    for side, align in ROI_SIZES.items():
+        roi = RoiDetector(yolo, crop_hw=(side, side), align=align)
+
+        def boxes(x, side=side):
+            out = np.full((len(x), 5, 6), 0.01, dtype=np.float32)
+            out[:, :2, 0] = rng.uniform(-3, side + 3, (len(x), 2))
+            out[:, 2:4, 0] = (8.0, 5.0)
+            out[:, 4, 0] = rng.uniform(0.3, 1.0, len(x))  # below the threshold too: no box
+            out[:, :4, 1:] = out[:, :4, :1] + rng.normal(0, 0.5, (len(x), 4, 5))  # fused with the strong one
+            return out
+
+        for trial in range(6):
+            state = rng.bit_generator.state
+            monkeypatch.setattr(yolo, "_run", boxes)
+            origins, ref = _roi_reference(roi, ims, pred)
+            rng.bit_generator.state = state  # the same boxes for the batched path
+            got, _ = roi.detect_batch(ims, pred)
+            monkeypatch.undo()
+            assert [r is None for r in ref] == [g is None for g in got]
+            for r, g in zip(ref, got):
+                if r is not None:
+                    assert g.n_off_map == r[1]
+                    np.testing.assert_array_equal(g.detections.xyxy, r[0].xyxy)
+    assert REASONS == {"off_map", "left", "right", "top", "bottom"}  # every way to lose a crop, seen
+    with pytest.raises(ValueError):
+        RoiDetector(yolo)._origins([(np.nan, 3.0)])  # as _origin: a non-finite prediction is refused

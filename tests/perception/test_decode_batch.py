@@ -138,3 +138,25 @@ def test_batched_decode_checks_the_output_shape(yolo):
 
     with pytest.raises(ModelFileError, match="4 \\+ nc"):
         yolo.decode_dense_batch(np.zeros((2, 3, 10)))
+
+
+def test_detect_batch_is_the_whole_batch_resize_and_per_frame_decode(yolo):
+    """OnnxDetector.detect_batch (resized in chunks of PRE_CHUNK frames, decoded by decode_dense_batch) gives the
+    boxes of the whole batch resized at once and decoded frame by frame, exactly."""
+    from sourceseek.perception.detectors import PRE_CHUNK
+    from sourceseek.world import Camera
+    from sourceseek.world.scenario import paper_scenario
+
+    cam = Camera.from_scenario(paper_scenario(), scale=2, seed=9)
+    rng = np.random.default_rng(9)
+    ims = np.stack([cam.render((rng.uniform(0, 100), rng.uniform(0, 60)), i) for i in range(2 * PRE_CHUNK + 3)])
+    x = yolo.geometry.to_input(ims)
+    np.testing.assert_array_equal(
+        np.concatenate([yolo.geometry.to_input(ims[k:k + PRE_CHUNK]) for k in range(0, len(ims), PRE_CHUNK)]), x)
+    ref = [yolo._decode(o) for o in yolo._run(x)]
+    got = yolo.detect_batch(ims)
+    assert sum(len(d) for d, _ in ref) >= len(ims) - 2
+    for (d, n), r in zip(ref, got):
+        assert r.n_off_map == n
+        np.testing.assert_array_equal(r.detections.xyxy, d.xyxy)
+        np.testing.assert_array_equal(r.detections.confidence, d.confidence)

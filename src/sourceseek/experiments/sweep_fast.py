@@ -98,6 +98,24 @@ class RoiDetector:
         r0 = min(max(r0, 0), (g.input_hw[0] - ch) // a * a)
         return r0, c0
 
+    def _origins(self, centers_px) -> np.ndarray:
+        """(B, 2) int64 crop origins (row, column) of B centres: :meth:`_origin` of each, in one numpy pass
+        (the same float arithmetic; a non-finite centre goes through :meth:`_origin`, which refuses it)."""
+        C = np.asarray(centers_px, dtype=np.float64).reshape(-1, 2)
+        if not np.isfinite(C).all():
+            return np.array([self._origin(c) for c in C], dtype=np.int64).reshape(-1, 2)
+        g = self.g
+        sx = g.resized_hw[1] / g.image_hw[1] * g.render_scale
+        sy = g.resized_hw[0] / g.image_hw[0] * g.render_scale
+        u, v = C[:, 0] * sx + g.pad_left, C[:, 1] * sy + g.pad_top
+        ch, cw = self.crop_hw
+        a = self.align
+        c0 = np.floor((u - cw / 2) / a + 0.5).astype(np.int64) * a
+        r0 = np.floor((v - ch / 2) / a + 0.5).astype(np.int64) * a
+        c0 = np.clip(c0, 0, (g.input_hw[1] - cw) // a * a)
+        r0 = np.clip(r0, 0, (g.input_hw[0] - ch) // a * a)
+        return np.stack([r0, c0], axis=1)
+
     def _crop_input(self, image: np.ndarray, r0: int, c0: int) -> np.ndarray:
         """The network input's window [r0:r0+h, c0:c0+w] computed from the image directly
         (bilinear, half-pixel centres, rounded to uint8 levels, padding where the letterbox pads)."""
@@ -167,7 +185,7 @@ class RoiDetector:
         det = self.det
         b = len(images)
         t0 = time.perf_counter()
-        origins = [self._origin(c) for c in centers_px]
+        origins = self._origins(centers_px)
         x = self.crops_batch(np.asarray(images), origins)
         x = np.ascontiguousarray(x.transpose(0, 3, 1, 2))
         x *= np.float32(1.0 / 255.0)
@@ -177,23 +195,26 @@ class RoiDetector:
         else:
             out = det._run(x)
         t2 = time.perf_counter()
-        res = []
         ch, cw = self.crop_hw
         H, W = self.g.input_hw
-        decoded = det.decode_dense_batch(out, [(c0, r0) for r0, c0 in origins])  # = _decode_dense per frame
-        for i in range(b):
-            r0, c0 = origins[i]
-            d, n_off = decoded[i]
-            j = d.best()
-            lost = j is None or n_off > 0
-            if not lost:
-                u, v = self._input_center(d.centers_px[j])
-                e = self.edge_px
-                lost = ((c0 > 0 and u - c0 < e) or (c0 + cw < W and c0 + cw - u < e)
-                        or (r0 > 0 and v - r0 < e) or (r0 + ch < H and r0 + ch - v < e))
-            res.append(None if lost else DetectionResult(d, {}, n_off))
-            if not lost:
-                det._count(d, n_off)
+        decoded = det.decode_dense_batch(out, origins[:, ::-1])  # = _decode_dense of each frame
+        # the best box's centre of every frame (Detections.centers_px's arithmetic) -> lost or kept, all at once
+        best = [d.best() for d, _ in decoded]
+        bx = np.array([d.xyxy[j] if j is not None else (np.nan,) * 4 for (d, _), j in zip(decoded, best)]).reshape(b, 4)
+        u, v = self._input_center(((bx[:, 0] + bx[:, 2]) / 2.0, (bx[:, 1] + bx[:, 3]) / 2.0))
+        r0, c0 = origins[:, 0], origins[:, 1]
+        e = self.edge_px
+        n_off = np.array([n for _, n in decoded])
+        lost = (np.array([j is None for j in best]) | (n_off > 0)
+                | ((c0 > 0) & (u - c0 < e)) | ((c0 + cw < W) & (c0 + cw - u < e))
+                | ((r0 > 0) & (v - r0 < e)) | ((r0 + ch < H) & (r0 + ch - v < e)))
+        res = []
+        for (d, n), gone in zip(decoded, lost.tolist()):
+            if gone:
+                res.append(None)
+            else:
+                res.append(DetectionResult(d, {}, n))
+                det._count(d, n)
         t3 = time.perf_counter()
         tm = {"pre": (t1 - t0) * 1e3 / b, "infer": (t2 - t1) * 1e3 / b, "post": (t3 - t2) * 1e3 / b}
         return res, tm
@@ -405,14 +426,13 @@ class LockstepPerception:
                     full_frame[k] = True
                     for s in stage:
                         stage[s] += r.timings_ms.get(s, 0.0)
-        total = (time.perf_counter() - t0) * 1e3 / b
+        t = {s: v / b for s, v in stage.items()}  # every frame's share of the batch: one dict for all (read-only)
+        t["eca"] = t_eca
+        t["total"] = (time.perf_counter() - t0) * 1e3 / b
         out = {}
         for k, i in enumerate(ids):
             model = str(models[k])
             pos, conf, n, off = self.est._from_result(results[k], model)
-            t = {s: v / b for s, v in stage.items()}
-            t["eca"] = t_eca
-            t["total"] = total
             out[i] = {"position_px": pos, "model": model, "confidence": conf, "n_detections": n, "timings": t,
                       "full_frame": bool(full_frame[k])}
         return out

@@ -188,6 +188,7 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
     from ..hybrid.solution import Termination
     from ..limits import check_steps
     from ..units import PX_PER_UNIT, px_to_units
+    from ..world.render import render_frames
 
     B = len(robots)
     sc = robots[0].sc_controller
@@ -282,9 +283,7 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
             elif s.pending:
                 due.append(i)
         if due:
-            reqs = {}
-            render_ms = {}
-            labels = {}
+            shots, where = [], []  # (camera, label, frame index, velocity) of the frames in view
             for i in capture:
                 rb = robots[i]
                 s = rb.sampler
@@ -296,17 +295,19 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
                     true_px = true_px - vel * s.delay
                 if not rb.sc.map.contains(true_px):
                     continue
+                shots.append((rb.cam, true_px, s.k, vel))  # streaked along the velocity
+                where.append(i)
+            if shots:
                 tr = time.perf_counter()
-                image = rb.cam.render(true_px, s.k, velocity_px_s=vel)  # streaked along the velocity
-                render_ms[i] = (time.perf_counter() - tr) * 1e3
-                labels[i] = true_px
-                prior = (X[i, 5] * PX_PER_UNIT, X[i, 6] * PX_PER_UNIT)
-                reqs[i] = (image, prior, rb.meas.log.n_frames == 0)
-            if reqs:
+                images = render_frames(shots)  # each the pixels of cam.render(label, k, velocity_px_s=vel)
+                render_ms = (time.perf_counter() - tr) * 1e3 / len(shots)  # each frame's share of the batch
+                reqs = {i: (image, (X[i, 5] * PX_PER_UNIT, X[i, 6] * PX_PER_UNIT), robots[i].meas.log.n_frames == 0)
+                        for i, image in zip(where, images)}
                 out = perc.perceive(reqs)
-                for i, r in out.items():
-                    r["render_ms"] = render_ms[i]
-                    r["label_px"] = labels[i]
+                for i, (_, label, _, _) in zip(where, shots):
+                    r = out[i]
+                    r["render_ms"] = render_ms
+                    r["label_px"] = label
                     robots[i].now = r
             for i in due:
                 x = samplers[i](X[i].tolist(), t, int(jj[i]))

@@ -58,6 +58,9 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 METADATA_PREFIX = "sourceseek."
 FORMAT_VERSION = "1"
 PAD_VALUE = 114  # ultralytics LetterBox fill (grey)
+PRE_CHUNK = 8
+"""OnnxDetector.detect_batch resizes at most this many frames at a time (measured: 64 frames 40 ms at once,
+16 ms in chunks of 8; the output is the same, frame by frame)."""
 
 DetectorKind = Literal["yolo", "rtdetr"]
 # Output layouts: (B, K, 6) one-to-one heads, or YOLO's dense one-to-many head (B, 4 + nc, anchors) + our NMS.
@@ -584,11 +587,16 @@ class OnnxDetector:
         self._check_images(images, batched=True)
         b = images.shape[0]
         t0 = time.perf_counter()
-        x = self.geometry.to_input(images)
+        # the same per-frame arithmetic in chunks of PRE_CHUNK frames: a large batch's float temporaries leave the cache
+        x = (self.geometry.to_input(images) if b <= PRE_CHUNK else
+             np.concatenate([self.geometry.to_input(images[k:k + PRE_CHUNK]) for k in range(0, b, PRE_CHUNK)]))
         t1 = time.perf_counter()
         out = self._run(x)
         t2 = time.perf_counter()
-        decoded = [self._decode(out[i]) for i in range(b)]
+        if self.box_format == "cxcywh_input_px_dense" and b > 1:
+            decoded = self.decode_dense_batch(out)  # = _decode of each frame (tests/perception/test_decode_batch.py)
+        else:
+            decoded = [self._decode(out[i]) for i in range(b)]
         t3 = time.perf_counter()
         tm = {"pre": (t1 - t0) * 1e3 / b, "infer": (t2 - t1) * 1e3 / b, "post": (t3 - t2) * 1e3 / b}
         results = []
