@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-LOCKSTEP = 32
+LOCKSTEP = 128
 
 
 def paper_spec(n: int, fast: dict | None, name: str, *, random_starts: int | None = None, options: dict | None = None):
@@ -57,6 +57,10 @@ def paper_spec(n: int, fast: dict | None, name: str, *, random_starts: int | Non
     return build_spec({"sweep": {"name": name, "seed": 0, **(fast or {})},
                        "options": {"detector": "hybrid", **(options or {})}, "axes": axes})
 
+
+ROWS = ("fast_roi32", "fast_roi32_eca5", "fast_roi32_int8", "fast_full_frame", "standard", "fast_roi32_random_starts",
+        "static_roi")
+"""The benchmark's rows (``--rows``): the sweeps, then the static ROI accuracy."""
 
 ECA_INTERVAL = 5
 """The ECA-hold row: the ECA re-decides every 5th camera frame (10 Hz at 50 Hz), detectors on every frame."""
@@ -183,29 +187,48 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer runs: the same table")
     ap.add_argument("--runs", type=int, help="paper-length runs of the headline sweep (default 256; quick 64)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_sweep"))
+    ap.add_argument("--lockstep", type=int, default=LOCKSTEP, help=f"runs advanced together per task (default {LOCKSTEP})")
+    ap.add_argument("--rows", help="only these sweep rows, comma-separated (of: " + ", ".join(ROWS) + "); the shell "
+                    "loop always runs (the ratios' baseline); default: all")
     a = ap.parse_args(argv)
+    if a.lockstep < 1:
+        ap.error(f"--lockstep: expected an integer >= 1, got {a.lockstep}")
+    only = set(ROWS) if a.rows is None else {r.strip() for r in a.rows.split(",") if r.strip()}
+    if only - set(ROWS):
+        ap.error(f"--rows: unknown row(s) {', '.join(sorted(only - set(ROWS)))}; use some of {', '.join(ROWS)}")
+    lock = a.lockstep
     q = a.quick
-    n_fast = a.runs or (2 * LOCKSTEP if q else 8 * LOCKSTEP)
-    n_full = LOCKSTEP if not q else 8
+    n_fast = a.runs or (64 if q else 256)
+    n_full = 32 if not q else 8
     n_std = 8 if not q else 2
     n_shell = 2 if not q else 1  # per shell loop, before and after the headline sweep: 4 x n_shell runs
-    n_random = 4 * LOCKSTEP if not q else 2 * LOCKSTEP
+    n_random = 128 if not q else 64
     n_static = 200 if not q else 40
     shutil.rmtree(a.out, ignore_errors=True)
     a.out.mkdir(parents=True)
     t0 = time.time()
     res = {"machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_before": os.getloadavg(),
-           "quick": q, "lockstep": LOCKSTEP}
+           "quick": q, "lockstep": lock, "rows": sorted(only)}
     sweeps = {}
-    fast = {"fast": True, "lockstep": LOCKSTEP}
     shells = []
+    if "fast_roi32_int8" in only:  # build (or find) the cached int8 model here, not inside a timed worker task
+        try:
+            from sourceseek.experiments.sweep_fast import int8_model
+            from sourceseek.perception import load_estimator
+
+            int8_model(load_estimator("yolo").detector)
+        except Exception as exc:  # e.g. no onnx package: the row is left out, and said so
+            print(f"int8 row left out: {exc}", flush=True)
+            only.discard("fast_roi32_int8")
+            res["int8_left_out"] = str(exc)
     # the shell loop runs before and after the headline sweep (half each), so that a load that changes
     # during the benchmark weighs on both sides of the ratio
     options = {"fast_roi32_eca5": {"eca_interval": ECA_INTERVAL}}
     for name, n, extra, rs in (("shell", n_shell, None, None), ("fast_roi32", n_fast, {}, None),
                                ("fast_roi32_eca5", n_fast, {}, None),
                                ("shell", n_shell, None, None),
+                               ("fast_roi32_int8", n_fast, {"int8": True}, None),
                                ("fast_full_frame", n_full, {"roi": False}, None),
                                ("standard", n_std, None, None),
                                ("fast_roi32_random_starts", n_random, {}, n_random)):
@@ -213,24 +236,28 @@ def main(argv=None):
             print(f"shell loop: 2 x {n} `sourceseek run` ...", flush=True)
             shells.append(shell_loop(n, a.out / "shell", f"p{len(shells)}"))
             continue
+        if name not in only:
+            continue
+        # every worker gets a task: at most half the runs per lockstep batch
+        fast = {"fast": True, "lockstep": max(1, min(lock, -(-n // 2)))}
         print(f"sweep {name}: {n} runs ...", flush=True)
         spec = paper_spec(n, None if extra is None else {**fast, **extra}, f"bench-{name}", random_starts=rs,
                           options=options.get(name))
         sweeps[name] = sweep_rate(spec, a.out / name)
+        sweeps[name]["lockstep"] = fast["lockstep"] if extra is not None else None
     sh = res["shell_loop"] = shell_total(shells)
     for name, s in sweeps.items():
         s["ratio_vs_shell_loop"] = s["runs_per_hour"] / sh["runs_per_hour"] if s["runs_per_hour"] else None
         s["cpu_ratio_vs_shell_loop"] = sh["cpu_s_per_run"] / s["cpu_s_per_run"] if s["cpu_s_per_run"] else None
         s["stats"] = summary_stats(s["rows"])
-    head = sweeps["fast_roi32"]["rows"]
-    res["accuracy"] = {"fast_roi32 vs standard": compare(head, sweeps["standard"]["rows"]),
-                       f"fast_roi32_eca{ECA_INTERVAL} vs fast_roi32": compare(sweeps["fast_roi32_eca5"]["rows"], head),
-                       "fast_roi32 vs fast_full_frame": compare(head, sweeps["fast_full_frame"]["rows"]),
-                       "fast_full_frame vs standard": compare(sweeps["fast_full_frame"]["rows"],
-                                                              sweeps["standard"]["rows"])}
+    pairs = (("fast_roi32", "standard"), ("fast_roi32_eca5", "fast_roi32"), ("fast_roi32_int8", "fast_roi32"),
+             ("fast_roi32", "fast_full_frame"), ("fast_full_frame", "standard"))
+    res["accuracy"] = {f"{x} vs {y}": compare(sweeps[x]["rows"], sweeps[y]["rows"]) for x, y in pairs
+                       if x in sweeps and y in sweeps}
     res["sweeps"] = {k: {kk: vv for kk, vv in s.items() if kk != "rows"} for k, s in sweeps.items()}
-    print(f"static ROI accuracy: {n_static} frames x 8 conditions ...", flush=True)
-    res["static_roi_accuracy"] = static_roi_accuracy(n_static)
+    if "static_roi" in only:
+        print(f"static ROI accuracy: {n_static} frames x 8 conditions ...", flush=True)
+        res["static_roi_accuracy"] = static_roi_accuracy(n_static)
     res["load_after"] = os.getloadavg()
     res["bench_wall_s"] = time.time() - t0
     (a.out / "bench_sweep.json").write_text(json.dumps(res, indent=2, default=float))
@@ -246,14 +273,20 @@ def main(argv=None):
     print(f"| `sourceseek run --no-animation`, 2 shell loops | {sh['runs']} | {sh['runs_per_hour']:,.0f} | 1.00 | "
           f"{sh['cpu_s_per_run']:.2f} | {sh['runs_per_hour_cpu']:,.0f} | 1.00 | – | "
           f"{sh['reached']}/{sh['runs']} | – | {', '.join(fmt(v, '.3f') for v in sh['time_to_source_s'])} | – | – |")
-    labels = {"fast_roi32": f"**sweep, fast loop: vectorised lockstep {LOCKSTEP}, ROI 32 px, fp32**",
-              "fast_roi32_eca5": f"sweep, fast loop, ROI 32 px, ECA every {ECA_INTERVAL} frames (`eca_interval = {ECA_INTERVAL}`)",
-              "fast_full_frame": f"sweep, fast loop: vectorised lockstep {LOCKSTEP}, full frame",
-              "standard": "sweep, standard loop (`run_closed_loop` per run)",
-              "fast_roi32_random_starts": "sweep, fast loop (ROI 32), random starts (lengths differ)"}
+    def ls(name):
+        return res["sweeps"][name]["lockstep"]
+
+    labels = {"fast_roi32": lambda: f"**sweep, fast loop: vectorised lockstep {ls('fast_roi32')}, ROI 32 px, fp32**",
+              "fast_roi32_eca5": lambda: f"sweep, fast loop, ROI 32 px, ECA every {ECA_INTERVAL} frames "
+                                         f"(`eca_interval = {ECA_INTERVAL}`)",
+              "fast_roi32_int8": lambda: "sweep, fast loop, ROI 32 px, YOLOv10 int8 on the crops (`int8 = true`, an "
+                                         "option: accuracy below)",
+              "fast_full_frame": lambda: f"sweep, fast loop: vectorised lockstep {ls('fast_full_frame')}, full frame",
+              "standard": lambda: "sweep, standard loop (`run_closed_loop` per run)",
+              "fast_roi32_random_starts": lambda: "sweep, fast loop (ROI 32), random starts (lengths differ)"}
     for name, s in res["sweeps"].items():
         st = s["stats"]
-        print(f"| {labels[name]} | {s['runs']} | {s['runs_per_hour']:,.0f} | {fmt(s['ratio_vs_shell_loop'])} | "
+        print(f"| {labels[name]()} | {s['runs']} | {s['runs_per_hour']:,.0f} | {fmt(s['ratio_vs_shell_loop'])} | "
               f"{fmt(s['cpu_s_per_run'], '.3f')} | {fmt(s['runs_per_hour_cpu'], ',.0f')} | "
               f"{fmt(s['cpu_ratio_vs_shell_loop'])} | {s['frames_per_s']:,.0f} | {s['reached']}/{s['ok']} | {s['collided']} | "
               f"{fmt(st['time_to_source_median_s'], '.3f')} | {fmt(st['rmse_median_px'], '.3f')} / "
@@ -265,9 +298,10 @@ def main(argv=None):
         print(f"| {k} | {c['runs']} | {c['same_outcome']}/{c['runs']} | {fmt(c['max_dt_source_s'], '.3f')} / "
               f"{fmt(c['max_d_rmse_px'], '.4f')} / {fmt(c['max_d_clearance_px'], '.3f')} / "
               f"{fmt(c['max_d_final_px'], '.3f')} |")
-    print(f"\n| static YOLOv10, {n_static} frames | full frame RMSE / max / no estimate (px) | ROI 32 px | ROI 64 px |")
-    print("|---|---|---|---|")
-    for cond, d in res["static_roi_accuracy"].items():
+    if "static_roi_accuracy" in res:
+        print(f"\n| static YOLOv10, {n_static} frames | full frame RMSE / max / no estimate (px) | ROI 32 px | ROI 64 px |")
+        print("|---|---|---|---|")
+    for cond, d in res.get("static_roi_accuracy", {}).items():
         cells = [f"{d[k]['rmse_px']:.3f} / {d[k]['max_px']:.2f} / {d[k]['no_estimate']}" for k in ("full", "roi32", "roi64")]
         print(f"| {cond} | " + " | ".join(cells) + " |")
     errs = [e for s in res["sweeps"].values() for e in s["errors"]]
