@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-LOCKSTEP = 128
+LOCKSTEP = 32
 
 
 def paper_spec(n: int, fast: dict | None, name: str, *, random_starts: int | None = None, options: dict | None = None):

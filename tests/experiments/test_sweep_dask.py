@@ -145,6 +145,14 @@ def test_clopper_pearson_and_report(tmp_path, client):
 
     both = load_rows(tmp_path / "r") + load_rows(tmp_path / "u")
     assert rows[2][4] == _pct(upper_bound_one_sided(group_stats(both)["collided"], 6))
+    # a paper-loop sweep beside them is not pooled with the robust ones (one paper sweep: no pooled row)
+    spec3 = build_spec({"sweep": {"name": "v", "seed": 4, "t_final": 6.0},
+                        "options": {"detector": "noisy", "camera_rate_hz": 50, "loop": "paper"},
+                        "axes": {"start": {"random": 2}}})
+    run_sweep(spec3, tmp_path / "v", client=client)
+    rows = headline_rows(tmp_path)
+    assert [r[0] for r in rows] == ["t", "u", "v", "all 2 sweeps, robust loop (pooled: t, u)"]
+    assert rows[3][1] == "6"
 
 
 def test_degrade_axis_applies_camera_model_text_then_keys():

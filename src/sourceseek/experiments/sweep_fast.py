@@ -5,7 +5,7 @@ innovation-gated, dead-reckoned measurement, the same summary), with two changes
 frames are perceived, each an option of the sweep (``[sweep] fast = true``, ``lockstep = B``,
 ``roi = true|false``):
 
-- **lockstep** (``lockstep = B``; default 128, or fewer so that every worker gets a task): the B runs of one task are
+- **lockstep** (``lockstep = B``; default 32, or fewer so that every worker gets a task): the B runs of one task are
   perceived as one batch at every camera frame (the ECA on chunks of ``ECA_CHUNK`` frames, then each
   detector on its share in one call). Runs that share the scene's controller and loop (same obstacle,
   source, gains, dt, horizon, loop settings, rate; starts, seeds, backgrounds and occlusion may differ)

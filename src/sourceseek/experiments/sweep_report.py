@@ -309,8 +309,8 @@ def headline_rows(folder: str | Path) -> list[list]:
         meta = read_json_or_none(sub / "sweep.json") or {}
         name = meta.get("name", sub.name)
         out.append(_headline_row(name, f"{group_stats(rows)['ok']} of {meta.get('planned', '?')}", rows))
-        for preset, rs in _groups(rows, ["options.loop.preset"]).items():
-            names, acc = pooled.setdefault(str(preset[0] or "robust"), ([], []))
+        for preset, rs in _groups([{**r, "_loop": _loop_preset(r)} for r in rows], ["_loop"]).items():
+            names, acc = pooled.setdefault(str(preset[0]), ([], []))
             names.append(name)
             acc.extend(rs)
     for preset, (names, rows) in sorted(pooled.items()):
@@ -318,6 +318,16 @@ def headline_rows(folder: str | Path) -> list[list]:
             out.append(_headline_row(f"all {len(names)} sweeps, {preset} loop (pooled: {', '.join(names)})",
                                      f"{group_stats(rows)['ok']}", rows))
     return out
+
+
+def _loop_preset(row: dict) -> str:
+    """The loop preset a row ran under: the run's effective loop ("loop.preset" of its summary), else the one
+    its options name (a preset name, or a loop table with a preset)."""
+    for key in ("loop.preset", "measurement.loop.preset", "options.loop.preset", "options.loop"):
+        v = row.get(key)
+        if isinstance(v, str) and v:
+            return v
+    return "unknown"
 
 
 def _headline_row(name: str, done: str, rows: Sequence[dict]) -> list:

@@ -39,7 +39,7 @@ from .sweep_spec import RunSpec, SweepSpec, plan_runs
 __all__ = ["execute_runs", "run_sweep", "consolidate", "read_rows", "flatten_summary", "SweepOutcome"]
 
 SHARDS = "shards"
-LOCKSTEP_DEFAULT = 128
+LOCKSTEP_DEFAULT = 32
 """Runs per task of the fast loop without ``[sweep] lockstep``: one lockstep batch (fewer when there are
 fewer runs than 128 per worker, so that every worker gets a task; 128 measured 22 % less CPU per run than 32
 and 13 % less than 64, benchmarks/RESULTS.md "sweeps, session 4")."""

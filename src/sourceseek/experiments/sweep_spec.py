@@ -348,7 +348,7 @@ def build_spec(data: Mapping[str, Any], *, origin: str = "<dict>", base_dir: Pat
     if "lockstep" in fast and (isinstance(fast["lockstep"], bool) or not isinstance(fast["lockstep"], int)
                                or fast["lockstep"] < 1):
         raise SweepSpecError("sweep.lockstep", f"expected an integer >= 1, got {fast['lockstep']!r}",
-                             "write lockstep = 128 (runs advanced together per task)")
+                             "write lockstep = 32 (runs advanced together per task)")
     if "roi_px" in fast and fast["roi_px"] not in (32, 64):
         raise SweepSpecError("sweep.roi_px", f"expected 32 or 64 (network-input px), got {fast['roi_px']!r}",
                              "write roi_px = 32 (the default) or 64")
