@@ -309,10 +309,11 @@ def headline_rows(folder: str | Path) -> list[list]:
         meta = read_json_or_none(sub / "sweep.json") or {}
         name = meta.get("name", sub.name)
         out.append(_headline_row(name, f"{group_stats(rows)['ok']} of {meta.get('planned', '?')}", rows))
-        for preset, rs in _groups([{**r, "_loop": _loop_preset(r)} for r in rows], ["_loop"]).items():
-            names, acc = pooled.setdefault(str(preset[0]), ([], []))
-            names.append(name)
-            acc.extend(rs)
+        for r in rows:
+            names, acc = pooled.setdefault(_loop_preset(r), ([], []))
+            if not names or names[-1] != name:
+                names.append(name)
+            acc.append(r)
     for preset, (names, rows) in sorted(pooled.items()):
         if len(names) > 1:
             out.append(_headline_row(f"all {len(names)} sweeps, {preset} loop (pooled: {', '.join(names)})",

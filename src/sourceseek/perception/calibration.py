@@ -97,7 +97,8 @@ def robot_frames(*, n_per_condition: int = 12, seed: int = 0, scale: int = 2, ba
 
     sc = paper_scenario()
     pos, _ = sample_positions(sc, n_per_condition, seed=int(seed) + 17, trajectory_fraction=0.0)
-    cams = [None] if parse_degrade(degrade).to_text() == "clean" else [None, parse_degrade(degrade)]
+    deg = parse_degrade(degrade)
+    cams = [None] if deg.to_text() == "clean" else [None, deg]
     vel_rng = np.random.default_rng([int(seed), 0xB10])
     frames, truth = [], []
     for bg in (PAPER_BACKGROUNDS if backgrounds is None else tuple(backgrounds)):
@@ -143,12 +144,7 @@ class ThresholdCalibration:
 
 
 def _best_scores(detector, frames: list[np.ndarray]) -> np.ndarray:
-    out = np.zeros(len(frames))
-    for i, f in enumerate(frames):
-        d = detector.detect(f).detections
-        j = d.best()
-        out[i] = 0.0 if j is None else float(d.confidence[j])
-    return out
+    return _best_boxes(detector, frames)[0]
 
 
 def calibrate_score_threshold(kind: str, *, model_path: str | Path | None = None, target_fpr: float = 0.01,
@@ -202,11 +198,16 @@ def write_thresholds(calibrations: list[ThresholdCalibration], models_dir: str |
     table = read_thresholds(path)
     for c in calibrations:
         model = Path(c.extra["model"])
-        table[model.name] = {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,
-                             "calibrated": time.strftime("%Y-%m-%d"),
-                             "measured": {**c.to_dict(), "extra": {**c.extra, "model": model.name}}}
+        table[model.name] = _table_entry(c, model)
     atomic_write_json(path, table)
     return path
+
+
+def _table_entry(c, model: Path, **extra) -> dict:
+    """A ``score_thresholds.json`` entry for calibration ``c`` of the model file ``model``."""
+    return {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,
+            "calibrated": time.strftime("%Y-%m-%d"), **extra,
+            "measured": {**c.to_dict(), "extra": {**c.extra, "model": model.name}}}
 
 
 # ------------------------------------------------------------------ a user's own scene
@@ -244,15 +245,16 @@ class SceneCalibration:
         return d
 
 
-def _best_boxes(detector, frames, truth) -> tuple[np.ndarray, np.ndarray]:
-    """Each frame's best box: (score, error in map px); no box: (0, inf)."""
+def _best_boxes(detector, frames, truth=None) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's best box: (score, error in map px against ``truth`` (N, 2); inf without truth); no box: (0, inf)."""
     score, err = np.zeros(len(frames)), np.full(len(frames), np.inf)
-    for i, (f, t) in enumerate(zip(frames, truth)):
+    for i, f in enumerate(frames):
         d = detector.detect(f).detections
         j = d.best()
         if j is not None:
             score[i] = float(d.confidence[j])
-            err[i] = float(np.hypot(*(np.asarray(d.centers_px[j], float) - t)))
+            if truth is not None:
+                err[i] = float(np.hypot(*(np.asarray(d.centers_px[j], float) - truth[i])))
     return score, err
 
 
@@ -345,8 +347,6 @@ def write_scene_models(calibrations: list[SceneCalibration], out: str | Path, *,
     table = read_thresholds(path)
     for c in calibrations:
         model = out / Path(c.extra["model"]).name
-        table[model.name] = {"threshold": c.threshold, "sha256": model_sha256(model), "size": model.stat().st_size,
-                             "calibrated": time.strftime("%Y-%m-%d"), "scene": True,
-                             "measured": {**c.to_dict(), "extra": {**c.extra, "model": model.name}}}
+        table[model.name] = _table_entry(c, model, scene=True)
     atomic_write_json(path, table)
     return path

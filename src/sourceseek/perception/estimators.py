@@ -394,9 +394,10 @@ class CascadeEstimator(_Base):
     def _escalate(self, pos, conf) -> bool:
         return pos is None or conf < self.escalate_below
 
-    def _combine(self, res_y, res_r) -> PositionEstimate:
-        """Both stages' results (``res_r`` None: RT-DETR did not run) -> the estimate (timings without total)."""
-        pos, conf, n, off = self._from_result(res_y, "yolo")
+    def _combine(self, res_y, first, res_r) -> PositionEstimate:
+        """YOLOv10's result and its ``_from_result`` tuple ``first``, RT-DETR's result (None: it did not run) ->
+        the estimate (timings without total)."""
+        pos, conf, n, off = first
         model, parts = "yolo", [res_y]
         if res_r is not None:
             parts.append(res_r)
@@ -409,9 +410,9 @@ class CascadeEstimator(_Base):
         t0 = time.perf_counter()
         image = self._check(image)
         res_y = self.detectors["yolo"].detect(image)
-        pos, conf, _, _ = self._from_result(res_y, "yolo")
-        res_r = self.detectors["rtdetr"].detect(image) if self._escalate(pos, conf) else None
-        r = self._combine(res_y, res_r)
+        first = self._from_result(res_y, "yolo")
+        res_r = self.detectors["rtdetr"].detect(image) if self._escalate(*first[:2]) else None
+        r = self._combine(res_y, first, res_r)
         r.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
         return self._count(r)
 
@@ -421,14 +422,15 @@ class CascadeEstimator(_Base):
         t0 = time.perf_counter()
         images = self._check_batch(images)
         res_y = self.detectors["yolo"].detect_batch(images)
-        esc = [i for i, res in enumerate(res_y) if self._escalate(*self._from_result(res, "yolo")[:2])]
+        firsts = [self._from_result(res, "yolo") for res in res_y]
+        esc = [i for i, f in enumerate(firsts) if self._escalate(*f[:2])]
         res_r: dict[int, Any] = {}
         if esc:
             res_r = dict(zip(esc, self.detectors["rtdetr"].detect_batch(images[esc])))
         total = (time.perf_counter() - t0) * 1e3 / len(images)
         out = []
-        for i, ry in enumerate(res_y):
-            r = self._combine(ry, res_r.get(i))
+        for i, (ry, first) in enumerate(zip(res_y, firsts)):
+            r = self._combine(ry, first, res_r.get(i))
             r.timings_ms["total"] = total
             out.append(self._count(r))
         return out

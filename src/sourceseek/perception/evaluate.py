@@ -230,7 +230,7 @@ def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, r
         if k == "cascade":
             # share: whose estimate is used; ran_rtdetr: the frames RT-DETR ran on (what the routing costs)
             m["share"] = {d: float(np.mean(v["model"] == d)) for d in ("yolo", "rtdetr")}
-            esc = np.asarray(v["escalated"], bool) if "escalated" in v else (v["model"] == "rtdetr")
+            esc = np.asarray(v["escalated"], bool)
             m["ran_rtdetr"] = float(np.mean(esc))
             tp = int((esc & (labels == 1)).sum())
             m["eca_precision"] = float(tp / esc.sum()) if esc.sum() else float("nan")
