@@ -122,9 +122,10 @@ def test_render_frames_across_cameras():
 
 
 def test_render_frames_one_frame_per_camera():
-    """The lockstep sweep's pattern: many cameras, one frame each (painted by the single-frame path,
-    the JPEG shared by cameras of one quality), over several steps; frames without any dirty block
-    (no robot, no bubble) and a camera noised in place (one rectangle, no JPEG) included."""
+    """The lockstep sweep's pattern: many cameras, one frame each (rendered as one chunk: the motion-blur
+    weights of the cameras sharing the sprite's templates in one batch, the bubbles' alphas, noise and JPEG
+    of all of them together), over several steps; frames without any dirty block (no robot, no bubble) and
+    a camera noised in place (one rectangle, no JPEG) included."""
     cams = [_cam("harsh,occlusion=3,texture=cracked_land", seed=20 + c) for c in range(4)]
     cams += [_cam("noise=10", seed=3), _cam("mild", seed=4, scale=1), _cam("jpeg=40,defocus=0.8", seed=6)]
     rng = np.random.default_rng(4)
@@ -153,3 +154,34 @@ def test_render_many_bad_input_names_the_field():
         cam.render_many([(1.0, 1.0), (200.0, 2.0)], [0, 1])
     with pytest.raises(ConfigError, match="velocity_px_s"):
         cam.render_many([(1.0, 1.0)], [0], [(np.nan, 0.0)])
+
+
+def test_render_frames_in_threads():
+    """The batch path's work buffers are per thread: cameras rendered in two threads at once give each
+    camera's frames (as the sweep's threaded runs do)."""
+    import threading
+
+    cams = [[_cam("harsh,occlusion=3,texture=cracked_land", seed=40 + 4 * t + c) for c in range(4)] for t in range(2)]
+    want = {}
+    for t in range(2):
+        for step in range(8):
+            for c, cam in enumerate(cams[t]):
+                want[t, step, c] = cam.render((10.0 + 9 * c + step, 20.0 + 3 * t), step)
+    got, errors = {}, []
+
+    def run(t):
+        try:
+            for step in range(8):
+                reqs = [(cam, (10.0 + 9 * c + step, 20.0 + 3 * t), step, None) for c, cam in enumerate(cams[t])]
+                for c, img in enumerate(render_frames(reqs)):
+                    got[t, step, c] = img.copy()
+        except Exception as e:  # noqa: BLE001 -- reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(t,)) for t in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert not errors
+    assert all(np.array_equal(got[key], want[key]) for key in want)

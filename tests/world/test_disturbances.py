@@ -9,7 +9,7 @@ import pytest
 
 from sourceseek.world import (Camera, NoiseSpec, OcclusionSpec, ScenarioError, frame_complexity, load_scenario,
                               paper_scenario)
-from sourceseek.world.disturbances import NoiseRange
+from sourceseek.world.disturbances import BubbleTrack, NoiseRange, bubbles_at
 
 SC = paper_scenario()
 BG = np.full((60, 100, 3), 100, np.uint8)
@@ -76,6 +76,22 @@ def test_bubbles_move_change_and_reappear():
     assert cam.bubbles(123) == cam.bubbles(123)
     other = Camera(SC, background="ocean1", scale=1, occlusion=occ, seed=10)
     assert [(b.x, b.y) for b in other.bubbles(5)] != [(b.x, b.y) for b in cam.bubbles(5)]
+
+
+@pytest.mark.parametrize("spec", [
+    OcclusionSpec(count=3),  # the default: blinking (duty 0.8), drifting, wobbling
+    OcclusionSpec(count=9, radius_px=14, duty=1.0, opacity=0.8),  # always visible: wraps around the map
+    OcclusionSpec(count=4, duty=0.3, lifetime_frames=7, speed_px_per_frame=2.5, wobble=0.6),  # short lives
+    OcclusionSpec(count=2, opacity=0.0),  # inactive
+])
+def test_bubble_track_equals_bubbles_at(spec):
+    """The renderer's per-frame bubbles (BubbleTrack, constants hoisted) are bubbles_at's, float for float."""
+    for seed in (1, 7, 2 ** 40 + 3):
+        track = BubbleTrack(spec, seed, 100.0, 60.0)
+        for k in list(range(0, 700)) + [10 ** 7 + 3, 2 ** 33, -5]:
+            want = [(b.x, b.y, b.radius) for b in bubbles_at(spec, seed, k, 100.0, 60.0)]
+            assert track(k) == want, (spec, seed, k)
+    assert BubbleTrack(OcclusionSpec(count=2), 1, 100.0, 60.0)(5) != BubbleTrack(OcclusionSpec(count=2), 2, 100.0, 60.0)(5)
 
 
 def test_gaussian_noise_level_and_seeding():

@@ -26,10 +26,12 @@ non-zero rows and columns, the dirty blocks gathered directly in the layout the 
 codec objects without the file plumbing (:class:`JpegCodec`, ~0.08 ms of the frame, of which
 libjpeg's own encode + decode set-up is most).
 
-Batches (:meth:`DegradedRenderer.render_many`, :func:`render_requests`; session 4): the same frames, the
-per-frame fixed costs paid once per chunk of frames (the motion-blur weights, the bubbles' alphas, the sensor
-stage and JPEG of the dirty blocks, the background bands, the scatter); frames painted in their own work
-slots, restored where painted; across renderers one JPEG round trip per quality (:func:`_sensor_stage`).
+Batches (:meth:`DegradedRenderer.render_many`, :func:`render_requests`; sessions 4 and 5): the same frames
+(tested byte for byte), rendered in chunks of frames of one or several renderers (:func:`_render_chunk`):
+per frame only the robot and the bubbles are painted into a work slot; the motion-blur weights of all the
+chunk's frames that share the phase templates, the bubbles' alphas, the gather of the dirty blocks, their
+sensor noise and quantisation, one JPEG round trip per quality, the background bands and the scatter are a
+few calls per chunk, on reused buffers (:func:`_scratch`).
 
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
@@ -40,6 +42,7 @@ from __future__ import annotations
 
 import io
 import math
+import threading
 
 import numpy as np
 
@@ -372,11 +375,12 @@ class DegradedRenderer:
         self._work_t = self._work.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._pre_t = self.pre_pad.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._arena = None  # the batch path's work slots (_slots)
+        self._track = None  # the bubbles' BubbleTrack (_bubble_list)
         # channel-first copies for the robot's compositing (_paint_weights); G broadcast over channels
         self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
         self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
         self._O_cf = np.ascontiguousarray(self.O.transpose(2, 0, 1))
-        self._cut_index: dict = {}
+        self._cut_index: dict = {}  # (shared with the templates, _streak_templates)
         self._seed_mix = _splitmix(self.seed & _M64)
         self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
         # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
@@ -466,33 +470,45 @@ class DegradedRenderer:
         w_b -= a_out  # w_b
         return wts
 
+    def _template_key(self) -> tuple:
+        """What the phase templates depend on: the scale, the sprite's reach and its geometry."""
+        g = self.cam.sprite
+        return (self.cam.scale, self.cam._reach, g.half_len, g.beam_radius, g.outline, g.deck_radius)
+
     def _streak_templates(self):
         """The sprite's weights at Q x Q sub-pixel phases (1/Q render px), for the motion-blur
         samples: (Q, Q, 4, 2R+1, 2R+1), pixel (jy + r - R, jx + c - R) for a sample at render
-        position (jx + (qx + 0.5)/Q, jy + (qy + 0.5)/Q)."""
+        position (jx + (qx + 0.5)/Q, jy + (qy + 0.5)/Q). Shared by all renderers with the same
+        :meth:`_template_key` (built once per process)."""
         if self._templates is None:
-            s = self.cam.scale
-            R = int(math.ceil(self.cam._reach * s)) + 1
-            q = (np.arange(_PHASES) + 0.5) / _PHASES  # sample offsets within the pixel (render px)
-            grid = (np.arange(-R, R + 1) + 0.5) / s  # pixel centres relative to the pixel's origin (map px)
-            w = self._sprite_weights(grid, grid, np.repeat(q / s, _PHASES), np.tile(q / s, _PHASES))
-            w[:, 0] -= 1.0  # background weight minus 1: it is 1 wherever a sample's template does not reach
-            # sample k = (qx, qy) = (k // Q, k % Q)
-            self._templates = (np.ascontiguousarray(w.reshape(_PHASES, _PHASES, 4, 2 * R + 1, 2 * R + 1)
-                                                    .transpose(1, 0, 2, 3, 4)), R)
+            key = self._template_key()
+            t = _TEMPLATES.get(key)
+            if t is None:
+                s = self.cam.scale
+                R = int(math.ceil(self.cam._reach * s)) + 1
+                q = (np.arange(_PHASES) + 0.5) / _PHASES  # sample offsets within the pixel (render px)
+                grid = (np.arange(-R, R + 1) + 0.5) / s  # pixel centres relative to the pixel's origin (map px)
+                w = self._sprite_weights(grid, grid, np.repeat(q / s, _PHASES), np.tile(q / s, _PHASES))
+                w[:, 0] -= 1.0  # background weight minus 1: it is 1 wherever a sample's template does not reach
+                # sample k = (qx, qy) = (k // Q, k % Q)
+                T = np.ascontiguousarray(w.reshape(_PHASES, _PHASES, 4, 2 * R + 1, 2 * R + 1).transpose(1, 0, 2, 3, 4))
+                # cut to the rows and columns where any phase is non-zero (adding the rest adds exact zeros)
+                nz = np.abs(T).max(axis=(0, 1, 2)) > 0
+                rows, cols = np.flatnonzero(nz.any(axis=1)), np.flatnonzero(nz.any(axis=0))
+                r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+                cut = [np.ascontiguousarray(T[qy, qx, :, r0:r1, c0:c1]) for qy in range(_PHASES) for qx in range(_PHASES)]
+                stack = np.stack(cut).reshape(len(cut), -1)  # (phases, 4 h w): the batch's gather
+                for a in [T, stack] + cut:
+                    a.flags.writeable = False  # shared: read only
+                t = _TEMPLATES[key] = ((T, R), (cut, r0, c0, r1 - r0, c1 - c0), stack, {})
+            self._templates, self._templates_cut, self._cut_stack, self._cut_index = t
         return self._templates
 
     def _cropped_templates(self):
-        """The templates cut to the rows and columns where any phase is non-zero (adding the rest
-        adds exact zeros): a list indexed by qy * Q + qx of (4, h, w) arrays, and the cut (r0, c0)."""
+        """The templates cut to the rows and columns where any phase is non-zero: a list indexed by
+        qy * Q + qx of (4, h, w) arrays, and the cut (r0, c0, h, w)."""
         if self._templates_cut is None:
-            T, R = self._streak_templates()
-            nz = np.abs(T).max(axis=(0, 1, 2)) > 0
-            rows, cols = np.flatnonzero(nz.any(axis=1)), np.flatnonzero(nz.any(axis=0))
-            r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
-            cut = [np.ascontiguousarray(T[qy, qx, :, r0:r1, c0:c1]) for qy in range(_PHASES) for qx in range(_PHASES)]
-            self._templates_cut = (cut, r0, c0, r1 - r0, c1 - c0)
-            self._cut_stack = np.stack(cut).reshape(len(cut), -1)  # (phases, 4 h w): the batch's gather
+            self._streak_templates()
         return self._templates_cut
 
     def quantised_samples(self, pts: np.ndarray) -> np.ndarray:
@@ -771,12 +787,11 @@ class DegradedRenderer:
     def render_many(self, items) -> np.ndarray:
         """The frames of ``items``, a sequence of (pts, frame_index) as :meth:`render` takes them,
         as one (N, H, W, 3) uint8 array: the same pixels as ``[render(pts, k) for pts, k in items]``
-        (tested byte for byte), the per-frame fixed costs paid once per chunk of up to
-        :attr:`batch_chunk` frames (:meth:`_batch_paint`, :func:`_sensor_stage`)."""
+        (tested byte for byte), in chunks of up to :attr:`batch_chunk` frames (:func:`_render_chunk`)."""
         items = list(items)
         out = np.empty((len(items), self.Hp, self.Wp, 3), np.uint8)
         for c0 in range(0, len(items), self.batch_chunk):
-            _sensor_stage([self._batch_paint(items[c0:c0 + self.batch_chunk], out[c0:c0 + self.batch_chunk])])
+            _render_chunk([(self, items[c0:c0 + self.batch_chunk])], out[c0:c0 + self.batch_chunk])
         if self.Hp != self.H or self.Wp != self.W:
             out = np.ascontiguousarray(out[:, :self.H, :self.W])
         return out
@@ -793,133 +808,19 @@ class DegradedRenderer:
             self._arena = a
         return a[:n]
 
-    def _batch_paint(self, items: list, out: np.ndarray) -> tuple:
-        """A chunk's frames up to the sensor: the robots and bubbles painted in the work slots, the
-        dirty 8 x 8 blocks gathered (then the slots restored), ``out`` (n, Hp, Wp, 3) filled with the
-        background pool's bands. Returns (self, out, f, zparts, bm, bi, bj): f the (8, G, 8, 3)
-        float32 dirty blocks (block g of frame bm[g] at block (bi[g], bj[g])) or None when there are
-        none, zparts the noise of each frame's blocks as render() draws it ((g, 8, 8, 3) views of the
-        noise table, in block order) or None without sensor noise."""
-        n = len(items)
-        if n == 1:
-            return self._single_paint(items[0], out)
-        nbh, nbw = self.nbh, self.nbw
-        slots = self._slots(n)
-        try:
-            rects_per = []
-            boxes: list = []  # (frame, box), each frame's bubbles in order
-            hashes = []
-            robot = self._batch_robot(slots, items)
-            for m, (pts, k) in enumerate(items):
-                k = int(k)
-                hashes.append(self._frame_hashes(k))
-                rects = [] if robot[m] is None else [robot[m]]
-                if self.bubble_rgb is not None:
-                    for box in self._bubble_boxes(self.cam.bubbles(k)):
-                        boxes.append((m, box))
-                        rects.append(box[:4])
-                rects_per.append(rects)
-            if boxes:
-                self._batch_bubbles(slots, boxes)
-            dirty = np.zeros((n, nbh, nbw), bool)
-            rect_mode = {}  # frames whose one rectangle render() noises in place (row-major noise)
-            for m, rects in enumerate(rects_per):
-                for i0, i1, j0, j1 in rects:
-                    dirty[m, i0 // 8:-(-i1 // 8), j0 // 8:-(-j1 // 8)] = True
-                if len(rects) == 1 and self.quality is None:
-                    j0, j1 = rects[0][2:]
-                    rect_mode[m] = -(-j1 // 8) - j0 // 8  # its width in blocks
-            bm, bi, bj = np.nonzero(dirty)
-            f = None
-            if len(bm):  # (8, G, 8, 3): row r of block (m, bi, bj) is the 24 floats of slot row 8 bi + r at 8 bj
-                ri = ((bm * self.Hp + bi * 8)[None, :] + _AR8) * nbw + bj[None, :]
-                f = slots.reshape(-1, 24).take(ri, axis=0).reshape(8, len(bm), 8, 3)
-            pre = self.pre_pad
-            for m, rects in enumerate(rects_per):  # the slots restored where painted
-                sl = slots[m]
-                for i0, i1, j0, j1 in rects:
-                    sl[i0:i1, j0:j1] = pre[i0:i1, j0:j1]
-        except BaseException:
-            self._arena = None  # a half-painted chunk: rebuild the slots next time
-            raise
-        # the background: each frame's 8-row bands from the pool, all frames in one take
-        if self.M > 1:
-            o1 = np.array([h1 % _RT_LEN for h1, _ in hashes], np.intp)
-            rows = self._rtab_rows[o1[:, None] + self.band_ids] + self.band_ids
-            self._pool_bands.take(rows.reshape(-1), axis=0, out=out.reshape(n * nbh, -1))
-        else:
-            out[:] = self.pool[0].reshape(self.Hp, self.Wp, 3)
-        zparts = None
-        if f is not None and self.noise_ab is not None:
-            # render()'s noise: block b of a frame takes ztab[o2 + 192 b:] (rows 24 apart); a frame noised
-            # in place (one rectangle, no JPEG) takes it row-major over its rectangle
-            zt = self.ztab
-            zparts = []
-            for m, c in enumerate(dirty.sum(axis=(1, 2)).tolist()):
-                if not c:
-                    continue
-                o2 = hashes[m][1] % self.z_len
-                z = zt[o2:o2 + c * 192]
-                wb = rect_mode.get(m)
-                if wb is None:
-                    zparts.append(z.reshape(c, 8, 8, 3))
-                else:  # (hb 8, wb 8, 3) row-major, to blocks in (bi, bj) order
-                    zparts.append(z.reshape(c // wb, 8, wb, 8, 3).transpose(0, 2, 1, 3, 4).reshape(c, 8, 8, 3))
-        return (self, out, f, zparts, bm, bi, bj)
+    def _bubble_list(self, frame_index: int) -> list:
+        """The visible bubbles' (x, y, radius) at this frame: ``cam.bubbles(frame_index)``'s values
+        (:class:`~sourceseek.world.disturbances.BubbleTrack`, built on first use)."""
+        tr = self._track
+        if tr is None:
+            from .disturbances import BubbleTrack
 
-    def _single_paint(self, item, out: np.ndarray) -> tuple:
-        """:meth:`_batch_paint` of one frame, painted as :meth:`render` paints it (:meth:`pre_noise`,
-        its work buffer restored lazily at the next frame)."""
-        pts, k = item
-        k = int(k)
-        F, rects = self.pre_noise(pts, k)
-        h1, h2 = self._frame_hashes(k)
-        if self.M > 1:
-            o1 = h1 % _RT_LEN
-            self._pool_bands.take(self._rtab_rows[o1:o1 + self.nbh] + self.band_ids, axis=0,
-                                  out=out.reshape(self.nbh, -1))
-        else:
-            out[0] = self.pool[0].reshape(self.Hp, self.Wp, 3)
-        if not rects:
-            return (self, out, None, None, (), (), ())
-        bi, bj = self._dirty_blocks(rects)
-        c = len(bi)
-        f = self._work_t[:, bi, bj]
-        zparts = None
-        if self.noise_ab is not None:
-            o2 = h2 % self.z_len
-            z = self.ztab[o2:o2 + c * 192]
-            if len(rects) == 1 and self.quality is None:  # noised in place by render(): row-major over the rectangle
-                wb = (rects[0][3] - rects[0][2]) // 8
-                zparts = [z.reshape(c // wb, 8, wb, 8, 3).transpose(0, 2, 1, 3, 4).reshape(c, 8, 8, 3)]
-            else:
-                zparts = [z.reshape(c, 8, 8, 3)]
-        return (self, out, f, zparts, np.zeros(c, np.intp), bi, bj)
+            c = self.cam
+            tr = self._track = BubbleTrack(c.occlusion, c.seed, c.map_width, c.map_height)
+        return tr(frame_index)
 
     _BATCH_MAX_K = 16  # motion-blur samples up to which a batch accumulates a frame's weights with the others'
     _BATCH_MAX_AREA = 1600  # and accumulator area (render px)
-
-    def _batch_robot(self, slots: np.ndarray, items: list) -> list:
-        """Paint each item's robot into its slot as :meth:`_paint_robot` does; returns each frame's
-        changed rectangle or None. The frames with 2..16 exposure samples get their weights from
-        :meth:`_batch_weights` (all at once), the others (one sample, long streaks) frame by frame."""
-        rects: list = [None] * len(items)
-        sel = []
-        for m, (pts, _) in enumerate(items):
-            if pts is None:
-                continue
-            if isinstance(pts, np.ndarray):
-                pts = [tuple(p) for p in pts.tolist()]
-            if 2 <= len(pts) <= self._BATCH_MAX_K:
-                sel.append((m, pts))
-            else:
-                rects[m] = self._paint_robot(slots[m], pts)
-        if len(sel) == 1:  # nothing to share
-            rects[sel[0][0]] = self._paint_robot(slots[sel[0][0]], sel[0][1])
-        elif sel:
-            for m, pts, w, b in self._batch_weights(sel):
-                rects[m] = None if w is None else self._paint_weights(slots[m], w, *b)
-        return rects
 
     def _batch_weights(self, sel: list) -> list:
         """:meth:`_patch_bounds` and :meth:`_robot_weights` of several frames at once, ``sel`` a list
@@ -984,7 +885,8 @@ class DegradedRenderer:
                 self._cut_index.clear()
             L, rr, cc = np.meshgrid(np.arange(4), np.arange(th), np.arange(tw), indexing="ij")
             idx0 = self._cut_index[(Ha, Wa)] = (L * (Ha * Wa) + rr * Wa + cc).reshape(-1)
-        S = np.zeros((n, Kx + 1, 4, Ha, Wa), np.float32)
+        S = _scratch("wS", (n, Kx + 1, 4, Ha, Wa))
+        S.fill(0)
         S[:, 0, 0] = Kk.astype(np.float32)[:, None, None]
         S.reshape(-1)[offs[:, None] + idx0] = self._cut_stack[q]
         acc = np.add.reduce(S, axis=1)  # (n, 4, Ha, Wa)
@@ -996,18 +898,6 @@ class DegradedRenderer:
             out.append((m, pts, acc[u, :, i0[t] - a0[u]:i1[t] - a0[u], j0[t] - b0[u]:j1[t] - b0[u]],
                         (i0[t], i1[t], j0[t], j1[t])))
         return out
-
-    def _batch_bubbles(self, slots: np.ndarray, boxes: list) -> None:
-        """Composite the batch's bubbles, ``boxes`` a list of (frame, box) in each frame's bubble
-        order, into the work slots: the alphas of all boxes in one batch (:meth:`_bubble_alphas`),
-        then each box as :meth:`_bubbles` composites it."""
-        a = self._bubble_alphas([box for _, box in boxes])
-        rgb = self.bubble_rgb
-        for k, (m, (i0, i1, j0, j1, _)) in enumerate(boxes):
-            f = slots[m, i0:i1, j0:j1]
-            t = rgb[i0:i1, j0:j1] - f
-            t *= a[k, :i1 - i0, :j1 - j0]
-            f += t
 
 _AR8 = np.arange(8, dtype=np.intp)[:, None]
 _JPEG_MAX_BLOCKS = 4096  # blocks side by side in one JPEG image (32,768 px wide; libjpeg allows 65,500)
@@ -1022,10 +912,11 @@ def _jpeg_packed(codec: JpegCodec, u: np.ndarray) -> np.ndarray:
                            for g in range(0, G, _JPEG_MAX_BLOCKS)], axis=1)
 
 
-def _noisy_ab(f: np.ndarray, z: np.ndarray, ab) -> np.ndarray:
-    """f + sqrt(A max(f, 0) + B) z in float32, (A, B) = ``ab`` (:meth:`DegradedRenderer._noisy`)."""
+def _noisy_ab(f: np.ndarray, z: np.ndarray, ab, out: np.ndarray | None = None) -> np.ndarray:
+    """f + sqrt(A max(f, 0) + B) z in float32, (A, B) = ``ab`` (:meth:`DegradedRenderer._noisy`);
+    into ``out`` if given (not ``f``)."""
     a, b = ab
-    sd = np.maximum(f, np.float32(0))
+    sd = np.maximum(f, np.float32(0), out=out)
     sd *= np.float32(a)
     sd += np.float32(b)
     np.sqrt(sd, out=sd)
@@ -1034,54 +925,301 @@ def _noisy_ab(f: np.ndarray, z: np.ndarray, ab) -> np.ndarray:
     return sd
 
 
-def _sensor_stage(parts: list) -> None:
-    """The sensor and JPEG for painted chunks (:meth:`DegradedRenderer._batch_paint`), possibly of
-    several renderers: each chunk's dirty blocks noised and quantised together (elementwise: the
-    values of render()), then the blocks of all chunks with the same JPEG quality through one JPEG
-    round trip (with 4:4:4 chroma JPEG blocks are independent: the pixels of compressing each frame
-    alone), then scattered into each chunk's frames."""
-    by_q: dict = {}
-    for p in parts:
-        pipe, out, f, zparts = p[:4]
-        if f is None:
+_TEMPLATES: dict = {}  # DegradedRenderer._template_key -> the phase templates (_streak_templates)
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
+    """A work array of ``shape`` kept between calls (per thread; contents undefined). The chunk's
+    temporaries are 0.1-1 MB each: allocated afresh every chunk, they come from fresh pages (measured
+    here: ~20 page faults a frame, ~2 us each), so they are reused instead."""
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None:
+        bufs = _SCRATCH.bufs = {}
+    n = math.prod(shape)
+    b = bufs.get((name, dtype))
+    if b is None or len(b) < n:
+        b = bufs[(name, dtype)] = np.empty(max(n, 0 if b is None else len(b) * 3 // 2), dtype)
+    return b[:n].reshape(shape)
+
+
+_AR = np.arange(4096, dtype=np.intp)
+_AR8R = np.arange(8, dtype=np.intp)[None, :]
+
+
+def _render_chunk(pieces: list, out: np.ndarray) -> None:
+    """Render the frames of ``pieces``, a list of (renderer, [(pts, frame_index), ...]) whose renderers share
+    the image geometry (scale, H, W), into ``out`` (N, Hp, Wp, 3) uint8, N their total, in order: the pixels
+    of each renderer's :meth:`DegradedRenderer.render` (tested byte for byte).
+
+    Per frame the robot and the bubbles are painted into a work slot (:func:`_chunk_robot`: the weights of all
+    frames with the same phase templates in one batch; :func:`_composite_bubbles`: all boxes' alphas in one
+    batch), then the chunk's dirty 8 x 8 blocks are gathered in one take into one (G, 8, 8 x 3) array in
+    render()'s block order (frame, block row, block column) and the slots restored; then the sensor noise (each
+    frame's blocks take render()'s slice of the noise table, all frames of one sensor in one pass),
+    quantisation and one JPEG round trip per quality (4:4:4: JPEG blocks are independent), scattered into the
+    frames over the background pool's bands. The chunk's temporaries are reused buffers (:func:`_scratch`)."""
+    pipe0 = pieces[0][0]
+    nbh, nbw, Hp = pipe0.nbh, pipe0.nbw, pipe0.Hp
+    N = len(out)
+    dirty = np.zeros((N, nbh, nbw), bool)
+    boxes: list = []  # per bubble box: (piece, slot, i0, i1, j0, j1), each frame's bubbles in order
+    boxes_f: list = []  # and its alpha's parameters (x, y, -opacity s, opacity (0.5 + radius s), opacity)
+    o2s = [0] * N
+    rect_mode: dict = {}  # frames render() noises in place (one rectangle, no JPEG): row-major noise
+    painted = []
+    m0 = 0
+    try:
+        for pipe, items in pieces:
+            painted.append((pipe, pipe._slots(len(items)), [None] * len(items)))
+        _chunk_robot(painted, pieces)
+        for pi, (pipe, items) in enumerate(pieces):
+            n = len(items)
+            slots, rects = painted[pi][1:]
+            s = pipe.cam.scale
+            W, H = pipe.W, pipe.H
+            bub = pipe.bubble_rgb is not None
+            if bub:
+                op = pipe.cam.occlusion.opacity
+                inv_s = 1.0 / s
+            o1s = []
+            for t in range(n):
+                m = m0 + t
+                k = int(items[t][1])
+                h1, h2 = pipe._frame_hashes(k)
+                o1s.append(h1 % _RT_LEN)
+                o2s[m] = h2
+                nr = 0
+                r = rects[t]
+                if r is not None:
+                    i0, i1, j0, j1 = r
+                    dirty[m, i0 >> 3:(i1 + 7) >> 3, j0 >> 3:(j1 + 7) >> 3] = True
+                    nr = 1
+                if bub:
+                    for x, y, rad in pipe._bubble_list(k):  # DegradedRenderer._bubble_boxes
+                        rr = rad + inv_s
+                        j0 = max(0, int(math.floor((x - rr) * s)))
+                        j1 = min(W, int(math.ceil((x + rr) * s)) + 1)
+                        i0 = max(0, int(math.floor((y - rr) * s)))
+                        i1 = min(H, int(math.ceil((y + rr) * s)) + 1)
+                        if j0 < j1 and i0 < i1:
+                            dirty[m, i0 >> 3:(i1 + 7) >> 3, j0 >> 3:(j1 + 7) >> 3] = True
+                            boxes.append((pi, t, i0, i1, j0, j1))
+                            boxes_f.append((x, y, -op * s, op * (0.5 + rad * s), op))
+                            nr += 1
+                            r = (i0, i1, j0, j1)
+                if nr == 1 and pipe.quality is None:
+                    rect_mode[m] = ((r[3] + 7) >> 3) - (r[2] >> 3)  # its width in blocks
+            # the background: each frame's 8-row bands from the pool
+            o = out[m0:m0 + n]
+            if pipe.M > 1:
+                if n == 1:
+                    rows = pipe._rtab_rows[o1s[0]:o1s[0] + nbh] + pipe.band_ids
+                else:
+                    rows = (pipe._rtab_rows[np.array(o1s, np.intp)[:, None] + pipe.band_ids] + pipe.band_ids).reshape(-1)
+                pipe._pool_bands.take(rows, axis=0, out=o.reshape(n * nbh, -1), mode="clip")
+            else:
+                o[:] = pipe.pool[0].reshape(Hp, pipe.Wp, 3)
+            m0 += n
+        if boxes:
+            _composite_bubbles(painted, boxes, boxes_f)
+        bm, bi, bj = np.nonzero(dirty)
+        G = len(bm)
+        f = None
+        if G:
+            # the dirty blocks, block-major (G, 8 rows, 8 columns x 3): row r of block g is the 24 floats of
+            # the slot's row 8 bi + r from column 8 bj
+            f = _scratch("f", (G, 8, 24))
+            cnt = np.bincount(bm, minlength=N)
+            ends = np.cumsum(cnt).tolist()
+            base = (bm * Hp + bi * 8) * nbw + bj
+            m0 = g0 = 0
+            for pipe, slots, rects in painted:
+                m1 = m0 + len(rects)
+                g1 = ends[m1 - 1]
+                if g1 > g0:
+                    ri = (base[g0:g1] - m0 * Hp * nbw)[:, None] + _AR8R * nbw
+                    slots.reshape(-1, 24).take(ri, axis=0, out=f[g0:g1], mode="clip")
+                m0, g0 = m1, g1
+        pre_rects = painted
+        painted = []
+        for pipe, slots, rects in pre_rects:  # the slots restored where the robot was painted
+            pre = pipe.pre_pad
+            for t, r in enumerate(rects):
+                if r is not None:
+                    i0, i1, j0, j1 = r
+                    slots[t, i0:i1, j0:j1] = pre[i0:i1, j0:j1]
+        for pi, t, i0, i1, j0, j1 in boxes:  # and where the bubbles were
+            pipe, slots, _ = pre_rects[pi]
+            slots[t, i0:i1, j0:j1] = pipe.pre_pad[i0:i1, j0:j1]
+    except BaseException:
+        for pipe, _, _ in painted:
+            pipe._arena = None  # a half-painted chunk: rebuild the slots next time
+        raise
+    if not G:
+        return
+    # sensor noise: frame m's c blocks take ztab[o2 : o2 + 192 c] in block order (row-major over the
+    # rectangle for a frame noised in place)
+    cnt = cnt.tolist()
+    m0 = g0 = 0
+    segs = []  # per piece: (renderer, g0, g1)
+    for pipe, items in pieces:
+        m1 = m0 + len(items)
+        g1 = g0 + sum(cnt[m0:m1])
+        segs.append((pipe, g0, g1, m0, m1))
+        m0, g0 = m1, g1
+    abs_ = {pipe.noise_ab for pipe, *_ in segs}
+    if len(abs_) == 1:
+        runs = [(segs[0][0].noise_ab, 0, G, segs)]
+    else:
+        runs = [(p.noise_ab, g0, g1, [(p, g0, g1, m0, m1)]) for p, g0, g1, m0, m1 in segs]
+    for ab, g0, g1, ss in runs:
+        if ab is None or g1 == g0:
             continue
-        if zparts is not None:
-            z = zparts[0] if len(zparts) == 1 else np.concatenate(zparts)
-            f = _noisy_ab(f, z.transpose(1, 0, 2, 3), pipe.noise_ab)
-        np.clip(f, 0, 255, out=f)
-        f += np.float32(0.5)
-        by_q.setdefault(pipe.quality, []).append((p, f.astype(np.uint8)))
-    for q, pu in by_q.items():
-        if q is not None:
-            dec = _jpeg_packed(jpeg_codec(q), pu[0][1] if len(pu) == 1 else np.concatenate([u for _, u in pu], axis=1))
-            g0 = 0
-            for k, (p, u) in enumerate(pu):
-                pu[k] = (p, dec[:, g0:g0 + u.shape[1]])
-                g0 += u.shape[1]
-        for (pipe, out, _, _, bm, bi, bj), u in pu:
-            out.reshape(len(out), pipe.nbh, 8, pipe.nbw, 8, 3).transpose(2, 0, 1, 3, 4, 5)[:, bm, bi, bj] = u
+        zs = []
+        for pipe, _, _, m0, m1 in ss:
+            zt, zl = pipe.ztab, pipe.z_len
+            for m in range(m0, m1):
+                c = cnt[m]
+                if c:
+                    o2 = o2s[m] % zl
+                    z = zt[o2:o2 + c * 192]
+                    wb = rect_mode.get(m)
+                    if wb is not None:  # (hb 8, wb 8, 3) row-major, to blocks in (bi, bj) order
+                        z = z.reshape(c // wb, 8, wb, 24).transpose(0, 2, 1, 3)
+                    zs.append(z.reshape(c, 8, 24))
+        z = zs[0] if len(zs) == 1 else np.concatenate(zs, out=_scratch("z", (g1 - g0, 8, 24)))
+        sd = _scratch("sd", (g1 - g0, 8, 24))
+        if g1 - g0 == G:
+            f = _noisy_ab(f, z, ab, out=sd)
+        else:
+            f[g0:g1] = _noisy_ab(f[g0:g1], z, ab, out=sd)
+    # _quantise: clip(f, 0, 255) + 0.5 cast to uint8 is clip(f + 0.5, 0.5, 255.5) cast (f + 0.5 is the same
+    # float where f is in range, and both clip to 0.5 / 255.5 outside it), in one pass less
+    f += np.float32(0.5)
+    u = _scratch("u", f.shape, np.uint8)
+    np.clip(f, np.float32(0.5), np.float32(255.5), out=u, casting="unsafe")
+    # JPEG (blocks side by side, (8 rows, G, 8 columns x 3)) and the scatter into the frames
+    out_rows = out.reshape(-1, 24)
+    base = (bm * Hp + bi * 8) * nbw + bj
+    qs = {pipe.quality for pipe, *_ in segs}
+    groups = [(next(iter(qs)), None)] if len(qs) == 1 else [
+        (q, np.concatenate([np.arange(g0, g1) for p, g0, g1, _, _ in segs if p.quality == q])) for q in qs]
+    for q, gsel in groups:
+        ug = u if gsel is None else u[gsel]
+        bg = base if gsel is None else base[gsel]
+        if q is None:
+            out_rows[bg[:, None] + _AR8R * nbw] = ug
+        else:
+            uT = _scratch("uT", (8, len(bg), 24), np.uint8)
+            np.copyto(uT, ug.transpose(1, 0, 2))
+            uT = uT.reshape(8, len(bg), 8, 3)
+            dec = _jpeg_packed(jpeg_codec(q), uT)
+            out_rows[bg[None, :] + _AR8 * nbw] = dec.reshape(8, len(bg), 24)
+
+
+def _chunk_robot(painted: list, pieces: list) -> None:
+    """Paint the chunk's robots into their work slots as :meth:`DegradedRenderer._paint_robot` does, filling
+    ``painted[piece][2][slot]`` with each frame's changed rectangle (or None). The frames with 2..16
+    exposure samples of renderers sharing the phase templates get their weights in one
+    :meth:`DegradedRenderer._batch_weights` call (same arithmetic per frame), the others frame by frame."""
+    groups: dict = {}
+    for pi, (pipe, items) in enumerate(pieces):
+        slots, rects = painted[pi][1], painted[pi][2]
+        for t, (pts, _) in enumerate(items):
+            if pts is None:
+                continue
+            if isinstance(pts, np.ndarray):
+                pts = [tuple(p) for p in pts.tolist()]
+            if 2 <= len(pts) <= pipe._BATCH_MAX_K:
+                groups.setdefault(pipe._template_key(), []).append((pi, t, pts))
+            else:
+                rects[t] = pipe._paint_robot(slots[t], pts)
+    for sel in groups.values():
+        if len(sel) == 1:  # nothing to share
+            pi, t, pts = sel[0]
+            painted[pi][2][t] = painted[pi][0]._paint_robot(painted[pi][1][t], pts)
+            continue
+        pipe0 = painted[sel[0][0]][0]
+        for u, pts, w, b in pipe0._batch_weights([(u, pts) for u, (_, _, pts) in enumerate(sel)]):
+            pi, t, _ = sel[u]
+            pipe, slots, rects = painted[pi]
+            rects[t] = None if w is None else pipe._paint_weights(slots[t], w, *b)
+
+
+def _composite_bubbles(painted: list, boxes: list, boxes_f: list) -> None:
+    """Composite the chunk's bubbles into the work slots (:func:`_render_chunk`), each frame's in turn:
+    the alphas of all boxes in one batch over their common size (:meth:`DegradedRenderer._bubble_alphas`'
+    arithmetic), then per box ``t = rgb - f; t *= alpha; f += t`` (as render() does)."""
+    pipe0 = painted[0][0]
+    s = pipe0.cam.scale
+    hm = max(b[3] - b[2] for b in boxes)
+    wm = max(b[5] - b[4] for b in boxes)
+    xe, ye = pipe0._xe, pipe0._ye
+    if wm > len(xe) - pipe0.W or hm > len(ye) - pipe0.H:  # (a bubble larger than planned for)
+        xe = pipe0._xe = (np.arange(pipe0.W + wm) + 0.5).astype(np.float32) / np.float32(s)
+        ye = pipe0._ye = (np.arange(pipe0.H + hm) + 0.5).astype(np.float32) / np.float32(s)
+    org = np.array([(b[4], b[2]) for b in boxes], np.intp)
+    n = len(boxes)
+    xs = xe.take(org[:, :1] + _AR[:wm], out=_scratch("bx", (n, wm)), mode="clip")
+    ys = ye.take(org[:, 1:] + _AR[:hm], out=_scratch("by", (n, hm)), mode="clip")
+    par = np.array(boxes_f, np.float32).T
+    xs -= par[0][:, None]
+    ys -= par[1][:, None]
+    xs *= xs
+    ys *= ys
+    d = np.add(xs[:, None, :], ys[:, :, None], out=_scratch("bd", (n, hm, wm)))
+    np.sqrt(d, out=d)
+    d *= par[2][:, None, None]
+    d += par[3][:, None, None]
+    np.maximum(d, 0, out=d)
+    np.minimum(d, par[4][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
+    a = _scratch("ba", (n, hm, wm, 3))  # once per colour channel: no broadcast over the channels (~3x slower)
+    a[..., 0] = d
+    a[..., 1] = d
+    a[..., 2] = d
+    t = _scratch("bt", (hm, wm, 3))
+    for k, (pi, m, i0, i1, j0, j1) in enumerate(boxes):
+        pipe, slots, _ = painted[pi]
+        f = slots[m, i0:i1, j0:j1]
+        tt = np.subtract(pipe.bubble_rgb[i0:i1, j0:j1], f, out=t[:i1 - i0, :j1 - j0])
+        tt *= a[k, :i1 - i0, :j1 - j0]
+        f += tt
 
 
 def render_requests(pipes_items) -> list:
     """Frames of several cameras in one call: ``pipes_items`` a sequence of (DegradedRenderer,
     pts, frame_index); returns the frames (H, W, 3) uint8 in that order, each the pixels of
-    ``pipe.render(pts, frame_index)``. The requests of one renderer are painted as chunks of a batch
-    (:meth:`DegradedRenderer._batch_paint`), then the dirty blocks of all renderers with the same
-    sensor go through the sensor stage and one JPEG round trip together (:func:`_sensor_stage`)."""
+    ``pipe.render(pts, frame_index)``. Requests are grouped by renderer (up to ``batch_chunk`` frames of
+    one renderer at a time) and rendered in chunks of up to :data:`CHUNK_FRAMES` frames of renderers with
+    the same image geometry (:func:`_render_chunk`: one pass over all their dirty blocks, one JPEG round
+    trip per quality)."""
     groups: dict = {}
     for n, (pipe, pts, k) in enumerate(pipes_items):
         groups.setdefault(id(pipe), (pipe, []))[1].append((n, pts, k))
-    result: list = [None] * len(pipes_items)
-    parts, chunks = [], []
+    by_geom: dict = {}
     for pipe, reqs in groups.values():
         for c0 in range(0, len(reqs), pipe.batch_chunk):
-            chunk = reqs[c0:c0 + pipe.batch_chunk]
-            out = np.empty((len(chunk), pipe.Hp, pipe.Wp, 3), np.uint8)
-            parts.append(pipe._batch_paint([(pts, k) for _, pts, k in chunk], out))
-            chunks.append(chunk)
-    _sensor_stage(parts)
-    for (pipe, out, *_), chunk in zip(parts, chunks):
-        crop = (pipe.Hp, pipe.Wp) != (pipe.H, pipe.W)
-        for m, (n, _, _) in enumerate(chunk):
-            result[n] = out[m, :pipe.H, :pipe.W] if crop else out[m]
+            by_geom.setdefault((pipe.cam.scale, pipe.H, pipe.W), []).append((pipe, reqs[c0:c0 + pipe.batch_chunk]))
+    result: list = [None] * len(pipes_items)
+    for pieces in by_geom.values():
+        c0 = 0
+        while c0 < len(pieces):
+            chunk, total = [], 0
+            while c0 < len(pieces) and (not chunk or total + len(pieces[c0][1]) <= CHUNK_FRAMES):
+                chunk.append(pieces[c0])
+                total += len(pieces[c0][1])
+                c0 += 1
+            pipe = chunk[0][0]
+            out = np.empty((total, pipe.Hp, pipe.Wp, 3), np.uint8)
+            _render_chunk([(p, [(pts, k) for _, pts, k in reqs]) for p, reqs in chunk], out)
+            crop = (pipe.Hp, pipe.Wp) != (pipe.H, pipe.W)
+            m = 0
+            for _, reqs in chunk:
+                for n, _, _ in reqs:
+                    result[n] = out[m, :pipe.H, :pipe.W] if crop else out[m]
+                    m += 1
     return result
+
+
+CHUNK_FRAMES = 32  # frames of several renderers rendered together by render_requests

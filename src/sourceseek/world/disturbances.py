@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import ConfigError as ScenarioError  # the same class; importing scenario would close a circle
 from ..errors import LimitError
 
-__all__ = ["NoiseSpec", "NoiseRange", "OcclusionSpec", "Bubble", "bubbles_at", "apply_noise", "noise_rng", "NO_NOISE"]
+__all__ = ["NoiseSpec", "NoiseRange", "OcclusionSpec", "Bubble", "bubbles_at", "BubbleTrack", "apply_noise", "noise_rng", "NO_NOISE"]
 
 
 def _num(field: str, value, *, lo=None, hi=None, lo_open=False) -> float:
@@ -190,6 +190,58 @@ def bubbles_at(spec: OcclusionSpec | None, seed: int, frame_index: int, width_px
         y = (y0 + r0 + speed * math.sin(ang) * age) % span_y - r0
         out.append(Bubble(x, y, radius, spec.opacity, spec.intensity))
     return out
+
+
+class BubbleTrack:
+    """:func:`bubbles_at` for one (spec, seed, map size), the per-bubble constants computed once:
+    ``track(frame_index)`` gives each visible bubble's (x, y, radius) as :func:`bubbles_at` computes
+    them, float for float (the same operations in the same order; tested), without the Bubble objects
+    (the camera model's renderer calls it every frame)."""
+
+    def __init__(self, spec: OcclusionSpec, seed: int, width_px: float, height_px: float):
+        self.spec = spec
+        self.seed = int(seed) & 0xFFFFFFFF
+        self.width, self.height = width_px, height_px
+        self.blinks = spec.duty < 1.0
+        self.tracks = []
+        for j in range(spec.count if spec.is_active else 0):
+            u = _bubble_params(self.seed, j)
+            r0 = spec.radius_px * (1.0 + spec.radius_jitter * (2.0 * u[0] - 1.0))
+            visible_len = spec.lifetime_frames * (0.5 + u[1])
+            period = visible_len / spec.duty
+            ang = 2.0 * math.pi * u[5]
+            speed = spec.speed_px_per_frame * (0.5 + u[6])
+            self.tracks.append((j, r0, visible_len, period, u[2] * period, u[3] * width_px + r0,
+                                u[4] * height_px + r0, speed * math.cos(ang), speed * math.sin(ang),
+                                2.0 * math.pi * u[7], width_px + 2.0 * r0, height_px + 2.0 * r0))
+        self._places: dict = {}
+
+    def __call__(self, frame_index: int) -> list:
+        spec = self.spec
+        f = float(frame_index)
+        wob = 2.0 * math.pi * f / spec.wobble_period_frames
+        wobble = spec.wobble
+        out = []
+        for j, r0, visible_len, period, phase, x0r, y0r, vx, vy, ph7, span_x, span_y in self.tracks:
+            age = f
+            if self.blinks:
+                t = f + phase
+                cycle = math.floor(t / period)
+                t_in = t - cycle * period
+                if t_in >= visible_len:
+                    continue
+                key = (j, cycle)
+                xy = self._places.get(key)
+                if xy is None:
+                    if len(self._places) > 4096:
+                        self._places.clear()
+                    rc = _appearance_place(self.seed, j, cycle & 0xFFFFFFFF)
+                    xy = self._places[key] = (rc[0] * self.width + r0, rc[1] * self.height + r0)
+                x0r, y0r = xy
+                age = t_in
+            radius = r0 * (1.0 + wobble * math.sin(wob + ph7))
+            out.append(((x0r + vx * age) % span_x - r0, (y0r + vy * age) % span_y - r0, radius))
+        return out
 
 
 def noise_rng(seed: int, frame_index: int) -> np.random.Generator:
