@@ -480,6 +480,10 @@ def calibrate_cmd(
                                          "an estimate more than 2 px off"),
     out: Optional[Path] = typer.Option(None, "--out", help="scene mode: the models folder to write (the models "
                                        "with the scene's thresholds; use it as --models-dir)"),
+    eca: bool = typer.Option(True, "--eca/--no-eca", help="scene mode: also retrain the ECA on frames of the scene, "
+                             "labelled with the scene thresholds (a few minutes; resumes from DIR/eca_training)"),
+    eca_frames: int = typer.Option(4000, "--eca-frames", help="scene mode: frames the scene ECA is trained on "
+                                   "(a quarter held out)"),
 ) -> None:
     """Calibrate the detectors' score thresholds: on robot-free frames (stored beside the models), or for your
     own scene (--background FILE --out DIR) on labelled robot frames of it."""
@@ -505,7 +509,22 @@ def calibrate_cmd(
             _say(f"{c.kind}: threshold {c.threshold:g} (stored {c.stored_threshold:g}); held-out robot frames "
                  f"({c.n_heldout}): miss {100 * c.miss_rate:.1f} % (stored: {100 * c.miss_rate_stored:.1f} %), "
                  f"> 2 px {100 * c.gross_rate:.1f} % (stored: {100 * c.gross_rate_stored:.1f} %)")
-        _say(f"wrote {path}; use --models-dir {out}")
+        _say(f"wrote {path}")
+        if eca:
+            from sourceseek.perception.calibration import train_scene_eca
+
+            if eca_frames < 40:
+                _fail(ValueError(f"--eca-frames: {eca_frames} is too few to train and hold out frames. Fix: e.g. "
+                                 f"4000 (the default), or --no-eca"))
+            try:
+                m = train_scene_eca(out, backgrounds=background, n_frames=eca_frames, seed=seed, log=_say)
+            except (ValueError, FileNotFoundError) as exc:
+                _fail(exc)
+            dv = m.get("degraded_val") or {}
+            _say(f"scene ECA: threshold {m['threshold']:.2f}; held-out frames of the scene sent to RT-DETR: "
+                 f"{100 * m['eca_rtdetr_share']:.1f} % (degraded {100 * dv.get('eca_rtdetr_share', float('nan')):.1f} "
+                 f"%); card {out / 'eca.md'}")
+        _say(f"use --models-dir {out}")
         return
     cals = [calibrate_score_threshold(k, model_path=detector_model_path(k, models_dir), target_fpr=target_fpr,
                                       max_miss_rate=max_miss_rate, seed=seed) for k in ("yolo", "rtdetr")]

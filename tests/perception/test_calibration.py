@@ -85,6 +85,30 @@ def test_scene_calibration_writes_a_models_folder_the_estimators_load(tmp_path):
     load_estimator("hybrid", models_dir=tmp_path / "scene")  # the ECA came along
     # rewriting is idempotent
     assert write_scene_models(cals, tmp_path / "scene") == path
+    # the scene ECA: trained on the scene's frames with the scene thresholds, installed without touching the
+    # shipped ECA the folder hard-linked
+    from sourceseek.perception.calibration import SCENE_ECA_FOLDER, train_scene_eca
+    from sourceseek.perception.eca import default_eca_path, load_eca
+
+    shipped_sha = model_sha256(default_eca_path())
+    m = train_scene_eca(tmp_path / "scene", backgrounds=["grassland"], n_frames=40, epochs=1)
+    assert model_sha256(default_eca_path()) == shipped_sha
+    eca_file = tmp_path / "scene" / "eca.onnx"
+    assert model_sha256(eca_file) != shipped_sha
+    assert model_sha256(eca_file) == model_sha256(tmp_path / "scene" / SCENE_ECA_FOLDER / "eca.onnx")
+    assert m["config"]["backgrounds"] == ["grassland"] and m["n_frames"] == 40
+    assert all(f":thr={c.threshold:g}" in m["detectors"][c.kind] for c in cals)  # labelled with the scene thresholds
+    est = load_estimator("hybrid", models_dir=tmp_path / "scene")
+    assert est.eca.path == eca_file and load_eca(eca_file).threshold == m["threshold"]
+
+
+def test_train_scene_eca_needs_a_scene_folder(tmp_path):
+    from sourceseek.errors import ConfigError
+    from sourceseek.perception.calibration import train_scene_eca
+
+    with pytest.raises(ConfigError) as err:
+        train_scene_eca(tmp_path, backgrounds=["grassland"])
+    assert err.value.field == "out" and "sourceseek calibrate --background" in str(err.value)
 
 
 def test_scene_calibration_rejects_bad_input():

@@ -131,6 +131,69 @@ def test_arch_counts_match_torch():
         EcaArch(frame_hw=(121, 200), pool=2)
 
 
+def test_strided_arch_counts_and_measures():
+    """The default training architecture decimates the uint8 frame first (stride 4 at scale 2); its counts
+    match torch, and its complexity measures still respond at the camera's pixel scale: noise raises the
+    camera-resolution horizontal Laplacian, blur lowers it, darkening lowers the mean."""
+    torch = pytest.importorskip("torch")
+    from sourceseek.perception.eca import build_torch_eca, default_eca_arch
+
+    arch = default_eca_arch((120, 200), 2)
+    assert (arch.stride, arch.pool, arch.cnn_hw) == (4, 1, (30, 50))
+    assert default_eca_arch((60, 100), 1).cnn_hw == (30, 50)
+    assert default_eca_arch((122, 200), 2).stride == 2  # the largest stride <= 2 x scale that divides the frame
+    model = build_torch_eca(arch)
+    assert sum(p.numel() for p in model.parameters()) == arch.count_params()
+    assert arch.count_macs() < EcaArch().count_macs() / 4
+    assert tuple(model(torch.zeros((2, 120, 200, 3), dtype=torch.uint8)).shape) == (2, 2)
+    rng = np.random.default_rng(0)
+    from scipy.ndimage import gaussian_filter
+
+    base = rng.integers(90, 160, size=(1, 120, 200, 3)).astype(np.float32)
+    smooth = gaussian_filter(base, sigma=(0, 3, 3, 0))
+    noisy = np.clip(smooth + rng.normal(0, 20, smooth.shape), 0, 255)
+    blurred = gaussian_filter(smooth, sigma=(0, 2, 2, 0))
+    st = {k: model.frame_stats(torch.from_numpy(v.astype(np.uint8)))[0].numpy()
+          for k, v in (("smooth", smooth), ("noisy", noisy), ("blurred", blurred), ("dark", smooth * 0.4))}
+    assert st["noisy"][4] > st["smooth"][4] > st["blurred"][4]  # camera-resolution horizontal Laplacian
+    assert st["noisy"][2] > st["smooth"][2] > st["blurred"][2]  # camera-resolution horizontal gradient
+    assert st["dark"][0] < st["smooth"][0] and st["dark"][1] < st["smooth"][1]
+    # a pattern on the columns between the decimation grid's (4k + 1): invisible to the decimated frame's
+    # measures (exactly), seen by the camera-resolution ones on the sampled rows
+    striped = smooth.copy()
+    striped[:, :, 1::4] += 40
+    sp = model.frame_stats(torch.from_numpy(np.clip(striped, 0, 255).astype(np.uint8)))[0].numpy()
+    sm = model.frame_stats(torch.from_numpy(smooth.astype(np.uint8)))[0].numpy()
+    assert sp[4] > sm[4] + 0.5 and sp[2] > sm[2] + 0.5
+    assert np.array_equal(sp[[0, 1, 3, 5]], sm[[0, 1, 3, 5]])
+    # files written before the stride existed load as stride 1
+    d = arch.to_dict()
+    del d["stride"]
+    assert EcaArch.from_dict(d).stride == 1
+    assert EcaArch.from_dict(arch.to_dict()) == arch
+    for bad in (0, 7, True):
+        with pytest.raises(EcaError, match="EcaArch.stride"):
+            EcaArch(frame_hw=(120, 200), stride=bad)
+
+
+def test_label_holdout_check_tells_paying_labels_from_noise():
+    from sourceseek.perception.eca_training import label_holdout_check
+
+    rule = OracleRule(extra_ms=5.0, px_per_ms=0.02)  # margin 0.1 px
+    ey = np.array([0.3, 0.3, 0.1, 0.1, INF, 0.1])
+    er = np.array([0.1, 0.1, 0.1, 0.1, 0.1, 0.1])  # frames 0, 1 gain 0.2 px, frame 4 gains 1.9 (a miss)
+    c = label_holdout_check(ey, er, np.array([1, 1, 0, 0, 0, 0]), np.arange(6), rule)
+    assert c["share_labelled_rtdetr"] == pytest.approx(2 / 6)
+    assert c["benefit_labelled_rtdetr_px"] == pytest.approx(0.2)
+    assert c["benefit_labelled_yolo_px"] == pytest.approx(1.9 / 4)
+    assert c["margin_px"] == pytest.approx(0.1)
+    assert c["cost_gain_vs_yolo_px"] == pytest.approx(2 * 0.1 / 6)
+    noise = label_holdout_check(ey, er, np.array([0, 0, 1, 1, 0, 0]), np.arange(6), rule)
+    assert noise["cost_gain_vs_yolo_px"] == pytest.approx(-0.2 / 6)  # labelled frames gain 0: cost only
+    sub = label_holdout_check(ey, er, np.array([1, 1, 0, 0, 0, 0]), np.array([0, 2]), rule)
+    assert sub["n"] == 2 and sub["share_labelled_rtdetr"] == pytest.approx(0.5)
+
+
 def test_missing_and_corrupt_eca_files(tmp_path):
     with pytest.raises(EcaError, match=r"not found.*sourceseek train eca"):
         EcaModel(tmp_path / "nope.onnx")
@@ -213,14 +276,13 @@ def _shipped_eca_path():
 @needs_detectors
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the paper's behaviour is not reproduced by the models shipped on 2026-12-20 (session 3): RT-DETR, trained "
-    "for 45 epochs, is the more accurate detector (Table 1, degraded: 0.106 vs 0.145 px RMSE) and misses about as "
-    "often as YOLOv10 (7.6 % vs 6.8 %), so its expected benefit at the paper's price (0.016 px/ms x 5.5 ms = "
-    "0.088 px) exceeds the margin only in six camera conditions (contrast@2, defocus@1.5 and @2, haze@1.5, "
-    "haze_band@1.5, shadow@1.5; 13.5 % of the degraded training frames), by 0.02-0.12 px; the ECA does not "
-    "recognise them well enough (held-out precision 0.61 at recall 0.15 for p >= 0.5) for routing to pay, so its "
-    "cost-optimal threshold (0.98) routes none (perception/models/eca.md). Remove this marker when a retrained "
-    "pair passes."))
+    "the paper's behaviour is not reproduced by the detector pair shipped on 2026-12-20: RT-DETR is the more "
+    "accurate detector in every camera condition (Table 1, degraded: 0.106 vs 0.145 px RMSE) and misses about as "
+    "often as YOLOv10 (7.6 % vs 6.8 %), so no camera condition pays for its extra time at the paper's price "
+    "(0.016 px/ms): the six conditions whose training-split mean benefit passed the margin gain +0.014 px on "
+    "held-out frames, no more than the others (+0.011 px), against a margin of 0.104 px (perception/models/eca.md, "
+    "'held-out check of the condition labels'); the cost-optimal threshold (0.98) routes none. Remove this "
+    "marker when a retrained pair passes."))
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     """Easy: clean frames on the paper's backgrounds. Hard: every camera effect at level 1.5 (between the
     mild and harsh presets), where YOLOv10 misses (checked on the same frames). The ECA must keep almost every

@@ -42,7 +42,7 @@ from sourceseek.io import atomic_write_json
 __all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "ThresholdCalibration", "robot_free_frames", "robot_frames",
            "calibrate_score_threshold", "write_thresholds", "stored_threshold", "model_sha256",
            "SceneCalibration", "calibrate_scene_threshold", "scene_threshold", "write_scene_models",
-           "SCENE_GROSS_PX"]
+           "SCENE_GROSS_PX", "train_scene_eca", "SCENE_ECA_FOLDER"]
 
 from sourceseek.perception.thresholds import (THRESHOLDS_FILE, UNCALIBRATED_THRESHOLD, model_sha256,
                                               read_thresholds, stored_threshold)
@@ -350,3 +350,35 @@ def write_scene_models(calibrations: list[SceneCalibration], out: str | Path, *,
         table[model.name] = _table_entry(c, model, scene=True)
     atomic_write_json(path, table)
     return path
+
+
+SCENE_ECA_FOLDER = "eca_training"
+"""Subfolder of a scene models folder where :func:`train_scene_eca` keeps its frames, labels and checkpoint
+(so a rerun resumes)."""
+
+
+def train_scene_eca(out: str | Path, *, backgrounds, n_frames: int = 4000, seed: int = 0, epochs: int = 30,
+                    progress: bool = False, log=print) -> dict:
+    """Retrain the ECA for the user's scene and install it in the scene models folder ``out`` (written by
+    :func:`write_scene_models`): frames rendered on ``backgrounds`` only (half through one camera degradation
+    at a random level up to harsh, as the shipped ECA's; occlusions test-time only), labelled with the
+    detectors **and scene thresholds of ``out``** by the same benefit-against-cost rule at the paper's price
+    (:class:`~sourceseek.perception.eca_training.OracleRule`), its threshold chosen on held-out frames of the
+    scene. ``out/eca.onnx`` and ``out/eca.md`` are replaced atomically (a hard link to the shipped ECA is
+    replaced, never written through). Returns the training metrics (``metrics.json`` of
+    ``out/eca_training``)."""
+    import shutil
+
+    from sourceseek.errors import ConfigError
+    from sourceseek.io import atomic_write_with
+    from sourceseek.perception.eca_training import train_eca
+
+    out = Path(out)
+    if not (out / THRESHOLDS_FILE).is_file():
+        raise ConfigError("out", f"{out} has no {THRESHOLDS_FILE}: not a scene models folder",
+                          f"write it first (write_scene_models, or `sourceseek calibrate --background FILE --out {out}`)")
+    res = train_eca(out=out / SCENE_ECA_FOLDER, models_dir=out, backgrounds=tuple(str(b) for b in backgrounds),
+                    n_frames=int(n_frames), seed=int(seed), epochs=int(epochs), progress=progress, log=log)
+    for src in (res.onnx_path, res.card_path):
+        atomic_write_with(out / src.name, lambda p, src=src: shutil.copyfile(src, p))
+    return res.metrics

@@ -12,8 +12,13 @@ resolution): noise raises the camera-resolution Laplacian, blur lowers it, low l
 mean and std. They are standardised with the training set's mean and std (stored in the graph).
 
 **Runtime.** Inference runs the exported ONNX graph with onnxruntime, no torch. The graph takes
-the raw uint8 frame (N, H, W, 3) and does the cast, the /255 scaling and an average-pool
-downscale to map resolution itself, so the Python side only adds a batch axis.
+the raw uint8 frame (N, H, W, 3) and does the rest itself (the Python side only adds a batch axis):
+the decimation (``EcaArch.stride``: every stride-th row and column, on the uint8 frame, before anything
+else; the default since 2026-12-20 evening, :func:`default_eca_arch`, decimates a scale-2 frame x4 to
+30 x 50), the cast, the /255 scaling and, with ``pool`` > 1, an average-pool downscale. With stride
+> 1 the two camera-resolution measures (horizontal gradient and Laplacian) are taken on every
+stride-th row at full horizontal resolution, so noise and blur at the camera's pixel scale stay visible
+at a quarter of the rows' cost.
 
 This module is the runtime half: the architecture (:class:`EcaArch`, and :func:`build_torch_eca`, the
 torch network with the in-graph complexity measures, torch imported only inside it), the served
@@ -41,6 +46,7 @@ __all__ = [
     "EcaArch",
     "EcaModel",
     "build_torch_eca",
+    "default_eca_arch",
     "load_eca",
     "default_eca_path",
 ]
@@ -69,7 +75,12 @@ class EcaArch:
     resolution); widths: output channels of the 3x3 conv stages, each followed by 2x2 max pooling
     except the last (which is followed by a global average pool); convs_per_stage: 3x3 convs per stage;
     stats: also feed the six frame complexity measures to the head; hidden: width of a hidden layer
-    of the head (0: a single linear layer)."""
+    of the head (0: a single linear layer); stride: decimation of the uint8 frame before anything else
+    (every ``stride``-th row and column; 1: none, the graph of the ECAs shipped before 2026-12-20 evening),
+    applied before ``pool``: the float conversion, the convolutions and four of the six complexity measures
+    then run on ``stride**2`` times fewer pixels, and the two camera-resolution measures (mean |horizontal
+    gradient| and |horizontal Laplacian|) on every ``stride``-th row only, at full horizontal resolution, so
+    that noise and blur at the camera's pixel scale stay visible."""
 
     frame_hw: tuple[int, int] = (120, 200)
     pool: int = 2
@@ -77,6 +88,7 @@ class EcaArch:
     convs_per_stage: tuple[int, ...] = (1, 1, 1, 1)
     stats: bool = True
     hidden: int = 32
+    stride: int = 1
 
     def __post_init__(self):
         fh = tuple(int(v) for v in self.frame_hw)
@@ -87,8 +99,14 @@ class EcaArch:
         object.__setattr__(self, "convs_per_stage", tuple(int(c) for c in self.convs_per_stage))
         if len(self.widths) != len(self.convs_per_stage) or not self.widths:
             raise EcaError("EcaArch: widths and convs_per_stage must be non-empty and of equal length")
-        if int(self.pool) < 1 or fh[0] % int(self.pool) or fh[1] % int(self.pool):
-            raise EcaError(f"EcaArch.pool: {self.pool!r} must be >= 1 and divide the frame size {fh}")
+        if isinstance(self.stride, bool) or int(self.stride) < 1 or fh[0] % int(self.stride) or fh[1] % int(self.stride):
+            raise EcaError(f"EcaArch.stride: {self.stride!r} must be an integer >= 1 that divides the frame size {fh}. "
+                           f"Fix: e.g. 1, 2 or 4 for a (120, 200) frame")
+        object.__setattr__(self, "stride", int(self.stride))
+        sh = (fh[0] // self.stride, fh[1] // self.stride)
+        if int(self.pool) < 1 or sh[0] % int(self.pool) or sh[1] % int(self.pool):
+            raise EcaError(f"EcaArch.pool: {self.pool!r} must be >= 1 and divide the frame size {sh}"
+                           + (f" (after stride {self.stride})" if self.stride > 1 else ""))
         object.__setattr__(self, "pool", int(self.pool))
         if int(self.hidden) < 0:
             raise EcaError(f"EcaArch.hidden: must be >= 0, got {self.hidden!r}")
@@ -97,14 +115,21 @@ class EcaArch:
 
     def to_dict(self) -> dict[str, Any]:
         return {"frame_hw": list(self.frame_hw), "pool": self.pool, "widths": list(self.widths),
-                "convs_per_stage": list(self.convs_per_stage), "stats": self.stats, "hidden": self.hidden}
+                "convs_per_stage": list(self.convs_per_stage), "stats": self.stats, "hidden": self.hidden,
+                "stride": self.stride}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "EcaArch":
         # files written before the stats/hidden head have neither key
         return cls(frame_hw=tuple(d["frame_hw"]), pool=int(d["pool"]), widths=tuple(d["widths"]),
                    convs_per_stage=tuple(d["convs_per_stage"]), stats=bool(d.get("stats", False)),
-                   hidden=int(d.get("hidden", 0)))
+                   hidden=int(d.get("hidden", 0)), stride=int(d.get("stride", 1)))
+
+    @property
+    def cnn_hw(self) -> tuple[int, int]:
+        """(H, W) of the image the convolutions see: the frame after ``stride`` and ``pool``."""
+        d = self.stride * self.pool
+        return self.frame_hw[0] // d, self.frame_hw[1] // d
 
     @property
     def head_inputs(self) -> int:
@@ -123,7 +148,7 @@ class EcaArch:
 
     def count_macs(self) -> int:
         """Multiply-accumulates of one forward pass (convolutions and the head)."""
-        h, w_ = self.frame_hw[0] // self.pool, self.frame_hw[1] // self.pool
+        h, w_ = self.cnn_hw
         macs, c = 0, 3
         for i, (w, k) in enumerate(zip(self.widths, self.convs_per_stage)):
             for _ in range(k):
@@ -135,6 +160,19 @@ class EcaArch:
         return macs + (f * self.hidden + self.hidden * 2 if self.hidden else f * 2)
 
 
+def default_eca_arch(frame_hw: tuple[int, int], render_scale: float) -> EcaArch:
+    """The architecture ``sourceseek train eca`` uses for frames of ``frame_hw`` (H, W) rendered at
+    ``render_scale`` render px per map px: the uint8 frame decimated to half map resolution (``stride`` =
+    2 x scale, e.g. 120 x 200 -> 30 x 50 at scale 2), three conv stages of widths 8, 16, 32, the six
+    complexity measures and a hidden layer of 32. Measured 2026-12-20 (onnxruntime, 1 thread, this 2-core
+    CPU, load ~3): ~0.07-0.1 ms per frame against 0.36-0.48 ms for the stride-1 graph of 4 stages at map
+    resolution shipped before (benchmarks/RESULTS.md, "perception, session 5")."""
+    s = max(1, int(round(2 * float(render_scale))))
+    while s > 1 and (frame_hw[0] % s or frame_hw[1] % s):
+        s -= 1
+    return EcaArch(frame_hw=tuple(frame_hw), pool=1, stride=s, widths=(8, 16, 32), convs_per_stage=(1, 1, 1))
+
+
 def build_torch_eca(arch: EcaArch = EcaArch()):
     """The torch module (needs the [train] extra). Input: uint8 or float (N, H, W, 3) frames in [0, 255].
     ``stats_mean``/``stats_std`` (buffers) standardise the log complexity measures; set them from the
@@ -142,21 +180,39 @@ def build_torch_eca(arch: EcaArch = EcaArch()):
     import torch
     from torch import nn
 
-    def log_stats(x):  # x: (N, 3, H, W) in [0, 1] at camera resolution
-        lum = 0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3]
+    def luminance(x):  # (N, 3, H, W) -> (N, 1, H, W)
+        return 0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3]
+
+    def lap(z):
+        c = z[..., 1:-1, 1:-1]
+        return (4 * c - z[..., :-2, 1:-1] - z[..., 2:, 1:-1] - z[..., 1:-1, :-2] - z[..., 1:-1, 2:]).abs().mean(
+            dim=(1, 2, 3))
+
+    def mean_std(lum):
         mean = lum.mean(dim=(1, 2, 3))
-        std = (lum - mean[:, None, None, None]).pow(2).mean(dim=(1, 2, 3)).clamp_min(1e-12).sqrt()
-        gx = (lum[..., :, 1:] - lum[..., :, :-1]).abs().mean(dim=(1, 2, 3))
-        gy = (lum[..., 1:, :] - lum[..., :-1, :]).abs().mean(dim=(1, 2, 3))
+        return mean, (lum - mean[:, None, None, None]).pow(2).mean(dim=(1, 2, 3)).clamp_min(1e-12).sqrt()
 
-        def lap(z):
-            c = z[..., 1:-1, 1:-1]
-            return (4 * c - z[..., :-2, 1:-1] - z[..., 2:, 1:-1] - z[..., 1:-1, :-2] - z[..., 1:-1, 2:]).abs().mean(
-                dim=(1, 2, 3))
+    def grad(lum, axis):
+        d = lum[..., :, 1:] - lum[..., :, :-1] if axis == "x" else lum[..., 1:, :] - lum[..., :-1, :]
+        return d.abs().mean(dim=(1, 2, 3))
 
+    def log_stats(x):  # stride 1: x (N, 3, H, W) in [0, 1] at camera resolution
+        lum = luminance(x)
+        mean, std = mean_std(lum)
         lap_cam = lap(lum)
         lap_map = lap(nn.functional.avg_pool2d(lum, arch.pool)) if arch.pool > 1 else lap_cam
-        return torch.log(torch.stack([mean, std, gx, gy, lap_cam, lap_map], dim=1) + 1e-3)
+        return torch.log(torch.stack([mean, std, grad(lum, "x"), grad(lum, "y"), lap_cam, lap_map], dim=1) + 1e-3)
+
+    def log_stats_strided(rows, x):
+        """stride > 1. rows: (N, 3, H/stride, W) every stride-th row at full horizontal resolution; x: the
+        decimated frame (N, 3, H/stride, W/stride); both in [0, 1]."""
+        lr, lum = luminance(rows), luminance(x)
+        mean, std = mean_std(lum)
+        lap_x = (2 * lr[..., 1:-1] - lr[..., :-2] - lr[..., 2:]).abs().mean(dim=(1, 2, 3))
+        return torch.log(torch.stack([mean, std, grad(lr, "x"), grad(lum, "y"), lap_x, lap(lum)], dim=1) + 1e-3)
+
+    def to_float(frames):  # (N, H, W, 3) uint8 or float in [0, 255] -> (N, 3, H, W) in [0, 1]
+        return frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
 
     class EcaNet(nn.Module):
         def __init__(self, arch: EcaArch):
@@ -177,17 +233,28 @@ def build_torch_eca(arch: EcaArch = EcaArch()):
             self.register_buffer("stats_mean", torch.zeros(N_FRAME_STATS))
             self.register_buffer("stats_std", torch.ones(N_FRAME_STATS))
 
+        def _inputs(self, frames):
+            """(the CNN's input, the raw log complexity measures or None)."""
+            s = self.arch.stride
+            if s == 1:
+                x_full = to_float(frames)
+                st = log_stats(x_full) if self.arch.stats else None
+            else:  # decimate the uint8 frame first: every later op runs on fewer pixels
+                rows = frames[:, ::s]
+                x_full = to_float(rows[:, :, ::s])
+                st = log_stats_strided(to_float(rows), x_full) if self.arch.stats else None
+            x = nn.functional.avg_pool2d(x_full, self.arch.pool) if self.arch.pool > 1 else x_full
+            return x, st
+
         def frame_stats(self, frames):
-            x = frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
-            return log_stats(x)
+            return self._inputs(frames)[1]
 
         def forward(self, frames):
-            x_full = frames.permute(0, 3, 1, 2).to(torch.float32) * (1.0 / 255.0)
-            x = nn.functional.avg_pool2d(x_full, self.arch.pool) if self.arch.pool > 1 else x_full
+            x, st = self._inputs(frames)
             x = self.features(x)
             x = x.mean(dim=(2, 3))
             if self.arch.stats:
-                z = (log_stats(x_full) - self.stats_mean) / self.stats_std
+                z = (st - self.stats_mean) / self.stats_std
                 x = torch.cat([x, z], dim=1)
             return self.head(x)  # logits; softmax is applied in the exported graph
 

@@ -45,7 +45,7 @@ import numpy as np
 from sourceseek.config import PAPER_BACKGROUNDS
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
 from sourceseek.perception.eca import (ECA_CLASSES, N_FRAME_STATS, EcaArch, EcaError, EcaModel, build_torch_eca,
-                                       default_eca_path)
+                                       default_eca_arch, default_eca_path)
 from sourceseek.perception.train_options import EcaTrainOptions, build_options
 
 __all__ = [
@@ -56,6 +56,7 @@ __all__ = [
     "condition_labels",
     "condition_keys",
     "routing_sweep",
+    "label_holdout_check",
     "benefit_px",
     "position_errors_px",
     "export_eca_onnx",
@@ -515,7 +516,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
         raise EcaError(f"train_eca: the detectors take different frames ({frame_shape} vs "
                        f"{probes['rtdetr'].input_shape}). Fix: export both for the same render scale")
     del probes
-    arch = arch or EcaArch(frame_hw=(frame_shape[0], frame_shape[1]), pool=max(1, int(scale)))
+    arch = arch or default_eca_arch((frame_shape[0], frame_shape[1]), scale)
     if arch.frame_hw != tuple(frame_shape[:2]):
         raise EcaError(f"train_eca: arch.frame_hw {arch.frame_hw} differs from the detectors' input {frame_shape[:2]}")
 
@@ -690,6 +691,12 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     pred = (pv >= thr).astype(int)
     metrics = _selection_metrics(pred, yv, ev, rv)
     deg_v = data.degradation[val_idx]
+    fitted = None
+    if condition_table:  # only the frames labelled from the training split's condition means say anything
+        keys = condition_keys(data.degradation, data.level, data.occluded)
+        fitted = np.isin(keys, [c["condition"] for c in condition_table if c["label"] is not None])
+    metrics["label_check"] = label_holdout_check(err_y, err_r, labels, val_idx if fitted is None
+                                                 else val_idx[fitted[val_idx]], rule)
     metrics.update({
         "n_frames": n, "n_train": int(len(train_idx)), "n_val": int(len(val_idx)),
         "oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),
@@ -731,6 +738,26 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
         f"(RT-DETR share: oracle {metrics['oracle_rtdetr_share']:.3f}, ECA {metrics['eca_rtdetr_share']:.3f}); "
         f"wrote {onnx_path}")
     return EcaTrainResult(onnx_path=onnx_path, card_path=card, metrics=metrics)
+
+
+def label_holdout_check(err_y: np.ndarray, err_r: np.ndarray, labels: np.ndarray, val_idx: np.ndarray,
+                        rule: OracleRule) -> dict[str, float]:
+    """Do the labels pay on frames that did not make them? Over the held-out frames: the share labelled
+    RT-DETR, the measured mean benefit e_yolo - e_rtdetr (px, a miss counted) of the frames labelled RT-DETR
+    and of the others, the margin, and the rule's cost (mean error, a miss counted, + px_per_ms x the picked
+    detector's extra ms) of following the labels against always YOLOv10. With condition labels (fitted on the
+    training split) a labelled condition whose held-out benefit falls below the margin was fitted to noise;
+    pass as ``val_idx`` only the held-out frames labelled from the conditions (a per-frame label of a
+    held-out frame uses that frame's own errors, and pays by construction)."""
+    v = np.asarray(val_idx, dtype=int)
+    b = benefit_px(err_y[v], err_r[v], rule)
+    lab = np.asarray(labels)[v] == 1
+    margin = rule.margin_px()
+    return {"n": int(len(v)), "share_labelled_rtdetr": float(lab.mean()) if len(v) else float("nan"),
+            "benefit_labelled_rtdetr_px": float(b[lab].mean()) if lab.any() else float("nan"),
+            "benefit_labelled_yolo_px": float(b[~lab].mean()) if (~lab).any() else float("nan"),
+            "margin_px": float(margin),
+            "cost_gain_vs_yolo_px": float(np.sum(b[lab] - margin) / max(len(v), 1))}
 
 
 SWEEP_THRESHOLDS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98)
@@ -798,14 +825,20 @@ def _per_group(pred: np.ndarray, label: np.ndarray, groups: np.ndarray) -> dict[
 
 
 def _detector_ids(models_dir: str | Path | None) -> dict[str, str]:
-    """Identify the detector files used for the labels (name, size, mtime), so a cache is reused only for them."""
+    """Identify the detectors used for the labels (file name, size, mtime, and the score threshold they are served
+    with: a scene folder hard-links the shipped files with its own thresholds), so a cache is reused only for
+    them."""
     from sourceseek.perception.estimators import detector_model_path
+    from sourceseek.perception.thresholds import stored_threshold
 
     ids = {}
     for name in ECA_CLASSES:
         p = detector_model_path(name, models_dir)
         st = p.stat() if p.is_file() else None
         ids[name] = f"{p.name}:{st.st_size if st else 0}:{int(st.st_mtime) if st else 0}"
+        thr = stored_threshold(p) if st else None
+        if thr is not None:
+            ids[name] += f":thr={thr:g}"
     return ids
 
 
@@ -822,6 +855,30 @@ def _condition_lines(table: Sequence[Mapping[str, Any]]) -> list[str]:
             f"{sum(c['label'] is None for c in table)} conditions with too few frames"]
 
 
+def _input_line(a: Mapping[str, Any]) -> str:
+    h, w = a["frame_hw"]
+    stride, pool = int(a.get("stride", 1)), int(a["pool"])
+    hc, wc = h // (stride * pool), w // (stride * pool)
+    steps = ([f"decimated x{stride} (every {stride}th row and column of the uint8 frame, before the float "
+              f"conversion)"] if stride > 1 else []) + ([f"average-pooled x{pool}"] if pool > 1 else [])
+    return (f"- input: the uint8 camera frame {h} x {w} x 3, " + (" then ".join(steps) if steps else "as rendered")
+            + f" inside the graph: the convolutions see {hc} x {wc}")
+
+
+def _label_check_lines(c: Mapping[str, Any] | None) -> list[str]:
+    if not c:
+        return []
+    pays = c["cost_gain_vs_yolo_px"] > 0
+    return [f"- held-out check of the condition labels ({c['n']} frames that did not make them, of conditions "
+            f"labelled from the training split's means): "
+            f"{c['share_labelled_rtdetr']:.1%} labelled RT-DETR, whose measured benefit is "
+            f"{c['benefit_labelled_rtdetr_px']:+.3f} px on average against the margin of {c['margin_px']:.3f} px "
+            f"(the frames labelled YOLOv10: {c['benefit_labelled_yolo_px']:+.3f} px); following the labels "
+            f"{'gains' if pays else 'loses'} {abs(c['cost_gain_vs_yolo_px']):.4f} px of cost per frame against "
+            f"always YOLOv10" + ("" if pays else " — **the labelled conditions do not pay on new frames: the "
+                                 "cost-optimal routing of these detectors on these frames is none**")]
+
+
 def eca_model_card(metrics: Mapping[str, Any]) -> str:
     """The Markdown model card for a trained ECA."""
     a = metrics["arch"]
@@ -835,13 +892,16 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "A VGG-style CNN that picks the detector per frame: a = (1, 0) YOLOv10, a = (0, 1) RT-DETR.",
         "",
         "## Architecture",
-        f"- input: the uint8 camera frame {a['frame_hw'][0]} x {a['frame_hw'][1]} x 3, average-pooled x{a['pool']} "
-        f"inside the graph (to map resolution)",
+        _input_line(a),
         f"- 3x3 conv + ReLU stages of widths {a['widths']} ({a['convs_per_stage']} convs per stage), 2x2 max pool "
         f"between stages, global average pool"
-        + (f"; plus {N_FRAME_STATS} complexity measures computed from the frame in the graph (log of luminance mean "
-           "and std, mean |gradient| x and y and mean |Laplacian| at camera resolution, mean |Laplacian| at map "
-           "resolution; standardised with the training frames' statistics)" if a.get("stats") else "")
+        + (f"; plus {N_FRAME_STATS} complexity measures computed from the frame in the graph ("
+           + ("log of luminance mean and std, mean |gradient| x and y and mean |Laplacian| at camera resolution, "
+              "mean |Laplacian| at map resolution" if int(a.get("stride", 1)) == 1 else
+              "log of: luminance mean and std, mean |vertical gradient| and |Laplacian| of the decimated frame; "
+              "mean |horizontal gradient| and |horizontal Laplacian| at camera resolution on every "
+              f"{int(a['stride'])}th row")
+           + "; standardised with the training frames' statistics)" if a.get("stats") else "")
         + (f"; head: linear {a['hidden']} + ReLU + linear 2, softmax" if a.get("hidden") else "; linear 2, softmax"),
         f"- parameters: {metrics['params']:,}; multiply-accumulates per frame: {metrics['macs']:,}",
         f"- decision: RT-DETR iff p_rtdetr >= {metrics['threshold']:.2f} "
@@ -856,6 +916,7 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "and the rendered robot position",
         f"- detectors used: {metrics['detectors']}",
         *_condition_lines(metrics.get("conditions") or []),
+        *_label_check_lines(metrics.get("label_check")),
         "",
         "## Data",
         f"- {metrics['n_frames']} frames ({metrics['n_train']} train, {metrics['n_val']} held out), "

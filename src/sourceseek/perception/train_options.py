@@ -273,7 +273,7 @@ class EcaTrainOptions(_Options):
                                "(0,1)")
     rule: "OracleRule | None" = _opt(None, "the label rule (None: OracleRule(), with RT-DETR's extra ms per frame "
                                            "measured while labelling)", "rule?")
-    arch: "EcaArch | None" = _opt(None, "the ECA architecture (None: EcaArch() for the detectors' frame size and "
+    arch: "EcaArch | None" = _opt(None, "the ECA architecture (None: perception.eca.default_eca_arch for the detectors' frame size and "
                                         "render scale)", "arch?")
     models_dir: str | os.PathLike | None = _opt(None, "folder with the detectors (yolo.onnx, rtdetr.onnx) that make "
                                                       "the labels (None: the shipped ones)", "path?")
