@@ -130,6 +130,8 @@ def test_clopper_pearson_and_report(tmp_path, client):
     text = md.read_text()
     assert "Per camera_rate_hz" in text and "| 20 | 2 |" in text and "| 50 | 2 |" in text
     assert page.read_text().count("data:image/png;base64,") == 2
+    # the paper's scene meets the guarantee conditions: one "yes" row with all 4 runs, none "no"
+    assert "Per the controller's guarantee conditions" in text and "| yes | 4 |" in text and "| no |" not in text
     from sourceseek.experiments.sweep_report import headline_rows
 
     (row,) = headline_rows(tmp_path)  # what reproduce's report shows per sweep folder
@@ -194,3 +196,23 @@ def test_run_ids_change_with_the_model_files_and_the_camera_model(tmp_path):
     ids = {t: plan_runs(build_spec({"scenario": {"degrade.preset": t}, "axes": {"start": {"random": 1}}}))[0].run_id
            for t in ("mild", "mild,jpeg=90")}
     assert len(set(ids.values())) == 2
+
+
+def test_rows_carry_the_guarantee_conditions_of_their_scene():
+    """A parameter of the scene known before the run: the paper's scene meets the conditions, a scene with the
+    source straight below an obstacle (in its cone K_1) does not; every row of a random-scenes sweep carries it,
+    and scene draws do violate it (so the report's split is not empty)."""
+    from sourceseek.experiments.sweep_rows import guarantee_columns, params_row
+    from sourceseek.world.scenario import DiscSpec, paper_scenario
+
+    assert guarantee_columns(paper_scenario().to_dict()) == {
+        "scene.guarantee_met": True, "scene.source_beside_every_obstacle": True, "scene.barrier_clear_of_source": True}
+    below = paper_scenario().replace(obstacles=(DiscSpec((50.0, 30.0), 5.0), DiscSpec((90.0, 10.0), 3.0)))
+    g = guarantee_columns(below.to_dict())
+    assert g["scene.guarantee_met"] is False and g["scene.source_beside_every_obstacle"] is False
+    spec = build_spec({"sweep": {"name": "s", "seed": 5, "t_final": 6.0}, "options": {"detector": "noisy"},
+                       "axes": {"scene": {"random": 40, "obstacle_x_px": [30.0, 70.0], "obstacle_y_px": [15.0, 45.0],
+                                          "source_x_px": [75.0, 95.0], "source_y_px": [10.0, 50.0]}}})
+    rows = [params_row(r) for r in plan_runs(spec)]
+    met = [r["scene.guarantee_met"] for r in rows]
+    assert all(isinstance(v, bool) for v in met) and any(met) and not all(met)

@@ -268,6 +268,18 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
         rep.heading(f"Per {_short(k)}")
         rep.table([_short(k), *_HEADER], rows_k)
         summary["by_axis"][k] = {json.dumps(v[0], default=str): group_stats(rs) for v, rs in _groups(rows, [k]).items()}
+    g_key = "scene.guarantee_met"
+    if any(r.get(g_key) is not None for r in rows):
+        by_g = {v[0]: rs for v, rs in _groups([r for r in rows if r.get(g_key) is not None], [g_key]).items()}
+        rep.heading("Per the controller's guarantee conditions")
+        rep.paragraph("Whether the run's scene meets the conditions of the hybrid controller's guarantees "
+                      "(Scenario.guarantee_report: the source centre inside O_1 ∩ O_2 of every obstacle's covering, "
+                      "and no barrier acting at the source). The scenario checks report these but do not enforce "
+                      "them; outcomes outside them are measured, not covered by the theory.")
+        rep.table(["conditions met", *_HEADER],
+                  [_stat_row(["yes" if v else "no"], group_stats(rs)) for v, rs in sorted(by_g.items(),
+                                                                                         key=lambda kv: not kv[0])])
+        summary["by_guarantee"] = {("met" if v else "not_met"): group_stats(rs) for v, rs in by_g.items()}
     if len(keys) >= 2:
         rep.heading("Per group (all combinations)")
         g_rows = []
@@ -287,10 +299,11 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
     fails = [r for r in rows if _outcome(r) != "reached"][:30]
     if fails:
         rep.heading("Runs that did not reach (first 30)")
-        rep.table(["run_id", "outcome", "start (px)", "termination", "min clearance (px)",
+        rep.table(["run_id", "outcome", "start (px)", "termination", "min clearance (px)", "guarantee conditions met",
                    *[_short(k) for k in keys]],
                   [[r["run_id"], _outcome(r), f"({r['start_x_px']:.2f}, {r['start_y_px']:.2f})",
                     r.get("termination", (r.get("error") or "")[:80]), _num(r.get("min_clearance_px")),
+                    {True: "yes", False: "no"}.get(r.get("scene.guarantee_met"), "–"),
                     *[r.get(k) for k in keys]] for r in fails])
     md, page = rep.write(dest)
     atomic_write_json(dest / "summary.json", summary)

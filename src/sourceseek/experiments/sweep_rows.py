@@ -11,7 +11,7 @@ from typing import Any, Mapping
 
 from .sweep_spec import RunSpec
 
-__all__ = ["flatten_summary", "params_row", "execute_one", "limit_threads"]
+__all__ = ["flatten_summary", "params_row", "guarantee_columns", "execute_one", "limit_threads"]
 
 
 def flatten_summary(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -60,10 +60,25 @@ def params_row(run: RunSpec) -> dict[str, Any]:
                 else:
                     row[f"scenario.{name}.{k}"] = v
     row["start_x_px"], row["start_y_px"] = (float(c) for c in run.scenario["robot"]["start"])
+    row.update(guarantee_columns(run.scenario))
     for k in ("fast", "roi", "lockstep", "int8", "vector", "roi_px"):
         if k in run.fast:
             row[f"fast.{k}"] = run.fast[k]
     return row
+
+
+def guarantee_columns(scenario: Mapping[str, Any]) -> dict[str, Any]:
+    """The run's scene against the conditions of the hybrid controller's guarantees
+    (:meth:`~sourceseek.world.scenario.Scenario.guarantee_report`, the cited theorem's assumptions that the
+    scenario checks report but do not enforce), as row columns: ``scene.guarantee_met``,
+    ``scene.source_beside_every_obstacle``, ``scene.barrier_clear_of_source``. A parameter of the scene, known
+    before the run, so the report can split outcomes by it."""
+    from ..world.scenario import Scenario
+
+    gr = Scenario.from_dict(scenario).guarantee_report()
+    return {"scene.guarantee_met": bool(gr["met"]),
+            "scene.source_beside_every_obstacle": bool(gr["source_beside_every_obstacle"]),
+            "scene.barrier_clear_of_source": bool(gr["barrier_clear_of_source"])}
 
 
 def limit_threads() -> None:
