@@ -376,11 +376,11 @@ class DegradedRenderer:
         self._pre_t = self.pre_pad.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._arena = None  # the batch path's work slots (_slots)
         self._track = None  # the bubbles' BubbleTrack (_bubble_list)
+        self._bubble_d = None  # bubble_rgb - pre_pad (_bubble_delta)
         # channel-first copies for the robot's compositing (_paint_weights); G broadcast over channels
         self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
         self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
         self._O_cf = np.ascontiguousarray(self.O.transpose(2, 0, 1))
-        self._cut_index: dict = {}  # (shared with the templates, _streak_templates)
         self._seed_mix = _splitmix(self.seed & _M64)
         self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
         # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
@@ -500,8 +500,8 @@ class DegradedRenderer:
                 stack = np.stack(cut).reshape(len(cut), -1)  # (phases, 4 h w): the batch's gather
                 for a in [T, stack] + cut:
                     a.flags.writeable = False  # shared: read only
-                t = _TEMPLATES[key] = ((T, R), (cut, r0, c0, r1 - r0, c1 - c0), stack, {})
-            self._templates, self._templates_cut, self._cut_stack, self._cut_index = t
+                t = _TEMPLATES[key] = ((T, R), (cut, r0, c0, r1 - r0, c1 - c0), stack)
+            self._templates, self._templates_cut, self._cut_stack = t
         return self._templates
 
     def _cropped_templates(self):
@@ -796,7 +796,7 @@ class DegradedRenderer:
             out = np.ascontiguousarray(out[:, :self.H, :self.W])
         return out
 
-    batch_chunk = 16  # frames a batch works on at once (each needs a pre-sensor frame buffer: Hp x Wp x 3 float32)
+    batch_chunk = 64  # frames a batch works on at once (each needs a pre-sensor frame buffer: Hp x Wp x 3 float32)
 
     def _slots(self, n: int) -> np.ndarray:
         """Work buffers for n frames (n, Hp, Wp, 3) float32, each the padded pre-sensor frame (equal to
@@ -807,6 +807,14 @@ class DegradedRenderer:
             a[:] = self.pre_pad
             self._arena = a
         return a[:n]
+
+    def _bubble_delta(self) -> np.ndarray:
+        """``bubble_rgb - pre_pad`` over the image (float32; built on first use): a bubble's compositing
+        term where the frame is the static layer."""
+        d = self._bubble_d
+        if d is None:
+            d = self._bubble_d = self.bubble_rgb - self.pre_pad[:self.H, :self.W]
+        return d
 
     def _bubble_list(self, frame_index: int) -> list:
         """The visible bubbles' (x, y, radius) at this frame: ``cam.bubbles(frame_index)``'s values
@@ -826,9 +834,9 @@ class DegradedRenderer:
         """:meth:`_patch_bounds` and :meth:`_robot_weights` of several frames at once, ``sel`` a list
         of (slot, pts) with 2..16 samples each: the same float64 cell arithmetic (vectorised), and the
         same float32 sums in the same order (the background layer starts at K, the samples' templates
-        are added in turn, then the patch is scaled by 1/K) as one sequential ``add.reduce`` over a
-        stack (frame, K + 1, 4, h, w) holding each sample's cut template at its place and zeros
-        elsewhere (adding 0 changes no value; numpy reduces a non-innermost axis in order). Returns
+        are added in turn, then the patch is scaled by 1/K): sample k of every frame is added to its
+        frame's accumulator in one fancy-indexed step over the accumulators' template-sized windows,
+        k = 0, 1, ... (the weights are views of a reused buffer: valid until the next call). Returns
         (slot, pts, weights (4, i1 - i0, j1 - j0) or None when the patch is empty, (i0, i1, j0, j1));
         frames whose accumulator would exceed 1,600 px are done by :meth:`_robot_weights`."""
         s = self.cam.scale
@@ -877,19 +885,25 @@ class DegradedRenderer:
         Ha, Wa, Kx = int(ha.max()), int(wa.max()), int(Kk.max())
         plane = 4 * Ha * Wa
         frame = np.repeat(np.arange(n), Kk)
-        k = np.arange(len(frame)) - np.repeat(np.cumsum(Kk) - Kk, Kk)
-        offs = (frame * (Kx + 1) + k + 1) * plane + (J[:, 1] - amin[frame] + r0) * Wa + J[:, 0] - bmin[frame] + c0
-        idx0 = self._cut_index.get((Ha, Wa))
-        if idx0 is None:
-            if len(self._cut_index) > 256:
-                self._cut_index.clear()
-            L, rr, cc = np.meshgrid(np.arange(4), np.arange(th), np.arange(tw), indexing="ij")
-            idx0 = self._cut_index[(Ha, Wa)] = (L * (Ha * Wa) + rr * Wa + cc).reshape(-1)
-        S = _scratch("wS", (n, Kx + 1, 4, Ha, Wa))
-        S.fill(0)
-        S[:, 0, 0] = Kk.astype(np.float32)[:, None, None]
-        S.reshape(-1)[offs[:, None] + idx0] = self._cut_stack[q]
-        acc = np.add.reduce(S, axis=1)  # (n, 4, Ha, Wa)
+        starts = np.cumsum(Kk) - Kk
+        rows = J[:, 1] - amin[frame] + r0  # each sample's cut template at (rows, cols) of its frame's accumulator
+        cols = J[:, 0] - bmin[frame] + c0
+        acc = _scratch("wacc", (n, 4, Ha, Wa))
+        acc.fill(0)
+        acc[:, 0] = Kk.astype(np.float32)[:, None, None]
+        # the (th, tw) windows of the accumulators: sample k of every frame added in one fancy-indexed step
+        # (one window per frame: no element twice in a step), k = 0, 1, ... in turn (the order render() adds)
+        st = acc.strides
+        win = np.lib.stride_tricks.as_strided(acc, (n, Ha - th + 1, Wa - tw + 1, 4, th, tw),
+                                              (st[0], st[2], st[3], st[1], st[2], st[3]), writeable=True)
+        cs = self._cut_stack.reshape(-1, 4, th, tw)
+        for k in range(Kx):
+            sk = starts + k if k == 0 or Kx == int(Kk.min()) else (starts + k)[Kk > k]
+            u = frame[sk]
+            ix = (u, rows[sk], cols[sk])
+            w = win[ix]
+            w += cs[q[sk]]
+            win[ix] = w
         acc *= (1.0 / Kk).astype(np.float32)[:, None, None, None]
         a0 = (amin - R).tolist()
         b0 = (bmin - R).tolist()
@@ -963,7 +977,7 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
     nbh, nbw, Hp = pipe0.nbh, pipe0.nbw, pipe0.Hp
     N = len(out)
     dirty = np.zeros((N, nbh, nbw), bool)
-    boxes: list = []  # per bubble box: (piece, slot, i0, i1, j0, j1), each frame's bubbles in order
+    boxes: list = []  # per bubble box: (piece, slot, i0, i1, j0, j1, over the static layer only), in each frame's order
     boxes_f: list = []  # and its alpha's parameters (x, y, -opacity s, opacity (0.5 + radius s), opacity)
     o2s = [0] * N
     rect_mode: dict = {}  # frames render() noises in place (one rectangle, no JPEG): row-major noise
@@ -996,6 +1010,7 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                     dirty[m, i0 >> 3:(i1 + 7) >> 3, j0 >> 3:(j1 + 7) >> 3] = True
                     nr = 1
                 if bub:
+                    drawn = [] if r is None else [r]
                     for x, y, rad in pipe._bubble_list(k):  # DegradedRenderer._bubble_boxes
                         rr = rad + inv_s
                         j0 = max(0, int(math.floor((x - rr) * s)))
@@ -1004,7 +1019,11 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                         i1 = min(H, int(math.ceil((y + rr) * s)) + 1)
                         if j0 < j1 and i0 < i1:
                             dirty[m, i0 >> 3:(i1 + 7) >> 3, j0 >> 3:(j1 + 7) >> 3] = True
-                            boxes.append((pi, t, i0, i1, j0, j1))
+                            # over the static layer only (no robot, no earlier bubble there): rgb - f is
+                            # the precomputed bubble_rgb - pre_pad
+                            clear = all(i0 >= b1 or i1 <= b0 or j0 >= c1 or j1 <= c0 for b0, b1, c0, c1 in drawn)
+                            drawn.append((i0, i1, j0, j1))
+                            boxes.append((pi, t, i0, i1, j0, j1, clear))
                             boxes_f.append((x, y, -op * s, op * (0.5 + rad * s), op))
                             nr += 1
                             r = (i0, i1, j0, j1)
@@ -1049,7 +1068,7 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                 if r is not None:
                     i0, i1, j0, j1 = r
                     slots[t, i0:i1, j0:j1] = pre[i0:i1, j0:j1]
-        for pi, t, i0, i1, j0, j1 in boxes:  # and where the bubbles were
+        for pi, t, i0, i1, j0, j1, _ in boxes:  # and where the bubbles were
             pipe, slots, _ = pre_rects[pi]
             slots[t, i0:i1, j0:j1] = pipe.pre_pad[i0:i1, j0:j1]
     except BaseException:
@@ -1179,11 +1198,15 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list) -> None:
     a[..., 1] = d
     a[..., 2] = d
     t = _scratch("bt", (hm, wm, 3))
-    for k, (pi, m, i0, i1, j0, j1) in enumerate(boxes):
+    for k, (pi, m, i0, i1, j0, j1, clear) in enumerate(boxes):
         pipe, slots, _ = painted[pi]
         f = slots[m, i0:i1, j0:j1]
-        tt = np.subtract(pipe.bubble_rgb[i0:i1, j0:j1], f, out=t[:i1 - i0, :j1 - j0])
-        tt *= a[k, :i1 - i0, :j1 - j0]
+        tt = t[:i1 - i0, :j1 - j0]
+        if clear:  # f is pre_pad here: rgb - f is bubble_rgb - pre_pad, the same float32 difference
+            np.multiply(pipe._bubble_delta()[i0:i1, j0:j1], a[k, :i1 - i0, :j1 - j0], out=tt)
+        else:
+            np.subtract(pipe.bubble_rgb[i0:i1, j0:j1], f, out=tt)
+            tt *= a[k, :i1 - i0, :j1 - j0]
         f += tt
 
 
@@ -1222,4 +1245,4 @@ def render_requests(pipes_items) -> list:
     return result
 
 
-CHUNK_FRAMES = 32  # frames of several renderers rendered together by render_requests
+CHUNK_FRAMES = 128  # frames of several renderers rendered together by render_requests
