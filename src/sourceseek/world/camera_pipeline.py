@@ -377,6 +377,8 @@ class DegradedRenderer:
         self._arena = None  # the batch path's work slots (_slots)
         self._track = None  # the bubbles' BubbleTrack (_bubble_list)
         self._bubble_d = None  # bubble_rgb - pre_pad (_bubble_delta)
+        self._bubble_rp = None  # bubble_rgb padded (_bubble_rgb_pad)
+        self._win_xy = None  # padded-frame coordinates (_window_coords)
         # channel-first copies for the robot's compositing (_paint_weights); G broadcast over channels
         self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
         self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
@@ -809,12 +811,34 @@ class DegradedRenderer:
         return a[:n]
 
     def _bubble_delta(self) -> np.ndarray:
-        """``bubble_rgb - pre_pad`` over the image (float32; built on first use): a bubble's compositing
-        term where the frame is the static layer."""
+        """``bubble_rgb - pre_pad`` (float32, (Hp, Wp, 3), 0 beyond the image; built on first use): a bubble's
+        compositing term where the frame is the static layer."""
         d = self._bubble_d
         if d is None:
-            d = self._bubble_d = self.bubble_rgb - self.pre_pad[:self.H, :self.W]
+            d = self._bubble_d = np.zeros((self.Hp, self.Wp, 3), np.float32)
+            np.subtract(self.bubble_rgb, self.pre_pad[:self.H, :self.W], out=d[:self.H, :self.W])
         return d
+
+    def _bubble_rgb_pad(self) -> np.ndarray:
+        """``bubble_rgb`` padded to (Hp, Wp, 3) (0 beyond the image, where no bubble is composited)."""
+        r = self._bubble_rp
+        if r is None:
+            r = self._bubble_rp = np.zeros((self.Hp, self.Wp, 3), np.float32)
+            r[:self.H, :self.W] = self.bubble_rgb
+        return r
+
+    def _window_coords(self):
+        """Pixel-centre coordinates (map px, float32, ``_xe`` / ``_ye``'s values) of the padded frame's
+        columns and rows, a far sentinel beyond the image (a bubble's alpha there is 0)."""
+        c = self._win_xy
+        if c is None:
+            s = self.cam.scale
+            x = (np.arange(self.Wp) + 0.5).astype(np.float32) / np.float32(s)
+            y = (np.arange(self.Hp) + 0.5).astype(np.float32) / np.float32(s)
+            x[self.W:] = np.float32(1e9)
+            y[self.H:] = np.float32(1e9)
+            c = self._win_xy = (x, y)
+        return c
 
     def _bubble_list(self, frame_index: int) -> list:
         """The visible bubbles' (x, y, radius) at this frame: ``cam.bubbles(frame_index)``'s values
@@ -1011,6 +1035,7 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                     nr = 1
                 if bub:
                     drawn = [] if r is None else [r]
+                    nb = 0  # the box's place among the frame's bubbles (its layer)
                     for x, y, rad in pipe._bubble_list(k):  # DegradedRenderer._bubble_boxes
                         rr = rad + inv_s
                         j0 = max(0, int(math.floor((x - rr) * s)))
@@ -1023,7 +1048,8 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                             # the precomputed bubble_rgb - pre_pad
                             clear = all(i0 >= b1 or i1 <= b0 or j0 >= c1 or j1 <= c0 for b0, b1, c0, c1 in drawn)
                             drawn.append((i0, i1, j0, j1))
-                            boxes.append((pi, t, i0, i1, j0, j1, clear))
+                            boxes.append((pi, t, i0, i1, j0, j1, clear, nb))
+                            nb += 1
                             boxes_f.append((x, y, -op * s, op * (0.5 + rad * s), op))
                             nr += 1
                             r = (i0, i1, j0, j1)
@@ -1041,7 +1067,7 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                 o[:] = pipe.pool[0].reshape(Hp, pipe.Wp, 3)
             m0 += n
         if boxes:
-            _composite_bubbles(painted, boxes, boxes_f)
+            bw, bw_ix = _composite_bubbles(painted, boxes, boxes_f)
         bm, bi, bj = np.nonzero(dirty)
         G = len(bm)
         f = None
@@ -1068,9 +1094,13 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                 if r is not None:
                     i0, i1, j0, j1 = r
                     slots[t, i0:i1, j0:j1] = pre[i0:i1, j0:j1]
-        for pi, t, i0, i1, j0, j1, _ in boxes:  # and where the bubbles were
-            pipe, slots, _ = pre_rects[pi]
-            slots[t, i0:i1, j0:j1] = pipe.pre_pad[i0:i1, j0:j1]
+        if boxes and len(pre_rects) == 1:  # and where the bubbles were: the windows, all in one call
+            pipe, slots, _ = pre_rects[0]
+            _box_windows(slots, bw)[bw_ix] = _box_windows(pipe.pre_pad[None], bw)[(0,) + bw_ix[1:]]
+        else:
+            for pi, t, i0, i1, j0, j1, _, _ in boxes:
+                pipe, slots, _ = pre_rects[pi]
+                slots[t, i0:i1, j0:j1] = pipe.pre_pad[i0:i1, j0:j1]
     except BaseException:
         for pipe, _, _ in painted:
             pipe._arena = None  # a half-painted chunk: rebuild the slots next time
@@ -1166,20 +1196,44 @@ def _chunk_robot(painted: list, pieces: list) -> None:
             rects[t] = None if w is None else pipe._paint_weights(slots[t], w, *b)
 
 
-def _composite_bubbles(painted: list, boxes: list, boxes_f: list) -> None:
-    """Composite the chunk's bubbles into the work slots (:func:`_render_chunk`), each frame's in turn:
-    the alphas of all boxes in one batch over their common size (:meth:`DegradedRenderer._bubble_alphas`'
-    arithmetic), then per box ``t = rgb - f; t *= alpha; f += t`` (as render() does)."""
+def _box_windows(a: np.ndarray, hw: tuple) -> np.ndarray:
+    """The (h, w) windows of ``a`` (n, Hp, Wp, 3) as a writeable view (n, Hp - h + 1, Wp - w + 1, h, w, 3):
+    element [m, i, j] is ``a[m, i:i + h, j:j + w]``."""
+    h, w = hw
+    n, Hp, Wp, c = a.shape
+    st = a.strides
+    return np.lib.stride_tricks.as_strided(a, (n, Hp - h + 1, Wp - w + 1, h, w, c),
+                                           (st[0], st[1], st[2], st[1], st[2], st[3]), writeable=a.flags.writeable)
+
+
+def _composite_bubbles(painted: list, boxes: list, boxes_f: list):
+    """Composite the chunk's bubbles into the work slots (:func:`_render_chunk`), each frame's in turn, as
+    render() does: ``t = rgb - f; t *= alpha; f += t`` per pixel and channel (where the slot is the static
+    layer, ``t = (bubble_rgb - pre_pad) * alpha``, the same floats), the alphas of all boxes in one batch
+    over their common size (:meth:`DegradedRenderer._bubble_alphas`' arithmetic).
+
+    With one renderer in the chunk the boxes are composited in windows of that common size (the box's
+    origin, moved in where the window would leave the slot), one call per step for all frames' first
+    bubbles, then for their second, ...: a window's pixels outside its box get alpha 0 (they lie more than
+    the radius + 1.5 render px from the centre, and the coordinates beyond the image are far away), so f
+    there is rewritten unchanged, and within one step the windows are in different slots. Returns the
+    windows' size and index (for the slots' restore), or (None, None) box by box."""
     pipe0 = painted[0][0]
     s = pipe0.cam.scale
     hm = max(b[3] - b[2] for b in boxes)
     wm = max(b[5] - b[4] for b in boxes)
-    xe, ye = pipe0._xe, pipe0._ye
-    if wm > len(xe) - pipe0.W or hm > len(ye) - pipe0.H:  # (a bubble larger than planned for)
-        xe = pipe0._xe = (np.arange(pipe0.W + wm) + 0.5).astype(np.float32) / np.float32(s)
-        ye = pipe0._ye = (np.arange(pipe0.H + hm) + 0.5).astype(np.float32) / np.float32(s)
-    org = np.array([(b[4], b[2]) for b in boxes], np.intp)
     n = len(boxes)
+    windows = len(painted) == 1
+    if windows:
+        Hp, Wp = pipe0.Hp, pipe0.Wp
+        org = np.array([(min(b[4], Wp - wm), min(b[2], Hp - hm)) for b in boxes], np.intp)
+        xe, ye = pipe0._window_coords()
+    else:
+        xe, ye = pipe0._xe, pipe0._ye
+        if wm > len(xe) - pipe0.W or hm > len(ye) - pipe0.H:  # (a bubble larger than planned for)
+            xe = pipe0._xe = (np.arange(pipe0.W + wm) + 0.5).astype(np.float32) / np.float32(s)
+            ye = pipe0._ye = (np.arange(pipe0.H + hm) + 0.5).astype(np.float32) / np.float32(s)
+        org = np.array([(b[4], b[2]) for b in boxes], np.intp)
     xs = xe.take(org[:, :1] + _AR[:wm], out=_scratch("bx", (n, wm)), mode="clip")
     ys = ye.take(org[:, 1:] + _AR[:hm], out=_scratch("by", (n, hm)), mode="clip")
     par = np.array(boxes_f, np.float32).T
@@ -1197,8 +1251,32 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list) -> None:
     a[..., 0] = d
     a[..., 1] = d
     a[..., 2] = d
+    if windows:
+        pipe, slots, _ = painted[0]
+        F = _box_windows(slots, (hm, wm))
+        Dv = _box_windows(pipe._bubble_delta()[None], (hm, wm))[0]
+        Rv = _box_windows(pipe._bubble_rgb_pad()[None], (hm, wm))[0]
+        bm = np.array([b[1] for b in boxes], np.intp)
+        lay = np.array([b[7] for b in boxes], np.intp)
+        clear = np.array([b[6] for b in boxes], bool)
+        for L in range(int(lay.max()) + 1):
+            for cl in (True, False):
+                sel = np.flatnonzero((lay == L) & (clear == cl))
+                if not len(sel):
+                    continue
+                wi, wj, ms = org[sel, 1], org[sel, 0], bm[sel]
+                fw = F[ms, wi, wj]
+                if cl:  # f is pre_pad in the box: rgb - f is bubble_rgb - pre_pad
+                    t = Dv[wi, wj]
+                else:
+                    t = Rv[wi, wj]
+                    t -= fw
+                t *= a[sel]
+                fw += t
+                F[ms, wi, wj] = fw
+        return (hm, wm), (bm, org[:, 1], org[:, 0])
     t = _scratch("bt", (hm, wm, 3))
-    for k, (pi, m, i0, i1, j0, j1, clear) in enumerate(boxes):
+    for k, (pi, m, i0, i1, j0, j1, clear, _) in enumerate(boxes):
         pipe, slots, _ = painted[pi]
         f = slots[m, i0:i1, j0:j1]
         tt = t[:i1 - i0, :j1 - j0]
@@ -1208,6 +1286,7 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list) -> None:
             np.subtract(pipe.bubble_rgb[i0:i1, j0:j1], f, out=tt)
             tt *= a[k, :i1 - i0, :j1 - j0]
         f += tt
+    return None, None
 
 
 def render_requests(pipes_items) -> list:
