@@ -377,6 +377,10 @@ def train_cmd(
     px_per_ms: Optional[float] = typer.Option(None, "--px-per-ms", help="eca only: what one millisecond of extra "
                                               "computation is worth in px of position error (default 0.016: the "
                                               "paper's Table 1 trade between RT-DETR and YOLOv10)"),
+    extra_ms: Optional[float] = typer.Option(None, "--extra-ms", help="eca only: RT-DETR's extra time per frame "
+                                             "over YOLOv10 (ms) for the labels' margin (default: measured while "
+                                             "labelling, wall clock, which a loaded machine inflates; pin it to an "
+                                             "idle measurement, e.g. benchmarks/bench_detectors.py)"),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
     from sourceseek.errors import ConfigError
@@ -394,10 +398,11 @@ def train_cmd(
                                   f"leave it out (it applies to {'yolo and rtdetr' if col else 'eca'} only)")
             if value is not None:
                 fields[name] = value
-        rule_fields = {k: v for k, v in (("expected_over", labels), ("px_per_ms", px_per_ms)) if v is not None}
+        rule_fields = {k: v for k, v in (("expected_over", labels), ("px_per_ms", px_per_ms), ("extra_ms", extra_ms))
+                       if v is not None}
         if rule_fields:
             if kind != "eca":
-                flag = "--labels" if labels is not None else "--px-per-ms"
+                flag = "--labels" if labels is not None else "--px-per-ms" if px_per_ms is not None else "--extra-ms"
                 raise ConfigError(flag, f"is not an option of `sourceseek train {kind}`", "leave it out "
                                   "(it applies to eca only)")
             from sourceseek.perception.eca_training import OracleRule
@@ -484,6 +489,9 @@ def calibrate_cmd(
                              "labelled with the scene thresholds (a few minutes; resumes from DIR/eca_training)"),
     eca_frames: int = typer.Option(4000, "--eca-frames", help="scene mode: frames the scene ECA is trained on "
                                    "(a quarter held out)"),
+    eca_extra_ms: Optional[float] = typer.Option(None, "--eca-extra-ms", help="scene mode: RT-DETR's extra ms per "
+                                                 "frame for the scene ECA's labels (default: measured while "
+                                                 "labelling; a loaded machine inflates it)"),
 ) -> None:
     """Calibrate the detectors' score thresholds: on robot-free frames (stored beside the models), or for your
     own scene (--background FILE --out DIR) on labelled robot frames of it."""
@@ -517,7 +525,8 @@ def calibrate_cmd(
                 _fail(ValueError(f"--eca-frames: {eca_frames} is too few to train and hold out frames. Fix: e.g. "
                                  f"4000 (the default), or --no-eca"))
             try:
-                m = train_scene_eca(out, backgrounds=background, n_frames=eca_frames, seed=seed, log=_say)
+                m = train_scene_eca(out, backgrounds=background, n_frames=eca_frames, seed=seed, log=_say,
+                                    extra_ms=eca_extra_ms)
             except (ValueError, FileNotFoundError) as exc:
                 _fail(exc)
             dv = m.get("degraded_val") or {}

@@ -91,7 +91,9 @@ def test_scene_calibration_writes_a_models_folder_the_estimators_load(tmp_path):
     from sourceseek.perception.eca import default_eca_path, load_eca
 
     shipped_sha = model_sha256(default_eca_path())
-    m = train_scene_eca(tmp_path / "scene", backgrounds=["grassland"], n_frames=40, epochs=1)
+    m = train_scene_eca(tmp_path / "scene", backgrounds=["grassland"], n_frames=40, epochs=1, extra_ms=5.0)
+    assert m["extra_ms_source"] == "given" and m["rule"]["extra_ms"] == 5.0  # pinned, not measured
+    assert "5.00 ms, given" in (tmp_path / "scene" / "eca.md").read_text()
     assert model_sha256(default_eca_path()) == shipped_sha
     eca_file = tmp_path / "scene" / "eca.onnx"
     assert model_sha256(eca_file) != shipped_sha

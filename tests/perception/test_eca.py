@@ -229,6 +229,9 @@ def test_smoke_train_export_load_resume(tmp_path):
     # measured while labelling: RT-DETR's extra median ms, 0 when timing noise makes it look faster
     diff = m["ms_median"]["rtdetr"] - m["ms_median"]["yolo"]
     assert m["rule"]["extra_ms"] == pytest.approx(max(0.0, diff))
+    # the load it was measured at is recorded and in the card (a busy machine inflates the margin)
+    assert m["extra_ms_source"] == "measured" and len(m["labelling_loadavg"]) == 2
+    assert "measured while labelling (wall clock) at a 1-minute load average" in res.card_path.read_text()
     z = np.load(tmp_path / "frames.npz")
     from sourceseek.perception.regimes import DEGRADATIONS
 
@@ -328,4 +331,9 @@ def test_cli_label_rule_options_are_checked(tmp_path):
     assert r.exit_code != 0 and "expected_over" in r.output and "condition" in r.output
     r = CliRunner().invoke(app, ["train", "eca", "--out", str(tmp_path / "e"), "--px-per-ms", "-1"])
     assert r.exit_code != 0 and "px_per_ms" in r.output
+    r = CliRunner().invoke(app, ["train", "eca", "--out", str(tmp_path / "e"), "--extra-ms", "-2"])
+    assert r.exit_code != 0 and "extra_ms" in r.output
+    r = CliRunner().invoke(app, ["train", "rtdetr", "--data", str(tmp_path), "--out", str(tmp_path / "y"),
+                                 "--extra-ms", "5"])
+    assert r.exit_code != 0 and "--extra-ms" in r.output and "eca only" in r.output
     assert not (tmp_path / "e").exists()  # checked before the output folder is claimed

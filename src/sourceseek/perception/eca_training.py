@@ -564,16 +564,18 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
             log(f"resume: detector estimates from {labels_path}")
     if lab is None:
         with _progress_bar(progress) as bar:
-            lab = {"detectors": np.array(json.dumps(det_ids))}
+            lab = {"detectors": np.array(json.dumps(det_ids)), "loadavg_before": np.array(_loadavg())}
             for name in ECA_CLASSES:
                 task = bar.add_task(f"labels: run {name}", total=n)
                 lab[f"est_{name}"], lab[f"ms_{name}"] = detector_positions(
                     name, data.frames, models_dir=models_dir, threads=threads, with_ms=True,
                     progress=lambda k, t=task: bar.update(t, advance=k))
+            lab["loadavg_after"] = np.array(_loadavg())
         atomic_save_npz(labels_path, **lab)
     err_y = position_errors_px(lab["est_yolo"], data.positions_px)
     err_r = position_errors_px(lab["est_rtdetr"], data.positions_px)
     ms_y, ms_r = np.asarray(lab["ms_yolo"], float), np.asarray(lab["ms_rtdetr"], float)
+    extra_ms_source = "given" if rule.extra_ms is not None else "measured"
     if rule.extra_ms is None:
         # RT-DETR's extra time; timing noise on a loaded machine (or a faster RT-DETR) can make the difference of
         # the medians negative: then RT-DETR costs nothing extra and the margin is 0
@@ -702,6 +704,9 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
         "oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),
         "oracle_rtdetr_share_train": float(labels[train_idx].mean()),
         "ms_median": {"yolo": float(np.median(ms_y)), "rtdetr": float(np.median(ms_r))},
+        "extra_ms_source": extra_ms_source, "cpu_count": os.cpu_count(),
+        "labelling_loadavg": [float(np.asarray(lab[k]).ravel()[0]) for k in ("loadavg_before", "loadavg_after")
+                              if k in lab],
         "class_weight_rtdetr": w1, "threshold": thr, "threshold_rule": threshold if threshold == "auto" else "fixed",
         "threshold_sweep": sweep, "epochs_done": len(history), "steps": steps_done,
         "history": history, "arch": arch.to_dict(), "params": arch.count_params(), "macs": arch.count_macs(),
@@ -865,6 +870,27 @@ def _input_line(a: Mapping[str, Any]) -> str:
             + f" inside the graph: the convolutions see {hc} x {wc}")
 
 
+def _loadavg() -> float:
+    """The 1-minute load average (nan where the platform has none)."""
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return float("nan")
+
+
+def _timing_lines(metrics: Mapping[str, Any]) -> list[str]:
+    la, cores = metrics.get("labelling_loadavg") or [], metrics.get("cpu_count") or 0
+    if metrics.get("extra_ms_source") == "given":
+        return [f"- RT-DETR's extra time in the margin: {metrics['rule']['extra_ms']:.2f} ms, given (--extra-ms)"]
+    if not la:
+        return []
+    busy = cores and max(la) > 0.75 * cores
+    return [f"- RT-DETR's extra time in the margin: measured while labelling (wall clock) at a 1-minute load average "
+            f"of {' -> '.join(f'{v:.1f}' for v in la)} on {cores} cores"
+            + ("; **the machine was busy, which inflates the measured time and so the margin: pin it with "
+               "`--extra-ms` (e.g. from benchmarks/bench_detectors.py on an idle machine)**" if busy else "")]
+
+
 def _label_check_lines(c: Mapping[str, Any] | None) -> list[str]:
     if not c:
         return []
@@ -916,6 +942,7 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         "and the rendered robot position",
         f"- detectors used: {metrics['detectors']}",
         *_condition_lines(metrics.get("conditions") or []),
+        *_timing_lines(metrics),
         *_label_check_lines(metrics.get("label_check")),
         "",
         "## Data",
