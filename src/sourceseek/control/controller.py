@@ -280,57 +280,19 @@ class ExtremumSeeker:
             from .multi import build_multi_batch
 
             return build_multi_batch(self)
-        p = self.params
-        stats = SeekerStats()
-        sampled = measurement is not None and not measurement.continuous
-        moving = (not sampled) or measurement.dead_reckoning
-        if sampled:
-            gc, gs, exact_odometry = odometry_gain(measurement)
-        if per_copy_stats is not None:
-            stats.v_saturated = np.zeros(int(per_copy_stats), dtype=np.int64)
+        (stats, count, sampled, moving, gc, gs, exact_odometry, aw, g, omega, chi, lam, rho, gain, floor, vmax, L, fb,
+         fld, quad, fcx, fcy, fsc, hybrid, cov, x0, y0, r) = _batch_constants(self, measurement, per_copy_stats)
 
-        def count(mask, rows=None):
-            """Add the saturations flagged by ``mask`` (over ``rows``, or all rows)."""
-            if per_copy_stats is None:
-                stats.v_saturated += int(np.count_nonzero(mask))
-            elif rows is None:
-                stats.v_saturated += mask
-            else:
-                np.add.at(stats.v_saturated, rows[mask], 1)
-        a, k, omega, chi, lam = p.a, p.k, p.omega, p.chi, p.lam
-        aw, g = a * omega, 2.0 * k / a
-        rho, gain, floor, vmax = p.rho_b, p.barrier_gain, p.v_floor, p.v_max
-        L = max(1.0, rho)
-        fb = p.flow_below
-        fld = self.field
-        quad = isinstance(fld, QuadraticField)
-        if quad:
-            fcx, fcy = fld.center
-            fsc = float(fld.scale)
-        hybrid = self.hybrid
-        cov = self.covering
-        x0, y0 = cov.center
-        r = cov.radius
+        # Rows of a (2, n) array are (x, y): positions, dither vectors and RK4 slopes go through numpy as one array
+        # each (half the calls per step); every element sees the same float operations as the scalar x / y code.
+        ctr = np.array([[x0], [y0]])
+        fctr = np.array([[fcx], [fcy]]) if quad else None
+        arow = np.array([[aw], [-aw]])  # a omega R mu = (aw mu2, -aw mu1): arow * (mu2, mu1)
+        umax = np.maximum.reduce
 
-        def sqd(S, X, Y):
-            """Squared distance to the forbidden set; S = +1 (q=1) / -1 (q=2), scalar or array."""
-            if not hybrid:
-                return cov.sqdist_to_diamond(X, Y)
-            return sqdist_to_cone(X - x0, Y - y0, S, r)
-
-        def Vb(S, X, Y, counted=True):
-            s = sqd(S, X, Y)
-            if quad:
-                c = X - fcx
-                c *= c
-                ey = Y - fcy
-                ey *= ey
-                c += ey
-                if fsc != 1.0:
-                    c *= fsc
-                c += floor
-            else:
-                c = fld.cost(X, Y) + floor
+        def barrier_part(s, c, counted=True):
+            """V from the squared distances ``s`` and the field cost ``c`` (floor included; modified in place):
+            the barrier near a forbidden set, the saturations at v_max (counted if ``counted``)."""
             act = np.flatnonzero(s < rho)
             if act.size:  # barrier and saturation only on the (few) copies near a forbidden set
                 sa = s[act]
@@ -347,100 +309,148 @@ class ExtremumSeeker:
                     count(out >= vmax, act)
                 np.minimum(out, vmax, out=out)
                 c[act] = out
-            if c.max() > vmax:  # far-field saturation (not reached on the map with the shipped fields)
+            if umax(c) > vmax:  # far-field saturation (not reached on the map with the shipped fields)
                 sat = c > vmax
                 if counted:
                     count(sat)
                 c[sat] = vmax
             return c
 
-        rot_cache: dict[float, tuple[float, float, float, float]] = {}
+        def cost(P):
+            """The field cost plus the floor at positions P (2, n)."""
+            if not quad:
+                return fld.cost(P[0], P[1]) + floor
+            d = P - fctr
+            d *= d
+            c = d[0] + d[1]
+            if fsc != 1.0:
+                c *= fsc
+            c += floor
+            return c
+
+        def sqd(S, P):
+            """Squared distance to the forbidden set at P (2, n); S = +1 (q=1) / -1 (q=2), scalar or (n,)."""
+            if not hybrid:
+                return cov.sqdist_to_diamond(P[0], P[1])
+            d = P - ctr
+            dx, dy = d[0], d[1]
+            dy *= S  # sqdist_to_cone's arithmetic, both edge violations in one (2, n) array
+            dy += r
+            w = np.empty_like(d)
+            np.add(dy, dx, out=w[0])
+            np.subtract(dy, dx, out=w[1])
+            np.minimum(w, 0.0, out=w)
+            w *= w
+            u = w[0] + w[1]
+            u *= 0.5
+            return u
+
+        def Vb(S, P, counted=True):
+            s = sqd(S, P)
+            c = cost(P)
+            if (s < rho).any() or umax(c) > vmax:
+                return barrier_part(s, c, counted)
+            return c
+
+        rot_cache: dict[float, tuple] = {}
 
         def flow_step(Xs, t, j, h, aux=None):
-            px, py, m1, m2, Q = Xs[:, 0], Xs[:, 1], Xs[:, 2], Xs[:, 3], Xs[:, 4]
-            if sampled:  # u at p_hat: the stages move p_hat (dead reckoning) or hold it (ZOH)
-                px, py = Xs[:, 5], Xs[:, 6]
+            XT = Xs.T  # (n_state, n) views: rows are state entries
+            M, Q = XT[2:4], XT[4]
+            P = XT[5:7] if sampled else XT[0:2]  # u at p_hat: the stages move p_hat (dead reckoning) or hold it (ZOH)
             rc = rot_cache.get(h)
             if rc is None:
-                rc = rot_cache[h] = (math.cos(0.5 * omega * h), math.sin(0.5 * omega * h),
-                                     math.cos(omega * h), math.sin(omega * h))
-            ch, sh, cf, sf = rc
+                ch_, sh_ = math.cos(0.5 * omega * h), math.sin(0.5 * omega * h)
+                cf_, sf_ = math.cos(omega * h), math.sin(omega * h)
+                rc = rot_cache[h] = (ch_, np.array([[sh_], [-sh_]]), cf_, np.array([[sf_], [-sf_]]))
+            ch, shv, cf, sfv = rc
             S = 3.0 - 2.0 * Q if hybrid else 1.0
-            n1 = m1 * ch + m2 * sh
-            n2 = m2 * ch - m1 * sh
-            f1 = m1 * cf + m2 * sf
-            f2 = m2 * cf - m1 * sf
+            Mr = M[::-1]
+            N = M * ch  # (n1, n2) = (m1 ch + m2 sh, m2 ch - m1 sh)
+            N += Mr * shv
+            F = M * cf
+            F += Mr * sfv
             hh = 0.5 * h
             out = np.empty(Xs.shape, order="F")
-            ax, ay = out[:, 0], out[:, 1]  # accumulate k1 + 2 k2 + 2 k3 + k4 in place
+            OT = out.T
+            A = OT[0:2]  # accumulate k1 + 2 k2 + 2 k3 + k4 in place
 
             held = []
 
-            def stage(qx, qy, e1, e2, v0=None):
+            def stage(Pq, E, AE, v0=None):
                 if held:  # ZOH: V at the held estimate for every stage
                     gv = held[0]
                 elif v0 is None:
-                    gv = Vb(S, qx, qy)
+                    gv = Vb(S, Pq)
                     gv *= g
                 else:  # V_q at the step's start, from the sets
-                    if v0.max() >= vmax:
+                    if umax(v0) >= vmax:
                         count(v0 >= vmax)
                     gv = v0 * g
                 if not moving and not held:
                     held.append(gv)
-                kx = e1 * gv
-                np.subtract(aw * e2, kx, out=kx)
-                ky = e2 * gv
-                ky += aw * e1
-                np.negative(ky, out=ky)
-                return kx, ky
+                K = E * gv  # (kx, ky) = (aw e2 - e1 gv, -aw e1 - e2 gv)
+                np.subtract(AE, K, out=K)
+                return K
 
-            kx, ky = stage(px, py, m1, m2, aux)
-            ax[:] = kx
-            ay[:] = ky
-            kx, ky = stage(px + hh * kx, py + hh * ky, n1, n2)
-            ax += 2.0 * kx
-            ay += 2.0 * ky
-            kx, ky = stage(px + hh * kx, py + hh * ky, n1, n2)
-            ax += 2.0 * kx
-            ay += 2.0 * ky
-            kx, ky = stage(px + h * kx, py + h * ky, f1, f2)
-            ax += kx
-            ay += ky
-            ax *= h / 6.0
-            ay *= h / 6.0
+            K = stage(P, M, arow * Mr, aux)
+            A[...] = K
+            AN = arow * N[::-1]
+            K = stage(P + hh * K if moving else None, N, AN)
+            A += 2.0 * K
+            K = stage(P + hh * K if moving else None, N, AN)
+            A += 2.0 * K
+            K = stage(P + h * K if moving else None, F, arow * F[::-1])
+            A += K
+            A *= h / 6.0
             if sampled:
-                dx, dy = ax.copy(), ay.copy()
                 if not moving:
-                    out[:, 5], out[:, 6] = px, py
+                    OT[5:7] = P
                 elif exact_odometry:
-                    out[:, 5], out[:, 6] = px + dx, py + dy
+                    np.add(P, A, out=OT[5:7])
                 else:
-                    out[:, 5], out[:, 6] = px + (gc * dx - gs * dy), py + (gs * dx + gc * dy)
-                ax += Xs[:, 0]
-                ay += Xs[:, 1]
+                    dx, dy = A[0], A[1]
+                    OT[5] = P[0] + (gc * dx - gs * dy)
+                    OT[6] = P[1] + (gs * dx + gc * dy)
+                A += XT[0:2]
             else:
-                ax += px
-                ay += py
-            out[:, 2] = f1
-            out[:, 3] = f2
-            out[:, 4] = Q
+                A += P
+            OT[2:4] = F
+            OT[4] = Q
             return out
+
+        sgn = np.array([[1.0], [-1.0]])
 
         def sets(Xs, t, j):
             n = Xs.shape[0]
             if not hybrid:
                 return np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
-            px, py, Q = (Xs[:, 5], Xs[:, 6], Xs[:, 4]) if sampled else (Xs[:, 0], Xs[:, 1], Xs[:, 4])
+            XT = Xs.T
+            P, Q = (XT[5:7] if sampled else XT[0:2]), XT[4]
+            # both modes' distances at once (rows: q = 1, q = 2), the field cost once (it has no mode)
+            d = P - ctr
+            dx = d[0]
+            dy = d[1] * sgn
+            dy += r
+            w = np.empty((4, n))
+            np.add(dy, dx, out=w[:2])
+            np.subtract(dy, dx, out=w[2:])
+            np.minimum(w, 0.0, out=w)
+            w *= w
+            s = w[:2] + w[2:]
+            s *= 0.5
+            c = cost(P)
+            if (s < rho).any() or umax(c) > vmax:
+                v1 = barrier_part(s[0], c.copy(), False)
+                v2 = barrier_part(s[1], c, False)
+            else:
+                v1 = v2 = c
             two = Q != 1.0
             if two.any():
-                v1 = Vb(1.0, px, py, False)
-                v2 = Vb(-1.0, px, py, False)
                 vq = np.where(two, v2, v1)
                 vo = np.where(two, v1, v2)
             else:
-                vq = Vb(1.0, px, py, False)
-                vo = Vb(-1.0, px, py, False)
+                vq, vo = v1, v2
             C = vq <= chi * vo
             D = vq >= (chi - lam) * vo
             if fb > 0:
@@ -459,6 +469,38 @@ class ExtremumSeeker:
                             state_names=names, name=type(self).__name__ + "[batch]")
         return SeekerHDS(system=sys_, stats=stats, seeker=self, measurement=measurement if sampled else None,
                          state_names=names, batched=True)
+
+
+def _batch_constants(seeker: "ExtremumSeeker", measurement: Measurement | None, per_copy_stats: int | None):
+    """What :meth:`ExtremumSeeker.build_batch` (one obstacle) computes before its closures: the parameters, the
+    saturation counter ``count(mask, rows=None)`` and its stats, the measurement's mode and odometry, as one tuple
+    (stats, count, sampled, moving, gc, gs, exact_odometry, aw, g, omega, chi, lam, rho, gain, floor, vmax, L, fb,
+    field, quad, fcx, fcy, fsc, hybrid, covering, x0, y0, r)."""
+    p = seeker.params
+    stats = SeekerStats()
+    sampled = measurement is not None and not measurement.continuous
+    moving = (not sampled) or measurement.dead_reckoning
+    gc, gs, exact_odometry = odometry_gain(measurement) if sampled else (1.0, 0.0, True)
+    if per_copy_stats is not None:
+        stats.v_saturated = np.zeros(int(per_copy_stats), dtype=np.int64)
+
+    def count(mask, rows=None):
+        """Add the saturations flagged by ``mask`` (over ``rows``, or all rows)."""
+        if per_copy_stats is None:
+            stats.v_saturated += int(np.count_nonzero(mask))
+        elif rows is None:
+            stats.v_saturated += mask
+        else:
+            np.add.at(stats.v_saturated, rows[mask], 1)
+
+    fld = seeker.field
+    quad = isinstance(fld, QuadraticField)
+    fcx, fcy = fld.center if quad else (None, None)
+    cov = seeker.covering
+    fsc = float(fld.scale) if quad else None
+    return (stats, count, sampled, moving, gc, gs, exact_odometry, p.a * p.omega, 2.0 * p.k / p.a, p.omega, p.chi,
+            p.lam, p.rho_b, p.barrier_gain, p.v_floor, p.v_max, max(1.0, p.rho_b), p.flow_below, fld, quad, fcx, fcy,
+            fsc, seeker.hybrid, cov, cov.center[0], cov.center[1], cov.radius)
 
 
 class HybridSourceSeeker(ExtremumSeeker):

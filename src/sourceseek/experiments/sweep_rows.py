@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 import traceback
 from typing import Any, Mapping
@@ -84,6 +85,43 @@ def guarantee_columns(scenario: Mapping[str, Any]) -> dict[str, Any]:
 def limit_threads() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+
+
+MALLOC_MMAP_THRESHOLD = 32 << 20
+"""Bytes: allocations below this come from the heap, not from fresh mmaps (glibc's own cap for its dynamic threshold)."""
+MALLOC_TRIM_THRESHOLD = 64 << 20
+"""Bytes of free heap top kept rather than returned to the system (glibc's dynamic default: twice the mmap threshold)."""
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+_malloc_tuned: bool | None = None
+
+
+def tune_malloc() -> bool:
+    """Let glibc keep freed memory for reuse, as it does by default once a process has freed a few large blocks.
+
+    A dask nanny starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536`` (distributed's
+    ``nanny.pre-spawn-environ``), which also freezes glibc's mmap threshold at 128 KiB: then every
+    temporary of more than 128 KiB (a lockstep batch's frames, crops, float copies) is a fresh mmap
+    whose pages fault in and are zeroed by the kernel on first use, and is unmapped again when freed.
+    Measured on the fast loop: 0.2-0.28 CPU s more per paper-length run (mostly system time), and the
+    more the wider the lockstep batch (benchmarks/RESULTS.md, "sweeps, session 5"). Sets the mmap
+    threshold to :data:`MALLOC_MMAP_THRESHOLD` and the trim threshold to :data:`MALLOC_TRIM_THRESHOLD`
+    once per process (glibc only; elsewhere nothing happens). Returns whether both were set.
+    Allocation only: no result changes."""
+    global _malloc_tuned
+    if _malloc_tuned is None:
+        ok = False
+        if sys.platform.startswith("linux"):
+            try:
+                import ctypes
+
+                mallopt = ctypes.CDLL(None).mallopt
+                mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+                ok = bool(mallopt(_M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD)) and \
+                    bool(mallopt(_M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD))
+            except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+                ok = False
+        _malloc_tuned = ok
+    return _malloc_tuned
 
 
 def execute_one(run: RunSpec) -> dict[str, Any]:

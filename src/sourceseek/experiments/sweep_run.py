@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ..io import atomic_write_json, atomic_write_with, read_json_or_none
-from .sweep_rows import execute_one, flatten_summary, limit_threads
+from .sweep_rows import execute_one, flatten_summary, limit_threads, tune_malloc
 from .sweep_spec import RunSpec, SweepSpec, plan_runs
 
 __all__ = ["execute_runs", "run_sweep", "consolidate", "read_rows", "flatten_summary", "SweepOutcome"]
@@ -53,6 +53,7 @@ def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     free of client state, so a dask worker (local or remote) can run it; errors become rows with
     ``status="error"`` rather than exceptions, so one bad run does not stop a sweep."""
     limit_threads()
+    tune_malloc()  # a dask nanny's MALLOC_TRIM_THRESHOLD_ would make every large temporary a fresh mmap
     cpu0 = time.process_time()
     specs = [r if isinstance(r, RunSpec) else RunSpec(**r) for r in runs]
     fast = [s for s in specs if s.fast.get("fast")]
