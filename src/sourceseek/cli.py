@@ -492,6 +492,9 @@ def calibrate_cmd(
     eca_extra_ms: Optional[float] = typer.Option(None, "--eca-extra-ms", help="scene mode: RT-DETR's extra ms per "
                                                  "frame for the scene ECA's labels (default: measured while "
                                                  "labelling; a loaded machine inflates it)"),
+    eca_px_per_ms: Optional[float] = typer.Option(None, "--eca-px-per-ms", help="scene mode: what a millisecond is "
+                                                  "worth in px for the scene ECA's labels (default 0.016, the "
+                                                  "paper's Table 1 trade)"),
 ) -> None:
     """Calibrate the detectors' score thresholds: on robot-free frames (stored beside the models), or for your
     own scene (--background FILE --out DIR) on labelled robot frames of it."""
@@ -506,6 +509,9 @@ def calibrate_cmd(
         if out is None:
             _fail(ValueError("--out: scene mode (--background) writes a models folder. Fix: pass --out DIR, then "
                              "use --models-dir DIR with run / evaluate / sweep"))
+        if eca and eca_frames < 40:  # checked before any work
+            _fail(ValueError(f"--eca-frames: {eca_frames} is too few to train and hold out frames. Fix: e.g. "
+                             f"4000 (the default), or --no-eca"))
         try:
             cals = [calibrate_scene_threshold(k, backgrounds=background, model_path=detector_model_path(k, models_dir),
                                               degrade=degrade, max_gross_rate=max_gross_rate, seed=seed)
@@ -521,12 +527,9 @@ def calibrate_cmd(
         if eca:
             from sourceseek.perception.calibration import train_scene_eca
 
-            if eca_frames < 40:
-                _fail(ValueError(f"--eca-frames: {eca_frames} is too few to train and hold out frames. Fix: e.g. "
-                                 f"4000 (the default), or --no-eca"))
             try:
                 m = train_scene_eca(out, backgrounds=background, n_frames=eca_frames, seed=seed, log=_say,
-                                    extra_ms=eca_extra_ms)
+                                    extra_ms=eca_extra_ms, px_per_ms=eca_px_per_ms)
             except (ValueError, FileNotFoundError) as exc:
                 _fail(exc)
             dv = m.get("degraded_val") or {}

@@ -91,8 +91,10 @@ def test_scene_calibration_writes_a_models_folder_the_estimators_load(tmp_path):
     from sourceseek.perception.eca import default_eca_path, load_eca
 
     shipped_sha = model_sha256(default_eca_path())
-    m = train_scene_eca(tmp_path / "scene", backgrounds=["grassland"], n_frames=40, epochs=1, extra_ms=5.0)
+    m = train_scene_eca(tmp_path / "scene", backgrounds=["grassland"], n_frames=40, epochs=1, extra_ms=5.0,
+                        px_per_ms=0.02)
     assert m["extra_ms_source"] == "given" and m["rule"]["extra_ms"] == 5.0  # pinned, not measured
+    assert m["rule"]["px_per_ms"] == 0.02
     assert "5.00 ms, given" in (tmp_path / "scene" / "eca.md").read_text()
     assert model_sha256(default_eca_path()) == shipped_sha
     eca_file = tmp_path / "scene" / "eca.onnx"
@@ -132,3 +134,5 @@ def test_calibrate_cli_scene_mode_needs_out():
 
     res = CliRunner().invoke(app, ["calibrate", "--background", "grassland"])
     assert res.exit_code == 2 and "--out" in res.output
+    res = CliRunner().invoke(app, ["calibrate", "--background", "grassland", "--out", "x", "--eca-frames", "10"])
+    assert res.exit_code == 2 and "--eca-frames" in res.output and "--no-eca" in res.output

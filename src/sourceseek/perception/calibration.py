@@ -358,13 +358,15 @@ SCENE_ECA_FOLDER = "eca_training"
 
 
 def train_scene_eca(out: str | Path, *, backgrounds, n_frames: int = 4000, seed: int = 0, epochs: int = 30,
-                    extra_ms: float | None = None, progress: bool = False, log=print) -> dict:
+                    extra_ms: float | None = None, px_per_ms: float | None = None, progress: bool = False,
+                    log=print) -> dict:
     """Retrain the ECA for the user's scene and install it in the scene models folder ``out`` (written by
     :func:`write_scene_models`): frames rendered on ``backgrounds`` only (half through one camera degradation
     at a random level up to harsh, as the shipped ECA's; occlusions test-time only), labelled with the
     detectors **and scene thresholds of ``out``** by the same benefit-against-cost rule at the paper's price
     (:class:`~sourceseek.perception.eca_training.OracleRule`), its threshold chosen on held-out frames of the
-    scene (``extra_ms``: RT-DETR's extra ms per frame for the margin; None: measured while labelling).
+    scene (``extra_ms``: RT-DETR's extra ms per frame for the margin, None: measured while labelling;
+    ``px_per_ms``: the price of a millisecond, None: the rule's default, the paper's 0.016 px/ms).
     ``out/eca.onnx`` and ``out/eca.md`` are replaced atomically (a hard link to the shipped ECA is
     replaced, never written through). Returns the training metrics (``metrics.json`` of
     ``out/eca_training``)."""
@@ -382,7 +384,7 @@ def train_scene_eca(out: str | Path, *, backgrounds, n_frames: int = 4000, seed:
 
     res = train_eca(out=out / SCENE_ECA_FOLDER, models_dir=out, backgrounds=tuple(str(b) for b in backgrounds),
                     n_frames=int(n_frames), seed=int(seed), epochs=int(epochs), progress=progress, log=log,
-                    rule=OracleRule(extra_ms=extra_ms))
+                    rule=OracleRule(extra_ms=extra_ms, **({} if px_per_ms is None else {"px_per_ms": px_per_ms})))
     for src in (res.onnx_path, res.card_path):
         atomic_write_with(out / src.name, lambda p, src=src: shutil.copyfile(src, p))
     return res.metrics
