@@ -89,23 +89,24 @@ CAMERA_MODEL_VARIANTS = {  # single effects at the harsh preset's levels, then t
 
 
 BEFORE_REV = "50606bd"  # main before the camera model's per-frame speed-up (2026-12-20)
+SESSION4_REV = "46ad301"  # main before session 5's chunk renderer (2026-12-20): session 4's batch path
 
 
-def pipeline_before():
-    """``sourceseek.world.camera_pipeline`` as it was at BEFORE_REV, loaded from git into this
+def pipeline_before(rev: str = BEFORE_REV):
+    """``sourceseek.world.camera_pipeline`` as it was at ``rev``, loaded from git into this
     process (None outside a git checkout that has it), so before and after run interleaved."""
     import subprocess
     import types
 
     root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
     try:
-        src = subprocess.run(["git", "-C", root, "show", f"{BEFORE_REV}:src/sourceseek/world/camera_pipeline.py"],
+        src = subprocess.run(["git", "-C", root, "show", f"{rev}:src/sourceseek/world/camera_pipeline.py"],
                              capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
-    mod = types.ModuleType("sourceseek.world._camera_pipeline_before")
+    mod = types.ModuleType(f"sourceseek.world._camera_pipeline_{rev}")
     mod.__package__ = "sourceseek.world"
-    exec(compile(src, f"camera_pipeline.py@{BEFORE_REV}", "exec"), mod.__dict__)
+    exec(compile(src, f"camera_pipeline.py@{rev}", "exec"), mod.__dict__)
     return mod
 
 
@@ -132,6 +133,7 @@ def interleaved_rates(fns: dict, rounds: int, chunk: int) -> dict:
             tot[k][2] += calls * per
             turns[k].append(calls * per / c if c > 0 else float("inf"))
     interleaved_rates.turns = {k: sorted(v) for k, v in turns.items()}  # per-turn CPU frames/s, ascending
+    interleaved_rates.rounds = {k: [1.0 / r for r in v] for k, v in turns.items()}  # per-turn CPU s per frame, in order
     return {k: (n / w, n / c) for k, (w, c, n) in tot.items()}
 
 
@@ -169,12 +171,40 @@ def batch_rows(pts) -> dict:
     for i in (0, 7 * BATCH):
         assert all(np.array_equal(a, cam.render(pts[(i + m) % n], i + m)) for m, a in enumerate(many(i)))
         assert all(np.array_equal(a, b) for a, b in zip(step(i), step_loop(i)))
-    return {
-        f"ALL, single frames (Camera.render), seed 1 camera": lambda i: cam.render(pts[i % n], i),
+    rows = {
+        "ALL, single frames (Camera.render), seed 1 camera": lambda i: cam.render(pts[i % n], i),
         f"ALL, batched: Camera.render_many, {BATCH} frames a call (frames checked equal)": batched(many, BATCH),
         f"ALL, {N_CAMERAS} cameras one frame each: loop of Camera.render": batched(step_loop, N_CAMERAS),
         f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)": batched(step, N_CAMERAS),
     }
+    old = pipeline_before(SESSION4_REV)
+    if old is not None:  # the same rows through session 4's camera_pipeline, on the same cameras
+        o1 = old.DegradedRenderer(cam, cam.degrade, cam.seed)
+        os_ = [old.DegradedRenderer(c, c.degrade, c.seed) for c in cams]
+
+        def req(o, i, k):
+            p = pts[i % n]
+            return o._sample_list(p[0], p[1], *o.default_velocity(k))
+
+        def old_single(i):
+            return o1.render(req(o1, i, i), i)
+
+        def old_many(i):
+            return o1.render_many([(req(o1, i + m, i + m), i + m) for m in range(BATCH)])
+
+        def old_step(i):
+            return old.render_requests([(o, req(o, i + m, i), i) for m, o in enumerate(os_)])
+
+        for i in (0, 7 * BATCH):
+            assert np.array_equal(old_many(i), many(i)) and np.array_equal(old_single(i), cam.render(pts[i % n], i))
+            assert all(np.array_equal(a, b) for a, b in zip(old_step(i), step(i)))
+        rows.update({
+            f"ALL, single frames, session 4 ({SESSION4_REV}, frames checked equal)": old_single,
+            f"ALL, batched {BATCH} a call, session 4 ({SESSION4_REV}, frames checked equal)": batched(old_many, BATCH),
+            f"ALL, {N_CAMERAS} cameras render_frames, session 4 ({SESSION4_REV}, frames checked equal)":
+                batched(old_step, N_CAMERAS),
+        })
+    return rows
 
 
 def bench_camera_model(pts, rounds: int) -> None:
@@ -249,17 +279,21 @@ def main() -> None:
     pts = free_map_positions(SC, 4096, rng)
     if args.only == "batch":  # the batched rows against the clean frame and single frames only
         print("## 5b. camera model, everything on, scale 2: batched vs single frames (frames/s: wall | CPU)")
+        print(f"({time.strftime('%H:%M:%S', time.gmtime())} UTC, load average at the start: "
+              f"{', '.join(f'{x:.1f}' for x in os.getloadavg())})")
         clean = Camera(SC, background="ocean2", scale=2)
         fns = {"clean Camera.render (baseline)": lambda i: clean.render(pts[i % len(pts)], i)}
         fns.update(batch_rows(pts))
         res = interleaved_rates(fns, 5 if args.quick else 30, 128)
-        base_wall, base_cpu = res["clean Camera.render (baseline)"]
+        base = "clean Camera.render (baseline)"
+        base_wall, base_cpu = res[base]
         turns = interleaved_rates.turns
         print("(CPU columns: over all turns; median turn; best turn)")
         for name, (wall, cpu) in res.items():
             t = turns[name]
             print(f"{name}: {wall:,.0f} | {cpu:,.0f} | {t[len(t) // 2]:,.0f} | {t[-1]:,.0f} frames/s, "
-                  f"{base_cpu / cpu:.2f}x the clean frame's CPU time")
+                  f"{base_cpu / cpu:.2f}x the clean frame's CPU time, per-round ratio median "
+                  f"{np.median(np.asarray(interleaved_rates.rounds[name]) / interleaved_rates.rounds[base]):.2f}x")
         print(f"(load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
         return
     if args.only == "camera_model":

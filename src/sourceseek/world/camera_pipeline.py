@@ -410,7 +410,8 @@ class DegradedRenderer:
         dither's a*omega) in a direction drawn from (seed, frame)."""
         mb = self.model.motion_blur
         speed = self.cam.dither_speed_px_s if mb.speed_px_s is None else mb.speed_px_s
-        ang = 2 * math.pi * (frame_hash(self.seed, frame_index, 3) / 2.0 ** 64)
+        # frame_hash(seed, frame_index, 3), its first round shared (_seed_mix)
+        ang = 2 * math.pi * (_splitmix(_splitmix(self._seed_mix ^ (int(frame_index) & _M64)) ^ 3) / 2.0 ** 64)
         return speed * math.cos(ang), speed * math.sin(ang)
 
     def exposure_samples(self, p, velocity) -> np.ndarray:
@@ -1090,9 +1091,14 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
         painted = []
         for pipe, slots, rects in pre_rects:  # the slots restored where the robot was painted
             pre = pipe.pre_pad
-            for t, r in enumerate(rects):
-                if r is not None:
-                    i0, i1, j0, j1 = r
+            rs = [(t, r) for t, r in enumerate(rects) if r is not None]
+            if len(rs) > 4:  # in windows of the largest rectangle's size, all in one call
+                hw = (max(r[1] - r[0] for _, r in rs), max(r[3] - r[2] for _, r in rs))
+                ix = (np.array([t for t, _ in rs], np.intp), np.array([min(r[0], pipe.Hp - hw[0]) for _, r in rs], np.intp),
+                      np.array([min(r[2], pipe.Wp - hw[1]) for _, r in rs], np.intp))
+                _box_windows(slots, hw)[ix] = _box_windows(pre[None], hw)[(0,) + ix[1:]]
+            else:
+                for t, (i0, i1, j0, j1) in rs:
                     slots[t, i0:i1, j0:j1] = pre[i0:i1, j0:j1]
         if boxes and len(pre_rects) == 1:  # and where the bubbles were: the windows, all in one call
             pipe, slots, _ = pre_rects[0]
@@ -1224,7 +1230,10 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list):
     wm = max(b[5] - b[4] for b in boxes)
     n = len(boxes)
     windows = len(painted) == 1
-    if windows:
+    if windows:  # the boxes grouped by (layer, over the static layer only): each step's alphas a slice
+        order = sorted(range(n), key=lambda k: (boxes[k][7], not boxes[k][6]))
+        boxes = [boxes[k] for k in order]
+        boxes_f = [boxes_f[k] for k in order]
         Hp, Wp = pipe0.Hp, pipe0.Wp
         org = np.array([(min(b[4], Wp - wm), min(b[2], Hp - hm)) for b in boxes], np.intp)
         xe, ye = pipe0._window_coords()
@@ -1257,23 +1266,23 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list):
         Dv = _box_windows(pipe._bubble_delta()[None], (hm, wm))[0]
         Rv = _box_windows(pipe._bubble_rgb_pad()[None], (hm, wm))[0]
         bm = np.array([b[1] for b in boxes], np.intp)
-        lay = np.array([b[7] for b in boxes], np.intp)
-        clear = np.array([b[6] for b in boxes], bool)
-        for L in range(int(lay.max()) + 1):
-            for cl in (True, False):
-                sel = np.flatnonzero((lay == L) & (clear == cl))
-                if not len(sel):
-                    continue
-                wi, wj, ms = org[sel, 1], org[sel, 0], bm[sel]
-                fw = F[ms, wi, wj]
-                if cl:  # f is pre_pad in the box: rgb - f is bubble_rgb - pre_pad
-                    t = Dv[wi, wj]
-                else:
-                    t = Rv[wi, wj]
-                    t -= fw
-                t *= a[sel]
-                fw += t
-                F[ms, wi, wj] = fw
+        g0 = 0
+        while g0 < n:
+            key = boxes[g0][6:8]
+            g1 = g0 + 1
+            while g1 < n and boxes[g1][6:8] == key:
+                g1 += 1
+            wi, wj, ms = org[g0:g1, 1], org[g0:g1, 0], bm[g0:g1]
+            fw = F[ms, wi, wj]
+            if key[0]:  # f is pre_pad in the box: rgb - f is bubble_rgb - pre_pad
+                t = Dv[wi, wj]
+            else:
+                t = Rv[wi, wj]
+                t -= fw
+            t *= a[g0:g1]
+            fw += t
+            F[ms, wi, wj] = fw
+            g0 = g1
         return (hm, wm), (bm, org[:, 1], org[:, 0])
     t = _scratch("bt", (hm, wm, 3))
     for k, (pi, m, i0, i1, j0, j1, clear, _) in enumerate(boxes):
