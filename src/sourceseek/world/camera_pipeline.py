@@ -551,15 +551,17 @@ class DegradedRenderer:
         cut, r0, c0, th, tw = self._cropped_templates()
         R = self._templates[1]
         cells = []
+        jxs, jys = [], []
+        floor = math.floor
         for x, y in pts:
             x, y = x * s, y * s
-            jx, jy = math.floor(x), math.floor(y)
-            cells.append((jx, jy, min(int((y - jy) * _PHASES), _PHASES - 1) * _PHASES
-                          + min(int((x - jx) * _PHASES), _PHASES - 1)))
-        bmin = min(c[0] for c in cells)
-        amin = min(c[1] for c in cells)
-        acc = np.zeros((4, max(c[1] for c in cells) - amin + 2 * R + 1, max(c[0] for c in cells) - bmin + 2 * R + 1),
-                       np.float32)
+            jx, jy = floor(x), floor(y)
+            qy, qx = int((y - jy) * _PHASES), int((x - jx) * _PHASES)
+            cells.append((jx, jy, (qy if qy < _PHASES else _PHASES - 1) * _PHASES + (qx if qx < _PHASES else _PHASES - 1)))
+            jxs.append(jx)
+            jys.append(jy)
+        bmin, amin = min(jxs), min(jys)
+        acc = np.zeros((4, max(jys) - amin + 2 * R + 1, max(jxs) - bmin + 2 * R + 1), np.float32)
         acc[0] = K
         for jx, jy, q in cells:  # template origin (pixel jy - R) in the accumulator, cut at (r0, c0)
             a, b = jy - amin + r0, jx - bmin + c0
@@ -749,8 +751,41 @@ class DegradedRenderer:
         ``render(exposure_samples((x, y), velocity), frame_index)`` without the arrays."""
         return self.render(self._sample_list(x, y, float(velocity[0]), float(velocity[1])), frame_index)
 
+    def _paint(self, pts, frame_index: int):
+        """:meth:`pre_noise` for :meth:`render`: the same frame, the bubbles from :meth:`_bubble_list` and a
+        bubble over the static layer only composited from ``bubble_rgb - pre_pad`` (the same floats)."""
+        F = self._work
+        for i0, i1, j0, j1 in self._painted:
+            F[i0:i1, j0:j1] = self.pre_pad[i0:i1, j0:j1]
+        painted = self._painted = []
+        if pts is not None:
+            rect = self._paint_robot(F, pts)
+            if rect is not None:
+                painted.append(rect)
+        if self.bubble_rgb is not None:
+            s = self.cam.scale
+            W, H = self.W, self.H
+            op = self.cam.occlusion.opacity
+            inv_s = 1.0 / s
+            boxes, boxes_f = [], []
+            for x, y, rad in self._bubble_list(frame_index):  # _bubble_boxes
+                rr = rad + inv_s
+                j0 = max(0, int(math.floor((x - rr) * s)))
+                j1 = min(W, int(math.ceil((x + rr) * s)) + 1)
+                i0 = max(0, int(math.floor((y - rr) * s)))
+                i1 = min(H, int(math.ceil((y + rr) * s)) + 1)
+                if j0 < j1 and i0 < i1:
+                    clear = all(i0 >= b1 or i1 <= b0 or j0 >= c1 or j1 <= c0 for b0, b1, c0, c1 in painted)
+                    boxes.append((0, 0, i0, i1, j0, j1, clear, len(boxes)))
+                    boxes_f.append((x, y, -op * s, op * (0.5 + rad * s), op))
+                    painted.append((i0, i1, j0, j1))
+            if boxes:
+                _composite_bubbles([(self, F[None], None)], boxes, boxes_f, windows=False)
+        return F, painted
+
     def render(self, pts, frame_index: int) -> np.ndarray:
-        F, rects = self.pre_noise(pts, frame_index)
+        """The frame for the exposure samples ``pts`` (or None: no robot) at ``frame_index``."""
+        F, painted = self._paint(pts, frame_index)
         h1, h2 = self._frame_hashes(frame_index)
         # background: each 8-row band of the frame from one of the M precomputed realisations
         if self.M > 1:
@@ -759,6 +794,7 @@ class DegradedRenderer:
             out = self._pool_bands.take(rows, axis=0).reshape(self.Hp, self.Wp, 3)
         else:
             out = self.pool[0].reshape(self.Hp, self.Wp, 3).copy()
+        rects = [(i0 // 8 * 8, -(-i1 // 8) * 8, j0 // 8 * 8, -(-j1 // 8) * 8) for i0, i1, j0, j1 in painted]
         if len(rects) == 1 and self.quality is None:  # one rectangle: process it in place
             i0, i1, j0, j1 = rects[0]
             f = F[i0:i1, j0:j1]
@@ -769,18 +805,23 @@ class DegradedRenderer:
         elif rects:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
             bi, bj = self._dirty_blocks(rects)
             n = len(bi)
-            # blocks side by side: (8 rows, n blocks, 8 columns, 3), in the block order (bi, bj)
-            f = self._work_t[:, bi, bj]
+            # the blocks block-major (n, 8 rows, 8 columns x 3), in the block order (bi, bj)
+            ri = ((bi * 8)[:, None] + _AR8R) * self.nbw + bj[:, None]
+            f = F.reshape(-1, 24).take(ri, axis=0, out=_scratch("sf", (n, 8, 24)), mode="clip")
             if self.noise_ab is not None:
                 o2 = h2 % self.z_len
-                z = self.ztab[o2:o2 + f.size].reshape(n, 8, 8, 3).transpose(1, 0, 2, 3)
-                f = self._noisy(f, z)
-            np.clip(f, 0, 255, out=f)
-            f += np.float32(0.5)
-            u = f.astype(np.uint8)  # _quantise
+                f = _noisy_ab(f, self.ztab[o2:o2 + n * 192].reshape(n, 8, 24), self.noise_ab,
+                              out=_scratch("ssd", (n, 8, 24)))
+            f += np.float32(0.5)  # _quantise, as in _render_chunk
+            u = np.clip(f, np.float32(0.5), np.float32(255.5), out=_scratch("su", (n, 8, 24), np.uint8),
+                        casting="unsafe")
+            out_rows = out.reshape(-1, 24)
             if self.quality is not None:
-                u = self._jpeg(u.reshape(8, n * 8, 3)).reshape(8, n, 8, 3)
-            out.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)[:, bi, bj] = u
+                uT = _scratch("suT", (8, n, 24), np.uint8)
+                np.copyto(uT, u.transpose(1, 0, 2))
+                out_rows[ri.T] = self._jpeg(uT.reshape(8, n * 8, 3)).reshape(8, n, 24)
+            else:
+                out_rows[ri] = u
         img = out
         if self.Hp != self.H or self.Wp != self.W:
             img = np.ascontiguousarray(img[:self.H, :self.W])
@@ -972,8 +1013,9 @@ def _scratch(name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
     """A work array of ``shape`` kept between calls (per thread; contents undefined). The chunk's
     temporaries are 0.1-1 MB each: allocated afresh every chunk, they come from fresh pages (measured
     here: ~20 page faults a frame, ~2 us each), so they are reused instead."""
-    bufs = getattr(_SCRATCH, "bufs", None)
-    if bufs is None:
+    try:
+        bufs = _SCRATCH.bufs
+    except AttributeError:
         bufs = _SCRATCH.bufs = {}
     n = math.prod(shape)
     b = bufs.get((name, dtype))
@@ -1212,7 +1254,7 @@ def _box_windows(a: np.ndarray, hw: tuple) -> np.ndarray:
                                            (st[0], st[1], st[2], st[1], st[2], st[3]), writeable=a.flags.writeable)
 
 
-def _composite_bubbles(painted: list, boxes: list, boxes_f: list):
+def _composite_bubbles(painted: list, boxes: list, boxes_f: list, windows: bool | None = None):
     """Composite the chunk's bubbles into the work slots (:func:`_render_chunk`), each frame's in turn, as
     render() does: ``t = rgb - f; t *= alpha; f += t`` per pixel and channel (where the slot is the static
     layer, ``t = (bubble_rgb - pre_pad) * alpha``, the same floats), the alphas of all boxes in one batch
@@ -1229,7 +1271,8 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list):
     hm = max(b[3] - b[2] for b in boxes)
     wm = max(b[5] - b[4] for b in boxes)
     n = len(boxes)
-    windows = len(painted) == 1
+    if windows is None:
+        windows = len(painted) == 1
     if windows:  # the boxes grouped by (layer, over the static layer only): each step's alphas a slice
         order = sorted(range(n), key=lambda k: (boxes[k][7], not boxes[k][6]))
         boxes = [boxes[k] for k in order]
