@@ -367,6 +367,7 @@ class DegradedRenderer:
                 self.z_len + self.Hp * self.Wp * 3, dtype=np.float32)
         self._templates = None
         self._templates_cut = None
+        self._tkey = None  # _template_key
         self._clamp_cache: dict = {}
         self._arange = np.arange(0, dtype=np.intp)
         self._dirty = np.zeros((self.nbh, self.nbw), bool)
@@ -475,8 +476,11 @@ class DegradedRenderer:
 
     def _template_key(self) -> tuple:
         """What the phase templates depend on: the scale, the sprite's reach and its geometry."""
-        g = self.cam.sprite
-        return (self.cam.scale, self.cam._reach, g.half_len, g.beam_radius, g.outline, g.deck_radius)
+        k = self._tkey
+        if k is None:
+            g = self.cam.sprite
+            k = self._tkey = (self.cam.scale, self.cam._reach, g.half_len, g.beam_radius, g.outline, g.deck_radius)
+        return k
 
     def _streak_templates(self):
         """The sprite's weights at Q x Q sub-pixel phases (1/Q render px), for the motion-blur
