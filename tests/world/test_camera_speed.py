@@ -52,6 +52,20 @@ def test_fast_path_is_byte_identical_to_the_reference(text, scale):
     assert np.array_equal(img, ref.render(samples, 4))
 
 
+def test_channel_first_window_blur_equals_apply_small():
+    """The robot's window is blurred channel-first (apply_small_cf): the same BLAS products, bit for bit,
+    as apply_small on the (h, w, 3) window, for every window shape the frames can have (incl. one output
+    row, where numpy takes another path for apply_small's transposed view)."""
+    rng = np.random.default_rng(1)
+    for radius in (0.8, 1.6, 2.4, 4.8):
+        k = CP.SeparableKernel(CP.disc_kernel(radius))
+        for h in range(2 * k.r + 1, 60, 3):
+            for w in range(2 * k.r + 1, 60, 7):
+                x = (rng.random((h, w, 3)) * 300 - 20).astype(np.float32)
+                got = k.apply_small_cf(np.ascontiguousarray(x.transpose(2, 0, 1))).transpose(1, 2, 0)
+                assert np.array_equal(got, k.apply_small(x)), (radius, h, w)
+
+
 def test_frames_are_a_pure_function_of_seed_and_frame_index():
     """The work buffer and caches carry nothing from one frame to the next: frame k rendered after
     any other frames equals frame k from a fresh camera."""

@@ -237,6 +237,18 @@ class SeparableKernel:
         t = np.matmul(cv, x.transpose(2, 0, 1)[None])  # (R, 3, h - 2r, w)
         return np.matmul(t, ch).sum(axis=0).transpose(1, 2, 0)  # (h - 2r, w - 2r, 3)
 
+    def apply_small_cf(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`apply_small` of a C-contiguous channel-first window (3, h, w), giving (3, h - 2r, w - 2r):
+        the same matrix products (for :meth:`apply_small`'s transposed view numpy hands BLAS a contiguous
+        copy, the same operands as here, whenever h - 2r >= 2: tested on window shapes up to 71 px for disc
+        radii 0.8-4.8 render px, tests/world/test_camera_speed.py), the terms summed in the same order.
+        With one output row numpy takes a matrix-vector path for the view: there :meth:`apply_small`
+        itself."""
+        cv, ch = self._matrices(x.shape[1], x.shape[2])
+        if x.shape[1] - 2 * self.r < 2:  # numpy's matrix-vector path for one output row: take apply_small's
+            return self.apply_small(np.ascontiguousarray(x.transpose(1, 2, 0))).transpose(2, 0, 1)
+        return np.matmul(np.matmul(cv, x[None]), ch).sum(axis=0)
+
     def apply_nearest(self, x: np.ndarray) -> np.ndarray:
         """Same-size correlation with edge replication ('nearest' boundary)."""
         r = self.r
@@ -384,6 +396,7 @@ class DegradedRenderer:
         self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
         self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
         self._O_cf = np.ascontiguousarray(self.O.transpose(2, 0, 1))
+        self._scene_aff_cf = np.ascontiguousarray(self.scene_aff.transpose(2, 0, 1))
         self._seed_mix = _splitmix(self.seed & _M64)
         self._jpeg = jpeg_codec(self.quality) if self.quality is not None else None
         # the camera's sprite colours (outline, hull, deck): read from it, so this module needs no render import
@@ -607,29 +620,30 @@ class DegradedRenderer:
         """:meth:`_paint_robot` from the sprite's weights ``m`` (4, i1 - i0, j1 - j0) on the patch."""
         # composited channel-first (3, h, w): the same float32 operations per element as in (h, w, 3),
         # without numpy's slow broadcasts over a trailing axis of 3 and the transposed copy of the
-        # sprite's colour product
+        # sprite's colour product; with defocus straight into the channel-first window the blur takes
         h, w = m.shape[1], m.shape[2]
-        patch = self._scene_cf[:, i0:i1, j0:j1] * m[0]
+        kr = self.kr
+        if kr:
+            # the blurred frame differs from the blurred static layer within kr of the patch; that
+            # output needs the scene within 2 kr (edge-replicated beyond the image, as for the static layer)
+            H, W = self.H, self.W
+            oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
+            wi0, wi1, wj0, wj1 = oi0 - kr, oi1 + kr, oj0 - kr, oj1 + kr
+            ci0, ci1, cj0, cj1 = max(0, wi0), min(H, wi1), max(0, wj0), min(W, wj1)
+            win = self._scene_aff_cf[:, ci0:ci1, cj0:cj1].copy()
+            patch = np.multiply(self._scene_cf[:, i0:i1, j0:j1], m[0], out=win[:, i0 - ci0:i1 - ci0, j0 - cj0:j1 - cj0])
+        else:
+            patch = self._scene_cf[:, i0:i1, j0:j1] * m[0]
         patch += (self._sprite_rgb @ m[1:].reshape(3, h * w)).reshape(3, h, w)
         if not self.identity_affine:
             patch *= self._G_cf[:, i0:i1, j0:j1]
             patch += self._O_cf[:, i0:i1, j0:j1]
-        patch = patch.transpose(1, 2, 0)
-        kr = self.kr
         if kr == 0:
-            F[i0:i1, j0:j1] = patch
+            F[i0:i1, j0:j1] = patch.transpose(1, 2, 0)
             return i0, i1, j0, j1
-        # the blurred frame differs from the blurred static layer within kr of the patch; that
-        # output needs the scene within 2 kr (edge-replicated beyond the image, as for the static layer)
-        H, W = self.H, self.W
-        oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
-        wi0, wi1, wj0, wj1 = oi0 - kr, oi1 + kr, oj0 - kr, oj1 + kr
-        ci0, ci1, cj0, cj1 = max(0, wi0), min(H, wi1), max(0, wj0), min(W, wj1)
-        win = self.scene_aff[ci0:ci1, cj0:cj1].copy()
-        win[i0 - ci0:i1 - ci0, j0 - cj0:j1 - cj0] = patch
         if (ci0, ci1, cj0, cj1) != (wi0, wi1, wj0, wj1):  # edge replication beyond the image ('nearest')
-            win = self._replicate_edges(win, wi0, wi1, wj0, wj1, ci0, cj0)
-        F[oi0:oi1, oj0:oj1] = self.kernel.apply_small(win)
+            win = win.take(self._clamped(wi0, wi1, self.H, ci0), axis=1).take(self._clamped(wj0, wj1, self.W, cj0), axis=2)
+        F[oi0:oi1, oj0:oj1] = self.kernel.apply_small_cf(win).transpose(1, 2, 0)
         return oi0, oi1, oj0, oj1
 
     def _replicate_edges(self, win: np.ndarray, wi0: int, wi1: int, wj0: int, wj1: int, ci0: int, cj0: int):
