@@ -370,7 +370,18 @@ class LockstepPerception:
         returns per slot the estimate (position_px, model, confidence, n_detections, per-frame timings
         of this batch, full_frame)."""
         ids = list(reqs)
-        images = np.stack([reqs[i][0] for i in ids])
+        priors = [reqs[i][1] for i in ids]
+        out = self.perceive_batch(ids, np.stack([reqs[i][0] for i in ids]), priors, [reqs[i][2] for i in ids])
+        pos, t = out["position_px"], out["timings"]
+        return {i: {"position_px": None if math.isnan(pos[k, 0]) else pos[k].copy(), "model": str(out["model"][k]),
+                    "confidence": float(out["confidence"][k]), "n_detections": int(out["n_detections"][k]),
+                    "timings": t, "full_frame": bool(out["full_frame"][k])} for k, i in enumerate(ids)}
+
+    def perceive_batch(self, ids: Sequence[int], images: np.ndarray, priors, first) -> dict[str, Any]:
+        """Perceive the frames ``images`` (B, H, W, 3) of the run slots ``ids``: ``priors[k]`` is slot k's
+        predicted position (px, or None: no crop), ``first[k]`` whether it is that run's first frame. Returns
+        arrays over the batch: ``position_px`` (B, 2; NaN where no estimate), ``model`` (str), ``confidence``,
+        ``n_detections``, ``full_frame``, and ``timings`` (ms per frame, one dict: every frame's share)."""
         b = len(ids)
         t0 = time.perf_counter()
         if self.kind == "hybrid" and self.eca_interval == 1:  # the ECA on every frame (the paper's)
@@ -383,8 +394,8 @@ class LockstepPerception:
 
             eca = self.est.eca
             scheds = []
-            for i in ids:
-                if reqs[i][2] or i not in self._schedules:  # a run's first frame: a new schedule
+            for i, f in zip(ids, first):
+                if f or i not in self._schedules:  # a run's first frame: a new schedule
                     self._schedules[i] = EcaSchedule(self.eca_interval)
                 scheds.append(self._schedules[i])
             due = np.array([s.due() for s in scheds], dtype=bool)
@@ -409,9 +420,9 @@ class LockstepPerception:
         stage = {s: 0.0 for s in ("pre", "infer", "post")}
         full_frame = np.zeros(b, dtype=bool)
         if self.roi is not None:
-            idx = [k for k in range(b) if models[k] == "yolo" and not reqs[ids[k]][2] and reqs[ids[k]][1] is not None]
+            idx = [k for k in range(b) if models[k] == "yolo" and not first[k] and priors[k] is not None]
             if idx:
-                rr, tm = self.roi.detect_batch(images[idx], np.stack([reqs[ids[k]][1] for k in idx]))
+                rr, tm = self.roi.detect_batch(images[idx], np.stack([priors[k] for k in idx]))
                 for k, r in zip(idx, rr):
                     results[k] = r
                 for s in stage:
@@ -419,7 +430,6 @@ class LockstepPerception:
         for name in ("yolo", "rtdetr"):
             idx = [k for k in range(b) if models[k] == name and results[k] is None]
             if idx:
-                tt = time.perf_counter()
                 rr = dets[name].detect_batch(images[idx])
                 for k, r in zip(idx, rr):
                     results[k] = r
@@ -428,14 +438,35 @@ class LockstepPerception:
                         stage[s] += r.timings_ms.get(s, 0.0)
         t = {s: v / b for s, v in stage.items()}  # every frame's share of the batch: one dict for all (read-only)
         t["eca"] = t_eca
+        pos, conf, n = from_results(results, self.est.map_size_px)
         t["total"] = (time.perf_counter() - t0) * 1e3 / b
-        out = {}
-        for k, i in enumerate(ids):
-            model = str(models[k])
-            pos, conf, n, off = self.est._from_result(results[k], model)
-            out[i] = {"position_px": pos, "model": model, "confidence": conf, "n_detections": n, "timings": t,
-                      "full_frame": bool(full_frame[k])}
-        return out
+        return {"position_px": pos, "model": models.astype(str), "confidence": conf, "n_detections": n,
+                "full_frame": full_frame, "timings": t}
+
+
+def from_results(results: Sequence, map_size_px) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The estimators' ``_from_result`` of every frame at once: (B, 2) the best box's centre (px; NaN where the
+    frame has no box or the centre is off the ``map_size_px`` map), (B,) its confidence (0 without a box),
+    (B,) the number of boxes. The same arithmetic (tests/experiments/test_sweep_fast_frames.py)."""
+    b = len(results)
+    xyxy = np.full((b, 4), np.nan)
+    conf = np.zeros(b)
+    n = np.zeros(b, dtype=np.int64)
+    for k, res in enumerate(results):
+        d = res.detections
+        m = d.xyxy.shape[0]
+        if m:
+            j = int(np.argmax(d.confidence)) if m > 1 else 0  # Detections.best
+            xyxy[k] = d.xyxy[j]
+            conf[k] = d.confidence[j]
+            n[k] = m
+    pos = np.empty((b, 2))
+    pos[:, 0] = (xyxy[:, 0] + xyxy[:, 2]) / 2.0  # Detections.centers_px
+    pos[:, 1] = (xyxy[:, 1] + xyxy[:, 3]) / 2.0
+    w, h = map_size_px
+    off = ~((0.0 <= pos[:, 0]) & (pos[:, 0] <= w) & (0.0 <= pos[:, 1]) & (pos[:, 1] <= h))
+    pos[off] = np.nan
+    return pos, conf, n
 
 
 def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list):

@@ -42,6 +42,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..control.measurement import FRAME_STAGES
+
 __all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "run_camera"]
 
 
@@ -270,7 +272,7 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
     next_frame = [0.0]  # the earliest next frame time of any robot (all share the clock: one value)
     pending_any = [False]
 
-    def frames(t, mask):
+    def frames_per_robot(t, mask):
         """The frame sampler (pre_flow) of every robot in ``mask``, with the due frames perceived as one batch."""
         if t < next_frame[0] and not pending_any[0]:
             return
@@ -315,6 +317,11 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
         live = [samplers[i] for i in np.flatnonzero(alive)]
         next_frame[0] = min((s.next_t - s.eps for s in live), default=math.inf)
         pending_any[0] = any(s.pending for s in live)
+
+    vf = VectorFrames(robots, dt) if VECTOR_FRAMES and VectorFrames.applies(robots) else None
+    frames = frames_per_robot if vf is None else (lambda t, mask: vf.frames(X, t, mask, alive, perc))
+    for r in robots:
+        r.vector_frames = vf is not None
 
     t, t_base, k_grid = 0.0, 0.0, 0
     frames(t, alive)
@@ -393,6 +400,8 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
             record(t, flowing)
             after_change(flowing, t)
             all_alive = bool(alive.all())
+    if vf is not None:
+        vf.finish()
     T = np.asarray(rec_t)
     Xr = np.stack(rec_x)
     Jr = np.stack(rec_j)
@@ -405,6 +414,148 @@ def _advance(robots: list[_Robot], perc) -> list[dict]:
                     "n_steps": int(n_steps[i]), "v_saturated": int(vsat_end[i]), "t_final": float(t_final[i]),
                     "state_names": tuple(sysb.state_names), "baseline": baseline, "dt": dt})
     return out
+
+
+VECTOR_FRAMES = True
+"""Whether :func:`_advance` takes the camera frames of all robots with :class:`VectorFrames` where it applies
+(False: each robot's own frame sampler and measurement, the reference it is tested against)."""
+
+
+class VectorFrames:
+    """The camera frames of a lockstep group in numpy: what each robot's ``_FrameSampler`` and
+    ``CallbackMeasurement.frame`` do at a frame, for all robots at once, where the loop has no latency and the
+    camera no motion blur (the frame's estimate is used at once; the robust and paper presets, any gate).
+
+    Per robot the same decisions and numbers: the frame clock (k, next frame time), out of view when the
+    position is off the map (no image, no estimate), the perceived estimate (NaN -> none), the innovation gate
+    against the estimate the controller holds (``math.hypot`` as the measurement's, the reset after
+    ``gate_reset_frames`` rejections), p_hat set to an accepted estimate; each robot's :class:`FrameLog` is
+    written at the end (:meth:`finish`) with the rows its measurement would have appended. Tested run for run
+    against the per-robot path (tests/experiments/test_sweep_fast_frames.py)."""
+
+    def __init__(self, robots: list, dt: float):
+        from ..units import PX_PER_UNIT
+
+        self.robots = robots
+        B = len(robots)
+        s0 = robots[0].sampler
+        self.t0, self.rate, self.eps = s0.t0, float(s0.rate), s0.eps
+        loop = robots[0].meas.loop
+        self.gate, self.reset = loop.gate_px, int(loop.gate_reset_frames)
+        self.px = PX_PER_UNIT
+        self.W, self.H = float(robots[0].sc.map.width), float(robots[0].sc.map.height)
+        self.k = np.zeros(B, dtype=np.int64)
+        self.next_t = np.full(B, float(self.t0))
+        self.rejected = np.zeros(B, dtype=np.int64)
+        self.n_frames = np.zeros(B, dtype=np.int64)
+        self.next_frame = float(self.t0)
+        self.rows: list[tuple] = []  # per frame step: (t, robots, k, true px, measured px, had, gated, model, ...)
+
+    @staticmethod
+    def applies(robots) -> bool:
+        """One frame clock (rate > 0, t0, eps), one loop configuration, no latency, no motion blur."""
+        s0, m0 = robots[0].sampler, robots[0].meas
+        for rb in robots:
+            s, m = rb.sampler, rb.meas
+            if s.delay > 0.0 or not s.rate or (s.rate, s.t0, s.eps) != (s0.rate, s0.t0, s0.eps) or s.ih != 5:
+                return False
+            if m.loop != m0.loop or m.loop.fixed_latency_s() != 0.0 or m.label_delay_s > 0.0 or m.log.n_frames:
+                return False
+            if (rb.sc.map.width, rb.sc.map.height) != (robots[0].sc.map.width, robots[0].sc.map.height):
+                return False
+        return True
+
+    def frames(self, X, t, mask, alive, perc) -> None:
+        from ..world.render import render_frames
+
+        if t < self.next_frame:
+            return
+        due = np.flatnonzero(mask & (t >= self.next_t - self.eps))
+        if due.size:
+            px = self.px
+            true = X[due, 0:2] * px  # the positions and the estimates the controller holds, px
+            prior = X[due, 5:7] * px
+            inview = (0.0 <= true[:, 0]) & (true[:, 0] <= self.W) & (0.0 <= true[:, 1]) & (true[:, 1] <= self.H)
+            n = due.size
+            meas = np.full((n, 2), np.nan)
+            model = np.full(n, "none", dtype="<U8")
+            conf = np.zeros(n)
+            ndet = np.zeros(n, dtype=np.int64)
+            tms = {s: np.zeros(n) for s in FRAME_STAGES}
+            seen = np.flatnonzero(inview)
+            if seen.size:
+                ids = due[seen]
+                tr = time.perf_counter()
+                images = render_frames([(self.robots[i].cam, true[j], int(self.k[i]), None) for i, j in zip(ids, seen)])
+                render_ms = (time.perf_counter() - tr) * 1e3 / seen.size  # each frame's share of the batch
+                out = perc.perceive_batch(ids.tolist(), np.stack(images), [tuple(p) for p in prior[seen]],
+                                          (self.n_frames[ids] == 0).tolist())
+                meas[seen] = out["position_px"]
+                model[seen] = out["model"]
+                conf[seen] = out["confidence"]
+                ndet[seen] = out["n_detections"]
+                tm = out["timings"]
+                for st in FRAME_STAGES:  # frame_estimate's row: the perception's share, render added, total = both
+                    tms[st][seen] = tm.get(st, 0.0)
+                tms["render"][seen] = render_ms
+                tms["total"][seen] = float(tm["total"]) + render_ms
+                for i, full in zip(ids.tolist(), out["full_frame"].tolist()):
+                    self.robots[i].counts["full" if full else "roi"] += 1
+            had = np.isfinite(meas).all(axis=1)
+            meas[~had] = np.nan
+            gated = np.zeros(n, dtype=bool)
+            if self.gate is not None:
+                for j in np.flatnonzero(had).tolist():
+                    i = due[j]
+                    if math.hypot(meas[j, 0] - prior[j, 0], meas[j, 1] - prior[j, 1]) > self.gate and \
+                            self.rejected[i] < self.reset:
+                        gated[j] = True
+                        self.rejected[i] += 1
+                    else:
+                        self.rejected[i] = 0
+            k = self.k[due]
+            self.rows.append((t, due, k, true, meas, had, gated, model, conf, ndet, inview, tms))
+            kk = int(math.floor((t - self.t0) * self.rate + 1e-9)) + 1
+            k_next = np.maximum(k + 1, kk)
+            self.k[due] = k_next
+            self.next_t[due] = self.t0 + k_next / self.rate
+            self.n_frames[due] += 1
+            use = had & ~gated
+            if use.any():
+                X[due[use], 5] = meas[use, 0] / px
+                X[due[use], 6] = meas[use, 1] / px
+        live = self.next_t[alive]
+        self.next_frame = float(live.min()) - self.eps if live.size else math.inf
+
+    def finish(self) -> None:
+        """Write each robot's FrameLog (and gate state) from the frame steps' rows."""
+        from ..control import FrameLog
+
+        if not self.rows:
+            return
+        cols = list(zip(*self.rows))
+        who = np.concatenate(cols[1])
+        order = np.argsort(who, kind="stable")  # frame steps are in time order: each robot's frames stay in order
+        cut = np.cumsum(np.bincount(who, minlength=len(self.robots)))[:-1]
+        t = np.concatenate([np.full(len(d), tt) for tt, d in zip(cols[0], cols[1])])
+
+        def per_robot(a):
+            return np.split(np.concatenate(a)[order], cut)
+
+        T, K, TRUE, MEAS = per_robot([t]), per_robot(cols[2]), per_robot(cols[3]), per_robot(cols[4])
+        HAD, GATED, MODEL, CONF = per_robot(cols[5]), per_robot(cols[6]), per_robot(cols[7]), per_robot(cols[8])
+        NDET, VIEW = per_robot(cols[9]), per_robot(cols[10])
+        TMS = {st: per_robot([r[st] for r in cols[11]]) for st in FRAME_STAGES}
+        for i, rb in enumerate(self.robots):
+            m = len(T[i])
+            log = FrameLog(t=T[i].tolist(), frame_index=K[i].tolist(), true_px=list(map(tuple, TRUE[i].tolist())),
+                           measured_px=list(map(tuple, MEAS[i].tolist())), had_estimate=HAD[i].tolist(),
+                           gated=GATED[i].tolist(), latency_s=[0.0] * m, model=MODEL[i].tolist(),
+                           confidence=CONF[i].tolist(), n_detections=NDET[i].tolist(), in_view=VIEW[i].tolist(),
+                           timings_ms={st: TMS[st][i].tolist() for st in FRAME_STAGES},
+                           velocity_px_s=[(math.nan, math.nan)] * m)
+            rb.meas.log = log
+            rb.meas._rejected_in_row = int(self.rejected[i])
 
 
 def _row(run, rb: _Robot, res: dict, wall_s: float) -> dict:
