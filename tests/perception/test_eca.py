@@ -82,6 +82,30 @@ def test_condition_labels_use_the_expected_benefit_of_the_frames_camera_conditio
     assert lab3[:6].tolist() == [1, 0] * 3 and {c["condition"]: c for c in t3}["noise@2"]["label"] is None
 
 
+def test_rare_conditions_take_their_degradations_mean_over_levels():
+    """A level with too few frames is labelled from every level of the same degradation (rare_conditions="effect",
+    the default), not from each frame's luck; with "frame" it keeps the per-frame labels."""
+    rule = OracleRule(extra_ms=6.0, expected_over="condition", min_condition_frames=4)  # margin 0.3 px
+    inf = np.inf
+    # noise@1: 4 frames, YOLOv10 misses half (mean benefit 0.95); noise@2: 2 frames, both found by both detectors
+    ey = [inf, 0.1, inf, 0.1] + [0.1, 0.1] + [0.1, 0.1]
+    er = [0.1] * 4 + [0.1, 0.1] + [0.1, 0.1]
+    cond = condition_keys(["noise"] * 6 + ["haze"] * 2, [1.0] * 4 + [2.0] * 2 + [1.0] * 2, [False] * 8)
+    labels, table = condition_labels(ey, er, cond, rule)
+    rec = {c["condition"]: c for c in table}
+    assert labels[4:6].tolist() == [1, 1]  # noise's mean over its 6 frames (1.9 / 6 ~ 0.63 px > 0.3)
+    assert rec["noise@2"]["label_from"] == "effect" and rec["noise@1"]["label_from"] == "condition"
+    assert rec["haze@1"]["label"] is None and labels[6:].tolist() == [0, 0]  # haze: 2 frames in all: per frame
+    per_frame, _ = condition_labels(ey, er, cond, OracleRule(extra_ms=6.0, expected_over="condition",
+                                                             min_condition_frames=4, rare_conditions="frame"))
+    assert per_frame[4:6].tolist() == [0, 0]
+    from sourceseek.perception.eca_training import _effect_of
+
+    assert _effect_of("all@1.5+occluded") == "all+occluded" and _effect_of("clean") == "clean"
+    with pytest.raises(EcaError, match="rare_conditions"):
+        OracleRule(rare_conditions="level")
+
+
 def test_condition_rule_options_are_checked():
     with pytest.raises(EcaError, match="expected_over.*Fix"):
         OracleRule(expected_over="scene")
@@ -282,10 +306,10 @@ def _shipped_eca_path():
     "the paper's behaviour is not reproduced by the detector pair shipped on 2026-12-20: RT-DETR is the more "
     "accurate detector in every camera condition (Table 1, degraded: 0.106 vs 0.145 px RMSE) and misses about as "
     "often as YOLOv10 (7.6 % vs 6.8 %), so no camera condition pays for its extra time at the paper's price "
-    "(0.016 px/ms): the six conditions whose training-split mean benefit passed the margin gain +0.014 px on "
-    "held-out frames, no more than the others (+0.011 px), against a margin of 0.104 px (perception/models/eca.md, "
-    "'held-out check of the condition labels'); the cost-optimal threshold (0.98) routes none. Remove this "
-    "marker when a retrained pair passes."))
+    "(0.016 px/ms): the held-out frames of the conditions labelled RT-DETR on the training split gain +0.029 px "
+    "from it, against +0.014 px for the others and a margin of 0.088 px (perception/models/eca.md, 'held-out check "
+    "of the condition labels'); the cost-optimal threshold (0.98) routes none. Remove this marker when a retrained "
+    "pair passes."))
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     """Easy: clean frames on the paper's backgrounds. Hard: every camera effect at level 1.5 (between the
     mild and harsh presets), where YOLOv10 misses (checked on the same frames). The ECA must keep almost every

@@ -77,6 +77,8 @@ ECA_RENDER_SEED_OFFSET = 7_000_000
 PAPER_PX_PER_MS = round((0.53 - 0.11) / (40.52 - 14.33), 3)
 """0.016 px/ms: the paper's Table 1 exchange rate between the two detectors, (YOLOv10's RMSE - RT-DETR's) /
 (RT-DETR's ms - YOLOv10's) = 0.42 px / 26.19 ms, i.e. the price at which its RT-DETR breaks even with its YOLOv10."""
+RARE_CONDITIONS = ("effect", "frame")
+"""How a camera condition with too few labelling frames is labelled (:attr:`OracleRule.rare_conditions`)."""
 EXPECTED_OVER = ("frame", "condition")
 """What the label's benefit is averaged over (:attr:`OracleRule.expected_over`)."""
 """Added to ``train_eca``'s seed for the frames it renders, so they never repeat a dataset export's."""
@@ -99,7 +101,10 @@ class OracleRule:
     expected value: the mean over the labelling frames of the same camera condition, i.e. degradation,
     level and occlusion, so that every frame of a condition where RT-DETR is worth its cost on average is
     labelled RT-DETR, and the per-frame luck of two detectors on one frame makes no label);
-    min_condition_frames: a condition with fewer labelling frames keeps the per-frame labels.
+    min_condition_frames: a condition with fewer labelling frames is labelled as ``rare_conditions`` says;
+    rare_conditions: "effect" (the mean over every level of the same degradation and occlusion, when those have
+    ``min_condition_frames`` or more; else the frame's own) or "frame" (the frame's own errors: the rule before
+    2026-12-20 evening, which left a rare condition's frames with labels of single-frame luck).
     """
 
     miss_equivalent_px: float = 2.0
@@ -107,12 +112,17 @@ class OracleRule:
     extra_ms: float | None = None
     expected_over: str = "condition"
     min_condition_frames: int = 20
+    rare_conditions: str = "effect"
 
     def __post_init__(self):
         if self.expected_over not in EXPECTED_OVER:
             raise EcaError(f"OracleRule.expected_over: {self.expected_over!r} is not one of {', '.join(EXPECTED_OVER)}. "
                            f"Fix: 'frame' (each frame's own errors) or 'condition' (the mean over the frames of its "
                            f"camera condition)")
+        if self.rare_conditions not in RARE_CONDITIONS:
+            raise EcaError(f"OracleRule.rare_conditions: {self.rare_conditions!r} is not one of "
+                           f"{', '.join(RARE_CONDITIONS)}. Fix: 'effect' (the degradation's mean over its levels) or "
+                           f"'frame' (the frame's own errors)")
         m = self.min_condition_frames
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
             raise EcaError(f"OracleRule.min_condition_frames: must be an integer >= 1, got {m!r}. Fix: e.g. 20")
@@ -144,7 +154,9 @@ class OracleRule:
         m = f" = {self.margin_px():.3f} px" if self.extra_ms is not None else ""
         what = ("e_yolo - e_rtdetr" if self.expected_over == "frame" else
                 f"the mean of e_yolo - e_rtdetr over the frame's camera condition (degradation, level, occlusion; "
-                f"conditions with fewer than {self.min_condition_frames} labelling frames: the frame's own)")
+                f"conditions with fewer than {self.min_condition_frames} labelling frames: "
+                + ("the mean over every level of the same degradation, or where that too has fewer, the frame's own)"
+                   if self.rare_conditions == "effect" else "the frame's own)"))
         return (f"RT-DETR iff {what} > {self.px_per_ms:g} px/ms x {ms}{m}, a miss counting as an error "
                 f"of {self.miss_equivalent_px:g} px; otherwise YOLOv10")
 
@@ -187,17 +199,29 @@ def condition_labels(err_yolo_px: np.ndarray, err_rtdetr_px: np.ndarray, conditi
     fit[np.arange(len(b)) if fit_idx is None else np.asarray(fit_idx, dtype=int)] = True
     margin = rule.margin_px()
     labels = (b > margin).astype(np.int64)  # per frame, kept where a condition has too few frames
+    effect = np.array([_effect_of(c) for c in cond.tolist()], dtype=str)
     table = []
     for key in sorted(set(cond.tolist())):
         m = cond == key
         n_fit = int((m & fit).sum())
         mean = float(b[m & fit].mean()) if n_fit else float("nan")
-        lab = None
+        lab, source = None, None
         if n_fit >= rule.min_condition_frames:
-            lab = int(mean > margin)
+            lab, source = int(mean > margin), "condition"
+        elif rule.rare_conditions == "effect":
+            me = (effect == _effect_of(key)) & fit
+            if int(me.sum()) >= rule.min_condition_frames:
+                lab, source = int(float(b[me].mean()) > margin), "effect"
+        if lab is not None:
             labels[m] = lab
-        table.append({"condition": key, "n": n_fit, "mean_benefit_px": mean, "label": lab})
+        table.append({"condition": key, "n": n_fit, "mean_benefit_px": mean, "label": lab, "label_from": source})
     return labels, table
+
+
+def _effect_of(condition: str) -> str:
+    """``"noise@1.5+occluded"`` -> ``"noise+occluded"``: the degradation without its level."""
+    occl = condition.endswith("+occluded")
+    return condition.split("@")[0].replace("+occluded", "") + ("+occluded" if occl else "")
 
 
 def condition_keys(degradation: Sequence[str], level: Sequence[float], occluded: Sequence[bool]) -> np.ndarray:
@@ -685,6 +709,8 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     pv = predict(val_idx)
     yv = labels[val_idx]
     ev, rv, mv_y, mv_r = err_y[val_idx], err_r[val_idx], ms_y[val_idx], ms_r[val_idx]
+    if extra_ms_source == "given":  # the price of the margin, not the (perhaps loaded) timing of this run
+        mv_r = mv_y + rule.extra_ms
     sweep = routing_sweep(pv, yv, ev, rv, mv_y, mv_r, rule)
     if threshold == "auto":
         thr = float(min(sweep, key=lambda r: (r["cost"], -r["threshold"]))["threshold"])
@@ -854,10 +880,13 @@ def _condition_lines(table: Sequence[Mapping[str, Any]]) -> list[str]:
     pos = [c for c in table if c["label"] == 1]
     rest = sorted((c for c in table if c["label"] == 0), key=lambda c: -c["mean_benefit_px"])[:5]
     fmt = lambda c: f"{c['condition']} ({c['n']} frames, {c['mean_benefit_px']:+.3f} px)"  # noqa: E731
+    n_eff = sum(c.get("label_from") == "effect" for c in table)
     return [f"- conditions labelled RT-DETR (expected benefit over the training frames): "
             f"{', '.join(fmt(c) for c in pos) if pos else 'none'}; closest of the others: "
-            f"{', '.join(fmt(c) for c in rest) if rest else 'none'}; per-frame labels kept for "
-            f"{sum(c['label'] is None for c in table)} conditions with too few frames"]
+            f"{', '.join(fmt(c) for c in rest) if rest else 'none'}; "
+            + (f"{n_eff} conditions with too few frames labelled from their degradation's mean over every level; "
+               if n_eff else "")
+            + f"per-frame labels kept for {sum(c['label'] is None for c in table)} conditions with too few frames"]
 
 
 def _input_line(a: Mapping[str, Any]) -> str:
@@ -993,8 +1022,9 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
         lines.append(f"| {g} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
                      f"{v['precision']:.3f} | {v['recall']:.3f} | {v['accuracy']:.3f} |")
     if metrics.get("threshold_sweep"):
+        given = metrics.get("extra_ms_source") == "given"
         lines += ["", "Threshold sweep (held out; ms = the picked detector's measured ms while labelling, ECA "
-                  "excluded):", "",
+                  "excluded" + ("; RT-DETR's = YOLOv10's + the given extra ms" if given else "") + "):", "",
                   "| threshold | RT-DETR share | precision | recall | RMSE px | miss | > 2 px | ms | cost |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for row in metrics["threshold_sweep"]:
