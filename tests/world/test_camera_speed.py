@@ -52,6 +52,16 @@ def test_fast_path_is_byte_identical_to_the_reference(text, scale):
     assert np.array_equal(img, ref.render(samples, 4))
 
 
+def test_vectorised_frame_hashes_equal_frame_hash():
+    """The batch path hashes a chunk's frame indices in uint64 arrays: frame_hash's values exactly."""
+    rng = np.random.default_rng(0)
+    for seed in (0, 5, 2 ** 40 + 3, 2 ** 64 - 1):
+        ks = [int(k) for k in rng.integers(0, 2 ** 62, 300)] + [0, 1, -1, -(2 ** 63), 2 ** 64 - 1, 2 ** 70 + 9]
+        h1, h2 = CP._frame_hashes_np(CP._splitmix(seed & CP._M64), ks)
+        assert h1.tolist() == [CP.frame_hash(seed, k, 1) for k in ks]
+        assert h2.tolist() == [CP.frame_hash(seed, k, 2) for k in ks]
+
+
 def test_channel_first_window_blur_equals_apply_small():
     """The robot's window is blurred channel-first (apply_small_cf): the same BLAS products, bit for bit,
     as apply_small on the (h, w, 3) window, for every window shape the frames can have (incl. one output

@@ -64,6 +64,24 @@ def _splitmix(x: int) -> int:
     return x ^ (x >> 31)
 
 
+_SM = tuple(np.uint64(c) for c in (0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB, 30, 27, 31, 1, 2))
+
+
+def _splitmix_np(x: np.ndarray) -> np.ndarray:
+    """:func:`_splitmix` of a uint64 array (numpy's uint64 arithmetic wraps modulo 2**64)."""
+    c1, c2, c3, s30, s27, s31 = _SM[:6]
+    x = x + c1
+    x = (x ^ (x >> s30)) * c2
+    x = (x ^ (x >> s27)) * c3
+    return x ^ (x >> s31)
+
+
+def _frame_hashes_np(seed_mix: int, frame_indices: list):
+    """:meth:`DegradedRenderer._frame_hashes` of many frames: two uint64 arrays."""
+    h = _splitmix_np(np.array([k & _M64 for k in frame_indices], np.uint64) ^ np.uint64(seed_mix))
+    return _splitmix_np(h ^ _SM[6]), _splitmix_np(h ^ _SM[7])
+
+
 def frame_hash(seed: int, frame_index: int, stream: int) -> int:
     """A 64-bit hash of (seed, frame index, stream)."""
     return _splitmix(_splitmix(_splitmix(int(seed) & _M64) ^ (int(frame_index) & _M64)) ^ stream)
@@ -1081,13 +1099,20 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
             if bub:
                 op = pipe.cam.occlusion.opacity
                 inv_s = 1.0 / s
-            o1s = []
+            ks = [int(k) for _, k in items]
+            if n >= 8:  # _frame_hashes of all frames at once (uint64 arithmetic wraps as the Python ints are masked)
+                h1s, h2s = _frame_hashes_np(pipe._seed_mix, ks)
+                o1s = (h1s % np.uint64(_RT_LEN)).tolist()
+                o2s[m0:m0 + n] = h2s.tolist()
+            else:
+                o1s = []
+                for t in range(n):
+                    h1, h2 = pipe._frame_hashes(ks[t])
+                    o1s.append(h1 % _RT_LEN)
+                    o2s[m0 + t] = h2
             for t in range(n):
                 m = m0 + t
-                k = int(items[t][1])
-                h1, h2 = pipe._frame_hashes(k)
-                o1s.append(h1 % _RT_LEN)
-                o2s[m] = h2
+                k = ks[t]
                 nr = 0
                 r = rects[t]
                 if r is not None:
@@ -1107,7 +1132,11 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                             dirty[m, i0 >> 3:(i1 + 7) >> 3, j0 >> 3:(j1 + 7) >> 3] = True
                             # over the static layer only (no robot, no earlier bubble there): rgb - f is
                             # the precomputed bubble_rgb - pre_pad
-                            clear = all(i0 >= b1 or i1 <= b0 or j0 >= c1 or j1 <= c0 for b0, b1, c0, c1 in drawn)
+                            clear = True
+                            for b0, b1, c0, c1 in drawn:
+                                if i0 < b1 and i1 > b0 and j0 < c1 and j1 > c0:
+                                    clear = False
+                                    break
                             drawn.append((i0, i1, j0, j1))
                             boxes.append((pi, t, i0, i1, j0, j1, clear, nb))
                             nb += 1
