@@ -383,8 +383,8 @@ class Camera:
         as one (N, H, W, 3) uint8 array, the same pixels (tested byte for byte). With a camera model
         the frames are rendered as a batch (:meth:`~sourceseek.world.camera_pipeline.DegradedRenderer.render_many`:
         the bubbles, the sensor noise, quantisation and JPEG of all frames' changed blocks and the
-        background in a few calls per chunk of frames), ~2-3x the single-frame rate with everything
-        on; without one, frame by frame. A position may be None (no robot); ``velocities_px_s``
+        background in a few calls per chunk of frames), ~1.7x the single-frame rate with everything
+        on (benchmarks/RESULTS.md); without one, frame by frame. A position may be None (no robot); ``velocities_px_s``
         None (or a None entry) takes the default velocity, as :meth:`render`."""
         n = len(positions)
         if len(frame_indices) != n or (velocities_px_s is not None and len(velocities_px_s) != n):
@@ -454,9 +454,9 @@ def render_frames(requests) -> list[np.ndarray]:
     ``requests`` a sequence of (camera, p_px, frame_index, velocity_px_s or None); returns the
     frames (H, W, 3) uint8 in that order, each the pixels of ``camera.render(p_px, frame_index,
     velocity_px_s=...)`` (tested byte for byte). The camera-model frames go through the batch path
-    (:func:`~sourceseek.world.camera_pipeline.render_requests`): the frames of one camera as one
-    batch, and the changed blocks of all cameras with the same JPEG quality through one JPEG round
-    trip; cameras without a camera model render frame by frame."""
+    (:func:`~sourceseek.world.camera_pipeline.render_requests`): the frames of cameras with the same
+    image size rendered together in chunks (the motion-blur weights, the noise pass and one JPEG round
+    trip per quality shared by all of them); cameras without a camera model render frame by frame."""
     from .camera_pipeline import render_requests
 
     out: list = [None] * len(requests)
