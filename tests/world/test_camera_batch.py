@@ -121,6 +121,19 @@ def test_render_frames_across_cameras():
     assert render_frames([]) == []
 
 
+def test_render_frames_more_frames_of_a_camera_than_a_chunk_takes():
+    """A camera with more frames in one call than batch_chunk: its pieces go to different chunks (two pieces of
+    one camera in a chunk would paint into the same work slots)."""
+    cam = _cam("harsh,occlusion=3")
+    cam.pipeline().batch_chunk = 7
+    other = _cam("harsh,occlusion=3", seed=8)
+    pos, ks, vs = _requests(20, seed=6)
+    reqs = [(cam, pos[m], ks[m], vs[m]) for m in range(20)] + [(other, pos[3], 4, None)]
+    got = render_frames(reqs)
+    for m, (c, p, k, v) in enumerate(reqs):
+        assert np.array_equal(got[m], c.render(p, k, velocity_px_s=v)), m
+
+
 def test_render_frames_one_frame_per_camera():
     """The lockstep sweep's pattern: many cameras, one frame each (rendered as one chunk: the motion-blur
     weights of the cameras sharing the sprite's templates in one batch, the bubbles' alphas, noise and JPEG

@@ -1406,9 +1406,12 @@ def render_requests(pipes_items) -> list:
     for pieces in by_geom.values():
         c0 = 0
         while c0 < len(pieces):
-            chunk, total = [], 0
-            while c0 < len(pieces) and (not chunk or total + len(pieces[c0][1]) <= CHUNK_FRAMES):
+            chunk, total, seen = [], 0, set()
+            # (a renderer at most once in a chunk: its pieces would share its work slots)
+            while c0 < len(pieces) and (not chunk or (total + len(pieces[c0][1]) <= CHUNK_FRAMES
+                                                      and id(pieces[c0][0]) not in seen)):
                 chunk.append(pieces[c0])
+                seen.add(id(pieces[c0][0]))
                 total += len(pieces[c0][1])
                 c0 += 1
             pipe = chunk[0][0]
