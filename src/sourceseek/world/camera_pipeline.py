@@ -1333,8 +1333,9 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list, windows: bool 
             xe = pipe0._xe = (np.arange(pipe0.W + wm) + 0.5).astype(np.float32) / np.float32(s)
             ye = pipe0._ye = (np.arange(pipe0.H + hm) + 0.5).astype(np.float32) / np.float32(s)
         org = np.array([(b[4], b[2]) for b in boxes], np.intp)
-    xs = xe.take(org[:, :1] + _AR[:wm], out=_scratch("bx", (n, wm)), mode="clip")
-    ys = ye.take(org[:, 1:] + _AR[:hm], out=_scratch("by", (n, hm)), mode="clip")
+    ar = _AR if max(hm, wm) <= len(_AR) else np.arange(max(hm, wm), dtype=np.intp)
+    xs = xe.take(org[:, :1] + ar[:wm], out=_scratch("bx", (n, wm)), mode="clip")
+    ys = ye.take(org[:, 1:] + ar[:hm], out=_scratch("by", (n, hm)), mode="clip")
     par = np.array(boxes_f, np.float32).T
     xs -= par[0][:, None]
     ys -= par[1][:, None]
