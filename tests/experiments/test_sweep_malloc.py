@@ -34,8 +34,16 @@ def _faults(tune: bool) -> tuple[str, int]:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_a_nanny_started_worker_reuses_freed_memory_after_tune_malloc():
     tuned, with_fix = _faults(True)
-    _, without = _faults(False)
     if tuned != "True":
         pytest.skip("not glibc: mallopt unavailable")
-    assert without > 50 * 500  # each 4 MiB array faults its ~1,024 pages in again
-    assert with_fix < 50 * 20  # reused from the heap
+    # the control: without the fix each 4 MiB array faults its ~1,024 pages in again. In about one process in
+    # three (measured 2 of 6 on this machine) glibc serves the arrays from the heap even so (~150 faults), so the
+    # control is retried: the problem must show in one of up to 6 processes (all 6 clean: ~0.1 %)
+    without = 0
+    for _ in range(6):
+        without = max(without, _faults(False)[1])
+        if without > 50 * 500:
+            break
+    assert without > 50 * 500
+    assert with_fix < 50 * 20  # reused from the heap, every time
+    assert max(_faults(True)[1] for _ in range(2)) < 50 * 20
