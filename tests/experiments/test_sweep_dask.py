@@ -216,3 +216,26 @@ def test_rows_carry_the_guarantee_conditions_of_their_scene():
     rows = [params_row(r) for r in plan_runs(spec)]
     met = [r["scene.guarantee_met"] for r in rows]
     assert all(isinstance(v, bool) for v in met) and any(met) and not all(met)
+
+
+def test_a_model_file_replaced_after_planning_gives_error_rows_not_rows_of_other_models(tmp_path):
+    """The run ids name the model files the sweep was planned with; a file replaced before a worker runs the task
+    (e.g. a retrained ECA copied into the package) must not give rows of the new file under the old ids."""
+    import shutil
+
+    from sourceseek.experiments.sweep_run import execute_runs
+    from sourceseek.experiments.sweep_spec import check_models_unchanged
+    from sourceseek.perception.estimators import detector_model_path
+
+    shutil.copy(detector_model_path("yolo"), tmp_path / "yolo.onnx")
+    spec = build_spec({"sweep": {"name": "m", "seed": 1, "t_final": 2.0},
+                       "options": {"detector": "yolo", "models_dir": str(tmp_path)}, "axes": {"start": {"random": 1}}})
+    (run,) = plan_runs(spec)
+    assert run.models is not None and check_models_unchanged(run) is None
+    with open(tmp_path / "yolo.onnx", "ab") as f:  # the file changes after planning
+        f.write(b"\0")
+    msg = check_models_unchanged(run)
+    assert msg is not None and "changed after the sweep was planned" in msg and "run the same sweep command" in msg
+    (row,) = execute_runs([run.to_dict()])
+    assert row["status"] == "error" and row["run_id"] == run.run_id and "changed after" in row["error"]
+    assert [r.run_id for r in plan_runs(spec)] != [run.run_id]  # replanning gives the new files their own ids

@@ -33,16 +33,18 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ..io import atomic_write_json, atomic_write_with, read_json_or_none
-from .sweep_rows import execute_one, flatten_summary, limit_threads, tune_malloc
-from .sweep_spec import RunSpec, SweepSpec, plan_runs
+from .sweep_rows import execute_one, flatten_summary, limit_threads, params_row, tune_malloc
+from .sweep_spec import RunSpec, SweepSpec, check_models_unchanged, plan_runs
 
 __all__ = ["execute_runs", "run_sweep", "consolidate", "read_rows", "flatten_summary", "SweepOutcome"]
 
 SHARDS = "shards"
 LOCKSTEP_DEFAULT = 32
 """Runs per task of the fast loop without ``[sweep] lockstep``: one lockstep batch (fewer when there are
-fewer runs than 128 per worker, so that every worker gets a task; 128 measured 22 % less CPU per run than 32
-and 13 % less than 64, benchmarks/RESULTS.md "sweeps, session 4")."""
+fewer runs than that per worker, so that every worker gets a task). 32, measured through the dask workers: session 4
+(idle) 1.028 CPU s per paper-length run at 32, 1.040 at 64, 1.121 at 128; session 5 (load 4-5, with the
+workers' malloc fix) 0.522 at 32, 0.574 at 64 (benchmarks/RESULTS.md, "sweeps, session 4: the lead's reruns"
+and "sweeps, session 5")."""
 
 
 # --------------------------------------------------------------------------- one run (worker side)
@@ -56,8 +58,13 @@ def execute_runs(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     tune_malloc()  # a dask nanny's MALLOC_TRIM_THRESHOLD_ would make every large temporary a fresh mmap
     cpu0 = time.process_time()
     specs = [r if isinstance(r, RunSpec) else RunSpec(**r) for r in runs]
-    fast = [s for s in specs if s.fast.get("fast")]
     rows: dict[str, dict] = {}
+    for s in specs:  # model files replaced since planning: an error row, never a row of other models
+        msg = check_models_unchanged(s)
+        if msg is not None:
+            rows[s.run_id] = {**params_row(s), "status": "error", "error": msg, "run_wall_s": 0.0}
+    specs_ok = [s for s in specs if s.run_id not in rows]
+    fast = [s for s in specs_ok if s.fast.get("fast")]
     if fast:
         from .sweep_fast import execute_fast
 

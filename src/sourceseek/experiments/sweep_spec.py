@@ -160,6 +160,9 @@ class RunSpec:
     t_final: float | None
     fast: Mapping[str, Any]
     scene_redraws: int = 0
+    models: str | None = None
+    """:func:`models_fingerprint` of the model files when the sweep was planned (part of ``run_id``); a worker
+    checks it before the run (:func:`check_models_unchanged`)."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -534,6 +537,21 @@ def models_fingerprint(detector: str, models_dir: str | None) -> str | None:
     return h.hexdigest()[:16]
 
 
+def check_models_unchanged(run: RunSpec) -> str | None:
+    """None if the model files of ``run`` are those it was planned with, else the error message: a model file
+    replaced while a sweep runs (a retrained model copied into the package or the models folder) would otherwise
+    mix two model versions under run ids that name one."""
+    if run.models is None:
+        return None
+    now = models_fingerprint(str(run.options.get("detector")), run.options.get("models_dir"))
+    if now == run.models:
+        return None
+    return (f"the model files of detector {run.options.get('detector')!r} changed after the sweep was planned "
+            f"(fingerprint {run.models}, now {now}); this run was not computed. Fix: run the same sweep command "
+            f"again: it plans with the current files (new run ids) and computes those runs; rows of the old files "
+            f"keep their own ids")
+
+
 def run_id_of(payload: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -603,6 +621,6 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                     payload["degrade_model"] = run_sc.degrade.model.to_text()
                 runs.append(RunSpec(run_id=run_id_of(payload), index=index, scenario=payload["scenario"],
                                     options=resolved, axes=axes_vals, baseline=baseline, t_final=spec.t_final,
-                                    fast=dict(spec.fast), scene_redraws=int(redraws)))
+                                    fast=dict(spec.fast), scene_redraws=int(redraws), models=models))
                 index += 1
     return runs
