@@ -374,14 +374,12 @@ def train_scene_eca(out: str | Path, *, backgrounds, n_frames: int = 4000, seed:
 
     from sourceseek.errors import ConfigError
     from sourceseek.io import atomic_write_with
-    from sourceseek.perception.eca_training import train_eca
+    from sourceseek.perception.eca_training import OracleRule, train_eca
 
     out = Path(out)
     if not (out / THRESHOLDS_FILE).is_file():
         raise ConfigError("out", f"{out} has no {THRESHOLDS_FILE}: not a scene models folder",
                           f"write it first (write_scene_models, or `sourceseek calibrate --background FILE --out {out}`)")
-    from sourceseek.perception.eca_training import OracleRule
-
     res = train_eca(out=out / SCENE_ECA_FOLDER, models_dir=out, backgrounds=tuple(str(b) for b in backgrounds),
                     n_frames=int(n_frames), seed=int(seed), epochs=int(epochs), progress=progress, log=log,
                     rule=OracleRule(extra_ms=extra_ms, **({} if px_per_ms is None else {"px_per_ms": px_per_ms})))

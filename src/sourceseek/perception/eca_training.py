@@ -611,9 +611,9 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     if len(train_idx) == 0:
         raise EcaError(f"train_eca: only {n} frames; need more than the validation share")
     condition_table: list[dict[str, Any]] = []
+    cond_keys = condition_keys(data.degradation, data.level, data.occluded)
     if rule.expected_over == "condition":  # expected benefit per camera condition, fitted on the training split
-        labels, condition_table = condition_labels(err_y, err_r, condition_keys(data.degradation, data.level,
-                                                                                data.occluded), rule, fit_idx=train_idx)
+        labels, condition_table = condition_labels(err_y, err_r, cond_keys, rule, fit_idx=train_idx)
     else:
         labels = oracle_labels(err_y, err_r, rule)
     log(f"labels: {rule.describe()}; RT-DETR on {labels.mean():.1%} of the frames "
@@ -719,12 +719,11 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     pred = (pv >= thr).astype(int)
     metrics = _selection_metrics(pred, yv, ev, rv)
     deg_v = data.degradation[val_idx]
-    fitted = None
+    check_idx = val_idx
     if condition_table:  # only the frames labelled from the training split's condition means say anything
-        keys = condition_keys(data.degradation, data.level, data.occluded)
-        fitted = np.isin(keys, [c["condition"] for c in condition_table if c["label"] is not None])
-    metrics["label_check"] = label_holdout_check(err_y, err_r, labels, val_idx if fitted is None
-                                                 else val_idx[fitted[val_idx]], rule)
+        fitted = np.isin(cond_keys, [c["condition"] for c in condition_table if c["label"] is not None])
+        check_idx = val_idx[fitted[val_idx]]
+    metrics["label_check"] = label_holdout_check(err_y, err_r, labels, check_idx, rule)
     metrics.update({
         "n_frames": n, "n_train": int(len(train_idx)), "n_val": int(len(val_idx)),
         "oracle_rule": rule.describe(), "rule": dataclasses.asdict(rule),

@@ -752,10 +752,10 @@ class DegradedRenderer:
         org = np.array([(j0, i0) for i0, _, j0, _, _ in boxes], np.intp)
         return self._xe[org[:, :1] + ar[:wm]], self._ye[org[:, 1:] + ar[:hm]]
 
-    def pre_noise(self, pts, frame_index: int):
-        """The frame before the sensor, padded (Hp, Wp, 3) float32 (a work buffer, valid until the
-        next call), and the block-aligned rectangles (i0, i1, j0, j1) where it differs from the
-        static layer's. ``pts``: the exposure samples ((K, 2) array or list of (x, y), map px) or None."""
+    def _restore_and_paint_robot(self, pts):
+        """The work buffer with the previous frame's painted rectangles restored to the static layer and the
+        robot painted for ``pts`` (None: no robot); (buffer, painted rectangles so far), the list kept as the next
+        call's rectangles to restore."""
         F = self._work
         for i0, i1, j0, j1 in self._painted:
             F[i0:i1, j0:j1] = self.pre_pad[i0:i1, j0:j1]
@@ -764,6 +764,13 @@ class DegradedRenderer:
             rect = self._paint_robot(F, pts)
             if rect is not None:
                 painted.append(rect)
+        return F, painted
+
+    def pre_noise(self, pts, frame_index: int):
+        """The frame before the sensor, padded (Hp, Wp, 3) float32 (a work buffer, valid until the
+        next call), and the block-aligned rectangles (i0, i1, j0, j1) where it differs from the
+        static layer's. ``pts``: the exposure samples ((K, 2) array or list of (x, y), map px) or None."""
+        F, painted = self._restore_and_paint_robot(pts)
         if self.bubble_rgb is not None:
             painted += self._bubbles(F, self.cam.bubbles(frame_index))
         # the 8 x 8 blocks they touch
@@ -790,14 +797,7 @@ class DegradedRenderer:
     def _paint(self, pts, frame_index: int):
         """:meth:`pre_noise` for :meth:`render`: the same frame, the bubbles from :meth:`_bubble_list` and a
         bubble over the static layer only composited from ``bubble_rgb - pre_pad`` (the same floats)."""
-        F = self._work
-        for i0, i1, j0, j1 in self._painted:
-            F[i0:i1, j0:j1] = self.pre_pad[i0:i1, j0:j1]
-        painted = self._painted = []
-        if pts is not None:
-            rect = self._paint_robot(F, pts)
-            if rect is not None:
-                painted.append(rect)
+        F, painted = self._restore_and_paint_robot(pts)
         if self.bubble_rgb is not None:
             s = self.cam.scale
             W, H = self.W, self.H
