@@ -512,6 +512,16 @@ def calibrate_cmd(
         if eca and eca_frames < 40:  # checked before any work
             _fail(ValueError(f"--eca-frames: {eca_frames} is too few to train and hold out frames. Fix: e.g. "
                              f"4000 (the default), or --no-eca"))
+        if eca:
+            from sourceseek.perception.eca_training import OracleRule
+
+            for flag, key, value in (("--eca-extra-ms", "extra_ms", eca_extra_ms),
+                                     ("--eca-px-per-ms", "px_per_ms", eca_px_per_ms)):
+                if value is not None:
+                    try:
+                        OracleRule(**{key: value})
+                    except ValueError as exc:
+                        _fail(ValueError(f"{flag}: {exc}"))
         try:
             cals = [calibrate_scene_threshold(k, backgrounds=background, model_path=detector_model_path(k, models_dir),
                                               degrade=degrade, max_gross_rate=max_gross_rate, seed=seed)

@@ -136,3 +136,7 @@ def test_calibrate_cli_scene_mode_needs_out():
     assert res.exit_code == 2 and "--out" in res.output
     res = CliRunner().invoke(app, ["calibrate", "--background", "grassland", "--out", "x", "--eca-frames", "10"])
     assert res.exit_code == 2 and "--eca-frames" in res.output and "--no-eca" in res.output
+    res = CliRunner().invoke(app, ["calibrate", "--background", "grassland", "--out", "x", "--eca-extra-ms", "-1"])
+    assert res.exit_code == 2 and "--eca-extra-ms" in res.output and "Fix" in res.output
+    res = CliRunner().invoke(app, ["calibrate", "--background", "grassland", "--out", "x", "--eca-px-per-ms", "nan"])
+    assert res.exit_code == 2 and "--eca-px-per-ms" in res.output
