@@ -38,6 +38,8 @@ _DEBUG = {"on": bool(os.environ.get("SOURCESEEK_DEBUG"))}
 _DEGRADE_HELP = ("camera model: a preset (clean, mild, harsh) and/or NAME=LEVEL items, comma-separated, e.g. "
                  "harsh,jpeg=50 or motion_blur=5ms,noise=20; applied on top of the scenario's [degrade] "
                  "(docs/world.md)")
+_SCHEDULE_HELP = ("; or a camera-condition schedule, segments TIME=CAMERA separated by ';', e.g. "
+                  "'clean;8s=harsh;16s=clean' (each frame renders with the segment active when it is taken)")
 
 
 def _flag_label(field: Optional[str], command) -> Optional[str]:
@@ -47,7 +49,7 @@ def _flag_label(field: Optional[str], command) -> Optional[str]:
     params = {p.name: p for p in command.params if isinstance(p, TyperOption)}
     alias = _FIELD_TO_PARAM.get(field, ())
     for cand in (*((alias,) if isinstance(alias, str) else alias), field.replace(".", "_"), field.rsplit(".", 1)[-1],
-                 field.split(".", 1)[0]):
+                 field.split(".", 1)[0], field.split(".", 1)[0].split("[", 1)[0]):
         if cand and cand in params:
             flag = next((o for o in params[cand].opts if o.startswith("--")), params[cand].opts[0])
             return f"{field} ({flag})"
@@ -620,7 +622,7 @@ def run_cmd(
                                      "(1 = every frame, the paper's; the chosen detector is held in between)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
-    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
+    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP + _SCHEDULE_HELP),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """The main job: the hybrid controller steered by camera-based estimates; writes summary, figures, animation."""
@@ -690,7 +692,8 @@ def reproduce_cmd(
     seed: int = typer.Option(0, "--seed", help="seed of the renderer and occlusions"),
     animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
-        "the scenario's [degrade]", "the paper's scene") + "; every closed-loop run and Table 1"),
+        "the scenario's [degrade]", "the paper's scene") + "; every closed-loop run and Table 1" + _SCHEDULE_HELP
+        + " (closed-loop runs; Table 1 takes the camera from 0 s)"),
     backgrounds: Optional[List[str]] = typer.Option(None, "--backgrounds", "-b", help="shipped names or image "
                                                     "files; repeat or comma-separate (default: the paper's four)"),
     detectors: Optional[List[str]] = typer.Option(None, "--detectors", help="position sources of the closed-loop "
@@ -699,6 +702,13 @@ def reproduce_cmd(
                                       "(each clean and occluded; 0 = none)"),
     saddle: bool = typer.Option(True, "--saddle/--no-saddle", help="also compare from the smooth baseline's "
                                 "saddle (bisection, about 15 s)"),
+    models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx, rtdetr.onnx, "
+                                              "eca.onnx for every run and Table 1 (default: the shipped models)"),
+    schedule: Optional[str] = typer.Option(None, "--schedule", help="also run Fig. 4 under this camera-condition "
+                                           "schedule with every position source, e.g. 'clean;6s=harsh;12s=clean' "
+                                           "(segments TIME=CAMERA; docs/world.md); default: not run"),
+    schedule_background: Optional[str] = typer.Option(None, "--schedule-background", help="background of the "
+                                                      "--schedule runs (default: the first of --backgrounds)"),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
     sweep: Optional[List[Path]] = typer.Option(None, "--sweep", help="also run this sweep spec into OUT/sweeps/NAME "
                                                "and summarise it in the report (repeatable; e.g. "
@@ -731,7 +741,9 @@ def reproduce_cmd(
                               loops=tuple(v.strip() for v in loops.split(",") if v.strip()),
                               loop_overrides=tuple(over.items()),
                               priorities=tuple(v.strip() for v in priorities.split(",") if v.strip()),
-                              sweeps=tuple(str(p) for p in (sweep or ())), sweep_max_runs=sweep_max_runs, **extra)
+                              sweeps=tuple(str(p) for p in (sweep or ())), sweep_max_runs=sweep_max_runs,
+                              models_dir=None if models_dir is None else str(models_dir), schedule=schedule,
+                              schedule_background=schedule_background, **extra)
         with Progress(TextColumn("[bold]reproduce"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                       TimeElapsedColumn(), console=console) as prog:
             task = prog.add_task("planning (the saddle start is found by bisection once)", total=None)

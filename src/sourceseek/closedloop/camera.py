@@ -161,14 +161,21 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         map_size_px=(scenario.map.width, scenario.map.height))
     check_map_fits_models(scenario, est, options.detector)
     scen = options.camera_scenario(scenario)
-    cam = Camera.from_scenario(scen, scale=est.render_scale, seed=seed)
+    sched = scen.degrade.camera_schedule
+    if sched is None:
+        cam = Camera.from_scenario(scen, scale=est.render_scale, seed=seed)
+    else:  # time-varying camera conditions: the frame taken at t renders with the segment active at t
+        from ..world.scheduled_camera import ScheduledCamera
+
+        cam = ScheduledCamera.from_scenario(scen, sched, scale=est.render_scale, seed=seed)
     oracle = options.detector == "oracle"
 
     # The camera's timing: with motion blur the frame shows the robot smeared over the exposure that ends
     # when the frame is taken, so its label is the mid-exposure position, Camera.label_delay_s old. The
     # measurement knows that delay (it enters the latency path) and asks about the mid-exposure position,
     # with the robot's actual velocity at the frame (m.velocity_px_s), which the render streaks along.
-    # A clean camera (no motion blur) has no delay and renders as before.
+    # A clean camera (no motion blur) has no delay and renders as before. Under a camera-condition schedule
+    # each frame has its segment's delay (the measurement asks label_delay_fn; label_delay_s is the largest).
     delay = cam.label_delay_s
     m: CallbackMeasurement
     schedule = None
@@ -183,7 +190,8 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
             # no image of it, so no estimate; counted, and the loop holds / dead-reckons on
             return OUT_OF_VIEW
         t0 = time.perf_counter()
-        image = cam.render(true_px, frame_index, velocity_px_s=m.velocity_px_s if delay > 0 else None)
+        c = cam if sched is None else cam.at_time(t)
+        image = c.render(true_px, frame_index, velocity_px_s=m.velocity_px_s if c.label_delay_s > 0 else None)
         t_render = (time.perf_counter() - t0) * 1e3
         if oracle:
             r = est.estimate(image, true_position_px=true_px)
@@ -198,7 +206,8 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         return FrameEstimate(r.position_px, compute, model=r.model, confidence=r.confidence,
                              n_detections=r.n_detections, timings_ms=timings)
 
-    m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop, label_delay_s=delay)
+    m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop, label_delay_s=delay,
+                            label_delay_fn=None if sched is None else cam.label_delay_at)
     return m, cam
 
 
@@ -240,14 +249,55 @@ class ClosedLoopResult:
         return self.sim.scenario
 
     @property
+    def camera_schedule(self):
+        """The run's :class:`~sourceseek.world.camera_schedule.CameraSchedule` (the scenario's ``[degrade]``
+        schedule), or None: one camera model throughout."""
+        return self.scenario.degrade.camera_schedule
+
+    @property
     def frames(self) -> FrameLog:
         """The per-frame record (:class:`~sourceseek.control.FrameLog`; empty for exact positions)."""
         return self.sim.frames if self.sim.frames is not None else FrameLog()
 
     def frame_arrays(self) -> dict[str, np.ndarray]:
         """Per-frame arrays (:meth:`FrameLog.arrays`: t, true and measured px, had_estimate, gated, latency,
-        model, confidence, detections, per-stage ms, in view); empty for exact positions."""
-        return self.sim.frames.arrays() if self.sim.frames is not None else {}
+        model, confidence, detections, per-stage ms, in view; under a camera-condition schedule also
+        ``segment``, the index of the segment each frame was taken in); empty for exact positions."""
+        if self.sim.frames is None:
+            return {}
+        a = self.sim.frames.arrays()
+        if self.camera_schedule is not None:
+            a["segment"] = np.asarray(self.camera_schedule.index_at(a["t"]), dtype=np.int64).reshape(-1)
+        return a
+
+    def segment_table(self) -> list[dict[str, Any]] | None:
+        """Per segment of the camera-condition schedule (None without one): its start, end and camera, the
+        time the run spent in it (s), and of its frames: how many, per model, the share routed to RT-DETR
+        (of the frames a detector ran on), and how many gave no estimate."""
+        sched = self.camera_schedule
+        if sched is None:
+            return None
+        t = np.asarray(self.sim.t, dtype=float)
+        t_end = float(t[-1]) if t.size else 0.0
+        fa = self.frame_arrays()
+        seg = fa.get("segment", np.zeros(0, np.int64))
+        models = fa.get("model", np.zeros(0, str))
+        had = fa.get("had_estimate", np.zeros(0, bool))
+        rows = []
+        for d in sched.describe():
+            i = d["segment"]
+            sel = seg == i
+            per = {}
+            for mname in models[sel]:
+                if mname not in ("", "none"):
+                    per[str(mname)] = per.get(str(mname), 0) + 1
+            ran = sum(per.values())
+            end = t_end if d["end_s"] is None else min(float(d["end_s"]), t_end)
+            rows.append({**d, "time_in_segment_s": max(0.0, end - d["start_s"]), "frames": int(sel.sum()),
+                         "frames_per_model": per,
+                         "rtdetr_share": (per.get("rtdetr", 0) / ran) if ran else None,
+                         "frames_without_estimate": int((sel & ~had).sum())})
+        return rows
 
     def to_pandas(self, table: Literal["arc", "frames"] = "arc"):
         """A ``pandas.DataFrame`` (pandas is optional): ``"arc"`` the controller's arc
@@ -309,6 +359,10 @@ class ClosedLoopResult:
         means = fr.mean_ms(seen_only=True)
         s["mean_ms_per_frame"] = means["total"]
         s["mean_ms_per_stage"] = {k: v for k, v in means.items() if k != "total"}
+        table = self.segment_table()
+        if table is not None:  # only under a camera-condition schedule (plain runs' summaries are unchanged)
+            s["camera_schedule"] = self.camera_schedule.to_text()
+            s["segments"] = table
         s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(fr.timings_ms["total"]) / 1e3)
         s["wall_time_s"] = self.wall_s
         s["loop_frames_per_s"] = (s["frames"] / self.sim.wall_s) if self.sim.wall_s > 0 and s["frames"] else None

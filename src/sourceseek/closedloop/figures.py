@@ -114,6 +114,7 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
             T = fa["true_px"][miss]
             ax.plot(T[:, 0], T[:, 1], "x", color="r", ms=3, zorder=5, label=f"no estimate ({int(miss.sum())})")
     ax.plot(*result.sim.start_px, "w^", mec="k", ms=7, zorder=6, label="start")
+    _mark_segments(ax, result)
     map_axes(ax, sc)
     s = result.summary()
     ax.set_title(title or (f"{s['controller']} controller, {s['detector']} perception @ {s['camera_rate_hz']:g} Hz "
@@ -159,11 +160,34 @@ def plot_xy_vs_time(result: "ClosedLoopResult | SimulationResult"):
     return fig
 
 
+def _mark_segments(ax, result) -> None:
+    """Under a camera-condition schedule: where the robot was when each segment began (a diamond on the true
+    path, labelled with the time and the segment's camera)."""
+    sched = getattr(result, "camera_schedule", None)
+    if sched is None:
+        return
+    t, P = np.asarray(result.sim.t, dtype=float), result.sim.position_px
+    first = True
+    for seg in sched.segments[1:]:
+        if not t.size or seg.start_s > t[-1]:
+            continue
+        k = min(int(np.searchsorted(t, seg.start_s)), len(t) - 1)
+        x, y = P[k]
+        ax.plot(x, y, "D", color="orange", mec="k", ms=6, zorder=7, label="segment boundary" if first else None)
+        ax.annotate(f"{seg.start_s:g} s: {seg.label}", (x, y), xytext=(4, -8), textcoords="offset points",
+                    fontsize=6.5, color="w", zorder=7,
+                    bbox=dict(boxstyle="round,pad=0.15", fc="k", alpha=0.55, lw=0))
+        first = False
+
+
 def _rerender(cam, fa, i: int, p):
     """Frame ``i`` as the loop took it: rendering is a pure function of the state; a motion-blurred frame
     also of the robot's velocity at the frame, which the record keeps (NaN when the camera needed none)."""
+    if hasattr(cam, "at_time"):  # a camera-condition schedule: the camera of the frame's segment
+        cam = cam.at_time(float(fa["t"][i]))
     v = fa["velocity_px_s"][i]
-    return cam.render(p, int(fa["frame_index"][i]), velocity_px_s=v if np.all(np.isfinite(v)) else None)
+    return cam.render(p, int(fa["frame_index"][i]),
+                      velocity_px_s=v if np.all(np.isfinite(v)) and cam.label_delay_s > 0 else None)
 
 
 def plot_camera_snapshots(result: ClosedLoopResult, n: int):

@@ -60,6 +60,9 @@ def write_outputs(result: "Union[SimulationResult, ClosedLoopResult]", out_dir: 
     if sim.p_hat_px is not None:
         arrays["p_hat_px"] = sim.p_hat_px
         extra.update(phat_x_px=sim.p_hat_px[:, 0], phat_y_px=sim.p_hat_px[:, 1])
+    sched = getattr(result, "camera_schedule", None)
+    if sched is not None:  # the camera-condition segment of every arc sample (exact positions included)
+        arrays["segment"] = np.asarray(sched.index_at(sol.t), dtype=np.int64).reshape(-1)
     paths["arc"] = atomic_save_npz(out / "arc.npz", **arrays)
     paths["arc_csv"] = atomic_write_with(out / "arc.csv", lambda p: sol.to_csv(p, extra=extra))
     frames = result.frame_arrays() if hasattr(result, "frame_arrays") else (

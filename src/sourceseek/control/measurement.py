@@ -312,6 +312,11 @@ class Measurement:
     def n_gated(self) -> int:
         return self.log.n_gated
 
+    def label_delay_at(self, t: float) -> float:
+        """The label delay (s) of the frame taken at ``t``: :attr:`label_delay_s`, the upper bound, unless the
+        camera's exposure changes over time (a camera-condition schedule: ``label_delay_fn``)."""
+        return self.label_delay_s
+
     def reset(self) -> None:
         """Start a new run: empty the frame log and the gate's state (subclasses may reset theirs)."""
         self.log = FrameLog()
@@ -337,7 +342,9 @@ class Measurement:
             if self.velocity_px_s is None:
                 raise ValueError("a measurement with label_delay_s > 0 needs velocity_px_s, the robot's velocity at "
                                  "the frame (px/s), to place the mid-exposure label")
-            true_px = np.asarray(true_px, dtype=float) - self.velocity_px_s * self.label_delay_s
+            d = self.label_delay_at(t)
+            if d > 0.0:
+                true_px = np.asarray(true_px, dtype=float) - self.velocity_px_s * d
         raw = self.estimate(true_px, t, frame_index)
         compute_ms = 0.0
         info: dict[str, Any] = {}
@@ -401,6 +408,9 @@ class CallbackMeasurement(Measurement):
     passed is the mid-exposure label and :attr:`velocity_px_s` the robot's velocity (render the
     frame with it: ``camera.render(p, k, velocity_px_s=m.velocity_px_s)``). ``reset`` (called at the start of
     each run) also calls ``on_reset`` if given (e.g. to re-seed a noise generator).
+    ``label_delay_fn(t)``: the label delay (s) of the frame taken at t, for a camera whose exposure changes
+    over time (:class:`~sourceseek.world.camera_schedule.ScheduledCamera`); ``label_delay_s`` is then its
+    largest value (> 0 makes the loop hand over the robot's velocity at every frame).
     """
 
     default_between_frames = "dead_reckoning"
@@ -408,11 +418,12 @@ class CallbackMeasurement(Measurement):
     def __init__(self, fn: FrameFn, *, rate_hz: float | None = config.CAMERA_RATE_HZ, between_frames: str | None = None,
                  latency_s: float | None = None, loop: LoopConfig | None = None,
                  on_reset: Callable[[], None] | None = None, describe_extra: dict | None = None,
-                 label_delay_s: float = 0.0):
+                 label_delay_s: float = 0.0, label_delay_fn: Callable[[float], float] | None = None):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")
         super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop,
                          label_delay_s=label_delay_s)
+        self.label_delay_fn = label_delay_fn
         self.fn = fn
         self.on_reset = on_reset
         self.describe_extra = dict(describe_extra or {})
@@ -426,6 +437,11 @@ class CallbackMeasurement(Measurement):
         d = super().describe()
         d.update(self.describe_extra)
         return d
+
+    def label_delay_at(self, t: float) -> float:
+        if self.label_delay_fn is None:
+            return self.label_delay_s
+        return min(self.label_delay_s, float(self.label_delay_fn(float(t))))
 
     def estimate(self, true_px, t, frame_index):
         return self.fn(np.array(true_px, dtype=float), float(t), int(frame_index))

@@ -190,6 +190,7 @@ class _FrameSampler:
         self.rate = meas.rate_hz
         self.dr = meas.dead_reckoning
         self.delay = float(getattr(meas, "label_delay_s", 0.0))
+        self._delay_at = getattr(meas, "label_delay_at", None)  # per frame (a camera-condition schedule)
         if self.delay > 0.0 and velocity is None:
             raise ValueError("a measurement with label_delay_s > 0 needs the system's velocity(x) in the frame sampler")
         self.velocity = velocity
@@ -220,6 +221,8 @@ class _FrameSampler:
         true_px = np.array((x[0] * PX_PER_UNIT, x[1] * PX_PER_UNIT))
         d = self.delay
         if d > 0.0:  # the label is the mid-exposure position: the measurement needs the robot's velocity
+            if self._delay_at is not None:  # this frame's (a camera-condition schedule changes it over time)
+                d = float(self._delay_at(t))
             ux, uy = self.velocity(x)
             est, latency = self.meas.frame(true_px, t, k, prior, velocity_px_s=(ux * PX_PER_UNIT, uy * PX_PER_UNIT))
         else:

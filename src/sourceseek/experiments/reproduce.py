@@ -13,7 +13,12 @@ paper's loop (eq. 12: the latest estimate held, no gate), side by side, at the s
    several instants.
 4. **Hybrid vs smooth**: both controllers, hybrid perception in the loop, from a start behind the
    obstacle.
-5. **Priority**: the hybrid controller from the starts behind the obstacle under flow priority (the
+5. **Fig. 4 under a camera-condition schedule** (only with ``ReproduceConfig.schedule``, CLI
+   ``--schedule "clean;6s=harsh;12s=clean"``; off by default): every position source in the closed loop
+   while the camera changes along the path (:mod:`sourceseek.world.camera_schedule`), the perceived path
+   coloured by the detector the ECA chose, the segment boundaries marked, and per segment the frames, the
+   share routed to RT-DETR and the frames without an estimate.
+6. **Priority**: the hybrid controller from the starts behind the obstacle under flow priority (the
    default) and jump priority: jumps, clearance, time to source (lambda only matters under jump
    priority: with flow priority a jump needs "not in C", which already implies "in D").
 
@@ -110,6 +115,8 @@ class ReproduceConfig:
     sweep_max_runs: int | None = None  # per sweep and invocation (None = all); rerun to continue
     degraded_loops: tuple[str, ...] = ("mild", "harsh")  # closed loop also under these camera models, every source
     eval_regimes: tuple[str, ...] | None = None  # Table 1's regimes (None: all of perception.regimes)
+    schedule: str | None = None  # Fig. 4 under this camera-condition schedule, every source (None: not run)
+    schedule_background: str | None = None  # its background (None: the first of backgrounds)
 
     def __post_init__(self):
         from ..world.scenario import ScenarioError
@@ -126,8 +133,17 @@ class ReproduceConfig:
             raise ScenarioError("random_starts", f"must be an integer >= 0, got {self.random_starts!r}", "use e.g. 12")
         from ..loopconfig import LoopConfig
         from ..world.camera_model import parse_degrade
+        from ..world.camera_schedule import is_schedule_text, parse_schedule
 
-        object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
+        if is_schedule_text(self.degrade):  # the closed-loop runs follow it; Table 1 takes its camera from 0 s
+            object.__setattr__(self, "degrade", parse_schedule(self.degrade).to_text())
+        else:
+            object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
+        if self.schedule is not None:
+            if not is_schedule_text(self.schedule):
+                raise ScenarioError("schedule", f"{self.schedule!r} is one camera model, not a schedule",
+                                    "write segments TIME=CAMERA separated by ';', e.g. clean;6s=harsh;12s=clean")
+            parse_schedule(self.schedule, field_name="schedule")
         if not self.loops:
             raise ScenarioError("loops", "no loop to run", 'use "robust", "paper" or both')
         for lp in self.loops:
@@ -181,6 +197,12 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                         continue  # no camera: the degradation changes nothing
                     jobs.append(job(f"{bg}+{_loop_tag(text)}__{det}", det, bg, False, scen_toml=deg_toml, loop=loop,
                                     snapshots=3 if det == "hybrid" else 0))
+    if config.schedule:  # Fig. 4 under a camera-condition schedule, every position source, the main loop
+        sched_toml = sc.replace(degrade=sc.degrade.with_text(config.schedule)).to_toml()
+        bg_s = config.schedule_background or config.backgrounds[0]
+        for det in config.detectors:
+            jobs.append(job(f"schedule__{det}", det, bg_s, False, scen_toml=sched_toml, loop=main_loop,
+                            snapshots=4 if det == "hybrid" else 0))
     bg0 = config.backgrounds[0]
     behind = {"behind": config.behind_start_px}
     if stalling_start_px is not None:
@@ -210,7 +232,7 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                 jobs.append(job(f"random{i:02d}{'+occl' if occ else ''}__hybrid", "hybrid", bg0, occ,
                                 start_px=(float(p[0]), float(p[1]))))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
-                 seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.model.to_text(),
+                 seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.base_model.to_text(),
                  regimes=tuple(config.eval_regimes) if config.eval_regimes else None)
     return ev, jobs
 
@@ -438,6 +460,60 @@ _LOOP_HEADER = ["position source", "reached", "collided", "time to source (s)", 
                 "perception RMSE (px)", "frames w/o estimate", "ms / frame", "frames per model"]
 
 
+SCHEDULE_HEADER = ["position source", "reached", "time to source (s)", "segment", "camera", "time in segment (s)",
+                   "frames", "routed to RT-DETR", "frames w/o estimate"]
+
+
+def schedule_rows(summaries: dict[str, dict | None]) -> list[list]:
+    """Rows of the schedule section's table: per position source (name -> run summary) and segment, the
+    frames, the share of the frames a detector ran on that went to RT-DETR, and the frames without an estimate."""
+    rows = []
+    for label, s in summaries.items():
+        if s is None:
+            rows.append([label, "(failed)"] + [""] * (len(SCHEDULE_HEADER) - 2))
+            continue
+        for i, seg in enumerate(s.get("segments") or []):
+            share = seg.get("rtdetr_share")
+            per = seg.get("frames_per_model") or {}
+            ran = sum(per.values())
+            rows.append([label if i == 0 else "", _fmt(s.get("reached")) if i == 0 else "",
+                         _fmt(s.get("time_to_source_s")) if i == 0 else "",
+                         f"{i}: {seg['start_s']:g}-{'end' if seg['end_s'] is None else format(seg['end_s'], 'g')} s",
+                         seg["text"], _fmt(seg.get("time_in_segment_s")), seg.get("frames", 0),
+                         "-" if share is None else f"{100 * share:.1f} % ({per.get('rtdetr', 0)}/{ran})",
+                         f"{seg.get('frames_without_estimate', 0)}/{seg.get('frames', 0)}"])
+    return rows
+
+
+def _schedule_section(rep: Report, out: Path, config: ReproduceConfig, jobs: list[LoopJob]) -> None:
+    from ..world.camera_schedule import parse_schedule
+
+    sched = parse_schedule(config.schedule)
+    bg = jobs[0].background
+    rep.heading("Fig. 4 under a camera-condition schedule: the scene changes along the path")
+    rep.paragraph(
+        f"The camera follows the schedule `{config.schedule}` (segments: " + "; ".join(
+            f"from {g.start_s:g} s {g.label} ({g.model.to_text()})" for g in sched.segments)
+        + f"), on {bg}, {config.loops[0]} loop, models "
+        f"{config.models_dir or 'shipped'}; each frame renders with the segment active when it is taken. The "
+        "perceived path is coloured by the detector that produced each frame's estimate (blue YOLOv10, green "
+        "RT-DETR); orange diamonds mark where the robot was when a segment began. 'Routed to RT-DETR' is the "
+        "share of a segment's frames (those a detector ran on) whose estimate came from RT-DETR: the ECA's "
+        "choice for the hybrid, the escalation for the cascade.")
+    summ = {DETECTOR_LABELS.get(j.detector, j.detector): _summary(out, j.name) for j in jobs}
+    rep.table(SCHEDULE_HEADER, schedule_rows(summ), caption="per position source and segment")
+    for det in ("hybrid", "cascade"):
+        for j in jobs:
+            if j.detector != det:
+                continue
+            fig = out / "runs" / j.name / "trajectory.png"
+            if fig.is_file():
+                rep.figure(fig.relative_to(out), f"{DETECTOR_LABELS.get(det, det)} perception under the schedule")
+            snap = out / "runs" / j.name / "snapshots.png"
+            if snap.is_file():
+                rep.figure(snap.relative_to(out), "camera view at several instants under the schedule")
+
+
 def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wall_s: float,
                  failed: list[JobOutcome]) -> tuple[Path, Path]:
     """Assemble ``report.md`` / ``report.html`` from the runs' files."""
@@ -537,6 +613,10 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                 snap = out / "runs" / f"{bg}+{preset}__hybrid{sfx}" / "snapshots.png"
                 if snap.is_file() and bg == config.backgrounds[0]:
                     rep.figure(snap.relative_to(out), f"{bg}, camera {preset}: camera view at several instants")
+
+    sched_jobs = [j for j in loops if j.name.startswith("schedule__")]
+    if sched_jobs:
+        _schedule_section(rep, out, config, sched_jobs)
 
     rep.heading("Hybrid controller vs smooth baseline from behind the obstacle")
     rep.paragraph(

@@ -501,6 +501,11 @@ def parse_degrade(text: str | None, *, base: CameraModel | None = None, field_na
                             "pass a preset name or NAME=LEVEL items separated by commas")
     if not text.strip():
         return model
+    if ";" in text or re.match(r"\s*[-+]?[0-9.]", text):
+        raise ScenarioError(field_name, f"{text!r} is a camera-condition schedule (segments TIME=CAMERA separated by "
+                            "';'), and this use takes one camera model",
+                            "give one camera model here (e.g. harsh or motion_blur=5ms,jpeg=30); schedules run in "
+                            "the closed loop (sourceseek run --degrade, reproduce --degrade)")
     for raw in text.split(","):
         item = raw.strip()
         if not item:

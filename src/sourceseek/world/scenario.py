@@ -291,7 +291,13 @@ class DegradeSpec:
     ``defocus`` (blur-disc radius, map px), ``noise`` (SNR at mid-grey, or "26dB"), ``low_light``,
     ``contrast``, ``haze``, ``glare`` (fractions), ``jpeg`` (quality 1..100), ``occlusion``
     (bubble count), ``shadow``, ``haze_band`` (fractions), ``texture`` (background name or file).
-    ``model`` is the validated :class:`~sourceseek.world.camera_model.CameraModel`."""
+    ``model`` is the validated :class:`~sourceseek.world.camera_model.CameraModel`.
+
+    ``schedule``: time-varying camera conditions (:mod:`sourceseek.world.camera_schedule`): the
+    segments after the table's own camera (which is the camera from 0 s), e.g. ``"8s=harsh;16s=clean"``,
+    each applied on top of the segment before it. With a schedule, :attr:`camera_schedule` is the
+    :class:`~sourceseek.world.camera_schedule.CameraSchedule` and :attr:`model` refuses (a use that
+    takes one camera model cannot follow a schedule); :attr:`base_model` is the camera from 0 s."""
 
     preset: str = "clean"
     motion_blur: Any = None
@@ -306,6 +312,7 @@ class DegradeSpec:
     shadow: Any = None
     haze_band: Any = None
     texture: Any = None
+    schedule: Any = None
 
     def __post_init__(self):
         from .camera_model import degrade_from_table
@@ -313,23 +320,62 @@ class DegradeSpec:
         if not isinstance(self.preset, str):
             raise ScenarioError("degrade.preset", f"expected text, got {self.preset!r}",
                                 'write a preset name such as "mild" (or item text "harsh,jpeg=50")')
+        from .camera_schedule import is_schedule_text, parse_schedule
+
+        if is_schedule_text(self.preset):
+            raise ScenarioError("degrade.preset", f"{self.preset!r} is a schedule, not one camera model",
+                                'write the camera from 0 s as the preset and the later segments as '
+                                'schedule = "8s=harsh;16s=clean"')
         table = {"preset": self.preset, **{k: getattr(self, k) for k in _DEGRADE_KEYS}}
         object.__setattr__(self, "_model", degrade_from_table(table, field_name="degrade"))
+        sched = None
+        if self.schedule is not None:
+            if not isinstance(self.schedule, str):
+                raise ScenarioError("degrade.schedule", f"expected text, got {self.schedule!r}",
+                                    'write the segments after 0 s as text, e.g. schedule = "8s=harsh;16s=clean"')
+            if self.schedule.strip():
+                sched = parse_schedule(self.schedule, first=self._model, field_name="degrade")
+        object.__setattr__(self, "_schedule", sched)
 
     @property
     def model(self):
-        """The :class:`~sourceseek.world.camera_model.CameraModel` (identity for "clean")."""
+        """The :class:`~sourceseek.world.camera_model.CameraModel` (identity for "clean"). Refused
+        with a schedule (use :attr:`camera_schedule`, or :attr:`base_model` for the camera from 0 s)."""
+        if self._schedule is not None:
+            raise ScenarioError("degrade.schedule", f"the camera changes over time (schedule "
+                                f"{self._schedule.to_text()!r}), and this use takes one camera model",
+                                "run the schedule in the closed loop (sourceseek run, reproduce's closed-loop runs), "
+                                "or give one camera model here (e.g. --degrade harsh)")
         return self._model
 
+    @property
+    def base_model(self):
+        """The camera from 0 s (the table's own model, without the schedule)."""
+        return self._model
+
+    @property
+    def camera_schedule(self):
+        """The :class:`~sourceseek.world.camera_schedule.CameraSchedule`, or None (one camera throughout)."""
+        return self._schedule
+
     def with_text(self, text: str | None) -> "DegradeSpec":
-        """This spec with ``text`` items (e.g. from ``--degrade``) applied on top (a preset in
-        ``text`` starts afresh). Errors name ``degrade``/``degrade.NAME``."""
+        """This spec with ``text`` (e.g. from ``--degrade``) applied on top: camera-model items
+        (a preset in ``text`` starts afresh) apply to every segment of a schedule; a schedule text
+        (``clean;8s=harsh;16s=clean``) replaces this spec's schedule, its first segment applied on top
+        of the camera from 0 s. Errors name ``degrade``/``degrade.NAME``/``degrade.schedule[i]...``."""
         from .camera_model import parse_degrade
+        from .camera_schedule import is_schedule_text, parse_schedule
 
         if text is None or not str(text).strip():
             return self
+        if is_schedule_text(text):
+            sched = parse_schedule(text, base=self._model)  # errors name the segment and item
+            return DegradeSpec(preset=sched.segments[0].model.to_text(), schedule=sched.later_text() or None)
         parse_degrade(text)  # errors name the item, not the combined text
-        return DegradeSpec(preset=f"{self.model.to_text()},{text}")
+        if self._schedule is None:
+            return DegradeSpec(preset=f"{self._model.to_text()},{text}")
+        sched = self._schedule.with_items(text)
+        return DegradeSpec(preset=sched.segments[0].model.to_text(), schedule=sched.later_text() or None)
 
 
 # --------------------------------------------------------------------------- geometry
