@@ -198,3 +198,19 @@ def test_render_frames_in_threads():
         th.join()
     assert not errors
     assert all(np.array_equal(got[key], want[key]) for key in want)
+
+
+@pytest.mark.parametrize("text", ["defocus=2.0,motion_blur=0ms,noise=10", "harsh,defocus=1.6,jpeg=off",
+                                  "defocus=0.8,motion_blur=20ms"])
+def test_render_many_robot_windows_at_every_edge(text):
+    """The batch's robot windows (DegradedRenderer._paint_many: composited in windows of a common size, the
+    weights and the scene edge-replicated beyond the image where the patch touches its edge) along all four
+    edges and in the corners, for several defocus radii (kernel ranks) and single-sample sprites."""
+    cam = _cam(text)
+    pos = ([(x, y) for x in (0.0, 0.7, 1.9, 3.3, 50.0, 96.4, 98.8, 100.0) for y in (0.0, 0.4, 2.2, 30.0, 57.1, 59.6, 60.0)]
+           + [(50.0, 30.0), (20.0, 10.0)])
+    vs = [None, (0.0, 0.0), (700.0, -300.0)] * (len(pos) // 3 + 1)
+    many = cam.render_many(pos, list(range(len(pos))), vs[:len(pos)])
+    for m, p in enumerate(pos):
+        want = cam.render(p, m, velocity_px_s=vs[m])
+        assert np.array_equal(many[m], want), (text, p, vs[m], int(np.abs(many[m].astype(int) - want).max()))

@@ -76,6 +76,55 @@ def test_channel_first_window_blur_equals_apply_small():
                 assert np.array_equal(got, k.apply_small(x)), (radius, h, w)
 
 
+def test_batched_robot_window_products_give_the_single_frame_bits():
+    """What DegradedRenderer._paint_many relies on (this machine's BLAS through numpy): the sprite's colour
+    product (3 x 3 by 3 x N) gives a column the same bits wherever it stands among other columns, zero or
+    not, in a stacked product; the window blur's two products give apply_small_cf's bits when the operands
+    and the output are views into larger buffers; its terms' sum is the sequential one."""
+    rng = np.random.default_rng(3)
+    cam = _cam("harsh")
+    A = cam.pipeline()._sprite_rgb
+    for _ in range(300):
+        h, w = (int(v) for v in rng.integers(3, 30, 2))
+        m = (rng.random((3, h, w)) * (rng.random((3, h, w)) < 0.7)).astype(np.float32)
+        want = (A @ m.reshape(3, h * w)).reshape(3, h, w)
+        oy, ox = (int(v) for v in rng.integers(0, 12, 2))
+        n = int(rng.integers(1, 5))
+        big = (rng.random((n, 3, h + oy + 5, w + ox + 7)) * (rng.random((n, 3, h + oy + 5, w + ox + 7)) < 0.5)).astype(np.float32)
+        big[n - 1, :, oy:oy + h, ox:ox + w] = m
+        got = np.matmul(A, big.reshape(n, 3, -1)).reshape(big.shape)[n - 1, :, oy:oy + h, ox:ox + w]
+        assert np.array_equal(got, want), (h, w, oy, ox)
+    for radius in (0.8, 1.6, 2.4, 4.8):
+        k = CP.SeparableKernel(CP.disc_kernel(radius))
+        for _ in range(40):
+            h, w = (int(v) for v in rng.integers(4 * k.r + 1, 60, 2))
+            x = (rng.random((3, h, w)) * 300 - 20).astype(np.float32)
+            big = np.zeros((3, 3, h + 4, w + 9), np.float32)
+            big[1, :, 2:h + 2, 5:w + 5] = x
+            cv, ch = k._matrices(h, w)
+            ob = np.zeros((2, len(k.cols), 3, h + 3, w + 2), np.float32)
+            o = ob[1, :, :, :h - 2 * k.r, :w - 2 * k.r]
+            np.matmul(np.matmul(cv, big[1, :, 2:h + 2, 5:w + 5][None]), ch, out=o)
+            acc = o[0].copy()
+            for r in range(1, len(k.cols)):
+                acc += o[r]
+            assert np.array_equal(acc, k.apply_small_cf(x)), (radius, h, w)
+
+
+def test_bubble_size_classes_partition_the_boxes():
+    """_size_classes: every box in exactly one class, at most 4 classes, and the classes' window area no more
+    than one class's; boxes of one size stay one class."""
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n = int(rng.integers(1, 200))
+        hs, ws = rng.integers(1, 45, n), rng.integers(1, 45, n)
+        cl = CP._size_classes(hs, ws)
+        assert 1 <= len(cl) <= 4
+        assert sorted(np.concatenate(cl).tolist()) == list(range(n))
+        assert sum(len(c) * hs[c].max() * ws[c].max() for c in cl) <= n * hs.max() * ws.max()
+    assert len(CP._size_classes(np.full(100, 30), np.full(100, 30))) == 1
+
+
 def test_frames_are_a_pure_function_of_seed_and_frame_index():
     """The work buffer and caches carry nothing from one frame to the next: frame k rendered after
     any other frames equals frame k from a fresh camera."""

@@ -406,6 +406,7 @@ class DegradedRenderer:
         self._work_t = self._work.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._pre_t = self.pre_pad.reshape(self.nbh, 8, self.nbw, 8, 3).transpose(1, 0, 2, 3, 4)
         self._arena = None  # the batch path's work slots (_slots)
+        self._psrc = None  # _paint_many's padded sources (_paint_sources)
         self._track = None  # the bubbles' BubbleTrack (_bubble_list)
         self._bubble_d = None  # bubble_rgb - pre_pad (_bubble_delta)
         self._bubble_rp = None  # bubble_rgb padded (_bubble_rgb_pad)
@@ -663,6 +664,88 @@ class DegradedRenderer:
             win = win.take(self._clamped(wi0, wi1, self.H, ci0), axis=1).take(self._clamped(wj0, wj1, self.W, cj0), axis=2)
         F[oi0:oi1, oj0:oj1] = self.kernel.apply_small_cf(win).transpose(1, 2, 0)
         return oi0, oi1, oj0, oj1
+
+    _PAINT_PAD = 48  # render px below and right of _paint_many's padded sources (grown on need)
+
+    def _paint_sources(self, need: int):
+        """(pad, [scene, G, O]): the channel-first scene and affine map edge-replicated by 2 kr rows and columns
+        at the top and left and by ``pad`` >= ``need`` at the bottom and right (:meth:`_paint_many`'s windows:
+        element [c, i + 2 kr, j + 2 kr] is the image's [c, clamp(i), clamp(j)])."""
+        src = self._psrc
+        if src is None or src[0] < need:
+            pad = max(need, self._PAINT_PAD)
+            e = 2 * self.kr
+            arrs = [np.pad(a, ((0, 0), (e, pad), (e, pad)), mode="edge")
+                    for a in (self._scene_cf, self._G_cf, self._O_cf)]
+            src = self._psrc = (pad, arrs)
+        return src
+
+    def _paint_many(self, slots: np.ndarray, jobs: list) -> list:
+        """:meth:`_paint_weights` of several frames: ``jobs`` a list of (slot, weights (4, h, w), (i0, i1, j0,
+        j1)), each painted into ``slots[slot]``; returns their changed rectangles. With defocus the frames are
+        composited together in windows of a common size, (Hm + 4 kr) x (Wm + 4 kr) from (i0 - 2 kr, j0 - 2 kr),
+        the same float32 operations per element as :meth:`_paint_weights`: outside a frame's patch its weights
+        are (1, 0, 0, 0), which gives that method's window values (scene * 1 + 0, times G plus O, is scene_aff),
+        and beyond the image edge the scene, G, O and (where the patch touches that edge) the weights are the
+        edge's, which gives its edge replication of the composited window. The sprite's colour products are one
+        stacked product (3 x 3 by 3 x N: the same bits for any N and column position; tested), then each frame's
+        window is blurred by :meth:`SeparableKernel.apply_small_cf`'s two products on views of the batch buffers
+        (the same operands with other leading dimensions: the same bits, tested) and the terms summed for all
+        frames at once, in the same order. Without defocus: :meth:`_paint_weights` frame by frame."""
+        kr = self.kr
+        if not kr or len(jobs) < 2:
+            return [self._paint_weights(slots[t], m, *b) for t, m, b in jobs]
+        n = len(jobs)
+        e = 2 * kr
+        H, W = self.H, self.W
+        hs = [b[1] - b[0] for _, _, b in jobs]
+        ws = [b[3] - b[2] for _, _, b in jobs]
+        Hm, Wm = max(hs), max(ws)
+        Hw, Ww = Hm + 2 * e, Wm + 2 * e
+        pad, (scn, gg, oo) = self._paint_sources(Hm + e)
+        Ws = W + e + pad
+        org = np.array([b[0] * Ws + b[2] for _, _, b in jobs], np.intp)  # the windows' origins, (i0 - e, j0 - e)
+        M = _scratch("pm", (n, 4, Hw, Ww))
+        M[:, 0] = 1
+        M[:, 1:] = 0
+        for u, (_, m, (i0, i1, j0, j1)) in enumerate(jobs):
+            Mu = M[u]
+            Mu[:, e:e + hs[u], e:e + ws[u]] = m
+            if i0 == 0:  # the patch at the image's edge: the weights beyond it are the edge's
+                Mu[:, :e] = Mu[:, e:e + 1]
+            if i1 == H:
+                Mu[:, e + hs[u]:] = Mu[:, e + hs[u] - 1:e + hs[u]]
+            if j0 == 0:
+                Mu[:, :, :e] = Mu[:, :, e:e + 1]
+            if j1 == W:
+                Mu[:, :, e + ws[u]:] = Mu[:, :, e + ws[u] - 1:e + ws[u]]
+        win = _flat_windows(scn, Hw, Ww)[org]
+        win *= M[:, :1]
+        win += np.matmul(self._sprite_rgb, M[:, 1:].reshape(n, 3, Hw * Ww),
+                         out=_scratch("psp", (n, 3, Hw * Ww))).reshape(n, 3, Hw, Ww)
+        if not self.identity_affine:
+            win *= _flat_windows(gg, Hw, Ww)[org]
+            win += _flat_windows(oo, Hw, Ww)[org]
+        k = self.kernel
+        R = len(k.cols)
+        Ho, Wo = Hm + e, Wm + e
+        ob = _scratch("pob", (n, R, 3, Ho, Wo), zero=True)
+        mats = k._matrices
+        rects = []
+        for u, (_, _, (i0, i1, j0, j1)) in enumerate(jobs):
+            oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
+            ho, wo = oi1 - oi0, oj1 - oj0
+            ro, co = oi0 - i0 + kr, oj0 - j0 + kr  # the window (oi0 - kr, oj0 - kr) in the frame's batch window
+            cv, ch = mats(ho + e, wo + e)
+            np.matmul(np.matmul(cv, win[u, :, ro:ro + ho + e, co:co + wo + e][None]), ch, out=ob[u, :, :, :ho, :wo])
+            rects.append((oi0, oi1, oj0, oj1))
+        acc = np.add(ob[:, 0], ob[:, 1], out=_scratch("pacc", (n, 3, Ho, Wo))) if R > 1 else ob[:, 0]
+        for r in range(2, R):  # apply_small_cf's sum over the terms, in the same order
+            acc += ob[:, r]
+        for u, (t, _, _) in enumerate(jobs):
+            oi0, oi1, oj0, oj1 = rects[u]
+            slots[t, oi0:oi1, oj0:oj1] = acc[u, :, :oi1 - oi0, :oj1 - oj0].transpose(1, 2, 0)
+        return rects
 
     def _replicate_edges(self, win: np.ndarray, wi0: int, wi1: int, wj0: int, wj1: int, ci0: int, cj0: int):
         """The window [wi0, wi1) x [wj0, wj1) from its part inside the image (``win``, origin (ci0,
@@ -1045,7 +1128,7 @@ _TEMPLATES: dict = {}  # DegradedRenderer._template_key -> the phase templates (
 _SCRATCH = threading.local()
 
 
-def _scratch(name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
+def _scratch(name: str, shape: tuple, dtype=np.float32, zero: bool = False) -> np.ndarray:
     """A work array of ``shape`` kept between calls (per thread; contents undefined). The chunk's
     temporaries are 0.1-1 MB each: allocated afresh every chunk, they come from fresh pages (measured
     here: ~20 page faults a frame, ~2 us each), so they are reused instead."""
@@ -1056,7 +1139,7 @@ def _scratch(name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
     n = math.prod(shape)
     b = bufs.get((name, dtype))
     if b is None or len(b) < n:
-        b = bufs[(name, dtype)] = np.empty(max(n, 0 if b is None else len(b) * 3 // 2), dtype)
+        b = bufs[(name, dtype)] = (np.zeros if zero else np.empty)(max(n, 0 if b is None else len(b) * 3 // 2), dtype)
     return b[:n].reshape(shape)
 
 
@@ -1157,7 +1240,7 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                 o[:] = pipe.pool[0].reshape(Hp, pipe.Wp, 3)
             m0 += n
         if boxes:
-            bw, bw_ix = _composite_bubbles(painted, boxes, boxes_f)
+            bw = _composite_bubbles(painted, boxes, boxes_f)
         bm, bi, bj = np.nonzero(dirty)
         G = len(bm)
         f = None
@@ -1189,9 +1272,10 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
             else:
                 for t, (i0, i1, j0, j1) in rs:
                     slots[t, i0:i1, j0:j1] = pre[i0:i1, j0:j1]
-        if boxes and len(pre_rects) == 1:  # and where the bubbles were: the windows, all in one call
+        if boxes and bw is not None:  # and where the bubbles were: the windows, one call per size class
             pipe, slots, _ = pre_rects[0]
-            _box_windows(slots, bw)[bw_ix] = _box_windows(pipe.pre_pad[None], bw)[(0,) + bw_ix[1:]]
+            for hw, ix in bw:
+                _box_windows(slots, hw)[ix] = _box_windows(pipe.pre_pad[None], hw)[(0,) + ix[1:]]
         else:
             for pi, t, i0, i1, j0, j1, _, _ in boxes:
                 pipe, slots, _ = pre_rects[pi]
@@ -1266,10 +1350,12 @@ def _chunk_robot(painted: list, pieces: list) -> None:
     """Paint the chunk's robots into their work slots as :meth:`DegradedRenderer._paint_robot` does, filling
     ``painted[piece][2][slot]`` with each frame's changed rectangle (or None). The frames with 2..16
     exposure samples of renderers sharing the phase templates get their weights in one
-    :meth:`DegradedRenderer._batch_weights` call (same arithmetic per frame), the others frame by frame."""
+    :meth:`DegradedRenderer._batch_weights` call (same arithmetic per frame), the others frame by frame; each
+    renderer's frames are then composited and blurred by one :meth:`DegradedRenderer._paint_many` call."""
     groups: dict = {}
+    jobs: dict = {}  # per piece: [(slot, weights, bounds)]
     for pi, (pipe, items) in enumerate(pieces):
-        slots, rects = painted[pi][1], painted[pi][2]
+        slots = painted[pi][1]
         for t, (pts, _) in enumerate(items):
             if pts is None:
                 continue
@@ -1278,17 +1364,33 @@ def _chunk_robot(painted: list, pieces: list) -> None:
             if 2 <= len(pts) <= pipe._BATCH_MAX_K:
                 groups.setdefault(pipe._template_key(), []).append((pi, t, pts))
             else:
-                rects[t] = pipe._paint_robot(slots[t], pts)
+                b = pipe._patch_bounds(pts)
+                if b[0] < b[1] and b[2] < b[3]:
+                    jobs.setdefault(pi, []).append((t, pipe._robot_weights(pts, *b), b))
     for sel in groups.values():
+        pipe0 = painted[sel[0][0]][0]
         if len(sel) == 1:  # nothing to share
             pi, t, pts = sel[0]
-            painted[pi][2][t] = painted[pi][0]._paint_robot(painted[pi][1][t], pts)
+            b = pipe0._patch_bounds(pts)
+            if b[0] < b[1] and b[2] < b[3]:
+                jobs.setdefault(pi, []).append((t, pipe0._robot_weights(pts, *b), b))
             continue
-        pipe0 = painted[sel[0][0]][0]
+        batch: dict = {}
         for u, pts, w, b in pipe0._batch_weights([(u, pts) for u, (_, _, pts) in enumerate(sel)]):
-            pi, t, _ = sel[u]
-            pipe, slots, rects = painted[pi]
-            rects[t] = None if w is None else pipe._paint_weights(slots[t], w, *b)
+            if w is not None:
+                pi, t, _ = sel[u]
+                batch.setdefault(pi, []).append((t, w, b))
+        _paint_jobs(painted, batch)  # now: the weights are views of _batch_weights' reused buffer
+    _paint_jobs(painted, jobs)
+
+
+def _paint_jobs(painted: list, jobs: dict) -> None:
+    """:meth:`DegradedRenderer._paint_many` of each piece's (slot, weights, bounds) jobs, the rectangles into
+    ``painted[piece][2]``."""
+    for pi, js in jobs.items():
+        pipe, slots, rects = painted[pi]
+        for (t, _, _), r in zip(js, pipe._paint_many(slots, js)):
+            rects[t] = r
 
 
 def _box_windows(a: np.ndarray, hw: tuple) -> np.ndarray:
@@ -1301,80 +1403,138 @@ def _box_windows(a: np.ndarray, hw: tuple) -> np.ndarray:
                                            (st[0], st[1], st[2], st[1], st[2], st[3]), writeable=a.flags.writeable)
 
 
+def _flat_windows(a: np.ndarray, h: int, w: int) -> np.ndarray:
+    """The (h, w) windows of a C-contiguous (C, Hs, Ws) array as a read-only view (L, C, h, w) indexed by the
+    window origin's flat offset i * Ws + j (fancy-index it: ``take`` would first copy the whole view); only
+    offsets of windows inside the array are valid."""
+    c, Hs, Ws = a.shape
+    st = a.strides
+    L = (Hs - h) * Ws + Ws - w + 1
+    return np.lib.stride_tricks.as_strided(a, (L, c, h, w), (st[2], st[0], st[1], st[2]), writeable=False)
+
+
+def _size_classes(hs: np.ndarray, ws: np.ndarray, depth: int = 2, min_boxes: int = 8) -> list:
+    """Indices of boxes (heights ``hs``, widths ``ws``) split into up to 2 ** depth classes by size (sorted by
+    height or by width, whichever splits better, each split where the classes' summed window area, count x
+    max height x max width, is least, if that saves a fifth of it; boxes cut by the image edge are long and
+    thin): :func:`_composite_bubbles` computes each class in windows of its own size."""
+    n = len(hs)
+    if depth == 0 or n < 2 * min_boxes:
+        return [np.arange(n)]
+    k = np.arange(min_boxes, n - min_boxes + 1)
+    best = None
+    for key in (hs, ws):
+        order = np.argsort(key, kind="stable")
+        h, w = hs[order], ws[order]
+        lo = np.maximum.accumulate(h) * np.maximum.accumulate(w)  # window area of the first k + 1 boxes
+        hi = (np.maximum.accumulate(h[::-1]) * np.maximum.accumulate(w[::-1]))[::-1]  # of the boxes from k on
+        cost = k * lo[k - 1] + (n - k) * hi[k]
+        j = int(np.argmin(cost))
+        if best is None or cost[j] < best[0]:
+            best = (cost[j], order, int(k[j]))
+    cost, order, cut = best
+    if cost > 0.8 * n * int(hs.max()) * int(ws.max()):
+        return [np.arange(n)]
+    a, b = order[:cut], order[cut:]
+    return ([a[c] for c in _size_classes(hs[a], ws[a], depth - 1, min_boxes)]
+            + [b[c] for c in _size_classes(hs[b], ws[b], depth - 1, min_boxes)])
+
+
+def _bubble_alpha_boxes(xe, ye, org: np.ndarray, hm: int, wm: int, boxes_f: list, tag: str) -> np.ndarray:
+    """The alphas (n, hm, wm, 3) float32 of boxes of windows at ``org`` ((n, 2) column, row) on the pixel-centre
+    coordinates ``xe`` / ``ye`` (:meth:`DegradedRenderer._bubble_alphas`' arithmetic, per pixel and box; reused
+    buffers named by ``tag``)."""
+    n = len(org)
+    ar = _AR if max(hm, wm) <= len(_AR) else np.arange(max(hm, wm), dtype=np.intp)
+    xs = xe.take(org[:, :1] + ar[:wm], out=_scratch("bx" + tag, (n, wm)), mode="clip")
+    ys = ye.take(org[:, 1:] + ar[:hm], out=_scratch("by" + tag, (n, hm)), mode="clip")
+    par = np.array(boxes_f, np.float32).T
+    xs -= par[0][:, None]
+    ys -= par[1][:, None]
+    xs *= xs
+    ys *= ys
+    d = np.add(xs[:, None, :], ys[:, :, None], out=_scratch("bd" + tag, (n, hm, wm)))
+    np.sqrt(d, out=d)
+    d *= par[2][:, None, None]
+    d += par[3][:, None, None]
+    np.maximum(d, 0, out=d)
+    np.minimum(d, par[4][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
+    a = _scratch("ba" + tag, (n, hm, wm, 3))  # once per colour channel: no broadcast over the channels (~3x slower)
+    a[..., 0] = d
+    a[..., 1] = d
+    a[..., 2] = d
+    return a
+
+
 def _composite_bubbles(painted: list, boxes: list, boxes_f: list, windows: bool | None = None):
     """Composite the chunk's bubbles into the work slots (:func:`_render_chunk`), each frame's in turn, as
     render() does: ``t = rgb - f; t *= alpha; f += t`` per pixel and channel (where the slot is the static
     layer, ``t = (bubble_rgb - pre_pad) * alpha``, the same floats), the alphas of all boxes in one batch
     over their common size (:meth:`DegradedRenderer._bubble_alphas`' arithmetic).
 
-    With one renderer in the chunk the boxes are composited in windows of that common size (the box's
-    origin, moved in where the window would leave the slot), one call per step for all frames' first
-    bubbles, then for their second, ...: a window's pixels outside its box get alpha 0 (they lie more than
-    the radius + 1.5 render px from the centre, and the coordinates beyond the image are far away), so f
+    With one renderer in the chunk the boxes are composited in windows: split into up to 4 classes by size
+    (:func:`_size_classes`), each class's alphas in one batch over its common size and its boxes composited
+    in windows of that size (the box's origin, moved in where the window would leave the slot), one call per
+    step for all frames' first bubbles of the class, then for their second, ... (layer by layer across the
+    classes: a frame's bubbles in its order): a window's pixels outside its box get alpha 0 (they lie more
+    than the radius + 1.5 render px from the centre, and the coordinates beyond the image are far away), so f
     there is rewritten unchanged, and within one step the windows are in different slots. Returns the
-    windows' size and index (for the slots' restore), or (None, None) box by box."""
+    classes' window sizes and indices [((h, w), index)] (for the slots' restore), or None box by box."""
     pipe0 = painted[0][0]
     s = pipe0.cam.scale
-    hm = max(b[3] - b[2] for b in boxes)
-    wm = max(b[5] - b[4] for b in boxes)
     n = len(boxes)
     if windows is None:
         windows = len(painted) == 1
-    if windows:  # the boxes grouped by (layer, over the static layer only): each step's alphas a slice
-        order = sorted(range(n), key=lambda k: (boxes[k][7], not boxes[k][6]))
-        boxes = [boxes[k] for k in order]
-        boxes_f = [boxes_f[k] for k in order]
-        Hp, Wp = pipe0.Hp, pipe0.Wp
-        org = np.array([(min(b[4], Wp - wm), min(b[2], Hp - hm)) for b in boxes], np.intp)
-        xe, ye = pipe0._window_coords()
-    else:
-        xe, ye = pipe0._xe, pipe0._ye
-        if wm > len(xe) - pipe0.W or hm > len(ye) - pipe0.H:  # (a bubble larger than planned for)
-            xe = pipe0._xe = (np.arange(pipe0.W + wm) + 0.5).astype(np.float32) / np.float32(s)
-            ye = pipe0._ye = (np.arange(pipe0.H + hm) + 0.5).astype(np.float32) / np.float32(s)
-        org = np.array([(b[4], b[2]) for b in boxes], np.intp)
-    ar = _AR if max(hm, wm) <= len(_AR) else np.arange(max(hm, wm), dtype=np.intp)
-    xs = xe.take(org[:, :1] + ar[:wm], out=_scratch("bx", (n, wm)), mode="clip")
-    ys = ye.take(org[:, 1:] + ar[:hm], out=_scratch("by", (n, hm)), mode="clip")
-    par = np.array(boxes_f, np.float32).T
-    xs -= par[0][:, None]
-    ys -= par[1][:, None]
-    xs *= xs
-    ys *= ys
-    d = np.add(xs[:, None, :], ys[:, :, None], out=_scratch("bd", (n, hm, wm)))
-    np.sqrt(d, out=d)
-    d *= par[2][:, None, None]
-    d += par[3][:, None, None]
-    np.maximum(d, 0, out=d)
-    np.minimum(d, par[4][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
-    a = _scratch("ba", (n, hm, wm, 3))  # once per colour channel: no broadcast over the channels (~3x slower)
-    a[..., 0] = d
-    a[..., 1] = d
-    a[..., 2] = d
     if windows:
         pipe, slots, _ = painted[0]
-        F = _box_windows(slots, (hm, wm))
-        Dv = _box_windows(pipe._bubble_delta()[None], (hm, wm))[0]
-        Rv = _box_windows(pipe._bubble_rgb_pad()[None], (hm, wm))[0]
-        bm = np.array([b[1] for b in boxes], np.intp)
-        g0 = 0
-        while g0 < n:
-            key = boxes[g0][6:8]
-            g1 = g0 + 1
-            while g1 < n and boxes[g1][6:8] == key:
-                g1 += 1
+        Hp, Wp = pipe0.Hp, pipe0.Wp
+        xe, ye = pipe0._window_coords()
+        hs = np.array([b[3] - b[2] for b in boxes], np.intp)
+        ws = np.array([b[5] - b[4] for b in boxes], np.intp)
+        steps = []  # (layer, class, g0, g1)
+        classes = []
+        for c, idx in enumerate(_size_classes(hs, ws)):
+            # the class's boxes grouped by (layer, over the static layer only): each step's alphas a slice
+            idx = sorted(idx.tolist(), key=lambda k: (boxes[k][7], not boxes[k][6]))
+            bx = [boxes[k] for k in idx]
+            hm, wm = int(hs[idx].max()), int(ws[idx].max())
+            org = np.array([(min(b[4], Wp - wm), min(b[2], Hp - hm)) for b in bx], np.intp)
+            a = _bubble_alpha_boxes(xe, ye, org, hm, wm, [boxes_f[k] for k in idx], str(c))
+            bm = np.array([b[1] for b in bx], np.intp)
+            classes.append(((hm, wm), bx, org, a, bm))
+            g0 = 0
+            while g0 < len(bx):
+                key = bx[g0][6:8]
+                g1 = g0 + 1
+                while g1 < len(bx) and bx[g1][6:8] == key:
+                    g1 += 1
+                steps.append((key[1], c, g0, g1))
+                g0 = g1
+        steps.sort(key=lambda st: st[:2])  # layer by layer (within a layer: different frames)
+        Fw = [_box_windows(slots, hw) for hw, *_ in classes]
+        Dw = [_box_windows(pipe._bubble_delta()[None], hw)[0] for hw, *_ in classes]
+        Rw = [_box_windows(pipe._bubble_rgb_pad()[None], hw)[0] for hw, *_ in classes]
+        for _, c, g0, g1 in steps:
+            _, bx, org, a, bm = classes[c]
+            F = Fw[c]
             wi, wj, ms = org[g0:g1, 1], org[g0:g1, 0], bm[g0:g1]
             fw = F[ms, wi, wj]
-            if key[0]:  # f is pre_pad in the box: rgb - f is bubble_rgb - pre_pad
-                t = Dv[wi, wj]
+            if bx[g0][6]:  # f is pre_pad in the box: rgb - f is bubble_rgb - pre_pad
+                t = Dw[c][wi, wj]
             else:
-                t = Rv[wi, wj]
+                t = Rw[c][wi, wj]
                 t -= fw
             t *= a[g0:g1]
             fw += t
             F[ms, wi, wj] = fw
-            g0 = g1
-        return (hm, wm), (bm, org[:, 1], org[:, 0])
+        return [(hw, (bm, org[:, 1], org[:, 0])) for hw, _, org, _, bm in classes]
+    xe, ye = pipe0._xe, pipe0._ye
+    hm = max(b[3] - b[2] for b in boxes)
+    wm = max(b[5] - b[4] for b in boxes)
+    if wm > len(xe) - pipe0.W or hm > len(ye) - pipe0.H:  # (a bubble larger than planned for)
+        xe = pipe0._xe = (np.arange(pipe0.W + wm) + 0.5).astype(np.float32) / np.float32(s)
+        ye = pipe0._ye = (np.arange(pipe0.H + hm) + 0.5).astype(np.float32) / np.float32(s)
+    a = _bubble_alpha_boxes(xe, ye, np.array([(b[4], b[2]) for b in boxes], np.intp), hm, wm, boxes_f, "")
     t = _scratch("bt", (hm, wm, 3))
     for k, (pi, m, i0, i1, j0, j1, clear, _) in enumerate(boxes):
         pipe, slots, _ = painted[pi]
@@ -1386,7 +1546,7 @@ def _composite_bubbles(painted: list, boxes: list, boxes_f: list, windows: bool 
             np.subtract(pipe.bubble_rgb[i0:i1, j0:j1], f, out=tt)
             tt *= a[k, :i1 - i0, :j1 - j0]
         f += tt
-    return None, None
+    return None
 
 
 def render_requests(pipes_items) -> list:
