@@ -39,6 +39,12 @@ def test_every_camera_source_records_the_segment_of_each_frame(det):
     assert [row["frames"] for row in rows] == [int((seg == i).sum()) for i in range(3)]
     assert sum(row["frames"] for row in rows) == s["frames"]
     assert sum(row["frames_without_estimate"] for row in rows) == s["frames_without_estimate"]
+    assert sum(row["gated_frames"] for row in rows) == s["gated_frames"]
+    err = r.frames.error_px()
+    for i, row in enumerate(rows):
+        e = err[(seg == i) & fa["had_estimate"]]
+        if e.size:
+            assert row["perception_rmse_px"] == pytest.approx(float(np.sqrt(np.mean(e ** 2))))
     for row in rows:
         assert sum(row["frames_per_model"].values()) <= row["frames"]
         assert row["rtdetr_share"] is None or 0.0 <= row["rtdetr_share"] <= 1.0
@@ -161,3 +167,14 @@ def test_the_label_delay_path_without_a_schedule_is_byte_identical_to_before():
         for a in (r.solution.x, r.solution.t, fa["true_px"], fa["measured_px"]):
             h.update(np.ascontiguousarray(a).tobytes())
         assert h.hexdigest()[:16] == digest, bf
+
+
+def test_fig4_under_a_schedule_marks_the_boundaries_and_draws_gated_estimates_as_dots():
+    r = _run(SCHEDULED, "yolo")
+    ax = r.plot()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "segment boundary" in labels and any("gated: dots" in t for t in labels)
+    assert {a.get_text() for a in ax.texts} >= {"1 s: harsh", "2 s: clean"}
+    ax = _run(SCENE, "yolo").plot()  # a plain run's figure as before
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "segment boundary" not in labels and not any("gated" in t for t in labels)

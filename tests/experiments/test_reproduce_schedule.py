@@ -61,3 +61,18 @@ def test_a_schedule_run_gives_its_per_segment_rows(tmp_path):
     assert rows[0][0] == "YOLOv10" and rows[1][0] == ""
     assert sum(r[6] for r in rows) == s["frames"]
     assert rows[0][7].startswith("0.0 %")  # YOLOv10 only: nothing routed to RT-DETR
+
+
+@pytest.mark.slow
+def test_reproduce_with_a_schedule_writes_the_section(tmp_path):
+    from sourceseek.experiments.reproduce import reproduce
+
+    cfg = ReproduceConfig(backgrounds=("grassland",), detectors=("hybrid", "exact"), t_final=3.0, eval_frames=2,
+                          camera_rate_hz=20.0, workers=2, animations=False, saddle_comparison=False, random_starts=0,
+                          degraded_loops=(), eval_regimes=("clean",), loops=("robust",), priorities=("flow",),
+                          schedule=SCHED)
+    reproduce(tmp_path, config=cfg)
+    md = (tmp_path / "report.md").read_text()
+    assert "Fig. 4 under a camera-condition schedule" in md and "routed to RT-DETR" in md
+    assert (tmp_path / "runs" / "schedule__hybrid" / "trajectory.png").is_file()
+    assert "1: 1-2 s | harsh" in md

@@ -283,6 +283,8 @@ class ClosedLoopResult:
         seg = fa.get("segment", np.zeros(0, np.int64))
         models = fa.get("model", np.zeros(0, str))
         had = fa.get("had_estimate", np.zeros(0, bool))
+        gated = fa.get("gated", np.zeros(0, bool))
+        err = self.frames.error_px() if fa else np.zeros(0)
         rows = []
         for d in sched.describe():
             i = d["segment"]
@@ -293,10 +295,13 @@ class ClosedLoopResult:
                     per[str(mname)] = per.get(str(mname), 0) + 1
             ran = sum(per.values())
             end = t_end if d["end_s"] is None else min(float(d["end_s"]), t_end)
+            e_all, e_acc = err[sel & had], err[sel & had & ~gated]
             rows.append({**d, "time_in_segment_s": max(0.0, end - d["start_s"]), "frames": int(sel.sum()),
                          "frames_per_model": per,
                          "rtdetr_share": (per.get("rtdetr", 0) / ran) if ran else None,
-                         "frames_without_estimate": int((sel & ~had).sum())})
+                         "frames_without_estimate": int((sel & ~had).sum()), "gated_frames": int((sel & gated).sum()),
+                         "perception_rmse_px": float(np.sqrt(np.mean(e_all ** 2))) if e_all.size else None,
+                         "perception_rmse_accepted_px": float(np.sqrt(np.mean(e_acc ** 2))) if e_acc.size else None})
         return rows
 
     def to_pandas(self, table: Literal["arc", "frames"] = "arc"):

@@ -75,9 +75,12 @@ def _dither_average(result: ClosedLoopResult) -> np.ndarray | None:
     return (c[n:] - c[:-n]) / n
 
 
-def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | None = None):
+def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | None = None,
+                          gated_as_dots: bool | None = None):
     """Fig. 4: background, obstacle, source region, true path (solid), perceived path
-    (dashed, coloured by the detector that produced each frame's estimate)."""
+    (dashed, coloured by the detector that produced each frame's estimate). ``gated_as_dots``: the
+    estimates the innovation gate rejected are drawn as faint dots, not joined into the path (default:
+    only under a camera-condition schedule, where hard segments give many)."""
     plt = _plt()
     from matplotlib.patches import Circle
 
@@ -103,12 +106,20 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
         M = fa["measured_px"]
         models = _frame_models(result)
         ok = np.isfinite(M[:, 0])
+        if gated_as_dots is None:
+            gated_as_dots = getattr(result, "camera_schedule", None) is not None
+        gated = fa["gated"] if gated_as_dots else np.zeros_like(ok)
         for name in dict.fromkeys(models[ok]):
             sel = ok & (models == name)
             # dashed: consecutive frames of the same model joined; gaps where another model ran
-            Y = np.where(sel[:, None], M, np.nan)
+            Y = np.where((sel & ~gated)[:, None], M, np.nan)
+            extra = f", {int((sel & gated).sum())} gated: dots" if gated_as_dots else ""
             ax.plot(Y[:, 0], Y[:, 1], ls="--", lw=0.9, marker=".", ms=1.8, alpha=0.85,
-                    color=MODEL_COLOURS.get(name, "m"), zorder=4, label=f"perceived ({name}, {int(sel.sum())} frames)")
+                    color=MODEL_COLOURS.get(name, "m"), zorder=4,
+                    label=f"perceived ({name}, {int(sel.sum())} frames{extra})")
+            if gated_as_dots and (sel & gated).any():
+                G = M[sel & gated]
+                ax.plot(G[:, 0], G[:, 1], ".", ms=2.5, alpha=0.45, color=MODEL_COLOURS.get(name, "m"), zorder=4)
         miss = ~ok
         if miss.any():
             T = fa["true_px"][miss]

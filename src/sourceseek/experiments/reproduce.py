@@ -461,7 +461,7 @@ _LOOP_HEADER = ["position source", "reached", "collided", "time to source (s)", 
 
 
 SCHEDULE_HEADER = ["position source", "reached", "time to source (s)", "segment", "camera", "time in segment (s)",
-                   "frames", "routed to RT-DETR", "frames w/o estimate"]
+                   "frames", "routed to RT-DETR", "frames w/o estimate", "gated", "RMSE all / accepted (px)"]
 
 
 def schedule_rows(summaries: dict[str, dict | None]) -> list[list]:
@@ -481,7 +481,9 @@ def schedule_rows(summaries: dict[str, dict | None]) -> list[list]:
                          f"{i}: {seg['start_s']:g}-{'end' if seg['end_s'] is None else format(seg['end_s'], 'g')} s",
                          seg["text"], _fmt(seg.get("time_in_segment_s")), seg.get("frames", 0),
                          "-" if share is None else f"{100 * share:.1f} % ({per.get('rtdetr', 0)}/{ran})",
-                         f"{seg.get('frames_without_estimate', 0)}/{seg.get('frames', 0)}"])
+                         f"{seg.get('frames_without_estimate', 0)}/{seg.get('frames', 0)}",
+                         seg.get("gated_frames", 0),
+                         f"{_fmt(seg.get('perception_rmse_px'), 3)} / {_fmt(seg.get('perception_rmse_accepted_px'), 3)}"])
     return rows
 
 
