@@ -90,6 +90,7 @@ CAMERA_MODEL_VARIANTS = {  # single effects at the harsh preset's levels, then t
 
 BEFORE_REV = "50606bd"  # main before the camera model's per-frame speed-up (2026-12-20)
 SESSION4_REV = "46ad301"  # main before session 5's chunk renderer (2026-12-20): session 4's batch path
+SESSION5_REV = "f066b8b"  # main before session 6's batched robot windows (2026-12-20): session 5's chunk renderer
 
 
 def pipeline_before(rev: str = BEFORE_REV):
@@ -177,8 +178,18 @@ def batch_rows(pts) -> dict:
         f"ALL, {N_CAMERAS} cameras one frame each: loop of Camera.render": batched(step_loop, N_CAMERAS),
         f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)": batched(step, N_CAMERAS),
     }
-    old = pipeline_before(SESSION4_REV)
-    if old is not None:  # the same rows through session 4's camera_pipeline, on the same cameras
+    for rev in (SESSION5_REV, SESSION4_REV):  # the same rows through earlier sessions' camera_pipeline, same cameras
+        rows.update(_rows_through(rev, cam, cams, pts, many, step))
+    return rows
+
+
+def _rows_through(rev: str, cam, cams, pts, many, step) -> dict:
+    """batch_rows' single, batched and render_frames rows through ``camera_pipeline.py`` at ``rev`` (loaded from
+    git into this process) on the same cameras, frames checked byte-identical to the current code's first."""
+    rows: dict = {}
+    n = len(pts)
+    old = pipeline_before(rev)
+    if old is not None:
         o1 = old.DegradedRenderer(cam, cam.degrade, cam.seed)
         os_ = [old.DegradedRenderer(c, c.degrade, c.seed) for c in cams]
 
@@ -198,11 +209,11 @@ def batch_rows(pts) -> dict:
         for i in (0, 7 * BATCH):
             assert np.array_equal(old_many(i), many(i)) and np.array_equal(old_single(i), cam.render(pts[i % n], i))
             assert all(np.array_equal(a, b) for a, b in zip(old_step(i), step(i)))
+        name = {SESSION4_REV: "session 4", SESSION5_REV: "session 5"}.get(rev, rev)
         rows.update({
-            f"ALL, single frames, session 4 ({SESSION4_REV}, frames checked equal)": old_single,
-            f"ALL, batched {BATCH} a call, session 4 ({SESSION4_REV}, frames checked equal)": batched(old_many, BATCH),
-            f"ALL, {N_CAMERAS} cameras render_frames, session 4 ({SESSION4_REV}, frames checked equal)":
-                batched(old_step, N_CAMERAS),
+            f"ALL, single frames, {name} ({rev}, frames checked equal)": old_single,
+            f"ALL, batched {BATCH} a call, {name} ({rev}, frames checked equal)": batched(old_many, BATCH),
+            f"ALL, {N_CAMERAS} cameras render_frames, {name} ({rev}, frames checked equal)": batched(old_step, N_CAMERAS),
         })
     return rows
 
@@ -294,6 +305,19 @@ def main() -> None:
             print(f"{name}: {wall:,.0f} | {cpu:,.0f} | {t[len(t) // 2]:,.0f} | {t[-1]:,.0f} frames/s, "
                   f"{base_cpu / cpu:.2f}x the clean frame's CPU time, per-round ratio median "
                   f"{np.median(np.asarray(interleaved_rates.rounds[name]) / interleaved_rates.rounds[base]):.2f}x")
+        rounds = {k: np.asarray(v) for k, v in interleaved_rates.rounds.items()}
+        for label, cur, prev in (
+                ("single frames", "ALL, single frames (Camera.render), seed 1 camera",
+                 f"ALL, single frames, session 5 ({SESSION5_REV}, frames checked equal)"),
+                ("batched", f"ALL, batched: Camera.render_many, {BATCH} frames a call (frames checked equal)",
+                 f"ALL, batched {BATCH} a call, session 5 ({SESSION5_REV}, frames checked equal)"),
+                ("render_frames", f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)",
+                 f"ALL, {N_CAMERAS} cameras render_frames, session 5 ({SESSION5_REV}, frames checked equal)")):
+            if prev in rounds:  # CPU time per frame, this code / session 5's, turn by turn in the same rounds
+                r = rounds[cur] / rounds[prev]
+                print(f"{label}: CPU time per frame vs session 5 ({SESSION5_REV}), per-round ratio median "
+                      f"{np.median(r):.3f} (quartiles {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}); "
+                      f"over all turns {rounds[cur].sum() / rounds[prev].sum():.3f}")
         print(f"(load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
         return
     if args.only == "camera_model":

@@ -113,7 +113,7 @@ def test_batched_robot_window_products_give_the_single_frame_bits():
 
 def test_bubble_size_classes_partition_the_boxes():
     """_size_classes: every box in exactly one class, at most 4 classes, and the classes' window area no more
-    than one class's; boxes of one size stay one class."""
+    than one class's; boxes of one size stay one class, long thin boxes (cut by the image edge) get their own."""
     rng = np.random.default_rng(0)
     for _ in range(50):
         n = int(rng.integers(1, 200))
@@ -123,6 +123,8 @@ def test_bubble_size_classes_partition_the_boxes():
         assert sorted(np.concatenate(cl).tolist()) == list(range(n))
         assert sum(len(c) * hs[c].max() * ws[c].max() for c in cl) <= n * hs.max() * ws.max()
     assert len(CP._size_classes(np.full(100, 30), np.full(100, 30))) == 1
+    cl = CP._size_classes(np.array([30, 31, 2, 3, 30]), np.array([30, 29, 30, 31, 4]))
+    assert sorted(sorted(c.tolist()) for c in cl) == [[0, 1], [2, 3], [4]]
 
 
 def test_frames_are_a_pure_function_of_seed_and_frame_index():

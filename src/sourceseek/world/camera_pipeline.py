@@ -152,7 +152,7 @@ class JpegCodec:
         im = core.new("RGB", (w, h))
         d = core.raw_decoder("RGB", "RGB")
         d.setimage(im, ext)
-        if d.decode(img.tobytes())[0] >= 0:
+        if d.decode(memoryview(np.ascontiguousarray(img)).cast("B"))[0] >= 0:  # (no bytes copy)
             raise ValueError("raw decode: not enough image data")
         e = core.jpeg_encoder("RGB", "RGB", *self._cfg)
         try:
@@ -739,12 +739,18 @@ class DegradedRenderer:
             cv, ch = mats(ho + e, wo + e)
             np.matmul(np.matmul(cv, win[u, :, ro:ro + ho + e, co:co + wo + e][None]), ch, out=ob[u, :, :, :ho, :wo])
             rects.append((oi0, oi1, oj0, oj1))
-        acc = np.add(ob[:, 0], ob[:, 1], out=_scratch("pacc", (n, 3, Ho, Wo))) if R > 1 else ob[:, 0]
-        for r in range(2, R):  # apply_small_cf's sum over the terms, in the same order
+        # apply_small_cf's sum over the terms, in the same order, written channel-last (the slots' layout)
+        accT = _scratch("pacc", (n, Ho, Wo, 3))
+        acc = accT.transpose(0, 3, 1, 2)
+        if R > 1:
+            np.add(ob[:, 0], ob[:, 1], out=acc)
+        else:
+            acc[...] = ob[:, 0]
+        for r in range(2, R):
             acc += ob[:, r]
         for u, (t, _, _) in enumerate(jobs):
             oi0, oi1, oj0, oj1 = rects[u]
-            slots[t, oi0:oi1, oj0:oj1] = acc[u, :, :oi1 - oi0, :oj1 - oj0].transpose(1, 2, 0)
+            slots[t, oi0:oi1, oj0:oj1] = accT[u, :oi1 - oi0, :oj1 - oj0]
         return rects
 
     def _replicate_edges(self, win: np.ndarray, wi0: int, wi1: int, wj0: int, wj1: int, ci0: int, cj0: int):
@@ -1325,12 +1331,16 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
     # _quantise: clip(f, 0, 255) + 0.5 cast to uint8 is clip(f + 0.5, 0.5, 255.5) cast (f + 0.5 is the same
     # float where f is in range, and both clip to 0.5 / 255.5 outside it), in one pass less
     f += np.float32(0.5)
-    u = _scratch("u", f.shape, np.uint8)
+    qs = {pipe.quality for pipe, *_ in segs}
+    if len(qs) == 1:  # quantised straight into the JPEG codec's layout (8 rows, G, 8 columns x 3): one pass less
+        uT = _scratch("uT", (8, G, 24), np.uint8)
+        u = uT.transpose(1, 0, 2)
+    else:
+        u = _scratch("u", f.shape, np.uint8)
     np.clip(f, np.float32(0.5), np.float32(255.5), out=u, casting="unsafe")
     # JPEG (blocks side by side, (8 rows, G, 8 columns x 3)) and the scatter into the frames
     out_rows = out.reshape(-1, 24)
     base = (bm * Hp + bi * 8) * nbw + bj
-    qs = {pipe.quality for pipe, *_ in segs}
     groups = [(next(iter(qs)), None)] if len(qs) == 1 else [
         (q, np.concatenate([np.arange(g0, g1) for p, g0, g1, _, _ in segs if p.quality == q])) for q in qs]
     for q, gsel in groups:
@@ -1339,10 +1349,10 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
         if q is None:
             out_rows[bg[:, None] + _AR8R * nbw] = ug
         else:
-            uT = _scratch("uT", (8, len(bg), 24), np.uint8)
-            np.copyto(uT, ug.transpose(1, 0, 2))
-            uT = uT.reshape(8, len(bg), 8, 3)
-            dec = _jpeg_packed(jpeg_codec(q), uT)
+            if gsel is not None:
+                uT = _scratch("uT", (8, len(bg), 24), np.uint8)
+                np.copyto(uT, ug.transpose(1, 0, 2))
+            dec = _jpeg_packed(jpeg_codec(q), uT.reshape(8, len(bg), 8, 3))
             out_rows[bg[None, :] + _AR8 * nbw] = dec.reshape(8, len(bg), 24)
 
 
@@ -1413,31 +1423,13 @@ def _flat_windows(a: np.ndarray, h: int, w: int) -> np.ndarray:
     return np.lib.stride_tricks.as_strided(a, (L, c, h, w), (st[2], st[0], st[1], st[2]), writeable=False)
 
 
-def _size_classes(hs: np.ndarray, ws: np.ndarray, depth: int = 2, min_boxes: int = 8) -> list:
-    """Indices of boxes (heights ``hs``, widths ``ws``) split into up to 2 ** depth classes by size (sorted by
-    height or by width, whichever splits better, each split where the classes' summed window area, count x
-    max height x max width, is least, if that saves a fifth of it; boxes cut by the image edge are long and
-    thin): :func:`_composite_bubbles` computes each class in windows of its own size."""
-    n = len(hs)
-    if depth == 0 or n < 2 * min_boxes:
-        return [np.arange(n)]
-    k = np.arange(min_boxes, n - min_boxes + 1)
-    best = None
-    for key in (hs, ws):
-        order = np.argsort(key, kind="stable")
-        h, w = hs[order], ws[order]
-        lo = np.maximum.accumulate(h) * np.maximum.accumulate(w)  # window area of the first k + 1 boxes
-        hi = (np.maximum.accumulate(h[::-1]) * np.maximum.accumulate(w[::-1]))[::-1]  # of the boxes from k on
-        cost = k * lo[k - 1] + (n - k) * hi[k]
-        j = int(np.argmin(cost))
-        if best is None or cost[j] < best[0]:
-            best = (cost[j], order, int(k[j]))
-    cost, order, cut = best
-    if cost > 0.8 * n * int(hs.max()) * int(ws.max()):
-        return [np.arange(n)]
-    a, b = order[:cut], order[cut:]
-    return ([a[c] for c in _size_classes(hs[a], ws[a], depth - 1, min_boxes)]
-            + [b[c] for c in _size_classes(hs[b], ws[b], depth - 1, min_boxes)])
+def _size_classes(hs: np.ndarray, ws: np.ndarray) -> list:
+    """Indices of boxes (heights ``hs``, widths ``ws``) in up to 4 classes by size: height and width each up to
+    0.6 of the largest or above (boxes cut by the image edge are long and thin, some bubbles small), so that
+    :func:`_composite_bubbles` computes each class in windows of its own size (on this benchmark's frames
+    ~0.74 of the single common window's area, at one comparison per box)."""
+    key = (hs * 5 <= hs.max() * 3).astype(np.intp) + 2 * (ws * 5 <= ws.max() * 3)
+    return [c for c in (np.flatnonzero(key == k) for k in range(4)) if len(c)]
 
 
 def _bubble_alpha_boxes(xe, ye, org: np.ndarray, hm: int, wm: int, boxes_f: list, tag: str) -> np.ndarray:
@@ -1457,12 +1449,12 @@ def _bubble_alpha_boxes(xe, ye, org: np.ndarray, hm: int, wm: int, boxes_f: list
     np.sqrt(d, out=d)
     d *= par[2][:, None, None]
     d += par[3][:, None, None]
-    np.maximum(d, 0, out=d)
-    np.minimum(d, par[4][:, None, None], out=d)  # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1)
-    a = _scratch("ba" + tag, (n, hm, wm, 3))  # once per colour channel: no broadcast over the channels (~3x slower)
-    a[..., 0] = d
-    a[..., 1] = d
-    a[..., 2] = d
+    # a = opacity * clip(0.5 - (dist - radius) * s, 0, 1) (clip is maximum then minimum), once per colour channel:
+    # no broadcast over the channels in the compositing (which numpy runs ~3x slower)
+    a = _scratch("ba" + tag, (n, hm, wm, 3))
+    np.clip(d, np.float32(0), par[4][:, None, None], out=a[..., 0])
+    a[..., 1] = a[..., 0]
+    a[..., 2] = a[..., 0]
     return a
 
 
