@@ -73,6 +73,12 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
            "gflops": det.metadata.get("gflops"), "model_path": str(det.model_path)}
     if regime_sets:
         out["regimes"] = {name: _accuracy(det, f, t) for name, (f, t) in regime_sets.items()}
+    if det.phase_correction is not None:  # the same network without its sub-pixel phase correction
+        pc, det.phase_correction = det.phase_correction, None
+        out["onnx_no_phase_correction"] = _rmse([det.detect(img).detections.best_center_px() for img in frames], truth)
+        if regime_sets:
+            out["regimes_no_phase_correction"] = {name: _accuracy(det, f, t) for name, (f, t) in regime_sets.items()}
+        det.phase_correction = pc
     if batch > 0:
         n = (len(frames) // batch) * batch
         det.detect_batch(frames[:batch])
@@ -115,8 +121,11 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
             ems.append((time.perf_counter() - t0) * 1e3)
             if len(r.boxes):
                 j = int(r.boxes.conf.argmax())
-                eest.append((r.boxes.xyxy[j].numpy().reshape(2, 2).mean(0) - [0, pad]) / det.render_scale
-                            + det.center_correction_px[:2])  # same calibrated shift as the ONNX path
+                raw = (r.boxes.xyxy[j].numpy().reshape(2, 2).mean(0) - [0, pad]) / det.render_scale
+                e = raw + det.center_correction_px[:2]  # same calibrated shift as the ONNX path
+                if det.phase_correction is not None:  # and the same phase correction
+                    e = e + det.phase_correction.shift_map_px(g.map_xy_to_input(raw))[0]
+                eest.append(e)
             else:
                 eest.append(None)
         out["eager"] = {**_stats(ems), **_rmse(eest, truth)}
@@ -190,6 +199,11 @@ def main(argv=None) -> int:
         line = (f"{kind:7s} onnx  {o['mean_ms']:6.2f} ms mean  {o['p95_ms']:6.2f} ms p95  RMSE {o['rmse_px']:.3f} px  "
                 f"(no det {o['no_detection']}/{o['frames']})  stages {', '.join(f'{k} {v:.2f}' for k, v in o['stages_mean_ms'].items())}")
         print(line)
+        if "onnx_no_phase_correction" in r:
+            print(f"{'':7s} without its phase correction: RMSE {r['onnx_no_phase_correction']['rmse_px']:.3f} px")
+            for reg, acc in r.get("regimes_no_phase_correction", {}).items():
+                print(f"{name:12s} {reg:12s} RMSE {acc['rmse_px']:.3f} px  miss {acc['miss_rate']:.3f}  "
+                      f">2px {acc['gross_rate']:.3f}  (without the phase correction)")
         if "batch" in r:
             b = r["batch"]
             print(f"{'':7s} batch {b['batch']}: {b['frames_per_s']:.0f} frames/s  (batch 1 loop: {b['batch1_frames_per_s']:.0f} frames/s)")

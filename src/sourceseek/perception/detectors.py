@@ -183,6 +183,13 @@ class DetectorGeometry:
         out[:, [1, 3]] = (xyxy[:, [1, 3]] - self.pad_top) * sy
         return out
 
+    def map_xy_to_input(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) points in map pixels -> network-input pixels (the inverse of :meth:`input_xyxy_to_map`)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        sx = self.image_hw[1] / self.resized_hw[1] / self.render_scale
+        sy = self.image_hw[0] / self.resized_hw[0] / self.render_scale
+        return np.stack([xy[:, 0] / sx + self.pad_left, xy[:, 1] / sy + self.pad_top], axis=1)
+
 
 def _detections(xyxy: np.ndarray, confidence: np.ndarray, class_id: np.ndarray) -> Detections:
     """A :class:`Detections` of arrays the caller has checked as ``Detections.__post_init__`` would (finite,
@@ -312,6 +319,15 @@ class OnnxDetector:
                                  f"not 'dx,dy'. Rebuild it: {rebuild}") from None
         # constant shift (map px) added to every box, calibrated on the training set's val split
         self.center_correction_px = np.array([cx, cy, cx, cy], dtype=np.float64)
+        # position-phase-dependent shift (sourceseek.perception.subpixel), after the constant one; None: none
+        self.phase_correction = None
+        if meta.get("phase_correction"):
+            from sourceseek.perception.subpixel import PhaseCorrection, PhaseCorrectionError
+
+            try:
+                self.phase_correction = PhaseCorrection.from_json(meta["phase_correction"])
+            except PhaseCorrectionError as exc:
+                raise ModelFileError(f"{path}: {exc}. Rebuild it: {rebuild}") from None
         self.box_format = meta.get("boxes", "")
         self.iou_threshold = float(meta.get("nms_iou", "0.7"))
         self.fuse_iou = float(meta.get("fuse_iou", "0.5"))
@@ -392,6 +408,19 @@ class OnnxDetector:
         images = self._check_images(images, batched=True)
         return self._run(self.geometry.to_input(images))
 
+    def _boxes_to_map(self, xyxy: np.ndarray) -> np.ndarray:
+        """(N, 4) boxes in network-input px -> map px, with the constant centre correction and, where the
+        model has one, the phase correction (a shift that depends on the box centre's phase on the
+        network's stride grid; :mod:`sourceseek.perception.subpixel`)."""
+        m = self.geometry.input_xyxy_to_map(xyxy) + self.center_correction_px
+        if self.phase_correction is not None and len(m):
+            c = np.stack([(xyxy[:, 0] + xyxy[:, 2]) / 2.0, (xyxy[:, 1] + xyxy[:, 3]) / 2.0], axis=1)
+            with np.errstate(invalid="ignore"):
+                s = self.phase_correction.shift_map_px(c)
+            m[:, [0, 2]] += s[:, :1]
+            m[:, [1, 3]] += s[:, 1:]
+        return m
+
     def _decode(self, out: np.ndarray) -> tuple[Detections, int]:
         """One image's output -> Detections in map pixels, off-map count."""
         if self.box_format == "cxcywh_input_px_dense":
@@ -411,7 +440,7 @@ class OnnxDetector:
             xyxy = np.stack([cx - hw_, cy - hh, cx + hw_, cy + hh], axis=1)
         else:
             xyxy = out[:, :4]
-        xyxy = self.geometry.input_xyxy_to_map(xyxy) + self.center_correction_px
+        xyxy = self._boxes_to_map(xyxy)
         ok = np.all(np.isfinite(xyxy), axis=1)
         xyxy, out = xyxy[ok], out[ok]
         # guard against degenerate boxes (x2 < x1) from an untrained network
@@ -457,7 +486,7 @@ class OnnxDetector:
         else:
             xyxy = xyxy[order]
         score, cls = score[order], cls[order]
-        det = Detections(self.geometry.input_xyxy_to_map(xyxy) + self.center_correction_px, score,
+        det = Detections(self._boxes_to_map(xyxy), score,
                          cls.astype(np.int64))
         w, h = self.map_size_px
         return det, int(det.off_map_mask(w, h).sum())
@@ -535,7 +564,7 @@ class OnnxDetector:
                 fallback |= (sel[..., None] & ~np.isfinite(boxes[:, None])).any(axis=(1, 2, 3))
             else:
                 fused = boxes[rows[:, None], Kc]
-            m = (self.geometry.input_xyxy_to_map(fused.reshape(-1, 4)) + self.center_correction_px).reshape(fused.shape)
+            m = self._boxes_to_map(fused.reshape(-1, 4)).reshape(fused.shape)
             valid = K >= 0
             fallback |= (valid[..., None] & ~np.isfinite(m)).any(axis=(1, 2))
             fallback |= (valid & ((m[..., 2] < m[..., 0]) | (m[..., 3] < m[..., 1]))).any(axis=1)

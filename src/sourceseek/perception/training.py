@@ -681,6 +681,71 @@ def calibrate_center_offset(onnx_path: str | os.PathLike, data: str | os.PathLik
     return stats
 
 
+PHASE_CALIBRATION_SEED = 515  # frames no benchmark or test set uses (evaluate: 20261213; ECA training: 0)
+
+
+def calibrate_phase_correction(onnx_path: str | os.PathLike, *, n_frames: int = 3000,
+                               seed: int = PHASE_CALIBRATION_SEED, backgrounds=None, degraded_fraction: float = 0.5,
+                               max_err_px: float = 2.0, progress=None) -> dict:
+    """Fit the detector's sub-pixel phase correction (:mod:`sourceseek.perception.subpixel`) and store it in
+    the model's metadata as ``phase_correction``.
+
+    Frames: ``n_frames`` rendered on the fly (``render_eca_frames``: positions uniform over the free map,
+    cycling through ``backgrounds``, default every shipped background; ``degraded_fraction`` of them with one
+    camera degradation of the training grid; no occlusions), seed ``seed``. The errors are those of the
+    highest-confidence box after the constant centre correction, where it is within ``max_err_px``; half the
+    frames are held out to measure the correction (recorded in the metadata's ``fit``), then it is refitted on
+    all of them. Returns the fit statistics.
+    """
+    from sourceseek.perception.detectors import OnnxDetector
+    from sourceseek.perception.eca_training import default_training_backgrounds, render_eca_frames
+    from sourceseek.perception.subpixel import fit_phase_correction
+
+    set_onnx_metadata(onnx_path, {"phase_correction": ""})  # measure the uncorrected model
+    det = OnnxDetector(onnx_path)
+    bgs = list(backgrounds) if backgrounds is not None else default_training_backgrounds()
+    data = render_eca_frames(int(n_frames), backgrounds=bgs, scale=det.render_scale, seed=int(seed),
+                             degraded_fraction=degraded_fraction, progress=progress)
+    est = np.full((len(data.frames), 2), np.nan)
+    for i0 in range(0, len(data.frames), 64):
+        for k, r in enumerate(det.detect_batch(data.frames[i0:i0 + 64])):
+            c = r.detections.best_center_px()
+            if c is not None:
+                est[i0 + k] = c
+    err = est - data.positions_px
+    ok = np.all(np.isfinite(err), axis=1) & (np.hypot(err[:, 0], err[:, 1]) <= max_err_px)
+    if ok.sum() < 400:
+        raise TrainError(f"{onnx_path}: only {int(ok.sum())} of {len(err)} calibration frames have a detection within "
+                         f"{max_err_px} px; the phase correction needs 400. Fix: train the detector further, or pass "
+                         f"more frames")
+    centres_in = det.geometry.map_xy_to_input(est[ok] - det.center_correction_px[:2])
+    pc = fit_phase_correction(centres_in, err[ok], period_input_px=8.0, seed=int(seed))
+    fit = dict(pc.fit, seed=int(seed), rendered_frames=int(len(err)), backgrounds=len(bgs),
+               degraded_fraction=degraded_fraction, max_err_px=max_err_px)
+    pc = type(pc)(period_input_px=pc.period_input_px, harmonics=pc.harmonics, coef_x=pc.coef_x, coef_y=pc.coef_y,
+                  fit=fit)
+    set_onnx_metadata(onnx_path, {"phase_correction": pc.to_json()})
+    return fit
+
+
+def phase_correction_row(meta: dict) -> str:
+    """The model card's table row for the sub-pixel phase correction (metadata ``phase_correction``)."""
+    if not meta.get("phase_correction"):
+        return "| phase correction | none |"
+    from sourceseek.perception.subpixel import PhaseCorrection
+
+    pc = PhaseCorrection.from_json(meta["phase_correction"])
+    f = pc.fit or {}
+    return (f"| phase correction | 2-D Fourier series of the box centre's phase on the {pc.period_input_px:g}-input-px "
+            f"stride grid, {len(pc.coef_x)} terms per axis (`sourceseek.perception.subpixel`), fitted on "
+            f"{f.get('frames')} detections of {f.get('rendered_frames')} frames rendered for it (seed {f.get('seed')}, "
+            f"{f.get('backgrounds')} background entries, {100 * float(f.get('degraded_fraction', 0)):.0f} % degraded, "
+            f"none used by a benchmark); held-out half: RMSE {f.get('holdout_rmse_before_px')} -> "
+            f"{f.get('holdout_rmse_after_px')} px (x {f.get('holdout_rmse_x_before_px')} -> "
+            f"{f.get('holdout_rmse_x_after_px')}, y {f.get('holdout_rmse_y_before_px')} -> "
+            f"{f.get('holdout_rmse_y_after_px')}) |")
+
+
 def _gflops(model, input_hw) -> float | None:
     try:
         from ultralytics.utils.torch_utils import get_flops
@@ -792,6 +857,7 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         + " |",
         f"| centre correction | {meta.get('center_correction_px', '0,0')} map px (constant shift; mean error on the "
         f"training dataset's val split: {meta.get('calibration', 'n/a')}) |",
+        phase_correction_row(meta),
         f"| file | {size_mb:.1f} MB ONNX (opset from ultralytics' exporter, onnxslim), dynamic batch; "
         f"`{kind}.pt` = the ultralytics checkpoint it was exported from |",
         "",
