@@ -47,6 +47,17 @@ def test_fit_on_white_errors_corrects_nothing():
     assert pc.fit["holdout_rmse_after_px"] >= 0.98 * pc.fit["holdout_rmse_before_px"]
 
 
+def test_table_lookup_matches_the_series():
+    rng = np.random.default_rng(4)
+    c = rng.uniform(-20, 180, (2000, 2))
+    pc = fit_phase_correction(c, _bias(c) + rng.normal(0, 0.02, c.shape))
+    probe = np.vstack([rng.uniform(-20, 180, (500, 2)), [[0.0, 0.0], [8.0, 16.0], [7.999, 3.2]]])
+    np.testing.assert_allclose(pc.shift_map_px(probe), pc.series_map_px(probe), atol=1e-3)
+    assert np.isnan(pc.shift_map_px(np.array([[np.nan, 1.0]]))).all()
+    # a row's result does not depend on the batch it is in
+    np.testing.assert_array_equal(pc.shift_map_px(probe)[7], pc.shift_map_px(probe[7:8])[0])
+
+
 def test_json_round_trip_is_exact_to_the_stored_digits():
     rng = np.random.default_rng(3)
     c = rng.uniform(0, 160, (1000, 2))
@@ -118,7 +129,7 @@ def test_detector_shift_follows_the_box_phase_on_the_stride_grid(frame_and_truth
     det.phase_correction = _only(3, cx=0.25)  # basis 3 = harmonic (1, 0), cosine: 0.25 cos(2 pi u / 8) on x only
     got = np.array([r.detections.best_center_px() for r in det.detect_batch(frames)])
     u = det.geometry.map_xy_to_input(base - det.center_correction_px[:2])[:, 0]
-    np.testing.assert_allclose(got[:, 0] - base[:, 0], 0.25 * np.cos(2 * math.pi * u / 8.0), atol=1e-9)
+    np.testing.assert_allclose(got[:, 0] - base[:, 0], 0.25 * np.cos(2 * math.pi * u / 8.0), atol=2e-3)
     np.testing.assert_allclose(got[:, 1], base[:, 1], atol=1e-12)
     assert np.ptp(got[:, 0] - base[:, 0]) > 0.05  # the frames sit at different phases: the shift differs
 

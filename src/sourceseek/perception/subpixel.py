@@ -29,6 +29,8 @@ import numpy as np
 
 from sourceseek.errors import SourceseekError
 
+TABLE_SIZE = 64  # samples per period and axis of the lookup table the runtime interpolates
+
 __all__ = ["PhaseCorrection", "PhaseCorrectionError", "default_harmonics", "fit_phase_correction"]
 
 
@@ -109,21 +111,41 @@ class PhaseCorrection:
         object.__setattr__(self, "harmonics", harm)
         object.__setattr__(self, "coef_x", tuple(float(v) for v in cx))
         object.__setattr__(self, "coef_y", tuple(float(v) for v in cy))
-        object.__setattr__(self, "_B", np.stack([cx, cy], axis=1))
+        B = np.stack([cx, cy], axis=1)
+        object.__setattr__(self, "_B", B)
+        # the series sampled on a TABLE_SIZE x TABLE_SIZE grid over one period cell, (u, v, axis); see shift_map_px
+        g = np.arange(TABLE_SIZE) * (float(p) / TABLE_SIZE)
+        gu, gv = np.meshgrid(g, g, indexing="ij")
+        table = (_features(harm, float(p), gu.ravel(), gv.ravel()) @ B).reshape(TABLE_SIZE, TABLE_SIZE, 2)
+        object.__setattr__(self, "_table", table)
 
     def features(self, centres_input_px: np.ndarray) -> np.ndarray:
         """(N, K) basis functions at (N, 2) box centres in network-input px."""
         c = np.asarray(centres_input_px, dtype=np.float64).reshape(-1, 2)
         return _features(self.harmonics, self.period_input_px, c[:, 0], c[:, 1])
 
+    def series_map_px(self, centres_input_px: np.ndarray) -> np.ndarray:
+        """(N, 2) the Fourier series itself at (N, 2) centres in network-input px (what the fit fitted)."""
+        return self.features(centres_input_px) @ self._B
+
     def shift_map_px(self, centres_input_px: np.ndarray) -> np.ndarray:
-        """(N, 2) shifts (map px) to add to boxes whose centres are at (N, 2) network-input px."""
-        F = self.features(centres_input_px)
-        B = self._B
-        out = F[:, :1] * B[0]
-        for k in range(1, B.shape[0]):  # a fixed order of sums per row (no BLAS blocking that depends on N)
-            out += F[:, k:k + 1] * B[k]
-        return out
+        """(N, 2) shifts (map px) to add to boxes whose centres are at (N, 2) network-input px.
+
+        The series is evaluated by bilinear interpolation in its table over one period cell (TABLE_SIZE^2
+        samples, computed once; within 0.001 px of :meth:`series_map_px` for harmonics up to 3): a few
+        elementwise operations per box, about 20 us for a frame, and exact IEEE arithmetic, so a row's
+        result does not depend on the other rows of the batch (no trigonometric kernel whose vector and
+        scalar paths round differently)."""
+        c = np.asarray(centres_input_px, dtype=np.float64).reshape(-1, 2)
+        t = c * (TABLE_SIZE / self.period_input_px)
+        f = np.floor(t)
+        w = t - f
+        i = np.where(np.isfinite(f), f, 0.0).astype(np.int64) % TABLE_SIZE
+        j = (i + 1) % TABLE_SIZE
+        T = self._table
+        wu, wv = w[:, :1], w[:, 1:]
+        return ((1.0 - wu) * ((1.0 - wv) * T[i[:, 0], i[:, 1]] + wv * T[i[:, 0], j[:, 1]])
+                + wu * ((1.0 - wv) * T[j[:, 0], i[:, 1]] + wv * T[j[:, 0], j[:, 1]]))
 
     def to_json(self) -> str:
         return json.dumps({"period_input_px": self.period_input_px, "harmonics": [list(h) for h in self.harmonics],
