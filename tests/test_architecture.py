@@ -34,7 +34,7 @@ OFFLINE_PERCEPTION = {"training", "train_options", "eca_training", "evaluate", "
 """Offline perception (training, labelling, evaluation): may import world. Everything else in
 perception is runtime and may not, directly or through another module."""
 
-RUNTIME_PERCEPTION = {"perception", "detections", "detectors", "eca", "estimators", "thresholds"}
+RUNTIME_PERCEPTION = {"perception", "detections", "detectors", "eca", "estimators", "subpixel", "thresholds"}
 """The runtime perception (image in, position out; onnxruntime only). Listed, not derived, so that a new
 perception module has to be placed on one side or the other (test below)."""
 

@@ -175,8 +175,10 @@ def test_eca_interval_holds_the_choice_in_the_fast_loop_as_in_the_standard_loop(
                                                                               b["termination"])
         assert b["final_position_x_px"] == pytest.approx(a["final_position_x_px"], abs=1e-3)
         assert b["perception_rmse_px"] == pytest.approx(a["perception_rmse_px"], abs=1e-3)
-        # runs of 4 frames share one decision: the split is not the every-frame one
-        assert (ya, ra) != (c.get("frames_per_model.yolo", 0), c.get("frames_per_model.rtdetr", 0))
+        # runs of 4 frames share one decision: the choices are not the every-frame ones (the counts may agree by
+        # chance, as they did for one run with the phase-corrected detectors; the estimates then still differ)
+        assert ((ya, ra) != (c.get("frames_per_model.yolo", 0), c.get("frames_per_model.rtdetr", 0))
+                or abs(a["perception_rmse_px"] - c["perception_rmse_px"]) > 1e-9)
         assert a["frames"] - a["frames_out_of_view"] == ya + ra
 
 
