@@ -83,12 +83,13 @@ def test_smoke_train_resume_export_and_serve(kind, tiny_dataset, yolo_config_dir
     assert os.environ["YOLO_OFFLINE"] == "1"
     out = tmp_path / "run"
     res = train(kind, data=tiny_dataset, out=out, epochs=1, batch=8, threads=2, config_dir=yolo_config_dir,
-                val=False)
+                val=False, phase_frames=40)
     assert res.weights.is_file() and res.onnx.is_file() and res.epochs_done == 1
     assert res.shipped is None  # nothing is copied into the package unless ship=True
     # a finished run is not retrained on resume, only re-exported
     mtime = res.weights.stat().st_mtime
-    again = train(kind, data=tiny_dataset, out=out, epochs=1, batch=8, threads=2, config_dir=yolo_config_dir)
+    again = train(kind, data=tiny_dataset, out=out, epochs=1, batch=8, threads=2, config_dir=yolo_config_dir,
+                  phase_frames=40)
     assert again.weights.stat().st_mtime == mtime and again.onnx.is_file()
     with pytest.raises(TrainError, match="already holds"):
         train(kind, data=tiny_dataset, out=out, epochs=1, resume=False, config_dir=yolo_config_dir)
@@ -97,6 +98,8 @@ def test_smoke_train_resume_export_and_serve(kind, tiny_dataset, yolo_config_dir
     assert det.network_input_hw == network_input_hw(kind, (120, 200), RECIPES[kind].imgsz)
     assert int(det.metadata["params"]) > 1_000_000
     assert "calibration" in det.metadata  # measured on the val split, or recorded as skipped
+    # the phase correction was attempted after export; one epoch on a tiny set finds too few robots: recorded
+    assert det.phase_correction is None and "fit needs 400" in det.metadata["phase_calibration"]
     cam = Camera(paper_scenario(), background="grassland", scale=2)
     r = det.detect(cam.render((40.0, 20.0)))  # an untrained net: any number of boxes, never an exception
     assert set(r.timings_ms) == {"pre", "infer", "post"}

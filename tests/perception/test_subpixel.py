@@ -177,3 +177,28 @@ def test_shipped_detectors_carry_a_correction_that_helps_on_fresh_frames():
             rmse[kind, on] = float(np.sqrt(np.nanmean(np.sum((c - truth) ** 2, axis=1))))
     assert rmse["yolo", True] < 0.85 * rmse["yolo", False]
     assert rmse["rtdetr", True] < rmse["rtdetr", False]
+
+
+def test_calibrate_phase_correction_writes_a_fit_the_detector_loads(tmp_path):
+    """The offline fit on a copy of the shipped YOLOv10: stored in the metadata, loaded by the detector, and the
+    held-out RMSE it records goes down; with too few frames it refuses, or records why with require=False."""
+    pytest.importorskip("onnx")
+    import json
+    import shutil
+
+    from sourceseek.perception.detectors import OnnxDetector, default_model_path
+    from sourceseek.perception.training import TrainError, calibrate_phase_correction
+
+    path = tmp_path / "yolo.onnx"
+    shutil.copyfile(default_model_path("yolo"), path)
+    fit = calibrate_phase_correction(path, n_frames=600, seed=77, backgrounds=["grassland", "ocean2"])
+    det = OnnxDetector(path)
+    assert det.phase_correction is not None and det.phase_correction.fit["seed"] == 77
+    assert fit["holdout_rmse_after_px"] < fit["holdout_rmse_before_px"]
+    with pytest.raises(TrainError, match="needs 400"):
+        calibrate_phase_correction(path, n_frames=100, seed=78)
+    assert OnnxDetector(path).phase_correction.fit["seed"] == 77  # a refused fit leaves the file as it was
+    stats = calibrate_phase_correction(path, n_frames=100, seed=78, require=False)
+    det = OnnxDetector(path)
+    assert det.phase_correction.fit["seed"] == 77 and "fit needs 400" in stats["skipped"]
+    assert json.loads(det.metadata["phase_calibration"])["seed"] == 78

@@ -243,6 +243,8 @@ class DetectorTrainOptions(_Options):
                                                  'e.g. {"lr0": 1e-3}', "mapping?")
     calibrate: bool = _opt(True, "after export, measure the mean centre offset on the dataset's val split and "
                                  "store its correction in the model", "bool")
+    phase_frames: int = _opt(3000, "with calibrate, frames rendered after export to fit the sub-pixel phase "
+                                   "correction of the box centres (perception.subpixel; 0: none)", "int>=0")
     init_weights: str | os.PathLike | None = _opt(None, "a local ultralytics checkpoint (.pt) whose weights start a "
                                                         "fresh run (None: the random initialisation of "
                                                         "configs/*.yaml)", "path?")

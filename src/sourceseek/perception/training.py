@@ -404,6 +404,7 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
     epochs, time_hours, imgsz, batch, resume, threads = o.epochs, o.time_hours, o.imgsz, o.batch, o.resume, o.threads
     seed, fraction, patience, export, ship, config_dir = o.seed, o.fraction, o.patience, o.export, o.ship, o.config_dir
     val, hyper, calibrate, init_weights = o.val, o.hyper, o.calibrate, o.init_weights
+    phase_frames = o.phase_frames
     recipe = RECIPES[kind]
     geo = dataset_geometry(data)
     configure_ultralytics(config_dir)
@@ -488,6 +489,8 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
                                 render_scale=geo["render_scale"], imgsz=imgsz, train_info=info)
         if calibrate:
             calibrate_center_offset(onnx_path, data)
+            if phase_frames:
+                calibrate_phase_correction(onnx_path, n_frames=phase_frames, require=False)
         if ship:
             shipped = ship_model(onnx_path, kind, weights)
     return TrainOutcome(kind, run_dir, weights, onnx_path, shipped, epochs_done, float(state["wall_s"]), info)
@@ -686,7 +689,7 @@ PHASE_CALIBRATION_SEED = 515  # frames no benchmark or test set uses (evaluate: 
 
 def calibrate_phase_correction(onnx_path: str | os.PathLike, *, n_frames: int = 3000,
                                seed: int = PHASE_CALIBRATION_SEED, backgrounds=None, degraded_fraction: float = 0.5,
-                               max_err_px: float = 2.0, progress=None) -> dict:
+                               max_err_px: float = 2.0, require: bool = True, progress=None) -> dict:
     """Fit the detector's sub-pixel phase correction (:mod:`sourceseek.perception.subpixel`) and store it in
     the model's metadata as ``phase_correction``.
 
@@ -695,14 +698,16 @@ def calibrate_phase_correction(onnx_path: str | os.PathLike, *, n_frames: int = 
     camera degradation of the training grid; no occlusions), seed ``seed``. The errors are those of the
     highest-confidence box after the constant centre correction, where it is within ``max_err_px``; half the
     frames are held out to measure the correction (recorded in the metadata's ``fit``), then it is refitted on
-    all of them. Returns the fit statistics.
+    all of them. Returns the fit statistics. With fewer than 400 usable detections (an undertrained model) it
+    raises, or with ``require=False`` records why (metadata ``phase_calibration``); either way the model file keeps
+    what it had.
     """
     from sourceseek.perception.detectors import OnnxDetector
     from sourceseek.perception.eca_training import default_training_backgrounds, render_eca_frames
     from sourceseek.perception.subpixel import fit_phase_correction
 
-    set_onnx_metadata(onnx_path, {"phase_correction": ""})  # measure the uncorrected model
     det = OnnxDetector(onnx_path)
+    det.phase_correction = None  # measure the uncorrected model (the file is written only on success)
     bgs = list(backgrounds) if backgrounds is not None else default_training_backgrounds()
     data = render_eca_frames(int(n_frames), backgrounds=bgs, scale=det.render_scale, seed=int(seed),
                              degraded_fraction=degraded_fraction, progress=progress)
@@ -714,6 +719,11 @@ def calibrate_phase_correction(onnx_path: str | os.PathLike, *, n_frames: int = 
                 est[i0 + k] = c
     err = est - data.positions_px
     ok = np.all(np.isfinite(err), axis=1) & (np.hypot(err[:, 0], err[:, 1]) <= max_err_px)
+    if ok.sum() < 400 and not require:
+        stats = {"skipped": f"{int(ok.sum())} of {len(err)} frames with a detection within {max_err_px} px; "
+                            f"the fit needs 400", "seed": int(seed)}
+        set_onnx_metadata(onnx_path, {"phase_calibration": json.dumps(stats)})
+        return stats
     if ok.sum() < 400:
         raise TrainError(f"{onnx_path}: only {int(ok.sum())} of {len(err)} calibration frames have a detection within "
                          f"{max_err_px} px; the phase correction needs 400. Fix: train the detector further, or pass "
@@ -724,7 +734,7 @@ def calibrate_phase_correction(onnx_path: str | os.PathLike, *, n_frames: int = 
                degraded_fraction=degraded_fraction, max_err_px=max_err_px)
     pc = type(pc)(period_input_px=pc.period_input_px, harmonics=pc.harmonics, coef_x=pc.coef_x, coef_y=pc.coef_y,
                   fit=fit)
-    set_onnx_metadata(onnx_path, {"phase_correction": pc.to_json()})
+    set_onnx_metadata(onnx_path, {"phase_correction": pc.to_json(), "phase_calibration": ""})
     return fit
 
 
