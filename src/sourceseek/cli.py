@@ -39,7 +39,8 @@ _DEGRADE_HELP = ("camera model: a preset (clean, mild, harsh) and/or NAME=LEVEL 
                  "harsh,jpeg=50 or motion_blur=5ms,noise=20; applied on top of the scenario's [degrade] "
                  "(docs/world.md)")
 _SCHEDULE_HELP = ("; or a camera-condition schedule, segments TIME=CAMERA separated by ';', e.g. "
-                  "'clean;8s=harsh;16s=clean' (each frame renders with the segment active when it is taken)")
+                  "'clean;8s=harsh;16s=clean' (each frame renders with the segment active when it is taken; "
+                  "T0..T1=CAMERA ramps there in 8 steps)")
 
 
 def _flag_label(field: Optional[str], command) -> Optional[str]:

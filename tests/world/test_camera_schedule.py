@@ -62,6 +62,10 @@ def test_canonical_text_parses_back_to_the_same_models():
     ("clean;8s=jpeg=500", "degrade.schedule[1].jpeg", "[1, 100]"),
     ("clean;8s=jpg=30", "degrade.schedule[1].jpg", "unknown degradation"),
     ("clean;infs=harsh", "degrade.schedule[1].start_s", "not finite"),
+    ("clean;8s..6s=harsh", "degrade.schedule[1].end_s", "not after its start"),  # ramps
+    ("6s..8s=harsh", "degrade.schedule[0].start_s", "is a ramp"),
+    ("clean;6s..8=harsh", "degrade.schedule[1].end_s", "no unit"),
+    ("clean;6s..8s=harsh;7s=clean", "degrade.schedule[2].start_s", "not after the previous segment's 8 s"),
 ])
 def test_bad_schedules_name_the_field_and_the_fix(text, field, words):
     with pytest.raises(ConfigError) as e:
@@ -69,7 +73,7 @@ def test_bad_schedules_name_the_field_and_the_fix(text, field, words):
     assert e.value.field == field, str(e.value)
     assert words in e.value.problem, str(e.value)
     assert e.value.fix
-    if "start_s" in field or field == "degrade.schedule":
+    if field.endswith("_s") or field == "degrade.schedule":
         assert isinstance(e.value, ScheduleError)
 
 
@@ -120,7 +124,7 @@ def test_scenario_form_round_trips_and_cli_text_combines():
 
 def test_a_frame_renders_as_its_segments_camera_alone_deterministically():
     sched = parse_schedule("clean;1s=harsh,occlusion=3;2s=motion_blur=8ms")
-    sc = SCENE.replace(degrade=DegradeSpec(preset=sched.segments[0].model.to_text(), schedule=sched.later_text()))
+    sc = SCENE.replace(degrade=DegradeSpec(preset="clean", schedule="1s=harsh,occlusion=3;2s=motion_blur=8ms"))
     cam = ScheduledCamera.from_scenario(sc, sc.degrade.camera_schedule, scale=2, seed=5)
     alone = [Camera(SCENE, scale=2, seed=5, degrade=g.model) for g in sched.segments]
     p, v = (30.3, 12.7), (300.0, -150.0)
@@ -141,3 +145,43 @@ def test_schedule_object_checks_its_own_order():
         CameraSchedule(tuple(reversed(s.segments)))
     with pytest.raises(ScheduleError):
         CameraSchedule(())
+
+
+def test_a_scenario_file_schedule_resolves_a_segments_texture_file_next_to_it(tmp_path):
+    import shutil
+
+    from sourceseek.world.background import background_path
+    from sourceseek.world.scenario import load_scenario
+
+    shutil.copy(background_path("cracked_land"), tmp_path / "tex.png")
+    (tmp_path / "s.toml").write_text('[degrade]\npreset = "clean"\nschedule = "2s=harsh,texture=tex.png;4s=clean"\n')
+    sched = load_scenario(tmp_path / "s.toml").degrade.camera_schedule
+    assert sched.segments[1].model.regions.texture == str((tmp_path / "tex.png").resolve())
+    assert sched.segments[2].model == PRESETS["clean"]
+    (tmp_path / "bad.toml").write_text('[degrade]\nschedule = "2s=harsh;1s=clean"\n')
+    with pytest.raises(ConfigError) as e:
+        load_scenario(tmp_path / "bad.toml")
+    assert e.value.field == "degrade.schedule[1].start_s"
+
+
+def test_a_ramp_steps_from_the_previous_camera_to_the_target():
+    s = parse_schedule("clean;6s..8s=harsh;14s=clean")
+    assert s.starts_s.tolist() == [0.0] + [6.0 + 0.25 * k for k in range(1, 9)] + [14.0]
+    assert s.segments[8].model == PRESETS["harsh"] and s.segments[8].label == "harsh 8/8"
+    assert s.index_at(6.1) == 0 and s.index_at(6.25) == 1 and s.model_at(10.0) == PRESETS["harsh"]
+    exp = [g.model.motion_blur.exposure_s for g in s.segments[:9]]
+    assert exp == sorted(exp) and exp[4] == pytest.approx(0.004)  # linear: half way at 7 s
+    light = [g.model.lighting.light for g in s.segments[:9]]
+    assert light == sorted(light, reverse=True)
+    snr = s.segments[4].model.noise.snr
+    assert snr == pytest.approx(30.0)  # linear in the noise std 1/SNR: half of 1/15
+    again = parse_schedule(s.to_text())
+    assert [g.model for g in again.segments] == [g.model for g in s.segments]
+    # a ramp in a scenario keeps its steps' names; plain items apply to both ends
+    spec = SCENE.degrade.with_text("clean;6s..8s=harsh;14s=clean")
+    assert spec.schedule == "6s..8s=harsh;14s=clean"
+    assert spec.camera_schedule.segments[3].label == "harsh 3/8"
+    both = spec.with_text("jpeg=50")
+    assert all(g.model.jpeg.quality == 50 for g in both.camera_schedule.segments)
+    assert both.camera_schedule.segments[3].model.defocus.radius_px == pytest.approx(0.3)
+

@@ -172,22 +172,29 @@ def plot_xy_vs_time(result: "ClosedLoopResult | SimulationResult"):
 
 
 def _mark_segments(ax, result) -> None:
-    """Under a camera-condition schedule: where the robot was when each segment began (a diamond on the true
-    path, labelled with the time and the segment's camera)."""
+    """Under a camera-condition schedule: where the robot was when each segment began (a diamond on the
+    dither-averaged true path, labelled with the time and the segment's camera; a ramp's inner steps small and
+    unlabelled)."""
     sched = getattr(result, "camera_schedule", None)
     if sched is None:
         return
     t, P = np.asarray(result.sim.t, dtype=float), result.sim.position_px
+    Pm = _dither_average(result)  # on the dither-averaged path where there is one (the moving mean's centre)
+    half = 0 if Pm is None else (len(P) - len(Pm)) // 2
     first = True
     for seg in sched.segments[1:]:
         if not t.size or seg.start_s > t[-1]:
             continue
         k = min(int(np.searchsorted(t, seg.start_s)), len(t) - 1)
-        x, y = P[k]
-        ax.plot(x, y, "D", color="orange", mec="k", ms=6, zorder=7, label="segment boundary" if first else None)
-        ax.annotate(f"{seg.start_s:g} s: {seg.label}", (x, y), xytext=(4, -8), textcoords="offset points",
-                    fontsize=6.5, color="w", zorder=7,
-                    bbox=dict(boxstyle="round,pad=0.15", fc="k", alpha=0.55, lw=0))
+        x, y = P[k] if Pm is None else Pm[min(max(k - half, 0), len(Pm) - 1)]
+        step = (seg.name or "").rsplit(" ", 1)[-1].split("/")  # a ramp's step "k/n": only its ends get a label
+        inner = len(step) == 2 and step[0] not in ("1", step[1])
+        ax.plot(x, y, "D", color="orange", mec="k", ms=3 if inner else 6, zorder=7,
+                label="segment boundary" if first else None)
+        if not inner:
+            ax.annotate(f"{seg.start_s:g} s: {seg.label}", (x, y), xytext=(4, -8), textcoords="offset points",
+                        fontsize=6.5, color="w", zorder=7,
+                        bbox=dict(boxstyle="round,pad=0.15", fc="k", alpha=0.55, lw=0))
         first = False
 
 

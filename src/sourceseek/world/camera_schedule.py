@@ -15,6 +15,11 @@ Each segment's items apply **on top of the previous segment** (as items apply le
 one text); a preset (``clean``, ``mild``, ``harsh``) starts afresh. The first segment applies on
 top of the base camera (the scenario's ``[degrade]`` table, for ``--degrade``).
 
+A **ramp** ``T0..T1=TEXT`` (``clean;6s..8s=harsh;14s=clean``) moves the camera from the previous
+segment's to TEXT's in :data:`RAMP_STEPS` equal steps between T0 and T1 (:func:`blend_models`: every level
+linear, the noise linear in 1/SNR; bubbles and a second texture switch half way): each step is a
+segment of its own (named ``harsh 3/8``), the last one, at T1, the full TEXT camera.
+
 Scenario form: the ``[degrade]`` table is the camera from 0 s and its ``schedule`` key holds the
 later segments, ``schedule = "8s=harsh;16s=clean"`` (start times > 0). The camera that renders a
 schedule is :class:`sourceseek.world.scheduled_camera.ScheduledCamera`.
@@ -33,7 +38,7 @@ from ..errors import ConfigError
 from .camera_model import CameraModel, parse_degrade
 
 __all__ = ["ScheduleError", "ScheduleSegment", "CameraSchedule", "parse_schedule", "is_schedule_text",
-           "MAX_SEGMENTS"]
+           "blend_models", "MAX_SEGMENTS", "RAMP_STEPS"]
 
 MAX_SEGMENTS = 1000
 
@@ -46,13 +51,20 @@ class ScheduleError(ConfigError):
 
 
 def _split_time(raw: str) -> tuple[str | None, str]:
-    """(time text or None, camera-model text) of one segment: a leading ``TIME=`` when the part
-    before the first ``=`` reads as a number (with or without a unit)."""
+    """(time text or None, camera-model text) of one segment: a leading ``TIME=`` (or a ramp's
+    ``TIME..TIME=``) when the part before the first ``=`` reads as a number (with or without a unit)."""
     if "=" in raw:
         head, rest = raw.split("=", 1)
-        if _TIME_RE.fullmatch(head):
+        if _TIME_RE.fullmatch(head) or _ramp_parts(head) is not None:
             return head.strip(), rest
     return None, raw
+
+
+def _ramp_parts(head: str) -> tuple[str, str] | None:
+    if ".." not in head:
+        return None
+    a, b = head.split("..", 1)
+    return (a.strip(), b.strip()) if _TIME_RE.fullmatch(a) and _TIME_RE.fullmatch(b) else None
 
 
 def _time_s(fld: str, text: str, seg: str) -> float:
@@ -88,17 +100,71 @@ def is_schedule_text(text: Any) -> bool:
 @dataclass(frozen=True)
 class ScheduleSegment:
     """One segment: active from ``start_s`` (s) to the next segment's start; ``text`` is the
-    segment's text as written (applied on top of the previous segment), ``model`` the camera
-    model it gives."""
+    segment's text as written (applied on top of the previous segment; a ramp's steps carry their
+    model's canonical text), ``model`` the camera model it gives, ``name`` a display name (a ramp's
+    steps: ``harsh 3/8``; None: the text)."""
 
     start_s: float
     text: str
     model: CameraModel
+    name: str | None = None
 
     @property
     def label(self) -> str:
         """A short name of the segment's camera: its text as written (``clean``, ``harsh``)."""
-        return self.text.strip() or "clean"
+        return self.name or self.text.strip() or "clean"
+
+
+def _lerp(a: float, b: float, w: float) -> float:
+    return a + (b - a) * w
+
+
+def blend_models(a: CameraModel, b: CameraModel, w: float) -> CameraModel:
+    """The camera a fraction ``w`` (0..1) of the way from ``a`` to ``b``: every level linear in ``w``
+    (sensor noise linear in the noise std 1/SNR, off = 0; JPEG quality from 100 where one side is off);
+    what has no level (the occlusion bubbles, the second texture, the motion blur's default speed) switches
+    at ``w`` = 0.5. ``w`` = 0 gives ``a``, 1 gives ``b``."""
+    from dataclasses import replace as rep
+
+    if w <= 0.0:
+        return a
+    if w >= 1.0:
+        return b
+    late = w >= 0.5
+
+    def std(snr):
+        return 0.0 if snr == 0 else 1.0 / snr
+
+    s_std = _lerp(std(a.noise.snr), std(b.noise.snr), w)
+    if a.jpeg.quality is None and b.jpeg.quality is None:
+        q = None
+    else:
+        q = int(round(_lerp(a.jpeg.quality or 100, b.jpeg.quality or 100, w)))
+    return rep(
+        a,
+        motion_blur=rep(a.motion_blur, exposure_s=_lerp(a.motion_blur.exposure_s, b.motion_blur.exposure_s, w),
+                        speed_px_s=(b if late else a).motion_blur.speed_px_s),
+        defocus=rep(a.defocus, radius_px=_lerp(a.defocus.radius_px, b.defocus.radius_px, w)),
+        noise=rep(a.noise, snr=0.0 if s_std == 0 else 1.0 / s_std,
+                  read_fraction=_lerp(a.noise.read_fraction, b.noise.read_fraction, w),
+                  reference_level=_lerp(a.noise.reference_level, b.noise.reference_level, w)),
+        lighting=rep(a.lighting, light=_lerp(a.lighting.light, b.lighting.light, w),
+                     contrast=_lerp(a.lighting.contrast, b.lighting.contrast, w)),
+        haze=rep(a.haze, density=_lerp(a.haze.density, b.haze.density, w),
+                 airlight=tuple(_lerp(x, y, w) for x, y in zip(a.haze.airlight, b.haze.airlight))),
+        glare=rep(a.glare, strength=_lerp(a.glare.strength, b.glare.strength, w),
+                  width_frac=_lerp(a.glare.width_frac, b.glare.width_frac, w)),
+        jpeg=rep(a.jpeg, quality=q),
+        occlusion=(b if late else a).occlusion,
+        regions=rep(a.regions, shadow=_lerp(a.regions.shadow, b.regions.shadow, w),
+                    haze_band=_lerp(a.regions.haze_band, b.regions.haze_band, w),
+                    texture=(b if late else a).regions.texture,
+                    edge_px=_lerp(a.regions.edge_px, b.regions.edge_px, w)))
+
+
+def _canonical(model: CameraModel) -> str:
+    body = model.to_text()
+    return "clean" if body == "clean" else f"clean,{body}"
 
 
 @dataclass(frozen=True)
@@ -157,20 +223,9 @@ class CameraSchedule:
         models whatever the base."""
         parts = []
         for i, s in enumerate(self.segments):
-            body = s.model.to_text()
-            body = "clean" if body == "clean" else f"clean,{body}"
+            body = _canonical(s.model)
             parts.append(body if i == 0 else f"{_fmt_s(s.start_s)}={body}")
         return ";".join(parts)
-
-    def later_text(self) -> str:
-        """The segments after the first as written (``8s=harsh;16s=clean``): the scenario's ``schedule`` key."""
-        return ";".join(f"{_fmt_s(s.start_s)}={s.text}" for s in self.segments[1:])
-
-    def with_items(self, text: str) -> "CameraSchedule":
-        """This schedule with the camera-model ``text`` applied on top of every segment."""
-        return CameraSchedule(tuple(ScheduleSegment(s.start_s, f"{s.text},{text}" if s.text.strip() else text,
-                                                    parse_degrade(text, base=s.model))
-                                    for s in self.segments))
 
     def describe(self) -> list[dict[str, Any]]:
         """JSON-ready segments: index, start and end (s; None for the last), text as written, canonical model."""
@@ -182,8 +237,13 @@ class CameraSchedule:
         return out
 
 
+RAMP_STEPS = 8
+"""Steps of a ramp ``T0..T1=CAMERA``: the camera moves from the previous segment's to CAMERA in this many
+equal steps, at T0 + k (T1 - T0) / RAMP_STEPS, k = 1..RAMP_STEPS (:func:`blend_models`, weight k / RAMP_STEPS)."""
+
+
 def parse_schedule(text: str, *, base: CameraModel | None = None, field_name: str = "degrade",
-                   first: CameraModel | None = None) -> CameraSchedule:
+                   first: CameraModel | None = None, ramp_steps: int = RAMP_STEPS) -> CameraSchedule:
     """Parse ``"clean;8s=harsh;16s=clean"`` into a :class:`CameraSchedule` (see the module doc).
     ``base``: the camera the first segment applies on top of (default the identity). ``first``:
     the text holds only the segments after a first one, which is ``first`` from 0 s (the
@@ -208,11 +268,22 @@ def parse_schedule(text: str, *, base: CameraModel | None = None, field_name: st
         if not seg:
             raise ScheduleError(pre, f"empty segment {i} in {text!r}", "remove the extra ';'")
         ttext, body = _split_time(seg)
+        ramp_end = None
         if ttext is None:
             if segs:
                 raise ScheduleError(f"{fld}.start_s", f"segment {seg!r} has no start time",
                                     f"write TIME=CAMERA with TIME in seconds and a unit, e.g. {_EXAMPLE}")
             start = 0.0
+        elif _ramp_parts(ttext) is not None:
+            t0_text, t1_text = _ramp_parts(ttext)
+            start = _time_s(f"{fld}.start_s", t0_text, seg)
+            ramp_end = _time_s(f"{fld}.end_s", t1_text, seg)
+            if not segs:
+                raise ScheduleError(f"{fld}.start_s", f"the first segment {seg!r} is a ramp",
+                                    "start with a camera at 0s and ramp from it later, e.g. clean;6s..8s=harsh")
+            if not ramp_end > start:
+                raise ScheduleError(f"{fld}.end_s", f"the ramp {seg!r} ends at {ramp_end:g} s, not after its "
+                                    f"start {start:g} s", "write START..END with END later, e.g. 6s..8s=harsh")
         else:
             start = _time_s(f"{fld}.start_s", ttext, seg)
         if not body.strip():
@@ -227,6 +298,13 @@ def parse_schedule(text: str, *, base: CameraModel | None = None, field_name: st
             raise ScheduleError(f"{fld}.start_s", f"the first segment {seg!r} starts at {start:g} s, not 0 s",
                                 "start the first segment at 0s (or leave its time out), e.g. " + _EXAMPLE)
         model = parse_degrade(body.strip(), base=prev if prev is not None else base, field_name=fld)
-        segs.append(ScheduleSegment(start, body.strip(), model))
+        if ramp_end is None:
+            segs.append(ScheduleSegment(start, body.strip(), model))
+        else:  # the steps of the ramp from the previous camera to this one, the last at ramp_end
+            n = int(ramp_steps)
+            for k in range(1, n + 1):
+                step = _canonical(blend_models(prev, model, k / n))
+                m = parse_degrade(step, field_name=fld)  # the step is what its text says (round trips exactly)
+                segs.append(ScheduleSegment(start + (ramp_end - start) * k / n, step, m, f"{body.strip()} {k}/{n}"))
         prev = model
     return CameraSchedule(tuple(segs))

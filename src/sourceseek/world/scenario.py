@@ -370,12 +370,14 @@ class DegradeSpec:
             return self
         if is_schedule_text(text):
             sched = parse_schedule(text, base=self._model)  # errors name the segment and item
-            return DegradeSpec(preset=sched.segments[0].model.to_text(), schedule=sched.later_text() or None)
+            later = ";".join(text.split(";")[1:]).strip()  # as written (ramps stay ramps), on top of segment 0
+            return DegradeSpec(preset=sched.segments[0].model.to_text(), schedule=later or None)
         parse_degrade(text)  # errors name the item, not the combined text
         if self._schedule is None:
             return DegradeSpec(preset=f"{self._model.to_text()},{text}")
-        sched = self._schedule.with_items(text)
-        return DegradeSpec(preset=sched.segments[0].model.to_text(), schedule=sched.later_text() or None)
+        # on top of every segment: appended to each (a ramp then ramps between the cameras with the items)
+        later = ";".join(f"{seg.strip()},{text}" for seg in self.schedule.split(";") if seg.strip())
+        return DegradeSpec(preset=f"{self._model.to_text()},{text}", schedule=later)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -736,4 +738,13 @@ def load_scenario(path: str | Path | None) -> Scenario:
         from .camera_model import resolve_texture_path
 
         data["degrade"] = {**degrade, "texture": resolve_texture_path(degrade["texture"], path.parent)}
+    degrade = data.get("degrade")
+    if isinstance(degrade, dict) and isinstance(degrade.get("schedule"), str):  # texture=FILE in a later segment
+        import re
+
+        from .camera_model import resolve_texture_path
+
+        text = re.sub(r"(texture\s*=\s*)([^,;]+)",
+                      lambda m: m.group(1) + resolve_texture_path(m.group(2).strip(), path.parent), degrade["schedule"])
+        data["degrade"] = {**degrade, "schedule": text}
     return Scenario.from_dict(data, origin=str(path))
