@@ -18,7 +18,11 @@
 6. The camera model's regions: the robot's contrast-to-noise ratio on open ground, in the shadow
    band and in the haze band.
 
-Usage: ``python benchmarks/bench_render.py [--quick] [--only camera_model|batch]``
+7. ``--only jpeg_sensitivity``: frames everything on with the robot window's blur moved by one float32 ulp
+   (what regrouping its sums would do) against the frames as they are: how often JPEG turns that into a
+   difference of more than one grey level.
+
+Usage: ``python benchmarks/bench_render.py [--quick] [--only camera_model|batch|jpeg_sensitivity]``
 """
 
 from __future__ import annotations
@@ -218,6 +222,35 @@ def _rows_through(rev: str, cam, cams, pts, many, step) -> dict:
     return rows
 
 
+def jpeg_sensitivity(pts, n: int = 2000) -> None:
+    """How a float rounding change before the sensor reaches the pixels through JPEG: everything on, ``n`` frames
+    batched, then again with every robot-window blur output (SeparableKernel.apply_small_cf, the single-frame
+    path's) moved by one float32 ulp up or down or left (seeded, 1/3 each, as a regrouped sum would); report how
+    many frames differ and by how much."""
+    import sourceseek.world.camera_pipeline as CP
+
+    text = CAMERA_MODEL_VARIANTS["ALL (harsh,occlusion=3,texture=cracked_land)"]
+    frames = [pts[m % len(pts)] for m in range(n)]
+    ref = Camera(SC, background="ocean2", scale=2, seed=1, degrade=parse_degrade(text)).render_many(frames, list(range(n)))
+    rng = np.random.default_rng(5)
+    orig = CP.SeparableKernel.apply_small_cf
+
+    def nudged(self, x):
+        y = orig(self, x)
+        return np.nextafter(y, y + rng.integers(-1, 2, y.shape).astype(np.float32) * np.float32(1e3)).astype(np.float32)
+
+    CP.SeparableKernel.apply_small_cf = nudged
+    try:  # frame by frame (the path that calls apply_small_cf)
+        cam = Camera(SC, background="ocean2", scale=2, seed=1, degrade=parse_degrade(text))
+        got = np.stack([cam.render(p, k) for k, p in enumerate(frames)])
+    finally:
+        CP.SeparableKernel.apply_small_cf = orig
+    d = np.abs(ref.astype(np.int16) - got).reshape(n, -1).max(axis=1)
+    print(f"## JPEG sensitivity: {n} frames everything on, robot window nudged by 1 ulp: {(d > 0).sum()} frames differ, "
+          f"{(d > 1).sum()} by more than 1 grey level (max {d.max()}); share of pixels that differ "
+          f"{(ref != got).mean():.2e}")
+
+
 def bench_camera_model(pts, rounds: int) -> None:
     print("## 5. camera model, scale 2, background ocean2, seed 1 (frames/s: wall | CPU; ratio = wall time per frame "
           "/ clean Camera.render's, same process, interleaved)")
@@ -283,7 +316,7 @@ def region_contrast() -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", choices=["camera_model", "batch"], default=None)
+    ap.add_argument("--only", choices=["camera_model", "batch", "jpeg_sensitivity"], default=None)
     args = ap.parse_args()
     nf = 2000 if args.quick else 20000
     rng = np.random.default_rng(0)
@@ -319,6 +352,9 @@ def main() -> None:
                       f"{np.median(r):.3f} (quartiles {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}); "
                       f"over all turns {rounds[cur].sum() / rounds[prev].sum():.3f}")
         print(f"(load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
+        return
+    if args.only == "jpeg_sensitivity":
+        jpeg_sensitivity(pts, 500 if args.quick else 2000)
         return
     if args.only == "camera_model":
         bench_camera_model(pts, 5 if args.quick else 30)

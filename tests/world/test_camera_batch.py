@@ -46,10 +46,11 @@ MODELS = [
 ]
 
 
+@pytest.mark.parametrize("chunk", [7, 64])
 @pytest.mark.parametrize("text,scale", MODELS)
-def test_render_many_is_byte_identical_to_render(text, scale):
+def test_render_many_is_byte_identical_to_render(text, scale, chunk):
     cam = _cam(text, scale=scale)
-    cam.pipeline().batch_chunk = 7  # several chunks, the last one short
+    cam.pipeline().batch_chunk = chunk  # (7: several chunks, the last one short; 64: one chunk, vectorised boxes)
     pos, ks, vs = _requests(40)
     many = cam.render_many(pos, ks, vs)
     assert many.shape == (40,) + cam.image_shape and many.dtype == np.uint8

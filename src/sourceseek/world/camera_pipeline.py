@@ -1199,7 +1199,9 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                     h1, h2 = pipe._frame_hashes(ks[t])
                     o1s.append(h1 % _RT_LEN)
                     o2s[m0 + t] = h2
-            for t in range(n):
+            if n >= 8:
+                _piece_boxes(pipe, pi, rects, ks, dirty[m0:m0 + n], boxes, boxes_f, rect_mode, m0)
+            for t in range(n if n < 8 else 0):  # (the same, frame by frame)
                 m = m0 + t
                 k = ks[t]
                 nr = 0
@@ -1354,6 +1356,73 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                 np.copyto(uT, ug.transpose(1, 0, 2))
             dec = _jpeg_packed(jpeg_codec(q), uT.reshape(8, len(bg), 8, 3))
             out_rows[bg[None, :] + _AR8 * nbw] = dec.reshape(8, len(bg), 24)
+
+
+def _piece_boxes(pipe, pi: int, rects: list, ks: list, dirty: np.ndarray, boxes: list, boxes_f: list,
+                 rect_mode: dict, m0: int) -> None:
+    """:func:`_render_chunk`'s per-frame bookkeeping for one piece, vectorised over its frames: the bubbles' boxes
+    (:meth:`DegradedRenderer._bubble_boxes`' float64 arithmetic, then ints; each frame's in its order, with its
+    layer and whether it lies over the static layer only: no overlap with the frame's robot rectangle or an
+    earlier box), appended to ``boxes`` / ``boxes_f``; the 8 x 8 blocks the robot's rectangles and the boxes
+    touch marked in ``dirty`` (the piece's (n, nbh, nbw) slice); the frames render() noises in place."""
+    n = len(ks)
+    s = pipe.cam.scale
+    W, H = pipe.W, pipe.H
+    rt = [t for t in range(n) if rects[t] is not None]
+    rob = np.zeros((n, 4), np.intp)  # (0, 0, 0, 0): overlaps nothing
+    if rt:
+        rob[rt] = [rects[t] for t in rt]
+    fr = np.array(rt, np.intp)
+    q0, q1, r0, r1 = rob[rt].T if rt else (np.zeros(0, np.intp),) * 4
+    nv = 0
+    if pipe.bubble_rgb is not None:
+        allb, bf = [], []
+        for t in range(n):
+            bl = pipe._bubble_list(ks[t])
+            allb += bl
+            bf += [t] * len(bl)
+        if allb:
+            B = np.array(allb, np.float64)
+            F = np.array(bf, np.intp)
+            rr = B[:, 2] + 1.0 / s
+            j0 = np.maximum(np.floor((B[:, 0] - rr) * s), 0)
+            j1 = np.minimum(np.ceil((B[:, 0] + rr) * s) + 1, W)
+            i0 = np.maximum(np.floor((B[:, 1] - rr) * s), 0)
+            i1 = np.minimum(np.ceil((B[:, 1] + rr) * s) + 1, H)
+            ok = np.flatnonzero((j0 < j1) & (i0 < i1))
+            nv = len(ok)
+        if nv:
+            B, F = B[ok], F[ok]
+            i0, i1, j0, j1 = (a[ok].astype(np.intp) for a in (i0, i1, j0, j1))
+            layer = np.arange(nv) - np.searchsorted(F, F)  # its place among the frame's boxes
+            rb = rob[F]
+            clear = ~((i0 < rb[:, 1]) & (i1 > rb[:, 0]) & (j0 < rb[:, 3]) & (j1 > rb[:, 2]))
+            for d in range(1, int(layer.max()) + 1):  # no overlap with the frame's earlier boxes
+                e = np.flatnonzero(layer >= d)
+                p = e - d
+                clear[e] &= ~((i0[e] < i1[p]) & (i1[e] > i0[p]) & (j0[e] < j1[p]) & (j1[e] > j0[p]))
+            op = pipe.cam.occlusion.opacity
+            a3 = np.float64(-op * s)
+            boxes += zip([pi] * nv, F.tolist(), i0.tolist(), i1.tolist(), j0.tolist(), j1.tolist(), clear.tolist(),
+                         layer.tolist())
+            boxes_f += zip(B[:, 0].tolist(), B[:, 1].tolist(), [float(a3)] * nv,
+                           (op * (0.5 + B[:, 2] * s)).tolist(), [op] * nv)
+            fr = np.concatenate([fr, F])
+            q0, q1, r0, r1 = (np.concatenate([a, b]) for a, b in ((q0, i0), (q1, i1), (r0, j0), (r1, j1)))
+    if not len(fr):
+        return
+    nbh, nbw = dirty.shape[1:]
+    bi0, bj0 = q0 >> 3, r0 >> 3
+    nr, nc = ((q1 + 7) >> 3) - bi0, ((r1 + 7) >> 3) - bj0
+    cnt = nr * nc  # each rectangle's blocks, row-major, as flat indices into dirty
+    rid = np.repeat(np.arange(len(fr)), cnt)
+    loc = np.arange(len(rid)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    ncr = nc[rid]
+    dirty.reshape(-1)[(fr[rid] * nbh + bi0[rid] + loc // ncr) * nbw + bj0[rid] + loc % ncr] = True
+    if pipe.quality is None:  # frames with one rectangle: its width in blocks
+        per = np.bincount(fr, minlength=n)
+        for u in np.flatnonzero(per[fr] == 1).tolist():
+            rect_mode[m0 + int(fr[u])] = int(nc[u])
 
 
 def _chunk_robot(painted: list, pieces: list) -> None:
