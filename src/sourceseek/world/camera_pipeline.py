@@ -31,7 +31,10 @@ Batches (:meth:`DegradedRenderer.render_many`, :func:`render_requests`; sessions
 per frame only the robot and the bubbles are painted into a work slot; the motion-blur weights of all the
 chunk's frames that share the phase templates, the bubbles' alphas, the gather of the dirty blocks, their
 sensor noise and quantisation, one JPEG round trip per quality, the background bands and the scatter are a
-few calls per chunk, on reused buffers (:func:`_scratch`).
+few calls per chunk, on reused buffers (:func:`_scratch`). Session 6: a camera's robot windows are composited
+together (:meth:`DegradedRenderer._paint_many`), the bubbles in up to four size classes, the per-frame bookkeeping
+vectorised (:func:`_piece_boxes`); still byte-identical (a one-grey-level bound would not be looser with JPEG
+on: a float change before the codec that flips an 8-bit value moves DCT coefficients, benchmarks/RESULTS.md).
 
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
