@@ -303,11 +303,11 @@ def _shipped_eca_path():
 @needs_detectors
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "the paper's behaviour is not reproduced by the detector pair shipped on 2026-12-20: RT-DETR is the more "
-    "accurate detector in every camera condition (Table 1, degraded: 0.106 vs 0.145 px RMSE) and misses about as "
+    "the paper's behaviour is not reproduced by the detector pair shipped on 2026-12-20 (phase-corrected in "
+    "session 6): RT-DETR is a little more accurate (Table 1, degraded: 0.100 vs 0.113 px RMSE) and misses about as "
     "often as YOLOv10 (7.6 % vs 6.8 %), so no camera condition pays for its extra time at the paper's price "
-    "(0.016 px/ms): the held-out frames of the conditions labelled RT-DETR on the training split gain +0.029 px "
-    "from it, against +0.014 px for the others and a margin of 0.088 px (perception/models/eca.md, 'held-out check "
+    "(0.016 px/ms): the held-out frames of the conditions labelled RT-DETR on the training split gain +0.005 px "
+    "from it, against -0.005 px for the others and a margin of 0.088 px (perception/models/eca.md, 'held-out check "
     "of the condition labels'); the cost-optimal threshold (0.98) routes none. Remove this marker when a retrained "
     "pair passes."))
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():

@@ -202,3 +202,13 @@ def test_calibrate_phase_correction_writes_a_fit_the_detector_loads(tmp_path):
     det = OnnxDetector(path)
     assert det.phase_correction.fit["seed"] == 77 and "fit needs 400" in stats["skipped"]
     assert json.loads(det.metadata["phase_calibration"])["seed"] == 78
+
+
+def test_roi_crops_must_keep_the_stride_grid():
+    from sourceseek.experiments.sweep_fast import ROI_ALIGN, RoiDetector
+
+    det = load_detector("yolo")
+    assert det.phase_correction is not None and ROI_ALIGN % 8 == 0
+    RoiDetector(det)  # the default alignment keeps the grid
+    with pytest.raises(ValueError, match="multiple of the phase correction's period"):
+        RoiDetector(det, align=4)

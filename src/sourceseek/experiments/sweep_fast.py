@@ -78,6 +78,12 @@ class RoiDetector:
         self.g = g
         self.crop_hw = (min(int(crop_hw[0]), g.input_hw[0]), min(int(crop_hw[1]), g.input_hw[1]))
         self.align = int(align)
+        pc = getattr(det, "phase_correction", None)
+        if pc is not None and self.align % pc.period_input_px:
+            raise ValueError(f"ROI align {self.align} px is not a multiple of the phase correction's period "
+                             f"({pc.period_input_px:g} input px): the crop's stride grid would not be the full "
+                             f"frame's. Fix: align = {ROI_ALIGN} (the default) or another multiple of "
+                             f"{pc.period_input_px:g}")
         self.edge_px = float(edge_px)
         self.session = session  # another onnxruntime session for the crops (the int8 model), or None
         from ..perception.detectors import _resize_taps
