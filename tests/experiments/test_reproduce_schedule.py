@@ -76,3 +76,13 @@ def test_reproduce_with_a_schedule_writes_the_section(tmp_path):
     assert "Fig. 4 under a camera-condition schedule" in md and "routed to RT-DETR" in md
     assert (tmp_path / "runs" / "schedule__hybrid" / "trajectory.png").is_file()
     assert "1: 1-2 s | harsh" in md
+
+
+def test_a_ramp_in_the_schedule_keeps_its_step_names_in_the_runs():
+    _, loops = plan_jobs(ReproduceConfig(schedule="clean;1s..2s=harsh", detectors=("hybrid",)))
+    job = next(j for j in loops if j.name == "schedule__hybrid")
+    sched = Scenario.from_dict(tomllib.loads(job.scenario_toml)).degrade.camera_schedule
+    assert [g.label for g in sched.segments][:3] == ["clean", "harsh 1/8", "harsh 2/8"]
+    _, loops = plan_jobs(ReproduceConfig(degrade="clean;1s..2s=harsh", degraded_loops=()))
+    sched = Scenario.from_dict(tomllib.loads(loops[0].scenario_toml)).degrade.camera_schedule
+    assert sched.segments[-1].label == "harsh 8/8"

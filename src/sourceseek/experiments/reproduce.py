@@ -136,7 +136,8 @@ class ReproduceConfig:
         from ..world.camera_schedule import is_schedule_text, parse_schedule
 
         if is_schedule_text(self.degrade):  # the closed-loop runs follow it; Table 1 takes its camera from 0 s
-            object.__setattr__(self, "degrade", parse_schedule(self.degrade).to_text())
+            parse_schedule(self.degrade)  # checked here, kept as written (a ramp's steps keep their names)
+            object.__setattr__(self, "degrade", self.degrade.strip())
         else:
             object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
         if self.schedule is not None:
