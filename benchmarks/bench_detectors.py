@@ -122,10 +122,7 @@ def bench_kind(kind: str, frames: np.ndarray, truth: np.ndarray, *, threads: int
             if len(r.boxes):
                 j = int(r.boxes.conf.argmax())
                 raw = (r.boxes.xyxy[j].numpy().reshape(2, 2).mean(0) - [0, pad]) / det.render_scale
-                e = raw + det.center_correction_px[:2]  # same calibrated shift as the ONNX path
-                if det.phase_correction is not None:  # and the same phase correction
-                    e = e + det.phase_correction.shift_map_px(g.map_xy_to_input(raw))[0]
-                eest.append(e)
+                eest.append(det.corrected_centers_px(raw)[0])  # the same corrections as the ONNX path
             else:
                 eest.append(None)
         out["eager"] = {**_stats(ems), **_rmse(eest, truth)}

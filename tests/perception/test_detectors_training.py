@@ -145,9 +145,7 @@ def test_onnx_agrees_with_eager_ultralytics(kind, yolo_config_dir):
             continue
         j = int(r.boxes.conf.argmax())
         raw = (r.boxes.xyxy[j].numpy().reshape(2, 2).mean(0) - [0, pad_cam]) / det.render_scale
-        eager_c = raw + det.center_correction_px[:2]  # the model's calibrated constant shift
-        if det.phase_correction is not None:  # and its phase correction, a function of the box's input-px centre
-            eager_c = eager_c + det.phase_correction.shift_map_px(g.map_xy_to_input(raw))[0]
+        eager_c = det.corrected_centers_px(raw)[0]  # the model's constant shift and phase correction
         diffs.append(float(np.hypot(*(eager_c - onnx_c))))
     assert len(diffs) >= 10
     assert max(diffs) < 0.05, f"{kind}: ONNX vs eager centre differences {np.round(diffs, 4)} px"

@@ -421,6 +421,16 @@ class OnnxDetector:
             m[:, [1, 3]] += s[:, 1:]
         return m
 
+    def corrected_centers_px(self, raw_centers_px: np.ndarray) -> np.ndarray:
+        """(N, 2) box centres in map px as the network gave them (no correction) -> with the model's constant
+        centre correction and its phase correction, as :meth:`_boxes_to_map` applies them to boxes (for centres
+        that come from elsewhere, e.g. eager ultralytics on the same checkpoint)."""
+        raw = np.asarray(raw_centers_px, dtype=np.float64).reshape(-1, 2)
+        out = raw + self.center_correction_px[:2]
+        if self.phase_correction is not None:
+            out = out + self.phase_correction.shift_map_px(self.geometry.map_xy_to_input(raw))
+        return out
+
     def _decode(self, out: np.ndarray) -> tuple[Detections, int]:
         """One image's output -> Detections in map pixels, off-map count."""
         if self.box_format == "cxcywh_input_px_dense":

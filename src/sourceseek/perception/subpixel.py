@@ -51,8 +51,8 @@ def _n_funcs(hx: int, hy: int) -> int:
 
 
 def _features(harmonics, period: float, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(N, K) basis functions at centres (u, v) in network-input px (elementwise: a row depends on its own
-    centre only, so a batch gives each frame the bits it gets alone)."""
+    """(N, K) basis functions at centres (u, v) in network-input px (used to fit and to build the runtime's
+    table; the runtime itself interpolates the table, :meth:`PhaseCorrection.shift_map_px`)."""
     pu = (2.0 * math.pi / period) * np.asarray(u, dtype=np.float64)
     pv = (2.0 * math.pi / period) * np.asarray(v, dtype=np.float64)
     ones = np.ones_like(pu)
@@ -133,7 +133,8 @@ class PhaseCorrection:
 
         The series is evaluated by bilinear interpolation in its table over one period cell (TABLE_SIZE^2
         samples, computed once; within 0.001 px of :meth:`series_map_px` for harmonics up to 3): a few
-        elementwise operations per box, about 20 us for a frame, and exact IEEE arithmetic, so a row's
+        elementwise operations per box (+0.06 ms per decoded frame, measured: docs/perception.md), and exact
+        IEEE arithmetic, so a row's
         result does not depend on the other rows of the batch (no trigonometric kernel whose vector and
         scalar paths round differently)."""
         c = np.asarray(centres_input_px, dtype=np.float64).reshape(-1, 2)
@@ -201,13 +202,12 @@ def fit_phase_correction(centres_input_px: np.ndarray, errors_map_px: np.ndarray
         idx = np.random.default_rng(seed).permutation(c.shape[0])
         n_te = int(round(holdout_fraction * c.shape[0]))
         te, tr = idx[:n_te], idx[n_te:]
-        B = solve(X[tr], e[tr])
-        fit.update({"holdout_frames": int(te.size), "holdout_rmse_before_px": round(rmse(e[te]), 4),
-                    "holdout_rmse_after_px": round(rmse(e[te] - X[te] @ B), 4),
-                    "holdout_rmse_x_before_px": round(float(np.sqrt(np.mean(e[te, 0] ** 2))), 4),
-                    "holdout_rmse_x_after_px": round(float(np.sqrt(np.mean((e[te, 0] - X[te] @ B[:, 0]) ** 2))), 4),
-                    "holdout_rmse_y_before_px": round(float(np.sqrt(np.mean(e[te, 1] ** 2))), 4),
-                    "holdout_rmse_y_after_px": round(float(np.sqrt(np.mean((e[te, 1] - X[te] @ B[:, 1]) ** 2))), 4)})
+        before, after = e[te], e[te] - X[te] @ solve(X[tr], e[tr])
+        fit.update({"holdout_frames": int(te.size), "holdout_rmse_before_px": round(rmse(before), 4),
+                    "holdout_rmse_after_px": round(rmse(after), 4)})
+        for ax, name in enumerate("xy"):
+            fit[f"holdout_rmse_{name}_before_px"] = round(rmse(before[:, ax:ax + 1]), 4)
+            fit[f"holdout_rmse_{name}_after_px"] = round(rmse(after[:, ax:ax + 1]), 4)
     B = solve(X, e)
     return PhaseCorrection(period_input_px=float(period_input_px), harmonics=harm, coef_x=tuple(-B[:, 0]),
                            coef_y=tuple(-B[:, 1]), fit=fit)

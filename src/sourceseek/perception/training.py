@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from sourceseek.errors import ConfigError, SourceseekError
 
+import dataclasses
 import json
 import math
 import os
@@ -732,8 +733,7 @@ def calibrate_phase_correction(onnx_path: str | os.PathLike, *, n_frames: int = 
     pc = fit_phase_correction(centres_in, err[ok], period_input_px=8.0, seed=int(seed))
     fit = dict(pc.fit, seed=int(seed), rendered_frames=int(len(err)), backgrounds=len(bgs),
                degraded_fraction=degraded_fraction, max_err_px=max_err_px)
-    pc = type(pc)(period_input_px=pc.period_input_px, harmonics=pc.harmonics, coef_x=pc.coef_x, coef_y=pc.coef_y,
-                  fit=fit)
+    pc = dataclasses.replace(pc, fit=fit)
     set_onnx_metadata(onnx_path, {"phase_correction": pc.to_json(), "phase_calibration": ""})
     return fit
 
