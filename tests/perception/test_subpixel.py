@@ -212,3 +212,13 @@ def test_roi_crops_must_keep_the_stride_grid():
     RoiDetector(det)  # the default alignment keeps the grid
     with pytest.raises(ValueError, match="multiple of the phase correction's period"):
         RoiDetector(det, align=4)
+
+
+def test_phase_correction_is_an_option_of_the_detector(frame_and_truth):
+    frames, _ = frame_and_truth
+    on, off = load_detector("yolo"), load_detector("yolo", phase_correction=False)
+    assert on.phase_correction is not None and off.phase_correction is None
+    a = np.array([r.detections.best_center_px() for r in on.detect_batch(frames)])
+    b = np.array([r.detections.best_center_px() for r in off.detect_batch(frames)])
+    np.testing.assert_allclose(a, on.corrected_centers_px(b - on.center_correction_px[:2]), atol=1e-12)
+    assert np.abs(a - b).max() > 1e-3

@@ -272,7 +272,7 @@ class OnnxDetector:
     """
 
     def __init__(self, model_path: str | os.PathLike, *, kind: str | None = None, threads: int = 1,
-                 conf_threshold: float = 0.25, box_fusion: bool | None = None):
+                 conf_threshold: float = 0.25, box_fusion: bool | None = None, phase_correction: bool = True):
         path = Path(model_path)
         if threads < 1:
             raise DetectorError(f"threads must be >= 1, got {threads}. Fix: pass threads=1 (or the cores to use)")
@@ -321,7 +321,7 @@ class OnnxDetector:
         self.center_correction_px = np.array([cx, cy, cx, cy], dtype=np.float64)
         # position-phase-dependent shift (sourceseek.perception.subpixel), after the constant one; None: none
         self.phase_correction = None
-        if meta.get("phase_correction"):
+        if phase_correction and meta.get("phase_correction"):
             from sourceseek.perception.subpixel import PhaseCorrection, PhaseCorrectionError
 
             try:
@@ -646,7 +646,8 @@ class OnnxDetector:
 
 
 def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, threads: int = 1,
-                  conf_threshold: float | None = None, box_fusion: bool | None = None) -> OnnxDetector:
+                  conf_threshold: float | None = None, box_fusion: bool | None = None,
+                  phase_correction: bool = True) -> OnnxDetector:
     """Load a detector: ``kind`` is "yolo" or "rtdetr"; ``model_path`` defaults to the shipped model.
 
     ``threads``: onnxruntime intra-op threads. ``conf_threshold``: boxes scoring below it are dropped;
@@ -654,6 +655,8 @@ def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, thr
     ``score_thresholds.json``, see :mod:`sourceseek.perception.calibration`), 0.25 for an uncalibrated file.
     ``box_fusion``: YOLO dense head only — fuse overlapping candidate boxes (default: the model's
     metadata, on for the shipped YOLO; off reproduces ultralytics' eager boxes exactly).
+    ``phase_correction``: apply the model's sub-pixel phase correction, where it has one (default on; off gives
+    the network's boxes with the constant centre correction only, :mod:`sourceseek.perception.subpixel`).
     """
     if kind not in DETECTOR_KINDS:
         raise DetectorError(f"detector kind {kind!r} is unknown. Fix: use one of {', '.join(DETECTOR_KINDS)}")
@@ -664,7 +667,8 @@ def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, thr
         conf_threshold = stored_threshold(path) if path.is_file() else None
         if conf_threshold is None:
             conf_threshold = UNCALIBRATED_THRESHOLD
-    return OnnxDetector(path, kind=kind, threads=threads, conf_threshold=conf_threshold, box_fusion=box_fusion)
+    return OnnxDetector(path, kind=kind, threads=threads, conf_threshold=conf_threshold, box_fusion=box_fusion,
+                        phase_correction=phase_correction)
 
 
 def model_card_metadata(path: str | os.PathLike) -> dict:
