@@ -39,6 +39,23 @@ disc; ``truncated`` when t reaches ``t_final`` (default ``sim.t_final``). ``rese
 everything random (the start if ``start="random"``, the noisy estimate, the camera's occlusion
 bubbles and noise); ``options={"start": (x, y)}`` sets the start of one episode. ``render()``
 returns the camera frame at the true position (uint8 RGB, ``render_mode="rgb_array"``).
+
+**Camera conditions over time.** ``degrade=`` applies camera-model text on top of the scenario's
+``[degrade]`` table, as ``sourceseek run --degrade`` does: one camera model (``"harsh"``,
+``"mild,jpeg=30"``) or a camera-condition schedule (:mod:`sourceseek.world.camera_schedule`), segments
+``TIME=CAMERA`` separated by ``;``, e.g. ``"clean;8s=harsh;16s=clean"`` or a stepped ramp
+``"clean;4s..8s=harsh"`` (a scenario whose ``[degrade]`` table has a ``schedule`` key brings its own).
+Times are the env's own sim time from ``reset``: step k ends at t = k * ``control_dt``, and a frame taken
+after step k renders with the segment active at that t (a boundary belongs to the segment it starts; a
+boundary within 1 ns after a step's t counts as reached, against the rounding of k * dt), exactly as a
+camera with that segment's model alone renders it (same seed, frame index and velocity), with that
+segment's label delay. The segments' cameras are built when a frame first needs them. ``info`` reports
+``camera_segment`` (the index of the segment active at ``info["t"]``), ``camera`` (its name, e.g.
+``"harsh"`` or a ramp's ``"harsh 3/8"``; without a schedule the camera model's text) and ``frame_segment``
+(the segment of the latest camera frame, the one the observation's image and estimate come from); without a
+schedule both indices are 0. ``env.unwrapped.camera_schedule`` is the
+:class:`~sourceseek.world.camera_schedule.CameraSchedule` (None without one; ``describe()`` lists the
+segments). A schedule is part of the config: a seeded ``reset`` gives the same episode.
 """
 
 from __future__ import annotations
@@ -58,6 +75,7 @@ __all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES"]
 
 OBSERVATIONS = ("position", "image", "both")
 POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade")
+_BOUNDARY_TOL_S = 1e-9  # a schedule boundary this close after a step's t = k * dt is reached at that step
 
 
 class SourceSeekEnv(gym.Env):
@@ -67,7 +85,9 @@ class SourceSeekEnv(gym.Env):
     position_source, camera_rate_hz (50), noise_px (0.5), u_max_px_s (1000), control_dt (sim.dt),
     t_final (sim.t_final), collision_penalty (1.0), start ("scenario": robot.start, or "random":
     uniform on the map at least 10 px outside every covering and the source region), background
-    (default: the scenario's), image_scale (render pixels per map pixel, 2), models_dir, render_mode.
+    (default: the scenario's), image_scale (render pixels per map pixel, 2), models_dir, render_mode,
+    degrade (camera-model or schedule text on top of the scenario's ``[degrade]``, e.g.
+    ``"clean;8s=harsh;16s=clean"``; see the module docstring).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -76,12 +96,21 @@ class SourceSeekEnv(gym.Env):
                  position_source: str = "exact", camera_rate_hz: float = 50.0, noise_px: float = 0.5,
                  u_max_px_s: float = 1000.0, control_dt: float | None = None, t_final: float | None = None,
                  collision_penalty: float = 1.0, start: str = "scenario", background: str | None = None,
-                 image_scale: int = 2, models_dir=None, render_mode: str | None = "rgb_array"):
+                 image_scale: int = 2, models_dir=None, render_mode: str | None = "rgb_array",
+                 degrade: str | None = None):
         self.scenario = paper_scenario() if scenario is None else scenario
         if not isinstance(self.scenario, Scenario):
             raise ScenarioError("scenario", f"expected a Scenario, got {type(scenario).__name__}",
                                 "pass sourceseek.world.scenario.load_scenario(path) or leave it out")
+        if degrade is not None:
+            if not isinstance(degrade, str):
+                raise ScenarioError("degrade", f"expected camera-model or schedule text, got {degrade!r}",
+                                    'pass e.g. degrade="harsh" or a schedule degrade="clean;8s=harsh;16s=clean"')
+            # errors name degrade.ITEM, or degrade.schedule[i].start_s / .ITEM for a schedule's segment
+            self.scenario = self.scenario.replace(degrade=self.scenario.degrade.with_text(degrade))
         sc = self.scenario
+        self.camera_schedule = sc.degrade.camera_schedule
+        self._plain_camera = None if self.camera_schedule is not None else sc.degrade.model.to_text()
         if observation not in OBSERVATIONS:
             raise ScenarioError("observation", f"unknown observation {observation!r}",
                                 f"use one of {', '.join(OBSERVATIONS)}")
@@ -122,6 +151,7 @@ class SourceSeekEnv(gym.Env):
             self._scale = int(self._detector.render_scale)
         self._background = background
         self._camera = None
+        self._cameras: dict[str, Any] = {}  # under a schedule: one camera per segment model, built on first use
         self._camera_seed = None
         self._seed_camera = sc.sim.seed
         self._rng_noise = np.random.default_rng(sc.sim.seed)
@@ -141,6 +171,7 @@ class SourceSeekEnv(gym.Env):
         self._t = 0.0
         self._k = 0
         self._frame = 0
+        self._frame_segment = 0
         self._next_frame_t = 0.0
         self._counters: dict[str, int] = {}
 
@@ -148,17 +179,35 @@ class SourceSeekEnv(gym.Env):
     def _J(self, p) -> float:
         return float(self._field.values(p[0] / PX_PER_UNIT, p[1] / PX_PER_UNIT))
 
-    def _cam(self):
-        if self._camera is None or self._camera_seed != self._seed_camera:
-            from ..world import Camera
+    def _segment_now(self) -> int:
+        """The index of the schedule's segment active at the env's time t (0 without a schedule)."""
+        if self.camera_schedule is None:
+            return 0
+        return int(self.camera_schedule.index_at(self._t + _BOUNDARY_TOL_S))
 
-            self._camera = Camera.from_scenario(self.scenario, scale=self._scale, seed=self._seed_camera,
-                                                background=self._background)
+    def _cam(self, segment: int = 0):
+        """The camera that renders a frame of ``segment`` (the scenario's one camera without a schedule)."""
+        if self._camera_seed != self._seed_camera:  # a new episode's seed: new cameras
+            self._camera, self._cameras = None, {}
             self._camera_seed = self._seed_camera
-        return self._camera
+        if self.camera_schedule is None:
+            if self._camera is None:
+                from ..world import Camera
 
-    def _render_at(self, p, velocity_px_s=None) -> np.ndarray:
-        cam = self._cam()
+                self._camera = Camera.from_scenario(self.scenario, scale=self._scale, seed=self._seed_camera,
+                                                    background=self._background)
+            return self._camera
+        model = self.camera_schedule.segments[segment].model
+        key = model.to_text()
+        if key not in self._cameras:
+            from ..world.scheduled_camera import camera_for_model
+
+            self._cameras[key] = camera_for_model(self.scenario, model, scale=self._scale, seed=self._seed_camera,
+                                                  background=self._background)
+        return self._cameras[key]
+
+    def _render_at(self, p, velocity_px_s=None, segment: int = 0) -> np.ndarray:
+        cam = self._cam(segment)
         if not self.scenario.map.contains(p):  # the robot is out of the camera's view
             return cam.render(None, self._frame)
         return cam.render(p, self._frame, velocity_px_s=velocity_px_s)
@@ -168,12 +217,14 @@ class SourceSeekEnv(gym.Env):
         motion-blurred camera (``Camera.label_delay_s`` = d > 0) the frame shows the robot streaked along
         its velocity (the last action) over the exposure that ends now, its label is the mid-exposure
         position p - u d, and a detector's estimate, d old, is dead-reckoned to now (+ u d), as in
-        :mod:`sourceseek.control.measurement`."""
+        :mod:`sourceseek.control.measurement`. Under a camera-condition schedule the frame is the one of the
+        segment active now (its camera, its label delay)."""
         needs_image = self.observation_mode != "position" or self._detector is not None
-        d = self._cam().label_delay_s if needs_image else 0.0
+        seg = self._frame_segment = self._segment_now()
+        d = self._cam(seg).label_delay_s if needs_image else 0.0
         label, v = (self._p, None) if d == 0.0 else (self._p - self._u * d, self._u)
         if needs_image:
-            self._image = self._render_at(label, v)
+            self._image = self._render_at(label, v, seg)
         self._counters["frames"] += 1
         if self.position_source == "exact":
             self._phat = self._p.copy()
@@ -207,8 +258,15 @@ class SourceSeekEnv(gym.Env):
         return out
 
     def _info(self, **extra) -> dict[str, Any]:
+        seg = self._segment_now()
         return {"t": self._t, "true_position_px": self._p.copy(), "clearance_px": float(self.scenario.clearance_px(
-            self._p)[0]), **self._counters, **extra}
+            self._p)[0]), **self._counters, "camera_segment": seg, "camera": self._camera_name(seg),
+            "frame_segment": self._frame_segment, **extra}
+
+    def _camera_name(self, segment: int) -> str:
+        if self.camera_schedule is None:
+            return self._plain_camera
+        return self.camera_schedule.segments[segment].label
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -231,7 +289,7 @@ class SourceSeekEnv(gym.Env):
         self._p = np.array(start, dtype=float)
         self._u = np.zeros(2)  # the velocity of the last step (px/s): at rest before the first
         self._phat = self._p.copy()
-        self._t, self._k, self._frame, self._next_frame_t = 0.0, 0, 0, 0.0
+        self._t, self._k, self._frame, self._next_frame_t, self._frame_segment = 0.0, 0, 0, 0.0, 0
         self._counters = {"frames": 0, "frames_without_estimate": 0, "frames_out_of_view": 0, "actions_clipped": 0}
         self._camera_frame()
         return self._obs(), self._info()
@@ -270,4 +328,4 @@ class SourceSeekEnv(gym.Env):
     def render(self):
         if self.render_mode is None:
             return None
-        return self._render_at(self._p)
+        return self._render_at(self._p, segment=self._segment_now())

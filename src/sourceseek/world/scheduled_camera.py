@@ -13,7 +13,7 @@ from .camera_schedule import CameraSchedule
 from .render import Camera
 from .scenario import DegradeSpec
 
-__all__ = ["ScheduledCamera"]
+__all__ = ["ScheduledCamera", "camera_for_model"]
 
 
 class ScheduledCamera:
@@ -37,8 +37,7 @@ class ScheduledCamera:
         for s in schedule.segments:
             key = s.model.to_text()
             if key not in built:
-                sc = replace(scenario, degrade=_fixed_spec(s.model))
-                built[key] = Camera.from_scenario(sc, scale=scale, seed=seed, background=background)
+                built[key] = camera_for_model(scenario, s.model, scale=scale, seed=seed, background=background)
             cams.append(built[key])
         return cls(cams, schedule)
 
@@ -69,6 +68,14 @@ class ScheduledCamera:
 
     def __repr__(self) -> str:
         return f"ScheduledCamera({self.schedule.to_text()!r}, {self.cameras[0]!r})"
+
+
+def camera_for_model(scenario, model: CameraModel, *, scale: int = 2, seed: int | None = None, background=None):
+    """The :class:`~sourceseek.world.Camera` of one segment: :meth:`Camera.from_scenario` of ``scenario`` with
+    exactly ``model`` as its camera (the camera :class:`ScheduledCamera` holds for a segment with that model;
+    for users that build a segment's camera only when a frame first needs it, e.g. the Gymnasium env)."""
+    return Camera.from_scenario(replace(scenario, degrade=_fixed_spec(model)), scale=scale, seed=seed,
+                                background=background)
 
 
 def _fixed_spec(model: CameraModel):
