@@ -59,16 +59,19 @@ EVAL_SEED: int = 20261213
 DETECTOR_KINDS: tuple[str, str] = ("yolo", "rtdetr")
 """The trained detectors, fast then robust: YOLOv10 and RT-DETR. The ECA's class 0 / class 1."""
 
-POSITION_SOURCES: tuple[str, ...] = DETECTOR_KINDS + ("hybrid", "cascade", "oracle", "exact", "noisy")
+POSITION_SOURCES: tuple[str, ...] = DETECTOR_KINDS + ("hybrid", "cascade", "oracle", "exact", "noisy",
+                                                                "odometry")
 """Where the loop's position comes from: a detector alone, the hybrid (the ECA picks a detector per
 frame), the cascade (YOLOv10 on every frame, RT-DETR too where YOLOv10 finds nothing or is unsure; our
 extension, ``perception.CascadeEstimator``), the oracle selector (the better detector per frame, from the truth: a lower bound for any
-selector), the exact position (no camera) or a noisy oracle with dropouts and outliers (no camera)."""
+selector), the exact position (no camera), a noisy oracle with dropouts and outliers (no camera), or odometry
+only (no camera: the known start, then the loop's dead reckoning alone, with its odometry error; the baseline
+that shows whether perception carries a run)."""
 
 POSITION_SOURCE_LABELS: dict[str, str] = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
                                           "cascade": "cascade (YOLOv10, RT-DETR where unsure)",
                                           "oracle": "oracle selector", "exact": "exact position",
-                                          "noisy": "noisy oracle"}
+                                          "noisy": "noisy oracle", "odometry": "odometry only (no camera)"}
 """Display names of :data:`POSITION_SOURCES` in tables and figures."""
 
 BETWEEN_FRAMES_MODES: tuple[str, str] = ("zoh", "dead_reckoning")

@@ -168,3 +168,46 @@ def test_odometry_error_enters_dead_reckoning_and_the_loop_still_reaches():
     assert s["measurement"]["odometry_scale"] == 1.2
     with pytest.raises(ScenarioError, match="loop.odometry_scale"):
         LoopOptions(odometry_scale=0.0)
+
+
+def _odometry_identity_residual(r, scale, heading_deg):
+    """max |(p_hat - p0) - G (p - p0)| over the run (px): dead reckoning alone integrates G u, p' = u."""
+    th = np.radians(heading_deg)
+    G = scale * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    P, H = r.sim.position_px, r.sim.p_hat_px
+    return float(np.max(np.abs((H - H[0]) - (P - P[0]) @ G.T)))
+
+
+def test_odometry_only_is_the_exact_run_with_perfect_odometry():
+    # no camera at all: the known start, then dead reckoning; with G = I the estimate is the position, so the
+    # run is the exact position's (the baseline that shows a perception source doing nothing)
+    exact = run_closed_loop(SCENE, options=LoopOptions(detector="exact"))
+    odo = run_closed_loop(SCENE, options=LoopOptions(detector="odometry"))
+    s = odo.summary()
+    _check_safe_and_reached(s)
+    assert s["frames"] > 0 and s["frames_without_estimate"] == s["frames"] and s["frames_accepted"] == 0
+    assert s["measurement"]["kind"] == "OdometryOnlyMeasurement"
+    assert abs(s["time_to_source_s"] - exact.summary()["time_to_source_s"]) < 0.05
+    assert _odometry_identity_residual(odo, 1.0, 0.0) < 1e-9
+
+
+def test_odometry_only_ends_where_the_odometry_error_puts_it():
+    # 20 % / 10 deg odometry error and nothing to correct it: p_hat - p0 = G (p - p0) along the whole run, the
+    # controller takes p_hat to the source, so the robot ends near p0 + G^-1 (source - p0), not at the source
+    r = run_closed_loop(SCENE, options=LoopOptions(detector="odometry", odometry_scale=1.2,
+                                                   odometry_heading_error_deg=10.0), t_final=40.0)
+    s = r.summary()
+    assert not s["reached"] and not s["collided"]
+    assert _odometry_identity_residual(r, 1.2, 10.0) < 1e-6
+    th = np.radians(10.0)
+    G = 1.2 * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    p0, src = np.asarray(SCENE.robot.start, float), np.asarray(SCENE.source.center, float)
+    predicted = p0 + np.linalg.solve(G, src - p0)
+    assert np.linalg.norm(r.sim.averaged_position_px()[1][-1] - predicted) < 3.0
+    assert np.linalg.norm(predicted - src) > 10.0  # far outside the source disc: the failure is visible
+
+
+def test_odometry_only_under_the_paper_loop_holds_the_start():
+    r = run_closed_loop(SCENE, options=LoopOptions(detector="odometry", loop="paper"), t_final=3.0)
+    H = r.sim.p_hat_px
+    assert np.all(H == H[0]) and not r.summary()["reached"]

@@ -102,10 +102,10 @@ def test_the_cli_progress_bar_is_sized_by_the_plan_reproduce_runs(tmp_path, monk
     res = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
     planned = rep.plan_reproduction(tmp_path / "p", rep.ReproduceConfig())
-    # Table 1; Fig. 4/5 (44 runs: 4 backgrounds x (5 camera sources x 2 occlusions + exact)) in the robust and the
-    # paper loop; behind + saddle: 8 robust, 4 paper (hybrid perception), 4 under jump priority; 24 random starts;
+    # Table 1; Fig. 4/5 (48 runs: 4 backgrounds x (5 camera sources x 2 occlusions + exact + odometry only)) in
+    # the robust and the paper loop; behind + saddle: 8 robust, 4 paper (hybrid perception), 4 under jump priority; 24 random starts;
     # the robust loop under mild and harsh cameras (4 backgrounds x 5 camera sources x 2)
-    assert len(ran) == len(planned) == 1 + 2 * 44 + 8 + 4 + 4 + 24 + 40
+    assert len(ran) == len(planned) == 1 + 2 * 48 + 8 + 4 + 4 + 24 + 40
     assert [j.name for j in planned].count("saddle__hybrid__smooth") == 1
     done, total = map(int, re.findall(r"(\d+)/(\d+)", res.output)[-1])
     assert done == total == len(ran)

@@ -6,7 +6,8 @@ idealisation) the loop
 1. renders theta = h(p) at the *true* position with :class:`sourceseek.world.Camera`
    (the frame's occlusion bubbles and noise included; a pure function of p and the frame index),
 2. runs the perception: YOLOv10, RT-DETR, the hybrid ECA selector, the oracle selector
-   (needs the truth: a lower bound for any selector), or no camera at all ("exact", "noisy"),
+   (needs the truth: a lower bound for any selector), or no camera at all ("exact", "noisy",
+   "odometry": the known start and dead reckoning only, the baseline that shows what perception adds),
 3. hands the estimate l(theta) (map px) to the controller's measurement input, which evaluates
    the control law *and* the flow/jump sets at it (eq. 12).
 
@@ -30,7 +31,8 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .. import config
-from ..control import CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig, Measurement, NoisyMeasurement
+from ..control import (CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig, Measurement, NoisyMeasurement,
+                       OdometryOnlyMeasurement)
 from ..errors import ConfigError
 from ..limits import check_threads
 from ..world.scenario import Scenario, ScenarioError
@@ -136,7 +138,9 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     measurement's one per-frame record (:class:`~sourceseek.control.FrameLog`) with its position.
 
     "exact" gives ``measurement=None`` (true position, continuously); "noisy" a
-    :class:`~sourceseek.control.NoisyMeasurement` at the camera rate; the perception
+    :class:`~sourceseek.control.NoisyMeasurement` at the camera rate; "odometry" an
+    :class:`~sourceseek.control.OdometryOnlyMeasurement` (frames at the camera rate, none with an
+    estimate: the loop's between-frames mode and odometry alone); the perception
     pipelines a camera-in-the-loop measurement that renders and detects at each frame. Each
     gets the effective :class:`~sourceseek.control.LoopConfig` of ``options``. ``estimator``: an
     already loaded :func:`sourceseek.perception.load_estimator` result for ``options.detector``
@@ -152,6 +156,8 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
                              outlier_prob=options.outlier_prob, outlier_px=options.outlier_px, seed=seed,
                              rate_hz=rate, loop=loop)
         return m, None
+    if options.detector == "odometry":
+        return OdometryOnlyMeasurement(rate_hz=rate, loop=loop), None
 
     from ..perception import load_estimator
     from ..world import Camera

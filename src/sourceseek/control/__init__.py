@@ -20,13 +20,14 @@ from .controller import (STATE_NAMES, STATE_NAMES_SAMPLED, ControllerConfig, Ext
 from .fields import GaussianPlume, QuadraticField, SignalField
 from .geometry import Covering
 from .measurement import (ERROR_KINDS, LOOP_PRESETS, BoundedErrorMeasurement, CallbackMeasurement, ExactMeasurement, FrameEstimate, FrameFn, FrameLog, FRAME_STAGES,
-                          LoopConfig, LoopConfigError, Measurement, NoisyMeasurement, SampledMeasurement)
+                          LoopConfig, LoopConfigError, Measurement, NoisyMeasurement, OdometryOnlyMeasurement,
+                          SampledMeasurement)
 
 __all__ = [
     "Covering", "barrier", "barrier_scalar", "SignalField", "QuadraticField", "GaussianPlume",
     "HybridESParams", "ControllerConfig", "ExtremumSeeker", "HybridSourceSeeker", "SmoothSourceSeeker", "SeekerHDS", "SeekerStats",
     "STATE_NAMES", "STATE_NAMES_SAMPLED",
-    "Measurement", "ExactMeasurement", "CallbackMeasurement", "SampledMeasurement", "NoisyMeasurement",
+    "Measurement", "ExactMeasurement", "CallbackMeasurement", "SampledMeasurement", "NoisyMeasurement", "OdometryOnlyMeasurement",
     "FrameLog", "FrameFn", "FrameEstimate", "FRAME_STAGES", "LoopConfig", "LoopConfigError", "LOOP_PRESETS",
     "BoundedErrorMeasurement", "ERROR_KINDS",
 ]

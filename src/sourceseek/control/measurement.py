@@ -459,6 +459,28 @@ class SampledMeasurement(Measurement):
         return np.array(true_px, dtype=float)
 
 
+class OdometryOnlyMeasurement(Measurement):
+    """No camera: frames are taken at ``rate_hz`` (and counted) but none yields an estimate, so the
+    controller runs on the known start p_hat(t0) and, between and across frames, on what the loop's
+    between-frames mode makes of it: dead reckoning (the default) integrates the commanded velocity
+    through the loop's odometry gain G, zero-order hold keeps p_hat at the start.
+
+    The baseline that says whether perception carries a run: with perfect odometry (G = I) it reaches
+    the source as the exact position does, whatever the camera; with an odometry error it ends where
+    the error puts it. A perception source that beats it under the same odometry is doing work.
+    """
+
+    default_between_frames = "dead_reckoning"
+
+    def estimate(self, true_px, t, frame_index):
+        return None
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["kind"] = "OdometryOnlyMeasurement"
+        return d
+
+
 class NoisyMeasurement(Measurement):
     """The exact position corrupted per frame: Gaussian noise (``noise_px`` std per axis),
     dropouts (no estimate, probability ``dropout_prob``) and outliers (probability

@@ -51,6 +51,7 @@ __all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "plan_reproduct
 
 PAPER_BACKGROUNDS = _config.PAPER_BACKGROUNDS
 LOOP_DETECTORS = tuple(d for d in _config.POSITION_SOURCES if d != "noisy")  # the paper's comparison: no noisy oracle
+NO_CAMERA = ("exact", "odometry")  # position sources without a camera: occlusion and degradations change nothing
 DETECTOR_LABELS = _config.POSITION_SOURCE_LABELS
 
 
@@ -182,7 +183,7 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
         for bg in config.backgrounds:
             for occ in (False, True):
                 for det in config.detectors:
-                    if det == "exact" and occ:
+                    if det in NO_CAMERA and occ:
                         continue  # no camera: occlusion changes nothing
                     name = f"{bg}{'+occl' if occ else ''}/{det}"
                     first = loop == main_loop
@@ -194,8 +195,8 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
             for text in config.degraded_loops:  # the closed loop under degraded cameras, every camera source
                 deg_toml = sc.replace(degrade=sc.degrade.with_text(text)).to_toml()
                 for det in config.detectors:
-                    if det == "exact":
-                        continue  # no camera: the degradation changes nothing
+                    if det in NO_CAMERA:
+                        continue  # no camera: the degradation changes nothing (see the clean run)
                     jobs.append(job(f"{bg}+{_loop_tag(text)}__{det}", det, bg, False, scen_toml=deg_toml, loop=loop,
                                     snapshots=3 if det == "hybrid" else 0))
     if config.schedule:  # Fig. 4 under a camera-condition schedule, every position source, the main loop
@@ -609,6 +610,11 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                         rows.append(_loop_row(DETECTOR_LABELS.get(det, det), _summary(out, name)))
                 if not rows:
                     continue
+                for det in config.detectors:  # the camera-less references: their one (clean) run
+                    name = f"{bg}__{det}{sfx}"
+                    if det in NO_CAMERA and name in by_name:
+                        rows.append(_loop_row(f"{DETECTOR_LABELS.get(det, det)} (no camera: its {bg} run above)",
+                                              _summary(out, name)))
                 rep.table(_LOOP_HEADER, rows, caption=f"{bg}, camera {preset}")
                 fig = out / "runs" / f"{bg}+{preset}__hybrid{sfx}" / "trajectory.png"
                 if fig.is_file():
