@@ -670,6 +670,24 @@ def run_cmd(
     _say_written(out, paths)
 
 
+def _odometry_pairs(text: str) -> tuple:
+    """``"1.2,10;1.05,3"`` -> ((1.2, 10.0), (1.05, 3.0)); ``"none"`` or "" -> ()."""
+    from sourceseek.errors import ConfigError
+
+    if text.strip().lower() in ("", "none"):
+        return ()
+    pairs = []
+    for item in text.split(";"):
+        parts = [v.strip() for v in item.split(",")]
+        try:
+            scale, heading = (float(v) for v in parts)
+        except ValueError:
+            raise ConfigError("--degraded-odometry", f"{item.strip()!r} is not SCALE,HEADING_DEG",
+                              "write pairs such as 1.2,10 separated by ';', or none") from None
+        pairs.append((scale, heading))
+    return tuple(pairs)
+
+
 @app.command("reproduce")
 def reproduce_cmd(
     out: Path = typer.Option(Path("runs/reproduce"), "--out", help="output folder (rerun with the same folder "
@@ -698,7 +716,11 @@ def reproduce_cmd(
     backgrounds: Optional[List[str]] = typer.Option(None, "--backgrounds", "-b", help="shipped names or image "
                                                     "files; repeat or comma-separate (default: the paper's four)"),
     detectors: Optional[List[str]] = typer.Option(None, "--detectors", help="position sources of the closed-loop "
-                                                  "runs (default: yolo, rtdetr, hybrid, oracle, exact)"),
+                                                  "runs (default: " + ", ".join(_cfg.COMPARED_SOURCES) + ")"),
+    degraded_odometry: str = typer.Option("1.2,10", "--degraded-odometry", help="repeat the degraded-camera runs "
+                                          "(mild, harsh) under these odometry errors, SCALE,HEADING_DEG pairs "
+                                          "separated by ';', with the odometry-only baseline beside them ('none': "
+                                          "only the loop's own odometry)"),
     random_starts: int = typer.Option(12, "--random-starts", help="hybrid runs from this many random starts "
                                       "(each clean and occluded; 0 = none)"),
     saddle: bool = typer.Option(True, "--saddle/--no-saddle", help="also compare from the smooth baseline's "
@@ -736,6 +758,7 @@ def reproduce_cmd(
         over = _loop_overrides(between_frames=between_frames, gate_px=gate_px, gate_reset_frames=gate_reset_frames,
                                odometry_scale=odometry_scale, odometry_heading_error_deg=odometry_heading_error_deg,
                                latency_ms=latency_ms)
+        extra["degraded_odometry"] = _odometry_pairs(degraded_odometry)
         cfg = ReproduceConfig(camera_rate_hz=_rate(camera_rate), t_final=t_final, eval_frames=eval_frames,
                               workers=workers, seed=seed, animations=animations, degrade=degrade,
                               random_starts=random_starts, saddle_comparison=saddle,

@@ -36,6 +36,7 @@ __all__ = [
     "DETECTOR_KINDS",
     "POSITION_SOURCES",
     "POSITION_SOURCE_LABELS",
+    "COMPARED_SOURCES",
     "BETWEEN_FRAMES_MODES",
     "CAMERA_RATE_HZ",
     "BETWEEN_FRAMES",
@@ -67,6 +68,9 @@ extension, ``perception.CascadeEstimator``), the oracle selector (the better det
 selector), the exact position (no camera), a noisy oracle with dropouts and outliers (no camera), or odometry
 only (no camera: the known start, then the loop's dead reckoning alone, with its odometry error; the baseline
 that shows whether perception carries a run)."""
+
+COMPARED_SOURCES: tuple[str, ...] = tuple(d for d in POSITION_SOURCES if d != "noisy")
+"""The position sources ``reproduce`` compares in the closed loop by default: every one but the noisy oracle."""
 
 POSITION_SOURCE_LABELS: dict[str, str] = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
                                           "cascade": "cascade (YOLOv10, RT-DETR where unsure)",

@@ -9,7 +9,7 @@ import pytest
 
 from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs, reproduce
 
-CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact"), t_final=1.0, eval_frames=6,
+CFG = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "exact", "odometry"), t_final=1.0, eval_frames=6,
                       camera_rate_hz=20.0, workers=2, animations=False,
                       saddle_comparison=False, random_starts=1, degraded_loops=("harsh",),
                       eval_regimes=("clean", "harsh", "occluded"))
@@ -43,6 +43,8 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "Table 1" in md and "grassland" in md and "smooth baseline" in md
     assert "camera harsh" in md and "Regimes side by side" in md
+    # under harsh: YOLOv10 with the loop's odometry and with the odometry error, the odometry-only baselines beside
+    assert "| YOLOv10, odometry 1.2x / 10 deg |" in md and "| odometry only (no camera), odometry 1.2x / 10 deg (no camera) |" in md
     assert "data:image/png;base64," in page.read_text()  # self-contained HTML
     # no temporary files anywhere: every write was atomic
     assert not [p for p in tmp_path.rglob(".*") if p.is_file()]
@@ -104,8 +106,9 @@ def test_the_cli_progress_bar_is_sized_by_the_plan_reproduce_runs(tmp_path, monk
     planned = rep.plan_reproduction(tmp_path / "p", rep.ReproduceConfig())
     # Table 1; Fig. 4/5 (48 runs: 4 backgrounds x (5 camera sources x 2 occlusions + exact + odometry only)) in
     # the robust and the paper loop; behind + saddle: 8 robust, 4 paper (hybrid perception), 4 under jump priority; 24 random starts;
-    # the robust loop under mild and harsh cameras (4 backgrounds x 5 camera sources x 2)
-    assert len(ran) == len(planned) == 1 + 2 * 48 + 8 + 4 + 4 + 24 + 40
+    # the robust loop under mild and harsh cameras (4 backgrounds x 5 camera sources x 2), again under the 1.2x / 10 deg
+    # odometry error with the odometry-only baseline (4 backgrounds x (5 x 2 + 1))
+    assert len(ran) == len(planned) == 1 + 2 * 48 + 8 + 4 + 4 + 24 + 40 + 44
     assert [j.name for j in planned].count("saddle__hybrid__smooth") == 1
     done, total = map(int, re.findall(r"(\d+)/(\d+)", res.output)[-1])
     assert done == total == len(ran)
@@ -132,3 +135,38 @@ def test_plan_runs_the_paper_and_robust_loops_side_by_side_and_both_priorities()
         ReproduceConfig(loop_overrides=(("latency_ms", -1.0),))
     with pytest.raises(ScenarioError, match="priorities"):
         ReproduceConfig(priorities=("flow", "sometimes"))
+
+
+def test_degraded_camera_runs_are_repeated_under_an_odometry_error_with_the_odometry_only_baseline():
+    _, loops = plan_jobs(ReproduceConfig(), stalling_start_px=None)
+    by = {j.name: j for j in loops}
+    for bg in ("grassland", "ocean2"):
+        base = by[f"{bg}__odometry__odoerr1.2x10deg"]
+        assert base.detector == "odometry" and dict(base.loop_overrides) == {"odometry_scale": 1.2,
+                                                                            "odometry_heading_error_deg": 10.0}
+        for text in ("mild", "harsh"):
+            for det in ("yolo", "rtdetr", "hybrid", "cascade"):
+                plain, odo = by[f"{bg}+{text}__{det}"], by[f"{bg}+{text}__{det}__odoerr1.2x10deg"]
+                assert dict(plain.loop_overrides) == {} and plain.scenario_toml == odo.scenario_toml
+                assert dict(odo.loop_overrides)["odometry_scale"] == 1.2
+    assert not any("__odoerr" in n for n in by if "occl" in n or n.startswith(("behind", "saddle", "random")))
+    # none asked: no odometry-error runs; a user's own loop overrides stay under the odometry error's
+    _, none = plan_jobs(ReproduceConfig(degraded_odometry=()), stalling_start_px=None)
+    assert not [j for j in none if "__odoerr" in j.name] and len(none) == len(loops) - 44
+    _, mine = plan_jobs(ReproduceConfig(loop_overrides=(("gate_px", None),), degraded_odometry=((1.05, 3.0),)))
+    j = next(j for j in mine if j.name == "grassland+harsh__hybrid__odoerr1.05x3deg")
+    assert dict(j.loop_overrides) == {"gate_px": None, "odometry_scale": 1.05, "odometry_heading_error_deg": 3.0}
+
+
+def test_bad_degraded_odometry_is_refused_naming_the_field():
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+    from sourceseek.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="degraded_odometry"):
+        ReproduceConfig(degraded_odometry=((1.2,),))
+    with pytest.raises(ConfigError, match="odometry_scale"):
+        ReproduceConfig(degraded_odometry=((-1.0, 0.0),))
+    r = CliRunner().invoke(app, ["reproduce", "--degraded-odometry", "1.2;x", "--out", "/nonexistent/never-created"])
+    assert r.exit_code == 2 and "--degraded-odometry" in r.output and "SCALE,HEADING_DEG" in r.output, r.output

@@ -308,8 +308,11 @@ def _shipped_eca_path():
     "often as YOLOv10 (7.6 % vs 6.8 %), so no camera condition pays for its extra time at the paper's price "
     "(0.016 px/ms): the held-out frames of the conditions labelled RT-DETR on the training split gain +0.005 px "
     "from it, against -0.005 px for the others and a margin of 0.088 px (perception/models/eca.md, 'held-out check "
-    "of the condition labels'); the cost-optimal threshold (0.98) routes none. Remove this marker when a retrained "
-    "pair passes."))
+    "of the condition labels'); the cost-optimal threshold (0.98) routes none. Selection itself is not the limit: "
+    "truth-based routing within 0.6x RT-DETR's ms would reach 0.086 px at 28 % routed (benchmarks/"
+    "perception_table1.md, 'What any selector could reach'), but nothing observable tells those frames (YOLOv10's "
+    "score correlates -0.09 with its error; RT-DETR is the better one in every score decile). Remove this marker "
+    "when a retrained pair passes."))
 def test_shipped_eca_routes_easy_frames_to_yolo_and_hard_ones_to_rtdetr():
     """Easy: clean frames on the paper's backgrounds. Hard: every camera effect at level 1.5 (between the
     mild and harsh presets), where YOLOv10 misses (checked on the same frames). The ECA must keep almost every

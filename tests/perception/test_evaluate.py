@@ -205,3 +205,48 @@ def test_threshold_sweep_reselects_from_recorded_runs():
     assert sweep[1.01]["share_rtdetr"] == 0.0 and sweep[1.01]["rmse_px"] == pytest.approx(np.sqrt((1 + 0.01) / 2))
     assert sweep[0.5]["share_rtdetr"] == 0.5 and sweep[0.5]["ms_estimated"] == pytest.approx(0.5 + 5.0)
     assert sweep[0.5]["rmse_px"] == pytest.approx(0.1)
+
+
+def test_routing_bound_routes_the_frames_that_pay_within_the_budget():
+    from sourceseek.perception.evaluate import routing_bound
+
+    n = 10
+    truth = np.zeros((n, 2))
+    # YOLOv10 (2 ms): 1 px off on frames 0-1, 0.1 px elsewhere, a miss on frame 9; RT-DETR (8 ms): 0.2 px
+    # everywhere (worse than YOLOv10 on frames 2-8), a miss on frame 8
+    yx = np.array([1.0, 1.0] + [0.1] * 7 + [np.nan])
+    rx = np.array([0.2] * 8 + [np.nan, 0.2])
+    runs = {"yolo": _run(np.c_[yx, np.zeros(n)], ["yolo"] * n, [2.0] * n),
+            "rtdetr": _run(np.c_[rx, np.zeros(n)], ["rtdetr"] * n, [8.0] * n)}
+    # the budget: 0.6 x 8 = 4.8 ms a frame on average -> (4.8 - 2) x 10 / 6 = 4.67 frames fit; 3 help
+    b = routing_bound(runs, truth)
+    assert b["budget_ms"] == pytest.approx(4.8)
+    assert b["share_rtdetr"] == pytest.approx(0.3)  # the miss first, then frames 0 and 1; never a worse frame
+    assert b["miss_rate"] == 0.0 and b["ms_estimated"] == pytest.approx(2 + 3 * 6 / 10)
+    assert b["rmse_px"] == pytest.approx(np.sqrt((3 * 0.04 + 6 * 0.01 + 0.01) / 10))
+    # a tighter budget routes the miss only; no budget routes every frame that helps (the same 3 here)
+    t = routing_bound(runs, truth, budget_of_rtdetr=0.35)  # 2.8 ms: (2.8 - 2) x 10 / 6 = 1.3 frames fit
+    assert t["share_rtdetr"] == pytest.approx(0.1) and t["miss_rate"] == 0.0
+    assert t["rmse_px"] == pytest.approx(np.sqrt((2 * 1.0 + 6 * 0.01 + 0.04 + 0.01) / 10))
+    assert b["frame_oracle_share_rtdetr"] == pytest.approx(0.3)
+    assert routing_bound(runs, truth, budget_of_rtdetr=0.2)["share_rtdetr"] == 0.0  # nothing fits
+
+
+def test_error_by_confidence_bins_both_detectors_by_yolo_score():
+    from sourceseek.perception.evaluate import error_by_confidence
+
+    rng = np.random.default_rng(0)
+    n = 400
+    truth = np.zeros((n, 2))
+    conf = rng.uniform(0.5, 1.0, n)
+    ey = 0.05 + 2.0 * (1.0 - conf)  # a score that predicts YOLOv10's error
+    runs = {"yolo": _run(np.c_[ey, np.zeros(n)], ["yolo"] * n, [2.0] * n),
+            "rtdetr": _run(np.c_[np.full(n, 0.1), np.zeros(n)], ["rtdetr"] * n, [8.0] * n)}
+    runs["yolo"]["conf"] = conf
+    rows = error_by_confidence(runs, truth)
+    assert len(rows) == 10 and sum(r["n"] for r in rows) == n
+    assert rows[0]["corr_score_error"] == pytest.approx(-1.0, abs=1e-9)
+    assert rows[0]["yolo_rmse_px"] > rows[-1]["yolo_rmse_px"] + 0.5  # low scores: large errors
+    assert all(r["rtdetr_rmse_px"] == pytest.approx(0.1) for r in rows)
+    del runs["yolo"]["conf"]
+    assert error_by_confidence(runs, truth) == []

@@ -50,7 +50,7 @@ __all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "plan_reproduct
            "reproduce"]
 
 PAPER_BACKGROUNDS = _config.PAPER_BACKGROUNDS
-LOOP_DETECTORS = tuple(d for d in _config.POSITION_SOURCES if d != "noisy")  # the paper's comparison: no noisy oracle
+LOOP_DETECTORS = _config.COMPARED_SOURCES  # the paper's comparison: no noisy oracle
 NO_CAMERA = ("exact", "odometry")  # position sources without a camera: occlusion and degradations change nothing
 DETECTOR_LABELS = _config.POSITION_SOURCE_LABELS
 
@@ -115,6 +115,10 @@ class ReproduceConfig:
     sweeps: tuple[str, ...] = ()  # sweep spec files to run into <out>/sweeps/<name> (see sourceseek sweep)
     sweep_max_runs: int | None = None  # per sweep and invocation (None = all); rerun to continue
     degraded_loops: tuple[str, ...] = ("mild", "harsh")  # closed loop also under these camera models, every source
+    # ... and again under each of these odometry errors ((scale, heading error deg), ...), with the odometry-only
+    # baseline beside them: with perfect odometry a detector that misses most frames still reaches on dead
+    # reckoning alone, so the degraded-camera outcomes say nothing about perception without an odometry error
+    degraded_odometry: tuple[tuple[float, float], ...] = ((1.2, 10.0),)
     eval_regimes: tuple[str, ...] | None = None  # Table 1's regimes (None: all of perception.regimes)
     schedule: str | None = None  # Fig. 4 under this camera-condition schedule, every source (None: not run)
     schedule_background: str | None = None  # its background (None: the first of backgrounds)
@@ -155,6 +159,17 @@ class ReproduceConfig:
                 raise ScenarioError("priorities", f"unknown priority {pr!r}", 'use "flow" and/or "jump"')
         for text in self.degraded_loops:
             parse_degrade(text, field_name="degraded_loops")
+        odo = []
+        for item in self.degraded_odometry:
+            try:
+                scale, heading = (float(v) for v in item)
+            except (TypeError, ValueError):
+                raise ScenarioError("degraded_odometry", f"{item!r} is not a (scale, heading error in degrees) "
+                                    "pair", "use e.g. ((1.2, 10.0),), or () for none") from None
+            LoopConfig.from_preset(self.loops[0], **{**dict(self.loop_overrides), "odometry_scale": scale,
+                                                     "odometry_heading_error_deg": heading})  # its checks name the field
+            odo.append((scale, heading))
+        object.__setattr__(self, "degraded_odometry", tuple(odo))
 
 
 def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
@@ -170,13 +185,13 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
     over = tuple((str(k), v) for k, v in config.loop_overrides)
 
     def job(name, det, bg, occ, *, start_px=start, baseline=None, animation=False, snapshots=0, loop="robust",
-            priority=None, scen_toml=None):
+            priority=None, scen_toml=None, extra_over=()):
         return LoopJob(name=name + loop_suffix(loop) + (f"__{priority}_priority" if priority else ""),
                        scenario_toml=scen_toml or toml, detector=det, background=bg, occlusion=occ,
                        start_px=tuple(start_px), baseline=baseline, camera_rate_hz=float(config.camera_rate_hz),
                        seed=int(config.seed), t_final=float(config.t_final),
                        animation=animation, snapshots=snapshots, models_dir=config.models_dir, loop=loop,
-                       loop_overrides=over, priority=priority)
+                       loop_overrides=over + tuple(extra_over), priority=priority)
 
     main_loop = config.loops[0]
     for loop in config.loops:
@@ -192,13 +207,19 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                                     snapshots=4 if (first and occ and det == "hybrid") else 0))
             if loop != main_loop:
                 continue
-            for text in config.degraded_loops:  # the closed loop under degraded cameras, every camera source
-                deg_toml = sc.replace(degrade=sc.degrade.with_text(text)).to_toml()
-                for det in config.detectors:
-                    if det in NO_CAMERA:
-                        continue  # no camera: the degradation changes nothing (see the clean run)
-                    jobs.append(job(f"{bg}+{_loop_tag(text)}__{det}", det, bg, False, scen_toml=deg_toml, loop=loop,
-                                    snapshots=3 if det == "hybrid" else 0))
+            for odo in ((None,) + config.degraded_odometry) if config.degraded_loops else ():
+                tag, extra = ("", ()) if odo is None else (odometry_tag(odo), (
+                    ("odometry_scale", odo[0]), ("odometry_heading_error_deg", odo[1])))
+                if odo is not None and "odometry" in config.detectors:  # the baseline under this odometry
+                    jobs.append(job(f"{bg}__odometry{tag}", "odometry", bg, False, loop=loop, extra_over=extra))
+                for text in config.degraded_loops:  # the closed loop under degraded cameras, every camera source
+                    deg_toml = sc.replace(degrade=sc.degrade.with_text(text)).to_toml()
+                    for det in config.detectors:
+                        if det in NO_CAMERA:
+                            continue  # no camera: the degradation changes nothing (see the clean run)
+                        jobs.append(job(f"{bg}+{_loop_tag(text)}__{det}{tag}", det, bg, False, scen_toml=deg_toml,
+                                        loop=loop, snapshots=3 if (det == "hybrid" and odo is None) else 0,
+                                        extra_over=extra))
     if config.schedule:  # Fig. 4 under a camera-condition schedule, every position source, the main loop
         sched_toml = sc.replace(degrade=sc.degrade.with_text(config.schedule)).to_toml()
         bg_s = config.schedule_background or config.backgrounds[0]
@@ -237,6 +258,15 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                  seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.base_model.to_text(),
                  regimes=tuple(config.eval_regimes) if config.eval_regimes else None)
     return ev, jobs
+
+
+def odometry_tag(odo: tuple[float, float]) -> str:
+    """The job-name tag of a degraded-camera run under an odometry error: (1.2, 10.0) -> "__odoerr1.2x10deg"."""
+    return f"__odoerr{odo[0]:g}x{odo[1]:g}deg"
+
+
+def _odometry_label(odo: tuple[float, float] | None) -> str:
+    return "" if odo is None else f", odometry {odo[0]:g}x / {odo[1]:g} deg"
 
 
 def loop_suffix(loop: str) -> str:
@@ -599,22 +629,32 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
             f"{t}: {PRESET_TEXT.get(t) or parse_degrade(t).to_text()}" for t in config.degraded_loops)
             + ". The perceived path is coloured by the detector that produced each frame's estimate (blue YOLOv10, "
             "green RT-DETR), as in the paper's Fig. 4; red crosses are frames without an estimate.")
+        if config.degraded_odometry:
+            rep.paragraph(
+                "With perfect odometry (the loop's default) dead reckoning alone carries a run whose detector misses "
+                "most frames: the odometry-only row (no camera) then reaches too, and the outcome says nothing about "
+                "the perception. Each table therefore repeats the runs under an odometry error ("
+                + "; ".join(f"scale {o[0]:g}, heading error {o[1]:g} deg" for o in config.degraded_odometry)
+                + "), where odometry alone ends where its error puts it and a source that reaches is doing the work.")
         sfx = loop_suffix(config.loops[0])
         for text in config.degraded_loops:
             preset = _loop_tag(text)
             for bg in config.backgrounds:
                 rows = []
-                for det in config.detectors:
-                    name = f"{bg}+{preset}__{det}{sfx}"
-                    if name in by_name:
-                        rows.append(_loop_row(DETECTOR_LABELS.get(det, det), _summary(out, name)))
+                for odo in (None,) + config.degraded_odometry:
+                    tag = "" if odo is None else odometry_tag(odo)
+                    for det in config.detectors:
+                        name = f"{bg}+{preset}__{det}{tag}{sfx}"
+                        if name in by_name:
+                            rows.append(_loop_row(DETECTOR_LABELS.get(det, det) + _odometry_label(odo),
+                                                  _summary(out, name)))
+                    for det in config.detectors:  # the camera-less references: their one (clean-camera) run
+                        name = f"{bg}__{det}{tag}{sfx}"
+                        if det in NO_CAMERA and name in by_name:
+                            rows.append(_loop_row(f"{DETECTOR_LABELS.get(det, det)}{_odometry_label(odo)} "
+                                                  "(no camera)", _summary(out, name)))
                 if not rows:
                     continue
-                for det in config.detectors:  # the camera-less references: their one (clean) run
-                    name = f"{bg}__{det}{sfx}"
-                    if det in NO_CAMERA and name in by_name:
-                        rows.append(_loop_row(f"{DETECTOR_LABELS.get(det, det)} (no camera: its {bg} run above)",
-                                              _summary(out, name)))
                 rep.table(_LOOP_HEADER, rows, caption=f"{bg}, camera {preset}")
                 fig = out / "runs" / f"{bg}+{preset}__hybrid{sfx}" / "trajectory.png"
                 if fig.is_file():

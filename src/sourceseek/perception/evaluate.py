@@ -307,6 +307,85 @@ def cascade_sweep(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarra
     return out
 
 
+BUDGET_OF_RTDETR = 0.6
+"""The issue's time budget for the hybrid on the degraded set: at most this fraction of RT-DETR's mean ms."""
+
+
+def routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, *,
+                  budget_of_rtdetr: float = BUDGET_OF_RTDETR) -> dict[str, float]:
+    """What truth-based per-frame routing reaches inside the time budget: how far *any* selector could go
+    with this detector pair, and so whether a missed target is the selector's failure or the pair's.
+
+    Frames are sent to RT-DETR greedily by their benefit (a YOLOv10 miss RT-DETR finds first, then the largest
+    squared-error reduction e_yolo^2 - e_rtdetr^2; never a frame RT-DETR misses or one it makes worse) while the
+    mean ms (the hybrid's mean ECA time + the picked model's measured time per frame) stays at or below
+    ``budget_of_rtdetr`` x RT-DETR's mean ms. Returns the budget (ms), the share routed, RMSE (px, over
+    estimates), miss rate and the estimated ms; ``frame_oracle_*``: the same routing with no budget (every
+    frame it helps). The truth picks, so no deployable selector does better at the budget with this greedy
+    order's frames; it is a reference, like the label-selected row."""
+    ey = position_errors_px(runs["yolo"]["pos"], truth)
+    er = position_errors_px(runs["rtdetr"]["pos"], truth)
+    ms_y = np.asarray(runs["yolo"]["ms_total"], float)
+    ms_r = np.asarray(runs["rtdetr"]["ms_total"], float)
+    t_eca = float(np.mean(runs["hybrid"]["ms_eca"])) if "hybrid" in runs else 0.0
+    n = len(ey)
+    hit_y, hit_r = np.isfinite(ey), np.isfinite(er)
+    with np.errstate(invalid="ignore"):
+        gain = np.where(hit_y & hit_r, ey ** 2 - er ** 2, -np.inf)
+    gain = np.where(~hit_y & hit_r, np.inf, gain)  # a miss RT-DETR finds: first
+    order = np.argsort(-gain, kind="stable")
+    useful = gain[order] > 0
+    budget = budget_of_rtdetr * float(np.mean(ms_r))
+    extra = np.cumsum((ms_r - ms_y)[order])
+    base = t_eca + float(np.mean(ms_y))
+    ok = useful & (base + extra / max(n, 1) <= budget)  # the longest prefix of the order that helps and fits
+    k = n if ok.all() else int(np.argmin(ok))
+
+    def routed(kk):
+        pick = np.zeros(n, bool)
+        pick[order[:kk]] = True
+        st = _err_stats(np.where(pick[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"]), truth)
+        ms = t_eca + float(np.mean(np.where(pick, ms_r, ms_y)))
+        return {"share_rtdetr": float(pick.mean()), "rmse_px": st["rmse_px"], "miss_rate": st["miss_rate"],
+                "gross_rate": st["gross_rate"], "ms_estimated": ms}
+
+    out = {"budget_ms": budget, "budget_of_rtdetr": float(budget_of_rtdetr)}
+    out.update(routed(k))
+    out.update({f"frame_oracle_{kk}": v for kk, v in routed(int(useful.sum())).items()})
+    return out
+
+
+CONF_BINS = 10
+
+
+def error_by_confidence(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray,
+                        bins: int = CONF_BINS) -> list[dict[str, float]]:
+    """Whether YOLOv10's own box score tells where RT-DETR is worth running: both detectors' RMSE (px) on the
+    frames where both have an estimate, by decile of YOLOv10's score (the input a cascade can route on), with
+    the correlation of score and YOLOv10's error in the first row's ``corr_score_error``."""
+    if "conf" not in runs["yolo"]:
+        return []
+    ey = position_errors_px(runs["yolo"]["pos"], truth)
+    er = position_errors_px(runs["rtdetr"]["pos"], truth)
+    c = np.asarray(runs["yolo"]["conf"], float)
+    ok = np.isfinite(ey) & np.isfinite(er) & np.isfinite(c)
+    if ok.sum() < 2 * bins:
+        return []
+    edges = np.quantile(c[ok], np.linspace(0, 1, bins + 1))
+    idx = np.clip(np.searchsorted(edges, c, side="right") - 1, 0, bins - 1)
+    corr = float(np.corrcoef(c[ok], ey[ok])[0, 1])
+    rows = []
+    for b in range(bins):
+        m = ok & (idx == b)
+        if not m.any():
+            continue
+        rows.append({"score_from": float(edges[b]), "score_to": float(edges[b + 1]), "n": int(m.sum()),
+                     "yolo_rmse_px": float(np.sqrt(np.mean(ey[m] ** 2))),
+                     "rtdetr_rmse_px": float(np.sqrt(np.mean(er[m] ** 2)))})
+    rows[0]["corr_score_error"] = corr
+    return rows
+
+
 def runs_threshold(run: Mapping[str, np.ndarray]) -> float:
     thr = run.get("threshold")
     return 0.5 if thr is None else float(np.asarray(thr).reshape(-1)[0])
@@ -431,7 +510,10 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
                 runs[k]["threshold"] = per_cond[names[0]]["runs"][k]["threshold"]
         return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule),
                 "threshold_sweep": threshold_sweep(runs, truth) if sweep else [],
-                "cascade_sweep": cascade_sweep(runs, truth, rule) if sweep else [], "_runs": runs, "_truth": truth}
+                "cascade_sweep": cascade_sweep(runs, truth, rule) if sweep else [],
+                "routing_bound": routing_bound(runs, truth) if sweep else {},
+                "error_by_confidence": error_by_confidence(runs, truth) if sweep else [],
+                "_runs": runs, "_truth": truth}
 
     def where(pred) -> list[str]:
         return [n for n, c in per_cond.items() if pred(c)]
@@ -680,6 +762,30 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
                          f"{_pct(r['miss_rate'])} | {_pct(r['gross_rate'])} | {_pct(r['fail_rate'])} | "
                          f"{r['ms_estimated']:.2f} | {('**' + c + '**') if r['expected_cost_px'] == best else c} |")
             L += [""]
+    rb = aggs.get(DEGRADED_SET, {}).get("routing_bound")
+    if rb:
+        L += [f"## What any selector could reach ({DEGRADED_SET})", "",
+              "Truth-based routing (a reference, not deployable): frames go to RT-DETR in order of their benefit "
+              "(a YOLOv10 miss RT-DETR finds, then the largest squared-error reduction) while the estimated mean ms "
+              f"stays within {rb['budget_of_rtdetr']:g}x RT-DETR's ({rb['budget_ms']:.2f} ms); the frame oracle "
+              "routes every frame it helps, with no budget. If it meets a target the hybrid misses, the selector "
+              "fails; if it does not, the detector pair does.", "",
+              "| routing | to RT-DETR | RMSE px | miss | > 2 px | ms (est.) |", "|---|---|---|---|---|---|",
+              f"| truth-based, within the budget | {_pct(rb['share_rtdetr'])} | {_fmt(rb['rmse_px'])} | "
+              f"{_pct(rb['miss_rate'])} | {_pct(rb['gross_rate'])} | {rb['ms_estimated']:.2f} |",
+              f"| frame oracle, no budget | {_pct(rb['frame_oracle_share_rtdetr'])} | "
+              f"{_fmt(rb['frame_oracle_rmse_px'])} | {_pct(rb['frame_oracle_miss_rate'])} | "
+              f"{_pct(rb['frame_oracle_gross_rate'])} | {rb['frame_oracle_ms_estimated']:.2f} |", ""]
+    bc = aggs.get(DEGRADED_SET, {}).get("error_by_confidence")
+    if bc:
+        L += [f"## Does YOLOv10's score tell where RT-DETR pays? ({DEGRADED_SET})", "",
+              "Both detectors' RMSE on the frames where both have an estimate, by decile of YOLOv10's best-box "
+              f"score; correlation of the score with YOLOv10's error: {bc[0]['corr_score_error']:.2f}.", "",
+              "| YOLOv10 score | frames | YOLOv10 RMSE px | RT-DETR RMSE px |", "|---|---|---|---|"]
+        for r in bc:
+            L.append(f"| {r['score_from']:.3f}-{r['score_to']:.3f} | {r['n']} | {_fmt(r['yolo_rmse_px'])} | "
+                     f"{_fmt(r['rtdetr_rmse_px'])} |")
+        L += [""]
     if results.get("targets"):
         L += ["## Targets", "", "| target | measured | pass |", "|---|---|---|"]
         for k, v in results["targets"].items():
