@@ -12,7 +12,10 @@ and a self-contained ``report.html`` (figures embedded) plus ``summary.json``:
 - distributions of time to source and of the minimum clearance per group;
 - a map of the starts coloured by outcome (reached, timeout, collided, error), over the base
   scene (random scenes: each start is drawn relative to its own scene, so the map marks them
-  only, without one obstacle).
+  only, without one obstacle);
+- under camera-condition schedules, per segment of each schedule (:func:`segment_stats`): the runs
+  that spent time in it, its frames, the gated share, the pooled perception RMSE, and the outcomes of
+  the runs that ended in it.
 
 Rates are over the rows with ``status == "ok"``; runs that raised are counted separately.
 """
@@ -280,6 +283,8 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
                   [_stat_row(["yes" if v else "no"], group_stats(rs)) for v, rs in sorted(by_g.items(),
                                                                                          key=lambda kv: not kv[0])])
         summary["by_guarantee"] = {("met" if v else "not_met"): group_stats(rs) for v, rs in by_g.items()}
+    if any(r.get("segment_at_end") is not None for r in rows):
+        _segment_section(rep, rows, summary)
     if len(keys) >= 2:
         rep.heading("Per group (all combinations)")
         g_rows = []
@@ -308,6 +313,78 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
     md, page = rep.write(dest)
     atomic_write_json(dest / "summary.json", summary)
     return md, page
+
+
+def segment_stats(rows: Sequence[dict]) -> list[dict[str, Any]]:
+    """Per (camera schedule, segment) over the runs of a sweep under camera-condition schedules (the rows'
+    ``segment.I.*`` columns, :func:`~sourceseek.experiments.sweep_rows.segment_columns`): the runs that spent
+    time in it, its frames, those without an estimate, the share gated, the perception RMSE pooled over its frames with an estimate, and
+    the outcomes of the runs that ended in it."""
+    out: dict[tuple, dict[str, Any]] = {}
+    for r in rows:
+        sched = r.get("camera_schedule")
+        if r.get("status") != "ok" or sched is None:
+            continue
+        i = 0
+        while f"segment.{i}.frames" in r and r[f"segment.{i}.frames"] is not None:
+            d = out.setdefault((sched, i), {"camera_schedule": sched, "schedule": _schedule_label(r),
+                                            "segment": i, "start_s": r[f"segment.{i}.start_s"],
+                                            "text": r[f"segment.{i}.text"], "runs_in_segment": 0, "frames": 0,
+                                            "frames_without_estimate": 0, "gated_frames": 0, "_sq": 0.0, "_n": 0, "ended_here": 0,
+                                            "reached_here": 0, "collided_here": 0})
+            frames = int(r[f"segment.{i}.frames"])
+            d["runs_in_segment"] += int((r.get(f"segment.{i}.time_in_segment_s") or 0.0) > 0.0)
+            d["frames"] += frames
+            d["gated_frames"] += int(r.get(f"segment.{i}.gated_frames") or 0)
+            missed = int(r.get(f"segment.{i}.frames_without_estimate") or 0)
+            d["frames_without_estimate"] += missed
+            rmse, n = r.get(f"segment.{i}.perception_rmse_px"), frames - missed
+            if rmse is not None and n > 0:
+                d["_sq"] += float(rmse) ** 2 * n
+                d["_n"] += n
+            if r.get("segment_at_end") == i:
+                d["ended_here"] += 1
+                d["reached_here"] += int(bool(r.get("reached")))
+                d["collided_here"] += int(bool(r.get("collided")))
+            i += 1
+    stats = []
+    for key in sorted(out, key=lambda k: (k[0], k[1])):
+        d = out[key]
+        sq, n = d.pop("_sq"), d.pop("_n")
+        d["gated_share"] = d["gated_frames"] / d["frames"] if d["frames"] else None
+        d["perception_rmse_px"] = math.sqrt(sq / n) if n else None
+        d["collision_upper95_one_sided"] = upper_bound_one_sided(d["collided_here"], d["ended_here"]) \
+            if d["ended_here"] else None
+        stats.append(d)
+    return stats
+
+
+def _schedule_label(row: dict) -> str:
+    """A row's schedule by its segments' names (``clean;1s=harsh;2s=clean``; the canonical text, which groups the
+    rows, spells every camera out)."""
+    parts, i = [], 0
+    while f"segment.{i}.text" in row and row[f"segment.{i}.text"] is not None:
+        t = row[f"segment.{i}.text"]
+        parts.append(t if i == 0 else f"{float(row[f'segment.{i}.start_s']):g}s={t}")
+        i += 1
+    return ";".join(parts)
+
+
+def _segment_section(rep: Report, rows: Sequence[dict], summary: dict[str, Any]) -> None:
+    stats = segment_stats(rows)
+    rep.heading("Per camera segment")
+    rep.paragraph("Runs under a camera-condition schedule: per segment of each schedule, the runs that spent time in "
+                  "it, its frames over all runs, those that gave no estimate, the share the loop's gate rejected, the perception RMSE pooled over "
+                  "its frames with an estimate, and the runs that ended in it (reached the source, collided, or ran "
+                  "out of time while that segment was active).")
+    rep.table(["schedule", "segment", "from (s)", "camera", "runs in it", "frames", "no estimate", "gated", "RMSE (px)",
+               "ended in it", "reached", "collided (≤)"],
+              [[d["schedule"] if j == 0 or stats[j - 1]["camera_schedule"] != d["camera_schedule"] else "",
+                str(d["segment"]), _num(d["start_s"]), d["text"], str(d["runs_in_segment"]), str(d["frames"]),
+                str(d["frames_without_estimate"]), _pct(d["gated_share"]), _num(d["perception_rmse_px"], 3), str(d["ended_here"]),
+                str(d["reached_here"]), f"{d['collided_here']} (≤ {_pct(d['collision_upper95_one_sided'])})"]
+               for j, d in enumerate(stats)])
+    summary["by_camera_segment"] = stats
 
 
 def headline_rows(folder: str | Path) -> list[list]:

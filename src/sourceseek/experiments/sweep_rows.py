@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 from .sweep_spec import RunSpec
 
-__all__ = ["flatten_summary", "params_row", "guarantee_columns", "execute_one", "limit_threads"]
+__all__ = ["flatten_summary", "params_row", "guarantee_columns", "segment_columns", "execute_one", "limit_threads"]
 
 
 def flatten_summary(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -82,6 +82,29 @@ def guarantee_columns(scenario: Mapping[str, Any]) -> dict[str, Any]:
             "scene.barrier_clear_of_source": bool(gr["barrier_clear_of_source"])}
 
 
+SEGMENT_KEYS = ("start_s", "end_s", "text", "time_in_segment_s", "frames", "frames_without_estimate", "gated_frames",
+                "rtdetr_share", "perception_rmse_px", "perception_rmse_accepted_px", "frames_per_model")
+"""The per-segment figures of a run under a camera-condition schedule that become row columns ``segment.I.KEY``."""
+
+
+def segment_columns(segments: list[Mapping[str, Any]] | None, t_end_s: float | None) -> dict[str, Any]:
+    """A run's per-segment table (:meth:`~sourceseek.closedloop.camera.ClosedLoopResult.segment_table`, the
+    summary's ``segments``) as flat row columns: ``segment.I.KEY`` for each key of :data:`SEGMENT_KEYS`
+    (``frames_per_model`` as ``segment.I.frames_per_model.MODEL``), and the outcome's segment:
+    ``segment_at_end`` / ``camera_at_end``, the index and name of the segment active when the run ended (the
+    segment it reached the source, collided or ran out of time in). Empty without a schedule."""
+    if not segments:
+        return {}
+    out: dict[str, Any] = {}
+    for d in segments:
+        out.update(flatten_summary({k: d[k] for k in SEGMENT_KEYS if k in d}, f"segment.{int(d['segment'])}."))
+    if t_end_s is not None:
+        last = max((d for d in segments if float(d["start_s"]) <= float(t_end_s)), key=lambda d: float(d["start_s"]),
+                   default=segments[0])
+        out["segment_at_end"], out["camera_at_end"] = int(last["segment"]), last["text"]
+    return out
+
+
 def limit_threads() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -137,7 +160,9 @@ def execute_one(run: RunSpec) -> dict[str, Any]:
         res = run_closed_loop(sc, options=LoopOptions(**run.options), baseline=run.baseline, t_final=run.t_final)
         summ = res.summary()
         summ.pop("start_px", None)
+        segments = summ.pop("segments", None)  # under a camera-condition schedule: one column per segment figure
         row.update(flatten_summary(summ))
+        row.update(segment_columns(segments, summ.get("t_end_s")))
         row["status"], row["error"] = "ok", None
     except Exception as exc:  # reported in the row; the sweep goes on
         row["status"] = "error"

@@ -37,7 +37,8 @@ random draw (``random = N``)::
     uniform = [0.03, 0.08]        # or log_uniform, integers = [lo, hi], choice = [...]
 
 Axis names: ``start``, ``scene``, ``baseline`` ("hybrid" | "smooth"), ``degrade`` (camera-model text
-applied on top of the scene's ``[degrade]`` table, as ``sourceseek run --degrade``), every field of
+applied on top of the scene's ``[degrade]`` table, as ``sourceseek run --degrade``, or a camera-condition
+schedule ``"clean;8s=harsh;16s=clean"``: the run's camera changes along it, see below), every field of
 :class:`sourceseek.closedloop.camera.LoopOptions` (``detector``, ``background``, ``occlusion``,
 ``camera_rate_hz``, ``seed``, ... and whatever options later issues add there, e.g. a loop
 preset), and every key of the scenario TOML as ``section.key`` (controller gains, world and
@@ -49,6 +50,15 @@ full loop options, the axis values and a stable ``run_id`` (hash of everything t
 the result), so a rerun of the same spec yields the same ids and only missing runs are computed.
 Unless the spec fixes ``options.seed`` or has a ``seed`` axis, each run gets its own renderer seed
 derived from the sweep seed and its parameters (recorded in the row).
+
+**Camera-condition schedules** (:mod:`sourceseek.world.camera_schedule`): a run's camera may change over
+time, from a ``degrade`` value that is a schedule (``[axes.degrade] values = ["clean;8s=harsh;16s=clean"]``),
+a ``"degrade.schedule"`` override or axis (the segments after the camera from 0 s, ``"8s=harsh"``) or the
+scenario file's ``[degrade] schedule``. Such runs go through the standard loop
+(:func:`~sourceseek.closedloop.camera.run_closed_loop`, which renders each frame with the segment active when
+it is taken); the run id pins the schedule's canonical text, and the row gets per-segment columns
+(:func:`~sourceseek.experiments.sweep_rows.segment_columns`). The fast loop (``[sweep] fast = true``) renders
+one camera model per run and refuses a schedule (field ``sweep.fast``).
 """
 
 from __future__ import annotations
@@ -617,10 +627,32 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                 models = models_fingerprint(str(resolved.get("detector")), resolved.get("models_dir"))
                 if models is not None:
                     payload["models"] = models
-                if not run_sc.degrade.model.is_identity:
+                sched = run_sc.degrade.camera_schedule
+                if sched is not None:  # the models its segments' texts expand to (plain runs: ids unchanged)
+                    if fast_payload.get("fast"):
+                        _refuse_fast_schedule(sched, overrides, spec)
+                    payload["degrade_schedule"] = sched.to_text()
+                elif not run_sc.degrade.model.is_identity:
                     payload["degrade_model"] = run_sc.degrade.model.to_text()
                 runs.append(RunSpec(run_id=run_id_of(payload), index=index, scenario=payload["scenario"],
                                     options=resolved, axes=axes_vals, baseline=baseline, t_final=spec.t_final,
                                     fast=dict(spec.fast), scene_redraws=int(redraws), models=models))
                 index += 1
     return runs
+
+
+def _refuse_fast_schedule(sched, overrides: Mapping[str, Any], spec: SweepSpec) -> None:
+    """The fast loop (sweep_fast / sweep_lockstep) renders one camera model per run: a run whose camera follows
+    a schedule is refused there, naming where the schedule came from and the standard loop as the way to run it."""
+    from ..world.camera_schedule import is_schedule_text
+
+    if is_schedule_text(overrides.get("degrade")):
+        origin = f"axes.degrade value {overrides['degrade']!r}"
+    elif "degrade.schedule" in overrides:
+        origin = f"axes.\"degrade.schedule\" value {overrides['degrade.schedule']!r}"
+    else:
+        origin = f"the scenario ({spec.origin}: [scenario] overrides or the scenario file's [degrade] schedule)"
+    raise SweepSpecError("sweep.fast", f"the camera of these runs follows a camera-condition schedule "
+                         f"({sched.to_text()!r}, from {origin}), and the fast loop renders one camera model per run",
+                         "remove fast = true (and its options) from [sweep]: the standard loop runs schedules; or "
+                         "sweep camera models one per run (e.g. [axes.degrade] values = [\"clean\", \"harsh\"])")
