@@ -414,6 +414,7 @@ class DegradedRenderer:
         self._bubble_d = None  # bubble_rgb - pre_pad (_bubble_delta)
         self._bubble_rp = None  # bubble_rgb padded (_bubble_rgb_pad)
         self._win_xy = None  # padded-frame coordinates (_window_coords)
+        self._wkey = None  # _window_key
         # channel-first copies for the robot's compositing (_paint_weights); G broadcast over channels
         self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
         self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
@@ -695,66 +696,19 @@ class DegradedRenderer:
         window is blurred by :meth:`SeparableKernel.apply_small_cf`'s two products on views of the batch buffers
         (the same operands with other leading dimensions: the same bits, tested) and the terms summed for all
         frames at once, in the same order. Without defocus: :meth:`_paint_weights` frame by frame."""
-        kr = self.kr
-        if not kr or len(jobs) < 2:
+        if not self.kr or len(jobs) < 2:
             return [self._paint_weights(slots[t], m, *b) for t, m, b in jobs]
-        n = len(jobs)
-        e = 2 * kr
-        H, W = self.H, self.W
-        hs = [b[1] - b[0] for _, _, b in jobs]
-        ws = [b[3] - b[2] for _, _, b in jobs]
-        Hm, Wm = max(hs), max(ws)
-        Hw, Ww = Hm + 2 * e, Wm + 2 * e
-        pad, (scn, gg, oo) = self._paint_sources(Hm + e)
-        Ws = W + e + pad
-        org = np.array([b[0] * Ws + b[2] for _, _, b in jobs], np.intp)  # the windows' origins, (i0 - e, j0 - e)
-        M = _scratch("pm", (n, 4, Hw, Ww))
-        M[:, 0] = 1
-        M[:, 1:] = 0
-        for u, (_, m, (i0, i1, j0, j1)) in enumerate(jobs):
-            Mu = M[u]
-            Mu[:, e:e + hs[u], e:e + ws[u]] = m
-            if i0 == 0:  # the patch at the image's edge: the weights beyond it are the edge's
-                Mu[:, :e] = Mu[:, e:e + 1]
-            if i1 == H:
-                Mu[:, e + hs[u]:] = Mu[:, e + hs[u] - 1:e + hs[u]]
-            if j0 == 0:
-                Mu[:, :, :e] = Mu[:, :, e:e + 1]
-            if j1 == W:
-                Mu[:, :, e + ws[u]:] = Mu[:, :, e + ws[u] - 1:e + ws[u]]
-        win = _flat_windows(scn, Hw, Ww)[org]
-        win *= M[:, :1]
-        win += np.matmul(self._sprite_rgb, M[:, 1:].reshape(n, 3, Hw * Ww),
-                         out=_scratch("psp", (n, 3, Hw * Ww))).reshape(n, 3, Hw, Ww)
-        if not self.identity_affine:
-            win *= _flat_windows(gg, Hw, Ww)[org]
-            win += _flat_windows(oo, Hw, Ww)[org]
-        k = self.kernel
-        R = len(k.cols)
-        Ho, Wo = Hm + e, Wm + e
-        ob = _scratch("pob", (n, R, 3, Ho, Wo), zero=True)
-        mats = k._matrices
-        rects = []
-        for u, (_, _, (i0, i1, j0, j1)) in enumerate(jobs):
-            oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
-            ho, wo = oi1 - oi0, oj1 - oj0
-            ro, co = oi0 - i0 + kr, oj0 - j0 + kr  # the window (oi0 - kr, oj0 - kr) in the frame's batch window
-            cv, ch = mats(ho + e, wo + e)
-            np.matmul(np.matmul(cv, win[u, :, ro:ro + ho + e, co:co + wo + e][None]), ch, out=ob[u, :, :, :ho, :wo])
-            rects.append((oi0, oi1, oj0, oj1))
-        # apply_small_cf's sum over the terms, in the same order, written channel-last (the slots' layout)
-        accT = _scratch("pacc", (n, Ho, Wo, 3))
-        acc = accT.transpose(0, 3, 1, 2)
-        if R > 1:
-            np.add(ob[:, 0], ob[:, 1], out=acc)
-        else:
-            acc[...] = ob[:, 0]
-        for r in range(2, R):
-            acc += ob[:, r]
-        for u, (t, _, _) in enumerate(jobs):
-            oi0, oi1, oj0, oj1 = rects[u]
-            slots[t, oi0:oi1, oj0:oj1] = accT[u, :oi1 - oi0, :oj1 - oj0]
-        return rects
+        return _paint_windows([(self, slots, t, m, b) for t, m, b in jobs])
+
+    def _window_key(self) -> tuple:
+        """What frames composited together by :func:`_paint_windows` must share: the blur's radius (render px)
+        and number of separable terms, whether the affine map is the identity, the sprite's colours."""
+        key = self._wkey
+        if key is None:
+            k = self.kernel
+            key = self._wkey = (self.kr, 0 if k is None else len(k.cols), self.identity_affine, self._G_cf.shape[0],
+                                self._sprite_rgb.tobytes())
+        return key
 
     def _replicate_edges(self, win: np.ndarray, wi0: int, wi1: int, wj0: int, wj1: int, ci0: int, cj0: int):
         """The window [wi0, wi1) x [wj0, wj1) from its part inside the image (``win``, origin (ci0,
@@ -1466,12 +1420,127 @@ def _chunk_robot(painted: list, pieces: list) -> None:
     _paint_jobs(painted, jobs)
 
 
+def _paint_windows(jobs: list) -> list:
+    """:meth:`DegradedRenderer._paint_weights` of several frames, ``jobs`` a list of (renderer, slots, slot, weights
+    (4, h, w), (i0, i1, j0, j1)), each painted into ``slots[slot]``, the renderers with defocus, the same image size
+    and the same :meth:`DegradedRenderer._window_key`; returns their changed rectangles. The frames are composited
+    together in windows of a common size, (Hm + 4 kr) x (Wm + 4 kr) from (i0 - 2 kr, j0 - 2 kr), the same float32
+    operations per element as :meth:`DegradedRenderer._paint_weights`: outside a frame's patch its weights are (1, 0,
+    0, 0), which gives that method's window values (scene * 1 + 0, times G plus O, is scene_aff), and beyond the
+    image edge the scene, G, O and (where the patch touches that edge) the weights are the edge's, which gives its
+    edge replication of the composited window. The scene, G and O windows come from each renderer's padded sources
+    (:meth:`DegradedRenderer._paint_sources`; one gather per renderer, session 7: the frames of several renderers,
+    e.g. render_frames' one frame per camera, in one batch). The sprite's colour products are one stacked product
+    (3 x 3 by 3 x N: the same bits for any N and column position; tested), then each frame's window is blurred by
+    :meth:`SeparableKernel.apply_small_cf`'s two products (its own renderer's matrices) on views of the batch
+    buffers (the same operands with other leading dimensions: the same bits, tested) and the terms summed for all
+    frames at once, in the same order."""
+    pipe0 = jobs[0][0]
+    kr = pipe0.kr
+    n = len(jobs)
+    e = 2 * kr
+    H, W = pipe0.H, pipe0.W
+    hs = [b[1] - b[0] for *_, b in jobs]
+    ws = [b[3] - b[2] for *_, b in jobs]
+    Hm, Wm = max(hs), max(ws)
+    Hw, Ww = Hm + 2 * e, Wm + 2 * e
+    M = _scratch("pm", (n, 4, Hw, Ww))
+    M[:, 0] = 1
+    M[:, 1:] = 0
+    for u, (_, _, _, m, (i0, i1, j0, j1)) in enumerate(jobs):
+        Mu = M[u]
+        Mu[:, e:e + hs[u], e:e + ws[u]] = m
+        if i0 == 0:  # the patch at the image's edge: the weights beyond it are the edge's
+            Mu[:, :e] = Mu[:, e:e + 1]
+        if i1 == H:
+            Mu[:, e + hs[u]:] = Mu[:, e + hs[u] - 1:e + hs[u]]
+        if j0 == 0:
+            Mu[:, :, :e] = Mu[:, :, e:e + 1]
+        if j1 == W:
+            Mu[:, :, e + ws[u]:] = Mu[:, :, e + ws[u] - 1:e + ws[u]]
+    affine = not pipe0.identity_affine
+    groups: dict = {}  # renderer -> the indices of its frames
+    for u, job in enumerate(jobs):
+        groups.setdefault(id(job[0]), (job[0], []))[1].append(u)
+    if len(groups) == 1:  # one renderer: its windows by one gather each (origins (i0 - e, j0 - e) padded by e)
+        pad, (scn, gg, oo) = pipe0._paint_sources(Hm + e)
+        Ws = W + e + pad
+        org = np.array([b[0] * Ws + b[2] for *_, b in jobs], np.intp)
+        win = _flat_windows(scn, Hw, Ww)[org]
+        if affine:
+            gw, ow = _flat_windows(gg, Hw, Ww)[org], _flat_windows(oo, Hw, Ww)[org]
+    else:
+        win = _scratch("pwin", (n, 3, Hw, Ww))
+        if affine:
+            gw = _scratch("pgw", (n,) + pipe0._paint_sources(Hm + e)[1][1].shape[:1] + (Hw, Ww))
+            ow = _scratch("pow", (n, 3, Hw, Ww))
+        for pipe, us in groups.values():
+            pad, (scn, gg, oo) = pipe._paint_sources(Hm + e)
+            if len(us) == 1:
+                u = us[0]
+                i0, j0 = jobs[u][4][0], jobs[u][4][2]
+                win[u] = scn[:, i0:i0 + Hw, j0:j0 + Ww]
+                if affine:
+                    gw[u] = gg[:, i0:i0 + Hw, j0:j0 + Ww]
+                    ow[u] = oo[:, i0:i0 + Hw, j0:j0 + Ww]
+                continue
+            Ws = W + e + pad
+            org = np.array([jobs[u][4][0] * Ws + jobs[u][4][2] for u in us], np.intp)
+            win[us] = _flat_windows(scn, Hw, Ww)[org]
+            if affine:
+                gw[us] = _flat_windows(gg, Hw, Ww)[org]
+                ow[us] = _flat_windows(oo, Hw, Ww)[org]
+    win *= M[:, :1]
+    win += np.matmul(pipe0._sprite_rgb, M[:, 1:].reshape(n, 3, Hw * Ww),
+                     out=_scratch("psp", (n, 3, Hw * Ww))).reshape(n, 3, Hw, Ww)
+    if affine:
+        win *= gw
+        win += ow
+    R = len(pipe0.kernel.cols)
+    Ho, Wo = Hm + e, Wm + e
+    ob = _scratch("pob", (n, R, 3, Ho, Wo), zero=True)
+    rects = []
+    for u, (pipe, _, _, _, (i0, i1, j0, j1)) in enumerate(jobs):
+        oi0, oi1, oj0, oj1 = max(0, i0 - kr), min(H, i1 + kr), max(0, j0 - kr), min(W, j1 + kr)
+        ho, wo = oi1 - oi0, oj1 - oj0
+        ro, co = oi0 - i0 + kr, oj0 - j0 + kr  # the window (oi0 - kr, oj0 - kr) in the frame's batch window
+        cv, ch = pipe.kernel._matrices(ho + e, wo + e)
+        np.matmul(np.matmul(cv, win[u, :, ro:ro + ho + e, co:co + wo + e][None]), ch, out=ob[u, :, :, :ho, :wo])
+        rects.append((oi0, oi1, oj0, oj1))
+    # apply_small_cf's sum over the terms, in the same order, written channel-last (the slots' layout)
+    accT = _scratch("pacc", (n, Ho, Wo, 3))
+    acc = accT.transpose(0, 3, 1, 2)
+    if R > 1:
+        np.add(ob[:, 0], ob[:, 1], out=acc)
+    else:
+        acc[...] = ob[:, 0]
+    for r in range(2, R):
+        acc += ob[:, r]
+    for u, (_, slots, t, _, _) in enumerate(jobs):
+        oi0, oi1, oj0, oj1 = rects[u]
+        slots[t, oi0:oi1, oj0:oj1] = accT[u, :oi1 - oi0, :oj1 - oj0]
+    return rects
+
+
 def _paint_jobs(painted: list, jobs: dict) -> None:
-    """:meth:`DegradedRenderer._paint_many` of each piece's (slot, weights, bounds) jobs, the rectangles into
-    ``painted[piece][2]``."""
+    """Paint each piece's (slot, weights, bounds) jobs, the rectangles into ``painted[piece][2]``: with defocus the
+    frames of all pieces whose renderers share :meth:`DegradedRenderer._window_key` in one :func:`_paint_windows`
+    call (session 7; before, one :meth:`DegradedRenderer._paint_many` call per piece, frame by frame for a piece of
+    one frame), without defocus frame by frame."""
+    groups: dict = {}
     for pi, js in jobs.items():
         pipe, slots, rects = painted[pi]
-        for (t, _, _), r in zip(js, pipe._paint_many(slots, js)):
+        if not pipe.kr:
+            for (t, _, _), r in zip(js, pipe._paint_many(slots, js)):
+                rects[t] = r
+            continue
+        groups.setdefault(pipe._window_key(), []).extend((pipe, slots, t, m, b, rects) for t, m, b in js)
+    for g in groups.values():
+        if len(g) == 1:
+            pipe, slots, t, m, b, rects = g[0]
+            rects[t] = pipe._paint_weights(slots[t], m, *b)
+            continue
+        for (_, _, t, _, _, rects), r in zip(g, _paint_windows([j[:5] for j in g])):
             rects[t] = r
 
 
