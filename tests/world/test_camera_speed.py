@@ -206,3 +206,34 @@ def test_jpeg_blocks_packs_side_by_side():
     out = CP.jpeg_blocks(blocks, 35)
     for k in (0, 17, 36):  # each block compresses as it would alone (4:4:4: blocks are independent)
         assert np.array_equal(out[k], jpeg_roundtrip_reference(blocks[k], 35))
+
+
+def test_jpeg_packed_wide_images_give_the_pixels_of_narrow_ones(monkeypatch):
+    """Session 7: a chunk's blocks go side by side into images of up to _JPEG_MAX_BLOCKS = 8,187 blocks (65,496 px,
+    libjpeg's limit is 65,500), split beyond: the same pixels as packing them 1,000 or 3 blocks at a time."""
+    rng = np.random.default_rng(7)
+    blocks = rng.integers(0, 256, (8, CP._JPEG_MAX_BLOCKS + 50, 24), dtype=np.uint8)
+    blocks[:, ::5] //= 3  # some smoother blocks
+    codec = jpeg_codec(30)
+    assert codec.fast
+    wide = CP._jpeg_packed(codec, blocks.reshape(8, -1, 8, 3))  # one full-width image and one of 50 blocks
+    for width in (1000, 3):
+        monkeypatch.setattr(CP, "_JPEG_MAX_BLOCKS", width)
+        assert np.array_equal(wide, CP._jpeg_packed(codec, blocks.reshape(8, -1, 8, 3))), width
+
+
+def test_put_rows24_equals_the_fancy_assignment():
+    rng = np.random.default_rng(8)
+    dst = rng.integers(0, 256, (3, 16, 40, 3), dtype=np.uint8)
+    want = dst.copy()
+    rows = rng.permutation(dst.size // 24)[:74].reshape(37, 2)
+    src = rng.integers(0, 256, (37, 2, 24), dtype=np.uint8)
+    want.reshape(-1, 24)[rows] = src
+    got = dst.copy()
+    CP._put_rows24(got, rows, src)  # contiguous source: numpy's put of 24-byte elements
+    assert np.array_equal(got, want)
+    got = dst.copy()
+    CP._put_rows24(got, rows, np.ascontiguousarray(src.transpose(1, 0, 2)).transpose(1, 0, 2))  # a strided view
+    assert np.array_equal(got, want)
+    with pytest.raises(ValueError, match="24 bytes"):
+        CP._put_rows24(dst, rows, src[:, :1])

@@ -895,15 +895,14 @@ class DegradedRenderer:
                 f = _noisy_ab(f, self.ztab[o2:o2 + n * 192].reshape(n, 8, 24), self.noise_ab,
                               out=_scratch("ssd", (n, 8, 24)))
             f += np.float32(0.5)  # _quantise, as in _render_chunk
-            u = np.clip(f, np.float32(0.5), np.float32(255.5), out=_scratch("su", (n, 8, 24), np.uint8),
-                        casting="unsafe")
-            out_rows = out.reshape(-1, 24)
-            if self.quality is not None:
+            if self.quality is not None:  # quantised straight into the codec's layout (8 rows, n, 8 columns x 3)
                 uT = _scratch("suT", (8, n, 24), np.uint8)
-                np.copyto(uT, u.transpose(1, 0, 2))
-                out_rows[ri.T] = self._jpeg(uT.reshape(8, n * 8, 3)).reshape(8, n, 24)
+                np.clip(f, np.float32(0.5), np.float32(255.5), out=uT.transpose(1, 0, 2), casting="unsafe")
+                _put_rows24(out, ri.T, self._jpeg(uT.reshape(8, n * 8, 3)))
             else:
-                out_rows[ri] = u
+                u = np.clip(f, np.float32(0.5), np.float32(255.5), out=_scratch("su", (n, 8, 24), np.uint8),
+                            casting="unsafe")
+                _put_rows24(out, ri, u)
         img = out
         if self.Hp != self.H or self.Wp != self.W:
             img = np.ascontiguousarray(img[:self.H, :self.W])
@@ -1062,7 +1061,20 @@ class DegradedRenderer:
         return out
 
 _AR8 = np.arange(8, dtype=np.intp)[:, None]
-_JPEG_MAX_BLOCKS = 4096  # blocks side by side in one JPEG image (32,768 px wide; libjpeg allows 65,500)
+_JPEG_MAX_BLOCKS = 8187  # blocks side by side in one JPEG image (65,496 px wide; libjpeg allows 65,500)
+_V24 = np.dtype("V24")  # one 8-pixel row of a block (8 x 3 uint8) as a single element
+
+
+def _put_rows24(dst: np.ndarray, rows: np.ndarray, src: np.ndarray) -> None:
+    """``dst.reshape(-1, 24)[rows] = src.reshape(rows.shape + (24,))`` for a C-contiguous uint8 ``dst`` and a
+    C-contiguous uint8 ``src`` of ``rows.size`` x 24 bytes (in ``rows``' C order): each 24-byte row moved as one
+    void element (numpy's ``put`` on them is ~3x faster than the 2-D fancy assignment, the same bytes)."""
+    if not dst.flags.c_contiguous or src.size != rows.size * 24:
+        raise ValueError("_put_rows24 needs a C-contiguous destination and 24 bytes of source per row")
+    if not src.flags.c_contiguous:  # (a strided view: the 2-D fancy assignment reads it in place)
+        dst.reshape(-1, 24)[rows] = src.reshape(rows.shape + (24,))
+        return
+    np.put(dst.reshape(-1).view(_V24), rows.reshape(-1), src.reshape(-1).view(_V24))
 
 
 def _jpeg_packed(codec: JpegCodec, u: np.ndarray) -> np.ndarray:
@@ -1298,7 +1310,6 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
         u = _scratch("u", f.shape, np.uint8)
     np.clip(f, np.float32(0.5), np.float32(255.5), out=u, casting="unsafe")
     # JPEG (blocks side by side, (8 rows, G, 8 columns x 3)) and the scatter into the frames
-    out_rows = out.reshape(-1, 24)
     base = (bm * Hp + bi * 8) * nbw + bj
     groups = [(next(iter(qs)), None)] if len(qs) == 1 else [
         (q, np.concatenate([np.arange(g0, g1) for p, g0, g1, _, _ in segs if p.quality == q])) for q in qs]
@@ -1306,13 +1317,13 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
         ug = u if gsel is None else u[gsel]
         bg = base if gsel is None else base[gsel]
         if q is None:
-            out_rows[bg[:, None] + _AR8R * nbw] = ug
+            _put_rows24(out, bg[:, None] + _AR8R * nbw, ug)
         else:
             if gsel is not None:
                 uT = _scratch("uT", (8, len(bg), 24), np.uint8)
                 np.copyto(uT, ug.transpose(1, 0, 2))
             dec = _jpeg_packed(jpeg_codec(q), uT.reshape(8, len(bg), 8, 3))
-            out_rows[bg[None, :] + _AR8 * nbw] = dec.reshape(8, len(bg), 24)
+            _put_rows24(out, bg[None, :] + _AR8 * nbw, dec)
 
 
 def _piece_boxes(pipe, pi: int, rects: list, ks: list, dirty: np.ndarray, boxes: list, boxes_f: list,
