@@ -60,6 +60,7 @@ segments). A schedule is part of the config: a seeded ``reset`` gives the same e
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Any
 
@@ -111,6 +112,7 @@ class SourceSeekEnv(gym.Env):
         sc = self.scenario
         self.camera_schedule = sc.degrade.camera_schedule
         self._plain_camera = None if self.camera_schedule is not None else sc.degrade.model.to_text()
+        self._starts_s = [] if self.camera_schedule is None else [seg.start_s for seg in self.camera_schedule.segments]
         if observation not in OBSERVATIONS:
             raise ScenarioError("observation", f"unknown observation {observation!r}",
                                 f"use one of {', '.join(OBSERVATIONS)}")
@@ -183,7 +185,8 @@ class SourceSeekEnv(gym.Env):
         """The index of the schedule's segment active at the env's time t (0 without a schedule)."""
         if self.camera_schedule is None:
             return 0
-        return int(self.camera_schedule.index_at(self._t + _BOUNDARY_TOL_S))
+        # CameraSchedule.index_at's rule (the last segment whose start is <= t), for one t per step without numpy
+        return max(bisect.bisect_right(self._starts_s, self._t + _BOUNDARY_TOL_S) - 1, 0)
 
     def _cam(self, segment: int = 0):
         """The camera that renders a frame of ``segment`` (the scenario's one camera without a schedule)."""
