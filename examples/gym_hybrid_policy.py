@@ -3,6 +3,7 @@
     python examples/gym_hybrid_policy.py                                   # paper scene, exact positions
     python examples/gym_hybrid_policy.py --scenario examples/three_obstacles.toml --position-source noisy
     python examples/gym_hybrid_policy.py --position-source hybrid          # camera + ECA + detectors in the loop
+    python examples/gym_hybrid_policy.py --position-source hybrid --degrade "clean;6s=harsh;12s=clean"
 
 Needs the gym extra (pip install 'sourceseek[gym]'). Replace ``policy`` by your own agent: it receives the
 same observation dict and returns a velocity (px/s).
@@ -39,10 +40,12 @@ def main(argv=None):
     ap.add_argument("--position-source", default="exact", choices=["exact", "noisy", "yolo", "rtdetr", "hybrid"])
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--start", default="scenario", choices=["scenario", "random"])
+    ap.add_argument("--degrade", default=None, help="camera model or camera-condition schedule on top of the "
+                    "scenario's [degrade], e.g. harsh or 'clean;6s=harsh;12s=clean' (times from reset)")
     args = ap.parse_args(argv)
     sc = load_scenario(args.scenario)
     env = gym.make(ENV_ID, scenario=sc, observation="position", position_source=args.position_source,
-                   start=args.start)
+                   start=args.start, degrade=args.degrade)
     base = env.unwrapped
     hybrid = HybridESPolicy(base.scenario, dt=base.dt)
     rng = np.random.default_rng(0)
@@ -52,7 +55,7 @@ def main(argv=None):
         for k in range(args.episodes):
             ret, info, wall = episode(env, pol, seed=k)
             print(f"{name:15s} episode {k}: return {ret:+.4f}  reached={info['reached']}  "
-                  f"collided={info['collided']}  t={info['t']:.2f} s  wall {wall:.1f} s"
+                  f"collided={info['collided']}  t={info['t']:.2f} s  camera {info['camera']!r}  wall {wall:.1f} s"
                   + (f"  jumps={pol.jumps}" if isinstance(pol, HybridESPolicy) else ""))
             if name == "random":
                 break  # a random walk is truncated at t_final: one episode makes the point
