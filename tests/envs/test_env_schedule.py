@@ -204,3 +204,53 @@ def test_a_plain_camera_is_unchanged():
     # degrade= with one camera model is that camera: the same episode as the scenario's [degrade]
     env = SourceSeekEnv(observation="image", degrade="harsh")
     assert env.camera_schedule is None and env.scenario.degrade.model == _alone("harsh").degrade.model
+
+
+def test_a_reset_option_sets_one_episodes_camera():
+    # options={"degrade": TEXT}: this episode's camera (on top of the configured one); the next reset without it
+    # goes back; the episode is the one of an env configured with that camera, frame for frame
+    env = SourceSeekEnv(observation="image", camera_rate_hz=0, t_final=0.03)
+    ref = SourceSeekEnv(observation="image", camera_rate_hz=0, t_final=0.03, degrade="clean;10ms=harsh")
+
+    def frames(e, **kw):
+        obs, info = e.reset(seed=3, **kw)
+        out, segs = [obs["image"]], [info["camera_segment"]]
+        for _ in range(15):
+            obs, _, _, _, info = e.step(np.array([80.0, 40.0]))
+            out.append(obs["image"])
+            segs.append(info["camera_segment"])
+        return out, segs
+
+    plain, plain_segs = frames(env)
+    got, segs = frames(env, options={"degrade": "clean;10ms=harsh"})
+    want, want_segs = frames(ref)
+    assert segs == want_segs == [0] * 10 + [1] * 6 and env.camera_schedule == ref.camera_schedule
+    assert all(np.array_equal(a, b) for a, b in zip(got, want))
+    assert not np.array_equal(got[12], plain[12])
+    back, back_segs = frames(env)                                # no option: the configured (plain) camera again
+    assert env.camera_schedule is None and back_segs == plain_segs
+    assert all(np.array_equal(a, b) for a, b in zip(back, plain))
+    # on top of the configured camera: items apply to every segment of the configured schedule
+    ref.reset(seed=0, options={"degrade": "jpeg=90"})
+    assert all("jpeg=90" in s.model.to_text() for s in ref.camera_schedule.segments)
+    # one camera model for one episode, the same seed: that camera's frame, not the configured camera's
+    mild = SourceSeekEnv(observation="image", degrade="mild")
+    obs_mild, _ = mild.reset(seed=3)
+    obs, info = mild.reset(seed=3, options={"degrade": "harsh"})
+    assert info["camera"] == _alone("harsh").degrade.model.to_text() and mild.camera_schedule is None
+    harsh = Camera.from_scenario(_alone("harsh"), scale=2, seed=mild._seed_camera)
+    np.testing.assert_array_equal(obs["image"], harsh.render(mild._p, 0, velocity_px_s=np.zeros(2)))
+    assert not np.array_equal(obs["image"], obs_mild["image"])
+
+
+@pytest.mark.parametrize("value, field", [
+    ("clean;8s=harsh;4s=clean", "options.degrade.schedule[2].start_s"),
+    ("clean;8s=harsh,jpeg=500", "options.degrade.schedule[1].jpeg"),
+    (3, "options.degrade"),
+])
+def test_a_bad_reset_option_names_the_field(value, field):
+    env = SourceSeekEnv(degrade="clean;5ms=mild")
+    with pytest.raises(ConfigError) as err:
+        env.reset(seed=0, options={"degrade": value})
+    assert err.value.field == field and "Fix:" in str(err.value)
+    assert env.camera_schedule.boundaries_s == (0.005,)            # the configured camera is kept

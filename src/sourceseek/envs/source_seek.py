@@ -56,6 +56,9 @@ segment's label delay. The segments' cameras are built when a frame first needs 
 schedule both indices are 0. ``env.unwrapped.camera_schedule`` is the
 :class:`~sourceseek.world.camera_schedule.CameraSchedule` (None without one; ``describe()`` lists the
 segments). A schedule is part of the config: a seeded ``reset`` gives the same episode.
+``reset(options={"degrade": TEXT})`` sets the camera of one episode (on top of the configured camera, as
+``degrade=`` is on top of the scenario's; e.g. an event time drawn per episode); the next ``reset`` without it
+goes back to the configured camera. Errors name ``options.degrade...``.
 """
 
 from __future__ import annotations
@@ -69,6 +72,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..closedloop.adapter import build_controller
+from ..errors import ConfigError
 from ..units import PX_PER_UNIT
 from ..world.scenario import Scenario, ScenarioError, paper_scenario
 
@@ -109,10 +113,8 @@ class SourceSeekEnv(gym.Env):
                                     'pass e.g. degrade="harsh" or a schedule degrade="clean;8s=harsh;16s=clean"')
             # errors name degrade.ITEM, or degrade.schedule[i].start_s / .ITEM for a schedule's segment
             self.scenario = self.scenario.replace(degrade=self.scenario.degrade.with_text(degrade))
-        sc = self.scenario
-        self.camera_schedule = sc.degrade.camera_schedule
-        self._plain_camera = None if self.camera_schedule is not None else sc.degrade.model.to_text()
-        self._starts_s = [] if self.camera_schedule is None else [seg.start_s for seg in self.camera_schedule.segments]
+        sc = self._config_scenario = self.scenario
+        self._use_camera_of(sc)
         if observation not in OBSERVATIONS:
             raise ScenarioError("observation", f"unknown observation {observation!r}",
                                 f"use one of {', '.join(OBSERVATIONS)}")
@@ -152,9 +154,6 @@ class SourceSeekEnv(gym.Env):
                                             map_size_px=(sc.map.width, sc.map.height))
             self._scale = int(self._detector.render_scale)
         self._background = background
-        self._camera = None
-        self._cameras: dict[str, Any] = {}  # under a schedule: one camera per segment model, built on first use
-        self._camera_seed = None
         self._seed_camera = sc.sim.seed
         self._rng_noise = np.random.default_rng(sc.sim.seed)
         H, W = int(round(sc.map.height * self._scale)), int(round(sc.map.width * self._scale))
@@ -178,6 +177,30 @@ class SourceSeekEnv(gym.Env):
         self._counters: dict[str, int] = {}
 
     # ------------------------------------------------------------------ helpers
+    def _use_camera_of(self, scenario: Scenario) -> None:
+        """Take ``scenario``'s camera (its ``[degrade]``: one model or a schedule); the cameras are rebuilt."""
+        self.scenario = scenario
+        self.camera_schedule = scenario.degrade.camera_schedule
+        self._plain_camera = None if self.camera_schedule is not None else scenario.degrade.model.to_text()
+        self._starts_s = [] if self.camera_schedule is None else [seg.start_s for seg in self.camera_schedule.segments]
+        self._camera = None
+        self._cameras: dict[str, Any] = {}  # under a schedule: one camera per segment model, built on first use
+        self._camera_seed = None
+
+    def _episode_scenario(self, options: dict[str, Any]) -> Scenario:
+        """The scenario of this episode: the configured one, with ``options["degrade"]`` on top if given."""
+        if "degrade" not in options or options["degrade"] is None:
+            return self._config_scenario
+        text = options["degrade"]
+        if not isinstance(text, str):
+            raise ScenarioError("options.degrade", f"expected camera-model or schedule text, got {text!r}",
+                                'pass e.g. options={"degrade": "clean;8s=harsh;16s=clean"}')
+        base = self._config_scenario
+        try:
+            return base.replace(degrade=base.degrade.with_text(text))
+        except ConfigError as exc:
+            raise ScenarioError(f"options.{exc.field}", exc.problem, exc.fix) from None
+
     def _J(self, p) -> float:
         return float(self._field.values(p[0] / PX_PER_UNIT, p[1] / PX_PER_UNIT))
 
@@ -278,9 +301,12 @@ class SourceSeekEnv(gym.Env):
         self._seed_camera = int(rng.integers(2**31 - 1))
         self._rng_noise = np.random.default_rng(int(rng.integers(2**63 - 1)))
         options = dict(options or {})
-        unknown = set(options) - {"start"}
+        unknown = set(options) - {"start", "degrade"}
         if unknown:
-            raise ScenarioError(f"options.{sorted(unknown)[0]}", "unknown reset option", 'use only "start"')
+            raise ScenarioError(f"options.{sorted(unknown)[0]}", "unknown reset option", 'use only "start" or "degrade"')
+        episode = self._episode_scenario(options)  # checked before any state changes
+        if episode is not self.scenario:
+            self._use_camera_of(episode)
         if "start" in options:
             start = self.scenario.validate_start(options["start"], "options.start")
         elif self.start_rule == "random":
