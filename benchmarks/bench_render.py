@@ -14,7 +14,9 @@
    everything on also through ``camera_pipeline.py`` as it was before the 2026-12-20 speed-up
    (commit 50606bd, loaded from git into the same process; frames checked byte-identical); everything on
    batched (``Camera.render_many``, 64 frames a call) and over 16 cameras one frame each (``render_frames``,
-   the lockstep sweep's pattern) against single frames on the same cameras (``--only batch``: just these).
+   the lockstep sweep's pattern) against single frames on the same cameras (``--only batch``: just these, with
+   the same rows through sessions 6, 5 and 4's ``camera_pipeline.py`` interleaved, per-round CPU-time ratios
+   against session 6's and 5's).
 6. The camera model's regions: the robot's contrast-to-noise ratio on open ground, in the shadow
    band and in the haze band.
 
@@ -95,6 +97,7 @@ CAMERA_MODEL_VARIANTS = {  # single effects at the harsh preset's levels, then t
 BEFORE_REV = "50606bd"  # main before the camera model's per-frame speed-up (2026-12-20)
 SESSION4_REV = "46ad301"  # main before session 5's chunk renderer (2026-12-20): session 4's batch path
 SESSION5_REV = "f066b8b"  # main before session 6's batched robot windows (2026-12-20): session 5's chunk renderer
+SESSION6_REV = "bd1ac32"  # main before session 7's changes (2026-12-20): session 6's batched robot windows
 
 
 def pipeline_before(rev: str = BEFORE_REV):
@@ -182,7 +185,7 @@ def batch_rows(pts) -> dict:
         f"ALL, {N_CAMERAS} cameras one frame each: loop of Camera.render": batched(step_loop, N_CAMERAS),
         f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)": batched(step, N_CAMERAS),
     }
-    for rev in (SESSION5_REV, SESSION4_REV):  # the same rows through earlier sessions' camera_pipeline, same cameras
+    for rev in (SESSION6_REV, SESSION5_REV, SESSION4_REV):  # the same rows through earlier sessions' code, same cameras
         rows.update(_rows_through(rev, cam, cams, pts, many, step))
     return rows
 
@@ -213,7 +216,7 @@ def _rows_through(rev: str, cam, cams, pts, many, step) -> dict:
         for i in (0, 7 * BATCH):
             assert np.array_equal(old_many(i), many(i)) and np.array_equal(old_single(i), cam.render(pts[i % n], i))
             assert all(np.array_equal(a, b) for a, b in zip(old_step(i), step(i)))
-        name = {SESSION4_REV: "session 4", SESSION5_REV: "session 5"}.get(rev, rev)
+        name = {SESSION4_REV: "session 4", SESSION5_REV: "session 5", SESSION6_REV: "session 6"}.get(rev, rev)
         rows.update({
             f"ALL, single frames, {name} ({rev}, frames checked equal)": old_single,
             f"ALL, batched {BATCH} a call, {name} ({rev}, frames checked equal)": batched(old_many, BATCH),
@@ -339,18 +342,19 @@ def main() -> None:
                   f"{base_cpu / cpu:.2f}x the clean frame's CPU time, per-round ratio median "
                   f"{np.median(np.asarray(interleaved_rates.rounds[name]) / interleaved_rates.rounds[base]):.2f}x")
         rounds = {k: np.asarray(v) for k, v in interleaved_rates.rounds.items()}
-        for label, cur, prev in (
-                ("single frames", "ALL, single frames (Camera.render), seed 1 camera",
-                 f"ALL, single frames, session 5 ({SESSION5_REV}, frames checked equal)"),
-                ("batched", f"ALL, batched: Camera.render_many, {BATCH} frames a call (frames checked equal)",
-                 f"ALL, batched {BATCH} a call, session 5 ({SESSION5_REV}, frames checked equal)"),
-                ("render_frames", f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)",
-                 f"ALL, {N_CAMERAS} cameras render_frames, session 5 ({SESSION5_REV}, frames checked equal)")):
-            if prev in rounds:  # CPU time per frame, this code / session 5's, turn by turn in the same rounds
-                r = rounds[cur] / rounds[prev]
-                print(f"{label}: CPU time per frame vs session 5 ({SESSION5_REV}), per-round ratio median "
-                      f"{np.median(r):.3f} (quartiles {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}); "
-                      f"over all turns {rounds[cur].sum() / rounds[prev].sum():.3f}")
+        for name, rev in (("session 6", SESSION6_REV), ("session 5", SESSION5_REV)):
+            for label, cur, prev in (
+                    ("single frames", "ALL, single frames (Camera.render), seed 1 camera",
+                     f"ALL, single frames, {name} ({rev}, frames checked equal)"),
+                    ("batched", f"ALL, batched: Camera.render_many, {BATCH} frames a call (frames checked equal)",
+                     f"ALL, batched {BATCH} a call, {name} ({rev}, frames checked equal)"),
+                    ("render_frames", f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)",
+                     f"ALL, {N_CAMERAS} cameras render_frames, {name} ({rev}, frames checked equal)")):
+                if prev in rounds:  # CPU time per frame, this code / the earlier code's, turn by turn in the same rounds
+                    r = rounds[cur] / rounds[prev]
+                    print(f"{label}: CPU time per frame vs {name} ({rev}), per-round ratio median "
+                          f"{np.median(r):.3f} (quartiles {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}); "
+                          f"over all turns {rounds[cur].sum() / rounds[prev].sum():.3f}")
         print(f"(load average at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
         return
     if args.only == "jpeg_sensitivity":

@@ -152,6 +152,29 @@ def test_render_frames_one_frame_per_camera():
             assert np.array_equal(img, c.render(p, k, velocity_px_s=v)), (step, m)
 
 
+def test_render_frames_ten_cameras_one_frame_each():
+    """Ten cameras one frame each in one chunk (the robot windows of several renderers composited together, the
+    bookkeeping frame by frame): cameras with other bubble opacities, one rectangle without JPEG (noised in place,
+    row-major noise) and with JPEG (not), no bubbles, no robot; each frame its camera's render."""
+    def occl(text, seed, opacity):
+        model = dataclasses.replace(parse_degrade(text), pool_size=4)
+        return Camera(SC, background="grassland", scale=2, seed=seed, degrade=model,
+                      occlusion=OcclusionSpec(count=3, opacity=opacity, radius_px=6.0))
+
+    cams = [_cam("harsh,occlusion=3,texture=cracked_land", seed=30 + c) for c in range(3)]
+    cams += [_cam("noise=10", seed=3), _cam("jpeg=40,defocus=0.8", seed=6), occl("mild", 7, 0.35),
+             occl("harsh,jpeg=off", 8, 0.9), _cam("occlusion=3", seed=9), _cam("harsh", seed=10),
+             occl("noise=10,jpeg=off", 11, 0.5)]
+    rng = np.random.default_rng(5)
+    for step in range(5):
+        pos = [tuple(p) for p in rng.uniform((0, 0), (100, 60), (len(cams), 2))]
+        if step == 1:
+            pos[3] = pos[7] = None
+        reqs = [(c, pos[m], 7 * step + m, None if m % 3 else (300.0, 80.0)) for m, c in enumerate(cams)]
+        for m, (img, (c, p, k, v)) in enumerate(zip(render_frames(reqs), reqs)):
+            assert np.array_equal(img, c.render(p, k, velocity_px_s=v)), (step, m)
+
+
 def test_render_many_without_a_camera_model():
     cam = Camera(SC, background="grassland", scale=2, occlusion=OcclusionSpec(count=3))
     pos, ks, _ = _requests(10)

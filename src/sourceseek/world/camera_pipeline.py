@@ -415,6 +415,7 @@ class DegradedRenderer:
         self._bubble_rp = None  # bubble_rgb padded (_bubble_rgb_pad)
         self._win_xy = None  # padded-frame coordinates (_window_coords)
         self._wkey = None  # _window_key
+        self._brows = None  # _block_rows
         # channel-first copies for the robot's compositing (_paint_weights); G broadcast over channels
         self._scene_cf = np.ascontiguousarray(self.scene.transpose(2, 0, 1))
         self._G_cf = np.ascontiguousarray(self.G.transpose(2, 0, 1)) if self.G.shape[2] == 3 else self.G[..., 0][None]
@@ -827,6 +828,15 @@ class DegradedRenderer:
         h = _splitmix(self._seed_mix ^ (int(frame_index) & _M64))
         return _splitmix(h ^ 1), _splitmix(h ^ 2)
 
+    def _block_rows(self) -> np.ndarray:
+        """(nb, 8) intp: block (bi, bj)'s (row-major id bi * nbw + bj) 8 rows as indices into the padded frame
+        viewed as rows of 24 floats (8 columns x 3): (8 bi + r) nbw + bj (built on first use)."""
+        t = self._brows
+        if t is None:
+            bi, bj = np.divmod(np.arange(self.nb, dtype=np.intp), self.nbw)
+            t = self._brows = ((bi * 8)[:, None] + _AR8R) * self.nbw + bj[:, None]
+        return t
+
     def _dirty_blocks(self, rects: list):
         """(bi, bj): the 8 x 8 blocks covered by the block-aligned rectangles, in row-major order."""
         dirty = self._dirty
@@ -876,19 +886,23 @@ class DegradedRenderer:
             out = self._pool_bands.take(rows, axis=0).reshape(self.Hp, self.Wp, 3)
         else:
             out = self.pool[0].reshape(self.Hp, self.Wp, 3).copy()
-        rects = [(i0 // 8 * 8, -(-i1 // 8) * 8, j0 // 8 * 8, -(-j1 // 8) * 8) for i0, i1, j0, j1 in painted]
-        if len(rects) == 1 and self.quality is None:  # one rectangle: process it in place
-            i0, i1, j0, j1 = rects[0]
+        if len(painted) == 1 and self.quality is None:  # one rectangle: process it in place
+            i0, i1, j0, j1 = painted[0]
+            i0, i1, j0, j1 = i0 // 8 * 8, -(-i1 // 8) * 8, j0 // 8 * 8, -(-j1 // 8) * 8
             f = F[i0:i1, j0:j1]
             if self.noise_ab is not None:
                 o2 = h2 % self.z_len
                 f = self._noisy(f, self.ztab[o2:o2 + f.size].reshape(f.shape))
             out[i0:i1, j0:j1] = self._quantise(f)
-        elif rects:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
-            bi, bj = self._dirty_blocks(rects)
-            n = len(bi)
-            # the blocks block-major (n, 8 rows, 8 columns x 3), in the block order (bi, bj)
-            ri = ((bi * 8)[:, None] + _AR8R) * self.nbw + bj[:, None]
+        elif painted:  # gather the dirty 8 x 8 blocks, noise, quantise (and JPEG) them together
+            dirty = self._dirty
+            dirty[:] = False
+            for i0, i1, j0, j1 in painted:
+                dirty[i0 >> 3:(i1 + 7) >> 3, j0 >> 3:(j1 + 7) >> 3] = True
+            # the blocks block-major (n, 8 rows, 8 columns x 3), in row-major block order: each block's 8 row
+            # indices into F viewed as rows of 24 floats from a table
+            ri = self._block_rows().take(np.flatnonzero(dirty), axis=0)
+            n = len(ri)
             f = F.reshape(-1, 24).take(ri, axis=0, out=_scratch("sf", (n, 8, 24)), mode="clip")
             if self.noise_ab is not None:
                 o2 = h2 % self.z_len
