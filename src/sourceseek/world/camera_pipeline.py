@@ -1055,8 +1055,8 @@ class DegradedRenderer:
         # the (th, tw) windows of the accumulators: sample k of every frame added in one fancy-indexed step
         # (one window per frame: no element twice in a step), k = 0, 1, ... in turn (the order render() adds)
         st = acc.strides
-        win = np.lib.stride_tricks.as_strided(acc, (n, Ha - th + 1, Wa - tw + 1, 4, th, tw),
-                                              (st[0], st[2], st[3], st[1], st[2], st[3]), writeable=True)
+        win = _strided(acc, (n, Ha - th + 1, Wa - tw + 1, 4, th, tw),
+                       (st[0], st[2], st[3], st[1], st[2], st[3]), writeable=True)
         cs = self._cut_stack.reshape(-1, 4, th, tw)
         for k in range(Kx):
             sk = starts + k if k == 0 or Kx == int(Kk.min()) else (starts + k)[Kk > k]
@@ -1569,13 +1569,24 @@ def _paint_jobs(painted: list, jobs: dict) -> None:
             rects[t] = r
 
 
+def _strided(a: np.ndarray, shape: tuple, strides: tuple, writeable: bool) -> np.ndarray:
+    """``np.lib.stride_tricks.as_strided(a, shape, strides, writeable=...)`` (a view of ``a``'s memory from its
+    first element); for a C-contiguous ``a`` built directly as an ndarray on its buffer (~0.4 us against ~3 us)."""
+    if not a.flags.c_contiguous:
+        return np.lib.stride_tricks.as_strided(a, shape, strides, writeable=writeable)
+    v = np.ndarray(shape, a.dtype, a, 0, strides)
+    if not writeable or not a.flags.writeable:
+        v.flags.writeable = False
+    return v
+
+
 def _box_windows(a: np.ndarray, hw: tuple) -> np.ndarray:
     """The (h, w) windows of ``a`` (n, Hp, Wp, 3) as a writeable view (n, Hp - h + 1, Wp - w + 1, h, w, 3):
     element [m, i, j] is ``a[m, i:i + h, j:j + w]``."""
     h, w = hw
     n, Hp, Wp, c = a.shape
     st = a.strides
-    return np.lib.stride_tricks.as_strided(a, (n, Hp - h + 1, Wp - w + 1, h, w, c),
+    return _strided(a, (n, Hp - h + 1, Wp - w + 1, h, w, c),
                                            (st[0], st[1], st[2], st[1], st[2], st[3]), writeable=a.flags.writeable)
 
 
@@ -1586,7 +1597,7 @@ def _flat_windows(a: np.ndarray, h: int, w: int) -> np.ndarray:
     c, Hs, Ws = a.shape
     st = a.strides
     L = (Hs - h) * Ws + Ws - w + 1
-    return np.lib.stride_tricks.as_strided(a, (L, c, h, w), (st[2], st[0], st[1], st[2]), writeable=False)
+    return _strided(a, (L, c, h, w), (st[2], st[0], st[1], st[2]), writeable=False)
 
 
 def _size_classes(hs: np.ndarray, ws: np.ndarray) -> list:
