@@ -84,11 +84,13 @@ def test_a_bad_schedule_in_a_spec_names_the_axis_value_and_the_segment():
 
 
 def test_scheduled_rows_have_per_segment_columns_and_the_report_a_segment_table(tmp_path):
-    spec = build_spec({"sweep": {"name": "sched", "t_final": 3.0}, "options": {"detector": "yolo", "camera_rate_hz": 25},
-                       "axes": {"start": {"values": [[25.0, 5.0]]}, "degrade": {"values": [SCHEDULE, "mild"]}}})
+    spec = build_spec({"sweep": {"name": "sched", "t_final": 3.0}, "options": {"camera_rate_hz": 25},
+                       "axes": {"start": {"values": [[25.0, 5.0]]}, "degrade": {"values": [SCHEDULE, "mild"]},
+                                "detector": {"values": ["yolo", "rtdetr"]}}})
     runs = plan_runs(spec)
     rows = execute_runs([r.to_dict() for r in runs])
-    sched_row, plain_row = rows
+    sched_row, _, plain_row, _ = rows
+    assert (sched_row["axis.detector"], sched_row["axis.degrade"]) == ("yolo", SCHEDULE)
     assert sched_row["status"] == plain_row["status"] == "ok"
     assert not any(k.startswith("segment") for k in plain_row) and "camera_schedule" not in plain_row
     assert "segments" not in sched_row                              # flat columns instead of a JSON list
@@ -109,7 +111,9 @@ def test_scheduled_rows_have_per_segment_columns_and_the_report_a_segment_table(
     text = md.read_text()
     assert "## Per camera segment" in text and "harsh" in text
     summary = json.loads((tmp_path / "report" / "summary.json").read_text())
-    segs = summary["by_camera_segment"]
+    assert "| detector | schedule |" in text                         # the detectors' segments kept apart
+    segs = [d for d in summary["by_camera_segment"] if d["group"] == {"axis.detector": "yolo"}]
+    assert len(summary["by_camera_segment"]) == 6
     assert [(d["segment"], d["text"], d["frames"], d["ended_here"]) for d in segs] == [
         (0, "clean", 25, 0), (1, "harsh", 25, 0), (2, "clean", 26, 1)]
     assert segs[1]["perception_rmse_px"] == pytest.approx(sched_row["segment.1.perception_rmse_px"])
@@ -133,3 +137,16 @@ def test_segment_columns_and_pooled_segment_stats():
     # pooled over the frames with an estimate: 2 frames at 2.0 px and 3 at 1.0 px
     assert st[1]["perception_rmse_px"] == pytest.approx(np.sqrt((2 * 4.0 + 3 * 1.0) / 5))
     assert st[1]["gated_share"] == pytest.approx(2 / 6) and st[0]["perception_rmse_px"] == pytest.approx(0.1)
+
+
+def test_segment_stats_keep_the_other_axes_apart():
+    # a detector axis beside the schedule: the two detectors' segment frames are not pooled
+    segs = [{"segment": 0, "start_s": 0.0, "end_s": None, "text": "clean", "time_in_segment_s": 1.0, "frames": 4,
+             "frames_without_estimate": 0, "gated_frames": 0, "perception_rmse_px": 0.1}]
+    a = {"status": "ok", "camera_schedule": "S", "axis.detector": "yolo", **segment_columns(segs, 1.0)}
+    b = {**a, "axis.detector": "rtdetr", "segment.0.perception_rmse_px": 0.3}
+    pooled = segment_stats([a, b])
+    assert len(pooled) == 1 and pooled[0]["frames"] == 8
+    apart = segment_stats([a, b], ["axis.detector"])
+    assert [(d["group"]["axis.detector"], d["frames"], round(d["perception_rmse_px"], 6)) for d in apart] == [
+        ("rtdetr", 4, 0.3), ("yolo", 4, 0.1)]

@@ -284,7 +284,7 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
                                                                                          key=lambda kv: not kv[0])])
         summary["by_guarantee"] = {("met" if v else "not_met"): group_stats(rs) for v, rs in by_g.items()}
     if any(r.get("segment_at_end") is not None for r in rows):
-        _segment_section(rep, rows, summary)
+        _segment_section(rep, rows, summary, keys)
     if len(keys) >= 2:
         rep.heading("Per group (all combinations)")
         g_rows = []
@@ -315,19 +315,22 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
     return md, page
 
 
-def segment_stats(rows: Sequence[dict]) -> list[dict[str, Any]]:
-    """Per (camera schedule, segment) over the runs of a sweep under camera-condition schedules (the rows'
-    ``segment.I.*`` columns, :func:`~sourceseek.experiments.sweep_rows.segment_columns`): the runs that spent
-    time in it, its frames, those without an estimate, the share gated, the perception RMSE pooled over its frames with an estimate, and
-    the outcomes of the runs that ended in it."""
+def segment_stats(rows: Sequence[dict], by: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Per (values of the ``by`` columns, camera schedule, segment) over the runs of a sweep under camera-condition
+    schedules (the rows' ``segment.I.*`` columns, :func:`~sourceseek.experiments.sweep_rows.segment_columns`): the
+    runs that spent time in it, its frames, those without an estimate, the share gated, the perception RMSE pooled
+    over its frames with an estimate, and the outcomes of the runs that ended in it. ``by``: e.g. the sweep's other
+    categorical axes (``axis.detector``), so that runs of different detectors are not pooled."""
     out: dict[tuple, dict[str, Any]] = {}
     for r in rows:
         sched = r.get("camera_schedule")
         if r.get("status") != "ok" or sched is None:
             continue
+        group = tuple(json.dumps(r.get(k), default=str) for k in by)
         i = 0
         while f"segment.{i}.frames" in r and r[f"segment.{i}.frames"] is not None:
-            d = out.setdefault((sched, i), {"camera_schedule": sched, "schedule": _schedule_label(r),
+            d = out.setdefault((group, sched, i), {"group": {k: r.get(k) for k in by},
+                                                   "camera_schedule": sched, "schedule": _schedule_label(r),
                                             "segment": i, "start_s": r[f"segment.{i}.start_s"],
                                             "text": r[f"segment.{i}.text"], "runs_in_segment": 0, "frames": 0,
                                             "frames_without_estimate": 0, "gated_frames": 0, "_sq": 0.0, "_n": 0, "ended_here": 0,
@@ -348,7 +351,7 @@ def segment_stats(rows: Sequence[dict]) -> list[dict[str, Any]]:
                 d["collided_here"] += int(bool(r.get("collided")))
             i += 1
     stats = []
-    for key in sorted(out, key=lambda k: (k[0], k[1])):
+    for key in sorted(out):
         d = out[key]
         sq, n = d.pop("_sq"), d.pop("_n")
         d["gated_share"] = d["gated_frames"] / d["frames"] if d["frames"] else None
@@ -370,19 +373,27 @@ def _schedule_label(row: dict) -> str:
     return ";".join(parts)
 
 
-def _segment_section(rep: Report, rows: Sequence[dict], summary: dict[str, Any]) -> None:
-    stats = segment_stats(rows)
+def _segment_section(rep: Report, rows: Sequence[dict], summary: dict[str, Any], keys: Sequence[str]) -> None:
+    by = [k for k in keys if k not in ("axis.degrade", "axis.degrade.schedule")]  # the schedule is a key already
+    stats = segment_stats(rows, by)
     rep.heading("Per camera segment")
-    rep.paragraph("Runs under a camera-condition schedule: per segment of each schedule, the runs that spent time in "
-                  "it, its frames over all runs, those that gave no estimate, the share the loop's gate rejected, the perception RMSE pooled over "
-                  "its frames with an estimate, and the runs that ended in it (reached the source, collided, or ran "
-                  "out of time while that segment was active).")
-    rep.table(["schedule", "segment", "from (s)", "camera", "runs in it", "frames", "no estimate", "gated", "RMSE (px)",
-               "ended in it", "reached", "collided (≤)"],
-              [[d["schedule"] if j == 0 or stats[j - 1]["camera_schedule"] != d["camera_schedule"] else "",
+    rep.paragraph("Runs under a camera-condition schedule: per segment of each schedule"
+                  + (f" and each {', '.join(_short(k) for k in by)}" if by else "")
+                  + ", the runs that spent time in it, its frames over those runs, those that gave no estimate, the "
+                  "share the loop's gate rejected, the perception RMSE pooled over its frames with an estimate, and the "
+                  "runs that ended in it (reached the source, collided, or ran out of time while that segment was "
+                  "active).")
+
+    def first(j, d):  # a group's and a schedule's name on its first row only
+        return j == 0 or (stats[j - 1]["group"], stats[j - 1]["camera_schedule"]) != (d["group"], d["camera_schedule"])
+
+    rep.table([*[_short(k) for k in by], "schedule", "segment", "from (s)", "camera", "runs in it", "frames",
+               "no estimate", "gated", "RMSE (px)", "ended in it", "reached", "collided (≤)"],
+              [[*[str(d["group"][k]) if first(j, d) else "" for k in by], d["schedule"] if first(j, d) else "",
                 str(d["segment"]), _num(d["start_s"]), d["text"], str(d["runs_in_segment"]), str(d["frames"]),
-                str(d["frames_without_estimate"]), _pct(d["gated_share"]), _num(d["perception_rmse_px"], 3), str(d["ended_here"]),
-                str(d["reached_here"]), f"{d['collided_here']} (≤ {_pct(d['collision_upper95_one_sided'])})"]
+                str(d["frames_without_estimate"]), _pct(d["gated_share"]), _num(d["perception_rmse_px"], 3),
+                str(d["ended_here"]), str(d["reached_here"]),
+                f"{d['collided_here']} (≤ {_pct(d['collision_upper95_one_sided'])})"]
                for j, d in enumerate(stats)])
     summary["by_camera_segment"] = stats
 
