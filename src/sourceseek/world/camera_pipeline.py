@@ -35,6 +35,9 @@ few calls per chunk, on reused buffers (:func:`_scratch`). Session 6: a camera's
 together (:meth:`DegradedRenderer._paint_many`), the bubbles in up to four size classes, the per-frame bookkeeping
 vectorised (:func:`_piece_boxes`); still byte-identical (a one-grey-level bound would not be looser with JPEG
 on: a float change before the codec that flips an 8-bit value moves DCT coefficients, benchmarks/RESULTS.md).
+Session 7: the robot windows of several renderers composited together (:func:`_paint_windows`, for
+render_frames' one frame per camera), the dirty rows scattered as 24-byte elements (:func:`_put_rows24`), JPEG
+images up to 8,187 blocks wide, window views built on their base buffers (:func:`_strided`).
 
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
