@@ -44,7 +44,7 @@ def test_reproduce_writes_report_and_resumes(tmp_path):
     assert "Table 1" in md and "grassland" in md and "smooth baseline" in md
     assert "camera harsh" in md and "Regimes side by side" in md
     # under harsh: YOLOv10 with the loop's odometry and with the odometry error, the odometry-only baselines beside
-    assert "| YOLOv10, odometry 1.2x / 10 deg |" in md and "| odometry only (no camera), odometry 1.2x / 10 deg (no camera) |" in md
+    assert "| YOLOv10, odometry 1.2x / 10 deg |" in md and "| odometry only (no camera), odometry 1.2x / 10 deg |" in md
     assert "data:image/png;base64," in page.read_text()  # self-contained HTML
     # no temporary files anywhere: every write was atomic
     assert not [p for p in tmp_path.rglob(".*") if p.is_file()]

@@ -651,8 +651,9 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                     for det in config.detectors:  # the camera-less references: their one (clean-camera) run
                         name = f"{bg}__{det}{tag}{sfx}"
                         if det in NO_CAMERA and name in by_name:
-                            rows.append(_loop_row(f"{DETECTOR_LABELS.get(det, det)}{_odometry_label(odo)} "
-                                                  "(no camera)", _summary(out, name)))
+                            label = DETECTOR_LABELS.get(det, det)
+                            rows.append(_loop_row(label + _odometry_label(odo) + (
+                                "" if "no camera" in label else " (no camera)"), _summary(out, name)))
                 if not rows:
                     continue
                 rep.table(_LOOP_HEADER, rows, caption=f"{bg}, camera {preset}")
