@@ -149,3 +149,48 @@ def test_a_motion_blurred_camera_frame_is_taken_at_mid_exposure():
         np.testing.assert_array_equal(obs["image"], want)
         if delay:  # the streak is the one of the robot's velocity, not of the seeded default direction
             assert not np.array_equal(obs["image"], cam.render(p, 1))
+
+
+def _rot(scale, deg):
+    th = np.radians(deg)
+    return scale * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+
+
+def test_odometry_error_enters_the_envs_dead_reckoning_and_odometry_only_fails():
+    # no camera: the estimate is the start plus the dead-reckoned G u dt, so p_hat - p0 = G (p - p0) at every step
+    env = SourceSeekEnv(position_source="odometry", odometry_scale=1.2, odometry_heading_error_deg=10.0)
+    obs, _ = env.reset(seed=0)
+    p0 = obs["position"].copy()
+    policy = HybridESPolicy(env.scenario, dt=env.dt).reset(obs)
+    G = _rot(1.2, 10.0)
+    worst = 0.0
+    for _ in range(20_000):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        worst = max(worst, float(np.max(np.abs((obs["position"] - p0) - G @ (info["true_position_px"] - p0)))))
+        if terminated or truncated:
+            break
+    assert worst < 1e-6
+    assert not info["reached"] and info["frames_without_estimate"] == info["frames"] > 0
+    # the same policy with perfect odometry: odometry only is the exact position, and reaches
+    env2 = SourceSeekEnv(position_source="odometry")
+    obs, _ = env2.reset(seed=0)
+    policy = HybridESPolicy(env2.scenario, dt=env2.dt).reset(obs)
+    _, info2, terminated, _ = run_policy(env2, policy, obs)
+    assert terminated and info2["reached"]
+
+
+def test_a_camera_fixes_the_odometry_drift():
+    # noisy positions at 50 Hz under the same odometry error: each frame resets the estimate, so it stays within a
+    # frame's drift of the truth and the policy reaches
+    env = SourceSeekEnv(position_source="noisy", noise_px=0.0, odometry_scale=1.2, odometry_heading_error_deg=10.0)
+    obs, _ = env.reset(seed=0)
+    policy = HybridESPolicy(env.scenario, dt=env.dt).reset(obs)
+    _, info, terminated, _ = run_policy(env, policy, obs)
+    assert terminated and info["reached"] and not info["collided"]
+
+
+def test_bad_odometry_names_the_field():
+    with pytest.raises(ScenarioError, match="odometry_scale"):
+        SourceSeekEnv(odometry_scale=0.0)
+    with pytest.raises(ScenarioError, match="odometry_heading_error_deg"):
+        SourceSeekEnv(odometry_heading_error_deg="10")

@@ -24,11 +24,15 @@ of the wrong shape or with NaN/inf is an error that names the field and the fix.
 
 The position estimate comes from ``position_source``: "exact" (the true position), "noisy" (the
 true position + Gaussian noise of ``noise_px``), or a perception pipeline "yolo", "rtdetr",
-"hybrid", "cascade" (the shipped ONNX models on the rendered frame). Estimates (and images) are refreshed at
+"hybrid", "cascade" (the shipped ONNX models on the rendered frame), or "odometry" (no camera: the known start
+and dead reckoning alone, the baseline that shows what perception adds). Estimates (and images) are refreshed at
 camera frames, ``camera_rate_hz`` (0 = every step); between frames the estimate is dead-reckoned
-from the actions taken (last estimate + sum of u * dt), and a frame without a detection keeps the
+from the actions taken (last estimate + sum of G u * dt, G = ``odometry_scale`` * Rot(``odometry_heading_error_deg``),
+G = I by default), and a frame without a detection keeps the
 dead-reckoned estimate (counted in ``info``: ``frames_without_estimate``, of which ``frames_out_of_view``
-when the dither carried the robot over the map edge), as in :mod:`sourceseek.closedloop.camera`.
+when the dither carried the robot over the map edge), as in :mod:`sourceseek.closedloop.camera`. With perfect
+odometry the dead-reckoned estimate *is* the position, so lost estimates cost nothing; give an odometry error to
+make a degradation event matter.
 
 **Reward.** The progress in J: r_k = J(p_{k+1}) - J(p_k) (true positions), minus
 ``collision_penalty`` (default 1.0) on the step that enters an obstacle disc. An episode's return is
@@ -79,7 +83,7 @@ from ..world.scenario import Scenario, ScenarioError, paper_scenario
 __all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES"]
 
 OBSERVATIONS = ("position", "image", "both")
-POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade")
+POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade", "odometry")
 _BOUNDARY_TOL_S = 1e-9  # a schedule boundary this close after a step's t = k * dt is reached at that step
 
 
@@ -92,7 +96,10 @@ class SourceSeekEnv(gym.Env):
     uniform on the map at least 10 px outside every covering and the source region), background
     (default: the scenario's), image_scale (render pixels per map pixel, 2), models_dir, render_mode,
     degrade (camera-model or schedule text on top of the scenario's ``[degrade]``, e.g.
-    ``"clean;8s=harsh;16s=clean"``; see the module docstring).
+    ``"clean;8s=harsh;16s=clean"``; see the module docstring), odometry_scale (1.0) and
+    odometry_heading_error_deg (0.0): the dead reckoning between estimates integrates
+    odometry_scale * Rot(heading error) * u, as the closed loop's (:class:`sourceseek.control.LoopConfig`;
+    1 and 0 = perfect odometry, the default: then a lost estimate costs nothing, see the module docstring).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -102,7 +109,7 @@ class SourceSeekEnv(gym.Env):
                  u_max_px_s: float = 1000.0, control_dt: float | None = None, t_final: float | None = None,
                  collision_penalty: float = 1.0, start: str = "scenario", background: str | None = None,
                  image_scale: int = 2, models_dir=None, render_mode: str | None = "rgb_array",
-                 degrade: str | None = None):
+                 degrade: str | None = None, odometry_scale: float = 1.0, odometry_heading_error_deg: float = 0.0):
         self.scenario = paper_scenario() if scenario is None else scenario
         if not isinstance(self.scenario, Scenario):
             raise ScenarioError("scenario", f"expected a Scenario, got {type(scenario).__name__}",
@@ -134,6 +141,14 @@ class SourceSeekEnv(gym.Env):
                 raise ScenarioError(name, f"must be a finite number > 0, got {v!r}", "pass a positive number")
         if int(image_scale) != image_scale or image_scale < 1:
             raise ScenarioError("image_scale", f"must be a positive integer, got {image_scale!r}", "use 1, 2, ...")
+        from ..loopconfig import LoopConfig
+
+        odo = LoopConfig.from_preset("robust", odometry_scale=odometry_scale,  # its checks name the field
+                                     odometry_heading_error_deg=odometry_heading_error_deg)
+        self.odometry_scale, self.odometry_heading_error_deg = odo.odometry_scale, odo.odometry_heading_error_deg
+        th = math.radians(self.odometry_heading_error_deg)
+        self._G = self.odometry_scale * np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+        self._exact_odometry = self.odometry_scale == 1.0 and self.odometry_heading_error_deg == 0.0
         self.observation_mode = observation
         self.position_source = position_source
         self.camera_rate_hz = float(camera_rate_hz)
@@ -201,6 +216,10 @@ class SourceSeekEnv(gym.Env):
         except ConfigError as exc:
             raise ScenarioError(f"options.{exc.field}", exc.problem, exc.fix) from None
 
+    def _odometry(self, u: np.ndarray) -> np.ndarray:
+        """What dead reckoning makes of the commanded velocity u (px/s): G u, G = scale * Rot(heading error)."""
+        return u if self._exact_odometry else self._G @ u
+
     def _J(self, p) -> float:
         return float(self._field.values(p[0] / PX_PER_UNIT, p[1] / PX_PER_UNIT))
 
@@ -256,12 +275,14 @@ class SourceSeekEnv(gym.Env):
             self._phat = self._p.copy()
         elif self.position_source == "noisy":
             self._phat = self._p + self._rng_noise.normal(0.0, self.noise_px, 2)
+        elif self.position_source == "odometry":  # no camera: the frame gives nothing, dead reckoning goes on
+            self._counters["frames_without_estimate"] += 1
         else:
             est = None
             if self.scenario.map.contains(label):
                 est = self._detector.estimate(self._image).position_px
                 if est is not None and d > 0.0:
-                    est = np.asarray(est, dtype=float) + self._u * d
+                    est = np.asarray(est, dtype=float) + self._odometry(self._u) * d
             else:  # the dither carried the robot over the map edge: no image of it
                 self._counters["frames_out_of_view"] += 1
             if est is None:
@@ -342,7 +363,7 @@ class SourceSeekEnv(gym.Env):
         h = min(self.dt, self.t_final - self._t)
         self._p = self._p + u * h
         self._u = u
-        self._phat = self._phat + u * h  # dead reckoning: the robot knows the velocity it commanded
+        self._phat = self._phat + self._odometry(u) * h  # dead reckoning: the velocity it commanded, through G
         self._k += 1
         self._t = self._k * self.dt if h == self.dt else self.t_final
         collided = bool(sc.clearance_px(self._p)[0] <= 0.0)
