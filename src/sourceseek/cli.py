@@ -666,7 +666,10 @@ def run_cmd(
     keys = ("reached", "collided", "time_to_source_s", "settle_time_s", "settled_radius_px", "min_clearance_px",
             "jumps", "frames", "frames_without_estimate", "gated_frames", "frames_per_model", "perception_rmse_px",
             "perception_rmse_accepted_px", "mean_ms_per_frame", "wall_time_s", "loop")
-    Console().print_json(json.dumps({k: s.get(k) for k in keys}))
+    console = Console()
+    console.print_json(json.dumps({k: s.get(k) for k in keys}))
+    for w in s.get("warnings") or ():
+        console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
     _say_written(out, paths)
 
 

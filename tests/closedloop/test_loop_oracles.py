@@ -211,3 +211,17 @@ def test_odometry_only_under_the_paper_loop_holds_the_start():
     r = run_closed_loop(SCENE, options=LoopOptions(detector="odometry", loop="paper"), t_final=3.0)
     H = r.sim.p_hat_px
     assert np.all(H == H[0]) and not r.summary()["reached"]
+
+
+def test_a_camera_run_carried_by_perfect_dead_reckoning_is_flagged():
+    from sourceseek.closedloop.camera import dead_reckoning_warning
+
+    w = dead_reckoning_warning(LoopOptions(detector="hybrid"), 906, 637)  # session 6's harsh grassland run
+    assert w and "70%" in w and "--detector odometry" in w and "--odometry-scale" in w
+    assert dead_reckoning_warning(LoopOptions(detector="hybrid"), 906, 400) is None        # most frames seen
+    assert dead_reckoning_warning(LoopOptions(detector="yolo", odometry_scale=1.2), 906, 900) is None
+    assert dead_reckoning_warning(LoopOptions(detector="yolo", odometry_heading_error_deg=5.0), 906, 900) is None
+    assert dead_reckoning_warning(LoopOptions(detector="yolo", loop="paper"), 906, 900) is None  # ZOH: no DR
+    for no_camera in ("exact", "noisy", "odometry"):
+        assert dead_reckoning_warning(LoopOptions(detector=no_camera), 906, 906) is None
+    assert dead_reckoning_warning(LoopOptions(detector="yolo"), 0, 0) is None

@@ -38,7 +38,8 @@ from ..limits import check_threads
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
 
-__all__ = ["DETECTORS", "LoopOptions", "ClosedLoopResult", "make_measurement", "run_closed_loop", "LOOP_OVERRIDES"]
+__all__ = ["DETECTORS", "LoopOptions", "ClosedLoopResult", "make_measurement", "run_closed_loop", "LOOP_OVERRIDES",
+           "DEAD_RECKONING_WARN_SHARE", "dead_reckoning_warning"]
 
 DETECTORS = config.POSITION_SOURCES
 """Position sources of the loop (:data:`sourceseek.config.POSITION_SOURCES`)."""
@@ -374,10 +375,34 @@ class ClosedLoopResult:
         if table is not None:  # only under a camera-condition schedule (plain runs' summaries are unchanged)
             s["camera_schedule"] = self.camera_schedule.to_text()
             s["segments"] = table
+        w = dead_reckoning_warning(self.options, s["frames"], s["frames_without_estimate"])
+        if w:
+            s["warnings"] = list(s.get("warnings") or []) + [w]
         s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(fr.timings_ms["total"]) / 1e3)
         s["wall_time_s"] = self.wall_s
         s["loop_frames_per_s"] = (s["frames"] / self.sim.wall_s) if self.sim.wall_s > 0 and s["frames"] else None
         return s
+
+
+DEAD_RECKONING_WARN_SHARE = 0.5
+"""A camera run whose frames give no estimate more often than this, dead-reckoned with perfect odometry, gets a
+warning in its summary: its outcome may be dead reckoning's, not the perception's."""
+
+
+def dead_reckoning_warning(options: LoopOptions, frames: int, without_estimate: int) -> str | None:
+    """The warning of :data:`DEAD_RECKONING_WARN_SHARE` (None when it does not apply): a camera source, dead
+    reckoning with perfect odometry, and more than that share of the frames without an estimate."""
+    c = options.loop_config
+    if options.detector in ("exact", "noisy", "odometry") or c.between_frames != "dead_reckoning" or not frames:
+        return None
+    if c.odometry_scale != 1.0 or c.odometry_heading_error_deg != 0.0:
+        return None
+    share = without_estimate / frames
+    if share <= DEAD_RECKONING_WARN_SHARE:
+        return None
+    return (f"{share:.0%} of the frames gave no estimate, and dead reckoning uses perfect odometry, which alone "
+            f"reaches like the exact position: this outcome may not depend on the perception. Compare with "
+            f"--detector odometry, or give an odometry error (--odometry-scale 1.2 --odometry-heading-error-deg 10)")
 
 
 def run_closed_loop(
