@@ -321,8 +321,9 @@ def routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarra
     mean ms (the hybrid's mean ECA time + the picked model's measured time per frame) stays at or below
     ``budget_of_rtdetr`` x RT-DETR's mean ms. Returns the budget (ms), the share routed, RMSE (px, over
     estimates), miss rate and the estimated ms; ``frame_oracle_*``: the same routing with no budget (every
-    frame it helps). The truth picks, so no deployable selector does better at the budget with this greedy
-    order's frames; it is a reference, like the label-selected row."""
+    frame it helps). The truth picks the frames, so this is a reference, like the label-selected row, not a
+    deployable selector. Greedy by benefit is not the exact optimum of this budgeted choice (a knapsack), but with
+    RT-DETR's extra time nearly the same on every frame it is close to it."""
     ey = position_errors_px(runs["yolo"]["pos"], truth)
     er = position_errors_px(runs["rtdetr"]["pos"], truth)
     ms_y = np.asarray(runs["yolo"]["ms_total"], float)
