@@ -37,6 +37,7 @@ __all__ = [
     "POSITION_SOURCES",
     "POSITION_SOURCE_LABELS",
     "COMPARED_SOURCES",
+    "CAMERA_FREE_SOURCES",
     "BETWEEN_FRAMES_MODES",
     "CAMERA_RATE_HZ",
     "BETWEEN_FRAMES",
@@ -68,6 +69,9 @@ extension, ``perception.CascadeEstimator``), the oracle selector (the better det
 selector), the exact position (no camera), a noisy oracle with dropouts and outliers (no camera), or odometry
 only (no camera: the known start, then the loop's dead reckoning alone, with its odometry error; the baseline
 that shows whether perception carries a run)."""
+
+CAMERA_FREE_SOURCES: tuple[str, ...] = ("exact", "noisy", "odometry")
+"""The position sources without a camera: occlusion and camera degradations change nothing for them."""
 
 COMPARED_SOURCES: tuple[str, ...] = tuple(d for d in POSITION_SOURCES if d != "noisy")
 """The position sources ``reproduce`` compares in the closed loop by default: every one but the noisy oracle."""

@@ -143,6 +143,18 @@ class LoopConfig:
             return {}
         return {n: getattr(self, n) for n in self.option_names() if getattr(self, n) != getattr(base, n)}
 
+    def odometry_gain(self) -> tuple[float, float]:
+        """Dead reckoning's G = odometry_scale * Rot(odometry_heading_error_deg) as (G[0, 0], G[1, 0]) = (cos part,
+        sin part): G = [[c, -s], [s, c]]."""
+        th = math.radians(self.odometry_heading_error_deg)
+        return self.odometry_scale * math.cos(th), self.odometry_scale * math.sin(th)
+
+    @property
+    def perfect_odometry(self) -> bool:
+        """G = I: dead reckoning integrates the commanded velocity exactly."""
+        c, s = self.odometry_gain()
+        return c == 1.0 and s == 0.0
+
     def fixed_latency_s(self) -> float | None:
         """The fixed latency in s, or None when it is the measured one."""
         return None if self.latency_ms == "measured" else float(self.latency_ms) / 1e3

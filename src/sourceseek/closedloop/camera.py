@@ -393,9 +393,8 @@ def dead_reckoning_warning(options: LoopOptions, frames: int, without_estimate: 
     """The warning of :data:`DEAD_RECKONING_WARN_SHARE` (None when it does not apply): a camera source, dead
     reckoning with perfect odometry, and more than that share of the frames without an estimate."""
     c = options.loop_config
-    if options.detector in ("exact", "noisy", "odometry") or c.between_frames != "dead_reckoning" or not frames:
-        return None
-    if c.odometry_scale != 1.0 or c.odometry_heading_error_deg != 0.0:
+    if (options.detector in config.CAMERA_FREE_SOURCES or c.between_frames != "dead_reckoning" or not frames
+            or not c.perfect_odometry):
         return None
     share = without_estimate / frames
     if share <= DEAD_RECKONING_WARN_SHARE:

@@ -167,9 +167,7 @@ def odometry_gain(meas: Measurement) -> tuple[float, float, bool]:
     """Dead reckoning's odometry model: the estimate integrates G u with G = scale * Rot(heading
     error) (the measurement's :class:`~sourceseek.control.LoopConfig`); returns (cos part, sin part,
     exact) where exact means G = I (the default)."""
-    og = meas.loop.odometry_scale
-    oth = math.radians(meas.loop.odometry_heading_error_deg)
-    gc, gs = og * math.cos(oth), og * math.sin(oth)
+    gc, gs = meas.loop.odometry_gain()
     return gc, gs, (gc == 1.0 and gs == 0.0)
 
 

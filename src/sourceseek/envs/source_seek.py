@@ -146,9 +146,9 @@ class SourceSeekEnv(gym.Env):
         odo = LoopConfig.from_preset("robust", odometry_scale=odometry_scale,  # its checks name the field
                                      odometry_heading_error_deg=odometry_heading_error_deg)
         self.odometry_scale, self.odometry_heading_error_deg = odo.odometry_scale, odo.odometry_heading_error_deg
-        th = math.radians(self.odometry_heading_error_deg)
-        self._G = self.odometry_scale * np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
-        self._exact_odometry = self.odometry_scale == 1.0 and self.odometry_heading_error_deg == 0.0
+        gc, gs = odo.odometry_gain()
+        self._G = np.array([[gc, -gs], [gs, gc]])
+        self._exact_odometry = odo.perfect_odometry
         self.observation_mode = observation
         self.position_source = position_source
         self.camera_rate_hz = float(camera_rate_hz)

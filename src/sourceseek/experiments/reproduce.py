@@ -51,7 +51,7 @@ __all__ = ["LoopJob", "EvalJob", "ReproduceConfig", "plan_jobs", "plan_reproduct
 
 PAPER_BACKGROUNDS = _config.PAPER_BACKGROUNDS
 LOOP_DETECTORS = _config.COMPARED_SOURCES  # the paper's comparison: no noisy oracle
-NO_CAMERA = ("exact", "odometry")  # position sources without a camera: occlusion and degradations change nothing
+NO_CAMERA = tuple(d for d in _config.CAMERA_FREE_SOURCES if d in LOOP_DETECTORS)  # compared, without a camera
 DETECTOR_LABELS = _config.POSITION_SOURCE_LABELS
 
 
