@@ -584,9 +584,15 @@ def _rate(value: Optional[str]) -> Optional[float]:
     return None if value is None else _cfg.check_rate_hz(_cli_number(value), "loop.camera_rate_hz")
 
 
+def _loop_option(name: str):
+    """The command-line option of LoopConfig setting ``name``: ``--name-with-dashes``, no default (the preset
+    decides), the dataclass's help."""
+    return typer.Option(None, "--" + name.replace("_", "-"), help=_loop_help(name))
+
+
 def _loop_overrides(**raw) -> dict:
     """The loop options given on the command line (numbers converted), for LoopConfig.from_preset."""
-    return {k: (v if k in ("between_frames", "gate_reset_frames") else _cli_number(v))
+    return {k: (v if k in ("between_frames", "gate_reset_frames", "second_opinion", "gate_reset") else _cli_number(v))
             for k, v in raw.items() if v is not None}
 
 
@@ -609,6 +615,11 @@ def run_cmd(
     odometry_heading_error_deg: Optional[str] = typer.Option(None, "--odometry-heading-error-deg",
                                                              help=_loop_help("odometry_heading_error_deg")),
     latency_ms: Optional[str] = typer.Option(None, "--latency-ms", help=_loop_help("latency_ms")),
+    second_opinion: Optional[str] = _loop_option("second_opinion"),
+    gate_reset: Optional[str] = _loop_option("gate_reset"),
+    gate_reset_tol_px: Optional[str] = _loop_option("gate_reset_tol_px"),
+    gate_reset_scale_bound: Optional[str] = _loop_option("gate_reset_scale_bound"),
+    gate_reset_heading_bound_deg: Optional[str] = _loop_option("gate_reset_heading_bound_deg"),
     stop: str = typer.Option("reach", "--stop", help="reach: stop at the first entry into the source disc; never: "
                              "run to t_final and report when the dither-averaged position settles"),
     t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon, s (default: the scenario's sim.t_final)"),
@@ -645,7 +656,10 @@ def run_cmd(
                                                            gate_reset_frames=gate_reset_frames,
                                                            odometry_scale=odometry_scale,
                                                            odometry_heading_error_deg=odometry_heading_error_deg,
-                                                           latency_ms=latency_ms),
+                                                           latency_ms=latency_ms, second_opinion=second_opinion,
+                                                           gate_reset=gate_reset, gate_reset_tol_px=gate_reset_tol_px,
+                                                           gate_reset_scale_bound=gate_reset_scale_bound,
+                                                           gate_reset_heading_bound_deg=gate_reset_heading_bound_deg),
                                          background=background, occlusion=occlusion,
                                          seed=seed, threads=threads, eca_interval=eca_interval,
                                          models_dir=None if models_dir is None else str(models_dir))
@@ -706,6 +720,11 @@ def reproduce_cmd(
     odometry_heading_error_deg: Optional[str] = typer.Option(None, "--odometry-heading-error-deg",
                                                              help=_loop_help("odometry_heading_error_deg")),
     latency_ms: Optional[str] = typer.Option(None, "--latency-ms", help=_loop_help("latency_ms")),
+    second_opinion: Optional[str] = _loop_option("second_opinion"),
+    gate_reset: Optional[str] = _loop_option("gate_reset"),
+    gate_reset_tol_px: Optional[str] = _loop_option("gate_reset_tol_px"),
+    gate_reset_scale_bound: Optional[str] = _loop_option("gate_reset_scale_bound"),
+    gate_reset_heading_bound_deg: Optional[str] = _loop_option("gate_reset_heading_bound_deg"),
     priorities: str = typer.Option("flow,jump", "--priorities", help="priorities to compare on the starts behind "
                                    "the obstacle (comma-separated: flow, jump)"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
@@ -760,7 +779,9 @@ def reproduce_cmd(
             extra["detectors"] = tuple(_split_names(detectors))
         over = _loop_overrides(between_frames=between_frames, gate_px=gate_px, gate_reset_frames=gate_reset_frames,
                                odometry_scale=odometry_scale, odometry_heading_error_deg=odometry_heading_error_deg,
-                               latency_ms=latency_ms)
+                               latency_ms=latency_ms, second_opinion=second_opinion, gate_reset=gate_reset,
+                               gate_reset_tol_px=gate_reset_tol_px, gate_reset_scale_bound=gate_reset_scale_bound,
+                               gate_reset_heading_bound_deg=gate_reset_heading_bound_deg)
         extra["degraded_odometry"] = _odometry_pairs(degraded_odometry)
         cfg = ReproduceConfig(camera_rate_hz=_rate(camera_rate), t_final=t_final, eval_frames=eval_frames,
                               workers=workers, seed=seed, animations=animations, degrade=degrade,

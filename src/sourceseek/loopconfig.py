@@ -16,7 +16,8 @@ from typing import Any, Literal, Union
 from . import config
 from .errors import ConfigError
 
-__all__ = ["LoopConfig", "LoopConfigError", "LOOP_PRESETS", "LOOP_PRESET_NAMES"]
+__all__ = ["LoopConfig", "LoopConfigError", "LOOP_PRESETS", "LOOP_PRESET_NAMES", "SECOND_OPINION_MODES",
+           "GATE_RESET_MODES", "drop_inactive_additions"]
 
 LoopConfigError = ConfigError
 """Errors of the loop settings are :class:`sourceseek.errors.ConfigError` (field ``loop.<setting>``)."""
@@ -36,6 +37,13 @@ def _number(name: str, value: Any, fix: str) -> float:
 
 _OFF = ("off", "none", "false")
 
+SECOND_OPINION_MODES = ("off", "gate", "gate_or_miss")
+"""``LoopConfig.second_opinion``: when the loop asks RT-DETR about a frame the hybrid or the cascade chose
+YOLOv10 for (off; the chosen estimate outside the gate; that or no estimate)."""
+
+GATE_RESET_MODES = ("any", "motion")
+"""``LoopConfig.gate_reset``: what the gate accepts after ``gate_reset_frames`` rejections in a row."""
+
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -51,6 +59,13 @@ class LoopConfig:
     estimate is accepted anyway. odometry_scale, odometry_heading_error_deg: dead reckoning
     integrates odometry_scale * Rot(heading error) * u (1, 0 = perfect). latency_ms: delay from
     capture to use, ms (>= 0), or "measured" (each frame's measured perception time).
+    second_opinion: "off", "gate" or "gate_or_miss": with a position source that has both detectors
+    (hybrid, cascade), RT-DETR also runs on a frame whose chosen YOLOv10 estimate falls outside the gate
+    (rejected, or accepted only by the reset), or ("gate_or_miss") gives none, and its estimate is gated
+    instead (see :mod:`sourceseek.control.measurement`). gate_reset: "any" (the next estimate after the
+    rejections is accepted whatever its distance) or "motion" (only one whose displacement from an earlier
+    rejected estimate matches the dead-reckoned displacement over the same frames, within the odometry
+    error bound gate_reset_scale_bound / gate_reset_heading_bound_deg and gate_reset_tol_px).
     """
 
     preset: str = field(default="robust", metadata={
@@ -70,6 +85,20 @@ class LoopConfig:
         "help": "dead-reckoning odometry heading error, degrees (0 = perfect)"})
     latency_ms: Union[float, str] = field(default=0.0, metadata={
         "help": "delay from capture to use, ms, or 'measured' (each frame's measured perception time)"})
+    second_opinion: str = field(default="off", metadata={
+        "help": "hybrid / cascade: run RT-DETR on the same frame and gate its estimate instead when the chosen "
+                "model's estimate falls outside the gate (gate) or also when it gives none (gate_or_miss); "
+                "off = never"})
+    gate_reset: str = field(default="any", metadata={
+        "help": "after gate_reset_frames rejections in a row: any = accept the next estimate whatever its "
+                "distance; motion = accept it only when its displacement from an earlier rejected estimate "
+                "matches the dead-reckoned displacement (a stationary decoy does not move with the robot)"})
+    gate_reset_tol_px: float = field(default=2.0, metadata={
+        "help": "gate_reset motion: the estimates' error allowed in that comparison, px"})
+    gate_reset_scale_bound: float = field(default=1.5, metadata={
+        "help": "gate_reset motion: the odometry scale error it allows, the scale in [1/b, b]"})
+    gate_reset_heading_bound_deg: float = field(default=20.0, metadata={
+        "help": "gate_reset motion: the odometry heading error it allows, degrees"})
 
     def __post_init__(self):
         if self.preset not in (*LOOP_PRESET_NAMES, "custom"):
@@ -107,6 +136,33 @@ class LoopConfig:
                 raise ConfigError("loop.latency_ms", f"must be >= 0 ms, got {lat:g}",
                                       'give a delay in ms (0 = none, e.g. 14.33) or "measured"')
         object.__setattr__(self, "latency_ms", lat)
+        if self.second_opinion not in SECOND_OPINION_MODES:
+            raise ConfigError("loop.second_opinion", f"unknown mode {self.second_opinion!r}",
+                              f"use one of {', '.join(SECOND_OPINION_MODES)}")
+        if self.gate_reset not in GATE_RESET_MODES:
+            raise ConfigError("loop.gate_reset", f"unknown mode {self.gate_reset!r}",
+                              f"use one of {', '.join(GATE_RESET_MODES)}")
+        tol = _number("gate_reset_tol_px", self.gate_reset_tol_px, "give the estimates' error in px, e.g. 2")
+        if tol <= 0:
+            raise ConfigError("loop.gate_reset_tol_px", f"must be > 0 px, got {tol:g}",
+                              "give the estimates' error in px, e.g. 2")
+        object.__setattr__(self, "gate_reset_tol_px", tol)
+        b = _number("gate_reset_scale_bound", self.gate_reset_scale_bound,
+                    "give the largest odometry scale error as a factor >= 1, e.g. 1.5 (scale in [1/1.5, 1.5])")
+        if b < 1:
+            raise ConfigError("loop.gate_reset_scale_bound", f"must be >= 1, got {b:g}",
+                              "give the largest odometry scale error as a factor >= 1, e.g. 1.5 (scale in [1/1.5, 1.5])")
+        object.__setattr__(self, "gate_reset_scale_bound", b)
+        h = _number("gate_reset_heading_bound_deg", self.gate_reset_heading_bound_deg,
+                    "give the largest odometry heading error in degrees, 0 <= it < 90, e.g. 20")
+        if not 0 <= h < 90:
+            raise ConfigError("loop.gate_reset_heading_bound_deg", f"must be in [0, 90) degrees, got {h:g}",
+                              "give the largest odometry heading error in degrees, 0 <= it < 90, e.g. 20")
+        object.__setattr__(self, "gate_reset_heading_bound_deg", h)
+        if self.gate_reset == "motion" and self.gate_px is not None and self.between_frames != "dead_reckoning":
+            raise ConfigError("loop.gate_reset", "motion compares the estimates with the dead-reckoned displacement, "
+                              f"but between_frames is {self.between_frames!r} (the estimate is held between frames)",
+                              'use gate_reset = "any" with zoh, or between_frames = "dead_reckoning"')
 
     # ----------------------------------------------------------------- presets
     @classmethod
@@ -160,15 +216,36 @@ class LoopConfig:
         return None if self.latency_ms == "measured" else float(self.latency_ms) / 1e3
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON/TOML-ready: the effective configuration (gate off written as "off") and the overrides."""
+        """JSON/TOML-ready: the effective configuration (gate off written as "off"); the session-8 settings only
+        where they change the loop (:func:`drop_inactive_additions`: a scenario's table, and the sweep run ids
+        made from it, stay as they were without them)."""
+        return drop_inactive_additions(self._all_settings())
+
+    def _all_settings(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["gate_px"] = "off" if self.gate_px is None else self.gate_px
         return d
 
     def describe(self) -> dict[str, Any]:
-        d = self.to_dict()
+        """Every setting (the new ones too) and the overrides: what a run's summary records."""
+        d = self._all_settings()
         d["overrides"] = {k: ("off" if (k == "gate_px" and v is None) else v) for k, v in self.overrides().items()}
         return d
+
+
+_GATE_RESET_SETTINGS = ("gate_reset", "gate_reset_tol_px", "gate_reset_scale_bound", "gate_reset_heading_bound_deg")
+
+
+def drop_inactive_additions(d: dict[str, Any]) -> dict[str, Any]:
+    """``d`` (a loop configuration as a dict) without the settings added in session 8 where they leave the loop as
+    it was before them: ``second_opinion`` "off", and ``gate_reset`` "any" with its tolerance and bounds (unused
+    then). Returns ``d``, changed in place."""
+    if d.get("second_opinion", "off") == "off":
+        d.pop("second_opinion", None)
+    if d.get("gate_reset", "any") == "any":
+        for k in _GATE_RESET_SETTINGS:
+            d.pop(k, None)
+    return d
 
 
 def _show(v):

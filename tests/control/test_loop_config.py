@@ -48,6 +48,15 @@ def test_an_explicit_setting_overrides_its_preset():
     (dict(odometry_scale=0.0), "loop.odometry_scale", "perfect odometry"),
     (dict(between_frames="hold"), "loop.between_frames", "dead_reckoning"),
     (dict(gate_reset_frames=0), "loop.gate_reset_frames", "5"),
+    (dict(second_opinion="always"), "loop.second_opinion", "gate_or_miss"),
+    (dict(second_opinion=True), "loop.second_opinion", "gate"),
+    (dict(gate_reset="never"), "loop.gate_reset", "motion"),
+    (dict(gate_reset_tol_px=0.0), "loop.gate_reset_tol_px", "px"),
+    (dict(gate_reset_tol_px="2"), "loop.gate_reset_tol_px", "px"),
+    (dict(gate_reset_scale_bound=0.8), "loop.gate_reset_scale_bound", "1/1.5"),
+    (dict(gate_reset_heading_bound_deg=90.0), "loop.gate_reset_heading_bound_deg", "< 90"),
+    (dict(gate_reset_heading_bound_deg=-5.0), "loop.gate_reset_heading_bound_deg", "< 90"),
+    (dict(gate_reset="motion", between_frames="zoh"), "loop.gate_reset", "dead_reckoning"),
 ])
 def test_bad_settings_name_the_field_and_the_fix(kw, field, fix):
     with pytest.raises(ConfigError) as err:
@@ -122,6 +131,8 @@ def test_run_records_the_effective_loop_configuration(tmp_path):
 
 @pytest.mark.parametrize("args, field", [
     (["--latency-ms", "-5"], "loop.latency_ms (--latency-ms)"),
+    (["--second-opinion", "always"], "loop.second_opinion (--second-opinion)"),
+    (["--gate-reset-tol-px", "0"], "loop.gate_reset_tol_px (--gate-reset-tol-px)"),
     (["--gate-px", "0"], "loop.gate_px (--gate-px)"),
     (["--loop", "ideal"], "loop.preset (--loop)"),
     (["--camera-rate", "fast"], "loop.camera_rate_hz (--camera-rate)"),

@@ -55,8 +55,9 @@ class LoopOptions:
     detector: one of :data:`DETECTORS`. camera_rate_hz: frames per second (0 = every step).
     loop: the loop preset ("robust", the default, or "paper") or a whole
     :class:`~sourceseek.control.LoopConfig` (or its fields as a dict); between_frames, gate_px ("off" = no gate),
-    gate_reset_frames, odometry_scale, odometry_heading_error_deg and latency_ms (ms or
-    "measured") override single settings of it (None = keep the preset's); the effective
+    gate_reset_frames, odometry_scale, odometry_heading_error_deg, latency_ms (ms or
+    "measured"), second_opinion, gate_reset, gate_reset_tol_px, gate_reset_scale_bound and
+    gate_reset_heading_bound_deg override single settings of it (None = keep the preset's); the effective
     configuration is :attr:`loop_config`. background: a shipped name or an image file (default:
     the scenario's ``[world] background``). occlusion: test-time bubbles on/off (default: the
     scenario's ``[world] occlusion``). seed: renderer/noise seed (default ``sim.seed``). threads:
@@ -76,6 +77,11 @@ class LoopOptions:
     odometry_scale: float | None = None
     odometry_heading_error_deg: float | None = None
     latency_ms: Any = None
+    second_opinion: str | None = None
+    gate_reset: str | None = None
+    gate_reset_tol_px: float | None = None
+    gate_reset_scale_bound: float | None = None
+    gate_reset_heading_bound_deg: float | None = None
     background: str | None = None
     occlusion: bool | None = None
     seed: int | None = None
@@ -191,7 +197,10 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
 
         schedule = EcaSchedule(options.eca_interval)
 
+    last: dict[str, Any] = {}  # the frame just perceived (image, estimate): the second opinion looks at the same
+
     def frame_fn(true_px: np.ndarray, t: float, frame_index: int):
+        last.clear()
         if not scen.map.contains(true_px):
             # the robot is out of the camera's view (the dither can carry it over the map edge):
             # no image of it, so no estimate; counted, and the loop holds / dead-reckons on
@@ -206,16 +215,33 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
             r = est.estimate(image, schedule=schedule)
         else:
             r = est.estimate(image)
-        timings = dict(r.timings_ms)
-        timings["render"] = t_render
-        compute = float(r.timings_ms.get("total", 0.0))  # ECA + pre + infer + post: the perception's own time
-        timings["total"] = t_render + compute
-        return FrameEstimate(r.position_px, compute, model=r.model, confidence=r.confidence,
-                             n_detections=r.n_detections, timings_ms=timings)
+        last.update(image=image, first=r)
+        return frame_estimate(r, t_render)
+
+    def second_fn(true_px: np.ndarray, t: float, frame_index: int):
+        """RT-DETR on the frame frame_fn just perceived (LoopConfig.second_opinion), None if it has nothing to add."""
+        if "image" not in last:
+            return None
+        from ..perception.estimators import rtdetr_second_opinion
+
+        r = rtdetr_second_opinion(est, last["image"], last["first"])
+        return None if r is None else frame_estimate(r, 0.0)
 
     m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop, label_delay_s=delay,
-                            label_delay_fn=None if sched is None else cam.label_delay_at)
+                            label_delay_fn=None if sched is None else cam.label_delay_at,
+                            second_opinion_fn=second_fn if loop.second_opinion != "off" else None)
     return m, cam
+
+
+def frame_estimate(r, t_render_ms: float) -> FrameEstimate:
+    """A perception's :class:`~sourceseek.perception.PositionEstimate` -> the loop's :class:`FrameEstimate`: the
+    perception's own time (ECA + pre + infer + post) as its compute time, the render's ms added to the stages."""
+    timings = dict(r.timings_ms)
+    timings["render"] = t_render_ms
+    compute = float(r.timings_ms.get("total", 0.0))  # ECA + pre + infer + post: the perception's own time
+    timings["total"] = t_render_ms + compute
+    return FrameEstimate(r.position_px, compute, model=r.model, confidence=r.confidence,
+                         n_detections=r.n_detections, timings_ms=timings)
 
 
 OUT_OF_VIEW = FrameEstimate(None, 0.0, model="none", confidence=0.0, in_view=False)

@@ -91,6 +91,8 @@ __all__ = [
     "FrameLog",
     "FrameFn",
     "FRAME_STAGES",
+    "InnovationGate",
+    "sector_distance",
 ]
 
 FrameFn = Callable[[np.ndarray, float, int], "np.ndarray | FrameEstimate | None"]
@@ -144,10 +146,14 @@ class FrameLog:
     velocity_px_s: list[tuple[float, float]] = field(default_factory=list)
     """The robot's velocity at the frame (px/s) where the measurement needed it (a motion-blurred
     camera, ``label_delay_s`` > 0), else NaN: with it a frame can be re-rendered as it was taken."""
+    second_opinion: list[bool] = field(default_factory=list)
+    """RT-DETR also ran on the frame as the loop's second opinion (``LoopConfig.second_opinion``); ``model``
+    says whose estimate the row holds, the stage times include both detectors'."""
 
     def append(self, t, k, true_px, measured_px, gated: bool = False, latency_s: float = 0.0, *,
                model: str = "", confidence: float = math.nan, n_detections: int = 0,
-               timings_ms: dict[str, float] | None = None, in_view: bool = True, velocity_px_s=None):
+               timings_ms: dict[str, float] | None = None, in_view: bool = True, velocity_px_s=None,
+               second_opinion: bool = False):
         ok = measured_px is not None
         self.t.append(float(t))
         self.frame_index.append(int(k))
@@ -165,6 +171,7 @@ class FrameLog:
             col.append(float(tm.get(s, 0.0)))
         self.velocity_px_s.append((math.nan, math.nan) if velocity_px_s is None else
                                   (float(velocity_px_s[0]), float(velocity_px_s[1])))
+        self.second_opinion.append(bool(second_opinion))
 
     @property
     def n_frames(self) -> int:
@@ -225,6 +232,7 @@ class FrameLog:
             **{f"ms_{s}": np.asarray(v, dtype=float) for s, v in self.timings_ms.items()},
             "in_view": np.asarray(self.in_view, dtype=bool),
             "velocity_px_s": np.asarray(self.velocity_px_s, dtype=float).reshape(-1, 2),
+            "second_opinion": np.asarray(self.second_opinion, dtype=bool),
         }
 
     def error_px(self, *, accepted_only: bool = False) -> np.ndarray:
@@ -247,6 +255,120 @@ class FrameLog:
             out[f"p95{tag}_px"] = float(np.percentile(e, 95)) if e.size else None
             out[f"max{tag}_px"] = float(e.max()) if e.size else None
         return out
+
+
+def sector_distance(d_ref, d_est, scale_bound: float, heading_bound_deg: float) -> float:
+    """Distance (px) from the dead-reckoned displacement ``d_ref`` to the set {G d_est : G = s Rot(th),
+    1/b <= s <= b, |th| <= h}: how far ``d_ref`` is from any displacement that odometry within the bound
+    (scale error ``scale_bound`` = b, heading error ``heading_bound_deg`` = h, < 90 deg) could have made of
+    the estimates' displacement ``d_est``. The set is an annular sector around ``d_est``'s direction."""
+    rx, ry = float(d_ref[0]), float(d_ref[1])
+    ex, ey = float(d_est[0]), float(d_est[1])
+    r, e = math.hypot(rx, ry), math.hypot(ex, ey)
+    lo, hi = e / scale_bound, e * scale_bound
+    if e == 0.0:
+        return r
+    phi = abs(math.atan2(ex * ry - ey * rx, ex * rx + ey * ry))  # angle between them, [0, pi]
+    h = math.radians(heading_bound_deg)
+    if phi <= h:  # inside the wedge: only the radius can be off
+        return max(0.0, lo - r, r - hi)
+    # outside the wedge: the nearest point is on its nearer edge ray, between radii lo and hi
+    along = r * math.cos(phi - h)
+    t = min(max(along, lo), hi)
+    return math.sqrt(max(0.0, r * r + t * t - 2.0 * r * t * math.cos(phi - h)))
+
+
+REJECTED_KEPT_PER_RESET = 4
+"""The motion reset compares a new estimate with the last ``REJECTED_KEPT_PER_RESET * gate_reset_frames`` rejected
+ones of the row (20 by default): enough that the robot's own boxes, rarer than a decoy's on ocean2 under harsh,
+stay in reach; not so many that pairs seconds apart dominate."""
+
+
+class InnovationGate:
+    """The innovation gate of one run (:class:`LoopConfig` ``gate_px``, ``gate_reset_frames``, ``gate_reset``):
+    an estimate farther than ``gate_px`` from the estimate the controller holds (the prior) is rejected; after
+    ``gate_reset_frames`` rejections in a row
+
+    * ``gate_reset = "any"``: the next estimate is accepted whatever its distance (and the count starts again);
+    * ``gate_reset = "motion"``: the next estimate is accepted only as a **re-acquisition** consistent with the
+      robot's own motion: for some earlier rejected estimate of the row (the last
+      :data:`REJECTED_KEPT_PER_RESET` x ``gate_reset_frames`` are kept) the dead-reckoned displacement between
+      the two frames, d_ref, must be informative (|d_ref| >= (1 + b) tol) and lie within ``tol`` of
+      {G d_est : G = s Rot(th), 1/b <= s <= b, |th| <= h} (:func:`sector_distance`), d_est being the
+      displacement between the two estimates; else it is rejected too and kept for the next test.
+      (b, h, tol: ``gate_reset_scale_bound``, ``gate_reset_heading_bound_deg``, ``gate_reset_tol_px``.)
+
+    Why this separates a decoy: for the robot's own boxes d_est = d_p + n (its true displacement plus the two
+    estimates' errors n) and dead reckoning integrates d_ref = G d_p = G d_est - G n, so d_ref is within
+    |G n| <= b |n| of the sector whenever the odometry's G is inside the bound (b, h): accepted when
+    tol >= b |n|. The default tol = 2 px is b = 1.5 times two estimates' error of 0.66 px (the p99 of the
+    detectors' non-gross error under harsh in session 7's runs, 4,775 estimates; max 1.12). A stationary decoy
+    (a wave pattern boxed again and again) has d_est = its jitter j, ~0.2 px on ocean2, so the sector shrinks
+    to within b |j| of 0, while the dither (5 px at 80 rad/s) moves the robot 7.2 px between two 50 Hz frames:
+    d_ref is farther than tol from it once |d_ref| > tol + b |j|, which the informative threshold (1 + b) tol
+    (5 px by default) guarantees for a jitter up to tol.
+    The reference of each estimate is the dead-reckoned estimate of its own label's instant (``ref_px``:
+    the prior, less G u d under motion blur), so that d_ref compares like with like. Rejections count
+    only estimates (a frame without one does not break the row), and between rejections no estimate reached
+    the controller, so the prior moved by dead reckoning alone: d_ref is the commanded displacement through G.
+    Needs dead reckoning (under ZOH the prior does not move between frames).
+    """
+
+    def __init__(self, loop: LoopConfig):
+        self.loop = loop
+        self.rejected_in_row = 0
+        self.rejected: list[tuple[np.ndarray, np.ndarray]] = []  # (estimate, its reference) of the row, px
+        self.refused = 0  # motion resets refused: estimates rejected after gate_reset_frames in a row
+        self.reacquired = 0  # motion resets granted
+
+    def reset(self) -> None:
+        self.rejected_in_row = 0
+        self.rejected = []
+        self.refused = self.reacquired = 0
+
+    def outside(self, est, prior_px) -> bool:
+        """Whether ``est`` lies outside the gate around ``prior_px`` (False without a gate, prior or estimate)."""
+        gate = self.loop.gate_px
+        if est is None or gate is None or prior_px is None:
+            return False
+        return math.hypot(est[0] - prior_px[0], est[1] - prior_px[1]) > gate
+
+    def consistent(self, est, ref) -> bool:
+        """Whether ``est`` (with reference ``ref``) moved like the robot from one of the kept rejected estimates."""
+        c = self.loop
+        tol, b, h = c.gate_reset_tol_px, c.gate_reset_scale_bound, c.gate_reset_heading_bound_deg
+        for z, r in reversed(self.rejected):
+            d_ref = ref - r
+            if math.hypot(d_ref[0], d_ref[1]) < (1.0 + b) * tol:
+                continue  # the robot barely moved between the two frames: no evidence either way
+            if sector_distance(d_ref, est - z, b, h) <= tol:
+                return True
+        return False
+
+    def decide(self, est, prior_px, ref_px=None) -> bool:
+        """Gate ``est`` against ``prior_px``; True when it is rejected. ``ref_px``: the dead-reckoned estimate of
+        the estimate's own instant (default ``prior_px``), used by the motion reset."""
+        if est is None or self.loop.gate_px is None or prior_px is None:
+            return False
+        if not self.outside(est, prior_px):
+            self.rejected_in_row = 0
+            self.rejected = []
+            return False
+        ref = np.asarray(prior_px if ref_px is None else ref_px, dtype=float)
+        est = np.asarray(est, dtype=float)
+        if self.rejected_in_row >= self.loop.gate_reset_frames:
+            if self.loop.gate_reset == "any" or self.consistent(est, ref):
+                if self.loop.gate_reset == "motion":
+                    self.reacquired += 1
+                self.rejected_in_row = 0
+                self.rejected = []
+                return False
+            self.refused += 1
+        self.rejected_in_row += 1
+        if self.loop.gate_reset == "motion":
+            self.rejected.append((est, ref))
+            del self.rejected[:-REJECTED_KEPT_PER_RESET * self.loop.gate_reset_frames]
+        return True
 
 
 class Measurement:
@@ -291,7 +413,7 @@ class Measurement:
         self.rate_hz = rate_hz or None
         self.label_delay_s = float(label_delay_s)
         self.log = FrameLog()
-        self._rejected_in_row = 0
+        self.gate = InnovationGate(self.loop)
         self.prior_px: np.ndarray | None = None  # the controller's estimate at the current frame (px)
         self.velocity_px_s: np.ndarray | None = None  # the robot's velocity at the current frame (px/s)
 
@@ -317,13 +439,26 @@ class Measurement:
         camera's exposure changes over time (a camera-condition schedule: ``label_delay_fn``)."""
         return self.label_delay_s
 
+    @property
+    def _rejected_in_row(self) -> int:  # the gate's count (read and restored by the lockstep sweep driver)
+        return self.gate.rejected_in_row
+
+    @_rejected_in_row.setter
+    def _rejected_in_row(self, n: int) -> None:
+        self.gate.rejected_in_row = int(n)
+
     def reset(self) -> None:
         """Start a new run: empty the frame log and the gate's state (subclasses may reset theirs)."""
         self.log = FrameLog()
-        self._rejected_in_row = 0
+        self.gate = InnovationGate(self.loop)
 
     def estimate(self, true_px: np.ndarray, t: float, frame_index: int):
         raise NotImplementedError
+
+    def second_opinion(self, true_px: np.ndarray, t: float, frame_index: int):
+        """RT-DETR's :class:`FrameEstimate` of the frame :meth:`estimate` just estimated (``LoopConfig.second_opinion``),
+        or None where there is none to ask (the default: a measurement without a second detector)."""
+        return None
 
     def frame(self, true_px: np.ndarray, t: float, frame_index: int,
               prior_px: np.ndarray | None = None, velocity_px_s=None) -> tuple[np.ndarray | None, float]:
@@ -346,6 +481,43 @@ class Measurement:
             if d > 0.0:
                 true_px = np.asarray(true_px, dtype=float) - self.velocity_px_s * d
         raw = self.estimate(true_px, t, frame_index)
+        compute_ms, info, est = self._unpack(raw)
+        asked = vetoed = False
+        mode = self.loop.second_opinion
+        if mode != "off" and self.loop.gate_px is not None and prior_px is not None and (
+                self.gate.outside(est, prior_px) or (est is None and mode == "gate_or_miss")):
+            second = self.second_opinion(true_px, t, frame_index)
+            if second is not None:  # RT-DETR looked at the same frame: its estimate is gated instead
+                asked = True
+                ms2, info2, est2 = self._unpack(second)
+                compute_ms += ms2
+                tm = dict(info.get("timings_ms") or {})
+                for k2, v2 in (info2.get("timings_ms") or {}).items():
+                    if k2 != "render":  # one render: the same frame
+                        tm[k2] = tm.get(k2, 0.0) + float(v2)
+                if est2 is not None:
+                    est, info = est2, {**info2, "in_view": info.get("in_view", True)}
+                else:  # RT-DETR sees no robot: nothing to gate; the doubted estimate is logged as rejected
+                    vetoed = est is not None
+                info["timings_ms"] = tm
+        ref = None
+        if est is not None and prior_px is not None and self.loop.gate_reset == "motion":
+            ref = np.asarray(prior_px, dtype=float)
+            d = self.label_delay_at(t) if self.label_delay_s > 0.0 else 0.0
+            if d > 0.0 and self.dead_reckoning:  # the dead-reckoned estimate of the label's instant: p_hat - G u d
+                gc, gs = self.loop.odometry_gain()
+                ux, uy = self.velocity_px_s
+                ref = ref - d * np.array((gc * ux - gs * uy, gs * ux + gc * uy))
+        gated = vetoed or self.gate.decide(est, prior_px, ref)  # a veto does not count toward the gate's reset
+        fixed = self.loop.fixed_latency_s()
+        latency = compute_ms / 1e3 if fixed is None else fixed
+        self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s,
+                        second_opinion=asked, **info)
+        return (None if gated else est), latency
+
+    @staticmethod
+    def _unpack(raw) -> tuple[float, dict[str, Any], np.ndarray | None]:
+        """What :meth:`estimate` returned -> (compute ms, the log's perception fields, the position or None)."""
         compute_ms = 0.0
         info: dict[str, Any] = {}
         if isinstance(raw, FrameEstimate):
@@ -359,23 +531,17 @@ class Measurement:
                 raise ValueError(f"a measurement must be a position (x, y) in px or None, got shape {est.shape}")
             if not np.all(np.isfinite(est)):
                 est = None
-        gated = False
-        gate = self.loop.gate_px
-        if est is not None and gate is not None and prior_px is not None:
-            if math.hypot(est[0] - prior_px[0], est[1] - prior_px[1]) > gate and \
-                    self._rejected_in_row < self.loop.gate_reset_frames:
-                gated = True
-                self._rejected_in_row += 1
-            else:
-                self._rejected_in_row = 0
-        fixed = self.loop.fixed_latency_s()
-        latency = compute_ms / 1e3 if fixed is None else fixed
-        self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s, **info)
-        return (None if gated else est), latency
+        return compute_ms, info, est
 
     def describe(self) -> dict:
         d = {"kind": type(self).__name__, "rate_hz": self.rate_hz or 0.0, "loop": self.loop.describe(),
              "gated_frames": self.n_gated}
+        if self.loop.second_opinion != "off":  # only with the option on (other runs' summaries are unchanged)
+            so = np.asarray(self.log.second_opinion, dtype=bool)
+            used = so & (np.asarray(self.log.model, dtype=str) == "rtdetr")
+            d.update(second_opinion_frames=int(so.sum()), second_opinion_used=int(used.sum()))
+        if self.loop.gate_reset == "motion":
+            d.update(gate_resets_refused=self.gate.refused, gate_reacquisitions=self.gate.reacquired)
         if self.label_delay_s > 0.0:  # only with motion blur (clean runs' summaries are unchanged)
             d["label_delay_ms"] = self.label_delay_s * 1e3
         # flat copies of the loop settings (older readers of summary.json)
@@ -411,6 +577,9 @@ class CallbackMeasurement(Measurement):
     ``label_delay_fn(t)``: the label delay (s) of the frame taken at t, for a camera whose exposure changes
     over time (:class:`~sourceseek.world.camera_schedule.ScheduledCamera`); ``label_delay_s`` is then its
     largest value (> 0 makes the loop hand over the robot's velocity at every frame).
+    ``second_opinion_fn(true_px, t, frame_index)``: asked right after ``fn`` about the same frame when the
+    loop's ``second_opinion`` calls for it; returns RT-DETR's estimate of that frame (as ``fn`` returns) or
+    None when there is no second detector to ask (e.g. RT-DETR already ran on the frame).
     """
 
     default_between_frames = "dead_reckoning"
@@ -418,13 +587,15 @@ class CallbackMeasurement(Measurement):
     def __init__(self, fn: FrameFn, *, rate_hz: float | None = config.CAMERA_RATE_HZ, between_frames: str | None = None,
                  latency_s: float | None = None, loop: LoopConfig | None = None,
                  on_reset: Callable[[], None] | None = None, describe_extra: dict | None = None,
-                 label_delay_s: float = 0.0, label_delay_fn: Callable[[float], float] | None = None):
+                 label_delay_s: float = 0.0, label_delay_fn: Callable[[float], float] | None = None,
+                 second_opinion_fn: FrameFn | None = None):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")
         super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop,
                          label_delay_s=label_delay_s)
         self.label_delay_fn = label_delay_fn
         self.fn = fn
+        self.second_opinion_fn = second_opinion_fn
         self.on_reset = on_reset
         self.describe_extra = dict(describe_extra or {})
 
@@ -445,6 +616,11 @@ class CallbackMeasurement(Measurement):
 
     def estimate(self, true_px, t, frame_index):
         return self.fn(np.array(true_px, dtype=float), float(t), int(frame_index))
+
+    def second_opinion(self, true_px, t, frame_index):
+        if self.second_opinion_fn is None:
+            return None
+        return self.second_opinion_fn(np.array(true_px, dtype=float), float(t), int(frame_index))
 
 
 class SampledMeasurement(Measurement):

@@ -453,13 +453,16 @@ class VectorFrames:
 
     @staticmethod
     def applies(robots) -> bool:
-        """One frame clock (rate > 0, t0, eps), one loop configuration, no latency, no motion blur."""
+        """One frame clock (rate > 0, t0, eps), one loop configuration, no latency, no motion blur, the plain gate
+        reset and no second opinion."""
         s0, m0 = robots[0].sampler, robots[0].meas
         for rb in robots:
             s, m = rb.sampler, rb.meas
             if s.delay > 0.0 or not s.rate or (s.rate, s.t0, s.eps) != (s0.rate, s0.t0, s0.eps) or s.ih != 5:
                 return False
             if m.loop != m0.loop or m.loop.fixed_latency_s() != 0.0 or m.label_delay_s > 0.0 or m.log.n_frames:
+                return False
+            if m.loop.gate_reset != "any" or m.loop.second_opinion != "off":  # each robot's own measurement
                 return False
             if (rb.sc.map.width, rb.sc.map.height) != (robots[0].sc.map.width, robots[0].sc.map.height):
                 return False
@@ -553,7 +556,7 @@ class VectorFrames:
                            gated=GATED[i].tolist(), latency_s=[0.0] * m, model=MODEL[i].tolist(),
                            confidence=CONF[i].tolist(), n_detections=NDET[i].tolist(), in_view=VIEW[i].tolist(),
                            timings_ms={st: TMS[st][i].tolist() for st in FRAME_STAGES},
-                           velocity_px_s=[(math.nan, math.nan)] * m)
+                           velocity_px_s=[(math.nan, math.nan)] * m, second_opinion=[False] * m)
             rb.meas.log = log
             rb.meas._rejected_in_row = int(self.rejected[i])
 

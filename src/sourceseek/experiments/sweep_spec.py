@@ -79,6 +79,7 @@ from ..world.scenario import Scenario, ScenarioError, load_scenario, paper_scena
 
 from ..errors import ConfigError
 from ..io import read_toml_file
+from ..loopconfig import drop_inactive_additions
 
 __all__ = ["SweepSpecError", "Axis", "SweepSpec", "RunSpec", "load_spec", "spec_from_flags", "plan_runs",
            "SCENE_KEYS", "special_axes"]
@@ -562,6 +563,13 @@ def check_models_unchanged(run: RunSpec) -> str | None:
             f"keep their own ids")
 
 
+_UNSET_NOT_IN_ID = ("second_opinion", "gate_reset", "gate_reset_tol_px", "gate_reset_scale_bound",
+                    "gate_reset_heading_bound_deg")
+"""Loop options added in session 8: a run that leaves them unset (None: the preset's value), with a loop they
+leave as it was (:func:`~sourceseek.loopconfig.drop_inactive_additions`), keeps the run id it had before they
+existed, so a sweep planned earlier resumes with its rows."""
+
+
 def run_id_of(payload: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -617,6 +625,11 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                     run_sc = run_sc.with_start(st)
                     run_sc.validate_start(st, "axes.start")
                 resolved = dataclasses.asdict(LoopOptions.from_scenario(run_sc, **opts))
+                for k in _UNSET_NOT_IN_ID:  # options added later: out of the id while unset (older ids stay)
+                    if resolved.get(k) is None:
+                        resolved.pop(k, None)
+                if isinstance(resolved.get("loop"), dict):  # ... and the loop's new settings where inactive
+                    drop_inactive_additions(resolved["loop"])
                 payload = {"scenario": run_sc.to_dict(), "baseline": baseline, "t_final": spec.t_final,
                            "fast": fast_payload}
                 if "seed" not in opts:

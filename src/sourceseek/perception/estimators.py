@@ -48,6 +48,7 @@ __all__ = [
     "OracleEstimator",
     "CascadeEstimator",
     "CASCADE_ESCALATE_BELOW",
+    "rtdetr_second_opinion",
     "load_estimator",
     "detector_model_path",
     "ESTIMATOR_KINDS",
@@ -473,6 +474,25 @@ class OracleEstimator(_Base):
         t = _stage_times(*results)
         t["total"] = (time.perf_counter() - t0) * 1e3
         return self._count(PositionEstimate(pos, model, conf, n, off, t))
+
+
+def rtdetr_second_opinion(estimator, image: np.ndarray, first: PositionEstimate) -> PositionEstimate | None:
+    """RT-DETR's estimate of the frame ``image`` that ``estimator`` gave ``first`` for: the closed loop's second
+    opinion (``LoopConfig.second_opinion``) where the hybrid or the cascade used YOLOv10 and the loop doubts
+    its estimate. None where there is nothing to ask: an estimator without both detectors (a single detector,
+    the oracle, which ran both), or a frame RT-DETR already looked at (``first.model`` is RT-DETR's, the
+    cascade escalated it, or the hybrid fell back). Timings are RT-DETR's stages and this call's total;
+    the estimator's counters are not touched (the loop's frame log records the second opinion)."""
+    if not isinstance(estimator, (HybridEstimator, CascadeEstimator)):
+        return None
+    if first.model == "rtdetr" or first.escalated or first.fallback:
+        return None
+    t0 = time.perf_counter()
+    res = estimator.detectors["rtdetr"].detect(image)
+    pos, conf, n, off = estimator._from_result(res, "rtdetr")
+    t = _stage_times(res)
+    t["total"] = (time.perf_counter() - t0) * 1e3
+    return PositionEstimate(pos, "rtdetr", conf, n, off, t)
 
 
 def _frame_shape(detector) -> tuple[int, int, int]:
