@@ -61,11 +61,12 @@ EVAL_SEED: int = 20261213
 DETECTOR_KINDS: tuple[str, str] = ("yolo", "rtdetr")
 """The trained detectors, fast then robust: YOLOv10 and RT-DETR. The ECA's class 0 / class 1."""
 
-POSITION_SOURCES: tuple[str, ...] = DETECTOR_KINDS + ("hybrid", "cascade", "oracle", "exact", "noisy",
+POSITION_SOURCES: tuple[str, ...] = DETECTOR_KINDS + ("hybrid", "cascade", "fused", "oracle", "exact", "noisy",
                                                                 "odometry")
 """Where the loop's position comes from: a detector alone, the hybrid (the ECA picks a detector per
 frame), the cascade (YOLOv10 on every frame, RT-DETR too where YOLOv10 finds nothing or is unsure; our
-extension, ``perception.CascadeEstimator``), the oracle selector (the better detector per frame, from the truth: a lower bound for any
+extension, ``perception.CascadeEstimator``), both detectors fused on every frame (our extension,
+``perception.FusedEstimator``: the most accurate and the slowest), the oracle selector (the better detector per frame, from the truth: a lower bound for any
 selector), the exact position (no camera), a noisy oracle with dropouts and outliers (no camera), or odometry
 only (no camera: the known start, then the loop's dead reckoning alone, with its odometry error; the baseline
 that shows whether perception carries a run)."""
@@ -73,11 +74,14 @@ that shows whether perception carries a run)."""
 CAMERA_FREE_SOURCES: tuple[str, ...] = ("exact", "noisy", "odometry")
 """The position sources without a camera: occlusion and camera degradations change nothing for them."""
 
-COMPARED_SOURCES: tuple[str, ...] = tuple(d for d in POSITION_SOURCES if d != "noisy")
-"""The position sources ``reproduce`` compares in the closed loop by default: every one but the noisy oracle."""
+COMPARED_SOURCES: tuple[str, ...] = tuple(d for d in POSITION_SOURCES if d not in ("noisy", "fused"))
+"""The position sources ``reproduce`` compares in the closed loop by default: every one but the noisy oracle and
+the fused estimator (both detectors on every frame: not a selector, and the plan's slowest source; name it in
+``reproduce --detectors`` to add it)."""
 
 POSITION_SOURCE_LABELS: dict[str, str] = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
                                           "cascade": "cascade (YOLOv10, RT-DETR where unsure)",
+                                          "fused": "fused (both, averaged)",
                                           "oracle": "oracle selector", "exact": "exact position",
                                           "noisy": "noisy oracle", "odometry": "odometry only (no camera)"}
 """Display names of :data:`POSITION_SOURCES` in tables and figures."""

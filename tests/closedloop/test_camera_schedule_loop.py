@@ -25,7 +25,7 @@ def _run(sc, det, **kw):
     return run_closed_loop(sc, options=LoopOptions(detector=det, camera_rate_hz=25.0, seed=3, **kw), t_final=3.0)
 
 
-@pytest.mark.parametrize("det", ["yolo", "rtdetr", "hybrid", "cascade", "oracle"])
+@pytest.mark.parametrize("det", ["yolo", "rtdetr", "hybrid", "cascade", "fused", "oracle"])
 def test_every_camera_source_records_the_segment_of_each_frame(det):
     r = _run(SCHEDULED, det)
     assert isinstance(r.camera, ScheduledCamera)

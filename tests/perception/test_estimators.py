@@ -1,4 +1,4 @@
-"""Hybrid / single / oracle estimators: routing by the ECA, timings, misses, off-map, bad input.
+"""Hybrid / single / cascade / fused / oracle estimators: routing by the ECA, fusion, timings, misses, off-map, bad input.
 
 The estimator logic (routing, picking, counting) is tested with the shipped models where they
 exist; the no-detection and off-map branches are also driven deterministically by detectors that
@@ -15,9 +15,10 @@ import pytest
 
 from sourceseek.perception.detections import DetectionResult, Detections
 from sourceseek.perception.eca import EcaError, default_eca_path
-from sourceseek.perception.estimators import (CASCADE_ESCALATE_BELOW, CascadeEstimator, DetectorEstimator,
-                                              EcaSchedule, EstimatorError, HybridEstimator, OracleEstimator,
-                                              detector_model_path, load_estimator)
+from sourceseek.perception.estimators import (CASCADE_ESCALATE_BELOW, FUSED_AGREE_PX, FUSED_WEIGHTS_RTDETR,
+                                              CascadeEstimator, DetectorEstimator, EcaSchedule, EstimatorError,
+                                              FusedEstimator, HybridEstimator, OracleEstimator, detector_model_path,
+                                              fusion_weights, load_estimator)
 
 SHAPE = (120, 200, 3)
 # Models under test: the shipped ones, or a folder named by SOURCESEEK_TEST_MODELS_DIR (development).
@@ -326,3 +327,113 @@ def test_shipped_detectors_find_nothing_in_a_blank_frame():
         est = load_estimator(k, models_dir=MODELS_DIR)
         r = est.estimate(np.zeros(est.input_shape, np.uint8))
         assert r.position_px is None and est.counters["no_detection"] == 1
+
+
+# --- the fused estimator: both detectors on every frame, averaged where they agree ---
+def test_fused_averages_agreeing_estimates_with_the_weights():
+    # YOLOv10's centre (12, 11), RT-DETR's (12.4, 11.6): 0.72 px apart, within the default 1 px
+    y = FixedDetector([[10, 10, 14, 12]], [0.9])
+    r = FixedDetector([[10.4, 10.6, 14.4, 12.6]], [0.7])
+    f = FusedEstimator({"yolo": y, "rtdetr": r}, weights_rtdetr=(0.25, 0.75))
+    e = f.estimate(_frame())
+    assert e.model == "fused" and not e.escalated and y.calls == r.calls == 1
+    np.testing.assert_allclose(e.position_px, [12 + 0.25 * 0.4, 11 + 0.75 * 0.6])
+    assert e.confidence == pytest.approx(0.8)
+    assert e.timings_ms["infer"] == pytest.approx(0.4) and e.timings_ms["eca"] == 0.0
+    assert f.counters["fused"] == 1 and f.counters["frames"] == 1
+    # the defaults: RT-DETR weighted more on both axes, fused within FUSED_AGREE_PX
+    d = FusedEstimator({"yolo": y, "rtdetr": r})
+    assert d.weights_rtdetr == FUSED_WEIGHTS_RTDETR and d.agree_px == FUSED_AGREE_PX
+    np.testing.assert_allclose(d.estimate(_frame()).position_px,
+                               [12 + FUSED_WEIGHTS_RTDETR[0] * 0.4, 11 + FUSED_WEIGHTS_RTDETR[1] * 0.6])
+
+
+def test_fused_takes_rtdetr_where_they_disagree_and_the_other_where_one_misses():
+    y = FixedDetector([[10, 10, 14, 12]], [0.9])
+    far = FixedDetector([[50, 40, 54, 42]], [0.6])  # a false box 48 px away
+    e = FusedEstimator({"yolo": y, "rtdetr": far}).estimate(_frame())
+    assert e.model == "rtdetr" and e.escalated
+    np.testing.assert_allclose(e.position_px, [52, 41])
+    # just beyond agree_px: not fused
+    near = FixedDetector([[10, 11.2, 14, 13.2]], [0.6])  # 1.2 px away
+    assert FusedEstimator({"yolo": y, "rtdetr": near}, agree_px=1.0).estimate(_frame()).model == "rtdetr"
+    assert FusedEstimator({"yolo": y, "rtdetr": near}, agree_px=1.5).estimate(_frame()).model == "fused"
+    empty, off = FixedDetector(np.zeros((0, 4)), []), FixedDetector([[98, 58, 106, 66]], [0.95])
+    for miss in (empty, off):
+        e = FusedEstimator({"yolo": miss, "rtdetr": far}).estimate(_frame())
+        assert e.model == "rtdetr" and not e.escalated
+        np.testing.assert_allclose(e.position_px, [52, 41])
+        e = FusedEstimator({"yolo": y, "rtdetr": miss}).estimate(_frame())
+        assert e.model == "yolo"
+        np.testing.assert_allclose(e.position_px, [12, 11])
+    f = FusedEstimator({"yolo": empty, "rtdetr": off})
+    e = f.estimate(_frame())
+    assert e.position_px is None and e.off_map and f.counters["off_map"] == 1
+    # batched = one by one
+    f = FusedEstimator({"yolo": y, "rtdetr": far})
+    rb = f.estimate_batch(np.stack([_frame(), _frame(10)]))
+    assert [x.model for x in rb] == ["rtdetr", "rtdetr"] and f.counters["rtdetr"] == 2
+
+
+@pytest.mark.parametrize("kw", [{"weights_rtdetr": (1.2, 0.5)}, {"weights_rtdetr": (0.5,)},
+                                {"weights_rtdetr": "half"}, {"weights_rtdetr": (float("nan"), 0.5)},
+                                {"agree_px": 0}, {"agree_px": -1}, {"agree_px": float("inf")}, {"agree_px": True},
+                                {"agree_px": "far"}])
+def test_fused_rejects_bad_options(kw):
+    d = FixedDetector([[10, 10, 14, 12]], [0.9])
+    with pytest.raises(EstimatorError, match=next(iter(kw))):
+        FusedEstimator({"yolo": d, "rtdetr": d}, **kw)
+    with pytest.raises(EstimatorError, match="rtdetr"):
+        FusedEstimator({"yolo": d})
+
+
+def test_fusion_weights_are_the_minimum_variance_weights():
+    rng = np.random.default_rng(0)
+    n = 200_000
+    # independent errors: w = var_y / (var_y + var_r); x: sd 0.2 vs 0.1 -> 0.8; y: equal -> 0.5
+    ey = np.stack([rng.normal(0, 0.2, n), rng.normal(0, 0.1, n)], 1)
+    er = np.stack([rng.normal(0, 0.1, n), rng.normal(0, 0.1, n)], 1)
+    wx, wy = fusion_weights(ey, er)
+    assert wx == pytest.approx(0.8, abs=0.01) and wy == pytest.approx(0.5, abs=0.01)
+    # the fitted weights minimise the fused variance (a small step either way is worse)
+    for ax, w in ((0, wx), (1, wy)):
+        v = [np.var((1 - u) * ey[:, ax] + u * er[:, ax]) for u in (w - 0.05, w, w + 0.05)]
+        assert v[1] < v[0] and v[1] < v[2]
+    # correlated errors with a common part: the weight moves further toward the better detector
+    c = rng.normal(0, 0.1, n)
+    wc, _ = fusion_weights(np.stack([c + rng.normal(0, 0.15, n), c], 1), np.stack([c + rng.normal(0, 0.05, n), c], 1))
+    assert wc == pytest.approx(0.15 ** 2 / (0.15 ** 2 + 0.05 ** 2), abs=0.01)
+    # NaN rows (misses) are skipped; too few complete rows or mismatched shapes: a clear error
+    ey[5:, 0] = np.nan
+    with pytest.raises(EstimatorError, match="at least 10"):
+        fusion_weights(ey, er)
+    with pytest.raises(EstimatorError, match="same frames"):
+        fusion_weights(ey[:4], er)
+
+
+@needs_detectors
+def test_shipped_fused_matches_its_parts():
+    """With the shipped models, frame by frame: the fused estimate is the weighted mean of YOLOv10's and RT-DETR's
+    estimates where both found the robot within agree_px, else the one that did (mild frames: both branches)."""
+    from sourceseek.perception.evaluate import render_condition
+
+    frames, truth = render_condition("cracked_land", "mild", n_frames=16, scale=2, seed=9)
+    y = load_estimator("yolo", models_dir=MODELS_DIR)
+    rt = load_estimator("rtdetr", models_dir=MODELS_DIR)
+    f = load_estimator("fused", models_dir=MODELS_DIR)
+    w = np.asarray(FUSED_WEIGHTS_RTDETR)
+    n_fused = 0
+    for fr, fb in zip(frames, f.estimate_batch(frames)):
+        e, ey, er = f.estimate(fr), y.estimate(fr), rt.estimate(fr)
+        if ey.position_px is not None and er.position_px is not None:
+            want = (1 - w) * ey.position_px + w * er.position_px
+            assert e.model == fb.model == "fused"
+            n_fused += 1
+        else:
+            want = ey.position_px if er.position_px is None else er.position_px
+        if want is None:
+            assert e.position_px is None and fb.position_px is None
+        else:
+            np.testing.assert_allclose(e.position_px, want, atol=1e-6)
+            np.testing.assert_allclose(fb.position_px, want, atol=1e-3)
+    assert n_fused >= len(frames) // 2

@@ -32,8 +32,8 @@ __all__ = ["MODEL_COLOURS", "plot_trajectory", "plot_paper_trajectory", "plot_xy
            "write_animation",
            "save_figure", "map_axes", "draw_obstacles"]
 
-MODEL_COLOURS = {"yolo": "tab:blue", "rtdetr": "tab:green", "exact": "tab:gray", "noisy": "tab:purple",
-                 "odometry": "tab:brown"}
+MODEL_COLOURS = {"yolo": "tab:blue", "rtdetr": "tab:green", "fused": "tab:cyan", "exact": "tab:gray",
+                 "noisy": "tab:purple", "odometry": "tab:brown"}
 """Perceived-path colours by the model that produced each estimate (the paper's Fig. 4: blue YOLOv10, green RT-DETR)."""
 
 

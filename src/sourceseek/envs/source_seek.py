@@ -24,7 +24,7 @@ of the wrong shape or with NaN/inf is an error that names the field and the fix.
 
 The position estimate comes from ``position_source``: "exact" (the true position), "noisy" (the
 true position + Gaussian noise of ``noise_px``), or a perception pipeline "yolo", "rtdetr",
-"hybrid", "cascade" (the shipped ONNX models on the rendered frame), or "odometry" (no camera: the known start
+"hybrid", "cascade", "fused" (the shipped ONNX models on the rendered frame), or "odometry" (no camera: the known start
 and dead reckoning alone, the baseline that shows what perception adds). Estimates (and images) are refreshed at
 camera frames, ``camera_rate_hz`` (0 = every step); between frames the estimate is dead-reckoned
 from the actions taken (last estimate + sum of G u * dt, G = ``odometry_scale`` * Rot(``odometry_heading_error_deg``),
@@ -83,7 +83,7 @@ from ..world.scenario import Scenario, ScenarioError, paper_scenario
 __all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES"]
 
 OBSERVATIONS = ("position", "image", "both")
-POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade", "odometry")
+POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade", "fused", "odometry")
 _BOUNDARY_TOL_S = 1e-9  # a schedule boundary this close after a step's t = k * dt is reached at that step
 
 
@@ -162,7 +162,7 @@ class SourceSeekEnv(gym.Env):
         self._field = build_controller(sc).field  # J in controller units (values only)
         self._detector = None
         self._scale = int(image_scale)
-        if position_source in ("yolo", "rtdetr", "hybrid", "cascade"):
+        if position_source in ("yolo", "rtdetr", "hybrid", "cascade", "fused"):
             from ..perception import load_estimator
 
             self._detector = load_estimator(position_source, models_dir=models_dir,

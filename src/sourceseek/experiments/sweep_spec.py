@@ -530,7 +530,7 @@ def models_fingerprint(detector: str, models_dir: str | None) -> str | None:
     from ..perception.estimators import _eca_path, detector_model_path
 
     kinds = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rtdetr", "eca"),
-             "cascade": ("yolo", "rtdetr"), "oracle": ("yolo", "rtdetr")}.get(detector)
+             "cascade": ("yolo", "rtdetr"), "fused": ("yolo", "rtdetr"), "oracle": ("yolo", "rtdetr")}.get(detector)
     if not kinds:
         return None
     paths = [(_eca_path(models_dir, None) if k == "eca" else detector_model_path(k, models_dir)) for k in kinds]

@@ -3,7 +3,7 @@
 This is the perception step l(theta) of the closed loop: a camera frame in, a position estimate
 in **map pixels** (origin top-left, x right, y down) out. Every estimator has the same interface::
 
-    est = load_estimator("yolo" | "rtdetr" | "hybrid" | "cascade" | "oracle", models_dir=None, threads=1)
+    est = load_estimator("yolo" | "rtdetr" | "hybrid" | "cascade" | "fused" | "oracle", models_dir=None, threads=1)
     est.input_shape        # (H, W, 3): the uint8 frame it takes
     est.render_scale       # render pixels per map pixel of that frame
     r = est.estimate(frame)            # -> PositionEstimate; the oracle also needs true_position_px=
@@ -23,6 +23,12 @@ box scores below ``escalate_below``; the estimate is RT-DETR's where RT-DETR fin
 YOLOv10's. Its default threshold (:data:`CASCADE_ESCALATE_BELOW`) escalates only YOLOv10's misses:
 that is what the paper's price of a millisecond buys (measured, docs/perception.md).
 
+**The fused estimator** (our extension; :class:`FusedEstimator`) runs both detectors on every frame and, where
+their estimates agree within ``agree_px``, returns their weighted mean per axis (RT-DETR's weights
+:data:`FUSED_WEIGHTS_RTDETR`, the minimum-variance weights of the two detectors' correlated errors); where they
+disagree it returns RT-DETR's (the robust model), where one finds nothing the other's. It buys accuracy with
+time: both detectors' milliseconds on every frame.
+
 Timings (``PositionEstimate.timings_ms``, wall-clock ms of this call): ``eca`` (ECA, 0 for single
 detectors), ``pre``/``infer``/``post`` (the detector's stages; summed over both detectors where two
 ran), ``total`` (the whole ``estimate()`` call, >= the sum of the parts).
@@ -32,6 +38,7 @@ from __future__ import annotations
 
 from sourceseek.errors import SourceseekError
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,12 +56,16 @@ __all__ = [
     "CascadeEstimator",
     "CASCADE_ESCALATE_BELOW",
     "rtdetr_second_opinion",
+    "FusedEstimator",
+    "FUSED_WEIGHTS_RTDETR",
+    "FUSED_AGREE_PX",
+    "fusion_weights",
     "load_estimator",
     "detector_model_path",
     "ESTIMATOR_KINDS",
 ]
 
-ESTIMATOR_KINDS = ("yolo", "rtdetr", "hybrid", "cascade", "oracle")
+ESTIMATOR_KINDS = ("yolo", "rtdetr", "hybrid", "cascade", "fused", "oracle")
 
 CASCADE_ESCALATE_BELOW: float = 0.0
 """Default of :class:`CascadeEstimator`'s ``escalate_below`` (a box score in [0, 1]): RT-DETR runs on a frame
@@ -62,6 +73,19 @@ where YOLOv10's best box scores below it, and on every frame where YOLOv10 gives
 only the misses. Chosen on 1,760 degraded training frames (seed 777, 2026-12-20) at the paper's price of a
 millisecond (``eca_training.PAPER_PX_PER_MS``, a miss counted as 2 px): every higher threshold cost more
 (see docs/perception.md, "The cascade"); ``sourceseek evaluate`` reports the sweep over thresholds."""
+
+FUSED_WEIGHTS_RTDETR: tuple[float, float] = (0.60, 0.66)
+"""Default of :class:`FusedEstimator`'s ``weights_rtdetr``: RT-DETR's weight per axis (x, y) in the fused position,
+YOLOv10's is one minus it. The minimum-variance weights :func:`fusion_weights` of the shipped detectors' errors on
+5,520 degraded frames that no benchmark uses (every degradation of ``sourceseek.perception.regimes`` at levels 1
+and 2, the presets and occlusion, 60 frames each on the paper's four backgrounds, seed 555 per condition as
+``sourceseek evaluate`` derives it; 2026-12-21: 0.599 and 0.657; ``benchmarks/fit_fusion.py`` redoes it)."""
+
+FUSED_AGREE_PX: float = 1.0
+"""Default of :class:`FusedEstimator`'s ``agree_px`` (map px): the two estimates are fused when they lie within
+it, else RT-DETR's is used. On the fitting frames above no pair of estimates was more than 1 px apart (both
+detectors' errors stay below 0.5 px there); a larger gap means one of them took a false box."""
+
 _STAGES = ("eca", "pre", "infer", "post", "total")
 
 
@@ -75,7 +99,7 @@ class PositionEstimate:
 
     position_px: (2,) float (x, y) in map pixels, or None (no detection, or the best box's centre is off the map).
     model: the detector whose output this is, "yolo" or "rtdetr" (hybrid: the ECA's pick, or the
-        fallback's model when ``fallback`` is True).
+        fallback's model when ``fallback`` is True), or "fused" (:class:`FusedEstimator`: both detectors' mean).
     confidence: score of the box used (0.0 when there is none).
     n_detections: boxes the detector returned (before taking the highest-confidence one).
     off_map: the best box's centre lies outside the map.
@@ -147,7 +171,7 @@ class _Base:
         self.render_scale = render_scale
         self.map_size_px = (float(map_size_px[0]), float(map_size_px[1]))
         self.counters: dict[str, int] = {"frames": 0, "no_detection": 0, "off_map": 0, "yolo": 0, "rtdetr": 0,
-                                         "fallback": 0, "escalated": 0}
+                                         "fused": 0, "fallback": 0, "escalated": 0}
 
     def _check(self, image) -> np.ndarray:
         if not isinstance(image, np.ndarray):
@@ -437,6 +461,102 @@ class CascadeEstimator(_Base):
         return out
 
 
+def fusion_weights(err_yolo_px, err_rtdetr_px) -> tuple[float, float]:
+    """RT-DETR's minimum-variance fusion weight per axis from paired signed errors (N, 2) (estimate - truth, map
+    px; rows where either is NaN are skipped): w = (var_y - cov) / (var_y + var_r - 2 cov), the weight that
+    minimises the variance of (1 - w) e_yolo + w e_rtdetr for correlated errors. Raises :class:`EstimatorError`
+    with fewer than 10 complete rows."""
+    ey = np.asarray(err_yolo_px, dtype=float).reshape(-1, 2)
+    er = np.asarray(err_rtdetr_px, dtype=float).reshape(-1, 2)
+    if ey.shape != er.shape:
+        raise EstimatorError(f"fusion_weights: err_yolo_px {ey.shape} and err_rtdetr_px {er.shape} differ. Fix: pass "
+                             f"the two detectors' errors on the same frames")
+    ok = np.isfinite(ey).all(axis=1) & np.isfinite(er).all(axis=1)
+    if ok.sum() < 10:
+        raise EstimatorError(f"fusion_weights: {int(ok.sum())} frames where both detectors gave an estimate; need "
+                             f"at least 10. Fix: pass more frames")
+    out = []
+    for ax in (0, 1):
+        c = np.cov(ey[ok, ax], er[ok, ax])
+        den = c[0, 0] + c[1, 1] - 2.0 * c[0, 1]
+        out.append(float(np.clip((c[0, 0] - c[0, 1]) / den, 0.0, 1.0)) if den > 0 else 0.5)
+    return out[0], out[1]
+
+
+class FusedEstimator(_Base):
+    """Both detectors on every frame, their estimates fused (our extension, not the paper's mechanism; see the
+    module docstring). Where both give an estimate within ``agree_px`` (map px; default :data:`FUSED_AGREE_PX`)
+    of each other: x = (1 - w_x) x_yolo + w_x x_rtdetr, and the same in y, with ``weights_rtdetr`` = (w_x, w_y)
+    in [0, 1] (default :data:`FUSED_WEIGHTS_RTDETR`), model "fused". Where they disagree: RT-DETR's estimate,
+    model "rtdetr" (``escalated`` True marks the disagreement). Where one finds nothing: the other's (where neither
+does: no estimate, model "fused"). Confidence:
+    the fused pair's mean score. Timings add both detectors' stages (``eca`` is 0)."""
+
+    kind = "fused"
+
+    def __init__(self, detectors: Mapping[str, Any], *, map_size_px: tuple[float, float] = (100.0, 60.0),
+                 weights_rtdetr: tuple[float, float] | None = None, agree_px: float | None = None):
+        shape = _pair_frame_shape(detectors, "fused")
+        w = FUSED_WEIGHTS_RTDETR if weights_rtdetr is None else weights_rtdetr
+        try:
+            wx, wy = (float(v) for v in w)
+        except (TypeError, ValueError):
+            wx = wy = float("nan")
+        if not (0.0 <= wx <= 1.0 and 0.0 <= wy <= 1.0):
+            raise EstimatorError(f"fused estimator: weights_rtdetr must be two weights (x, y) in [0, 1], got {w!r}. "
+                                 f"Fix: e.g. {FUSED_WEIGHTS_RTDETR} (the default), (0.5, 0.5), or fit them with "
+                                 f"sourceseek.perception.fusion_weights")
+        a = FUSED_AGREE_PX if agree_px is None else agree_px
+        try:
+            a_f = float(a)
+        except (TypeError, ValueError):
+            a_f = float("nan")
+        if isinstance(a, bool) or not (a_f > 0.0) or not np.isfinite(a_f):
+            raise EstimatorError(f"fused estimator: agree_px must be a distance > 0 in map px, got {a!r}. "
+                                 f"Fix: e.g. {FUSED_AGREE_PX} (the default)")
+        self.detectors = dict(detectors)
+        self.weights_rtdetr = (wx, wy)
+        self.agree_px = a_f
+        super().__init__(input_shape=shape, render_scale=detectors["yolo"].render_scale, map_size_px=map_size_px)
+
+    def _combine(self, res_y, res_r) -> PositionEstimate:
+        py, cy, ny, oy = self._from_result(res_y, "yolo")
+        pr, cr, nr, orr = self._from_result(res_r, "rtdetr")
+        t = _stage_times(res_y, res_r)
+        if py is not None and pr is not None:
+            if math.hypot(pr[0] - py[0], pr[1] - py[1]) <= self.agree_px:
+                w = np.asarray(self.weights_rtdetr)
+                pos = (1.0 - w) * py + w * pr
+                return PositionEstimate(pos, "fused", 0.5 * (cy + cr), max(ny, nr), False, t)
+            return PositionEstimate(pr, "rtdetr", cr, nr, False, t, escalated=True)
+        if pr is not None:
+            return PositionEstimate(pr, "rtdetr", cr, nr, False, t)
+        if py is not None:
+            return PositionEstimate(py, "yolo", cy, ny, False, t)
+        return PositionEstimate(None, "fused", 0.0, max(ny, nr), oy or orr, t)
+
+    def estimate(self, image: np.ndarray) -> PositionEstimate:
+        t0 = time.perf_counter()
+        image = self._check(image)
+        r = self._combine(self.detectors["yolo"].detect(image), self.detectors["rtdetr"].detect(image))
+        r.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
+        return self._count(r)
+
+    def estimate_batch(self, images) -> list[PositionEstimate]:
+        """Both detectors on the whole batch (one call each); timings are per-frame shares of the batch (total)."""
+        t0 = time.perf_counter()
+        images = self._check_batch(images)
+        res_y = self.detectors["yolo"].detect_batch(images)
+        res_r = self.detectors["rtdetr"].detect_batch(images)
+        total = (time.perf_counter() - t0) * 1e3 / len(images)
+        out = []
+        for ry, rr in zip(res_y, res_r):
+            r = self._combine(ry, rr)
+            r.timings_ms["total"] = total
+            out.append(self._count(r))
+        return out
+
+
 class OracleEstimator(_Base):
     """Baseline: runs both detectors and keeps the estimate closer to the true position (needs the truth).
 
@@ -521,17 +641,20 @@ def _pair_frame_shape(detectors: Mapping[str, Any], kind: str) -> tuple[int, int
 def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: int = 1,
                    map_size_px: tuple[float, float] | None = None, eca_path: str | Path | None = None,
                    threshold: float | None = None, fallback_on_miss: bool = False,
-                   escalate_below: float | None = None):
+                   escalate_below: float | None = None, fused_weights: tuple[float, float] | None = None,
+                   agree_px: float | None = None):
     """Build a position estimator from ONNX models (onnxruntime, no torch).
 
     kind: "yolo", "rtdetr", "hybrid" (ECA + both detectors), "cascade" (YOLOv10, then RT-DETR where YOLOv10 is
-    unsure; :class:`CascadeEstimator`) or "oracle" (both detectors, truth-based pick).
+    unsure; :class:`CascadeEstimator`), "fused" (both detectors on every frame, their estimates averaged;
+    :class:`FusedEstimator`) or "oracle" (both detectors, truth-based pick).
     models_dir: folder holding ``yolo.onnx`` / ``rtdetr.onnx`` / ``eca.onnx`` (default: the shipped models).
     threads: onnxruntime intra-op threads per detector (the ECA always uses one). map_size_px: (width, height) of the map (px);
     default: the one the detectors were exported for (100 x 60).
     eca_path: overrides the ECA file; threshold: overrides its stored decision threshold on p_rtdetr;
     fallback_on_miss: hybrid only, see the module docstring. escalate_below: cascade only (default
-    :data:`CASCADE_ESCALATE_BELOW`).
+    :data:`CASCADE_ESCALATE_BELOW`). fused_weights, agree_px: fused only (defaults :data:`FUSED_WEIGHTS_RTDETR`,
+    :data:`FUSED_AGREE_PX`).
     """
     from sourceseek.perception.detectors import load_detector
 
@@ -551,6 +674,8 @@ def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: 
         return OracleEstimator(detectors, map_size_px=map_size_px)
     if kind == "cascade":
         return CascadeEstimator(detectors, map_size_px=map_size_px, escalate_below=escalate_below)
+    if kind == "fused":
+        return FusedEstimator(detectors, map_size_px=map_size_px, weights_rtdetr=fused_weights, agree_px=agree_px)
     from sourceseek.perception.eca import EcaModel
 
     # The ECA always runs on one thread: it is tiny, and an idle multi-thread pool spinning right after the

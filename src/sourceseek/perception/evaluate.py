@@ -65,7 +65,8 @@ CLEAN_GRASS = "clean grassland"
 
 ESTIMATOR_LABELS = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
                     "hybrid_fallback": "hybrid + fallback on miss",
-                    "cascade": "cascade (YOLOv10, RT-DETR where unsure)", "oracle": "label-selected (reference)"}
+                    "cascade": "cascade (YOLOv10, RT-DETR where unsure)", "fused": "fused (both, averaged)",
+                   "oracle": "label-selected (reference)"}
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ class EvalConfig:
     degradation at levels 1 and 2, occluded).
     n_frames: frames per condition (robot positions uniform over the free map). seed: test-set seed.
     threads: onnxruntime threads per model. models_dir: detectors + ECA folder (default: shipped).
-    estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback", "cascade").
+    estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback", "cascade", "fused").
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
     degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
       default "clean"; the regime's own items are applied on top of it; stored canonically).
@@ -89,7 +90,7 @@ class EvalConfig:
     seed: int = EVAL_SEED
     threads: int = 1
     models_dir: str | None = None
-    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "cascade")
+    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "cascade", "fused")
     batch_size: int = 16
     warmup: int = 10
     degrade: str = "clean"
@@ -110,7 +111,7 @@ class EvalConfig:
         bad = [e for e in self.estimators if e not in ESTIMATOR_LABELS or e == "oracle"]
         if bad or "yolo" not in self.estimators or "rtdetr" not in self.estimators:
             raise ValueError(f"estimators: {list(self.estimators)} must include yolo and rtdetr and only "
-                             f"yolo/rtdetr/hybrid/hybrid_fallback/cascade")
+                             f"yolo/rtdetr/hybrid/hybrid_fallback/cascade/fused")
         object.__setattr__(self, "backgrounds", tuple(str(b) for b in self.backgrounds))
         object.__setattr__(self, "regimes", regimes)
         object.__setattr__(self, "estimators", tuple(self.estimators))
@@ -235,6 +236,10 @@ def summarize(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray, r
             tp = int((esc & (labels == 1)).sum())
             m["eca_precision"] = float(tp / esc.sum()) if esc.sum() else float("nan")
             m["eca_recall"] = float(tp / labels.sum()) if labels.sum() else float("nan")
+        if k == "fused":
+            # both detectors ran on every frame; share: whose estimate is used (the mean of both: "fused")
+            m["share"] = {d: float(np.mean(v["model"] == d)) for d in ("yolo", "rtdetr", "fused")}
+            m["ran_rtdetr"] = 1.0
         out[k] = m
     best = np.where((labels == 1)[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"])
     o = _err_stats(best, truth)
@@ -678,6 +683,8 @@ def _table(metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
         share = _pct(m["share"]["rtdetr"]) if "share" in m else ("0 %" if k == "yolo" else "100 %")
         if "ran_rtdetr" in m:
             share = f"{_pct(m['ran_rtdetr'])} ran, {share} used"
+            if "fused" in m["share"]:
+                share += f", {_pct(m['share']['fused'])} fused"
         pr = f"{_fmt(m['eca_precision'], 2)} / {_fmt(m['eca_recall'], 2)}" if "eca_precision" in m else "—"
         ms_p95 = _fmt(m.get("ms_p95"), 2) if "ms_p95" in m else "—"
         ms_mean = _fmt(m["ms_mean"], 2) + (" (sum)" if k == "oracle" else "")
@@ -897,7 +904,7 @@ def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
                 ax.plot(ms, [r["random_routing_rmse_px"] for r in sw], ":", color="0.6",
                         label="random routing, same share")
             for k, c, mk in (("yolo", "tab:blue", "s"), ("rtdetr", "tab:green", "^"), ("hybrid", "tab:red", "o"),
-                             ("cascade", "tab:purple", "D")):
+                             ("cascade", "tab:purple", "D"), ("fused", "tab:orange", "P")):
                 if k in m:
                     ax.plot(m[k]["ms_mean"], m[k][key], mk, color=c, ms=8, label=ESTIMATOR_LABELS[k])
             ax.set_xlabel("ms per frame (batch 1)")
