@@ -64,6 +64,15 @@ def test_summarize_metric_definitions():
     assert o["ms_mean"] == pytest.approx(2.5 + 5.0)
 
 
+def test_summarize_fused_share():
+    truth = np.array([[10.0, 10.0], [20.0, 20.0], [30.0, 30.0], [40.0, 40.0]])
+    runs = {"yolo": _run(truth + 0.2, ["yolo"] * 4, [1] * 4), "rtdetr": _run(truth + 0.1, ["rtdetr"] * 4, [2] * 4),
+            "fused": _run(truth + 0.15, ["fused", "fused", "rtdetr", "yolo"], [3] * 4)}
+    f = summarize(runs, truth, OracleRule(miss_equivalent_px=2.0, px_per_ms=0.05, extra_ms=1.0))["fused"]
+    assert f["share"] == {"yolo": 0.25, "rtdetr": 0.25, "fused": 0.5} and f["ran_rtdetr"] == 1.0
+    assert f["rmse_px"] == pytest.approx(0.15 * np.sqrt(2)) and f["ms_mean"] == pytest.approx(3.0)
+
+
 def test_eval_config_validates():
     with pytest.raises(ValueError, match="regime 'sometimes'.*unknown preset"):
         EvalConfig(regimes=("clean", "sometimes"))
@@ -152,6 +161,12 @@ def test_small_evaluation_end_to_end(tmp_path):
     assert sw0["rmse_px"] == pytest.approx(c["rmse_px"], abs=1e-4)
     assert sw0["miss_rate"] == pytest.approx(c["miss_rate"])
     assert "Cascade threshold sweep" in md and "cascade: degraded: ECA sends 5-60 %" in md
+    # the fused row (a default estimator): both ran on every frame, and its estimate is within the two detectors'
+    # where they agree, so its RMSE on the clean frames is at most the worse detector's
+    fu = aggs["clean grassland"]["metrics"]["fused"]
+    assert fu["ran_rtdetr"] == 1.0 and sum(fu["share"].values()) == pytest.approx(1.0)
+    assert fu["share"]["fused"] > 0.5 and "fused (both, averaged)" in md
+    assert fu["rmse_px"] <= max(aggs["clean grassland"]["metrics"][k]["rmse_px"] for k in ("yolo", "rtdetr")) + 1e-9
     # a rerun resumes from the cached conditions
     logs.clear()
     run_evaluation(cfg, out=tmp_path, log=logs.append)

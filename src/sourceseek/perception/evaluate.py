@@ -710,6 +710,8 @@ def _side_by_side(aggs: Mapping[str, Any], estimators: Sequence[str]) -> list[st
                 cells.append("—")
                 continue
             sh = f", {_pct(m['share']['rtdetr'])} RT-DETR" if "share" in m else ""
+            if "share" in m and "fused" in m["share"]:  # both ran on every frame: say how many were fused
+                sh = f", {_pct(m['share']['fused'])} fused"
             cells.append(f"{_fmt(m['rmse_px'])} px, miss {_pct(m['miss_rate'])}, >2 px {_pct(m['gross_rate'])}, "
                          f"{_fmt(m['ms_mean'], 2)} ms{sh}")
         rows.append(f"| {ESTIMATOR_LABELS[k]} | " + " | ".join(cells) + " |")
