@@ -194,3 +194,24 @@ def test_bad_odometry_names_the_field():
         SourceSeekEnv(odometry_scale=0.0)
     with pytest.raises(ScenarioError, match="odometry_heading_error_deg"):
         SourceSeekEnv(odometry_heading_error_deg="10")
+
+
+def test_the_fused_source_gives_the_fused_estimate_of_the_frame():
+    # both detectors on the env's frame, averaged: with no motion the observed position at a frame is that estimate
+    from sourceseek.perception import FusedEstimator
+
+    env = SourceSeekEnv(observation="both", position_source="fused", camera_rate_hz=50, t_final=0.1)
+    assert isinstance(env._detector, FusedEstimator)
+    env.reset(seed=1, options={"start": (30.0, 40.0)})
+    seen = 0
+    last = 0
+    for _ in range(45):
+        obs, _, _, _, info = env.step(np.zeros(2))
+        if info["frames"] > last:
+            last = info["frames"]
+            est = env._detector.estimate(obs["image"])
+            assert est.model == "fused"
+            np.testing.assert_allclose(obs["position"], est.position_px)
+            assert np.hypot(*(est.position_px - info["true_position_px"])) < 0.5
+            seen += 1
+    assert seen >= 2
