@@ -85,17 +85,21 @@ def test_second_opinion_only_where_the_estimate_is_doubted():
     assert calls == [7]
 
 
-def test_rtdetr_seeing_nothing_vetoes_the_doubted_estimate_without_counting_toward_the_reset():
+def test_where_rtdetr_sees_nothing_the_doubted_estimate_goes_through_the_gate_as_before():
+    # (a veto, RT-DETR's miss rejecting YOLOv10's box outright, was tried: on cracked land RT-DETR misses the robot
+    # YOLOv10 sees, the rejections never reach the reset and the hybrid lost the run it won without the option)
     p = np.array([25.0, 5.0])
     calls: list = []
     m = _second_opinion_measurement("gate", DECOY, None, calls)
-    for k in range(12):  # far beyond gate_reset_frames (5): a gate rejection would have been reset by now
-        assert m.frame(p, 0.02 * k, k, prior_px=p)[0] is None
+    accepted = [k for k in range(12) if m.frame(p, 0.02 * k, k, prior_px=p)[0] is not None]
+    assert accepted == [5, 11]  # the gate's own reset, as without the option (gate_reset "any")
     a = m.log.arrays()
-    assert a["gated"].all() and a["second_opinion"].all() and (a["model"] == "yolo").all()
-    np.testing.assert_allclose(a["measured_px"], np.tile(DECOY, (12, 1)))  # the log keeps what YOLOv10 said
-    assert m.gate.rejected_in_row == 0 and len(calls) == 12
+    assert a["second_opinion"].all() and (a["model"] == "yolo").all() and len(calls) == 12
+    np.testing.assert_allclose(a["measured_px"], np.tile(DECOY, (12, 1)))
+    assert a["ms_total"][0] == pytest.approx(12.0)  # RT-DETR's time counted all the same
     assert m.describe()["second_opinion_used"] == 0
+    motion = _second_opinion_measurement("gate", DECOY, None, [], gate_reset="motion")
+    assert all(motion.frame(p, 0.02 * k, k, prior_px=p)[0] is None for k in range(12))  # no motion: no reset
 
 
 # ------------------------------------------------------------------------------------------- motion reset

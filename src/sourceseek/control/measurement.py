@@ -482,7 +482,7 @@ class Measurement:
                 true_px = np.asarray(true_px, dtype=float) - self.velocity_px_s * d
         raw = self.estimate(true_px, t, frame_index)
         compute_ms, info, est = self._unpack(raw)
-        asked = vetoed = False
+        asked = False
         mode = self.loop.second_opinion
         if mode != "off" and self.loop.gate_px is not None and prior_px is not None and (
                 self.gate.outside(est, prior_px) or (est is None and mode == "gate_or_miss")):
@@ -495,10 +495,8 @@ class Measurement:
                 for k2, v2 in (info2.get("timings_ms") or {}).items():
                     if k2 != "render":  # one render: the same frame
                         tm[k2] = tm.get(k2, 0.0) + float(v2)
-                if est2 is not None:
+                if est2 is not None:  # where RT-DETR sees nothing, the doubted estimate goes through the gate
                     est, info = est2, {**info2, "in_view": info.get("in_view", True)}
-                else:  # RT-DETR sees no robot: nothing to gate; the doubted estimate is logged as rejected
-                    vetoed = est is not None
                 info["timings_ms"] = tm
         ref = None
         if est is not None and prior_px is not None and self.loop.gate_reset == "motion":
@@ -508,7 +506,7 @@ class Measurement:
                 gc, gs = self.loop.odometry_gain()
                 ux, uy = self.velocity_px_s
                 ref = ref - d * np.array((gc * ux - gs * uy, gs * ux + gc * uy))
-        gated = vetoed or self.gate.decide(est, prior_px, ref)  # a veto does not count toward the gate's reset
+        gated = self.gate.decide(est, prior_px, ref)
         fixed = self.loop.fixed_latency_s()
         latency = compute_ms / 1e3 if fixed is None else fixed
         self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s,
