@@ -59,6 +59,34 @@ def test_gate_rejects_outliers_that_would_otherwise_reach_the_controller():
     assert gated.summary()["gated_frames"] > 0
 
 
+def test_fig4_draws_the_rejected_estimates_as_dots_not_as_the_perceived_path():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sourceseek.closedloop.figures import plot_paper_trajectory
+
+    base = dict(detector="noisy", noise_px=0.5, dropout_prob=0.0, outlier_prob=0.05, outlier_px=20.0, seed=1)
+    r = run_closed_loop(SCENE, options=LoopOptions(**base), t_final=5.0)
+    fa = r.sim.frames.arrays()
+    n_gated = int(fa["gated"].sum())
+    assert n_gated > 0
+    fig, ax = plt.subplots()
+    plot_paper_trajectory(r, ax)
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    path = next(ln for lab, ln in lines.items() if lab.startswith("perceived (noisy"))
+    assert f"{n_gated} gated: dots" in path.get_label()
+    # the dashed path holds exactly the accepted estimates; the dots, the rejected ones
+    xy = np.asarray(path.get_xydata(), float)
+    accepted = fa["had_estimate"] & ~fa["gated"]
+    assert np.isfinite(xy[:, 0]).sum() == accepted.sum()
+    np.testing.assert_allclose(xy[np.isfinite(xy[:, 0])], fa["measured_px"][accepted])
+    dots = [ln for lab, ln in lines.items() if lab.startswith("_") and len(ln.get_xydata()) == n_gated]
+    assert dots and np.allclose(np.asarray(dots[0].get_xydata()), fa["measured_px"][fa["gated"]])
+    plt.close(fig)
+
+
 def test_dead_reckoning_survives_a_camera_rate_where_zoh_degrades():
     # same noiseless camera at 10 Hz: dead reckoning keeps the estimate within a fraction of the dither,
     # the zero-order hold lets it lag by up to a dither period of motion
