@@ -81,7 +81,8 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     """Fig. 4: background, obstacle, source region, true path (solid), perceived path
     (dashed, coloured by the detector that produced each frame's estimate). ``gated_as_dots``: the
     estimates the innovation gate rejected are drawn as faint dots, not joined into the path (default: whenever
-    the gate rejected any; the controller never used them, so the dashed path is what it was given)."""
+    the gate rejected any, and always under a camera-condition schedule; the controller never used them, so the
+    dashed path is what it was given)."""
     plt = _plt()
     from matplotlib.patches import Circle
 
@@ -108,7 +109,7 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
         models = _frame_models(result)
         ok = np.isfinite(M[:, 0])
         if gated_as_dots is None:
-            gated_as_dots = bool(np.any(fa["gated"]))
+            gated_as_dots = getattr(result, "camera_schedule", None) is not None or bool(np.any(fa["gated"]))
         gated = fa["gated"] if gated_as_dots else np.zeros_like(ok)
         for name in dict.fromkeys(models[ok]):
             sel = ok & (models == name)
