@@ -25,7 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from sourceseek.perception import fusion_weights, load_estimator  # noqa: E402
-from sourceseek.perception.evaluate import _condition_name, render_condition  # noqa: E402
+from sourceseek.perception.evaluate import _condition_name, condition_seed, render_condition  # noqa: E402
 from sourceseek.perception.regimes import default_regimes  # noqa: E402
 
 BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
@@ -51,7 +51,7 @@ def main() -> None:
             if reg == "clean":
                 continue
             name = _condition_name(bg, reg)
-            seed = int(a.seed + (sum(map(ord, name)) * 7919) % 1_000_003)
+            seed = condition_seed(a.seed, name)
             frames, truth = render_condition(bg, reg, n_frames=a.frames, scale=y.render_scale, seed=seed)
             for k, est in (("yolo", y), ("rtdetr", r)):
                 for f in frames:

@@ -26,7 +26,7 @@ from scipy.stats import spearmanr  # noqa: E402
 
 from sourceseek.config import EVAL_SEED  # noqa: E402
 from sourceseek.perception.detectors import _iou_one, load_detector  # noqa: E402
-from sourceseek.perception.evaluate import _condition_name, render_condition  # noqa: E402
+from sourceseek.perception.evaluate import _condition_name, condition_seed, render_condition  # noqa: E402
 from sourceseek.perception.regimes import default_regimes  # noqa: E402
 
 BACKGROUNDS = ("grassland", "cracked_land", "ocean1", "ocean2")
@@ -71,7 +71,7 @@ def main() -> None:
             if reg in ("clean", "occluded"):
                 continue
             name = _condition_name(bg, reg)
-            seed = int(EVAL_SEED + (sum(map(ord, name)) * 7919) % 1_000_003)
+            seed = condition_seed(EVAL_SEED, name)
             frames, truth = render_condition(bg, reg, n_frames=a.frames, scale=yolo.render_scale, seed=seed)
             raw = yolo.raw_outputs(frames)
             for k, f in enumerate(frames):

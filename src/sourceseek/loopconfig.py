@@ -205,6 +205,12 @@ class LoopConfig:
         th = math.radians(self.odometry_heading_error_deg)
         return self.odometry_scale * math.cos(th), self.odometry_scale * math.sin(th)
 
+    def odometry_displacement(self, vx: float, vy: float, dt: float) -> tuple[float, float]:
+        """What dead reckoning integrates for the commanded velocity (vx, vy) over ``dt``: G v dt (the units of v
+        times those of dt), as two floats."""
+        c, s = self.odometry_gain()
+        return (c * vx - s * vy) * dt, (s * vx + c * vy) * dt
+
     @property
     def perfect_odometry(self) -> bool:
         """G = I: dead reckoning integrates the commanded velocity exactly."""

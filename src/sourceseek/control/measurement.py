@@ -503,9 +503,7 @@ class Measurement:
             ref = np.asarray(prior_px, dtype=float)
             d = self.label_delay_at(t) if self.label_delay_s > 0.0 else 0.0
             if d > 0.0 and self.dead_reckoning:  # the dead-reckoned estimate of the label's instant: p_hat - G u d
-                gc, gs = self.loop.odometry_gain()
-                ux, uy = self.velocity_px_s
-                ref = ref - d * np.array((gc * ux - gs * uy, gs * ux + gc * uy))
+                ref = ref - np.array(self.loop.odometry_displacement(*self.velocity_px_s, d))
         gated = self.gate.decide(est, prior_px, ref)
         fixed = self.loop.fixed_latency_s()
         latency = compute_ms / 1e3 if fixed is None else fixed

@@ -192,7 +192,6 @@ class _FrameSampler:
         if self.delay > 0.0 and velocity is None:
             raise ValueError("a measurement with label_delay_s > 0 needs the system's velocity(x) in the frame sampler")
         self.velocity = velocity
-        self.gc, self.gs, _ = odometry_gain(meas)
         self.eps = 1e-9 * max(1.0, dt)
         self.k = 0
         self.next_t = self.t0
@@ -237,8 +236,9 @@ class _FrameSampler:
         mx, my = float(est[0]) / PX_PER_UNIT, float(est[1]) / PX_PER_UNIT
         phx, phy = x[a], x[b]  # the dead-reckoned estimate of the instant the measurement is of
         if d > 0.0 and self.dr:  # ... d earlier: p_hat(t - d) = p_hat(t) - G u d (constant u over the half exposure)
-            phx -= (self.gc * ux - self.gs * uy) * d
-            phy -= (self.gs * ux + self.gc * uy) * d
+            dx, dy = self.meas.loop.odometry_displacement(ux, uy, d)
+            phx -= dx
+            phy -= dy
         if latency > 0.0:
             # keep arrival order: a late frame never overwrites a newer one that arrived first
             t_use = max(t + latency, self.pending[-1][0]) if self.pending else t + latency

@@ -489,8 +489,8 @@ class FusedEstimator(_Base):
     of each other: x = (1 - w_x) x_yolo + w_x x_rtdetr, and the same in y, with ``weights_rtdetr`` = (w_x, w_y)
     in [0, 1] (default :data:`FUSED_WEIGHTS_RTDETR`), model "fused". Where they disagree: RT-DETR's estimate,
     model "rtdetr" (``escalated`` True marks the disagreement). Where one finds nothing: the other's (where neither
-does: no estimate, model "fused"). Confidence:
-    the fused pair's mean score. Timings add both detectors' stages (``eca`` is 0)."""
+    does: no estimate, model "fused"). Confidence: the fused pair's mean score. Timings add both detectors' stages
+    (``eca`` is 0)."""
 
     kind = "fused"
 

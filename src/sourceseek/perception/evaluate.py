@@ -48,7 +48,7 @@ from sourceseek.perception.eca_training import OracleRule, make_camera, oracle_l
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
-           "render_condition", "GROSS_PX", "DEGRADED_SET", "check_targets"]
+           "render_condition", "condition_seed", "GROSS_PX", "DEGRADED_SET", "check_targets"]
 
 PAPER_TABLE1 = {
     "yolo": {"rmse_px": 0.53, "ms_mean": 14.33},
@@ -133,6 +133,12 @@ def _stem(bg: str) -> str:
 
 def _condition_name(bg: str, regime: str) -> str:
     return _stem(bg) if regime == "clean" else f"{_stem(bg)}+{regime}"
+
+
+def condition_seed(base_seed: int, name: str) -> int:
+    """The seed of test condition ``name`` (``_condition_name``'s "background+regime") derived from a set's
+    ``base_seed``: it depends on the background and regime, not on the order of the conditions in the config."""
+    return int(base_seed + (sum(map(ord, name)) * 7919) % 1_000_003)
 
 
 def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: int,
@@ -475,8 +481,7 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
     for bg, regime in config.conditions():
         name = _condition_name(bg, regime)
         cache = out / "conditions" / f"{name}.npz"
-        # the seed depends on the background and regime, not on the order in the config
-        seed = int(config.seed + (sum(map(ord, name)) * 7919) % 1_000_003)
+        seed = condition_seed(config.seed, name)
         key = json.dumps({**cfg_json, "condition": name, "seed_c": seed}, sort_keys=True)
         runs = None
         if resume and cache.is_file():
