@@ -83,6 +83,19 @@ class Detections:
         i = self.best()
         return None if i is None else self.centers_px[i]
 
+    def best_near(self, center_px, radius_px: float, min_score: float = 0.0) -> int | None:
+        """Index of the highest-confidence box scoring at least ``min_score`` whose centre lies within
+        ``radius_px`` (map px, inclusive) of ``center_px`` (x, y map px), or None when there is none."""
+        if len(self) == 0:
+            return None
+        c = np.asarray(center_px, dtype=np.float64).reshape(2)
+        d = self.centers_px - c
+        ok = (np.hypot(d[:, 0], d[:, 1]) <= float(radius_px)) & (self.confidence >= float(min_score))
+        if not ok.any():
+            return None
+        idx = np.flatnonzero(ok)
+        return int(idx[np.argmax(self.confidence[idx])])
+
     def off_map_mask(self, map_width_px: float, map_height_px: float) -> np.ndarray:
         """(N,) bool: box centre outside the closed map rectangle [0, W] x [0, H] (px)."""
         c = self.centers_px

@@ -431,15 +431,17 @@ class OnnxDetector:
             out = out + self.phase_correction.shift_map_px(self.geometry.map_xy_to_input(raw))
         return out
 
-    def _decode(self, out: np.ndarray) -> tuple[Detections, int]:
-        """One image's output -> Detections in map pixels, off-map count."""
+    def _decode(self, out: np.ndarray, conf: float | None = None) -> tuple[Detections, int]:
+        """One image's output -> Detections in map pixels, off-map count. ``conf``: the score threshold
+        (default :attr:`conf_threshold`)."""
+        conf = self.conf_threshold if conf is None else float(conf)
         if self.box_format == "cxcywh_input_px_dense":
-            return self._decode_dense(out)
+            return self._decode_dense(out, conf)
         if out.ndim != 2 or out.shape[1] < 6:
             raise ModelFileError(f"{self.model_path}: unexpected output shape {out.shape}, expected (K, 6). "
                                  f"Rebuild it: {rebuild_command(self.kind)}")
         score = out[:, 4].astype(np.float64)
-        keep = np.isfinite(score) & (score >= self.conf_threshold)
+        keep = np.isfinite(score) & (score >= conf)
         out = out[keep].astype(np.float64)
         if out.shape[0] == 0:
             return Detections.empty(), 0
@@ -460,7 +462,7 @@ class OnnxDetector:
         w, h = self.map_size_px
         return det, int(det.off_map_mask(w, h).sum())
 
-    def _decode_dense(self, out: np.ndarray) -> tuple[Detections, int]:
+    def _decode_dense(self, out: np.ndarray, conf: float | None = None) -> tuple[Detections, int]:
         """YOLO one-to-many head (4 + nc, A): cx, cy, w, h in input px, class scores -> NMS -> Detections.
 
         With ``box_fusion``, each kept box is replaced by the score-weighted mean of all candidate
@@ -477,14 +479,15 @@ class OnnxDetector:
         cls = np.argmax(cls_scores, axis=0)
         score = cls_scores[cls, np.arange(cls_scores.shape[1])].astype(np.float64)
         finite = np.isfinite(score)
-        if not np.any(finite & (score >= self.conf_threshold)):
+        conf = self.conf_threshold if conf is None else float(conf)
+        if not np.any(finite & (score >= conf)):
             return Detections.empty(), 0
-        floor = min(self.fuse_min_score, self.conf_threshold) if self.box_fusion else self.conf_threshold
+        floor = min(self.fuse_min_score, conf) if self.box_fusion else conf
         cand = finite & (score >= floor)
         b = out[:4, cand].astype(np.float64)
         score, cls = score[cand], cls[cand]
         xyxy = np.stack([b[0] - b[2] / 2, b[1] - b[3] / 2, b[0] + b[2] / 2, b[1] + b[3] / 2], axis=1)
-        strong = np.flatnonzero(score >= self.conf_threshold)
+        strong = np.flatnonzero(score >= conf)
         order = strong[nms_xyxy(xyxy[strong], score[strong], self.iou_threshold)]
         if self.box_fusion:
             fused = np.empty((order.size, 4))
@@ -616,8 +619,21 @@ class OnnxDetector:
         det, n_off = self._decode(out[0])
         t3 = time.perf_counter()
         self._count(det, n_off)
+        self.last_output = out[0]
         return DetectionResult(det, {"pre": (t1 - t0) * 1e3, "infer": (t2 - t1) * 1e3, "post": (t3 - t2) * 1e3},
                                n_off)
+
+    def candidates(self, min_score: float) -> Detections:
+        """The boxes of the frame :meth:`detect` last saw that score at least ``min_score`` (which may lie below
+        :attr:`conf_threshold`), decoded again from its kept network output, in map px: no second inference.
+        Empty before the first :meth:`detect` (:meth:`detect_batch` keeps no output). The loop's in-gate score
+        (``LoopConfig.gate_score``) looks here for a weaker box near the robot's expected position."""
+        if not 0.0 < float(min_score) <= 1.0:
+            raise DetectorError(f"min_score must be in (0, 1], got {min_score!r}. Fix: give a score such as 0.3")
+        out = getattr(self, "last_output", None)
+        if out is None:
+            return Detections.empty()
+        return self._decode(out, float(min_score))[0]
 
     def detect_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> list[DetectionResult]:
         """Detect in a (B, H, W, 3) uint8 batch; timings are the batch's per-frame averages."""
