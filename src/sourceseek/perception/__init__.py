@@ -28,6 +28,7 @@ _LAZY = {
     "FUSED_WEIGHTS_RTDETR": "sourceseek.perception.estimators",
     "FUSED_AGREE_PX": "sourceseek.perception.estimators",
     "fusion_weights": "sourceseek.perception.estimators",
+    "in_gate_estimate": "sourceseek.perception.estimators",
     "ESTIMATOR_KINDS": "sourceseek.perception.estimators",
     "EcaModel": "sourceseek.perception.eca",
     "EcaError": "sourceseek.perception.eca",

@@ -56,6 +56,7 @@ __all__ = [
     "CascadeEstimator",
     "CASCADE_ESCALATE_BELOW",
     "rtdetr_second_opinion",
+    "in_gate_estimate",
     "FusedEstimator",
     "FUSED_WEIGHTS_RTDETR",
     "FUSED_AGREE_PX",
@@ -170,6 +171,7 @@ class _Base:
         self.input_shape = tuple(int(v) for v in input_shape)
         self.render_scale = render_scale
         self.map_size_px = (float(map_size_px[0]), float(map_size_px[1]))
+        self.last_ran: tuple[str, ...] = ()  # the detectors the last per-frame estimate ran (in_gate_estimate)
         self.counters: dict[str, int] = {"frames": 0, "no_detection": 0, "off_map": 0, "yolo": 0, "rtdetr": 0,
                                          "fused": 0, "fallback": 0, "escalated": 0}
 
@@ -241,6 +243,7 @@ class DetectorEstimator(_Base):
     def __init__(self, detector, kind: str, *, map_size_px: tuple[float, float] = (100.0, 60.0)):
         self.kind = kind
         self.detector = detector
+        self.detectors = {kind: detector}
         super().__init__(input_shape=_frame_shape(detector), render_scale=detector.render_scale,
                          map_size_px=map_size_px)
 
@@ -248,6 +251,7 @@ class DetectorEstimator(_Base):
         t0 = time.perf_counter()
         image = self._check(image)
         res = self.detector.detect(image)
+        self.last_ran = (self.kind,)
         pos, conf, n, off = self._from_result(res, self.kind)
         t = _stage_times(res)
         t["total"] = (time.perf_counter() - t0) * 1e3
@@ -332,12 +336,14 @@ class HybridEstimator(_Base):
                 schedule.record(model, p)
         t_eca = (time.perf_counter() - t0) * 1e3
         res = self.detectors[model].detect(image)
+        self.last_ran = (model,)
         pos, conf, n, off = self._from_result(res, model)
         results = [res]
         used_fallback = False
         if pos is None and self.fallback_on_miss:
             other = "yolo" if model == "rtdetr" else "rtdetr"
             res2 = self.detectors[other].detect(image)
+            self.last_ran = (model, other)
             results.append(res2)
             pos2, conf2, n2, off2 = self._from_result(res2, other)
             if pos2 is not None:
@@ -437,6 +443,7 @@ class CascadeEstimator(_Base):
         res_y = self.detectors["yolo"].detect(image)
         first = self._from_result(res_y, "yolo")
         res_r = self.detectors["rtdetr"].detect(image) if self._escalate(*first[:2]) else None
+        self.last_ran = ("yolo",) if res_r is None else ("yolo", "rtdetr")
         r = self._combine(res_y, first, res_r)
         r.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
         return self._count(r)
@@ -539,6 +546,7 @@ class FusedEstimator(_Base):
         t0 = time.perf_counter()
         image = self._check(image)
         r = self._combine(self.detectors["yolo"].detect(image), self.detectors["rtdetr"].detect(image))
+        self.last_ran = ("yolo", "rtdetr")
         r.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
         return self._count(r)
 
@@ -583,6 +591,7 @@ class OracleEstimator(_Base):
             res = self.detectors[name].detect(image)
             results.append(res)
             out[name] = self._from_result(res, name)
+        self.last_ran = ("yolo", "rtdetr")
 
         def err(name):
             pos = out[name][0]
@@ -609,10 +618,52 @@ def rtdetr_second_opinion(estimator, image: np.ndarray, first: PositionEstimate)
         return None
     t0 = time.perf_counter()
     res = estimator.detectors["rtdetr"].detect(image)
+    estimator.last_ran = (*estimator.last_ran, "rtdetr")
     pos, conf, n, off = estimator._from_result(res, "rtdetr")
     t = _stage_times(res)
     t["total"] = (time.perf_counter() - t0) * 1e3
     return PositionEstimate(pos, "rtdetr", conf, n, off, t)
+
+
+def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float) -> PositionEstimate | None:
+    """The weaker box near an expected position: after ``estimator.estimate(image)`` (the per-frame path; not
+    ``estimate_batch``), the highest-scoring box with a score of at least ``min_score`` (in (0, 1]; it may lie below
+    the detectors' calibrated thresholds) whose centre lies within ``radius_px`` (map px) of ``prior_px`` (x, y map
+    px) and on the map, among the boxes of the detectors that ran on that frame: RT-DETR's first where it ran and
+    has one (the robust model), else YOLOv10's. The boxes are decoded again from each detector's kept output
+    (:meth:`OnnxDetector.candidates`: no second inference). None where there is none, or for an estimator
+    without detectors. Timings: this call's decode ("post", "total"). The estimator's counters are not touched.
+
+    This is the closed loop's in-gate score (``LoopConfig.gate_score``, :mod:`sourceseek.control.measurement`):
+    a box the calibrated threshold refuses is accepted only inside the gate around the controller's own
+    estimate, where a false box is unlikely; and ``sourceseek evaluate``'s tracked block applies the same rule
+    to a prior drawn around the truth."""
+    s = float(min_score)
+    if not 0.0 < s <= 1.0:
+        raise EstimatorError(f"in_gate_estimate: min_score must be a box score in (0, 1], got {min_score!r}. "
+                             f"Fix: e.g. 0.3")
+    r = float(radius_px)
+    if not (r > 0.0 and np.isfinite(r)):
+        raise EstimatorError(f"in_gate_estimate: radius_px must be a distance > 0 in map px, got {radius_px!r}. "
+                             f"Fix: the loop's gate radius, e.g. 4")
+    dets = getattr(estimator, "detectors", None)
+    ran = getattr(estimator, "last_ran", ())
+    if not dets or not ran:
+        return None
+    prior = np.asarray(prior_px, dtype=float).reshape(2)
+    w, h = estimator.map_size_px
+    t0 = time.perf_counter()
+    for name in sorted(dict.fromkeys(ran), key=lambda n: n != "rtdetr"):
+        d = dets[name].candidates(s)
+        i = d.best_near(prior, r, s)
+        if i is None:
+            continue
+        c = np.array(d.centers_px[i], dtype=float)
+        if not (0.0 <= c[0] <= w and 0.0 <= c[1] <= h):
+            continue
+        ms = (time.perf_counter() - t0) * 1e3
+        return PositionEstimate(c, name, float(d.confidence[i]), len(d), False, {"post": ms, "total": ms})
+    return None
 
 
 def _frame_shape(detector) -> tuple[int, int, int]:
