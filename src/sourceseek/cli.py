@@ -448,9 +448,18 @@ def evaluate_cmd(
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
         "; applied on top of the scenario's [degrade]", "")),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
+    tracked_score: str = typer.Option("0.3", "--tracked-score", help="the tracked block (beside the prior-free "
+                                      "table): the closed loop's in-gate rule with a prior near the truth; the "
+                                      "lowest box score accepted inside the gate (0, 1] (default 0.3: under harsh "
+                                      "at most ~1 % of the estimates > 2 px off, benchmarks/RESULTS.md), or off to "
+                                      "skip the block"),
+    tracked_prior_px: float = typer.Option(1.0, "--tracked-prior-px", help="the tracked block's prior: truth + "
+                                           "N(0, SIGMA^2) px per axis (default 1.0; the gate radius is the robust "
+                                           "loop's, 4 px)"),
 ) -> None:
     """Table 1: RMSE (px, also per axis), misses, gross errors and ms/frame of YOLOv10, RT-DETR and the hybrid,
-    per background, in the clean, degraded and occluded regimes."""
+    per background, in the clean, degraded and occluded regimes; and the tracked block (the loop's in-gate rule
+    with a prior near the truth)."""
     from rich.console import Console
 
     from sourceseek.config import PAPER_BACKGROUNDS
@@ -463,7 +472,7 @@ def evaluate_cmd(
         cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS,
                          regimes=tuple(regime) if regime else default_regimes(), n_frames=frames, seed=seed,
                          threads=threads, models_dir=str(models_dir) if models_dir else None, batch_size=batch,
-                         degrade=degrade)
+                         degrade=degrade, tracked_score=tracked_score, tracked_prior_px=tracked_prior_px)
         run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False, highlight=False),
                        force=force)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:

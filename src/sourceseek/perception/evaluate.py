@@ -24,6 +24,18 @@ Metrics (errors in map px against the rendered position):
 Aggregates: one per regime (over the backgrounds), "clean grassland", "degraded (all degradations
 and levels)" and "all frames". A threshold sweep (the hybrid's accuracy/time curve, re-selected from
 the recorded ECA outputs) and the random-routing curve are computed for the degraded and clean sets.
+Tracked block (``tracked_score``; beside the prior-free table, which it leaves as it is): the closed loop's
+in-gate rule (``LoopConfig.gate_score``) applied to each estimator's per-frame result with a prior drawn around
+the truth, ``prior = truth + N(0, tracked_prior_px^2)`` per axis (one draw per frame, the same for every
+estimator, a fixed seed per condition), radius :data:`TRACKED_GATE_PX` (the robust loop's gate,
+``LoopConfig().gate_px``): the frame's estimate if it lies within the radius of the prior, else
+:func:`~sourceseek.perception.estimators.in_gate_estimate` (the best box scoring at least ``tracked_score``
+within the radius, RT-DETR's first, re-decoded from the kept output), else none. Reported per regime and
+summary set: detection rate, miss rate, RMSE, > 2 px rate, the share of the estimates that came from the
+in-gate path (and of those, RT-DETR's boxes) and ms (``estimate()`` + the in-gate decode). It is what the
+prior-free figures cannot show: which detector finds the robot *near where the loop expects it* when no box
+clears the calibrated threshold. A static gate (the loop's gate reset is not modelled).
+
 Outputs in ``out``: ``table1.md``, ``table1.json``, ``per_frame.csv``, ``error_vs_position.png``,
 ``accuracy_vs_time.png``; each condition is cached in ``out/conditions/`` so a rerun resumes.
 """
@@ -48,7 +60,8 @@ from sourceseek.perception.eca_training import OracleRule, make_camera, oracle_l
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
-           "render_condition", "condition_seed", "GROSS_PX", "DEGRADED_SET", "check_targets"]
+           "render_condition", "condition_seed", "GROSS_PX", "DEGRADED_SET", "check_targets", "TRACKED_GATE_PX",
+           "TRACKED_SCORE", "TRACKED_PRIOR_PX", "tracked_estimate", "tracked_priors", "tracked_summary"]
 
 PAPER_TABLE1 = {
     "yolo": {"rmse_px": 0.53, "ms_mean": 14.33},
@@ -59,6 +72,25 @@ PAPER_TABLE1 = {
 
 GROSS_PX = 2.0
 """An estimate off by more than this (map px) is a gross error."""
+
+def _robust_gate_px() -> float:
+    from sourceseek.loopconfig import LoopConfig
+
+    return float(LoopConfig().gate_px)
+
+
+TRACKED_GATE_PX = _robust_gate_px()
+"""The tracked block's radius (map px): the robust loop's innovation gate, ``LoopConfig().gate_px``."""
+
+TRACKED_SCORE = 0.3
+"""The tracked block's default in-gate score (the lowest box score accepted inside the gate; benchmarks/RESULTS.md,
+session 9, "tracked": the rate of boxes > 2 px off stays at 0-1 % at this score under harsh)."""
+
+TRACKED_PRIOR_PX = 1.0
+"""The tracked block's default prior spread (map px, per axis): prior = truth + N(0, sigma^2)."""
+
+TRACKED_SEED_OFFSET = 5_381
+"""Added to the set's seed before :func:`condition_seed` for the tracked priors (a stream apart from the frames')."""
 
 DEGRADED_SET = "degraded (every camera degradation and level, presets included)"
 CLEAN_GRASS = "clean grassland"
@@ -82,6 +114,9 @@ class EvalConfig:
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
     degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
       default "clean"; the regime's own items are applied on top of it; stored canonically).
+    tracked_score: the tracked block's in-gate score, a box score in (0, 1] (default :data:`TRACKED_SCORE`), or
+      None / "off" to skip the block. tracked_prior_px: its prior's spread, sigma >= 0 map px per axis (default
+      :data:`TRACKED_PRIOR_PX`). The radius is :data:`TRACKED_GATE_PX`.
     """
 
     backgrounds: tuple[str, ...] = PAPER_BACKGROUNDS
@@ -94,9 +129,14 @@ class EvalConfig:
     batch_size: int = 16
     warmup: int = 10
     degrade: str = "clean"
+    tracked_score: float | None = TRACKED_SCORE
+    tracked_prior_px: float = TRACKED_PRIOR_PX
 
     def __post_init__(self):
         from sourceseek.world.camera_model import parse_degrade
+
+        object.__setattr__(self, "tracked_score", _check_tracked_score(self.tracked_score))
+        object.__setattr__(self, "tracked_prior_px", _check_tracked_prior(self.tracked_prior_px))
 
         object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
         if int(self.n_frames) < 2:
@@ -125,6 +165,34 @@ class EvalConfig:
 
     def conditions(self) -> list[tuple[str, str]]:
         return [(bg, r) for bg in self.backgrounds for r in self.regimes]
+
+
+def _tracked_number(field: str, v, what: str, fix: str) -> float:
+    """``v`` as a float, else a ConfigError naming ``field`` (a bool is no number here)."""
+    try:
+        if isinstance(v, bool):
+            raise TypeError
+        return float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(field, f"must be {what}, got {v!r}", fix) from None
+
+
+def _check_tracked_score(v) -> float | None:
+    fix = "give a box score in (0, 1], e.g. 0.3 (--tracked-score 0.3), or off to skip the tracked block"
+    if v is None or (isinstance(v, str) and v.strip().lower() in ("off", "none")):
+        return None
+    s = _tracked_number("tracked_score", v, "a box score or off", fix)
+    if not 0.0 < s <= 1.0:
+        raise ConfigError("tracked_score", f"must be a box score in (0, 1], got {v!r}", fix)
+    return s
+
+
+def _check_tracked_prior(v) -> float:
+    fix = "give the prior's spread in map px, >= 0 and finite, e.g. 1.0 (--tracked-prior-px 1)"
+    s = _tracked_number("tracked_prior_px", v, "a distance in px", fix)
+    if not (np.isfinite(s) and s >= 0.0):
+        raise ConfigError("tracked_prior_px", f"must be >= 0 and finite, got {v!r}", fix)
+    return s
 
 
 def _stem(bg: str) -> str:
@@ -159,10 +227,43 @@ def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: i
     return frames, pos
 
 
-def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, chunk: int = 25
-                    ) -> dict[str, dict[str, np.ndarray]]:
+def tracked_priors(truth: np.ndarray, sigma_px: float, seed: int) -> np.ndarray:
+    """(N, 2) priors for the tracked block: ``truth + N(0, sigma_px^2)`` per axis, from ``seed``."""
+    truth = np.asarray(truth, float).reshape(-1, 2)
+    return truth + np.random.default_rng(seed).normal(0.0, float(sigma_px), truth.shape)
+
+
+TRACKED_NONE, TRACKED_NORMAL, TRACKED_IN_GATE = 0, 1, 2
+"""Where a tracked estimate came from: none, the frame's own estimate (inside the gate), the in-gate path."""
+
+
+def tracked_estimate(estimator, result, prior_px, radius_px: float, min_score: float):
+    """The closed loop's rule for one frame, right after ``result = estimator.estimate(image)`` (the per-frame
+    path): ``result``'s estimate if its position lies within ``radius_px`` (inclusive, as the loop's gate) of
+    ``prior_px``; else :func:`~sourceseek.perception.estimators.in_gate_estimate` (a box scoring at least
+    ``min_score`` inside the gate); else none. Returns (position (2,) or None, source: :data:`TRACKED_NONE` /
+    :data:`TRACKED_NORMAL` / :data:`TRACKED_IN_GATE`, model, box score, ms of the in-gate call (0 where it was
+    not needed))."""
+    from sourceseek.perception.estimators import in_gate_estimate
+
+    prior = np.asarray(prior_px, float).reshape(2)
+    pos = result.position_px
+    if pos is not None and float(np.hypot(*(np.asarray(pos, float) - prior))) <= float(radius_px):
+        return np.asarray(pos, float), TRACKED_NORMAL, result.model, float(result.confidence), 0.0
+    t0 = time.perf_counter()
+    g = in_gate_estimate(estimator, prior, radius_px, min_score)
+    ms = (time.perf_counter() - t0) * 1e3
+    if g is None:
+        return None, TRACKED_NONE, "", 0.0, ms
+    return np.asarray(g.position_px, float), TRACKED_IN_GATE, g.model, float(g.confidence), ms
+
+
+def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, chunk: int = 25,
+                    tracked: tuple[np.ndarray, float, float] | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Run every estimator on every frame, one frame per call. The estimators take turns in chunks of
-    ``chunk`` frames so that a change in machine load during the run hits them alike."""
+    ``chunk`` frames so that a change in machine load during the run hits them alike. ``tracked``:
+    (priors (N, 2), radius px, in-gate score): after each frame's estimate (and its timing), the tracked rule
+    (:func:`tracked_estimate`), recorded in the ``trk_*`` fields."""
     n = len(frames)
     out = {}
     for k, est in ests.items():
@@ -171,6 +272,9 @@ def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, ch
         out[k] = {"pos": np.full((n, 2), np.nan), "model": np.empty(n, dtype=object), "prob": np.full(n, np.nan),
                   "conf": np.zeros(n), "escalated": np.zeros(n, bool),
                   **{f"ms_{s}": np.zeros(n) for s in ("eca", "pre", "infer", "post", "total")}}
+        if tracked is not None:
+            out[k].update({"trk_pos": np.full((n, 2), np.nan), "trk_src": np.zeros(n, np.int8),
+                           "trk_model": np.empty(n, dtype=object), "trk_conf": np.zeros(n), "trk_ms": np.zeros(n)})
     for c0 in range(0, n, chunk):
         for k, est in ests.items():
             rec = out[k]
@@ -185,8 +289,40 @@ def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, ch
                     rec["prob"][i] = r.eca_prob_rtdetr
                 for s in ("eca", "pre", "infer", "post", "total"):
                     rec[f"ms_{s}"][i] = r.timings_ms.get(s, 0.0)
+                if tracked is not None:
+                    pos, src, model, conf, ms = tracked_estimate(est, r, tracked[0][i], tracked[1], tracked[2])
+                    if pos is not None:
+                        rec["trk_pos"][i] = pos
+                    rec["trk_src"][i], rec["trk_model"][i], rec["trk_conf"][i], rec["trk_ms"][i] = src, model, conf, ms
     for rec in out.values():
         rec["model"] = rec["model"].astype(str)
+        if "trk_model" in rec:
+            rec["trk_model"] = rec["trk_model"].astype(str)
+    return out
+
+
+def tracked_summary(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray) -> dict[str, Any]:
+    """The tracked block's metrics of each estimator that has ``trk_*`` fields: ``detection_rate`` (share of
+    frames with an estimate under the rule), ``miss_rate``, ``rmse_px``, ``gross_rate`` (> 2 px, over the
+    estimates), ``fail_rate``, ``in_gate_share`` (share of the estimates from the in-gate path),
+    ``in_gate_rtdetr_share`` (share of those that are RT-DETR boxes), ``ms_mean`` (``estimate()`` + the in-gate
+    decode) and ``ms_ratio`` (that over the same estimator's prior-free mean ms, the same frames and run)."""
+    out: dict[str, Any] = {}
+    for k, v in runs.items():
+        if "trk_pos" not in v:
+            continue
+        m = _err_stats(v["trk_pos"], truth)
+        src = np.asarray(v["trk_src"])
+        ing = src == TRACKED_IN_GATE
+        n_est = int((src != TRACKED_NONE).sum())
+        ms = np.asarray(v["ms_total"], float) + np.asarray(v["trk_ms"], float)
+        base = float(np.mean(v["ms_total"]))
+        m.update({"detection_rate": float(1.0 - m["miss_rate"]) if len(src) else float("nan"),
+                  "in_gate_share": float(ing.sum() / n_est) if n_est else float("nan"),
+                  "in_gate_rtdetr_share": float(np.mean(np.asarray(v["trk_model"])[ing] == "rtdetr"))
+                  if ing.any() else float("nan"),
+                  "ms_mean": float(np.mean(ms)), "ms_ratio": float(np.mean(ms) / base) if base > 0 else float("nan")})
+        out[k] = m
     return out
 
 
@@ -475,6 +611,8 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
                     f"reporting against {rule.describe()}")
     cfg_json = {**asdict(config), "backgrounds": list(config.backgrounds), "regimes": list(config.regimes),
                 "estimators": list(config.estimators), "model_files": _model_ids(ests)}
+    if config.tracked_score is not None:
+        cfg_json["tracked_radius_px"] = TRACKED_GATE_PX
 
     cond_results: dict[str, Any] = {}
     per_cond: dict[str, dict] = {}
@@ -496,7 +634,12 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
             frames, truth = render_condition(bg, regime, n_frames=config.n_frames, scale=scale, seed=seed,
                                              degrade=config.degrade)
             t_render = time.perf_counter() - t0
-            runs = _run_estimators(ests, frames, config.warmup)
+            tracked = None
+            if config.tracked_score is not None:
+                priors = tracked_priors(truth, config.tracked_prior_px,
+                                        condition_seed(config.seed + TRACKED_SEED_OFFSET, name))
+                tracked = (priors, TRACKED_GATE_PX, config.tracked_score)
+            runs = _run_estimators(ests, frames, config.warmup, tracked=tracked)
             for k, est in ests.items():
                 if k.startswith("hybrid"):
                     runs[k]["threshold"] = np.array([est.threshold])
@@ -506,6 +649,8 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
                 f"{time.perf_counter() - t0 - t_render:.1f} s)")
         per_cond[name] = {"runs": runs, "truth": truth, "background": bg, "regime": regime}
         cond_results[name] = {"background": bg, "regime": regime, "metrics": summarize(runs, truth, rule)}
+        if config.tracked_score is not None:
+            cond_results[name]["tracked"] = tracked_summary(runs, truth)
         _log_condition(log, name, cond_results[name]["metrics"])
 
     def merged(names: Sequence[str], sweep: bool = False) -> dict[str, Any] | None:
@@ -519,7 +664,8 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
         for k in runs:
             if "threshold" in per_cond[names[0]]["runs"][k]:
                 runs[k]["threshold"] = per_cond[names[0]]["runs"][k]["threshold"]
-        return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule),
+        trk = {"tracked": tracked_summary(runs, truth)} if config.tracked_score is not None else {}
+        return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule), **trk,
                 "threshold_sweep": threshold_sweep(runs, truth) if sweep else [],
                 "cascade_sweep": cascade_sweep(runs, truth, rule) if sweep else [],
                 "routing_bound": routing_bound(runs, truth) if sweep else {},
@@ -563,6 +709,15 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
         "aggregates": {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in aggregates.items()},
         "conditions": cond_results, "throughput": throughput, "machine": _machine(),
     }
+    if config.tracked_score is not None:
+        results["tracked_definition"] = {
+            "score": config.tracked_score, "prior_px": config.tracked_prior_px, "radius_px": TRACKED_GATE_PX,
+            "text": f"the closed loop's in-gate rule with a prior = truth + N(0, {config.tracked_prior_px:g}^2 px^2) "
+                    f"per axis (fixed seed per condition, the same prior for every estimator), gate radius "
+                    f"{TRACKED_GATE_PX:g} px (LoopConfig().gate_px, inclusive), in-gate score {config.tracked_score:g}:"
+                    f" the frame's estimate if within the radius of the prior, else the best box scoring >= "
+                    f"{config.tracked_score:g} within it (in_gate_estimate: RT-DETR's first where it ran), else "
+                    f"none; a static gate (no gate reset)"}
     results["targets"] = check_targets(results["aggregates"])
     results["wall_s"] = time.perf_counter() - t_start
     atomic_write_json(out / "table1.json", results)
@@ -700,9 +855,24 @@ def _table(metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
     return rows
 
 
-def _side_by_side(aggs: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
-    """One row per model, one column group per regime: RMSE / miss / > 2 px / ms / to RT-DETR."""
-    cols = [k for k in aggs if k.startswith("regime ")]
+def _prior_free_cell(m: Mapping[str, Any]) -> str:
+    sh = f", {_pct(m['share']['rtdetr'])} RT-DETR" if "share" in m else ""
+    if "share" in m and "fused" in m["share"]:  # both ran on every frame: say how many were fused
+        sh = f", {_pct(m['share']['fused'])} fused"
+    return (f"{_fmt(m['rmse_px'])} px, miss {_pct(m['miss_rate'])}, >2 px {_pct(m['gross_rate'])}, "
+            f"{_fmt(m['ms_mean'], 2)} ms{sh}")
+
+
+def _tracked_cell(m: Mapping[str, Any]) -> str:
+    return (f"det {_pct(m['detection_rate'])}, {_fmt(m['rmse_px'])} px, >2 px {_pct(m['gross_rate'])}, "
+            f"in-gate {_pct(m['in_gate_share'])}")
+
+
+def _side_by_side(aggs: Mapping[str, Any], estimators: Sequence[str], block: str = "metrics",
+                  cell: Callable[[Mapping[str, Any]], str] = _prior_free_cell) -> list[str]:
+    """One row per model, one column group per regime: RMSE / miss / > 2 px / ms / to RT-DETR (prior-free), or
+    what ``cell`` writes of another ``block`` (the tracked one: detection / RMSE / > 2 px / from the in-gate path)."""
+    cols = [k for k in aggs if k.startswith("regime ") and block in aggs[k]]
     if not cols:
         return []
     head = "| model | " + " | ".join(c.replace("regime ", "") for c in cols) + " |"
@@ -710,17 +880,43 @@ def _side_by_side(aggs: Mapping[str, Any], estimators: Sequence[str]) -> list[st
     for k in estimators:
         cells = []
         for c in cols:
-            m = aggs[c]["metrics"].get(k)
-            if m is None:
-                cells.append("—")
-                continue
-            sh = f", {_pct(m['share']['rtdetr'])} RT-DETR" if "share" in m else ""
-            if "share" in m and "fused" in m["share"]:  # both ran on every frame: say how many were fused
-                sh = f", {_pct(m['share']['fused'])} fused"
-            cells.append(f"{_fmt(m['rmse_px'])} px, miss {_pct(m['miss_rate'])}, >2 px {_pct(m['gross_rate'])}, "
-                         f"{_fmt(m['ms_mean'], 2)} ms{sh}")
+            m = aggs[c][block].get(k)
+            cells.append("—" if m is None else cell(m))
         rows.append(f"| {ESTIMATOR_LABELS[k]} | " + " | ".join(cells) + " |")
     return rows
+
+
+def _tracked_table(tracked: Mapping[str, Any], metrics: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
+    rows = ["| model | detection | miss | RMSE px | > 2 px | miss or > 2 px | from the in-gate path (RT-DETR boxes) | "
+            "mean ms (x prior-free) | prior-free: miss / RMSE px |", "|---|---|---|---|---|---|---|---|---|"]
+    for k in estimators:
+        if k not in tracked:
+            continue
+        m, p = tracked[k], metrics.get(k, {})
+        rows.append(f"| {ESTIMATOR_LABELS[k]} | {_pct(m['detection_rate'])} | {_pct(m['miss_rate'])} | "
+                    f"{_fmt(m['rmse_px'])} | {_pct(m['gross_rate'])} | {_pct(m['fail_rate'])} | "
+                    f"{_pct(m['in_gate_share'])} ({_pct(m['in_gate_rtdetr_share'])}) | {_fmt(m['ms_mean'], 2)} "
+                    f"({_fmt(m['ms_ratio'], 2)}x) | {_pct(p.get('miss_rate'))} / {_fmt(p.get('rmse_px'))} |")
+    return rows
+
+
+def _tracked_markdown(results: Mapping[str, Any], estimators: Sequence[str]) -> list[str]:
+    td = results.get("tracked_definition")
+    if not td:
+        return []
+    aggs = results["aggregates"]
+    L = ["## Tracked: the closed loop's in-gate rule with a prior near the truth", "",
+         f"- rule: {td['text']}",
+         "- detection: share of frames with an estimate under the rule; RMSE and > 2 px over those estimates; "
+         "from the in-gate path: share of the estimates that are a weaker box found inside the gate (in brackets: "
+         "the share of those that are RT-DETR's); ms: estimate() + the in-gate decode, and its ratio to the same "
+         "model's prior-free ms in this run. The prior-free table above is unchanged by this block.", ""]
+    L += ["### Regimes side by side", ""] + _side_by_side(aggs, estimators, "tracked", _tracked_cell) + [""]
+    for name in (CLEAN_GRASS, DEGRADED_SET, "all clean", "all frames"):
+        if name in aggs and "tracked" in aggs[name]:
+            L += [f"### {name} ({aggs[name]['n_frames']} frames)", ""]
+            L += _tracked_table(aggs[name]["tracked"], aggs[name]["metrics"], estimators) + [""]
+    return L
 
 
 def table1_markdown(results: Mapping[str, Any]) -> str:
@@ -742,6 +938,7 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
     for k, v in results["paper_table1"].items():
         L.append(f"| {ESTIMATOR_LABELS[k]} | {v['rmse_px']} | {v['ms_mean']} |")
     L += ["", "## Regimes side by side (all backgrounds of the run)", ""] + _side_by_side(aggs, est) + [""]
+    L += _tracked_markdown(results, est)
     for name in (CLEAN_GRASS, DEGRADED_SET, "all clean", "all frames"):
         if name in aggs:
             L += [f"## {name} ({aggs[name]['n_frames']} frames)", ""] + _table(aggs[name]["metrics"], est) + [""]
@@ -821,6 +1018,8 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
     for name, agg in aggs.items():
         if name.startswith("regime "):
             L += [f"### {name.replace('regime ', '')}", ""] + _table(agg["metrics"], est) + [""]
+            if "tracked" in agg:
+                L += ["Tracked:", ""] + _tracked_table(agg["tracked"], agg["metrics"], est) + [""]
     L += ["## Per condition", ""]
     for name, c in results["conditions"].items():
         L += [f"### {name}", ""] + _table(c["metrics"], est) + [""]
