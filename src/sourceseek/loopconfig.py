@@ -66,6 +66,10 @@ class LoopConfig:
     rejections is accepted whatever its distance) or "motion" (only one whose displacement from an earlier
     rejected estimate matches the dead-reckoned displacement over the same frames, within the odometry
     error bound gate_reset_scale_bound / gate_reset_heading_bound_deg and gate_reset_tol_px).
+    gate_score: None ("off") or a box score in (0, 1]: on a frame that gives the controller no estimate (none
+    above the detector's calibrated threshold, or the gate rejected it), a box scoring at least gate_score
+    whose centre lies inside the gate (gate_px of the controller's estimate) is accepted instead (needs a gate;
+    :func:`sourceseek.perception.estimators.in_gate_estimate`).
     """
 
     preset: str = field(default="robust", metadata={
@@ -99,6 +103,10 @@ class LoopConfig:
         "help": "gate_reset motion: the odometry scale error it allows, the scale in [1/b, b]"})
     gate_reset_heading_bound_deg: float = field(default=20.0, metadata={
         "help": "gate_reset motion: the odometry heading error it allows, degrees"})
+    gate_score: float | None = field(default=None, metadata={
+        "help": "in-gate score: where the frame gives no accepted estimate, accept a box scoring at least this "
+                "(below the detector's calibrated threshold) if its centre lies inside the gate; e.g. 0.3; "
+                "off = only the calibrated threshold"})
 
     def __post_init__(self):
         if self.preset not in (*LOOP_PRESET_NAMES, "custom"):
@@ -159,6 +167,18 @@ class LoopConfig:
             raise ConfigError("loop.gate_reset_heading_bound_deg", f"must be in [0, 90) degrees, got {h:g}",
                               "give the largest odometry heading error in degrees, 0 <= it < 90, e.g. 20")
         object.__setattr__(self, "gate_reset_heading_bound_deg", h)
+        gs = self.gate_score
+        if isinstance(gs, str) and gs.strip().lower() in _OFF:
+            gs = None
+        if gs is not None:
+            fix = 'give a box score in (0, 1], e.g. 0.3, or "off"'
+            gs = _number("gate_score", gs, fix)
+            if not 0.0 < gs <= 1.0:
+                raise ConfigError("loop.gate_score", f"must be a box score in (0, 1], got {gs:g}", fix)
+            if self.gate_px is None:
+                raise ConfigError("loop.gate_score", "accepts weaker boxes only inside the gate, but gate_px is off",
+                                  'give a gate (gate_px, e.g. 4; the robust loop has one) or gate_score "off"')
+        object.__setattr__(self, "gate_score", gs)
         if self.gate_reset == "motion" and self.gate_px is not None and self.between_frames != "dead_reckoning":
             raise ConfigError("loop.gate_reset", "motion compares the estimates with the dead-reckoned displacement, "
                               f"but between_frames is {self.between_frames!r} (the estimate is held between frames)",
@@ -230,12 +250,14 @@ class LoopConfig:
     def _all_settings(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["gate_px"] = "off" if self.gate_px is None else self.gate_px
+        d["gate_score"] = "off" if self.gate_score is None else self.gate_score
         return d
 
     def describe(self) -> dict[str, Any]:
         """Every setting (the new ones too) and the overrides: what a run's summary records."""
         d = self._all_settings()
-        d["overrides"] = {k: ("off" if (k == "gate_px" and v is None) else v) for k, v in self.overrides().items()}
+        d["overrides"] = {k: ("off" if (k in ("gate_px", "gate_score") and v is None) else v)
+                          for k, v in self.overrides().items()}
         return d
 
 
@@ -243,11 +265,13 @@ _GATE_RESET_SETTINGS = ("gate_reset", "gate_reset_tol_px", "gate_reset_scale_bou
 
 
 def drop_inactive_additions(d: dict[str, Any]) -> dict[str, Any]:
-    """``d`` (a loop configuration as a dict) without the settings added in session 8 where they leave the loop as
-    it was before them: ``second_opinion`` "off", and ``gate_reset`` "any" with its tolerance and bounds (unused
-    then). Returns ``d``, changed in place."""
+    """``d`` (a loop configuration as a dict) without the settings added in sessions 8 and 9 where they leave the
+    loop as it was before them: ``second_opinion`` "off", ``gate_reset`` "any" with its tolerance and bounds
+    (unused then), and ``gate_score`` off. Returns ``d``, changed in place."""
     if d.get("second_opinion", "off") == "off":
         d.pop("second_opinion", None)
+    if d.get("gate_score", "off") in ("off", None):
+        d.pop("gate_score", None)
     if d.get("gate_reset", "any") == "any":
         for k in _GATE_RESET_SETTINGS:
             d.pop(k, None)

@@ -56,8 +56,8 @@ class LoopOptions:
     loop: the loop preset ("robust", the default, or "paper") or a whole
     :class:`~sourceseek.control.LoopConfig` (or its fields as a dict); between_frames, gate_px ("off" = no gate),
     gate_reset_frames, odometry_scale, odometry_heading_error_deg, latency_ms (ms or
-    "measured"), second_opinion, gate_reset, gate_reset_tol_px, gate_reset_scale_bound and
-    gate_reset_heading_bound_deg override single settings of it (None = keep the preset's); the effective
+    "measured"), second_opinion, gate_reset, gate_reset_tol_px, gate_reset_scale_bound,
+    gate_reset_heading_bound_deg and gate_score override single settings of it (None = keep the preset's); the effective
     configuration is :attr:`loop_config`. background: a shipped name or an image file (default:
     the scenario's ``[world] background``). occlusion: test-time bubbles on/off (default: the
     scenario's ``[world] occlusion``). seed: renderer/noise seed (default ``sim.seed``). threads:
@@ -82,6 +82,7 @@ class LoopOptions:
     gate_reset_tol_px: float | None = None
     gate_reset_scale_bound: float | None = None
     gate_reset_heading_bound_deg: float | None = None
+    gate_score: Any = None
     background: str | None = None
     occlusion: bool | None = None
     seed: int | None = None
@@ -227,9 +228,19 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
         r = rtdetr_second_opinion(est, last["image"], last["first"])
         return None if r is None else frame_estimate(r, 0.0)
 
+    def in_gate_fn(prior_px: np.ndarray, radius_px: float, min_score: float):
+        """A weaker box of the frame frame_fn just perceived inside the gate (LoopConfig.gate_score), or None."""
+        if "image" not in last:
+            return None
+        from ..perception.estimators import in_gate_estimate
+
+        r = in_gate_estimate(est, prior_px, radius_px, min_score)
+        return None if r is None else frame_estimate(r, 0.0)
+
     m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop, label_delay_s=delay,
                             label_delay_fn=None if sched is None else cam.label_delay_at,
-                            second_opinion_fn=second_fn if loop.second_opinion != "off" else None)
+                            second_opinion_fn=second_fn if loop.second_opinion != "off" else None,
+                            in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
     return m, cam
 
 

@@ -149,11 +149,14 @@ class FrameLog:
     second_opinion: list[bool] = field(default_factory=list)
     """RT-DETR also ran on the frame as the loop's second opinion (``LoopConfig.second_opinion``); ``model``
     says whose estimate the row holds, the stage times include both detectors'."""
+    in_gate: list[bool] = field(default_factory=list)
+    """The row's estimate is a weaker box accepted inside the gate (``LoopConfig.gate_score``): the frame gave no
+    estimate above the calibrated threshold, or the gate rejected it (the rejected one is not in the row)."""
 
     def append(self, t, k, true_px, measured_px, gated: bool = False, latency_s: float = 0.0, *,
                model: str = "", confidence: float = math.nan, n_detections: int = 0,
                timings_ms: dict[str, float] | None = None, in_view: bool = True, velocity_px_s=None,
-               second_opinion: bool = False):
+               second_opinion: bool = False, in_gate: bool = False):
         ok = measured_px is not None
         self.t.append(float(t))
         self.frame_index.append(int(k))
@@ -172,6 +175,7 @@ class FrameLog:
         self.velocity_px_s.append((math.nan, math.nan) if velocity_px_s is None else
                                   (float(velocity_px_s[0]), float(velocity_px_s[1])))
         self.second_opinion.append(bool(second_opinion))
+        self.in_gate.append(bool(in_gate))
 
     @property
     def n_frames(self) -> int:
@@ -233,6 +237,7 @@ class FrameLog:
             "in_view": np.asarray(self.in_view, dtype=bool),
             "velocity_px_s": np.asarray(self.velocity_px_s, dtype=float).reshape(-1, 2),
             "second_opinion": np.asarray(self.second_opinion, dtype=bool),
+            "in_gate": np.asarray(self.in_gate, dtype=bool),
         }
 
     def error_px(self, *, accepted_only: bool = False) -> np.ndarray:
@@ -460,6 +465,12 @@ class Measurement:
         or None where there is none to ask (the default: a measurement without a second detector)."""
         return None
 
+    def in_gate(self, prior_px: np.ndarray, radius_px: float, min_score: float):
+        """A weaker box of the frame :meth:`estimate` just estimated (``LoopConfig.gate_score``): its position (px) or
+        :class:`FrameEstimate`, scoring at least ``min_score`` and within ``radius_px`` of ``prior_px``; or None
+        (the default: a measurement without detector boxes)."""
+        return None
+
     def frame(self, true_px: np.ndarray, t: float, frame_index: int,
               prior_px: np.ndarray | None = None, velocity_px_s=None) -> tuple[np.ndarray | None, float]:
         """Take one frame: call :meth:`estimate`, sanitise (NaN -> None), apply the gate against
@@ -505,10 +516,27 @@ class Measurement:
             if d > 0.0 and self.dead_reckoning:  # the dead-reckoned estimate of the label's instant: p_hat - G u d
                 ref = ref - np.array(self.loop.odometry_displacement(*self.velocity_px_s, d))
         gated = self.gate.decide(est, prior_px, ref)
+        weak = False
+        if (est is None or gated) and self.loop.gate_score is not None and self.loop.gate_px is not None \
+                and prior_px is not None and info.get("in_view", True):
+            # a weaker box inside the gate (LoopConfig.gate_score); the gate's own count of rejections in a row is
+            # left as decide() set it, so its reset (any / motion) behaves as without the option
+            cand = self.in_gate(self.prior_px, self.loop.gate_px, self.loop.gate_score)
+            if cand is not None:
+                ms3, info3, est3 = self._unpack(cand)
+                if est3 is not None and not self.gate.outside(est3, prior_px):
+                    compute_ms += ms3
+                    tm = dict(info.get("timings_ms") or {})
+                    for k3, v3 in (info3.get("timings_ms") or {}).items():
+                        if k3 != "render":  # the same frame: one render
+                            tm[k3] = tm.get(k3, 0.0) + float(v3)
+                    info = {**info, **{k: info3[k] for k in ("model", "confidence", "n_detections") if k in info3},
+                            "timings_ms": tm}
+                    est, gated, weak = est3, False, True
         fixed = self.loop.fixed_latency_s()
         latency = compute_ms / 1e3 if fixed is None else fixed
         self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s,
-                        second_opinion=asked, **info)
+                        second_opinion=asked, in_gate=weak, **info)
         return (None if gated else est), latency
 
     @staticmethod
@@ -538,6 +566,8 @@ class Measurement:
             d.update(second_opinion_frames=int(so.sum()), second_opinion_used=int(used.sum()))
         if self.loop.gate_reset == "motion":
             d.update(gate_resets_refused=self.gate.refused, gate_reacquisitions=self.gate.reacquired)
+        if self.loop.gate_score is not None:  # only with the option on (other runs' summaries are unchanged)
+            d["in_gate_frames"] = int(np.sum(np.asarray(self.log.in_gate, dtype=bool)))
         if self.label_delay_s > 0.0:  # only with motion blur (clean runs' summaries are unchanged)
             d["label_delay_ms"] = self.label_delay_s * 1e3
         # flat copies of the loop settings (older readers of summary.json)
@@ -576,6 +606,9 @@ class CallbackMeasurement(Measurement):
     ``second_opinion_fn(true_px, t, frame_index)``: asked right after ``fn`` about the same frame when the
     loop's ``second_opinion`` calls for it; returns RT-DETR's estimate of that frame (as ``fn`` returns) or
     None when there is no second detector to ask (e.g. RT-DETR already ran on the frame).
+    ``in_gate_fn(prior_px, radius_px, min_score)``: asked about the same frame when it gave the controller no
+    estimate and the loop's ``gate_score`` is set; returns a weaker box's position or :class:`FrameEstimate` within
+    ``radius_px`` of ``prior_px`` scoring at least ``min_score``, or None.
     """
 
     default_between_frames = "dead_reckoning"
@@ -584,7 +617,8 @@ class CallbackMeasurement(Measurement):
                  latency_s: float | None = None, loop: LoopConfig | None = None,
                  on_reset: Callable[[], None] | None = None, describe_extra: dict | None = None,
                  label_delay_s: float = 0.0, label_delay_fn: Callable[[float], float] | None = None,
-                 second_opinion_fn: FrameFn | None = None):
+                 second_opinion_fn: FrameFn | None = None,
+                 in_gate_fn: Callable[[np.ndarray, float, float], Any] | None = None):
         if not callable(fn):
             raise TypeError(f"CallbackMeasurement needs a callable fn(true_px, t, frame_index), got {fn!r}")
         super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop,
@@ -592,6 +626,7 @@ class CallbackMeasurement(Measurement):
         self.label_delay_fn = label_delay_fn
         self.fn = fn
         self.second_opinion_fn = second_opinion_fn
+        self.in_gate_fn = in_gate_fn
         self.on_reset = on_reset
         self.describe_extra = dict(describe_extra or {})
 
@@ -617,6 +652,11 @@ class CallbackMeasurement(Measurement):
         if self.second_opinion_fn is None:
             return None
         return self.second_opinion_fn(np.array(true_px, dtype=float), float(t), int(frame_index))
+
+    def in_gate(self, prior_px, radius_px, min_score):
+        if self.in_gate_fn is None:
+            return None
+        return self.in_gate_fn(np.array(prior_px, dtype=float), float(radius_px), float(min_score))
 
 
 class SampledMeasurement(Measurement):

@@ -547,14 +547,18 @@ def _unsupported_options(options, scenario=None) -> list[str]:
     out = sorted(f.name for f in dataclasses.fields(LoopOptions)
                  if f.name not in FAST_OPTION_FIELDS and f.name in options
                  and options[f.name] != getattr(defaults, f.name))
-    if options.get("detector") in ("hybrid", "cascade"):  # the loop's second opinion needs the standard loop's frames
-        names = {f.name for f in dataclasses.fields(LoopOptions)}
-        try:
-            cfg = LoopOptions(**{k: v for k, v in options.items() if k in names}).loop_config
-        except (ValueError, TypeError):
-            cfg = None  # a bad option: the standard loop reports it
-        if cfg is not None and cfg.second_opinion != "off" and "second_opinion" not in out:
-            out.append("second_opinion")
+    # the loop's second opinion and its in-gate score need the standard loop's frames (also when they come with a
+    # whole loop configuration rather than as their own option)
+    names = {f.name for f in dataclasses.fields(LoopOptions)}
+    try:
+        cfg = LoopOptions(**{k: v for k, v in options.items() if k in names}).loop_config
+    except (ValueError, TypeError):
+        cfg = None  # a bad option: the standard loop reports it
+    if cfg is not None and options.get("detector") in ("hybrid", "cascade") and cfg.second_opinion != "off" \
+            and "second_opinion" not in out:
+        out.append("second_opinion")
+    if cfg is not None and cfg.gate_score is not None and "gate_score" not in out:
+        out.append("gate_score")
     if scenario is not None:
         base = paper_scenario().to_dict()
         out += sorted(f"[{sec}]" for sec, tab in scenario.items()

@@ -462,7 +462,7 @@ class VectorFrames:
                 return False
             if m.loop != m0.loop or m.loop.fixed_latency_s() != 0.0 or m.label_delay_s > 0.0 or m.log.n_frames:
                 return False
-            if m.loop.gate_reset != "any" or m.loop.second_opinion != "off":  # each robot's own measurement
+            if m.loop.gate_reset != "any" or m.loop.second_opinion != "off" or m.loop.gate_score is not None:
                 return False
             if (rb.sc.map.width, rb.sc.map.height) != (robots[0].sc.map.width, robots[0].sc.map.height):
                 return False
@@ -556,7 +556,8 @@ class VectorFrames:
                            gated=GATED[i].tolist(), latency_s=[0.0] * m, model=MODEL[i].tolist(),
                            confidence=CONF[i].tolist(), n_detections=NDET[i].tolist(), in_view=VIEW[i].tolist(),
                            timings_ms={st: TMS[st][i].tolist() for st in FRAME_STAGES},
-                           velocity_px_s=[(math.nan, math.nan)] * m, second_opinion=[False] * m)
+                           velocity_px_s=[(math.nan, math.nan)] * m, second_opinion=[False] * m,
+                           in_gate=[False] * m)
             rb.meas.log = log
             rb.meas._rejected_in_row = int(self.rejected[i])
 

@@ -1,0 +1,128 @@
+"""The loop's in-gate score (``LoopConfig.gate_score``): on a frame that gives the controller no estimate (none above
+the calibrated threshold, or the gate rejected it), a weaker box inside the gate is accepted instead. Checked on the
+measurement seam with stand-in perceptions: what is accepted, what is refused, what the log and the timings say,
+that the gate's reset count is left as the confident estimates set it, and that off is the old loop exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sourceseek.control import CallbackMeasurement, FrameEstimate, LoopConfig
+from sourceseek.errors import ConfigError
+
+P = np.array([25.0, 5.0])
+DECOY = np.array([60.0, 47.5])
+MS = {"render": 1.0, "eca": 0.0, "pre": 0.5, "infer": 2.0, "post": 0.5, "total": 4.0}
+
+
+def _main(pos):
+    return FrameEstimate(None if pos is None else np.asarray(pos, float), 3.0, model="yolo", confidence=0.7,
+                         n_detections=0 if pos is None else 1, timings_ms=dict(MS))
+
+
+def _measurement(main_pos, weak_pos, calls, **loop):
+    def weak(prior, radius, score):
+        calls.append((tuple(prior), radius, score))
+        if weak_pos is None:
+            return None
+        return FrameEstimate(np.asarray(weak_pos, float), 0.2, model="rtdetr", confidence=0.35, n_detections=3,
+                             timings_ms={"post": 0.2, "total": 0.2})
+
+    return CallbackMeasurement(lambda tp, t, k: _main(main_pos), rate_hz=50.0,
+                               loop=LoopConfig(latency_ms="measured", **loop), in_gate_fn=weak)
+
+
+def test_a_weak_box_inside_the_gate_is_accepted_on_a_miss_and_logged_as_such():
+    calls: list = []
+    m = _measurement(None, P + [1.0, -1.0], calls, gate_score=0.3)
+    est, latency = m.frame(P, 0.0, 0, prior_px=P)
+    np.testing.assert_allclose(est, P + [1.0, -1.0])
+    assert calls == [((25.0, 5.0), 4.0, 0.3)]                 # asked with the gate's radius and the score
+    a = m.log.arrays()
+    assert a["in_gate"].tolist() == [True] and a["had_estimate"].tolist() == [True] and not a["gated"][0]
+    assert a["model"].tolist() == ["rtdetr"] and a["confidence"][0] == pytest.approx(0.35)
+    assert a["n_detections"][0] == 3
+    assert a["ms_total"][0] == pytest.approx(4.2) and a["ms_post"][0] == pytest.approx(0.7)  # its decode added
+    assert latency == pytest.approx(0.0032)                   # both compute times
+    assert m.describe()["in_gate_frames"] == 1 and m.log.n_accepted == 1
+
+
+def test_a_weak_box_outside_the_gate_is_refused():
+    calls: list = []
+    m = _measurement(None, P + [4.5, 0.0], calls, gate_score=0.3)  # the callback ignores the radius: checked again
+    est, _ = m.frame(P, 0.0, 0, prior_px=P)
+    assert est is None and m.log.arrays()["in_gate"].tolist() == [False] and len(calls) == 1
+
+
+def test_a_rejected_confident_decoy_is_replaced_but_still_counts_towards_the_gate_reset():
+    calls: list = []
+    m = _measurement(DECOY, P + 0.5, calls, gate_score=0.3, gate_reset_frames=3)
+    for k in range(3):
+        est, _ = m.frame(P, 0.02 * k, k, prior_px=P)
+        np.testing.assert_allclose(est, P + 0.5)              # the weak box near the robot each time
+        assert m.gate.rejected_in_row == k + 1                # the decoy's rejections keep counting
+    a = m.log.arrays()
+    assert a["in_gate"].all() and not a["gated"].any()
+    # without a weak box the old reset rule applies unchanged: the 4th decoy is accepted (gate_reset "any")
+    m2 = _measurement(DECOY, None, [], gate_score=0.3, gate_reset_frames=3)
+    got = [m2.frame(P, 0.02 * k, k, prior_px=P)[0] for k in range(4)]
+    assert all(g is None for g in got[:3]) and np.allclose(got[3], DECOY)
+
+
+def test_off_is_the_old_loop_and_nothing_is_asked_without_a_prior_or_where_the_estimate_is_accepted():
+    calls: list = []
+    off = _measurement(None, P, calls)
+    assert off.frame(P, 0.0, 0, prior_px=P)[0] is None and calls == []
+    assert off.log.arrays()["in_gate"].tolist() == [False] and "in_gate_frames" not in off.describe()
+    on = _measurement(None, P, calls, gate_score=0.3)
+    assert on.frame(P, 0.0, 0, prior_px=None)[0] is None and calls == []     # no prior: no gate to look in
+    good = _measurement(P + 1.0, P, calls, gate_score=0.3)
+    np.testing.assert_allclose(good.frame(P, 0.0, 0, prior_px=P)[0], P + 1.0)  # the confident estimate
+    assert calls == [] and good.log.arrays()["in_gate"].tolist() == [False]
+
+
+@pytest.mark.parametrize("kw, fix", [
+    (dict(gate_score=0.0), "(0, 1]"),
+    (dict(gate_score=1.5), "(0, 1]"),
+    (dict(gate_score="high"), "0.3"),
+    (dict(gate_score=True), "0.3"),
+    (dict(gate_score=0.3, gate_px="off"), "gate_px"),
+])
+def test_bad_gate_scores_name_the_field_and_the_fix(kw, fix):
+    with pytest.raises(ConfigError) as err:
+        LoopConfig.from_preset("robust", **kw)
+    assert err.value.field == "loop.gate_score" and fix in err.value.fix
+
+
+def test_gate_score_is_written_only_where_it_acts():
+    from sourceseek.experiments.sweep_fast import _unsupported_options
+    from sourceseek.world.scenario import Scenario
+
+    assert LoopConfig(gate_score="off").gate_score is None
+    assert "gate_score" not in LoopConfig().to_dict() and LoopConfig().describe()["gate_score"] == "off"
+    on = LoopConfig(gate_score=0.3)
+    assert on.to_dict()["gate_score"] == 0.3 and on.overrides() == {"gate_score": 0.3}
+    assert Scenario.from_dict({"loop": on.to_dict()}).loop == on
+    with pytest.raises(ConfigError, match="gate_score"):
+        LoopConfig.from_preset("paper", gate_score=0.3)       # the paper loop has no gate
+    # the fast sweep loop has no in-gate score: such a run goes to the standard loop, whichever way it is set
+    assert "gate_score" in _unsupported_options({"detector": "yolo", "gate_score": 0.3})
+    assert "gate_score" in _unsupported_options({"detector": "yolo", "loop": on.to_dict()})
+    assert _unsupported_options({"detector": "yolo", "loop": LoopConfig().to_dict()}) == []
+
+
+def test_the_command_line_takes_gate_score(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+
+    r = CliRunner().invoke(app, ["run", "--detector", "noisy", "--out", str(tmp_path / "x"), "--gate-score", "0"])
+    assert r.exit_code != 0 and "loop.gate_score" in " ".join(r.output.split())
+    out = tmp_path / "ok"
+    r = CliRunner().invoke(app, ["run", "--detector", "noisy", "--t-final", "0.2", "--no-animation", "--no-progress",
+                                 "--gate-score", "0.25", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "summary.json").read_text())["loop"]["gate_score"] == 0.25
