@@ -66,10 +66,11 @@ class LoopConfig:
     rejections is accepted whatever its distance) or "motion" (only one whose displacement from an earlier
     rejected estimate matches the dead-reckoned displacement over the same frames, within the odometry
     error bound gate_reset_scale_bound / gate_reset_heading_bound_deg and gate_reset_tol_px).
-    gate_score: None ("off") or a box score in (0, 1]: on a frame that gives the controller no estimate (none
-    above the detector's calibrated threshold, or the gate rejected it), a box scoring at least gate_score
-    whose centre lies inside the gate (gate_px of the controller's estimate) is accepted instead (needs a gate;
-    :func:`sourceseek.perception.estimators.in_gate_estimate`).
+    gate_score: None ("off") or a fraction in (0, 1] of each detector's calibrated score threshold: on a frame
+    that gives the controller no estimate (none above the detector's calibrated threshold, or the gate rejected
+    it), a box scoring at least gate_score x that threshold whose centre lies inside the gate (gate_px of the
+    controller's estimate) is accepted instead, RT-DETR's first where it ran (needs a gate;
+    :func:`sourceseek.perception.estimators.in_gate_estimate` with ``relative=True``).
     """
 
     preset: str = field(default="robust", metadata={
@@ -105,7 +106,7 @@ class LoopConfig:
         "help": "gate_reset motion: the odometry heading error it allows, degrees"})
     gate_score: float | None = field(default=None, metadata={
         "help": "in-gate score: where the frame gives no accepted estimate, accept a box scoring at least this "
-                "(below the detector's calibrated threshold) if its centre lies inside the gate; e.g. 0.3; "
+                "fraction of the detector's calibrated threshold if its centre lies inside the gate; e.g. 0.5; "
                 "off = only the calibrated threshold"})
 
     def __post_init__(self):
@@ -171,10 +172,10 @@ class LoopConfig:
         if isinstance(gs, str) and gs.strip().lower() in _OFF:
             gs = None
         if gs is not None:
-            fix = 'give a box score in (0, 1], e.g. 0.3, or "off"'
+            fix = 'give a fraction of the calibrated score threshold in (0, 1], e.g. 0.5, or "off"'
             gs = _number("gate_score", gs, fix)
             if not 0.0 < gs <= 1.0:
-                raise ConfigError("loop.gate_score", f"must be a box score in (0, 1], got {gs:g}", fix)
+                raise ConfigError("loop.gate_score", f"must be a fraction in (0, 1], got {gs:g}", fix)
             if self.gate_px is None:
                 raise ConfigError("loop.gate_score", "accepts weaker boxes only inside the gate, but gate_px is off",
                                   'give a gate (gate_px, e.g. 4; the robust loop has one) or gate_score "off"')

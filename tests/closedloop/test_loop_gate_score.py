@@ -26,7 +26,7 @@ class WeakDetector:
     def __init__(self, centre, score, threshold):
         x, y = centre
         self.box = Detections(np.array([[x - 2, y - 2, x + 2, y + 2]]), np.array([score]), np.zeros(1, np.int64))
-        self.threshold = threshold
+        self.threshold = self.conf_threshold = threshold
         self.candidate_calls = 0
 
     def detect(self, image):
@@ -47,17 +47,19 @@ def _frame(detector, estimator, gate_score):
 
 def test_the_single_detectors_weak_box_is_used_inside_the_gate():
     det = WeakDetector(ROBOT + [0.3, 0.2], 0.4, threshold=0.6)
-    est, a = _frame("yolo", DetectorEstimator(det, "yolo"), 0.3)
+    est, a = _frame("yolo", DetectorEstimator(det, "yolo"), 0.5)     # 0.5 x 0.6 = 0.3 <= 0.4
     np.testing.assert_allclose(est, ROBOT + [0.3, 0.2])
     assert a["in_gate"].tolist() == [True] and a["model"].tolist() == ["yolo"] and det.candidate_calls == 1
+    est, a = _frame("yolo", DetectorEstimator(det, "yolo"), 0.7)      # 0.42 > 0.4: relative to its threshold
+    assert est is None and a["in_gate"].tolist() == [False]
     est, a = _frame("yolo", DetectorEstimator(det, "yolo"), None)      # off: the old loop
-    assert est is None and a["in_gate"].tolist() == [False] and det.candidate_calls == 1
+    assert est is None and a["in_gate"].tolist() == [False] and det.candidate_calls == 2
 
 
 def test_the_cascade_takes_rtdetrs_weak_box_where_yolo_has_none():
     yolo = WeakDetector(ROBOT, 0.1, threshold=0.6)                     # too weak even for the in-gate score
     rtdetr = WeakDetector(ROBOT + [-0.4, 0.1], 0.5, threshold=0.85)
-    est, a = _frame("cascade", CascadeEstimator({"yolo": yolo, "rtdetr": rtdetr}), 0.3)
+    est, a = _frame("cascade", CascadeEstimator({"yolo": yolo, "rtdetr": rtdetr}), 0.5)  # RT-DETR's: 0.425 <= 0.5
     np.testing.assert_allclose(est, ROBOT + [-0.4, 0.1])
     assert a["model"].tolist() == ["rtdetr"] and a["in_gate"].tolist() == [True]
 
@@ -69,11 +71,11 @@ needs_detectors = pytest.mark.skipif(not all(detector_model_path(k).is_file() fo
 @needs_detectors
 def test_under_harsh_the_in_gate_score_gives_more_estimates_none_gross():
     """The first 4 s from the paper's start on grassland under harsh, odometry 1.2x / 10 deg, the cascade: the run
-    with gate_score 0.3 has more accepted estimates than the run without it, and none of them is > 2 px off."""
+    with gate_score 0.5 has more accepted estimates than the run without it, and none of them is > 2 px off."""
     sc = paper_scenario()
     sc = sc.replace(degrade=sc.degrade.with_text("harsh"))
     counts = {}
-    for gs in (None, 0.3):
+    for gs in (None, 0.5):
         opts = LoopOptions.from_scenario(sc, detector="cascade", background="grassland", odometry_scale=1.2,
                                          odometry_heading_error_deg=10.0, gate_score=gs)
         r = run_closed_loop(sc, options=opts, t_final=4.0)
@@ -84,4 +86,4 @@ def test_under_harsh_the_in_gate_score_gives_more_estimates_none_gross():
         counts[gs] = int(acc.sum())
         if gs is not None:
             assert int(a["in_gate"].sum()) == r.summary()["measurement"]["in_gate_frames"] > 0
-    assert counts[0.3] > counts[None] * 1.5, counts
+    assert counts[0.5] > counts[None] * 1.5, counts

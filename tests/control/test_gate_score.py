@@ -85,8 +85,8 @@ def test_off_is_the_old_loop_and_nothing_is_asked_without_a_prior_or_where_the_e
 @pytest.mark.parametrize("kw, fix", [
     (dict(gate_score=0.0), "(0, 1]"),
     (dict(gate_score=1.5), "(0, 1]"),
-    (dict(gate_score="high"), "0.3"),
-    (dict(gate_score=True), "0.3"),
+    (dict(gate_score="high"), "0.5"),
+    (dict(gate_score=True), "0.5"),
     (dict(gate_score=0.3, gate_px="off"), "gate_px"),
 ])
 def test_bad_gate_scores_name_the_field_and_the_fix(kw, fix):

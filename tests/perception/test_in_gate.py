@@ -39,7 +39,7 @@ class ScoredDetector:
 
     def __init__(self, centres, conf, threshold):
         self.all = _dets(centres, conf)
-        self.threshold = threshold
+        self.threshold = self.conf_threshold = threshold
 
     def _above(self, s):
         keep = self.all.confidence >= s
@@ -68,6 +68,9 @@ def test_in_gate_estimate_uses_the_detectors_that_ran_rtdetr_first():
     assert g.model == "yolo" and np.allclose(g.position_px, (20, 20)) and g.confidence == pytest.approx(0.45)
     assert in_gate_estimate(single, prior, 4.0, 0.5) is None                   # below the in-gate score
     assert in_gate_estimate(single, (80, 50), 4.0, 0.3) is None                # nothing near that prior
+    # relative: a fraction of the detector's calibrated threshold (0.6): 0.7 x 0.6 = 0.42 < 0.45 <= 0.8 x 0.6
+    assert in_gate_estimate(single, prior, 4.0, 0.7, relative=True).confidence == pytest.approx(0.45)
+    assert in_gate_estimate(single, prior, 4.0, 0.8, relative=True) is None
     assert single.counters["frames"] == 1                                      # counters untouched
 
     casc = CascadeEstimator({"yolo": yolo, "rtdetr": rtdetr})

@@ -234,7 +234,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
             return None
         from ..perception.estimators import in_gate_estimate
 
-        r = in_gate_estimate(est, prior_px, radius_px, min_score)
+        r = in_gate_estimate(est, prior_px, radius_px, min_score, relative=True)
         return None if r is None else frame_estimate(r, 0.0)
 
     m = CallbackMeasurement(frame_fn, rate_hz=rate, loop=loop, label_delay_s=delay,

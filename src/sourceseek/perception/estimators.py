@@ -625,7 +625,8 @@ def rtdetr_second_opinion(estimator, image: np.ndarray, first: PositionEstimate)
     return PositionEstimate(pos, "rtdetr", conf, n, off, t)
 
 
-def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float) -> PositionEstimate | None:
+def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float, *,
+                     relative: bool = False) -> PositionEstimate | None:
     """The weaker box near an expected position: after ``estimator.estimate(image)`` (the per-frame path; not
     ``estimate_batch``), the highest-scoring box with a score of at least ``min_score`` (in (0, 1]; it may lie below
     the detectors' calibrated thresholds) whose centre lies within ``radius_px`` (map px) of ``prior_px`` (x, y map
@@ -633,6 +634,8 @@ def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float) ->
     has one (the robust model), else YOLOv10's. The boxes are decoded again from each detector's kept output
     (:meth:`OnnxDetector.candidates`: no second inference). None where there is none, or for an estimator
     without detectors. Timings: this call's decode ("post", "total"). The estimator's counters are not touched.
+    ``relative``: ``min_score`` is a fraction of each detector's calibrated threshold (``conf_threshold``), so that
+    both detectors are asked the same in their own score scale (the loop's ``gate_score`` is such a fraction).
 
     This is the closed loop's in-gate score (``LoopConfig.gate_score``, :mod:`sourceseek.control.measurement`):
     a box the calibrated threshold refuses is accepted only inside the gate around the controller's own
@@ -654,8 +657,11 @@ def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float) ->
     w, h = estimator.map_size_px
     t0 = time.perf_counter()
     for name in sorted(dict.fromkeys(ran), key=lambda n: n != "rtdetr"):
-        d = dets[name].candidates(s)
-        i = d.best_near(prior, r, s)
+        s_det = s * float(dets[name].conf_threshold) if relative else s
+        if not s_det > 0.0:
+            continue  # a detector with threshold 0 has no weaker boxes to offer
+        d = dets[name].candidates(min(s_det, 1.0))
+        i = d.best_near(prior, r, s_det)
         if i is None:
             continue
         c = np.array(d.centers_px[i], dtype=float)
