@@ -384,6 +384,13 @@ def train_cmd(
                                              "over YOLOv10 (ms) for the labels' margin (default: measured while "
                                              "labelling, wall clock, which a loaded machine inflates; pin it to an "
                                              "idle measurement, e.g. benchmarks/bench_detectors.py)"),
+    tracked_score: Optional[float] = typer.Option(None, "--tracked-score", help="eca only: label from each "
+                                                  "detector's error under the closed loop's in-gate rule (a prior "
+                                                  "near the truth, the robust loop's 4 px gate, boxes scoring at "
+                                                  "least this inside it; as evaluate's tracked block) instead of "
+                                                  "the prior-free error (default: off), e.g. 0.3"),
+    tracked_prior_px: Optional[float] = typer.Option(None, "--tracked-prior-px", help="eca only, with "
+                                                     "--tracked-score: the prior's spread, px per axis (default 1.0)"),
 ) -> None:
     """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
     from sourceseek.errors import ConfigError
@@ -401,11 +408,16 @@ def train_cmd(
                                   f"leave it out (it applies to {'yolo and rtdetr' if col else 'eca'} only)")
             if value is not None:
                 fields[name] = value
-        rule_fields = {k: v for k, v in (("expected_over", labels), ("px_per_ms", px_per_ms), ("extra_ms", extra_ms))
-                       if v is not None}
+        rule_flags = {"--labels": ("expected_over", labels), "--px-per-ms": ("px_per_ms", px_per_ms),
+                      "--extra-ms": ("extra_ms", extra_ms), "--tracked-score": ("tracked_score", tracked_score),
+                      "--tracked-prior-px": ("tracked_prior_px", tracked_prior_px)}
+        rule_fields = {k: v for k, v in rule_flags.values() if v is not None}
+        if tracked_prior_px is not None and tracked_score is None:
+            raise ConfigError("--tracked-prior-px", "needs --tracked-score (the tracked labels)",
+                              "add --tracked-score 0.3, or leave --tracked-prior-px out")
         if rule_fields:
             if kind != "eca":
-                flag = "--labels" if labels is not None else "--px-per-ms" if px_per_ms is not None else "--extra-ms"
+                flag = next(f for f, (_, v) in rule_flags.items() if v is not None)
                 raise ConfigError(flag, f"is not an option of `sourceseek train {kind}`", "leave it out "
                                   "(it applies to eca only)")
             from sourceseek.perception.eca_training import OracleRule

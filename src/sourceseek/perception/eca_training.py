@@ -77,6 +77,8 @@ ECA_RENDER_SEED_OFFSET = 7_000_000
 PAPER_PX_PER_MS = round((0.53 - 0.11) / (40.52 - 14.33), 3)
 """0.016 px/ms: the paper's Table 1 exchange rate between the two detectors, (YOLOv10's RMSE - RT-DETR's) /
 (RT-DETR's ms - YOLOv10's) = 0.42 px / 26.19 ms, i.e. the price at which its RT-DETR breaks even with its YOLOv10."""
+TRACKED_LABEL_SEED_OFFSET = 9_100
+"""Added to ``train_eca``'s seed for the labelling frames' priors (``OracleRule.tracked_score``)."""
 RARE_CONDITIONS = ("effect", "frame")
 """How a camera condition with too few labelling frames is labelled (:attr:`OracleRule.rare_conditions`)."""
 EXPECTED_OVER = ("frame", "condition")
@@ -105,6 +107,13 @@ class OracleRule:
     rare_conditions: "effect" (the mean over every level of the same degradation and occlusion, when those have
     ``min_condition_frames`` or more; else the frame's own) or "frame" (the frame's own errors: the rule before
     2026-12-20 evening, which left a rare condition's frames with labels of single-frame luck).
+    tracked_score: None (default: the prior-free errors, each detector's own estimate) or a box score in (0, 1]:
+    each detector's error under the closed loop's in-gate rule instead (Table 1's tracked block,
+    :func:`sourceseek.perception.evaluate.tracked_estimate`): its estimate where within the robust loop's gate
+    (``LoopConfig().gate_px``) of a prior drawn at ``truth + N(0, tracked_prior_px^2)`` per axis, else its best
+    box scoring at least ``tracked_score`` inside the gate, else a miss (counted as ``miss_equivalent_px``), so
+    a condition where RT-DETR finds the robot near the prior far more often is labelled RT-DETR.
+    tracked_prior_px: that prior's spread (map px, >= 0; default 1.0).
     """
 
     miss_equivalent_px: float = 2.0
@@ -113,8 +122,21 @@ class OracleRule:
     expected_over: str = "condition"
     min_condition_frames: int = 20
     rare_conditions: str = "effect"
+    tracked_score: float | None = None
+    tracked_prior_px: float = 1.0
 
     def __post_init__(self):
+        ts = self.tracked_score
+        if ts is not None:
+            try:
+                ts = float(ts) if not isinstance(ts, bool) else float("nan")
+            except (TypeError, ValueError):
+                ts = float("nan")
+            if not 0.0 < ts <= 1.0:
+                raise EcaError(f"OracleRule.tracked_score: must be a box score in (0, 1] or None, got "
+                               f"{self.tracked_score!r}. Fix: e.g. 0.3 (the loop's in-gate score), or None for the "
+                               f"prior-free errors")
+            object.__setattr__(self, "tracked_score", ts)
         if self.expected_over not in EXPECTED_OVER:
             raise EcaError(f"OracleRule.expected_over: {self.expected_over!r} is not one of {', '.join(EXPECTED_OVER)}. "
                            f"Fix: 'frame' (each frame's own errors) or 'condition' (the mean over the frames of its "
@@ -127,7 +149,8 @@ class OracleRule:
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or int(m) < 1:
             raise EcaError(f"OracleRule.min_condition_frames: must be an integer >= 1, got {m!r}. Fix: e.g. 20")
         object.__setattr__(self, "min_condition_frames", int(m))
-        for name in ("miss_equivalent_px", "px_per_ms") + (("extra_ms",) if self.extra_ms is not None else ()):
+        for name in ("miss_equivalent_px", "px_per_ms", "tracked_prior_px") + (
+                ("extra_ms",) if self.extra_ms is not None else ()):
             v = getattr(self, name)
             try:
                 v = float(v)
@@ -136,7 +159,7 @@ class OracleRule:
             if not math.isfinite(v) or v < 0:
                 raise EcaError(f"OracleRule.{name}: must be a finite number >= 0, got {getattr(self, name)!r}. "
                                f"Fix: pass e.g. " + {"miss_equivalent_px": "2.0 (px)", "px_per_ms": "0.05 (px/ms)",
-                                                     "extra_ms": "6.0 (ms)"}[name])
+                                                     "extra_ms": "6.0 (ms)", "tracked_prior_px": "1.0 (px)"}[name])
             object.__setattr__(self, name, v)
 
     def margin_px(self, extra_ms: float | None = None) -> float:
@@ -157,8 +180,20 @@ class OracleRule:
                 f"conditions with fewer than {self.min_condition_frames} labelling frames: "
                 + ("the mean over every level of the same degradation, or where that too has fewer, the frame's own)"
                    if self.rare_conditions == "effect" else "the frame's own)"))
+        trk = ("" if self.tracked_score is None else
+               f"; errors under the closed loop's in-gate rule (prior = truth + N(0, {self.tracked_prior_px:g}^2 px^2), "
+               f"the robust loop's gate, in-gate score {self.tracked_score:g})")
         return (f"RT-DETR iff {what} > {self.px_per_ms:g} px/ms x {ms}{m}, a miss counting as an error "
-                f"of {self.miss_equivalent_px:g} px; otherwise YOLOv10")
+                f"of {self.miss_equivalent_px:g} px{trk}; otherwise YOLOv10")
+
+    def tracked(self, truth_px: np.ndarray, seed: int) -> "tuple[np.ndarray, float, float] | None":
+        """For :func:`detector_positions`: (priors, gate radius px, in-gate score) of frames at ``truth_px``, the
+        priors drawn from ``seed``; None for the prior-free rule."""
+        if self.tracked_score is None:
+            return None
+        from sourceseek.perception.evaluate import TRACKED_GATE_PX, tracked_priors
+
+        return tracked_priors(truth_px, self.tracked_prior_px, seed), TRACKED_GATE_PX, self.tracked_score
 
 
 def position_errors_px(estimates_px: np.ndarray, truth_px: np.ndarray) -> np.ndarray:
@@ -376,10 +411,12 @@ def render_eca_frames(n_frames: int, *, backgrounds: Sequence[str], scale: int, 
 
 def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: str | Path | None = None,
                        threads: int = 1, progress: Callable[[int], None] | None = None,
-                       with_ms: bool = False):
+                       with_ms: bool = False, tracked: "tuple[np.ndarray, float, float] | None" = None):
     """Run one detector (through the same estimator code path as the closed loop) on every frame;
     (N, 2) estimates in map px, NaN where there is no estimate; with ``with_ms`` also the (N,)
-    wall-clock ms of each ``estimate()`` call."""
+    wall-clock ms of each ``estimate()`` call. ``tracked``: (priors (N, 2), gate radius px, in-gate score):
+    the estimates under the closed loop's in-gate rule instead (:func:`~sourceseek.perception.evaluate.tracked_estimate`;
+    the ms stay those of ``estimate()``)."""
     from sourceseek.perception.estimators import load_estimator
 
     est = load_estimator(detector_name, models_dir=models_dir, threads=threads)
@@ -390,8 +427,13 @@ def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: st
     for i, f in enumerate(frames):
         r = est.estimate(f)
         ms[i] = r.timings_ms.get("total", 0.0)
-        if r.position_px is not None:
-            out[i] = r.position_px
+        pos = r.position_px
+        if tracked is not None:
+            from sourceseek.perception.evaluate import tracked_estimate
+
+            pos = tracked_estimate(est, r, tracked[0][i], tracked[1], tracked[2])[0]
+        if pos is not None:
+            out[i] = pos
         if progress is not None:
             progress(1)
     return (out, ms) if with_ms else out
@@ -580,20 +622,26 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     # 2. labels: both detectors' errors and times --------------------------------------------
     labels_path = out / "labels.npz"
     det_ids = _detector_ids(models_dir)
+    tracked = rule.tracked(data.positions_px, seed + TRACKED_LABEL_SEED_OFFSET)
+    tracked_key = json.dumps(None if tracked is None else [rule.tracked_score, rule.tracked_prior_px, tracked[1],
+                                                           seed + TRACKED_LABEL_SEED_OFFSET])
     lab = None
     if resume and labels_path.is_file():
         z = np.load(labels_path, allow_pickle=False)
-        if str(z["detectors"]) == json.dumps(det_ids) and len(z["est_yolo"]) == n and "ms_yolo" in z.files:
+        same_rule = str(z["tracked"]) == tracked_key if "tracked" in z.files else tracked is None
+        if str(z["detectors"]) == json.dumps(det_ids) and len(z["est_yolo"]) == n and "ms_yolo" in z.files \
+                and same_rule:
             lab = {k: z[k] for k in z.files}
             log(f"resume: detector estimates from {labels_path}")
     if lab is None:
         with _progress_bar(progress) as bar:
-            lab = {"detectors": np.array(json.dumps(det_ids)), "loadavg_before": np.array(_loadavg())}
+            lab = {"detectors": np.array(json.dumps(det_ids)), "loadavg_before": np.array(_loadavg()),
+                   "tracked": np.array(tracked_key)}
             for name in ECA_CLASSES:
                 task = bar.add_task(f"labels: run {name}", total=n)
                 lab[f"est_{name}"], lab[f"ms_{name}"] = detector_positions(
                     name, data.frames, models_dir=models_dir, threads=threads, with_ms=True,
-                    progress=lambda k, t=task: bar.update(t, advance=k))
+                    progress=lambda k, t=task: bar.update(t, advance=k), tracked=tracked)
             lab["loadavg_after"] = np.array(_loadavg())
         atomic_save_npz(labels_path, **lab)
     err_y = position_errors_px(lab["est_yolo"], data.positions_px)
