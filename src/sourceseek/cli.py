@@ -463,8 +463,8 @@ def evaluate_cmd(
     tracked_score: str = typer.Option("0.3", "--tracked-score", help="the tracked block (beside the prior-free "
                                       "table): the closed loop's in-gate rule with a prior near the truth; the "
                                       "lowest box score accepted inside the gate (0, 1] (default 0.3: under harsh "
-                                      "at most ~1 % of the estimates > 2 px off, benchmarks/RESULTS.md), or off to "
-                                      "skip the block"),
+                                      "0.3 % of RT-DETR's estimates > 2 px off, 1.9 % at 0.1; benchmarks/RESULTS.md), "
+                                      "or off to skip the block"),
     tracked_prior_px: float = typer.Option(1.0, "--tracked-prior-px", help="the tracked block's prior: truth + "
                                            "N(0, SIGMA^2) px per axis (default 1.0; the gate radius is the robust "
                                            "loop's, 4 px)"),

@@ -83,8 +83,9 @@ TRACKED_GATE_PX = _robust_gate_px()
 """The tracked block's radius (map px): the robust loop's innovation gate, ``LoopConfig().gate_px``."""
 
 TRACKED_SCORE = 0.3
-"""The tracked block's default in-gate score (the lowest box score accepted inside the gate; benchmarks/RESULTS.md,
-session 9, "tracked": the rate of boxes > 2 px off stays at 0-1 % at this score under harsh)."""
+"""The tracked block's default in-gate score (the lowest box score accepted inside the gate). Measured under harsh
+(benchmarks/RESULTS.md, session 9, "tracked"): the lowest score at which RT-DETR's > 2 px rate stays at 0.3 %, the
+0.5-score level; 0.5 % at 0.2, 1.9 % at 0.1."""
 
 TRACKED_PRIOR_PX = 1.0
 """The tracked block's default prior spread (map px, per axis): prior = truth + N(0, sigma^2)."""
