@@ -71,6 +71,9 @@ __all__ = [
     "eca_model_card",
     "ECA_RENDER_SEED_OFFSET",
     "PAPER_PX_PER_MS",
+    "TRACKED_GATE_PX",
+    "tracked_estimate",
+    "tracked_priors",
 ]
 
 ECA_RENDER_SEED_OFFSET = 7_000_000
@@ -109,7 +112,7 @@ class OracleRule:
     2026-12-20 evening, which left a rare condition's frames with labels of single-frame luck).
     tracked_score: None (default: the prior-free errors, each detector's own estimate) or a box score in (0, 1]:
     each detector's error under the closed loop's in-gate rule instead (Table 1's tracked block,
-    :func:`sourceseek.perception.evaluate.tracked_estimate`): its estimate where within the robust loop's gate
+    :func:`tracked_estimate`): its estimate where within the robust loop's gate
     (``LoopConfig().gate_px``) of a prior drawn at ``truth + N(0, tracked_prior_px^2)`` per axis, else its best
     box scoring at least ``tracked_score`` inside the gate, else a miss (counted as ``miss_equivalent_px``), so
     a condition where RT-DETR finds the robot near the prior far more often is labelled RT-DETR.
@@ -191,9 +194,52 @@ class OracleRule:
         priors drawn from ``seed``; None for the prior-free rule."""
         if self.tracked_score is None:
             return None
-        from sourceseek.perception.evaluate import TRACKED_GATE_PX, tracked_priors
-
         return tracked_priors(truth_px, self.tracked_prior_px, seed), TRACKED_GATE_PX, self.tracked_score
+
+
+# --------------------------------------------------------------------------- tracked errors (the loop's in-gate rule)
+# Table 1's tracked block (perception.evaluate) and the tracked labels (OracleRule.tracked_score) share these.
+
+
+def _robust_gate_px() -> float:
+    from sourceseek.loopconfig import LoopConfig
+
+    return float(LoopConfig().gate_px)
+
+
+TRACKED_GATE_PX = _robust_gate_px()
+"""The tracked block's radius (map px): the robust loop's innovation gate, ``LoopConfig().gate_px``."""
+
+
+def tracked_priors(truth: np.ndarray, sigma_px: float, seed: int) -> np.ndarray:
+    """(N, 2) priors for the tracked block: ``truth + N(0, sigma_px^2)`` per axis, from ``seed``."""
+    truth = np.asarray(truth, float).reshape(-1, 2)
+    return truth + np.random.default_rng(seed).normal(0.0, float(sigma_px), truth.shape)
+
+
+TRACKED_NONE, TRACKED_NORMAL, TRACKED_IN_GATE = 0, 1, 2
+"""Where a tracked estimate came from: none, the frame's own estimate (inside the gate), the in-gate path."""
+
+
+def tracked_estimate(estimator, result, prior_px, radius_px: float, min_score: float):
+    """The closed loop's rule for one frame, right after ``result = estimator.estimate(image)`` (the per-frame
+    path): ``result``'s estimate if its position lies within ``radius_px`` (inclusive, as the loop's gate) of
+    ``prior_px``; else :func:`~sourceseek.perception.estimators.in_gate_estimate` (a box scoring at least
+    ``min_score`` inside the gate); else none. Returns (position (2,) or None, source: :data:`TRACKED_NONE` /
+    :data:`TRACKED_NORMAL` / :data:`TRACKED_IN_GATE`, model, box score, ms of the in-gate call (0 where it was
+    not needed))."""
+    from sourceseek.perception.estimators import in_gate_estimate
+
+    prior = np.asarray(prior_px, float).reshape(2)
+    pos = result.position_px
+    if pos is not None and float(np.hypot(*(np.asarray(pos, float) - prior))) <= float(radius_px):
+        return np.asarray(pos, float), TRACKED_NORMAL, result.model, float(result.confidence), 0.0
+    t0 = time.perf_counter()
+    g = in_gate_estimate(estimator, prior, radius_px, min_score)
+    ms = (time.perf_counter() - t0) * 1e3
+    if g is None:
+        return None, TRACKED_NONE, "", 0.0, ms
+    return np.asarray(g.position_px, float), TRACKED_IN_GATE, g.model, float(g.confidence), ms
 
 
 def position_errors_px(estimates_px: np.ndarray, truth_px: np.ndarray) -> np.ndarray:
@@ -415,7 +461,7 @@ def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: st
     """Run one detector (through the same estimator code path as the closed loop) on every frame;
     (N, 2) estimates in map px, NaN where there is no estimate; with ``with_ms`` also the (N,)
     wall-clock ms of each ``estimate()`` call. ``tracked``: (priors (N, 2), gate radius px, in-gate score):
-    the estimates under the closed loop's in-gate rule instead (:func:`~sourceseek.perception.evaluate.tracked_estimate`;
+    the estimates under the closed loop's in-gate rule instead (:func:`tracked_estimate`;
     the ms stay those of ``estimate()``)."""
     from sourceseek.perception.estimators import load_estimator
 
@@ -429,8 +475,6 @@ def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: st
         ms[i] = r.timings_ms.get("total", 0.0)
         pos = r.position_px
         if tracked is not None:
-            from sourceseek.perception.evaluate import tracked_estimate
-
             pos = tracked_estimate(est, r, tracked[0][i], tracked[1], tracked[2])[0]
         if pos is not None:
             out[i] = pos

@@ -56,7 +56,9 @@ from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS
 from sourceseek.errors import ConfigError
 from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with, check_output_folder
 from sourceseek.limits import check_threads
-from sourceseek.perception.eca_training import OracleRule, make_camera, oracle_labels, position_errors_px
+from sourceseek.perception.eca_training import (TRACKED_GATE_PX, TRACKED_IN_GATE, TRACKED_NONE, TRACKED_NORMAL,
+                                                OracleRule, make_camera, oracle_labels, position_errors_px,
+                                                tracked_estimate, tracked_priors)
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
@@ -72,15 +74,6 @@ PAPER_TABLE1 = {
 
 GROSS_PX = 2.0
 """An estimate off by more than this (map px) is a gross error."""
-
-def _robust_gate_px() -> float:
-    from sourceseek.loopconfig import LoopConfig
-
-    return float(LoopConfig().gate_px)
-
-
-TRACKED_GATE_PX = _robust_gate_px()
-"""The tracked block's radius (map px): the robust loop's innovation gate, ``LoopConfig().gate_px``."""
 
 TRACKED_SCORE = 0.3
 """The tracked block's default in-gate score (the lowest box score accepted inside the gate). Measured under harsh
@@ -226,37 +219,6 @@ def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: i
     frame_idx = rng.integers(0, 100_000, n_frames)
     frames = np.stack([cam.render(p, frame_index=int(k)) for p, k in zip(pos, frame_idx)])
     return frames, pos
-
-
-def tracked_priors(truth: np.ndarray, sigma_px: float, seed: int) -> np.ndarray:
-    """(N, 2) priors for the tracked block: ``truth + N(0, sigma_px^2)`` per axis, from ``seed``."""
-    truth = np.asarray(truth, float).reshape(-1, 2)
-    return truth + np.random.default_rng(seed).normal(0.0, float(sigma_px), truth.shape)
-
-
-TRACKED_NONE, TRACKED_NORMAL, TRACKED_IN_GATE = 0, 1, 2
-"""Where a tracked estimate came from: none, the frame's own estimate (inside the gate), the in-gate path."""
-
-
-def tracked_estimate(estimator, result, prior_px, radius_px: float, min_score: float):
-    """The closed loop's rule for one frame, right after ``result = estimator.estimate(image)`` (the per-frame
-    path): ``result``'s estimate if its position lies within ``radius_px`` (inclusive, as the loop's gate) of
-    ``prior_px``; else :func:`~sourceseek.perception.estimators.in_gate_estimate` (a box scoring at least
-    ``min_score`` inside the gate); else none. Returns (position (2,) or None, source: :data:`TRACKED_NONE` /
-    :data:`TRACKED_NORMAL` / :data:`TRACKED_IN_GATE`, model, box score, ms of the in-gate call (0 where it was
-    not needed))."""
-    from sourceseek.perception.estimators import in_gate_estimate
-
-    prior = np.asarray(prior_px, float).reshape(2)
-    pos = result.position_px
-    if pos is not None and float(np.hypot(*(np.asarray(pos, float) - prior))) <= float(radius_px):
-        return np.asarray(pos, float), TRACKED_NORMAL, result.model, float(result.confidence), 0.0
-    t0 = time.perf_counter()
-    g = in_gate_estimate(estimator, prior, radius_px, min_score)
-    ms = (time.perf_counter() - t0) * 1e3
-    if g is None:
-        return None, TRACKED_NONE, "", 0.0, ms
-    return np.asarray(g.position_px, float), TRACKED_IN_GATE, g.model, float(g.confidence), ms
 
 
 def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, chunk: int = 25,
