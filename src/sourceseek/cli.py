@@ -386,9 +386,10 @@ def train_cmd(
                                              "idle measurement, e.g. benchmarks/bench_detectors.py)"),
     tracked_score: Optional[float] = typer.Option(None, "--tracked-score", help="eca only: label from each "
                                                   "detector's error under the closed loop's in-gate rule (a prior "
-                                                  "near the truth, the robust loop's 4 px gate, boxes scoring at "
-                                                  "least this inside it; as evaluate's tracked block) instead of "
-                                                  "the prior-free error (default: off), e.g. 0.3"),
+                                                  "near the truth, the robust loop's 4 px gate, boxes reaching this "
+                                                  "fraction of the detector's calibrated threshold inside it; as "
+                                                  "evaluate's tracked block) instead of the prior-free error "
+                                                  "(default: off), e.g. 0.5"),
     tracked_prior_px: Optional[float] = typer.Option(None, "--tracked-prior-px", help="eca only, with "
                                                      "--tracked-score: the prior's spread, px per axis (default 1.0)"),
 ) -> None:
@@ -460,11 +461,13 @@ def evaluate_cmd(
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
         "; applied on top of the scenario's [degrade]", "")),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
-    tracked_score: str = typer.Option("0.3", "--tracked-score", help="the tracked block (beside the prior-free "
-                                      "table): the closed loop's in-gate rule with a prior near the truth; the "
-                                      "lowest box score accepted inside the gate (0, 1] (default 0.3: under harsh "
-                                      "0.3 % of RT-DETR's estimates > 2 px off, 1.9 % at 0.1; benchmarks/RESULTS.md), "
-                                      "or off to skip the block"),
+    tracked_score: str = typer.Option("0.5", "--tracked-score", help="the tracked block (beside the prior-free "
+                                      "table): the closed loop's in-gate rule with a prior near the truth; as the "
+                                      "loop's --gate-score, the fraction in (0, 1] of each detector's calibrated "
+                                      "threshold a box inside the gate must reach (default 0.5; benchmarks/"
+                                      "RESULTS.md), or off to skip the block"),
+    tracked_absolute: bool = typer.Option(False, "--tracked-absolute", help="the tracked block: --tracked-score is "
+                                          "one absolute box score for both detectors instead (its first version)"),
     tracked_prior_px: float = typer.Option(1.0, "--tracked-prior-px", help="the tracked block's prior: truth + "
                                            "N(0, SIGMA^2) px per axis (default 1.0; the gate radius is the robust "
                                            "loop's, 4 px)"),
@@ -484,7 +487,8 @@ def evaluate_cmd(
         cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS,
                          regimes=tuple(regime) if regime else default_regimes(), n_frames=frames, seed=seed,
                          threads=threads, models_dir=str(models_dir) if models_dir else None, batch_size=batch,
-                         degrade=degrade, tracked_score=tracked_score, tracked_prior_px=tracked_prior_px)
+                         degrade=degrade, tracked_score=tracked_score, tracked_prior_px=tracked_prior_px,
+                         tracked_relative=not tracked_absolute)
         run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False, highlight=False),
                        force=force)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:

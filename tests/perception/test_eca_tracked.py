@@ -29,11 +29,13 @@ def test_bad_tracked_label_options_are_refused(kw, field):
 def test_the_rule_says_when_its_errors_are_tracked():
     assert OracleRule().tracked(np.zeros((3, 2)), 0) is None
     assert "in-gate" not in OracleRule(extra_ms=5.0).describe()
-    r = OracleRule(extra_ms=5.0, tracked_score="0.3", tracked_prior_px=0.5)
-    assert r.tracked_score == 0.3 and "in-gate score 0.3" in r.describe() and "N(0, 0.5^2" in r.describe()
+    r = OracleRule(extra_ms=5.0, tracked_score="0.5", tracked_prior_px=0.5)
+    assert r.tracked_score == 0.5 and "in-gate score 0.5 x each detector's calibrated threshold" in r.describe()
+    assert "N(0, 0.5^2" in r.describe()
     truth = np.tile([[40.0, 20.0]], (500, 1))
-    priors, radius, score = r.tracked(truth, 3)
-    assert radius == 4.0 and score == 0.3 and np.array_equal(priors, r.tracked(truth, 3)[0])
+    priors, radius, score, relative = r.tracked(truth, 3)
+    assert radius == 4.0 and score == 0.5 and relative and np.array_equal(priors, r.tracked(truth, 3)[0])
+    assert OracleRule(tracked_score=0.3, tracked_relative=False).tracked(truth, 3)[3] is False
     assert np.std(priors - truth) == pytest.approx(0.5, abs=0.05)
 
 
@@ -58,7 +60,7 @@ def test_tracked_labelling_positions_follow_the_in_gate_rule():
     frames, truth = render_condition("ocean1", "harsh", n_frames=8, scale=2, seed=4321)
     free, ms_free = detector_positions("rtdetr", frames, models_dir=MODELS_DIR, with_ms=True)
     trk, ms_trk = detector_positions("rtdetr", frames, models_dir=MODELS_DIR, with_ms=True,
-                                     tracked=(truth, 4.0, 0.3))
+                                     tracked=(truth, 4.0, 0.5, True))
     hit_free, hit_trk = np.isfinite(free).all(1), np.isfinite(trk).all(1)
     inside = hit_free & (np.hypot(*(free - truth).T) <= 4.0)
     assert np.array_equal(trk[inside], free[inside])
@@ -80,10 +82,11 @@ def test_smoke_train_with_tracked_labels_caches_them_apart(tmp_path):
     kw = dict(out=tmp_path, n_frames=24, epochs=1, batch_size=8, max_steps=1, backgrounds=["ocean1"],
               models_dir=MODELS_DIR, progress=False)
     logs: list[str] = []
-    rule = OracleRule(tracked_score=0.3, min_condition_frames=2)
+    rule = OracleRule(tracked_score=0.5, min_condition_frames=2)
     res = train_eca(**kw, rule=rule, log=logs.append)
-    assert res.metrics["rule"]["tracked_score"] == 0.3 and "in-gate score 0.3" in res.card_path.read_text()
-    assert json.loads(str(np.load(tmp_path / "labels.npz")["tracked"]))[:3] == [0.3, 1.0, 4.0]
+    assert res.metrics["rule"]["tracked_score"] == 0.5 and "in-gate score 0.5" in res.card_path.read_text()
+    key = json.loads(str(np.load(tmp_path / "labels.npz")["tracked"]))
+    assert key[:3] == [0.5, 1.0, 4.0] and key[4] is True
     logs.clear()
     train_eca(**kw, rule=OracleRule(min_condition_frames=2), log=logs.append)
     assert not any("resume: detector estimates" in m for m in logs)

@@ -35,9 +35,11 @@ def test_bad_tracked_options_name_the_field_and_the_fix(field, value):
 def test_tracked_options_parse():
     assert EvalConfig(tracked_score="off").tracked_score is None
     assert EvalConfig(tracked_score=None).tracked_score is None
-    assert EvalConfig(tracked_score="0.5", tracked_prior_px="0").tracked_score == 0.5
+    assert EvalConfig(tracked_score="0.4", tracked_prior_px="0").tracked_score == 0.4
     c = EvalConfig()
-    assert c.tracked_score == 0.3 and c.tracked_prior_px == 1.0
+    assert c.tracked_score == 0.5 and c.tracked_prior_px == 1.0 and c.tracked_relative is True
+    with pytest.raises(ConfigError, match="tracked_relative"):
+        EvalConfig(tracked_relative="yes")
 
 
 def test_cli_refuses_a_bad_tracked_score(tmp_path):
@@ -65,7 +67,7 @@ class _Boxes:
     def __init__(self, centres, scores, threshold):
         c = np.asarray(centres, float).reshape(-1, 2)
         self.boxes = Detections(np.hstack([c - 1.5, c + 1.5]), np.asarray(scores, float), np.zeros(len(c), np.int64))
-        self.threshold = threshold
+        self.threshold = self.conf_threshold = threshold
 
     def candidates(self, s):
         k = self.boxes.confidence >= s
@@ -79,12 +81,15 @@ def test_the_rule_own_estimate_in_the_gate_else_a_weaker_box_in_the_gate_else_no
     est = DetectorEstimator(_Boxes([[20, 20], [60, 40]], [0.45, 0.9], threshold=0.6), "yolo")
     r = est.estimate(np.zeros((120, 200, 3), np.uint8))
     assert np.allclose(r.position_px, (60, 40))                      # the confident box
-    pos, src, model, conf, _ = tracked_estimate(est, r, (60, 36), 4.0, 0.3)
+    pos, src, model, conf, _ = tracked_estimate(est, r, (60, 36), 4.0, 0.3, relative=False)
     assert src == TRACKED_NORMAL and np.allclose(pos, (60, 40))     # exactly 4 px away: inside (inclusive)
-    pos, src, model, conf, _ = tracked_estimate(est, r, (21, 21), 4.0, 0.3)
+    pos, src, model, conf, _ = tracked_estimate(est, r, (21, 21), 4.0, 0.3, relative=False)
     assert src == TRACKED_IN_GATE and np.allclose(pos, (20, 20)) and conf == pytest.approx(0.45)
-    assert tracked_estimate(est, r, (21, 21), 4.0, 0.5)[:2] == (None, TRACKED_NONE)   # weak box below the score
-    assert tracked_estimate(est, r, (40, 10), 4.0, 0.3)[:2] == (None, TRACKED_NONE)   # nothing near the prior
+    assert tracked_estimate(est, r, (21, 21), 4.0, 0.5, relative=False)[:2] == (None, TRACKED_NONE)  # below it
+    assert tracked_estimate(est, r, (40, 10), 4.0, 0.3, relative=False)[:2] == (None, TRACKED_NONE)  # none near
+    # as the loop's gate_score (the default): a fraction of the detector's calibrated threshold (0.6 here)
+    assert tracked_estimate(est, r, (21, 21), 4.0, 0.7)[1] == TRACKED_IN_GATE       # 0.45 >= 0.42
+    assert tracked_estimate(est, r, (21, 21), 4.0, 0.8)[:2] == (None, TRACKED_NONE)  # 0.45 < 0.48
 
 
 MODELS_DIR = os.environ.get("SOURCESEEK_TEST_MODELS_DIR") or None
@@ -109,7 +114,7 @@ def test_above_every_calibrated_threshold_the_block_is_the_prior_free_estimates_
     """With an in-gate score no box reaches (1.0) and the prior at the truth, the tracked figures are exactly the
     prior-free estimates restricted to those within the gate, and nothing comes from the in-gate path."""
     ests, frames, truth = harsh_ocean1
-    runs = _run_estimators(ests, frames, warmup=0, tracked=(truth.copy(), TRACKED_GATE_PX, 1.0))
+    runs = _run_estimators(ests, frames, warmup=0, tracked=(truth.copy(), TRACKED_GATE_PX, 1.0, False))
     trk = tracked_summary(runs, truth)
     for k, v in runs.items():
         d = np.hypot(*(v["pos"] - truth).T)
@@ -126,7 +131,7 @@ def test_above_every_calibrated_threshold_the_block_is_the_prior_free_estimates_
 def test_a_prior_far_from_the_truth_finds_nothing_in_the_gate(harsh_ocean1):
     ests, frames, truth = harsh_ocean1
     far = truth + np.array([30.0, 0.0])
-    runs = _run_estimators(ests, frames, warmup=0, tracked=(far, TRACKED_GATE_PX, 0.05))
+    runs = _run_estimators(ests, frames, warmup=0, tracked=(far, TRACKED_GATE_PX, 0.05, True))
     trk = tracked_summary(runs, truth)
     for k, v in runs.items():
         assert (v["trk_src"] == TRACKED_NONE).all() and np.isnan(v["trk_pos"]).all(), k
@@ -135,12 +140,14 @@ def test_a_prior_far_from_the_truth_finds_nothing_in_the_gate(harsh_ocean1):
 
 @needs_detectors
 def test_with_a_prior_near_the_truth_the_in_gate_path_finds_what_the_threshold_refused(harsh_ocean1):
-    """At 0.3 under harsh: every tracked estimate follows the rule (own estimate where inside the gate, else an
-    in-gate box scoring >= 0.3 within 4 px of the prior), RT-DETR's in-gate boxes are found on frames it missed
-    prior-free, and the detection rate is at least the prior-free one inside the gate."""
+    """At 0.5 x the calibrated thresholds under harsh: every tracked estimate follows the rule (own estimate where
+    inside the gate, else an in-gate box reaching half its detector's threshold within 4 px of the prior),
+    RT-DETR's in-gate boxes are found on frames it missed prior-free, and the detection rate is at least the
+    prior-free one inside the gate."""
     ests, frames, truth = harsh_ocean1
     prior = tracked_priors(truth, 1.0, 99)
-    runs = _run_estimators(ests, frames, warmup=0, tracked=(prior, TRACKED_GATE_PX, 0.3))
+    thr = {k: d.conf_threshold for k, d in ests["cascade"].detectors.items()}
+    runs = _run_estimators(ests, frames, warmup=0, tracked=(prior, TRACKED_GATE_PX, 0.5, True))
     trk = tracked_summary(runs, truth)
     for k, v in runs.items():
         own = np.isfinite(v["pos"]).all(1) & (np.hypot(*(v["pos"] - prior).T) <= TRACKED_GATE_PX)
@@ -148,9 +155,11 @@ def test_with_a_prior_near_the_truth_the_in_gate_path_finds_what_the_threshold_r
         assert np.array_equal(v["trk_pos"][own], v["pos"][own])
         ing = v["trk_src"] == TRACKED_IN_GATE
         assert (np.hypot(*(v["trk_pos"][ing] - prior[ing]).T) <= TRACKED_GATE_PX + 1e-9).all()
-        assert (v["trk_conf"][ing] >= 0.3).all() and (v["trk_ms"][ing] > 0).all()
+        need = np.array([0.5 * thr[m] for m in v["trk_model"][ing]])
+        assert (v["trk_conf"][ing] >= need).all() and (v["trk_ms"][ing] > 0).all()
         assert trk[k]["detection_rate"] >= own.mean()
     r = runs["rtdetr"]
+    assert (r["trk_conf"][r["trk_src"] == TRACKED_IN_GATE] < thr["rtdetr"]).any()  # boxes the threshold refused
     assert ((r["trk_src"] == TRACKED_IN_GATE) & ~np.isfinite(r["pos"]).all(1)).sum() >= 3
     assert trk["rtdetr"]["detection_rate"] >= 0.5 > 1.0 - _err_stats(r["pos"], truth)["miss_rate"]
     assert (runs["cascade"]["trk_model"][runs["cascade"]["trk_src"] == TRACKED_IN_GATE] == "rtdetr").any()
@@ -176,6 +185,7 @@ def test_the_block_leaves_the_prior_free_table_as_it_is(tmp_path):
     data = json.loads((tmp_path / "on" / "table1.json").read_text())
     t = data["aggregates"]["regime harsh"]["tracked"]["rtdetr"]
     assert {"detection_rate", "miss_rate", "rmse_px", "gross_rate", "in_gate_share", "ms_mean", "ms_ratio"} <= set(t)
-    assert data["tracked_definition"]["radius_px"] == 4.0 and data["tracked_definition"]["score"] == 0.3
+    td = data["tracked_definition"]
+    assert td["radius_px"] == 4.0 and td["score"] == 0.5 and td["relative"] is True
     assert "## Tracked" in (tmp_path / "on" / "table1.md").read_text()
     assert "## Tracked" not in (tmp_path / "off" / "table1.md").read_text()

@@ -110,13 +110,14 @@ class OracleRule:
     rare_conditions: "effect" (the mean over every level of the same degradation and occlusion, when those have
     ``min_condition_frames`` or more; else the frame's own) or "frame" (the frame's own errors: the rule before
     2026-12-20 evening, which left a rare condition's frames with labels of single-frame luck).
-    tracked_score: None (default: the prior-free errors, each detector's own estimate) or a box score in (0, 1]:
-    each detector's error under the closed loop's in-gate rule instead (Table 1's tracked block,
+    tracked_score: None (default: the prior-free errors, each detector's own estimate) or, as the loop's
+    ``gate_score``, a fraction in (0, 1] of each detector's calibrated score threshold (an absolute box score with
+    ``tracked_relative=False``): each detector's error under the closed loop's in-gate rule instead (Table 1's tracked block,
     :func:`tracked_estimate`): its estimate where within the robust loop's gate
     (``LoopConfig().gate_px``) of a prior drawn at ``truth + N(0, tracked_prior_px^2)`` per axis, else its best
-    box scoring at least ``tracked_score`` inside the gate, else a miss (counted as ``miss_equivalent_px``), so
+    box scoring at least that inside the gate, else a miss (counted as ``miss_equivalent_px``), so
     a condition where RT-DETR finds the robot near the prior far more often is labelled RT-DETR.
-    tracked_prior_px: that prior's spread (map px, >= 0; default 1.0).
+    tracked_prior_px: that prior's spread (map px, >= 0; default 1.0). tracked_relative: see tracked_score.
     """
 
     miss_equivalent_px: float = 2.0
@@ -127,6 +128,7 @@ class OracleRule:
     rare_conditions: str = "effect"
     tracked_score: float | None = None
     tracked_prior_px: float = 1.0
+    tracked_relative: bool = True
 
     def __post_init__(self):
         ts = self.tracked_score
@@ -136,9 +138,9 @@ class OracleRule:
             except (TypeError, ValueError):
                 ts = float("nan")
             if not 0.0 < ts <= 1.0:
-                raise EcaError(f"OracleRule.tracked_score: must be a box score in (0, 1] or None, got "
-                               f"{self.tracked_score!r}. Fix: e.g. 0.3 (the loop's in-gate score), or None for the "
-                               f"prior-free errors")
+                raise EcaError(f"OracleRule.tracked_score: must be in (0, 1] or None, got "
+                               f"{self.tracked_score!r}. Fix: e.g. 0.5 (x each detector's calibrated threshold, as "
+                               f"the loop's gate_score), or None for the prior-free errors")
             object.__setattr__(self, "tracked_score", ts)
         if self.expected_over not in EXPECTED_OVER:
             raise EcaError(f"OracleRule.expected_over: {self.expected_over!r} is not one of {', '.join(EXPECTED_OVER)}. "
@@ -185,16 +187,18 @@ class OracleRule:
                    if self.rare_conditions == "effect" else "the frame's own)"))
         trk = ("" if self.tracked_score is None else
                f"; errors under the closed loop's in-gate rule (prior = truth + N(0, {self.tracked_prior_px:g}^2 px^2), "
-               f"the robust loop's gate, in-gate score {self.tracked_score:g})")
+               f"the robust loop's gate, in-gate score {self.tracked_score:g}"
+               f"{' x each detector' + chr(39) + 's calibrated threshold' if self.tracked_relative else ''})")
         return (f"RT-DETR iff {what} > {self.px_per_ms:g} px/ms x {ms}{m}, a miss counting as an error "
                 f"of {self.miss_equivalent_px:g} px{trk}; otherwise YOLOv10")
 
-    def tracked(self, truth_px: np.ndarray, seed: int) -> "tuple[np.ndarray, float, float] | None":
-        """For :func:`detector_positions`: (priors, gate radius px, in-gate score) of frames at ``truth_px``, the
-        priors drawn from ``seed``; None for the prior-free rule."""
+    def tracked(self, truth_px: np.ndarray, seed: int) -> "tuple[np.ndarray, float, float, bool] | None":
+        """For :func:`detector_positions`: (priors, gate radius px, in-gate score, relative) of frames at
+        ``truth_px``, the priors drawn from ``seed``; None for the prior-free rule."""
         if self.tracked_score is None:
             return None
-        return tracked_priors(truth_px, self.tracked_prior_px, seed), TRACKED_GATE_PX, self.tracked_score
+        return (tracked_priors(truth_px, self.tracked_prior_px, seed), TRACKED_GATE_PX, self.tracked_score,
+                bool(self.tracked_relative))
 
 
 # --------------------------------------------------------------------------- tracked errors (the loop's in-gate rule)
@@ -221,11 +225,12 @@ TRACKED_NONE, TRACKED_NORMAL, TRACKED_IN_GATE = 0, 1, 2
 """Where a tracked estimate came from: none, the frame's own estimate (inside the gate), the in-gate path."""
 
 
-def tracked_estimate(estimator, result, prior_px, radius_px: float, min_score: float):
+def tracked_estimate(estimator, result, prior_px, radius_px: float, min_score: float, relative: bool = True):
     """The closed loop's rule for one frame, right after ``result = estimator.estimate(image)`` (the per-frame
     path): ``result``'s estimate if its position lies within ``radius_px`` (inclusive, as the loop's gate) of
     ``prior_px``; else :func:`~sourceseek.perception.estimators.in_gate_estimate` (a box scoring at least
-    ``min_score`` inside the gate); else none. Returns (position (2,) or None, source: :data:`TRACKED_NONE` /
+    ``min_score`` inside the gate: with ``relative``, as the loop's ``gate_score``, that fraction of each
+    detector's calibrated threshold; else an absolute score); else none. Returns (position (2,) or None, source: :data:`TRACKED_NONE` /
     :data:`TRACKED_NORMAL` / :data:`TRACKED_IN_GATE`, model, box score, ms of the in-gate call (0 where it was
     not needed))."""
     from sourceseek.perception.estimators import in_gate_estimate
@@ -235,7 +240,7 @@ def tracked_estimate(estimator, result, prior_px, radius_px: float, min_score: f
     if pos is not None and float(np.hypot(*(np.asarray(pos, float) - prior))) <= float(radius_px):
         return np.asarray(pos, float), TRACKED_NORMAL, result.model, float(result.confidence), 0.0
     t0 = time.perf_counter()
-    g = in_gate_estimate(estimator, prior, radius_px, min_score)
+    g = in_gate_estimate(estimator, prior, radius_px, min_score, relative=relative)
     ms = (time.perf_counter() - t0) * 1e3
     if g is None:
         return None, TRACKED_NONE, "", 0.0, ms
@@ -457,10 +462,10 @@ def render_eca_frames(n_frames: int, *, backgrounds: Sequence[str], scale: int, 
 
 def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: str | Path | None = None,
                        threads: int = 1, progress: Callable[[int], None] | None = None,
-                       with_ms: bool = False, tracked: "tuple[np.ndarray, float, float] | None" = None):
+                       with_ms: bool = False, tracked: "tuple[np.ndarray, float, float, bool] | None" = None):
     """Run one detector (through the same estimator code path as the closed loop) on every frame;
     (N, 2) estimates in map px, NaN where there is no estimate; with ``with_ms`` also the (N,)
-    wall-clock ms of each ``estimate()`` call. ``tracked``: (priors (N, 2), gate radius px, in-gate score):
+    wall-clock ms of each ``estimate()`` call. ``tracked``: (priors (N, 2), gate radius px, in-gate score, relative):
     the estimates under the closed loop's in-gate rule instead (:func:`tracked_estimate`;
     the ms stay those of ``estimate()``)."""
     from sourceseek.perception.estimators import load_estimator
@@ -475,7 +480,7 @@ def detector_positions(detector_name: str, frames: np.ndarray, *, models_dir: st
         ms[i] = r.timings_ms.get("total", 0.0)
         pos = r.position_px
         if tracked is not None:
-            pos = tracked_estimate(est, r, tracked[0][i], tracked[1], tracked[2])[0]
+            pos = tracked_estimate(est, r, tracked[0][i], *tracked[1:])[0]
         if pos is not None:
             out[i] = pos
         if progress is not None:
@@ -668,7 +673,7 @@ def train_eca(data: str | Path | None = None, *, out: str | Path, options: EcaTr
     det_ids = _detector_ids(models_dir)
     tracked = rule.tracked(data.positions_px, seed + TRACKED_LABEL_SEED_OFFSET)
     tracked_key = json.dumps(None if tracked is None else [rule.tracked_score, rule.tracked_prior_px, tracked[1],
-                                                           seed + TRACKED_LABEL_SEED_OFFSET])
+                                                           seed + TRACKED_LABEL_SEED_OFFSET, tracked[3]])
     lab = None
     if resume and labels_path.is_file():
         z = np.load(labels_path, allow_pickle=False)

@@ -25,12 +25,12 @@ Aggregates: one per regime (over the backgrounds), "clean grassland", "degraded 
 and levels)" and "all frames". A threshold sweep (the hybrid's accuracy/time curve, re-selected from
 the recorded ECA outputs) and the random-routing curve are computed for the degraded and clean sets.
 Tracked block (``tracked_score``; beside the prior-free table, which it leaves as it is): the closed loop's
-in-gate rule (``LoopConfig.gate_score``) applied to each estimator's per-frame result with a prior drawn around
+in-gate rule (``LoopConfig.gate_score``: a fraction of each detector's calibrated score threshold) applied to each estimator's per-frame result with a prior drawn around
 the truth, ``prior = truth + N(0, tracked_prior_px^2)`` per axis (one draw per frame, the same for every
 estimator, a fixed seed per condition), radius :data:`TRACKED_GATE_PX` (the robust loop's gate,
 ``LoopConfig().gate_px``): the frame's estimate if it lies within the radius of the prior, else
-:func:`~sourceseek.perception.estimators.in_gate_estimate` (the best box scoring at least ``tracked_score``
-within the radius, RT-DETR's first, re-decoded from the kept output), else none. Reported per regime and
+:func:`~sourceseek.perception.estimators.in_gate_estimate` (the best box scoring at least ``tracked_score`` x
+the detector's calibrated threshold, or ``tracked_score`` itself with ``tracked_relative=False``, within the radius, RT-DETR's first, re-decoded from the kept output), else none. Reported per regime and
 summary set: detection rate, miss rate, RMSE, > 2 px rate, the share of the estimates that came from the
 in-gate path (and of those, RT-DETR's boxes) and ms (``estimate()`` + the in-gate decode). It is what the
 prior-free figures cannot show: which detector finds the robot *near where the loop expects it* when no box
@@ -75,10 +75,10 @@ PAPER_TABLE1 = {
 GROSS_PX = 2.0
 """An estimate off by more than this (map px) is a gross error."""
 
-TRACKED_SCORE = 0.3
-"""The tracked block's default in-gate score (the lowest box score accepted inside the gate). Measured under harsh
-(benchmarks/RESULTS.md, session 9, "tracked"): the lowest score at which RT-DETR's > 2 px rate stays at 0.3 %, the
-0.5-score level; 0.5 % at 0.2, 1.9 % at 0.1."""
+TRACKED_SCORE = 0.5
+"""The tracked block's default in-gate score: as the loop's ``gate_score``, the fraction of each detector's
+calibrated threshold a box inside the gate must reach (0.5: YOLOv10 0.32, RT-DETR 0.44). Measured under harsh:
+benchmarks/RESULTS.md, session 9, "tracked"."""
 
 TRACKED_PRIOR_PX = 1.0
 """The tracked block's default prior spread (map px, per axis): prior = truth + N(0, sigma^2)."""
@@ -108,8 +108,9 @@ class EvalConfig:
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
     degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
       default "clean"; the regime's own items are applied on top of it; stored canonically).
-    tracked_score: the tracked block's in-gate score, a box score in (0, 1] (default :data:`TRACKED_SCORE`), or
-      None / "off" to skip the block. tracked_prior_px: its prior's spread, sigma >= 0 map px per axis (default
+    tracked_score: the tracked block's in-gate score in (0, 1] (default :data:`TRACKED_SCORE`), or None / "off" to
+      skip the block: as the loop's ``gate_score``, a fraction of each detector's calibrated score threshold, or,
+      with ``tracked_relative=False``, one absolute box score for both detectors (the block's first version). tracked_prior_px: its prior's spread, sigma >= 0 map px per axis (default
       :data:`TRACKED_PRIOR_PX`). The radius is :data:`TRACKED_GATE_PX`.
     """
 
@@ -125,12 +126,17 @@ class EvalConfig:
     degrade: str = "clean"
     tracked_score: float | None = TRACKED_SCORE
     tracked_prior_px: float = TRACKED_PRIOR_PX
+    tracked_relative: bool = True
 
     def __post_init__(self):
         from sourceseek.world.camera_model import parse_degrade
 
         object.__setattr__(self, "tracked_score", _check_tracked_score(self.tracked_score))
         object.__setattr__(self, "tracked_prior_px", _check_tracked_prior(self.tracked_prior_px))
+        if not isinstance(self.tracked_relative, (bool, np.bool_)):
+            raise ConfigError("tracked_relative", f"must be True or False, got {self.tracked_relative!r}",
+                              "True (the loop's gate_score: a fraction of the calibrated threshold) or False")
+        object.__setattr__(self, "tracked_relative", bool(self.tracked_relative))
 
         object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
         if int(self.n_frames) < 2:
@@ -172,12 +178,13 @@ def _tracked_number(field: str, v, what: str, fix: str) -> float:
 
 
 def _check_tracked_score(v) -> float | None:
-    fix = "give a box score in (0, 1], e.g. 0.3 (--tracked-score 0.3), or off to skip the tracked block"
+    fix = ("give a fraction of the calibrated threshold (or with --tracked-absolute a box score) in (0, 1], e.g. "
+           "0.5 (--tracked-score 0.5), or off to skip the tracked block")
     if v is None or (isinstance(v, str) and v.strip().lower() in ("off", "none")):
         return None
-    s = _tracked_number("tracked_score", v, "a box score or off", fix)
+    s = _tracked_number("tracked_score", v, "a number in (0, 1] or off", fix)
     if not 0.0 < s <= 1.0:
-        raise ConfigError("tracked_score", f"must be a box score in (0, 1], got {v!r}", fix)
+        raise ConfigError("tracked_score", f"must be in (0, 1], got {v!r}", fix)
     return s
 
 
@@ -222,10 +229,10 @@ def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: i
 
 
 def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, chunk: int = 25,
-                    tracked: tuple[np.ndarray, float, float] | None = None) -> dict[str, dict[str, np.ndarray]]:
+                    tracked: tuple[np.ndarray, float, float, bool] | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Run every estimator on every frame, one frame per call. The estimators take turns in chunks of
     ``chunk`` frames so that a change in machine load during the run hits them alike. ``tracked``:
-    (priors (N, 2), radius px, in-gate score): after each frame's estimate (and its timing), the tracked rule
+    (priors (N, 2), radius px, in-gate score, relative): after each frame's estimate (and its timing), the tracked rule
     (:func:`tracked_estimate`), recorded in the ``trk_*`` fields."""
     n = len(frames)
     out = {}
@@ -253,7 +260,7 @@ def _run_estimators(ests: Mapping[str, Any], frames: np.ndarray, warmup: int, ch
                 for s in ("eca", "pre", "infer", "post", "total"):
                     rec[f"ms_{s}"][i] = r.timings_ms.get(s, 0.0)
                 if tracked is not None:
-                    pos, src, model, conf, ms = tracked_estimate(est, r, tracked[0][i], tracked[1], tracked[2])
+                    pos, src, model, conf, ms = tracked_estimate(est, r, tracked[0][i], *tracked[1:])
                     if pos is not None:
                         rec["trk_pos"][i] = pos
                     rec["trk_src"][i], rec["trk_model"][i], rec["trk_conf"][i], rec["trk_ms"][i] = src, model, conf, ms
@@ -601,7 +608,7 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
             if config.tracked_score is not None:
                 priors = tracked_priors(truth, config.tracked_prior_px,
                                         condition_seed(config.seed + TRACKED_SEED_OFFSET, name))
-                tracked = (priors, TRACKED_GATE_PX, config.tracked_score)
+                tracked = (priors, TRACKED_GATE_PX, config.tracked_score, config.tracked_relative)
             runs = _run_estimators(ests, frames, config.warmup, tracked=tracked)
             for k, est in ests.items():
                 if k.startswith("hybrid"):
@@ -673,13 +680,16 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
         "conditions": cond_results, "throughput": throughput, "machine": _machine(),
     }
     if config.tracked_score is not None:
+        score_text = (f"{config.tracked_score:g} x each detector's calibrated threshold (the loop's gate_score)"
+                      if config.tracked_relative else f"{config.tracked_score:g} (absolute, both detectors)")
         results["tracked_definition"] = {
-            "score": config.tracked_score, "prior_px": config.tracked_prior_px, "radius_px": TRACKED_GATE_PX,
+            "score": config.tracked_score, "relative": config.tracked_relative, "prior_px": config.tracked_prior_px,
+            "radius_px": TRACKED_GATE_PX,
             "text": f"the closed loop's in-gate rule with a prior = truth + N(0, {config.tracked_prior_px:g}^2 px^2) "
                     f"per axis (fixed seed per condition, the same prior for every estimator), gate radius "
-                    f"{TRACKED_GATE_PX:g} px (LoopConfig().gate_px, inclusive), in-gate score {config.tracked_score:g}:"
-                    f" the frame's estimate if within the radius of the prior, else the best box scoring >= "
-                    f"{config.tracked_score:g} within it (in_gate_estimate: RT-DETR's first where it ran), else "
+                    f"{TRACKED_GATE_PX:g} px (LoopConfig().gate_px, inclusive), in-gate score {score_text}:"
+                    f" the frame's estimate if within the radius of the prior, else the best box scoring at least "
+                    f"that within it (in_gate_estimate: RT-DETR's first where it ran), else "
                     f"none; a static gate (no gate reset)"}
     results["targets"] = check_targets(results["aggregates"])
     results["wall_s"] = time.perf_counter() - t_start
