@@ -69,8 +69,9 @@ class LoopConfig:
     gate_score: None ("off") or a fraction in (0, 1] of each detector's calibrated score threshold: on a frame
     that gives the controller no estimate (none above the detector's calibrated threshold, or the gate rejected
     it), a box scoring at least gate_score x that threshold whose centre lies inside the gate (gate_px of the
-    controller's estimate) is accepted instead, RT-DETR's first where it ran (needs a gate;
-    :func:`sourceseek.perception.estimators.in_gate_estimate` with ``relative=True``).
+    controller's estimate) is accepted instead, RT-DETR's first where it ran
+    (:func:`sourceseek.perception.estimators.in_gate_estimate` with ``relative=True``). Without a gate (the paper
+    loop) it does nothing, and a run's summary warns so (``reproduce`` applies one setting to both loops).
     """
 
     preset: str = field(default="robust", metadata={
@@ -176,9 +177,6 @@ class LoopConfig:
             gs = _number("gate_score", gs, fix)
             if not 0.0 < gs <= 1.0:
                 raise ConfigError("loop.gate_score", f"must be a fraction in (0, 1], got {gs:g}", fix)
-            if self.gate_px is None:
-                raise ConfigError("loop.gate_score", "accepts weaker boxes only inside the gate, but gate_px is off",
-                                  'give a gate (gate_px, e.g. 4; the robust loop has one) or gate_score "off"')
         object.__setattr__(self, "gate_score", gs)
         if self.gate_reset == "motion" and self.gate_px is not None and self.between_frames != "dead_reckoning":
             raise ConfigError("loop.gate_reset", "motion compares the estimates with the dead-reckoned displacement, "

@@ -87,7 +87,6 @@ def test_off_is_the_old_loop_and_nothing_is_asked_without_a_prior_or_where_the_e
     (dict(gate_score=1.5), "(0, 1]"),
     (dict(gate_score="high"), "0.5"),
     (dict(gate_score=True), "0.5"),
-    (dict(gate_score=0.3, gate_px="off"), "gate_px"),
 ])
 def test_bad_gate_scores_name_the_field_and_the_fix(kw, fix):
     with pytest.raises(ConfigError) as err:
@@ -104,8 +103,11 @@ def test_gate_score_is_written_only_where_it_acts():
     on = LoopConfig(gate_score=0.3)
     assert on.to_dict()["gate_score"] == 0.3 and on.overrides() == {"gate_score": 0.3}
     assert Scenario.from_dict({"loop": on.to_dict()}).loop == on
-    with pytest.raises(ConfigError, match="gate_score"):
-        LoopConfig.from_preset("paper", gate_score=0.3)       # the paper loop has no gate
+    paper = LoopConfig.from_preset("paper", gate_score=0.5)  # no gate: allowed (reproduce runs both loops), inert
+    calls: list = []
+    m = CallbackMeasurement(lambda tp, t, k: _main(None), rate_hz=50.0, loop=paper,
+                            in_gate_fn=lambda *a: calls.append(a) or P)
+    assert m.frame(P, 0.0, 0, prior_px=P)[0] is None and calls == []
     # the fast sweep loop has no in-gate score: such a run goes to the standard loop, whichever way it is set
     assert "gate_score" in _unsupported_options({"detector": "yolo", "gate_score": 0.3})
     assert "gate_score" in _unsupported_options({"detector": "yolo", "loop": on.to_dict()})

@@ -415,6 +415,11 @@ class ClosedLoopResult:
         w = dead_reckoning_warning(self.options, s["frames"], s["frames_without_estimate"])
         if w:
             s["warnings"] = list(s.get("warnings") or []) + [w]
+        c = self.options.loop_config
+        if c.gate_score is not None and c.gate_px is None and self.options.detector not in config.CAMERA_FREE_SOURCES:
+            s["warnings"] = list(s.get("warnings") or []) + [
+                f"gate_score {c.gate_score:g} has no effect: this loop has no gate (gate_px off), and the in-gate "
+                f"score accepts weaker boxes only inside it. Give --gate-px 4 (the robust loop's) to use it"]
         s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(fr.timings_ms["total"]) / 1e3)
         s["wall_time_s"] = self.wall_s
         s["loop_frames_per_s"] = (s["frames"] / self.sim.wall_s) if self.sim.wall_s > 0 and s["frames"] else None
