@@ -128,3 +128,13 @@ def test_the_command_line_takes_gate_score(tmp_path):
                                  "--gate-score", "0.25", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert json.loads((out / "summary.json").read_text())["loop"]["gate_score"] == 0.25
+
+
+def test_reproduce_takes_gate_score_for_both_loops():
+    from sourceseek.experiments.reproduce import ReproduceConfig, plan_jobs
+
+    cfg = ReproduceConfig(loops=("robust", "paper"), loop_overrides=(("gate_score", 0.5),), backgrounds=("grassland",),
+                          detectors=("yolo",), random_starts=0, saddle_comparison=False)
+    _, jobs = plan_jobs(cfg)
+    loops = {LoopConfig.from_preset(j.loop, **dict(j.loop_overrides)) for j in jobs}
+    assert {c.gate_score for c in loops} == {0.5} and {c.gate_px for c in loops} == {4.0, None}
