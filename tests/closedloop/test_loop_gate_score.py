@@ -66,10 +66,12 @@ def test_the_cascade_takes_rtdetrs_weak_box_where_yolo_has_none():
 
 def test_without_a_gate_the_run_warns_that_it_does_nothing():
     det = WeakDetector(ROBOT + [0.3, 0.2], 0.4, threshold=0.6)
-    r = run_closed_loop(paper_scenario(), options=LoopOptions(detector="yolo", loop="paper", gate_score=0.5),
+    r = run_closed_loop(paper_scenario(), options=LoopOptions(detector="yolo", loop="paper", gate_score=0.5,
+                                                              gate_reset="motion"),
                         estimator=DetectorEstimator(det, "yolo"), t_final=0.1)
     w = r.summary().get("warnings") or []
     assert any("gate_score 0.5 has no effect" in x and "--gate-px" in x for x in w), w
+    assert any("gate_reset motion has no effect" in x for x in w), w
     assert not r.frame_arrays()["in_gate"].any()
     r2 = run_closed_loop(paper_scenario(), options=LoopOptions(detector="yolo", gate_score=0.5),
                          estimator=DetectorEstimator(det, "yolo"), t_final=0.1)

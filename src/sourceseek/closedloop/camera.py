@@ -416,10 +416,17 @@ class ClosedLoopResult:
         if w:
             s["warnings"] = list(s.get("warnings") or []) + [w]
         c = self.options.loop_config
-        if c.gate_score is not None and c.gate_px is None and self.options.detector not in config.CAMERA_FREE_SOURCES:
-            s["warnings"] = list(s.get("warnings") or []) + [
-                f"gate_score {c.gate_score:g} has no effect: this loop has no gate (gate_px off), and the in-gate "
-                f"score accepts weaker boxes only inside it. Give --gate-px 4 (the robust loop's) to use it"]
+        inert = []
+        if c.gate_px is None and self.options.detector not in config.CAMERA_FREE_SOURCES:
+            if c.gate_score is not None:
+                inert.append(f"gate_score {c.gate_score:g} has no effect: this loop has no gate (gate_px off), and the "
+                             f"in-gate score accepts weaker boxes only inside it. Give --gate-px 4 (the robust loop's) "
+                             f"to use it")
+            if c.gate_reset == "motion":
+                inert.append("gate_reset motion has no effect: this loop has no gate (gate_px off), so nothing is "
+                             "rejected and nothing reset. Give --gate-px 4 (the robust loop's) to use it")
+        if inert:
+            s["warnings"] = list(s.get("warnings") or []) + inert
         s["controller_wall_s"] = max(0.0, self.sim.wall_s - sum(fr.timings_ms["total"]) / 1e3)
         s["wall_time_s"] = self.wall_s
         s["loop_frames_per_s"] = (s["frames"] / self.sim.wall_s) if self.sim.wall_s > 0 and s["frames"] else None
