@@ -617,7 +617,7 @@ def _loop_option(name: str):
 
 def _loop_overrides(**raw) -> dict:
     """The loop options given on the command line (numbers converted), for LoopConfig.from_preset."""
-    return {k: (v if k in ("between_frames", "gate_reset_frames", "second_opinion", "gate_reset")
+    return {k: (v if k in ("between_frames", "gate_reset_frames", "second_opinion", "gate_reset", "gate_score_motion")
                 or (k == "gate_score" and str(v).strip().lower() in ("off", "none", "false")) else _cli_number(v))
             for k, v in raw.items() if v is not None}
 
@@ -647,6 +647,8 @@ def run_cmd(
     gate_reset_scale_bound: Optional[str] = _loop_option("gate_reset_scale_bound"),
     gate_reset_heading_bound_deg: Optional[str] = _loop_option("gate_reset_heading_bound_deg"),
     gate_score: Optional[str] = _loop_option("gate_score"),
+    gate_score_motion: Optional[bool] = typer.Option(None, "--gate-score-motion/--no-gate-score-motion",
+                                                     help=_loop_help("gate_score_motion")),
     stop: str = typer.Option("reach", "--stop", help="reach: stop at the first entry into the source disc; never: "
                              "run to t_final and report when the dither-averaged position settles"),
     t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon, s (default: the scenario's sim.t_final)"),
@@ -687,7 +689,8 @@ def run_cmd(
                                                            gate_reset=gate_reset, gate_reset_tol_px=gate_reset_tol_px,
                                                            gate_reset_scale_bound=gate_reset_scale_bound,
                                                            gate_reset_heading_bound_deg=gate_reset_heading_bound_deg,
-                                                           gate_score=gate_score),
+                                                           gate_score=gate_score,
+                                                           gate_score_motion=gate_score_motion),
                                          background=background, occlusion=occlusion,
                                          seed=seed, threads=threads, eca_interval=eca_interval,
                                          models_dir=None if models_dir is None else str(models_dir))
@@ -754,6 +757,8 @@ def reproduce_cmd(
     gate_reset_scale_bound: Optional[str] = _loop_option("gate_reset_scale_bound"),
     gate_reset_heading_bound_deg: Optional[str] = _loop_option("gate_reset_heading_bound_deg"),
     gate_score: Optional[str] = _loop_option("gate_score"),
+    gate_score_motion: Optional[bool] = typer.Option(None, "--gate-score-motion/--no-gate-score-motion",
+                                                     help=_loop_help("gate_score_motion")),
     priorities: str = typer.Option("flow,jump", "--priorities", help="priorities to compare on the starts behind "
                                    "the obstacle (comma-separated: flow, jump)"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),
@@ -810,7 +815,8 @@ def reproduce_cmd(
                                odometry_scale=odometry_scale, odometry_heading_error_deg=odometry_heading_error_deg,
                                latency_ms=latency_ms, second_opinion=second_opinion, gate_reset=gate_reset,
                                gate_reset_tol_px=gate_reset_tol_px, gate_reset_scale_bound=gate_reset_scale_bound,
-                               gate_reset_heading_bound_deg=gate_reset_heading_bound_deg, gate_score=gate_score)
+                               gate_reset_heading_bound_deg=gate_reset_heading_bound_deg, gate_score=gate_score,
+                               gate_score_motion=gate_score_motion)
         extra["degraded_odometry"] = _odometry_pairs(degraded_odometry)
         cfg = ReproduceConfig(camera_rate_hz=_rate(camera_rate), t_final=t_final, eval_frames=eval_frames,
                               workers=workers, seed=seed, animations=animations, degrade=degrade,

@@ -72,6 +72,8 @@ class LoopConfig:
     controller's estimate) is accepted instead, RT-DETR's first where it ran
     (:func:`sourceseek.perception.estimators.in_gate_estimate` with ``relative=True``). Without a gate (the paper
     loop) it does nothing, and a run's summary warns so (``reproduce`` applies one setting to both loops).
+    gate_score_motion (default False): accept such a box only when it moved like the robot from an earlier frame's
+    box (:class:`sourceseek.control.measurement.InGateTrack`).
     """
 
     preset: str = field(default="robust", metadata={
@@ -109,6 +111,9 @@ class LoopConfig:
         "help": "in-gate score: where the frame gives no accepted estimate, accept a box scoring at least this "
                 "fraction of the detector's calibrated threshold if its centre lies inside the gate; e.g. 0.5; "
                 "off = only the calibrated threshold"})
+    gate_score_motion: bool = field(default=False, metadata={
+        "help": "gate_score: accept such a box only when it moved like the robot (the dead-reckoned displacement, "
+                "within the gate_reset bound) from a box of an earlier frame; a decoy of the scene stays put"})
 
     def __post_init__(self):
         if self.preset not in (*LOOP_PRESET_NAMES, "custom"):
@@ -178,6 +183,13 @@ class LoopConfig:
             if not 0.0 < gs <= 1.0:
                 raise ConfigError("loop.gate_score", f"must be a fraction in (0, 1], got {gs:g}", fix)
         object.__setattr__(self, "gate_score", gs)
+        if not isinstance(self.gate_score_motion, bool):
+            raise ConfigError("loop.gate_score_motion", f"expected true or false, got {self.gate_score_motion!r}",
+                              "use true (the default: weak boxes must move with the robot) or false")
+        if gs is not None and self.gate_score_motion and self.between_frames != "dead_reckoning":
+            raise ConfigError("loop.gate_score_motion", "compares a weak box's motion with the dead-reckoned "
+                              f"displacement, but between_frames is {self.between_frames!r}",
+                              'use between_frames = "dead_reckoning", or gate_score_motion = false')
         if self.gate_reset == "motion" and self.gate_px is not None and self.between_frames != "dead_reckoning":
             raise ConfigError("loop.gate_reset", "motion compares the estimates with the dead-reckoned displacement, "
                               f"but between_frames is {self.between_frames!r} (the estimate is held between frames)",
@@ -266,11 +278,14 @@ _GATE_RESET_SETTINGS = ("gate_reset", "gate_reset_tol_px", "gate_reset_scale_bou
 def drop_inactive_additions(d: dict[str, Any]) -> dict[str, Any]:
     """``d`` (a loop configuration as a dict) without the settings added in sessions 8 and 9 where they leave the
     loop as it was before them: ``second_opinion`` "off", ``gate_reset`` "any" with its tolerance and bounds
-    (unused then), and ``gate_score`` off. Returns ``d``, changed in place."""
+    (unused then), ``gate_score`` off (with ``gate_score_motion``), and ``gate_score_motion`` false. Returns ``d``, changed in place."""
     if d.get("second_opinion", "off") == "off":
         d.pop("second_opinion", None)
     if d.get("gate_score", "off") in ("off", None):
         d.pop("gate_score", None)
+        d.pop("gate_score_motion", None)
+    if d.get("gate_score_motion") is False:
+        d.pop("gate_score_motion", None)
     if d.get("gate_reset", "any") == "any":
         for k in _GATE_RESET_SETTINGS:
             d.pop(k, None)

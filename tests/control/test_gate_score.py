@@ -5,6 +5,8 @@ that the gate's reset count is left as the confident estimates set it, and that 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -29,6 +31,7 @@ def _measurement(main_pos, weak_pos, calls, **loop):
         return FrameEstimate(np.asarray(weak_pos, float), 0.2, model="rtdetr", confidence=0.35, n_detections=3,
                              timings_ms={"post": 0.2, "total": 0.2})
 
+    loop.setdefault("gate_score_motion", False)  # the motion check has its own tests below
     return CallbackMeasurement(lambda tp, t, k: _main(main_pos), rate_hz=50.0,
                                loop=LoopConfig(latency_ms="measured", **loop), in_gate_fn=weak)
 
@@ -92,6 +95,80 @@ def test_bad_gate_scores_name_the_field_and_the_fix(kw, fix):
     with pytest.raises(ConfigError) as err:
         LoopConfig.from_preset("robust", **kw)
     assert err.value.field == "loop.gate_score" and fix in err.value.fix
+
+
+def test_the_motion_check_needs_dead_reckoning_and_a_bool():
+    with pytest.raises(ConfigError) as err:
+        LoopConfig.from_preset("robust", gate_score=0.3, between_frames="zoh", gate_score_motion=True)
+    assert err.value.field == "loop.gate_score_motion" and "dead_reckoning" in err.value.fix
+    LoopConfig.from_preset("robust", gate_score=0.3, between_frames="zoh")  # fine: the check is off by default
+    with pytest.raises(ConfigError, match="loop.gate_score_motion"):
+        LoopConfig.from_preset("robust", gate_score=0.3, gate_score_motion="yes")
+
+
+# ---------------------------------------------------------------------------------------------- the motion check
+DITHER_STEP = np.array([7.2, 0.0])  # about the dither's displacement between two 50 Hz frames (5 px at 80 rad/s)
+
+
+def _walk(boxes, priors, truth=None):
+    """A measurement with the motion check; frame k: the perception finds no confident box, the weak box is
+    ``boxes[k]`` (or None), the controller's estimate ``priors[k]``. Returns the accepted estimates."""
+    state = {"k": 0}
+
+    def weak(prior, radius, score):
+        b = boxes[state["k"]]
+        return None if b is None else FrameEstimate(np.asarray(b, float), 0.1, model="rtdetr", confidence=0.4)
+
+    m = CallbackMeasurement(lambda tp, t, k: _main(None), rate_hz=50.0,
+                            loop=LoopConfig(gate_score=0.3, gate_score_motion=True), in_gate_fn=weak)
+    out = []
+    for k, pr in enumerate(priors):
+        state["k"] = k
+        est, _ = m.frame(np.asarray(pr if truth is None else truth[k], float), 0.02 * k, k,
+                         prior_px=np.asarray(pr, float))
+        out.append(est)
+    return out, m
+
+
+def test_a_weak_box_that_stays_put_while_the_robot_moves_is_never_accepted():
+    """A box of the scene (fixed) under a dead-reckoned estimate that circles with the dither (5 px at 1.6 rad per
+    frame) and drifts 0.3 px a frame: whenever it lies inside the gate it is offered, and none is accepted, while
+    the same run without the check accepts it every time."""
+    ang = 1.6 * np.arange(60)
+    priors = [P + 5.0 * np.array([math.cos(a), math.sin(a)]) + [0.3 * k, 0.0] for k, a in enumerate(ang)]
+    junk = P + [8.0, 0.0]
+    boxes = [junk if np.hypot(*(junk - pr)) <= 4.0 else None for pr in priors]
+    offered = sum(b is not None for b in boxes)
+    assert offered >= 8
+    got, m = _walk(boxes, priors)
+    assert all(g is None for g in got)
+    assert m.describe()["in_gate_refused_by_motion"] == offered and m.describe()["in_gate_frames"] == 0
+    m2 = CallbackMeasurement(lambda tp, t, k: _main(None), rate_hz=50.0,
+                             loop=LoopConfig(gate_score=0.3, gate_score_motion=False),
+                             in_gate_fn=lambda pr, r, sc: junk)
+    got2 = [m2.frame(pr, 0.02 * k, k, prior_px=pr)[0] for k, pr in enumerate(priors)]
+    assert sum(g is not None for g in got2) >= offered  # without the check the estimate is pulled onto it
+
+
+def test_a_weak_box_that_moves_with_the_dead_reckoned_motion_is_accepted_from_the_second_frame():
+    priors = [P + k * DITHER_STEP for k in range(6)]                    # dead reckoning moves 7.2 px a frame
+    boxes = [pr + [0.4, -0.3] for pr in priors]                          # the robot's weak boxes move alike
+    got, m = _walk(boxes, priors)
+    assert got[0] is None                                                # nothing earlier to compare with
+    for g, b in zip(got[1:], boxes[1:]):
+        np.testing.assert_allclose(g, b)
+    assert m.describe()["in_gate_frames"] == 5 and m.describe()["in_gate_refused_by_motion"] == 1
+
+
+def test_the_check_uses_dead_reckonings_displacement_not_the_corrected_estimate():
+    """After an accepted box the controller's estimate jumps onto it; the next frame's dead-reckoned motion is
+    measured from there (the anchor), so a robot whose estimate keeps being corrected is still followed."""
+    truth = [P + k * DITHER_STEP for k in range(6)]
+    boxes = [tp + [0.2, 0.1] for tp in truth]
+    # the controller's estimate: 1.5 px off at each frame before the correction (what the accepted box then fixes)
+    priors = [tp + [1.5, 0.0] for tp in truth]
+    got, m = _walk(boxes, priors, truth)
+    assert got[0] is None and all(g is not None for g in got[1:])
 
 
 def test_gate_score_is_written_only_where_it_acts():

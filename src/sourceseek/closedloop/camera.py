@@ -57,7 +57,8 @@ class LoopOptions:
     :class:`~sourceseek.control.LoopConfig` (or its fields as a dict); between_frames, gate_px ("off" = no gate),
     gate_reset_frames, odometry_scale, odometry_heading_error_deg, latency_ms (ms or
     "measured"), second_opinion, gate_reset, gate_reset_tol_px, gate_reset_scale_bound,
-    gate_reset_heading_bound_deg and gate_score override single settings of it (None = keep the preset's); the effective
+    gate_reset_heading_bound_deg, gate_score and gate_score_motion override single settings of it (None = keep
+    the preset's); the effective
     configuration is :attr:`loop_config`. background: a shipped name or an image file (default:
     the scenario's ``[world] background``). occlusion: test-time bubbles on/off (default: the
     scenario's ``[world] occlusion``). seed: renderer/noise seed (default ``sim.seed``). threads:
@@ -83,6 +84,7 @@ class LoopOptions:
     gate_reset_scale_bound: float | None = None
     gate_reset_heading_bound_deg: float | None = None
     gate_score: Any = None
+    gate_score_motion: bool | None = None
     background: str | None = None
     occlusion: bool | None = None
     seed: int | None = None

@@ -376,6 +376,61 @@ class InnovationGate:
         return True
 
 
+class InGateTrack:
+    """The in-gate score's motion check (:class:`LoopConfig` ``gate_score`` with ``gate_score_motion``): a weaker box
+    inside the gate is accepted only when it moved like the robot from a box of an earlier frame.
+
+    Why: inside the gate a false box is rare *while the controller's estimate is near the robot*. Once dead reckoning
+    has drifted, the gate sits over background, and a weak box of that background accepted there pulls the estimate
+    onto the background, where the next ones are found: the estimate walks on false boxes (measured under ``harsh``
+    on cracked land, session 9). Such boxes belong to the scene, so they stay put while the robot's own boxes move
+    with the commanded motion, which the dither makes large (7.2 px between two 50 Hz frames). The test is the
+    motion reset's (:func:`sector_distance`, the ``gate_reset_tol_px`` / ``gate_reset_scale_bound`` /
+    ``gate_reset_heading_bound_deg`` bound): for some kept box z_j of an earlier frame, the odometry displacement
+    since then, d_ref = O_k - O_j, must be informative (|d_ref| >= (1 + b) tol) and within tol of the sector
+    {G (c - z_j)} of the odometry bound.
+
+    O_k is dead reckoning's own displacement, kept apart from the estimate's corrections: each frame adds the
+    difference between its reference (the dead-reckoned estimate of the frame's label instant) and the previous
+    frame's anchor (the estimate accepted there, else its reference). The boxes kept are those the frames gave
+    inside or outside the gate, accepted or not (the last ``REJECTED_KEPT_PER_RESET * gate_reset_frames``).
+    """
+
+    def __init__(self, loop: LoopConfig):
+        self.loop = loop
+        self.odo = np.zeros(2)
+        self.anchor: np.ndarray | None = None
+        self.boxes: list[tuple[np.ndarray, np.ndarray]] = []
+        self.refused = 0  # weak boxes inside the gate refused by the motion check
+
+    def reference(self, ref_px) -> None:
+        """Start a frame whose label-instant reference is ``ref_px``: advance the odometry displacement."""
+        ref = np.asarray(ref_px, dtype=float)
+        if self.anchor is not None:
+            self.odo = self.odo + (ref - self.anchor)
+        self.anchor = ref
+
+    def accepted(self, est) -> None:
+        """The frame's estimate ``est`` reached the controller: the estimate is re-based on it."""
+        self.anchor = np.asarray(est, dtype=float)
+
+    def seen(self, box) -> None:
+        self.boxes.append((np.asarray(box, dtype=float), self.odo.copy()))
+        del self.boxes[:-REJECTED_KEPT_PER_RESET * self.loop.gate_reset_frames]
+
+    def consistent(self, box) -> bool:
+        c = self.loop
+        tol, b, h = c.gate_reset_tol_px, c.gate_reset_scale_bound, c.gate_reset_heading_bound_deg
+        box = np.asarray(box, dtype=float)
+        for z, o in reversed(self.boxes):
+            d_ref = self.odo - o
+            if math.hypot(d_ref[0], d_ref[1]) < (1.0 + b) * tol:
+                continue
+            if sector_distance(d_ref, box - z, b, h) <= tol:
+                return True
+        return False
+
+
 class Measurement:
     """Base class of position measurements.
 
@@ -419,6 +474,8 @@ class Measurement:
         self.label_delay_s = float(label_delay_s)
         self.log = FrameLog()
         self.gate = InnovationGate(self.loop)
+        self.track = InGateTrack(self.loop)
+        self.track = InGateTrack(self.loop)
         self.prior_px: np.ndarray | None = None  # the controller's estimate at the current frame (px)
         self.velocity_px_s: np.ndarray | None = None  # the robot's velocity at the current frame (px/s)
 
@@ -510,15 +567,19 @@ class Measurement:
                     est, info = est2, {**info2, "in_view": info.get("in_view", True)}
                 info["timings_ms"] = tm
         ref = None
-        if est is not None and prior_px is not None and self.loop.gate_reset == "motion":
+        scored = self.loop.gate_score is not None and self.loop.gate_px is not None and prior_px is not None
+        if prior_px is not None and ((est is not None and self.loop.gate_reset == "motion")
+                                     or (scored and self.loop.gate_score_motion)):
             ref = np.asarray(prior_px, dtype=float)
             d = self.label_delay_at(t) if self.label_delay_s > 0.0 else 0.0
             if d > 0.0 and self.dead_reckoning:  # the dead-reckoned estimate of the label's instant: p_hat - G u d
                 ref = ref - np.array(self.loop.odometry_displacement(*self.velocity_px_s, d))
         gated = self.gate.decide(est, prior_px, ref)
         weak = False
-        if (est is None or gated) and self.loop.gate_score is not None and self.loop.gate_px is not None \
-                and prior_px is not None and info.get("in_view", True):
+        check = scored and self.loop.gate_score_motion
+        if check:
+            self.track.reference(ref)
+        if scored and (est is None or gated) and info.get("in_view", True):
             # a weaker box inside the gate (LoopConfig.gate_score); the gate's own count of rejections in a row is
             # left as decide() set it, so its reset (any / motion) behaves as without the option
             cand = self.in_gate(self.prior_px, self.loop.gate_px, self.loop.gate_score)
@@ -530,9 +591,19 @@ class Measurement:
                     for k3, v3 in (info3.get("timings_ms") or {}).items():
                         if k3 != "render":  # the same frame: one render
                             tm[k3] = tm.get(k3, 0.0) + float(v3)
-                    info = {**info, **{k: info3[k] for k in ("model", "confidence", "n_detections") if k in info3},
-                            "timings_ms": tm}
-                    est, gated, weak = est3, False, True
+                    info["timings_ms"] = tm
+                    if not check or self.track.consistent(est3):
+                        info = {**info, **{k: info3[k] for k in ("model", "confidence", "n_detections")
+                                           if k in info3}}
+                        est, gated, weak = est3, False, True
+                    else:
+                        self.track.refused += 1
+                        self.track.seen(est3)
+        if check:
+            if est is not None:
+                self.track.seen(est)
+                if not gated:
+                    self.track.accepted(est)
         fixed = self.loop.fixed_latency_s()
         latency = compute_ms / 1e3 if fixed is None else fixed
         self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s,
@@ -568,6 +639,8 @@ class Measurement:
             d.update(gate_resets_refused=self.gate.refused, gate_reacquisitions=self.gate.reacquired)
         if self.loop.gate_score is not None:  # only with the option on (other runs' summaries are unchanged)
             d["in_gate_frames"] = int(np.sum(np.asarray(self.log.in_gate, dtype=bool)))
+            if self.loop.gate_score_motion:
+                d["in_gate_refused_by_motion"] = int(self.track.refused)
         if self.label_delay_s > 0.0:  # only with motion blur (clean runs' summaries are unchanged)
             d["label_delay_ms"] = self.label_delay_s * 1e3
         # flat copies of the loop settings (older readers of summary.json)

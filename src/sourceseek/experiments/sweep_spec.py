@@ -564,7 +564,7 @@ def check_models_unchanged(run: RunSpec) -> str | None:
 
 
 _UNSET_NOT_IN_ID = ("second_opinion", "gate_reset", "gate_reset_tol_px", "gate_reset_scale_bound",
-                    "gate_reset_heading_bound_deg", "gate_score")
+                    "gate_reset_heading_bound_deg", "gate_score", "gate_score_motion")
 """Loop options added in sessions 8 and 9: a run that leaves them unset (None: the preset's value), with a loop they
 leave as it was (:func:`~sourceseek.loopconfig.drop_inactive_additions`), keeps the run id it had before they
 existed, so a sweep planned earlier resumes with its rows."""
