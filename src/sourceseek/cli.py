@@ -455,6 +455,9 @@ def evaluate_cmd(
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="Folder with yolo/rtdetr/eca.onnx "
                                               "(default: the shipped models)."),
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model."),
+    eca: Optional[str] = typer.Option(None, "--eca", help="the hybrid's ECA: shipped | tracked (labels from the "
+                                      "errors under the in-gate rule) or an eca.onnx file (default: --models-dir's, "
+                                      "else shipped)."),
     batch: int = typer.Option(16, "--batch", help="Batch size for the throughput measurement (0: skip)."),
     seed: int = typer.Option(_cfg.EVAL_SEED, "--seed", help="Test-set seed."),
     no_resume: bool = typer.Option(False, "--no-resume", help="Recompute cached conditions."),
@@ -488,7 +491,7 @@ def evaluate_cmd(
                          regimes=tuple(regime) if regime else default_regimes(), n_frames=frames, seed=seed,
                          threads=threads, models_dir=str(models_dir) if models_dir else None, batch_size=batch,
                          degrade=degrade, tracked_score=tracked_score, tracked_prior_px=tracked_prior_px,
-                         tracked_relative=not tracked_absolute)
+                         tracked_relative=not tracked_absolute, eca=eca)
         run_evaluation(cfg, out=out, resume=not no_resume, log=lambda m: console.print(m, markup=False, highlight=False),
                        force=force)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
@@ -659,6 +662,9 @@ def run_cmd(
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model"),
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx, rtdetr.onnx, "
                                               "eca.onnx (default: the shipped models)"),
+    eca: Optional[str] = typer.Option(None, "--eca", help="hybrid: the ECA, shipped | tracked (labels from the "
+                                      "errors under the in-gate rule, for --gate-score runs) or an eca.onnx file "
+                                      "(default: --models-dir's, else shipped)"),
     eca_interval: int = typer.Option(1, "--eca-interval", help="hybrid: camera frames between two ECA decisions "
                                      "(1 = every frame, the paper's; the chosen detector is held in between)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
@@ -692,7 +698,7 @@ def run_cmd(
                                                            gate_score=gate_score,
                                                            gate_score_motion=gate_score_motion),
                                          background=background, occlusion=occlusion,
-                                         seed=seed, threads=threads, eca_interval=eca_interval,
+                                         seed=seed, threads=threads, eca_interval=eca_interval, eca=eca,
                                          models_dir=None if models_dir is None else str(models_dir))
         start_px = _parse_start(start)
         if out is None:

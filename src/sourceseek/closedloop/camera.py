@@ -67,6 +67,9 @@ class LoopOptions:
     outlier_px: the "noisy" oracle only. eca_interval: "hybrid" only, camera frames between two ECA
     decisions (1 = every frame, the paper's; k: the ECA runs on a run's first perceived frame and every
     k-th after it, the detector it chose being used in between; :class:`~sourceseek.perception.EcaSchedule`).
+    eca: "hybrid" only, the ECA: a shipped variant's name ("shipped", "tracked": labels from the errors under the
+    in-gate rule, for a loop run with ``gate_score``; :data:`sourceseek.perception.eca.ECA_VARIANTS`) or an
+    ``eca.onnx`` file (default: ``models_dir``'s, else the shipped one).
     """
 
     detector: str = config.DETECTOR
@@ -95,6 +98,7 @@ class LoopOptions:
     outlier_prob: float = 0.02
     outlier_px: float = 20.0
     eca_interval: int = 1
+    eca: str | None = None
 
     def __post_init__(self):
         config.check_choice(self.detector, DETECTORS, "loop.detector", what="detector")
@@ -172,9 +176,10 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     from ..perception import load_estimator
     from ..world import Camera
 
+    extra = {"eca_path": options.eca} if options.eca is not None and options.detector == "hybrid" else {}
     est = estimator if estimator is not None else load_estimator(
         options.detector, models_dir=options.models_dir, threads=options.threads,
-        map_size_px=(scenario.map.width, scenario.map.height))
+        map_size_px=(scenario.map.width, scenario.map.height), **extra)
     check_map_fits_models(scenario, est, options.detector)
     scen = options.camera_scenario(scenario)
     sched = scen.degrade.camera_schedule

@@ -524,16 +524,17 @@ def _free_starts(sc: Scenario, n: int, seed: int, ax: Axis) -> list[tuple[float,
 _FINGERPRINTS: dict[tuple, str] = {}
 
 
-def models_fingerprint(detector: str, models_dir: str | None) -> str | None:
-    """sha256 (16 hex) of the model files a detector uses, so that retrained models give new run ids
-    (a resumed sweep never mixes rows of two model versions); None for sources without models."""
+def models_fingerprint(detector: str, models_dir: str | None, eca: str | None = None) -> str | None:
+    """sha256 (16 hex) of the model files a detector uses (``eca``: the hybrid's ECA option, a variant's name or a
+    file), so that retrained models give new run ids (a resumed sweep never mixes rows of two model versions); None
+    for sources without models."""
     from ..perception.estimators import _eca_path, detector_model_path
 
     kinds = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rtdetr", "eca"),
              "cascade": ("yolo", "rtdetr"), "fused": ("yolo", "rtdetr"), "oracle": ("yolo", "rtdetr")}.get(detector)
     if not kinds:
         return None
-    paths = [(_eca_path(models_dir, None) if k == "eca" else detector_model_path(k, models_dir)) for k in kinds]
+    paths = [(_eca_path(models_dir, eca) if k == "eca" else detector_model_path(k, models_dir)) for k in kinds]
     h = hashlib.sha256()
     for p in paths:
         try:
@@ -554,7 +555,8 @@ def check_models_unchanged(run: RunSpec) -> str | None:
     mix two model versions under run ids that name one."""
     if run.models is None:
         return None
-    now = models_fingerprint(str(run.options.get("detector")), run.options.get("models_dir"))
+    now = models_fingerprint(str(run.options.get("detector")), run.options.get("models_dir"),
+                             run.options.get("eca"))
     if now == run.models:
         return None
     return (f"the model files of detector {run.options.get('detector')!r} changed after the sweep was planned "
@@ -564,7 +566,7 @@ def check_models_unchanged(run: RunSpec) -> str | None:
 
 
 _UNSET_NOT_IN_ID = ("second_opinion", "gate_reset", "gate_reset_tol_px", "gate_reset_scale_bound",
-                    "gate_reset_heading_bound_deg", "gate_score", "gate_score_motion")
+                    "gate_reset_heading_bound_deg", "gate_score", "gate_score_motion", "eca")
 """Loop options added in sessions 8 and 9: a run that leaves them unset (None: the preset's value), with a loop they
 leave as it was (:func:`~sourceseek.loopconfig.drop_inactive_additions`), keeps the run id it had before they
 existed, so a sweep planned earlier resumes with its rows."""
@@ -637,7 +639,8 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                                                                          if k != "seed"})
                 payload["options"] = resolved
                 # what the names do not pin down: the model files, and the camera model a preset name expands to
-                models = models_fingerprint(str(resolved.get("detector")), resolved.get("models_dir"))
+                models = models_fingerprint(str(resolved.get("detector")), resolved.get("models_dir"),
+                                            resolved.get("eca"))
                 if models is not None:
                     payload["models"] = models
                 sched = run_sc.degrade.camera_schedule

@@ -269,6 +269,20 @@ def default_eca_path() -> Path:
     return Path(__file__).resolve().parent / "models" / "eca.onnx"
 
 
+ECA_VARIANTS: dict[str, str] = {"shipped": "eca.onnx", "tracked": "eca_tracked.onnx"}
+"""The ECA files shipped in ``sourceseek/perception/models/``, by name: ``shipped`` (the default; labels from each
+frame's error alone, prior-free) and ``tracked`` (labels from the errors under the closed loop's in-gate rule,
+``OracleRule.tracked_score`` 0.5: for a loop run with ``--gate-score``; its card ``eca_tracked.md``)."""
+
+
+def eca_variant_path(name: str) -> Path:
+    """The shipped ECA file of variant ``name`` (:data:`ECA_VARIANTS`)."""
+    if name not in ECA_VARIANTS:
+        raise EcaError(f"unknown ECA {name!r}. Fix: use one of {', '.join(ECA_VARIANTS)}, or the path of an "
+                       f"eca.onnx file")
+    return default_eca_path().with_name(ECA_VARIANTS[name])
+
+
 class EcaModel:
     """The ECA served with onnxruntime (no torch). ``prob_rtdetr(frame)`` is the softmax output
     for RT-DETR; ``choose(frame)`` applies the threshold stored in the model file."""

@@ -152,10 +152,17 @@ def detector_model_path(kind: str, models_dir: str | Path | None = None) -> Path
 
 
 def _eca_path(models_dir: str | Path | None, eca_path: str | Path | None) -> Path:
-    from sourceseek.perception.eca import default_eca_path
+    """The ECA file: ``eca_path`` (a file, or a shipped variant's name, :data:`~sourceseek.perception.eca.ECA_VARIANTS`),
+    else ``models_dir/eca.onnx``, else the shipped one."""
+    from sourceseek.perception.eca import ECA_VARIANTS, default_eca_path, eca_variant_path
 
     if eca_path is not None:
-        return Path(eca_path)
+        if isinstance(eca_path, str) and eca_path in ECA_VARIANTS:
+            return eca_variant_path(eca_path)
+        p = Path(eca_path)
+        if isinstance(eca_path, str) and not p.exists() and p.suffix == "" and len(p.parts) == 1:
+            return eca_variant_path(eca_path)  # a name, not a file: the error lists the variants
+        return p
     if models_dir is not None:
         return Path(models_dir) / "eca.onnx"
     return default_eca_path()
@@ -708,7 +715,7 @@ def load_estimator(kind: str, *, models_dir: str | Path | None = None, threads: 
     models_dir: folder holding ``yolo.onnx`` / ``rtdetr.onnx`` / ``eca.onnx`` (default: the shipped models).
     threads: onnxruntime intra-op threads per detector (the ECA always uses one). map_size_px: (width, height) of the map (px);
     default: the one the detectors were exported for (100 x 60).
-    eca_path: overrides the ECA file; threshold: overrides its stored decision threshold on p_rtdetr;
+    eca_path: overrides the ECA file (a path, or a shipped variant's name: "shipped", "tracked"); threshold: overrides its stored decision threshold on p_rtdetr;
     fallback_on_miss: hybrid only, see the module docstring. escalate_below: cascade only (default
     :data:`CASCADE_ESCALATE_BELOW`). fused_weights, agree_px: fused only (defaults :data:`FUSED_WEIGHTS_RTDETR`,
     :data:`FUSED_AGREE_PX`).

@@ -108,6 +108,8 @@ class EvalConfig:
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
     degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
       default "clean"; the regime's own items are applied on top of it; stored canonically).
+    eca: the hybrid's ECA: a shipped variant's name ("shipped", "tracked") or an ``eca.onnx`` file (default:
+      ``models_dir``'s, else the shipped one).
     tracked_score: the tracked block's in-gate score in (0, 1] (default :data:`TRACKED_SCORE`), or None / "off" to
       skip the block: as the loop's ``gate_score``, a fraction of each detector's calibrated score threshold, or,
       with ``tracked_relative=False``, one absolute box score for both detectors (the block's first version). tracked_prior_px: its prior's spread, sigma >= 0 map px per axis (default
@@ -127,6 +129,7 @@ class EvalConfig:
     tracked_score: float | None = TRACKED_SCORE
     tracked_prior_px: float = TRACKED_PRIOR_PX
     tracked_relative: bool = True
+    eca: str | None = None
 
     def __post_init__(self):
         from sourceseek.world.camera_model import parse_degrade
@@ -562,8 +565,9 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
     ests = {}
     for name in config.estimators:
         kind = "hybrid" if name.startswith("hybrid") else name
+        extra = {"eca_path": config.eca} if kind == "hybrid" and config.eca is not None else {}
         ests[name] = load_estimator(kind, models_dir=config.models_dir, threads=config.threads,
-                                    fallback_on_miss=(name == "hybrid_fallback"))
+                                    fallback_on_miss=(name == "hybrid_fallback"), **extra)
     scale = ests["yolo"].render_scale
     rule = OracleRule(extra_ms=6.0)
     eca_info: dict[str, Any] = {}
@@ -583,6 +587,8 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
                 "estimators": list(config.estimators), "model_files": _model_ids(ests)}
     if config.tracked_score is not None:
         cfg_json["tracked_radius_px"] = TRACKED_GATE_PX
+    if config.eca is None:  # (the ECA file itself is in model_files) older caches stay valid
+        cfg_json.pop("eca", None)
 
     cond_results: dict[str, Any] = {}
     per_cond: dict[str, dict] = {}

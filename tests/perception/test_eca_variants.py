@@ -1,0 +1,59 @@
+"""The shipped ECA variants (``perception.eca.ECA_VARIANTS``): "tracked" (labels from the errors under the closed
+loop's in-gate rule) selected by name in the estimator, the loop and evaluate; its routing on harsh and clean
+frames; bad names refused with the list; sweep fingerprints that tell the variants apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sourceseek.perception.eca import ECA_VARIANTS, EcaError, default_eca_path, eca_variant_path
+from sourceseek.perception.estimators import _eca_path, detector_model_path, load_estimator
+
+have_all = all(p.is_file() for p in (detector_model_path("yolo"), detector_model_path("rtdetr"),
+                                     eca_variant_path("tracked")))
+needs_models = pytest.mark.skipif(not have_all, reason="shipped models not built yet")
+
+
+def test_variant_names_resolve_and_bad_names_list_the_variants(tmp_path):
+    assert _eca_path(None, "shipped") == default_eca_path()
+    assert _eca_path(None, "tracked").name == ECA_VARIANTS["tracked"]
+    assert _eca_path(tmp_path, None) == tmp_path / "eca.onnx"
+    f = tmp_path / "my_eca.onnx"
+    assert _eca_path(None, str(f)) == f                       # a file path is a file path
+    with pytest.raises(EcaError, match="shipped, tracked"):
+        _eca_path(None, "trackd")
+
+
+@needs_models
+def test_the_tracked_eca_routes_harsh_cracked_land_to_rtdetr_and_no_clean_frame():
+    from sourceseek.perception.evaluate import render_condition
+
+    est = load_estimator("hybrid", eca_path="tracked")
+    assert est.eca.path.name == "eca_tracked.onnx"
+    shipped = load_estimator("hybrid")
+    harsh, _ = render_condition("cracked_land", "harsh", n_frames=10, scale=2, seed=8)
+    clean, _ = render_condition("cracked_land", "clean", n_frames=10, scale=2, seed=8)
+    assert sum(est.estimate(im).model == "rtdetr" for im in harsh) >= 8
+    assert all(est.estimate(im).model == "yolo" for im in clean)
+    assert all(shipped.estimate(im).model == "yolo" for im in harsh)  # the prior-free ECA routes none
+
+
+@needs_models
+def test_the_loop_and_sweeps_take_the_variant():
+    from sourceseek.closedloop.camera import LoopOptions
+    from sourceseek.experiments.sweep_spec import models_fingerprint
+    from sourceseek.world.scenario import paper_scenario
+
+    from sourceseek.closedloop.camera import run_closed_loop
+
+    sc = paper_scenario()
+    sc = sc.replace(degrade=sc.degrade.with_text("harsh"))
+    counts = {}
+    for eca in (None, "tracked"):
+        r = run_closed_loop(sc, options=LoopOptions.from_scenario(sc, detector="hybrid", eca=eca,
+                                                                  background="cracked_land"), t_final=0.3)
+        counts[eca] = r.summary()["frames_per_model"]
+    assert counts[None].get("rtdetr", 0) == 0 and counts["tracked"].get("rtdetr", 0) >= 10, counts
+    assert models_fingerprint("hybrid", None, "tracked") != models_fingerprint("hybrid", None)
+    assert models_fingerprint("yolo", None, "tracked") == models_fingerprint("yolo", None)  # no ECA there
