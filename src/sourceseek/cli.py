@@ -613,9 +613,17 @@ def _rate(value: Optional[str]) -> Optional[float]:
 
 
 def _loop_option(name: str):
-    """The command-line option of LoopConfig setting ``name``: ``--name-with-dashes``, no default (the preset
-    decides), the dataclass's help."""
-    return typer.Option(None, "--" + name.replace("_", "-"), help=_loop_help(name))
+    """The command-line option of LoopConfig setting ``name``: ``--name-with-dashes`` (``--name/--no-name`` for a
+    true/false setting), no default (the preset decides), the dataclass's help."""
+    import dataclasses
+
+    from sourceseek.loopconfig import LoopConfig
+
+    flag = "--" + name.replace("_", "-")
+    default = {f.name: f.default for f in dataclasses.fields(LoopConfig)}[name]
+    if isinstance(default, bool):
+        flag = f"{flag}/--no-{flag[2:]}"
+    return typer.Option(None, flag, help=_loop_help(name))
 
 
 def _loop_overrides(**raw) -> dict:
@@ -650,8 +658,7 @@ def run_cmd(
     gate_reset_scale_bound: Optional[str] = _loop_option("gate_reset_scale_bound"),
     gate_reset_heading_bound_deg: Optional[str] = _loop_option("gate_reset_heading_bound_deg"),
     gate_score: Optional[str] = _loop_option("gate_score"),
-    gate_score_motion: Optional[bool] = typer.Option(None, "--gate-score-motion/--no-gate-score-motion",
-                                                     help=_loop_help("gate_score_motion")),
+    gate_score_motion: Optional[bool] = _loop_option("gate_score_motion"),
     stop: str = typer.Option("reach", "--stop", help="reach: stop at the first entry into the source disc; never: "
                              "run to t_final and report when the dither-averaged position settles"),
     t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon, s (default: the scenario's sim.t_final)"),
@@ -763,8 +770,7 @@ def reproduce_cmd(
     gate_reset_scale_bound: Optional[str] = _loop_option("gate_reset_scale_bound"),
     gate_reset_heading_bound_deg: Optional[str] = _loop_option("gate_reset_heading_bound_deg"),
     gate_score: Optional[str] = _loop_option("gate_score"),
-    gate_score_motion: Optional[bool] = typer.Option(None, "--gate-score-motion/--no-gate-score-motion",
-                                                     help=_loop_help("gate_score_motion")),
+    gate_score_motion: Optional[bool] = _loop_option("gate_score_motion"),
     priorities: str = typer.Option("flow,jump", "--priorities", help="priorities to compare on the starts behind "
                                    "the obstacle (comma-separated: flow, jump)"),
     t_final: float = typer.Option(60.0, "--t-final", help="horizon of each closed-loop run (s)"),

@@ -475,7 +475,6 @@ class Measurement:
         self.log = FrameLog()
         self.gate = InnovationGate(self.loop)
         self.track = InGateTrack(self.loop)
-        self.track = InGateTrack(self.loop)
         self.prior_px: np.ndarray | None = None  # the controller's estimate at the current frame (px)
         self.velocity_px_s: np.ndarray | None = None  # the robot's velocity at the current frame (px/s)
 
@@ -559,10 +558,7 @@ class Measurement:
                 asked = True
                 ms2, info2, est2 = self._unpack(second)
                 compute_ms += ms2
-                tm = dict(info.get("timings_ms") or {})
-                for k2, v2 in (info2.get("timings_ms") or {}).items():
-                    if k2 != "render":  # one render: the same frame
-                        tm[k2] = tm.get(k2, 0.0) + float(v2)
+                tm = self._same_frame_timings(info, info2)
                 if est2 is not None:  # where RT-DETR sees nothing, the doubted estimate goes through the gate
                     est, info = est2, {**info2, "in_view": info.get("in_view", True)}
                 info["timings_ms"] = tm
@@ -587,11 +583,7 @@ class Measurement:
                 ms3, info3, est3 = self._unpack(cand)
                 if est3 is not None and not self.gate.outside(est3, prior_px):
                     compute_ms += ms3
-                    tm = dict(info.get("timings_ms") or {})
-                    for k3, v3 in (info3.get("timings_ms") or {}).items():
-                        if k3 != "render":  # the same frame: one render
-                            tm[k3] = tm.get(k3, 0.0) + float(v3)
-                    info["timings_ms"] = tm
+                    info["timings_ms"] = self._same_frame_timings(info, info3)
                     if not check or self.track.consistent(est3):
                         info = {**info, **{k: info3[k] for k in ("model", "confidence", "n_detections")
                                            if k in info3}}
@@ -609,6 +601,16 @@ class Measurement:
         self.log.append(t, frame_index, true_px, est, gated, latency, velocity_px_s=self.velocity_px_s,
                         second_opinion=asked, in_gate=weak, **info)
         return (None if gated else est), latency
+
+    @staticmethod
+    def _same_frame_timings(info: dict[str, Any], more: dict[str, Any]) -> dict[str, float]:
+        """``info``'s stage times plus those of a second look at the same frame (``more``), its render left out
+        (one frame, one render)."""
+        tm = dict(info.get("timings_ms") or {})
+        for k, v in (more.get("timings_ms") or {}).items():
+            if k != "render":
+                tm[k] = tm.get(k, 0.0) + float(v)
+        return tm
 
     @staticmethod
     def _unpack(raw) -> tuple[float, dict[str, Any], np.ndarray | None]:

@@ -157,11 +157,10 @@ def _eca_path(models_dir: str | Path | None, eca_path: str | Path | None) -> Pat
     from sourceseek.perception.eca import ECA_VARIANTS, default_eca_path, eca_variant_path
 
     if eca_path is not None:
-        if isinstance(eca_path, str) and eca_path in ECA_VARIANTS:
-            return eca_variant_path(eca_path)
         p = Path(eca_path)
-        if isinstance(eca_path, str) and not p.exists() and p.suffix == "" and len(p.parts) == 1:
-            return eca_variant_path(eca_path)  # a name, not a file: the error lists the variants
+        if isinstance(eca_path, str) and (eca_path in ECA_VARIANTS or (not p.exists() and p.suffix == ""
+                                                                        and len(p.parts) == 1)):
+            return eca_variant_path(eca_path)  # a variant; another bare name gets the error listing them
         return p
     if models_dir is not None:
         return Path(models_dir) / "eca.onnx"
