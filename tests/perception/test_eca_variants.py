@@ -20,6 +20,9 @@ def test_variant_names_resolve_and_bad_names_list_the_variants(tmp_path):
     assert _eca_path(None, "tracked").name == ECA_VARIANTS["tracked"]
     assert _eca_path(tmp_path, None) == tmp_path / "eca.onnx"
     f = tmp_path / "my_eca.onnx"
+    with pytest.raises(EcaError, match="eca: .*my_eca.onnx is not a file.*shipped, tracked"):
+        _eca_path(None, str(f))                               # a missing file is named, with the fix
+    f.write_bytes(b"")
     assert _eca_path(None, str(f)) == f                       # a file path is a file path
     with pytest.raises(EcaError, match="shipped, tracked"):
         _eca_path(None, "trackd")

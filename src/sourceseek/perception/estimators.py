@@ -161,6 +161,11 @@ def _eca_path(models_dir: str | Path | None, eca_path: str | Path | None) -> Pat
         if isinstance(eca_path, str) and (eca_path in ECA_VARIANTS or (not p.exists() and p.suffix == ""
                                                                         and len(p.parts) == 1)):
             return eca_variant_path(eca_path)  # a variant; another bare name gets the error listing them
+        if not p.is_file():
+            from sourceseek.perception.eca import EcaError
+
+            raise EcaError(f"eca: {p} is not a file. Fix: give an eca.onnx file, or a shipped ECA by name "
+                           f"({', '.join(ECA_VARIANTS)})")
         return p
     if models_dir is not None:
         return Path(models_dir) / "eca.onnx"
