@@ -237,3 +237,25 @@ def test_put_rows24_equals_the_fancy_assignment():
     assert np.array_equal(got, want)
     with pytest.raises(ValueError, match="24 bytes"):
         CP._put_rows24(dst, rows, src[:, :1])
+
+
+def test_banded_blur_matrices_equal_the_loop_built_ones():
+    """SeparableKernel._matrices (session 10: per side, shared by kernels with equal taps, built by fancy
+    indexing) gives the matrices the earlier Python loops built, element for element, for any window size
+    and for two kernels with the same taps (one cache)."""
+    for radius in (0.8, 1.6, 2.4, 4.8):
+        k1, k2 = CP.SeparableKernel(CP.disc_kernel(radius)), CP.SeparableKernel(CP.disc_kernel(radius))
+        kk = 2 * k1.r + 1
+        for h, w in ((kk, kk), (kk + 1, 40), (37, kk + 3), (61, 29)):
+            cv = np.zeros((len(k1.cols), h - kk + 1, h), np.float32)
+            ch = np.zeros((len(k1.rows), w, w - kk + 1), np.float32)
+            for t, (c, r) in enumerate(zip(k1.cols, k1.rows)):
+                for i in range(h - kk + 1):
+                    cv[t, i, i:i + kk] = c
+                for j in range(w - kk + 1):
+                    ch[t, j:j + kk, j] = r
+            for k in (k1, k2):
+                got_v, got_h = k._matrices(h, w)
+                assert got_v.shape == (len(k.cols), 1) + cv.shape[1:] and got_h.shape == (len(k.rows), 1) + ch.shape[1:]
+                assert np.array_equal(got_v[:, 0], cv) and np.array_equal(got_h[:, 0], ch), (radius, h, w)
+            assert k1._matrices(h, w)[0] is k2._matrices(h, w)[0]  # shared

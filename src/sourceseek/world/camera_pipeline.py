@@ -225,6 +225,7 @@ class SeparableKernel:
         self.r = kernel.shape[0] // 2
         self.kernel = kernel
         self._cache: dict = {}
+        self._taps = None  # (cols, rows) stacked, and their cache key (_band)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         from scipy.ndimage import correlate1d
@@ -238,21 +239,43 @@ class SeparableKernel:
         return out
 
     def _matrices(self, h: int, w: int):
+        """The banded matrices of :meth:`apply_small` for an (h, w) window: (R, 1, h - 2r, h) (the column taps,
+        ``cv[t, 0, i, i:i + k] = cols[t]``) and (R, 1, w, w - 2r) (the row taps, ``ch[t, 0, j:j + k, j] = rows[t]``).
+        Each depends on one side only: cached per height and per width, shared by every kernel with the same taps
+        (session 10: the cameras of a lockstep batch have one kernel each; before, each cached (h, w) pairs itself
+        and built them in Python loops, ~0.35 ms a new size)."""
         key = (h, w)
         m = self._cache.get(key)
         if m is None:
-            k = 2 * self.r + 1
-            cv = np.zeros((len(self.cols), h - k + 1, h), np.float32)
-            ch = np.zeros((len(self.rows), w, w - k + 1), np.float32)
-            for t, (c, r) in enumerate(zip(self.cols, self.rows)):
-                for i in range(h - k + 1):
-                    cv[t, i, i:i + k] = c
-                for j in range(w - k + 1):
-                    ch[t, j:j + k, j] = r
-            if len(self._cache) > 256:
+            if len(self._cache) > 4096:
                 self._cache.clear()
-            m = self._cache[key] = (cv[:, None], ch[:, None])
+            m = self._cache[key] = (self._band(h, 0), self._band(w, 1))
         return m
+
+    def _band(self, n: int, side: int) -> np.ndarray:
+        taps = self._taps
+        if taps is None:
+            taps = self._taps = (np.stack(self.cols), np.stack(self.rows))
+            self._tkey = (taps[0].tobytes(), taps[1].tobytes(), len(self.cols))
+        key = (self._tkey, n, side)
+        b = _BANDS.get(key)
+        if b is None:
+            k = 2 * self.r + 1
+            R, m = len(self.cols), n - k + 1
+            out_ix = np.arange(max(m, 0))[:, None]
+            in_ix = out_ix + np.arange(k)[None, :]  # (m, k): output i (or j) reads input i + q
+            if side == 0:  # cv[t, i, i + q] = cols[t][q]
+                b = np.zeros((R, max(m, 0), n), np.float32)
+                b[:, out_ix, in_ix] = taps[0][:, None, :]
+            else:  # ch[t, j + q, j] = rows[t][q]
+                b = np.zeros((R, n, max(m, 0)), np.float32)
+                b[:, in_ix, out_ix] = taps[1][:, None, :]
+            b = b[:, None]
+            b.flags.writeable = False
+            if len(_BANDS) > 4096:
+                _BANDS.clear()
+            _BANDS[key] = b
+        return b
 
     def apply_small(self, x: np.ndarray) -> np.ndarray:
         """:meth:`apply` as two batched matrix products (banded matrices cached per window
@@ -1106,16 +1129,23 @@ def _jpeg_packed(codec: JpegCodec, u: np.ndarray) -> np.ndarray:
 def _noisy_ab(f: np.ndarray, z: np.ndarray, ab, out: np.ndarray | None = None) -> np.ndarray:
     """f + sqrt(A max(f, 0) + B) z in float32, (A, B) = ``ab`` (:meth:`DegradedRenderer._noisy`);
     into ``out`` if given (not ``f``)."""
-    a, b = ab
-    sd = np.maximum(f, np.float32(0), out=out)
-    sd *= np.float32(a)
-    sd += np.float32(b)
-    np.sqrt(sd, out=sd)
+    sd = _noisy_sd(f, ab, out)
     sd *= z
     sd += f
     return sd
 
 
+def _noisy_sd(f: np.ndarray, ab, out: np.ndarray | None = None) -> np.ndarray:
+    """The sensor noise's standard deviation sqrt(A max(f, 0) + B) in float32 (:func:`_noisy_ab`'s first steps)."""
+    a, b = ab
+    sd = np.maximum(f, np.float32(0), out=out)
+    sd *= np.float32(a)
+    sd += np.float32(b)
+    np.sqrt(sd, out=sd)
+    return sd
+
+
+_BANDS: dict = {}  # (taps, size, side) -> SeparableKernel._band's banded matrix (shared by kernels with equal taps)
 _TEMPLATES: dict = {}  # DegradedRenderer._template_key -> the phase templates (_streak_templates)
 _SCRATCH = threading.local()
 
@@ -1298,7 +1328,11 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
     for ab, g0, g1, ss in runs:
         if ab is None or g1 == g0:
             continue
-        zs = []
+        # _noisy_ab with its product by the normals taken frame by frame from the table (session 10: no
+        # concatenated copy of them; the same products)
+        fg = f[g0:g1]
+        sd = _noisy_sd(fg, ab, _scratch("sd", (g1 - g0, 8, 24)))
+        s0 = 0
         for pipe, _, _, m0, m1 in ss:
             zt, zl = pipe.ztab, pipe.z_len
             for m in range(m0, m1):
@@ -1308,14 +1342,17 @@ def _render_chunk(pieces: list, out: np.ndarray) -> None:
                     z = zt[o2:o2 + c * 192]
                     wb = rect_mode.get(m)
                     if wb is not None:  # (hb 8, wb 8, 3) row-major, to blocks in (bi, bj) order
-                        z = z.reshape(c // wb, 8, wb, 24).transpose(0, 2, 1, 3)
-                    zs.append(z.reshape(c, 8, 24))
-        z = zs[0] if len(zs) == 1 else np.concatenate(zs, out=_scratch("z", (g1 - g0, 8, 24)))
-        sd = _scratch("sd", (g1 - g0, 8, 24))
+                        v = sd[s0:s0 + c].reshape(c // wb, wb, 8, 24)
+                        v *= z.reshape(c // wb, 8, wb, 24).transpose(0, 2, 1, 3)
+                    else:
+                        v = sd[s0:s0 + c]
+                        v *= z.reshape(c, 8, 24)
+                    s0 += c
+        sd += fg
         if g1 - g0 == G:
-            f = _noisy_ab(f, z, ab, out=sd)
+            f = sd
         else:
-            f[g0:g1] = _noisy_ab(f[g0:g1], z, ab, out=sd)
+            f[g0:g1] = sd
     # _quantise: clip(f, 0, 255) + 0.5 cast to uint8 is clip(f + 0.5, 0.5, 255.5) cast (f + 0.5 is the same
     # float where f is in range, and both clip to 0.5 / 255.5 outside it), in one pass less
     f += np.float32(0.5)
