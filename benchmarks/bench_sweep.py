@@ -3,6 +3,8 @@
     python benchmarks/bench_sweep.py            # the headline table (expected about 6 min on the idle 2-core machine)
     python benchmarks/bench_sweep.py --quick    # the same table from fewer runs (27 min at load 6-8 on 2 cores)
 
+    python benchmarks/bench_sweep.py --gate-score   # the in-gate score under harsh: fast loop vs standard loop
+
 One invocation, one process tree, so that every ratio compares like with like on the same CPU:
 
 1. **baseline**: ``sourceseek run --no-animation`` (the paper's scene from (25, 5), hybrid perception at
@@ -21,6 +23,14 @@ One invocation, one process tree, so that every ratio compares like with like on
    lockstep batches thin out as runs end): runs/hour and camera frames/s;
 5. **static ROI accuracy**: YOLOv10 on 32 px and 64 px crops vs the full frame on the four paper
    backgrounds, clean and occluded (RMSE, max error, frames without estimate).
+
+``--gate-score`` (a separate, smaller measurement; no shell loop, no cluster): a harsh sweep with the loop's in-gate
+score (``gate_score = 0.5``, hybrid perception at 50 Hz, the robust loop, random starts on ocean2 and grassland) in
+one process on one core, the fast loop (vectorised lockstep of all runs, ROI 32 px and full frame) and the standard
+loop (``execute_one`` per run, as a sweep worker runs it) on the same RunSpecs, interleaved over ``--rounds`` rounds:
+CPU seconds per run (``time.process_time``), the ratio standard / fast, and whether every run's outcome, frames and
+in-gate frames agree; the fast loop without ``gate_score`` on the same starts as a reference (other run ids, so other
+renderer seeds).
 
 Two throughput figures per row: **wall** (runs/hour as measured: the headline) and **CPU** (2 x 3600 s /
 the CPU seconds per run, for the shell loop of the whole process trees, for a sweep of its worker tasks,
@@ -178,6 +188,91 @@ def static_roi_accuracy(n: int) -> dict:
     return out
 
 
+GATE_SCORE = 0.5
+"""The ``--gate-score`` measurement's in-gate score (half each detector's calibrated threshold)."""
+
+
+def gate_score_spec(n: int, t_final: float, gate_score, *, fast: dict | None = None):
+    """The ``--gate-score`` sweep: ``n`` random starts of the paper scene under harsh, hybrid perception, on ocean2
+    and grassland (an axis), the loop's in-gate score ``gate_score`` (None: off)."""
+    from sourceseek.experiments.sweep_spec import build_spec
+
+    options = {"detector": "hybrid", "occlusion": False}
+    if gate_score is not None:
+        options["gate_score"] = gate_score
+    return build_spec({"sweep": {"name": "bench-gate-score", "seed": 41, "t_final": t_final, "fast": True,
+                                 "lockstep": 2 * n, **(fast or {})},
+                       "options": options, "scenario": {"degrade.preset": "harsh"},
+                       "axes": {"background": {"values": ["ocean2", "grassland"]}, "start": {"random": n}}})
+
+
+def gate_score_compare(n: int, t_final: float, rounds: int) -> dict:
+    """The fast loop against the standard loop on the same harsh runs with ``gate_score``, in this process,
+    interleaved: CPU s per run of each (``time.process_time``), their ratio, and the rows' agreement."""
+    from sourceseek.experiments.sweep_rows import execute_one, limit_threads
+    from sourceseek.experiments.sweep_run import execute_runs
+    from sourceseek.experiments.sweep_spec import plan_runs
+
+    limit_threads()
+    runs = plan_runs(gate_score_spec(n, t_final, GATE_SCORE))
+    off = plan_runs(gate_score_spec(n, t_final, None))
+    arms = {"fast_roi32": lambda: execute_runs([r.to_dict() for r in runs]),
+            "fast_full_frame": lambda: execute_runs([{**r.to_dict(), "fast": {**r.fast, "roi": False}} for r in runs]),
+            "standard": lambda: [execute_one(r) for r in runs],
+            "fast_roi32_gate_score_off": lambda: execute_runs([r.to_dict() for r in off])}
+    arms["fast_roi32"]()  # load the models and build the caches outside the timed rounds
+    cpu: dict[str, list[float]] = {k: [] for k in arms}
+    rows: dict[str, list] = {}
+    for _ in range(rounds):
+        for name, fn in arms.items():
+            c0 = time.process_time()
+            rows[name] = fn()
+            cpu[name].append((time.process_time() - c0) / len(runs))
+    keys = ("status", "reached", "collided", "termination", "frames", "frames_without_estimate", "frames_gated",
+            "measurement.in_gate_frames", "jumps", "steps")
+    out: dict = {"runs": len(runs), "t_final_s": t_final, "rounds": rounds, "gate_score": GATE_SCORE, "arms": {}}
+    for name, rs in rows.items():
+        c = np.asarray(cpu[name])
+        out["arms"][name] = {"cpu_s_per_run": float(np.median(c)), "cpu_s_per_run_rounds": c.tolist(),
+                             "frames_mean": float(np.mean([r.get("frames") or 0 for r in rs])),
+                             "in_gate_frames": int(sum(r.get("measurement.in_gate_frames") or 0 for r in rs)),
+                             "reached": sum(bool(r.get("reached")) for r in rs),
+                             "fallback": sum("fast.fallback" in r for r in rs),
+                             "roi_frames": int(sum(r.get("roi_frames") or 0 for r in rs)),
+                             "errors": [r.get("error") for r in rs if r["status"] != "ok"][:2]}
+    std = rows["standard"]
+    for name in ("fast_roi32", "fast_full_frame"):
+        a = out["arms"][name]
+        a["ratio_standard_over_fast"] = out["arms"]["standard"]["cpu_s_per_run"] / a["cpu_s_per_run"]
+        a["rows_agree"] = sum(all(p.get(k) == q.get(k) for k in keys) for p, q in zip(std, rows[name]))
+        a["max_d_final_px"] = max(float(np.hypot(p["final_position_x_px"] - q["final_position_x_px"],
+                                                 p["final_position_y_px"] - q["final_position_y_px"]))
+                                  for p, q in zip(std, rows[name]))
+    return out
+
+
+def print_gate_score(res: dict) -> None:
+    g = res["gate_score"]
+    lb, la = res["load_before"], res["load_after"]
+    print(f"\n{res['date']}, {res['machine']}; load average (1/5/15 min) before {lb[0]:.1f}/{lb[1]:.1f}/{lb[2]:.1f}, "
+          f"after {la[0]:.1f}/{la[1]:.1f}/{la[2]:.1f}; {g['runs']} harsh runs of {g['t_final_s']:g} s, gate_score "
+          f"{g['gate_score']:g}, {g['rounds']} interleaved rounds in one process, one core\n")
+    print("| arm | CPU s per run (median of rounds) | rounds | x standard loop | rows equal to the standard loop's | max "
+          "final-position difference (px) | frames per run | in-gate frames | reached | fast.fallback rows | ROI frames |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, a in g["arms"].items():
+        ratio = a.get("ratio_standard_over_fast")
+        agree = a.get("rows_agree")
+        n_runs = g["runs"]
+        print(f"| {name} | {a['cpu_s_per_run']:.3f} | {', '.join(f'{v:.3f}' for v in a['cpu_s_per_run_rounds'])} | "
+              f"{fmt(ratio)} | {'–' if agree is None else f'{agree}/{n_runs}'} | "
+              f"{fmt(a.get('max_d_final_px'), '.2e')} | {a['frames_mean']:.1f} | {a['in_gate_frames']} | {a['reached']} | "
+              f"{a['fallback']} | {a['roi_frames']} |")
+    errs = [e for a in g["arms"].values() for e in a["errors"]]
+    if errs:
+        print("\nERRORS:", *errs, sep="\n")
+
+
 def fmt(v, spec=".2f"):
     return "–" if v is None else format(v, spec)
 
@@ -190,7 +285,24 @@ def main(argv=None):
     ap.add_argument("--lockstep", type=int, default=LOCKSTEP, help=f"runs advanced together per task (default {LOCKSTEP})")
     ap.add_argument("--rows", help="only these sweep rows, comma-separated (of: " + ", ".join(ROWS) + "); the shell "
                     "loop always runs (the ratios' baseline); default: all")
+    ap.add_argument("--gate-score", action="store_true", help="only the in-gate score's measurement under harsh: the "
+                    "fast loop against the standard loop in one process (see the module docstring)")
+    ap.add_argument("--gate-score-runs", type=int, default=4, help="--gate-score: random starts per background "
+                    "(default 4: 8 runs)")
+    ap.add_argument("--gate-score-t-final", type=float, default=10.0, help="--gate-score: run length, s (default 10)")
+    ap.add_argument("--rounds", type=int, default=2, help="--gate-score: interleaved rounds (default 2)")
     a = ap.parse_args(argv)
+    if a.gate_score:
+        if a.gate_score_runs < 1 or a.rounds < 1 or not a.gate_score_t_final > 0:
+            ap.error("--gate-score-runs and --rounds must be >= 1, --gate-score-t-final > 0")
+        a.out.mkdir(parents=True, exist_ok=True)
+        res = {"machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
+               "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_before": os.getloadavg()}
+        res["gate_score"] = gate_score_compare(a.gate_score_runs, a.gate_score_t_final, a.rounds)
+        res["load_after"] = os.getloadavg()
+        (a.out / "bench_sweep_gate_score.json").write_text(json.dumps(res, indent=2, default=float))
+        print_gate_score(res)
+        return
     if a.lockstep < 1:
         ap.error(f"--lockstep: expected an integer >= 1, got {a.lockstep}")
     only = set(ROWS) if a.rows is None else {r.strip() for r in a.rows.split(",") if r.strip()}

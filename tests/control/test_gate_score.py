@@ -185,9 +185,10 @@ def test_gate_score_is_written_only_where_it_acts():
     m = CallbackMeasurement(lambda tp, t, k: _main(None), rate_hz=50.0, loop=paper,
                             in_gate_fn=lambda *a: calls.append(a) or P)
     assert m.frame(P, 0.0, 0, prior_px=P)[0] is None and calls == []
-    # the fast sweep loop has no in-gate score: such a run goes to the standard loop, whichever way it is set
-    assert "gate_score" in _unsupported_options({"detector": "yolo", "gate_score": 0.3})
-    assert "gate_score" in _unsupported_options({"detector": "yolo", "loop": on.to_dict()})
+    # the fast sweep loop implements the in-gate score, whichever way it is set
+    # (tests/experiments/test_sweep_fast_gate_score.py)
+    assert _unsupported_options({"detector": "yolo", "gate_score": 0.3}) == []
+    assert _unsupported_options({"detector": "yolo", "loop": on.to_dict()}) == []
     assert _unsupported_options({"detector": "yolo", "loop": LoopConfig().to_dict()}) == []
 
 

@@ -25,6 +25,16 @@ frames are perceived, each an option of the sweep (``[sweep] fast = true``, ``lo
   off the map. RT-DETR (fixed-size transformer input) always runs on the full frame. Counted per
   run: ``roi_frames``, ``roi_full_frames``.
 
+- **in-gate score** (the loop option ``gate_score``, with ``gate_score_motion``): each run's
+  :class:`~sourceseek.control.CallbackMeasurement` gets an ``in_gate_fn``, so the measurement's own code
+  decides as in the standard loop; the weaker boxes of a frame are decoded again from that frame's row of the
+  batch's network output, kept with the result (:func:`in_gate_frame`; a crop's output with the crop's offset,
+  as its confident boxes): no second inference. Under ``harsh`` the crops keep no frame (every frame is
+  re-acquired at full size), so there the boxes come from the full frame as in the standard loop.
+
+Loop options the fast loop does not implement (:func:`_unsupported_options`: the second opinion, any option
+outside :data:`FAST_OPTION_FIELDS`) send the run to the standard loop, with a ``fast.fallback`` note in its row.
+
 The static accuracy of ROI against full-frame detection, and the closed-loop outcomes with both,
 are measured in ``benchmarks/bench_sweep.py`` (results in ``benchmarks/RESULTS.md``).
 """
@@ -40,7 +50,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .sweep_lockstep import frame_estimate, run_camera
+from .sweep_lockstep import frame_estimate, in_gate_frame, run_camera
 from .sweep_spec import ROI_DEFAULT_PX
 
 __all__ = ["RoiDetector", "LockstepPerception", "execute_fast", "int8_model", "FAST_DETECTORS"]
@@ -185,7 +195,8 @@ class RoiDetector:
         return a0
 
     def detect_batch(self, images: np.ndarray, centers_px: np.ndarray):
-        """Per frame: the crop's DetectionResult (map px), or None if the robot was lost; timings ms/frame."""
+        """Per frame: the crop's DetectionResult (map px), or None if the robot was lost; timings ms/frame.
+        Keeps the batch's network output and each crop's offset (input px, column and row) in :attr:`last_batch`."""
         from ..perception.detections import DetectionResult
 
         det = self.det
@@ -203,6 +214,7 @@ class RoiDetector:
         t2 = time.perf_counter()
         ch, cw = self.crop_hw
         H, W = self.g.input_hw
+        self.last_batch = (out, origins[:, ::-1])  # each crop's output and offset (column, row): the in-gate score
         decoded = det.decode_dense_batch(out, origins[:, ::-1])  # = _decode_dense of each frame
         # the best box's centre of every frame (Detections.centers_px's arithmetic) -> lost or kept, all at once
         best = [d.best() for d, _ in decoded]
@@ -374,20 +386,23 @@ class LockstepPerception:
     def perceive(self, reqs: dict[int, tuple]) -> dict[int, dict]:
         """Perceive one batch: ``reqs`` maps a run's slot to ``(image, prior_px or None, first frame)``;
         returns per slot the estimate (position_px, model, confidence, n_detections, per-frame timings
-        of this batch, full_frame)."""
+        of this batch, full_frame, and ``raw``: the frame's kept network output for :func:`in_gate_frame`)."""
         ids = list(reqs)
         priors = [reqs[i][1] for i in ids]
         out = self.perceive_batch(ids, np.stack([reqs[i][0] for i in ids]), priors, [reqs[i][2] for i in ids])
         pos, t = out["position_px"], out["timings"]
         return {i: {"position_px": None if math.isnan(pos[k, 0]) else pos[k].copy(), "model": str(out["model"][k]),
                     "confidence": float(out["confidence"][k]), "n_detections": int(out["n_detections"][k]),
-                    "timings": t, "full_frame": bool(out["full_frame"][k])} for k, i in enumerate(ids)}
+                    "timings": t, "full_frame": bool(out["full_frame"][k]), "raw": out["raw"][k]}
+                for k, i in enumerate(ids)}
 
     def perceive_batch(self, ids: Sequence[int], images: np.ndarray, priors, first) -> dict[str, Any]:
         """Perceive the frames ``images`` (B, H, W, 3) of the run slots ``ids``: ``priors[k]`` is slot k's
         predicted position (px, or None: no crop), ``first[k]`` whether it is that run's first frame. Returns
         arrays over the batch: ``position_px`` (B, 2; NaN where no estimate), ``model`` (str), ``confidence``,
-        ``n_detections``, ``full_frame``, and ``timings`` (ms per frame, one dict: every frame's share)."""
+        ``n_detections``, ``full_frame``, ``timings`` (ms per frame, one dict: every frame's share), and ``raw``
+        (a list: per frame the detector that ran, its network output for that frame, views into the batch's, and
+        the crop's offset in input px, or None for a full frame)."""
         b = len(ids)
         t0 = time.perf_counter()
         if self.kind == "hybrid" and self.eca_interval == 1:  # the ECA on every frame (the paper's)
@@ -423,22 +438,28 @@ class LockstepPerception:
             dets = {self.kind: self.est.detector}
         t_eca = (time.perf_counter() - t0) * 1e3 / b if probs is not None else 0.0
         results: list[Any] = [None] * b
+        raw: list[Any] = [None] * b  # per frame: (detector, its network output, crop offset or None): the in-gate score
         stage = {s: 0.0 for s in ("pre", "infer", "post")}
         full_frame = np.zeros(b, dtype=bool)
         if self.roi is not None:
             idx = [k for k in range(b) if models[k] == "yolo" and not first[k] and priors[k] is not None]
             if idx:
                 rr, tm = self.roi.detect_batch(images[idx], np.stack([priors[k] for k in idx]))
-                for k, r in zip(idx, rr):
+                outs, offsets = self.roi.last_batch
+                for j, (k, r) in enumerate(zip(idx, rr)):
                     results[k] = r
+                    if r is not None:
+                        raw[k] = ("yolo", outs[j], offsets[j])
                 for s in stage:
                     stage[s] += tm[s] * len(idx)
         for name in ("yolo", "rtdetr"):
             idx = [k for k in range(b) if models[k] == name and results[k] is None]
             if idx:
                 rr = dets[name].detect_batch(images[idx])
-                for k, r in zip(idx, rr):
+                outs = dets[name].last_batch_output
+                for j, (k, r) in enumerate(zip(idx, rr)):
                     results[k] = r
+                    raw[k] = (name, outs[j], None)
                     full_frame[k] = True
                     for s in stage:
                         stage[s] += r.timings_ms.get(s, 0.0)
@@ -447,7 +468,7 @@ class LockstepPerception:
         pos, conf, n = from_results(results, self.est.map_size_px)
         t["total"] = (time.perf_counter() - t0) * 1e3 / b
         return {"position_px": pos, "model": models.astype(str), "confidence": conf, "n_detections": n,
-                "full_frame": full_frame, "timings": t}
+                "full_frame": full_frame, "timings": t, "raw": raw}
 
 
 def from_results(results: Sequence, map_size_px) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -489,6 +510,7 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
         holder: dict[str, Any] = {}
 
         def frame_fn(true_px, t, frame_index):
+            holder["raw"] = None
             if not scen.map.contains(true_px):
                 return OUT_OF_VIEW
             m = holder["m"]  # with motion blur: true_px is the mid-exposure label, streaked along the robot's velocity
@@ -496,13 +518,20 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
             image = cam.render(true_px, frame_index, velocity_px_s=m.velocity_px_s if m.label_delay_s > 0 else None)
             t_render = (time.perf_counter() - tr) * 1e3
             r = perc.request(slot, image, m.prior_px, first=(m.log.n_frames == 0))
+            holder["raw"] = r["raw"]
             counts["full" if r["full_frame"] else "roi"] += 1
             return frame_estimate(r, t_render)
 
+        def in_gate_fn(prior_px, radius_px, min_score):
+            """A weaker box of the frame frame_fn just perceived inside the gate (LoopConfig.gate_score), or None."""
+            return in_gate_frame(perc.est, holder["raw"], prior_px, radius_px, min_score)
+
         # the same measurement seam as run_closed_loop: every loop setting (gate, between frames, odometry,
-        # latency) comes from the effective LoopConfig
-        m = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config,
-                                label_delay_s=cam.label_delay_s)
+        # latency, in-gate score) comes from the effective LoopConfig
+        loop = opts.loop_config
+        m = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=loop,
+                                label_delay_s=cam.label_delay_s,
+                                in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
         res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0)
@@ -528,7 +557,7 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
 FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "loop", "between_frames", "background", "occlusion",
                                 "seed", "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
                                 "odometry_heading_error_deg", "latency_ms", "noise_px", "dropout_prob",
-                                "outlier_prob", "outlier_px", "eca_interval"})
+                                "outlier_prob", "outlier_px", "eca_interval", "gate_score", "gate_score_motion"})
 
 
 # Scenario sections the fast loop reads as run_closed_loop does; a section added later (e.g. a [loop] table)
@@ -547,8 +576,8 @@ def _unsupported_options(options, scenario=None) -> list[str]:
     out = sorted(f.name for f in dataclasses.fields(LoopOptions)
                  if f.name not in FAST_OPTION_FIELDS and f.name in options
                  and options[f.name] != getattr(defaults, f.name))
-    # the loop's second opinion and its in-gate score need the standard loop's frames (also when they come with a
-    # whole loop configuration rather than as their own option)
+    # the loop's second opinion needs the standard loop's frames (also when it comes with a whole loop configuration
+    # rather than as its own option); the in-gate score (gate_score, gate_score_motion) the fast loop implements
     names = {f.name for f in dataclasses.fields(LoopOptions)}
     try:
         cfg = LoopOptions(**{k: v for k, v in options.items() if k in names}).loop_config
@@ -557,8 +586,6 @@ def _unsupported_options(options, scenario=None) -> list[str]:
     if cfg is not None and options.get("detector") in ("hybrid", "cascade") and cfg.second_opinion != "off" \
             and "second_opinion" not in out:
         out.append("second_opinion")
-    if cfg is not None and cfg.gate_score is not None and "gate_score" not in out:
-        out.append("gate_score")
     if scenario is not None:
         base = paper_scenario().to_dict()
         out += sorted(f"[{sec}]" for sec, tab in scenario.items()

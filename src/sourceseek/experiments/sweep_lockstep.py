@@ -18,7 +18,9 @@ measurement, step for step:
 - each robot's frames go through its own :class:`~sourceseek.control.CallbackMeasurement` and the
   same frame sampler as the standard loop (``_FrameSampler``: frame clock, gate prior, latency,
   dead-reckoned or held estimate), so gate decisions, latencies and the frame log are the standard
-  loop's code;
+  loop's code; with the loop's in-gate score (``gate_score``) the measurement's ``in_gate_fn`` decodes the
+  weaker boxes of the frame it just took from the batch's kept output of that frame
+  (:func:`in_gate_frame`);
 - a motion-blurred camera (``Camera.label_delay_s`` = d > 0, the ``mild`` and ``harsh`` presets) as in
   :func:`~sourceseek.closedloop.camera.make_measurement`: at a frame the robot's velocity u comes from the
   sampler's own ``velocity(x)`` (u at p_hat and the mode, the standard loop's function), the frame is
@@ -44,7 +46,7 @@ import numpy as np
 
 from ..control.measurement import FRAME_STAGES
 
-__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "run_camera"]
+__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "in_gate_frame", "run_camera"]
 
 
 def frame_estimate(r: dict, t_render_ms: float):
@@ -59,6 +61,46 @@ def frame_estimate(r: dict, t_render_ms: float):
     tm["total"] = compute + t_render_ms
     return FrameEstimate(r["position_px"], compute, model=r["model"], confidence=r["confidence"],
                          n_detections=r["n_detections"], timings_ms=tm)
+
+
+class _KeptOutput:
+    """One frame's network output of one detector, as :func:`~sourceseek.perception.estimators.in_gate_estimate`
+    reads a detector: its calibrated threshold and its boxes at a lower score (``candidates``), decoded again from
+    the batch's output (a crop's offset mapped back to map px as the confident boxes were): no second inference."""
+
+    def __init__(self, det, output: np.ndarray, offset):
+        self.det, self.output, self.offset = det, output, offset
+        self.conf_threshold = det.conf_threshold
+
+    def candidates(self, min_score: float):
+        return self.det.candidates_from(self.output, min_score, offset=self.offset)
+
+
+class _KeptFrame:
+    """What :func:`~sourceseek.perception.estimators.in_gate_estimate` reads of an estimator after a frame: the
+    detector that ran on it (``last_ran``), that detector's kept output, the map size."""
+
+    def __init__(self, name: str, kept: _KeptOutput, map_size_px):
+        self.detectors = {name: kept}
+        self.last_ran = (name,)
+        self.map_size_px = map_size_px
+
+
+def in_gate_frame(est, raw, prior_px, radius_px: float, min_score: float):
+    """The loop's in-gate box (``LoopConfig.gate_score``) of one frame of a lockstep batch, as the standard loop's
+    ``in_gate_fn`` finds it: :func:`~sourceseek.perception.estimators.in_gate_estimate` (relative: ``min_score`` a
+    fraction of the detector's calibrated threshold) on the boxes of the detector that ran on the frame, decoded
+    again from ``raw`` (:meth:`LockstepPerception.perceive`'s: detector, output, crop offset). Returns the
+    measurement's FrameEstimate (its decode's time as compute time) or None (no box, or no output kept)."""
+    if raw is None:
+        return None
+    from ..closedloop.camera import frame_estimate as std_frame_estimate
+    from ..perception.estimators import in_gate_estimate
+
+    name, output, offset = raw
+    shim = _KeptFrame(name, _KeptOutput(est.detectors[name], output, offset), est.map_size_px)
+    r = in_gate_estimate(shim, prior_px, radius_px, min_score, relative=True)
+    return None if r is None else std_frame_estimate(r, 0.0)
 
 
 def vectorisable(run) -> bool:
@@ -131,6 +173,7 @@ class _Robot:
         self.start_px, self.mu_angle = start_px, mu_angle
         self.counts = {"roi": 0, "full": 0}
         self.now: dict | None = None  # this frame's perception result, set before the sampler runs
+        self.raw = None  # the last frame's kept network output (the in-gate score asks about that frame)
 
 
 def run_camera(run, render_scale: float):
@@ -160,6 +203,7 @@ def _setup(run, perc) -> _Robot:
         # with motion blur true_px is the mid-exposure label the measurement computed from the velocity the
         # sampler handed it; the driver rendered the frame at the label it computed the same way (checked)
         rb = holder["r"]
+        rb.raw = None
         if not scen.map.contains(true_px):
             return OUT_OF_VIEW
         r, rb.now = rb.now, None
@@ -168,11 +212,19 @@ def _setup(run, perc) -> _Robot:
         if not np.array_equal(r["label_px"], true_px):
             raise RuntimeError(f"lockstep: frame {frame_index} of run {run.run_id} was rendered at "
                                f"{tuple(r['label_px'])} px, the measurement asks about {tuple(true_px)} px")
+        rb.raw = r["raw"]
         rb.counts["full" if r["full_frame"] else "roi"] += 1
         return frame_estimate(r, r["render_ms"])
 
-    meas = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=opts.loop_config,
-                               label_delay_s=cam.label_delay_s)
+    def in_gate_fn(prior_px, radius_px, min_score):
+        """A weaker box of the frame frame_fn just took inside the gate (LoopConfig.gate_score), from the batch's
+        kept output of that frame; None without one."""
+        return in_gate_frame(perc.est, holder["r"].raw, prior_px, radius_px, min_score)
+
+    loop = opts.loop_config
+    meas = CallbackMeasurement(frame_fn, rate_hz=opts.camera_rate_hz or None, loop=loop,
+                               label_delay_s=cam.label_delay_s,
+                               in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
     meas.reset()
     start = sc.robot.start
     rb = _Robot(scen, opts, cam, meas, None, tuple(float(v) for v in start), float(outward_mu_angle(sc, start)))
@@ -454,7 +506,8 @@ class VectorFrames:
     @staticmethod
     def applies(robots) -> bool:
         """One frame clock (rate > 0, t0, eps), one loop configuration, no latency, no motion blur, the plain gate
-        reset and no second opinion."""
+        reset, no second opinion and no in-gate score (``gate_score``: each robot's measurement decides, asking
+        its ``in_gate_fn``, on the per-robot path)."""
         s0, m0 = robots[0].sampler, robots[0].meas
         for rb in robots:
             s, m = rb.sampler, rb.meas

@@ -626,13 +626,30 @@ class OnnxDetector:
     def candidates(self, min_score: float) -> Detections:
         """The boxes of the frame :meth:`detect` last saw that score at least ``min_score`` (which may lie below
         :attr:`conf_threshold`), decoded again from its kept network output, in map px: no second inference.
-        Empty before the first :meth:`detect` (:meth:`detect_batch` keeps no output). The loop's in-gate score
+        Empty before the first :meth:`detect` (:meth:`detect_batch` keeps its batch's output apart, for
+        :meth:`candidates_from`). The loop's in-gate score
         (``LoopConfig.gate_score``) looks here for a weaker box near the robot's expected position."""
-        if not 0.0 < float(min_score) <= 1.0:
-            raise DetectorError(f"min_score must be in (0, 1], got {min_score!r}. Fix: give a score such as 0.3")
         out = getattr(self, "last_output", None)
         if out is None:
+            _check_min_score(min_score)
             return Detections.empty()
+        return self.candidates_from(out, min_score)
+
+    def candidates_from(self, output: np.ndarray, min_score: float, *, offset=None) -> Detections:
+        """The boxes of one frame's network output ``output`` (one row of a batch's, e.g. what :meth:`detect_batch`
+        keeps in :attr:`last_batch_output`) that score at least ``min_score``, decoded as :meth:`candidates` decodes
+        :meth:`detect`'s kept output. ``offset``: (column, row) input px added to the box centres in float64 before
+        decoding, as :meth:`decode_dense_batch`'s ``offsets`` (the crop origin of an output computed on a crop of
+        the network input; dense head only)."""
+        _check_min_score(min_score)
+        out = output
+        if offset is not None:
+            if self.box_format != "cxcywh_input_px_dense":
+                raise DetectorError(f"candidates_from: an offset needs the dense head, {self.kind} has "
+                                    f"{self.box_format}. Fix: pass offset=None for a full-frame output")
+            out = np.array(output, dtype=np.float64)
+            out[0] += float(offset[0])
+            out[1] += float(offset[1])
         return self._decode(out, float(min_score))[0]
 
     def detect_batch(self, images: np.ndarray | Sequence[np.ndarray]) -> list[DetectionResult]:
@@ -648,6 +665,7 @@ class OnnxDetector:
         t1 = time.perf_counter()
         out = self._run(x)
         t2 = time.perf_counter()
+        self.last_batch_output = out  # the batch's network output, for candidates_from (the in-gate score)
         if self.box_format == "cxcywh_input_px_dense" and b > 1:
             decoded = self.decode_dense_batch(out)  # = _decode of each frame (tests/perception/test_decode_batch.py)
         else:
@@ -659,6 +677,11 @@ class OnnxDetector:
             self._count(det, n_off)
             results.append(DetectionResult(det, dict(tm), n_off))
         return results
+
+
+def _check_min_score(min_score) -> None:
+    if not 0.0 < float(min_score) <= 1.0:
+        raise DetectorError(f"min_score must be in (0, 1], got {min_score!r}. Fix: give a score such as 0.3")
 
 
 def load_detector(kind: str, *, model_path: str | os.PathLike | None = None, threads: int = 1,
