@@ -30,7 +30,8 @@ one process on one core, the fast loop (vectorised lockstep of all runs, ROI 32 
 loop (``execute_one`` per run, as a sweep worker runs it) on the same RunSpecs, interleaved over ``--rounds`` rounds:
 CPU seconds per run (``time.process_time``), the ratio standard / fast, and whether every run's outcome, frames and
 in-gate frames agree; the fast loop without ``gate_score`` on the same starts as a reference (other run ids, so other
-renderer seeds).
+renderer seeds). Then (``--gate-score-clean N``, default 16) N of the headline's clean paper-length runs in the fast
+loop with ``gate_score`` off and 0.5, interleaved: what the option costs the fast loop where the camera is clean.
 
 Two throughput figures per row: **wall** (runs/hour as measured: the headline) and **CPU** (2 x 3600 s /
 the CPU seconds per run, for the shell loop of the whole process trees, for a sweep of its worker tasks,
@@ -251,6 +252,40 @@ def gate_score_compare(n: int, t_final: float, rounds: int) -> dict:
     return out
 
 
+def gate_score_clean_compare(n: int, rounds: int) -> dict:
+    """The headline's paper-length runs (clean camera, the paper scene from (25, 5), seeds 0..n-1, hybrid at 50 Hz,
+    robust loop; the fast loop: vectorised lockstep of all n, ROI 32 px) with ``gate_score`` off and 0.5, in this
+    process, interleaved: CPU s per run of each and their ratio (what making the option a default costs the fast
+    loop where the camera is clean; the two arms have other run ids, so other renderer seeds)."""
+    from sourceseek.experiments.sweep_rows import limit_threads
+    from sourceseek.experiments.sweep_run import execute_runs
+    from sourceseek.experiments.sweep_spec import plan_runs
+
+    limit_threads()
+    fast = {"fast": True, "lockstep": n}
+    arms = {name: plan_runs(paper_spec(n, fast, f"bench-clean-{name}", options=opt))
+            for name, opt in (("gate_score_off", None), ("gate_score_0.5", {"gate_score": GATE_SCORE}))}
+    execute_runs([r.to_dict() for r in arms["gate_score_off"][:2]])  # models and caches outside the timed rounds
+    cpu: dict[str, list[float]] = {k: [] for k in arms}
+    rows: dict[str, list] = {}
+    for _ in range(rounds):
+        for name, runs in arms.items():
+            c0 = time.process_time()
+            rows[name] = execute_runs([r.to_dict() for r in runs])
+            cpu[name].append((time.process_time() - c0) / len(runs))
+    out: dict = {"runs": n, "rounds": rounds, "arms": {}}
+    for name, rs in rows.items():
+        out["arms"][name] = {"cpu_s_per_run": float(np.median(cpu[name])), "cpu_s_per_run_rounds": cpu[name],
+                             "frames_mean": float(np.mean([r.get("frames") or 0 for r in rs])),
+                             "in_gate_frames": int(sum(r.get("measurement.in_gate_frames") or 0 for r in rs)),
+                             "reached": sum(bool(r.get("reached")) for r in rs),
+                             "fallback": sum("fast.fallback" in r for r in rs),
+                             "errors": [r.get("error") for r in rs if r["status"] != "ok"][:2]}
+    a = out["arms"]
+    out["ratio_on_over_off"] = a["gate_score_0.5"]["cpu_s_per_run"] / a["gate_score_off"]["cpu_s_per_run"]
+    return out
+
+
 def print_gate_score(res: dict) -> None:
     g = res["gate_score"]
     lb, la = res["load_before"], res["load_after"]
@@ -268,7 +303,17 @@ def print_gate_score(res: dict) -> None:
               f"{fmt(ratio)} | {'–' if agree is None else f'{agree}/{n_runs}'} | "
               f"{fmt(a.get('max_d_final_px'), '.2e')} | {a['frames_mean']:.1f} | {a['in_gate_frames']} | {a['reached']} | "
               f"{a['fallback']} | {a['roi_frames']} |")
+    c = res.get("gate_score_clean")
+    if c is not None:
+        print(f"\nclean paper-length runs, fast loop (vectorised lockstep {c['runs']}, ROI 32 px), {c['rounds']} interleaved "
+              f"rounds: CPU s per run with gate_score {GATE_SCORE:g} / off = {c['ratio_on_over_off']:.3f}\n")
+        print("| arm | CPU s per run (median) | rounds | frames per run | in-gate frames | reached | fast.fallback rows |")
+        print("|---|---|---|---|---|---|---|")
+        for name, a in c["arms"].items():
+            print(f"| {name} | {a['cpu_s_per_run']:.3f} | {', '.join(f'{v:.3f}' for v in a['cpu_s_per_run_rounds'])} | "
+                  f"{a['frames_mean']:.1f} | {a['in_gate_frames']} | {a['reached']}/{c['runs']} | {a['fallback']} |")
     errs = [e for a in g["arms"].values() for e in a["errors"]]
+    errs += [e for a in (c or {}).get("arms", {}).values() for e in a["errors"]]
     if errs:
         print("\nERRORS:", *errs, sep="\n")
 
@@ -291,6 +336,8 @@ def main(argv=None):
                     "(default 4: 8 runs)")
     ap.add_argument("--gate-score-t-final", type=float, default=10.0, help="--gate-score: run length, s (default 10)")
     ap.add_argument("--rounds", type=int, default=2, help="--gate-score: interleaved rounds (default 2)")
+    ap.add_argument("--gate-score-clean", type=int, default=16, metavar="N", help="--gate-score: also N clean "
+                    "paper-length runs in the fast loop with gate_score off and on (default 16; 0: skip)")
     a = ap.parse_args(argv)
     if a.gate_score:
         if a.gate_score_runs < 1 or a.rounds < 1 or not a.gate_score_t_final > 0:
@@ -299,6 +346,8 @@ def main(argv=None):
         res = {"machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
                "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_before": os.getloadavg()}
         res["gate_score"] = gate_score_compare(a.gate_score_runs, a.gate_score_t_final, a.rounds)
+        if a.gate_score_clean > 0:
+            res["gate_score_clean"] = gate_score_clean_compare(a.gate_score_clean, a.rounds)
         res["load_after"] = os.getloadavg()
         (a.out / "bench_sweep_gate_score.json").write_text(json.dumps(res, indent=2, default=float))
         print_gate_score(res)
