@@ -5,6 +5,8 @@ again from the batch's own network outputs (a crop's offset mapped back as for t
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -118,6 +120,37 @@ def test_gate_score_motion_in_the_fast_loop_gives_the_standard_loops_runs():
             assert b[k] == pytest.approx(a[k], abs=1e-6), k
 
 
+def test_the_hybrids_eca_option_runs_in_the_fast_loop_with_gate_score(monkeypatch):
+    """``eca = "tracked"`` (the ECA trained for the in-gate rule) with gate_score: the fast loop loads that ECA for the
+    group, as the standard loop does, and gives its runs; a run with another ECA is another group."""
+    from sourceseek.experiments import sweep_fast
+
+    monkeypatch.setattr(sweep_fast, "_CACHE", {})
+    runs = _runs("hybrid", "ocean2", STARTS[1:], t_final=1.5, eca="tracked")
+    shipped = _runs("hybrid", "ocean2", STARTS[1:2], t_final=1.5)
+    rows = execute_runs([r.to_dict() for r in runs + shipped])
+    std = [execute_one(r) for r in runs]
+    ecas = {k[4]: Path(v.eca.path).name for k, v in sweep_fast._CACHE.items() if len(k) == 5 and k[0] == "hybrid"}
+    assert ecas == {"tracked": "eca_tracked.onnx", None: "eca.onnx"}
+    assert sum(r.get("frames_per_model.rtdetr", 0) for r in std) > 0  # the tracked ECA sends harsh ocean2 to RT-DETR
+    for a, b in zip(std, rows):
+        assert b["fast.driver"] == "vector" and "fast.fallback" not in b and b["lockstep_batch"] == 2
+        for k in (*SAME, "frames_per_model.rtdetr"):
+            assert a.get(k) == b.get(k), (k, a.get(k), b.get(k))
+        for k in NEAR:
+            assert b[k] == pytest.approx(a[k], abs=1e-6), k
+    assert rows[-1]["status"] == "ok" and rows[-1]["lockstep_batch"] == 1
+    with pytest.raises(Exception, match="eca"):  # a file that is not there is refused where it is named
+        _runs("hybrid", "ocean2", STARTS[1:2], t_final=1.5, eca="/nonexistent/eca.onnx")
+
+    def broken(*a, **k):  # a model that fails to load when the task runs (e.g. replaced since planning)
+        raise RuntimeError("the ECA would not load")
+
+    monkeypatch.setattr(sweep_fast, "_estimator", broken)
+    rows = execute_runs([r.to_dict() for r in runs])
+    assert [r["status"] for r in rows] == ["error", "error"] and "would not load" in rows[0]["error"]
+
+
 def test_gate_score_is_no_longer_sent_to_the_standard_loop():
     import dataclasses
 
@@ -128,7 +161,7 @@ def test_gate_score_is_no_longer_sent_to_the_standard_loop():
     opts = dataclasses.asdict(LoopOptions())
     sc = paper_scenario().to_dict()
     for extra in ({"gate_score": 0.5}, {"gate_score": 0.5, "gate_score_motion": True},
-                  {"loop": {"preset": "robust", "gate_score": 0.5}}):
+                  {"loop": {"preset": "robust", "gate_score": 0.5}}, {"gate_score": 0.5, "eca": "tracked"}):
         assert sweep_fast._unsupported_options({**opts, "detector": "hybrid", **extra}, sc) == [], extra
     # what the fast loop still does not implement keeps its fallback
     assert sweep_fast._unsupported_options({**opts, "detector": "hybrid", "gate_score": 0.5,

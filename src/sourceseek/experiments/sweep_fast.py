@@ -12,8 +12,9 @@ frames are perceived, each an option of the sweep (``[sweep] fast = true``, ``lo
   are advanced by the **vectorised driver** (:mod:`sourceseek.experiments.sweep_lockstep`, ``vector =
   true``, the default): one numpy state for the B robots, the standard loop's solver rules, frame
   sampler and measurement per robot, motion blur included. Other runs (random scenes, several obstacles)
-  each run in a thread with the scalar controller, and only the inference is shared. Runs in one
-  task must share the detector and models.
+  each run in a thread with the scalar controller, and only the inference is shared. The runs of one
+  task are grouped by detector and models (the hybrid's ``eca`` option included: a shipped variant's
+  name or an ``eca.onnx`` file, loaded as the standard loop loads it).
 - **region of interest** (``roi = true``, the default with ``fast``): YOLOv10 (chosen by the ECA, or
   alone) runs on a crop of the network input around the loop's *predicted* position (the
   dead-reckoned estimate at that instant, the value the innovation gate compares against):
@@ -312,12 +313,16 @@ def int8_model(det, *, cache_dir: str | os.PathLike | None = None, n_calibration
     return dest
 
 
-def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px):
+def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca: str | None = None):
+    """The group's estimator (cached per process): ``eca`` is the hybrid's ECA option (a shipped variant's name or an
+    ``eca.onnx`` file; None: ``models_dir``'s, else the shipped one), as ``make_measurement`` loads it."""
     from ..perception import load_estimator
 
-    key = (kind, models_dir, int(threads), tuple(map_size_px))
+    eca = eca if kind == "hybrid" else None  # the option is the hybrid's only (the standard loop ignores it elsewhere)
+    key = (kind, models_dir, int(threads), tuple(map_size_px), eca)
     if key not in _CACHE:
-        _CACHE[key] = load_estimator(kind, models_dir=models_dir, threads=threads, map_size_px=map_size_px)
+        extra = {"eca_path": eca} if eca is not None else {}
+        _CACHE[key] = load_estimator(kind, models_dir=models_dir, threads=threads, map_size_px=map_size_px, **extra)
     return _CACHE[key]
 
 
@@ -557,7 +562,8 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
 FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "loop", "between_frames", "background", "occlusion",
                                 "seed", "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
                                 "odometry_heading_error_deg", "latency_ms", "noise_px", "dropout_prob",
-                                "outlier_prob", "outlier_px", "eca_interval", "gate_score", "gate_score_motion"})
+                                "outlier_prob", "outlier_px", "eca_interval", "gate_score", "gate_score_motion",
+                                "eca"})
 
 
 # Scenario sections the fast loop reads as run_closed_loop does; a section added later (e.g. a [loop] table)
@@ -595,7 +601,8 @@ def _unsupported_options(options, scenario=None) -> list[str]:
 
 def execute_fast(runs: Sequence) -> list[dict]:
     """Rows of ``runs`` (RunSpecs) with the fast loop: runs of a perception detector in lockstep
-    groups (same detector and models), the others (exact, noisy, oracle) with the standard loop.
+    groups (same detector and models, the hybrid's ECA option included), the others (exact, noisy, oracle,
+    cascade) with the standard loop.
     Runs that share the scene's controller and loop (:func:`~sourceseek.experiments.sweep_lockstep.lockstep_key`)
     go through the vectorised driver (``[sweep] vector = true``, the default), the others through
     one thread per run."""
@@ -616,22 +623,29 @@ def execute_fast(runs: Sequence) -> list[dict]:
         elif det in FAST_DETECTORS:
             key = (det, r.options.get("models_dir"), int(r.options.get("threads", 1)),
                    bool(r.fast.get("roi", True)), bool(r.fast.get("int8", False)),
-                   int(r.fast.get("roi_px", ROI_DEFAULT_PX)), int(r.options.get("eca_interval", 1)))
-            if vector_ok and vectorisable(r):
-                key = key + (lockstep_key(r),)
-            groups.setdefault(key, []).append(r)
+                   int(r.fast.get("roi_px", ROI_DEFAULT_PX)), int(r.options.get("eca_interval", 1)),
+                   r.options.get("eca") if det == "hybrid" else None)
+            vec = lockstep_key(r) if vector_ok and vectorisable(r) else None
+            groups.setdefault((key, vec), []).append(r)
         else:
             out[r.run_id] = execute_one(r)
     # a vectorised group of one run gains nothing over the threaded lockstep: merge those back
     merged: dict[tuple, list] = {}
-    for key, rs in groups.items():
-        vec = len(key) == 8 and len(rs) > 1
-        merged.setdefault(key[:7] + ((key[7],) if vec else (None,)), []).extend(rs)
-    for key, rs in merged.items():
-        (det, models_dir, threads, roi, int8, roi_px, eca_interval), vector = key[:7], key[7] is not None
+    for (key, vec), rs in groups.items():
+        merged.setdefault((key, vec if vec is not None and len(rs) > 1 else None), []).extend(rs)
+    for (key, vec), rs in merged.items():
+        (det, models_dir, threads, roi, int8, roi_px, eca_interval, eca), vector = key, vec is not None
         w = float(rs[0].scenario["map"]["width"])
         h = float(rs[0].scenario["map"]["height"])
-        est = _estimator(det, models_dir, threads, (w, h))
+        try:
+            est = _estimator(det, models_dir, threads, (w, h), eca)
+        except Exception as exc:  # e.g. an ECA file that is not there: every run of the group is an error row
+            from .sweep_rows import params_row
+
+            for r in rs:
+                out[r.run_id] = {**params_row(r), "status": "error", "error": f"{type(exc).__name__}: {exc}",
+                                 "run_wall_s": 0.0}
+            continue
         perc = LockstepPerception(est, len(rs), roi=roi, int8=int8, roi_px=roi_px,
                                   eca_interval=eca_interval)
         if vector:
