@@ -15,8 +15,8 @@
    (commit 50606bd, loaded from git into the same process; frames checked byte-identical); everything on
    batched (``Camera.render_many``, 64 frames a call) and over 16 cameras one frame each (``render_frames``,
    the lockstep sweep's pattern) against single frames on the same cameras (``--only batch``: just these, with
-   the same rows through sessions 6, 5 and 4's ``camera_pipeline.py`` interleaved, per-round CPU-time ratios
-   against session 6's and 5's).
+   the same rows through main's ``camera_pipeline.py`` before session 10 (``MAIN_REV``) interleaved, per-round
+   CPU-time ratios against it; ``--baselines sessions`` adds sessions 6, 5 and 4's).
 6. The camera model's regions: the robot's contrast-to-noise ratio on open ground, in the shadow
    band and in the haze band.
 
@@ -98,6 +98,7 @@ BEFORE_REV = "50606bd"  # main before the camera model's per-frame speed-up (202
 SESSION4_REV = "46ad301"  # main before session 5's chunk renderer (2026-12-20): session 4's batch path
 SESSION5_REV = "f066b8b"  # main before session 6's batched robot windows (2026-12-20): session 5's chunk renderer
 SESSION6_REV = "bd1ac32"  # main before session 7's changes (2026-12-20): session 6's batched robot windows
+MAIN_REV = "ce6736b"  # main before session 10's renderer changes (2026-12-21): sessions 7-9's code
 
 
 def pipeline_before(rev: str = BEFORE_REV):
@@ -154,7 +155,7 @@ def batched(fn, frames: int):
     return fn
 
 
-def batch_rows(pts) -> dict:
+def batch_rows(pts, revs=(MAIN_REV,)) -> dict:
     """Everything on, the batched path against the single-frame path on the same camera(s): one camera
     rendering batches of BATCH frames (``Camera.render_many``), and N_CAMERAS cameras of different
     seeds one frame each per call (``render_frames``, the lockstep sweep's pattern) against a loop of
@@ -185,9 +186,12 @@ def batch_rows(pts) -> dict:
         f"ALL, {N_CAMERAS} cameras one frame each: loop of Camera.render": batched(step_loop, N_CAMERAS),
         f"ALL, {N_CAMERAS} cameras one frame each: render_frames (frames checked equal)": batched(step, N_CAMERAS),
     }
-    for rev in (SESSION6_REV, SESSION5_REV, SESSION4_REV):  # the same rows through earlier sessions' code, same cameras
+    for rev in revs:  # the same rows through earlier code, same cameras
         rows.update(_rows_through(rev, cam, cams, pts, many, step))
     return rows
+
+
+_REV_NAMES = {SESSION4_REV: "session 4", SESSION5_REV: "session 5", SESSION6_REV: "session 6", MAIN_REV: "main"}
 
 
 def _rows_through(rev: str, cam, cams, pts, many, step) -> dict:
@@ -216,7 +220,7 @@ def _rows_through(rev: str, cam, cams, pts, many, step) -> dict:
         for i in (0, 7 * BATCH):
             assert np.array_equal(old_many(i), many(i)) and np.array_equal(old_single(i), cam.render(pts[i % n], i))
             assert all(np.array_equal(a, b) for a, b in zip(old_step(i), step(i)))
-        name = {SESSION4_REV: "session 4", SESSION5_REV: "session 5", SESSION6_REV: "session 6"}.get(rev, rev)
+        name = _REV_NAMES.get(rev, rev)
         rows.update({
             f"ALL, single frames, {name} ({rev}, frames checked equal)": old_single,
             f"ALL, batched {BATCH} a call, {name} ({rev}, frames checked equal)": batched(old_many, BATCH),
@@ -320,6 +324,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", choices=["camera_model", "batch", "jpeg_sensitivity"], default=None)
+    ap.add_argument("--baselines", choices=["main", "sessions"], default="main",
+                    help="--only batch: earlier code interleaved: main before session 10 (default), or also "
+                         "sessions 6, 5 and 4's")
+    ap.add_argument("--rounds", type=int, default=None, help="--only batch: rounds (default 30, 5 with --quick)")
     args = ap.parse_args()
     nf = 2000 if args.quick else 20000
     rng = np.random.default_rng(0)
@@ -330,8 +338,10 @@ def main() -> None:
               f"{', '.join(f'{x:.1f}' for x in os.getloadavg())})")
         clean = Camera(SC, background="ocean2", scale=2)
         fns = {"clean Camera.render (baseline)": lambda i: clean.render(pts[i % len(pts)], i)}
-        fns.update(batch_rows(pts))
-        res = interleaved_rates(fns, 5 if args.quick else 30, 128)
+        revs = (MAIN_REV,) if args.baselines == "main" else (MAIN_REV, SESSION6_REV, SESSION5_REV, SESSION4_REV)
+        fns.update(batch_rows(pts, revs))
+        rounds = args.rounds or (5 if args.quick else 30)
+        res = interleaved_rates(fns, rounds, 128)
         base = "clean Camera.render (baseline)"
         base_wall, base_cpu = res[base]
         turns = interleaved_rates.turns
@@ -342,7 +352,8 @@ def main() -> None:
                   f"{base_cpu / cpu:.2f}x the clean frame's CPU time, per-round ratio median "
                   f"{np.median(np.asarray(interleaved_rates.rounds[name]) / interleaved_rates.rounds[base]):.2f}x")
         rounds = {k: np.asarray(v) for k, v in interleaved_rates.rounds.items()}
-        for name, rev in (("session 6", SESSION6_REV), ("session 5", SESSION5_REV)):
+        for rev in revs:
+            name = _REV_NAMES[rev]
             for label, cur, prev in (
                     ("single frames", "ALL, single frames (Camera.render), seed 1 camera",
                      f"ALL, single frames, {name} ({rev}, frames checked equal)"),

@@ -702,13 +702,22 @@ class DegradedRenderer:
         """(pad, [scene, G, O]): the channel-first scene and affine map edge-replicated by 2 kr rows and columns
         at the top and left and by ``pad`` >= ``need`` at the bottom and right (:meth:`_paint_many`'s windows:
         element [c, i + 2 kr, j + 2 kr] is the image's [c, clamp(i), clamp(j)])."""
+        return self._paint_stack(need)[:2]
+
+    def _paint_stack(self, need: int):
+        """(pad, [scene, G, O], stack): :meth:`_paint_sources`, the three arrays views of one stacked array of
+        their planes (scene 3, G 1 or 3, O 3; the scene's only with the identity affine map), so that a frame's
+        windows of all three are one gather (session 10)."""
         src = self._psrc
         if src is None or src[0] < need:
             pad = max(need, self._PAINT_PAD)
             e = 2 * self.kr
-            arrs = [np.pad(a, ((0, 0), (e, pad), (e, pad)), mode="edge")
-                    for a in (self._scene_cf, self._G_cf, self._O_cf)]
-            src = self._psrc = (pad, arrs)
+            parts = (self._scene_cf,) if self.identity_affine else (self._scene_cf, self._G_cf, self._O_cf)
+            stack = np.pad(np.concatenate(parts), ((0, 0), (e, pad), (e, pad)), mode="edge")
+            c1 = 3 + self._G_cf.shape[0]
+            arrs = [stack[:3], stack[3:c1], stack[c1:]] if not self.identity_affine else [
+                stack] + [np.pad(a, ((0, 0), (e, pad), (e, pad)), mode="edge") for a in (self._G_cf, self._O_cf)]
+            src = self._psrc = (pad, arrs, stack)
         return src
 
     def _paint_many(self, slots: np.ndarray, jobs: list) -> list:
@@ -1527,34 +1536,27 @@ def _paint_windows(jobs: list) -> list:
     groups: dict = {}  # renderer -> the indices of its frames
     for u, job in enumerate(jobs):
         groups.setdefault(id(job[0]), (job[0], []))[1].append(u)
-    if len(groups) == 1:  # one renderer: its windows by one gather each (origins (i0 - e, j0 - e) padded by e)
-        pad, (scn, gg, oo) = pipe0._paint_sources(Hm + e)
+    Cg = pipe0._G_cf.shape[0]
+    if len(groups) == 1:  # one renderer: its windows by one gather (origins (i0 - e, j0 - e) padded by e)
+        pad, _, stack = pipe0._paint_stack(Hm + e)
         Ws = W + e + pad
         org = np.array([b[0] * Ws + b[2] for *_, b in jobs], np.intp)
-        win = _flat_windows(scn, Hw, Ww)[org]
-        if affine:
-            gw, ow = _flat_windows(gg, Hw, Ww)[org], _flat_windows(oo, Hw, Ww)[org]
-    else:
-        win = _scratch("pwin", (n, 3, Hw, Ww))
-        if affine:
-            gw = _scratch("pgw", (n,) + pipe0._paint_sources(Hm + e)[1][1].shape[:1] + (Hw, Ww))
-            ow = _scratch("pow", (n, 3, Hw, Ww))
+        allw = _flat_windows(stack, Hw, Ww)[org]
+    else:  # (the scene, G and O windows of a frame as one copy of its renderer's stacked planes)
+        allw = _scratch("pall", (n, 3 + Cg + 3 if affine else 3, Hw, Ww))
         for pipe, us in groups.values():
-            pad, (scn, gg, oo) = pipe._paint_sources(Hm + e)
+            pad, _, stack = pipe._paint_stack(Hm + e)
             if len(us) == 1:
                 u = us[0]
                 i0, j0 = jobs[u][4][0], jobs[u][4][2]
-                win[u] = scn[:, i0:i0 + Hw, j0:j0 + Ww]
-                if affine:
-                    gw[u] = gg[:, i0:i0 + Hw, j0:j0 + Ww]
-                    ow[u] = oo[:, i0:i0 + Hw, j0:j0 + Ww]
+                allw[u] = stack[:, i0:i0 + Hw, j0:j0 + Ww]
                 continue
             Ws = W + e + pad
             org = np.array([jobs[u][4][0] * Ws + jobs[u][4][2] for u in us], np.intp)
-            win[us] = _flat_windows(scn, Hw, Ww)[org]
-            if affine:
-                gw[us] = _flat_windows(gg, Hw, Ww)[org]
-                ow[us] = _flat_windows(oo, Hw, Ww)[org]
+            allw[us] = _flat_windows(stack, Hw, Ww)[org]
+    win = allw[:, :3]
+    if affine:
+        gw, ow = allw[:, 3:3 + Cg], allw[:, 3 + Cg:]
     win *= M[:, :1]
     win += np.matmul(pipe0._sprite_rgb, M[:, 1:].reshape(n, 3, Hw * Ww),
                      out=_scratch("psp", (n, 3, Hw * Ww))).reshape(n, 3, Hw, Ww)
