@@ -37,7 +37,9 @@ vectorised (:func:`_piece_boxes`); still byte-identical (a one-grey-level bound 
 on: a float change before the codec that flips an 8-bit value moves DCT coefficients, benchmarks/RESULTS.md).
 Session 7: the robot windows of several renderers composited together (:func:`_paint_windows`, for
 render_frames' one frame per camera), the dirty rows scattered as 24-byte elements (:func:`_put_rows24`), JPEG
-images up to 8,187 blocks wide, window views built on their base buffers (:func:`_strided`).
+images up to 8,187 blocks wide, window views built on their base buffers (:func:`_strided`). Session 10: the
+blur's banded matrices cached per side and shared by kernels with equal taps (:meth:`SeparableKernel._matrices`),
+the normals multiplied frame by frame without a concatenated copy, the paint sources stacked (:meth:`DegradedRenderer._paint_stack`).
 
 All randomness comes from ``numpy.random.default_rng([seed, stream, ...])`` tables built once and
 offsets hashed from (seed, frame index) (splitmix64): a frame is a pure function of
@@ -272,7 +274,7 @@ class SeparableKernel:
                 b[:, in_ix, out_ix] = taps[1][:, None, :]
             b = b[:, None]
             b.flags.writeable = False
-            if len(_BANDS) > 4096:
+            if sum(a.nbytes for a in _BANDS.values()) + b.nbytes > _BANDS_MAX_BYTES:
                 _BANDS.clear()
             _BANDS[key] = b
         return b
@@ -1155,6 +1157,7 @@ def _noisy_sd(f: np.ndarray, ab, out: np.ndarray | None = None) -> np.ndarray:
 
 
 _BANDS: dict = {}  # (taps, size, side) -> SeparableKernel._band's banded matrix (shared by kernels with equal taps)
+_BANDS_MAX_BYTES = 64 << 20  # cleared beyond (the benchmark's camera: 26 sizes, 0.2 MB in 3,000 frames)
 _TEMPLATES: dict = {}  # DegradedRenderer._template_key -> the phase templates (_streak_templates)
 _SCRATCH = threading.local()
 
