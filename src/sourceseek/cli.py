@@ -669,9 +669,10 @@ def run_cmd(
     threads: int = typer.Option(1, "--threads", help="onnxruntime threads per model"),
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx, rtdetr.onnx, "
                                               "eca.onnx (default: the shipped models)"),
-    eca: Optional[str] = typer.Option(None, "--eca", help="hybrid: the ECA, shipped | tracked (labels from the "
-                                      "errors under the in-gate rule, for --gate-score runs) or an eca.onnx file "
-                                      "(default: --models-dir's, else shipped)"),
+    eca: Optional[str] = typer.Option(None, "--eca", help="hybrid: the ECA, shipped (prior-free labels) | tracked "
+                                      "(labels from the errors under the in-gate rule) or an eca.onnx file "
+                                      "(default: --models-dir's; else tracked where the loop uses the in-gate "
+                                      "score, the robust loop's default, and shipped where it does not)"),
     eca_interval: int = typer.Option(1, "--eca-interval", help="hybrid: camera frames between two ECA decisions "
                                      "(1 = every frame, the paper's; the chosen detector is held in between)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),

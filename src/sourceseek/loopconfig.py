@@ -17,7 +17,7 @@ from . import config
 from .errors import ConfigError
 
 __all__ = ["LoopConfig", "LoopConfigError", "LOOP_PRESETS", "LOOP_PRESET_NAMES", "SECOND_OPINION_MODES",
-           "GATE_RESET_MODES", "drop_inactive_additions"]
+           "GATE_RESET_MODES", "DEFAULT_GATE_SCORE", "drop_inactive_additions"]
 
 LoopConfigError = ConfigError
 """Errors of the loop settings are :class:`sourceseek.errors.ConfigError` (field ``loop.<setting>``)."""
@@ -43,6 +43,14 @@ YOLOv10 for (off; the chosen estimate outside the gate; that or no estimate)."""
 
 GATE_RESET_MODES = ("any", "motion")
 """``LoopConfig.gate_reset``: what the gate accepts after ``gate_reset_frames`` rejections in a row."""
+
+
+DEFAULT_GATE_SCORE = 0.5
+"""The robust loop's in-gate score (``LoopConfig.gate_score``, default on since session 10): a weaker box is accepted
+inside the gate where it scores at least half its detector's calibrated threshold. Measured under ``harsh`` (docs/
+closedloop.md, "The in-gate score under harsh"; "The in-gate score and the tracked ECA by default"): more estimates
+and earlier arrivals where the calibrated threshold throws the robot away, the same run where frames are clean.
+``--gate-score off`` restores the calibrated threshold alone."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +79,8 @@ class LoopConfig:
     it), a box scoring at least gate_score x that threshold whose centre lies inside the gate (gate_px of the
     controller's estimate) is accepted instead, RT-DETR's first where it ran
     (:func:`sourceseek.perception.estimators.in_gate_estimate` with ``relative=True``). Without a gate (the paper
-    loop) it does nothing, and a run's summary warns so (``reproduce`` applies one setting to both loops).
+    loop, whose preset has it off) it does nothing, and a run whose setting differs from its preset's warns so.
+    Default :data:`DEFAULT_GATE_SCORE` (the robust preset's); "off" in the paper preset.
     gate_score_motion (default False): accept such a box only when it moved like the robot from an earlier frame's
     box (:class:`sourceseek.control.measurement.InGateTrack`).
     """
@@ -107,9 +116,9 @@ class LoopConfig:
         "help": "gate_reset motion: the odometry scale error it allows, the scale in [1/b, b]"})
     gate_reset_heading_bound_deg: float = field(default=20.0, metadata={
         "help": "gate_reset motion: the odometry heading error it allows, degrees"})
-    gate_score: float | None = field(default=None, metadata={
+    gate_score: float | None = field(default=DEFAULT_GATE_SCORE, metadata={
         "help": "in-gate score: where the frame gives no accepted estimate, accept a box scoring at least this "
-                "fraction of the detector's calibrated threshold if its centre lies inside the gate; e.g. 0.5; "
+                "fraction of the detector's calibrated threshold if its centre lies inside the gate; "
                 "off = only the calibrated threshold"})
     gate_score_motion: bool = field(default=False, metadata={
         "help": "gate_score: accept such a box only when it moved like the robot (the dead-reckoned displacement, "
@@ -255,8 +264,12 @@ class LoopConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON/TOML-ready: the effective configuration (gate off written as "off"); the session-8 settings only
         where they change the loop (:func:`drop_inactive_additions`: a scenario's table, and the sweep run ids
-        made from it, stay as they were without them)."""
-        return drop_inactive_additions(self._all_settings())
+        made from it, stay as they were without them), except ``gate_score``, written as "off" when off: the robust
+        preset's default is on (:data:`DEFAULT_GATE_SCORE`), so a table without it would read back as on."""
+        d = drop_inactive_additions(self._all_settings())
+        if self.gate_score is None:
+            d["gate_score"] = "off"
+        return d
 
     def _all_settings(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -299,8 +312,9 @@ def _show(v):
 LOOP_PRESET_NAMES = ("paper", "robust")
 LOOP_PRESETS: dict[str, LoopConfig] = {}
 LOOP_PRESETS["robust"] = LoopConfig(preset="robust")
-LOOP_PRESETS["paper"] = LoopConfig(preset="paper", between_frames="zoh", gate_px=None)
-"""The two named loops: "paper" (eq. 12: hold, no gate, no dead reckoning, no latency) and "robust"
-(the defaults of :class:`LoopConfig`: dead reckoning with perfect odometry and a 4 px gate)."""
+LOOP_PRESETS["paper"] = LoopConfig(preset="paper", between_frames="zoh", gate_px=None, gate_score=None)
+"""The two named loops: "paper" (eq. 12: hold, no gate, no dead reckoning, no latency, no in-gate score) and
+"robust" (the defaults of :class:`LoopConfig`: dead reckoning with perfect odometry, a 4 px gate, and the in-gate
+score at :data:`DEFAULT_GATE_SCORE` of each detector's calibrated threshold)."""
 
 

@@ -52,7 +52,7 @@ def test_the_single_detectors_weak_box_is_used_inside_the_gate():
     assert a["in_gate"].tolist() == [True] and a["model"].tolist() == ["yolo"] and det.candidate_calls == 1
     est, a = _frame("yolo", DetectorEstimator(det, "yolo"), 0.7)      # 0.42 > 0.4: relative to its threshold
     assert est is None and a["in_gate"].tolist() == [False]
-    est, a = _frame("yolo", DetectorEstimator(det, "yolo"), None)      # off: the old loop
+    est, a = _frame("yolo", DetectorEstimator(det, "yolo"), "off")     # off: the old loop
     assert est is None and a["in_gate"].tolist() == [False] and det.candidate_calls == 2
 
 
@@ -76,6 +76,11 @@ def test_without_a_gate_the_run_warns_that_it_does_nothing():
     r2 = run_closed_loop(paper_scenario(), options=LoopOptions(detector="yolo", gate_score=0.5),
                          estimator=DetectorEstimator(det, "yolo"), t_final=0.1)
     assert not any("gate_score" in x for x in r2.summary().get("warnings") or [])
+    # the robust loop's own (default) in-gate score, left on by a run that turned the gate off, is not warned about
+    r3 = run_closed_loop(paper_scenario(), options=LoopOptions(detector="yolo", gate_px="off"),
+                         estimator=DetectorEstimator(det, "yolo"), t_final=0.1)
+    assert r3.options.loop_config.gate_score == 0.5
+    assert not any("gate_score" in x for x in r3.summary().get("warnings") or [])
 
 
 needs_detectors = pytest.mark.skipif(not all(detector_model_path(k).is_file() for k in ("yolo", "rtdetr")),
@@ -89,7 +94,7 @@ def test_under_harsh_the_in_gate_score_gives_more_estimates_none_gross():
     sc = paper_scenario()
     sc = sc.replace(degrade=sc.degrade.with_text("harsh"))
     counts = {}
-    for gs in (None, 0.5):
+    for gs in ("off", 0.5):
         opts = LoopOptions.from_scenario(sc, detector="cascade", background="grassland", odometry_scale=1.2,
                                          odometry_heading_error_deg=10.0, gate_score=gs)
         r = run_closed_loop(sc, options=opts, t_final=4.0)
@@ -98,6 +103,6 @@ def test_under_harsh_the_in_gate_score_gives_more_estimates_none_gross():
         err = np.hypot(*(a["measured_px"] - a["true_px"]).T)[acc]
         assert np.all(err <= 2.0), err.max()
         counts[gs] = int(acc.sum())
-        if gs is not None:
+        if gs != "off":
             assert int(a["in_gate"].sum()) == r.summary()["measurement"]["in_gate_frames"] > 0
-    assert counts[0.5] > counts[None] * 1.5, counts
+    assert counts[0.5] > counts["off"] * 1.5, counts

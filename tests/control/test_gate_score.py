@@ -12,6 +12,7 @@ import pytest
 
 from sourceseek.control import CallbackMeasurement, FrameEstimate, LoopConfig
 from sourceseek.errors import ConfigError
+from sourceseek.loopconfig import DEFAULT_GATE_SCORE
 
 P = np.array([25.0, 5.0])
 DECOY = np.array([60.0, 47.5])
@@ -75,7 +76,7 @@ def test_a_rejected_confident_decoy_is_replaced_but_still_counts_towards_the_gat
 
 def test_off_is_the_old_loop_and_nothing_is_asked_without_a_prior_or_where_the_estimate_is_accepted():
     calls: list = []
-    off = _measurement(None, P, calls)
+    off = _measurement(None, P, calls, gate_score="off")
     assert off.frame(P, 0.0, 0, prior_px=P)[0] is None and calls == []
     assert off.log.arrays()["in_gate"].tolist() == [False] and "in_gate_frames" not in off.describe()
     on = _measurement(None, P, calls, gate_score=0.3)
@@ -175,11 +176,16 @@ def test_gate_score_is_written_only_where_it_acts():
     from sourceseek.experiments.sweep_fast import _unsupported_options
     from sourceseek.world.scenario import Scenario
 
-    assert LoopConfig(gate_score="off").gate_score is None
-    assert "gate_score" not in LoopConfig().to_dict() and LoopConfig().describe()["gate_score"] == "off"
+    off = LoopConfig(gate_score="off")
+    assert off.gate_score is None and off.describe()["gate_score"] == "off"
+    # the robust loop's default is on (session 10), so "off" is written and reads back as off
+    assert off.to_dict()["gate_score"] == "off" and Scenario.from_dict({"loop": off.to_dict()}).loop == off
+    assert LoopConfig().gate_score == DEFAULT_GATE_SCORE == 0.5 and LoopConfig().to_dict()["gate_score"] == 0.5
+    assert LoopConfig.from_preset("paper").gate_score is None       # the paper's loop (eq. 12) has none
     on = LoopConfig(gate_score=0.3)
     assert on.to_dict()["gate_score"] == 0.3 and on.overrides() == {"gate_score": 0.3}
     assert Scenario.from_dict({"loop": on.to_dict()}).loop == on
+    assert Scenario.from_dict({"loop": {"preset": "robust"}}).loop.gate_score == 0.5  # a table without it: default
     paper = LoopConfig.from_preset("paper", gate_score=0.5)  # no gate: allowed (reproduce runs both loops), inert
     calls: list = []
     m = CallbackMeasurement(lambda tp, t, k: _main(None), rate_hz=50.0, loop=paper,
@@ -190,6 +196,7 @@ def test_gate_score_is_written_only_where_it_acts():
     assert _unsupported_options({"detector": "yolo", "gate_score": 0.3}) == []
     assert _unsupported_options({"detector": "yolo", "loop": on.to_dict()}) == []
     assert _unsupported_options({"detector": "yolo", "loop": LoopConfig().to_dict()}) == []
+    assert _unsupported_options({"detector": "yolo", "loop": off.to_dict()}) == []
 
 
 def test_the_command_line_takes_gate_score(tmp_path):

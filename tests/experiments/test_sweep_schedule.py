@@ -21,12 +21,15 @@ SCHEDULE = "clean;1s=harsh;2s=clean"
 
 
 def test_plain_run_ids_are_unchanged():
-    # ids planned at bd1ac32, before sweeps took schedules (a mild base camera, a degrade axis of camera models)
-    spec = build_spec({"sweep": {"seed": 7, "t_final": 4.0}, "options": {"detector": "noisy"},
-                       "scenario": {"degrade.preset": "mild"},
-                       "axes": {"start": {"random": 2}, "degrade": {"values": ["clean", "harsh,jpeg=50"]}}})
-    assert [r.run_id for r in plan_runs(spec)] == ["1d72332473ba0ebd", "bdc356b0c72bda2e", "3fd49760732f4984",
-                                                   "14ad70c653bc152a"]
+    # ids planned at bd1ac32, before sweeps took schedules (a mild base camera, a degrade axis of camera models); the
+    # robust loop then had no in-gate score (session 10 made it its default: "off" gives the same loop and the old ids)
+    plan = {"sweep": {"seed": 7, "t_final": 4.0}, "options": {"detector": "noisy", "gate_score": "off"},
+            "scenario": {"degrade.preset": "mild"},
+            "axes": {"start": {"random": 2}, "degrade": {"values": ["clean", "harsh,jpeg=50"]}}}
+    old = ["1d72332473ba0ebd", "bdc356b0c72bda2e", "3fd49760732f4984", "14ad70c653bc152a"]
+    assert [r.run_id for r in plan_runs(build_spec(plan))] == old
+    del plan["options"]["gate_score"]                          # the default loop now differs: new ids, none reused
+    assert not {r.run_id for r in plan_runs(build_spec(plan))} & set(old)
 
 
 def test_a_spec_takes_a_schedule_from_an_axis_an_override_or_the_scenario(tmp_path):

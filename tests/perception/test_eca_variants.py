@@ -52,11 +52,33 @@ def test_the_loop_and_sweeps_take_the_variant():
 
     sc = paper_scenario()
     sc = sc.replace(degrade=sc.degrade.with_text("harsh"))
-    counts = {}
-    for eca in (None, "tracked"):
+    counts, ecas = {}, {}
+    for eca in ("shipped", "tracked", None):
         r = run_closed_loop(sc, options=LoopOptions.from_scenario(sc, detector="hybrid", eca=eca,
                                                                   background="cracked_land"), t_final=0.3)
-        counts[eca] = r.summary()["frames_per_model"]
-    assert counts[None].get("rtdetr", 0) == 0 and counts["tracked"].get("rtdetr", 0) >= 10, counts
+        counts[eca], ecas[eca] = r.summary()["frames_per_model"], r.summary()["eca"]
+    assert counts["shipped"].get("rtdetr", 0) == 0 and counts["tracked"].get("rtdetr", 0) >= 10, counts
+    # the robust loop's default (in-gate score on) takes the tracked variant: the same run as naming it
+    assert ecas == {"shipped": "shipped", "tracked": "tracked", None: "tracked"} and counts[None] == counts["tracked"]
     assert models_fingerprint("hybrid", None, "tracked") != models_fingerprint("hybrid", None)
     assert models_fingerprint("yolo", None, "tracked") == models_fingerprint("yolo", None)  # no ECA there
+
+
+def test_the_default_eca_follows_the_loops_in_gate_score(tmp_path):
+    """The hybrid's ECA by default: the tracked variant where the loop uses the in-gate score (its labels assume that
+    rule), the prior-free one where it does not (the paper loop, gate or score off) and a models folder's own file
+    where one is given; a named ECA always wins. Sweep runs carry the ECA they run with (ids and fingerprints)."""
+    from sourceseek.closedloop.camera import LoopOptions
+    from sourceseek.experiments.sweep_spec import build_spec, models_fingerprint, plan_runs
+
+    assert LoopOptions(detector="hybrid").eca_choice == "tracked"
+    assert LoopOptions(detector="hybrid", loop="paper").eca_choice is None
+    assert LoopOptions(detector="hybrid", gate_score="off").eca_choice is None
+    assert LoopOptions(detector="hybrid", gate_px="off").eca_choice is None
+    assert LoopOptions(detector="hybrid", models_dir=str(tmp_path)).eca_choice is None
+    assert LoopOptions(detector="hybrid", loop="paper", eca="tracked").eca_choice == "tracked"
+    assert LoopOptions(detector="hybrid", eca="shipped").eca_choice == "shipped"
+    assert LoopOptions(detector="yolo").eca_choice is None
+    runs = plan_runs(build_spec({"options": {"detector": "hybrid"}, "axes": {"loop": {"values": ["robust", "paper"]}}}))
+    assert [r.options.get("eca") for r in runs] == ["tracked", None]
+    assert runs[0].models == models_fingerprint("hybrid", None, "tracked") != runs[1].models

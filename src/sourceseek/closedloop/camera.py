@@ -35,8 +35,13 @@ from ..control import (CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig,
                        OdometryOnlyMeasurement)
 from ..errors import ConfigError
 from ..limits import check_threads
+from ..loopconfig import LOOP_PRESETS
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
+
+TRACKED_ECA = "tracked"
+"""The ECA variant a hybrid run gets by default where its loop uses the in-gate score (:attr:`LoopOptions.eca_choice`;
+:data:`sourceseek.perception.eca.ECA_VARIANTS`)."""
 
 __all__ = ["DETECTORS", "LoopOptions", "ClosedLoopResult", "make_measurement", "run_closed_loop", "LOOP_OVERRIDES",
            "DEAD_RECKONING_WARN_SHARE", "dead_reckoning_warning"]
@@ -124,6 +129,21 @@ class LoopOptions:
         """The effective loop configuration (preset + overrides)."""
         return self._loop  # type: ignore[attr-defined]
 
+    @property
+    def eca_choice(self) -> str | None:
+        """The hybrid's ECA as run (:func:`sourceseek.perception.estimators.load_estimator`'s ``eca_path``): ``eca``
+        where given; else, with the shipped models (no ``models_dir``) and a loop that uses the in-gate score
+        (``gate_score`` on and a gate), the ``tracked`` variant, whose labels are the detectors' errors under that
+        rule; else None (``models_dir``'s ``eca.onnx``, or the shipped prior-free one). None for other detectors."""
+        if self.detector != "hybrid":
+            return None
+        if self.eca is not None:
+            return self.eca
+        c = self.loop_config
+        if self.models_dir is None and c.gate_score is not None and c.gate_px is not None:
+            return TRACKED_ECA
+        return None
+
     @classmethod
     def from_scenario(cls, scenario: Scenario, **overrides) -> "LoopOptions":
         """Options from the scenario's ``[camera]`` and ``[loop]`` tables, with keyword overrides
@@ -176,7 +196,7 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     from ..perception import load_estimator
     from ..world import Camera
 
-    extra = {"eca_path": options.eca} if options.eca is not None and options.detector == "hybrid" else {}
+    extra = {"eca_path": options.eca_choice} if options.eca_choice is not None else {}
     est = estimator if estimator is not None else load_estimator(
         options.detector, models_dir=options.models_dir, threads=options.threads,
         map_size_px=(scenario.map.width, scenario.map.height), **extra)
@@ -390,6 +410,8 @@ class ClosedLoopResult:
         """JSON-ready summary: the simulator's plus the loop's perception figures."""
         s = self.sim.summary()
         s["detector"] = self.options.detector
+        if self.options.detector == "hybrid":  # which ECA chose (the loop's default depends on its in-gate score)
+            s["eca"] = self.options.eca_choice or ("models_dir" if self.options.models_dir else "shipped")
         s["camera_rate_hz"] = self.options.camera_rate_hz
         s["between_frames"] = self.options.loop_config.between_frames
         s["background"] = (self.options.background or self.scenario.world.background)
@@ -425,7 +447,9 @@ class ClosedLoopResult:
         c = self.options.loop_config
         inert = []
         if c.gate_px is None and self.options.detector not in config.CAMERA_FREE_SOURCES:
-            if c.gate_score is not None:
+            preset = LOOP_PRESETS.get(c.preset)
+            if c.gate_score is not None and (preset is None or c.gate_score != preset.gate_score):
+                # (the robust preset's own in-gate score, inherited by a run that turned its gate off, is not news)
                 inert.append(f"gate_score {c.gate_score:g} has no effect: this loop has no gate (gate_px off), and the "
                              f"in-gate score accepts weaker boxes only inside it. Give --gate-px 4 (the robust loop's) "
                              f"to use it")

@@ -626,13 +626,27 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                 if st is not None:
                     run_sc = run_sc.with_start(st)
                     run_sc.validate_start(st, "axes.start")
-                resolved = dataclasses.asdict(LoopOptions.from_scenario(run_sc, **opts))
+                run_opts = LoopOptions.from_scenario(run_sc, **opts)
+                resolved = dataclasses.asdict(run_opts)
+                if run_opts.eca_choice is not None:  # the hybrid's ECA as run (the loop's default is the tracked
+                    resolved["eca"] = run_opts.eca_choice  # variant where it uses the in-gate score): in the id
                 for k in _UNSET_NOT_IN_ID:  # options added later: out of the id while unset (older ids stay)
                     if resolved.get(k) is None:
                         resolved.pop(k, None)
                 if isinstance(resolved.get("loop"), dict):  # ... and the loop's new settings where inactive
                     drop_inactive_additions(resolved["loop"])
-                payload = {"scenario": run_sc.to_dict(), "baseline": baseline, "t_final": spec.t_final,
+                if run_opts.loop_config.gate_score is None:  # in-gate score off (given as "off"): the loop of the
+                    resolved.pop("gate_score", None)          # ids before it existed, so those ids stay
+                    if isinstance(resolved.get("loop"), dict):
+                        resolved["loop"].pop("gate_score", None)
+                        resolved["loop"].pop("gate_score_motion", None)
+                sc_dict = run_sc.to_dict()
+                if isinstance(sc_dict.get("loop"), dict):  # a loop with the in-gate score off keeps its old id
+                    drop_inactive_additions(sc_dict["loop"])
+                    if run_opts.loop_config.gate_score is None:  # (also where an option turned it off)
+                        sc_dict["loop"].pop("gate_score", None)
+                        sc_dict["loop"].pop("gate_score_motion", None)
+                payload = {"scenario": sc_dict, "baseline": baseline, "t_final": spec.t_final,
                            "fast": fast_payload}
                 if "seed" not in opts:
                     resolved["seed"] = _stable_seed(spec.seed, payload, {k: v for k, v in resolved.items()

@@ -644,7 +644,8 @@ def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float, *,
     px) and on the map, among the boxes of the detectors that ran on that frame: RT-DETR's first where it ran and
     has one (the robust model), else YOLOv10's. The boxes are decoded again from each detector's kept output
     (:meth:`OnnxDetector.candidates`: no second inference). None where there is none, or for an estimator
-    without detectors. Timings: this call's decode ("post", "total"). The estimator's counters are not touched.
+    without detectors; a detector without ``candidates`` (or, with ``relative``, without ``conf_threshold``), e.g. one
+    of the user's own, offers none, so the loop runs with it as without the in-gate score. Timings: this call's decode ("post", "total"). The estimator's counters are not touched.
     ``relative``: ``min_score`` is a fraction of each detector's calibrated threshold (``conf_threshold``), so that
     both detectors are asked the same in their own score scale (the loop's ``gate_score`` is such a fraction).
 
@@ -668,10 +669,13 @@ def in_gate_estimate(estimator, prior_px, radius_px: float, min_score: float, *,
     w, h = estimator.map_size_px
     t0 = time.perf_counter()
     for name in sorted(dict.fromkeys(ran), key=lambda n: n != "rtdetr"):
-        s_det = s * float(dets[name].conf_threshold) if relative else s
+        det = dets[name]
+        if not hasattr(det, "candidates") or (relative and not hasattr(det, "conf_threshold")):
+            continue  # a detector of the user's own without the weaker boxes (or a threshold to scale): none here
+        s_det = s * float(det.conf_threshold) if relative else s
         if not s_det > 0.0:
             continue  # a detector with threshold 0 has no weaker boxes to offer
-        d = dets[name].candidates(min(s_det, 1.0))
+        d = det.candidates(min(s_det, 1.0))
         i = d.best_near(prior, r, s_det)
         if i is None:
             continue
