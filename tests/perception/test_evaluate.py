@@ -84,6 +84,9 @@ def test_eval_config_validates():
         EvalConfig(regimes=("defocus@2", "defocus@2.0"))
     with pytest.raises(ValueError, match="estimators"):
         EvalConfig(estimators=("hybrid",))
+    # the robust loop's hybrid (the tracked ECA) is a default row, except with a user's own detectors
+    assert "hybrid_tracked" in EvalConfig().estimators
+    assert "hybrid_tracked" not in EvalConfig(models_dir="my_models").estimators
 
 
 def test_regime_strings():
@@ -167,6 +170,10 @@ def test_small_evaluation_end_to_end(tmp_path):
     assert fu["ran_rtdetr"] == 1.0 and sum(fu["share"].values()) == pytest.approx(1.0)
     assert fu["share"]["fused"] > 0.5 and "fused (both, averaged)" in md
     assert fu["rmse_px"] <= max(aggs["clean grassland"]["metrics"][k]["rmse_px"] for k in ("yolo", "rtdetr")) + 1e-9
+    if MODELS_DIR is None:  # the tracked ECA's hybrid (the robust loop's): its own row, routing and targets
+        ht = aggs["clean grassland"]["metrics"]["hybrid_tracked"]
+        assert ht["share"]["yolo"] + ht["share"]["rtdetr"] == pytest.approx(1.0)
+        assert "hybrid (tracked ECA, the robust loop's)" in md and "tracked ECA: degraded: ECA sends 5-60 %" in md
     # a rerun resumes from the cached conditions
     logs.clear()
     run_evaluation(cfg, out=tmp_path, log=logs.append)

@@ -90,6 +90,7 @@ DEGRADED_SET = "degraded (every camera degradation and level, presets included)"
 CLEAN_GRASS = "clean grassland"
 
 ESTIMATOR_LABELS = {"yolo": "YOLOv10", "rtdetr": "RT-DETR", "hybrid": "hybrid (ECA)",
+                    "hybrid_tracked": "hybrid (tracked ECA, the robust loop's)",
                     "hybrid_fallback": "hybrid + fallback on miss",
                     "cascade": "cascade (YOLOv10, RT-DETR where unsure)", "fused": "fused (both, averaged)",
                    "oracle": "label-selected (reference)"}
@@ -104,7 +105,10 @@ class EvalConfig:
     degradation at levels 1 and 2, occluded).
     n_frames: frames per condition (robot positions uniform over the free map). seed: test-set seed.
     threads: onnxruntime threads per model. models_dir: detectors + ECA folder (default: shipped).
-    estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_fallback", "cascade", "fused").
+    estimators: which to time ("yolo", "rtdetr", "hybrid", "hybrid_tracked", "hybrid_fallback", "cascade", "fused").
+      "hybrid_tracked" is the hybrid with the ``tracked`` ECA variant, the one the robust loop runs by default
+      (:attr:`sourceseek.closedloop.LoopOptions.eca_choice`); with ``models_dir`` (a user's detectors, which that
+      ECA was not trained for) it is left out.
     batch_size: for the throughput measurement (0 skips it). warmup: untimed frames per estimator.
     degrade: a camera model under every regime (``sourceseek.world.parse_degrade`` text, e.g. "jpeg=50";
       default "clean"; the regime's own items are applied on top of it; stored canonically).
@@ -122,7 +126,7 @@ class EvalConfig:
     seed: int = EVAL_SEED
     threads: int = 1
     models_dir: str | None = None
-    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "cascade", "fused")
+    estimators: tuple[str, ...] = ("yolo", "rtdetr", "hybrid", "hybrid_tracked", "cascade", "fused")
     batch_size: int = 16
     warmup: int = 10
     degrade: str = "clean"
@@ -154,10 +158,13 @@ class EvalConfig:
         bad = [e for e in self.estimators if e not in ESTIMATOR_LABELS or e == "oracle"]
         if bad or "yolo" not in self.estimators or "rtdetr" not in self.estimators:
             raise ValueError(f"estimators: {list(self.estimators)} must include yolo and rtdetr and only "
-                             f"yolo/rtdetr/hybrid/hybrid_fallback/cascade/fused")
+                             f"yolo/rtdetr/hybrid/hybrid_tracked/hybrid_fallback/cascade/fused")
+        ests = tuple(self.estimators)
+        if self.models_dir is not None:  # the tracked ECA belongs to the shipped detectors (see ``estimators``)
+            ests = tuple(e for e in ests if e != "hybrid_tracked")
+        object.__setattr__(self, "estimators", ests)
         object.__setattr__(self, "backgrounds", tuple(str(b) for b in self.backgrounds))
         object.__setattr__(self, "regimes", regimes)
-        object.__setattr__(self, "estimators", tuple(self.estimators))
         object.__setattr__(self, "n_frames", int(self.n_frames))
         if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 0:
             raise ConfigError("batch_size", f"must be an integer >= 0, got {self.batch_size!r}",
@@ -566,6 +573,8 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
     for name in config.estimators:
         kind = "hybrid" if name.startswith("hybrid") else name
         extra = {"eca_path": config.eca} if kind == "hybrid" and config.eca is not None else {}
+        if name == "hybrid_tracked":
+            extra = {"eca_path": "tracked"}
         ests[name] = load_estimator(kind, models_dir=config.models_dir, threads=config.threads,
                                     fallback_on_miss=(name == "hybrid_fallback"), **extra)
     scale = ests["yolo"].render_scale
@@ -748,10 +757,11 @@ def _log_condition(log, name: str, metrics: Mapping[str, Any]) -> None:
 
 def check_targets(aggregates: Mapping[str, Any]) -> dict[str, Any]:
     """The issue's targets that a Table-1 run can check (each with its measured figure and pass/fail), for the
-    hybrid (the paper's ECA; keys as they are) and, where it ran, the cascade (keys prefixed "cascade: ";
-    its routing share is the share of frames RT-DETR runs on)."""
+    hybrid (the paper's ECA; keys as they are) and, where they ran, the hybrid with the tracked ECA (the robust
+    loop's; keys prefixed "tracked ECA: ") and the cascade (keys prefixed "cascade: "; its routing share is the
+    share of frames RT-DETR runs on)."""
     t: dict[str, Any] = {}
-    for k, prefix in (("hybrid", ""), ("cascade", "cascade: ")):
+    for k, prefix in (("hybrid", ""), ("hybrid_tracked", "tracked ECA: "), ("cascade", "cascade: ")):
         t.update({prefix + key: v for key, v in _targets_for(aggregates, k).items()})
     return t
 
@@ -1089,7 +1099,8 @@ def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
                 ax.plot(ms, [r["random_routing_rmse_px"] for r in sw], ":", color="0.6",
                         label="random routing, same share")
             for k, c, mk in (("yolo", "tab:blue", "s"), ("rtdetr", "tab:green", "^"), ("hybrid", "tab:red", "o"),
-                             ("cascade", "tab:purple", "D"), ("fused", "tab:orange", "P")):
+                             ("hybrid_tracked", "tab:brown", "v"), ("cascade", "tab:purple", "D"),
+                             ("fused", "tab:orange", "P")):
                 if k in m:
                     ax.plot(m[k]["ms_mean"], m[k][key], mk, color=c, ms=8, label=ESTIMATOR_LABELS[k])
             ax.set_xlabel("ms per frame (batch 1)")
