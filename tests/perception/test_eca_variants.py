@@ -56,10 +56,11 @@ def test_the_loop_and_sweeps_take_the_variant():
     for eca in ("shipped", "tracked", None):
         r = run_closed_loop(sc, options=LoopOptions.from_scenario(sc, detector="hybrid", eca=eca,
                                                                   background="cracked_land"), t_final=0.3)
-        counts[eca], ecas[eca] = r.summary()["frames_per_model"], r.summary()["eca"]
+        counts[eca], ecas[eca] = r.summary()["frames_per_model"], (r.summary()["eca"], r.summary()["eca_file"])
     assert counts["shipped"].get("rtdetr", 0) == 0 and counts["tracked"].get("rtdetr", 0) >= 10, counts
     # the robust loop's default (in-gate score on) takes the tracked variant: the same run as naming it
-    assert ecas == {"shipped": "shipped", "tracked": "tracked", None: "tracked"} and counts[None] == counts["tracked"]
+    assert ecas == {"shipped": ("shipped", "eca.onnx"), "tracked": ("tracked", "eca_tracked.onnx"),
+                    None: ("tracked", "eca_tracked.onnx")} and counts[None] == counts["tracked"]
     assert models_fingerprint("hybrid", None, "tracked") != models_fingerprint("hybrid", None)
     assert models_fingerprint("yolo", None, "tracked") == models_fingerprint("yolo", None)  # no ECA there
 

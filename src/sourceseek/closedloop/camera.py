@@ -25,6 +25,7 @@ Everything is in map pixels; the controller's own conversion to units lives in
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
@@ -268,6 +269,8 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
                             label_delay_fn=None if sched is None else cam.label_delay_at,
                             second_opinion_fn=second_fn if loop.second_opinion != "off" else None,
                             in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
+    eca = getattr(est, "eca", None)
+    m.eca_file = str(getattr(eca, "path", "")) or None if eca is not None else None  # the summary names it
     return m, cam
 
 
@@ -314,6 +317,8 @@ class ClosedLoopResult:
     options: LoopOptions
     camera: Any = None
     wall_s: float = 0.0
+    eca_file: str | None = None
+    """The hybrid's ECA file as run (None for other position sources)."""
 
     @property
     def scenario(self) -> Scenario:
@@ -412,6 +417,8 @@ class ClosedLoopResult:
         s["detector"] = self.options.detector
         if self.options.detector == "hybrid":  # which ECA chose (the loop's default depends on its in-gate score)
             s["eca"] = self.options.eca_choice or ("models_dir" if self.options.models_dir else "shipped")
+            if self.eca_file:
+                s["eca_file"] = Path(self.eca_file).name
         s["camera_rate_hz"] = self.options.camera_rate_hz
         s["between_frames"] = self.options.loop_config.between_frames
         s["background"] = (self.options.background or self.scenario.world.background)
@@ -503,4 +510,5 @@ def run_closed_loop(
     meas, cam = make_measurement(scenario, options, estimator=estimator)
     sim = simulate(scenario, measurement=meas, baseline=baseline, progress=progress, start_px=start_px,
                    t_final=t_final, stop=stop, lost_px=lost_px)
-    return ClosedLoopResult(sim=sim, options=options, camera=cam, wall_s=time.perf_counter() - t0)
+    return ClosedLoopResult(sim=sim, options=options, camera=cam, wall_s=time.perf_counter() - t0,
+                            eca_file=getattr(meas, "eca_file", None))

@@ -184,16 +184,18 @@ def _run_task(mode: RateMode, rate: float, start, scenario_toml: str, t_final: f
 
     sc = Scenario.from_dict(tomllib.loads(scenario_toml), origin="camera-rate study")
     est = None
+    opts = LoopOptions(detector=mode.detector, camera_rate_hz=rate, loop=mode.loop, latency_ms=mode.latency_ms,
+                       seed=seed, models_dir=models_dir, threads=1)
     if mode.detector in ("yolo", "rtdetr", "hybrid", "oracle"):
-        key = (mode.detector, models_dir)
+        eca = opts.eca_choice  # the hybrid's ECA as the loop would pick it (tracked in the robust loop)
+        key = (mode.detector, models_dir, eca)
         if key not in _EST_CACHE:
             from ..perception import load_estimator
 
+            extra = {"eca_path": eca} if eca is not None else {}
             _EST_CACHE[key] = load_estimator(mode.detector, models_dir=models_dir, threads=1,
-                                             map_size_px=(sc.map.width, sc.map.height))
+                                             map_size_px=(sc.map.width, sc.map.height), **extra)
         est = _EST_CACHE[key]
-    opts = LoopOptions(detector=mode.detector, camera_rate_hz=rate, loop=mode.loop, latency_ms=mode.latency_ms,
-                       seed=seed, models_dir=models_dir, threads=1)
     t0, c0 = time.perf_counter(), time.process_time()
     s = run_closed_loop(sc, options=opts, start_px=tuple(start), t_final=t_final, lost_px=lost_px,
                         estimator=est).summary()
