@@ -14,6 +14,7 @@ from sourceseek.experiments.sweep_report import segment_stats, sweep_report
 from sourceseek.experiments.sweep_rows import segment_columns
 from sourceseek.experiments.sweep_run import consolidate, execute_runs, shard_path
 from sourceseek.experiments.sweep_spec import build_spec, plan_runs
+from sourceseek.loopconfig import LoopConfig
 from sourceseek.io import atomic_write_json
 from sourceseek.world.scenario import Scenario
 
@@ -30,6 +31,21 @@ def test_plain_run_ids_are_unchanged():
     assert [r.run_id for r in plan_runs(build_spec(plan))] == old
     del plan["options"]["gate_score"]                          # the default loop now differs: new ids, none reused
     assert not {r.run_id for r in plan_runs(build_spec(plan))} & set(old)
+
+
+def test_a_run_planned_with_the_in_gate_score_off_runs_with_it_off():
+    """The id leaves "off" out (old ids stay), but the run itself must say it: the robust loop's default is on."""
+    from sourceseek.closedloop.camera import LoopOptions
+
+    runs = plan_runs(build_spec({"options": {"detector": "hybrid"},
+                                 "axes": {"gate_score": {"values": ["off", 0.5]}, "eca": {"values": [None, "shipped"]}}}))
+    got = []
+    for r in runs:  # as sweep_rows.execute_one builds them
+        o = LoopOptions(**r.options)
+        assert o.loop_config == LoopConfig.from_preset("robust", gate_score=r.axes["gate_score"])
+        assert LoopOptions.from_scenario(Scenario.from_dict(r.scenario), **r.options).loop_config == o.loop_config
+        got.append((o.loop_config.gate_score, o.eca_choice))
+    assert got == [(None, None), (None, "shipped"), (0.5, "tracked"), (0.5, "shipped")], got
 
 
 def test_a_spec_takes_a_schedule_from_an_axis_an_override_or_the_scenario(tmp_path):

@@ -63,6 +63,7 @@ one camera model per run and refuses a schedule (field ``sweep.fast``).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import itertools
@@ -627,31 +628,35 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                     run_sc = run_sc.with_start(st)
                     run_sc.validate_start(st, "axes.start")
                 run_opts = LoopOptions.from_scenario(run_sc, **opts)
+                # what the run executes with (explicit: the robust preset's in-gate score is on, so "off" is written)
                 resolved = dataclasses.asdict(run_opts)
                 if run_opts.eca_choice is not None:  # the hybrid's ECA as run (the loop's default is the tracked
-                    resolved["eca"] = run_opts.eca_choice  # variant where it uses the in-gate score): in the id
-                for k in _UNSET_NOT_IN_ID:  # options added later: out of the id while unset (older ids stay)
-                    if resolved.get(k) is None:
-                        resolved.pop(k, None)
-                if isinstance(resolved.get("loop"), dict):  # ... and the loop's new settings where inactive
-                    drop_inactive_additions(resolved["loop"])
-                if run_opts.loop_config.gate_score is None:  # in-gate score off (given as "off"): the loop of the
-                    resolved.pop("gate_score", None)          # ids before it existed, so those ids stay
-                    if isinstance(resolved.get("loop"), dict):
-                        resolved["loop"].pop("gate_score", None)
-                        resolved["loop"].pop("gate_score_motion", None)
-                sc_dict = run_sc.to_dict()
-                if isinstance(sc_dict.get("loop"), dict):  # a loop with the in-gate score off keeps its old id
-                    drop_inactive_additions(sc_dict["loop"])
-                    if run_opts.loop_config.gate_score is None:  # (also where an option turned it off)
-                        sc_dict["loop"].pop("gate_score", None)
-                        sc_dict["loop"].pop("gate_score_motion", None)
-                payload = {"scenario": sc_dict, "baseline": baseline, "t_final": spec.t_final,
+                    resolved["eca"] = run_opts.eca_choice  # variant where it uses the in-gate score): in the id too
+                gate_off = run_opts.loop_config.gate_score is None
+                if gate_off:
+                    resolved["gate_score"] = "off"
+                sc_run = run_sc.to_dict()
+                # ... and what names it: settings added later leave the id where they leave the loop as it was
+                # before them (older ids stay): unset options, the loop's inactive additions, the in-gate score off
+                id_opts = copy.deepcopy(resolved)
+                for k in _UNSET_NOT_IN_ID:
+                    if id_opts.get(k) is None:
+                        id_opts.pop(k, None)
+                if gate_off:
+                    id_opts.pop("gate_score", None)
+                sc_id = copy.deepcopy(sc_run)
+                for loop_d in (id_opts.get("loop"), sc_id.get("loop")):
+                    if isinstance(loop_d, dict):
+                        drop_inactive_additions(loop_d)
+                        if gate_off:  # also where an option turned the scenario's (default) score off
+                            loop_d.pop("gate_score", None)
+                            loop_d.pop("gate_score_motion", None)
+                payload = {"scenario": sc_id, "baseline": baseline, "t_final": spec.t_final,
                            "fast": fast_payload}
                 if "seed" not in opts:
-                    resolved["seed"] = _stable_seed(spec.seed, payload, {k: v for k, v in resolved.items()
-                                                                         if k != "seed"})
-                payload["options"] = resolved
+                    resolved["seed"] = id_opts["seed"] = _stable_seed(
+                        spec.seed, payload, {k: v for k, v in id_opts.items() if k != "seed"})
+                payload["options"] = id_opts
                 # what the names do not pin down: the model files, and the camera model a preset name expands to
                 models = models_fingerprint(str(resolved.get("detector")), resolved.get("models_dir"),
                                             resolved.get("eca"))
@@ -664,7 +669,7 @@ def plan_runs(spec: SweepSpec) -> list[RunSpec]:
                     payload["degrade_schedule"] = sched.to_text()
                 elif not run_sc.degrade.model.is_identity:
                     payload["degrade_model"] = run_sc.degrade.model.to_text()
-                runs.append(RunSpec(run_id=run_id_of(payload), index=index, scenario=payload["scenario"],
+                runs.append(RunSpec(run_id=run_id_of(payload), index=index, scenario=sc_run,
                                     options=resolved, axes=axes_vals, baseline=baseline, t_final=spec.t_final,
                                     fast=dict(spec.fast), scene_redraws=int(redraws), models=models))
                 index += 1
