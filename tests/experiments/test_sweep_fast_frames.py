@@ -39,8 +39,10 @@ class _Injecting(LockstepPerception):
 
 
 def _runs(preset):
+    # the in-gate score (the robust loop's default since session 10) runs through the per-robot samplers, not
+    # VectorFrames (tests/experiments/test_sweep_fast_gate_score.py): off here, so that VectorFrames is what is tested
     spec = build_spec({"sweep": {"name": "vf", "seed": 1, "t_final": 2.0, "fast": True, "lockstep": 3},
-                       "options": {"detector": "yolo", "loop": preset},
+                       "options": {"detector": "yolo", "loop": preset, "gate_score": "off"},
                        "axes": {"start": {"values": [[25.0, 5.0], [0.3, 1.0], [0.3, 59.7]]}}})
     return plan_runs(spec)
 

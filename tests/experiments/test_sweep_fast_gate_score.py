@@ -102,6 +102,8 @@ def test_gate_score_in_the_fast_loop_gives_the_standard_loops_runs(case, monkeyp
                 for k in NEAR:
                     assert b[k] == pytest.approx(a[k], abs=1e-6), (what, k)
                 assert b["measurement.in_gate_frames"] == int(np.sum(mb.log.in_gate))
+                if det == "hybrid":  # the robust loop's default ECA with the in-gate score, in both loops
+                    assert a["eca"] == b["eca"] == "tracked" and a["eca_file"] == b["eca_file"] == "eca_tracked.onnx"
                 _compare_logs(ma, mb, what)
 
 

@@ -326,6 +326,12 @@ def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca
     return _CACHE[key]
 
 
+
+def _eca_file(perc) -> str | None:
+    """The ECA file of a fast-loop group's estimator (a run summary's ``eca_file``), or None."""
+    eca = getattr(perc.est, "eca", None)
+    return str(eca.path) if eca is not None and getattr(eca, "path", None) else None
+
 def _int8_session(det):
     key = ("int8", str(det.model_path))
     if key not in _CACHE:
@@ -539,7 +545,8 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
                                 in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
-        res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0)
+        res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0,
+                               eca_file=_eca_file(perc))
         summ = res.summary()
         summ.pop("start_px", None)
         summ["roi_frames"] = counts["roi"]

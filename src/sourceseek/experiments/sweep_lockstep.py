@@ -137,6 +137,7 @@ def run_lockstep(runs: Sequence, perc) -> list[dict]:
     becomes an error row; an error inside the shared loop makes every run of the group an error row."""
     import traceback
 
+    from .sweep_fast import _eca_file
     from .sweep_rows import params_row
 
     t_start = time.perf_counter()
@@ -155,7 +156,7 @@ def run_lockstep(runs: Sequence, perc) -> list[dict]:
             results = _advance([s for _, s in setups], perc)
             wall = time.perf_counter() - t_start
             for (k, s), res in zip(setups, results):
-                rows[k] = _row(runs[k], s, res, wall / len(setups))
+                rows[k] = _row(runs[k], s, res, wall / len(setups), eca_file=_eca_file(perc))
         except Exception as exc:
             msg = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
             for k, _ in setups:
@@ -615,7 +616,7 @@ class VectorFrames:
             rb.meas._rejected_in_row = int(self.rejected[i])
 
 
-def _row(run, rb: _Robot, res: dict, wall_s: float) -> dict:
+def _row(run, rb: _Robot, res: dict, wall_s: float, *, eca_file: str | None = None) -> dict:
     from ..closedloop.camera import ClosedLoopResult
     from ..closedloop.simulate import SimulationResult
     from ..control import SeekerStats
@@ -635,7 +636,7 @@ def _row(run, rb: _Robot, res: dict, wall_s: float) -> dict:
                            stats=SeekerStats(v_saturated=res["v_saturated"]), measurement=rb.meas,
                            start_px=rb.start_px, wall_s=wall_s, frames=rb.meas.log,
                            extra={"dt": res["dt"], "mu_angle": rb.mu_angle, "stop": "reach"})
-    cl = ClosedLoopResult(sim=sim, options=rb.opts, camera=rb.cam, wall_s=wall_s)
+    cl = ClosedLoopResult(sim=sim, options=rb.opts, camera=rb.cam, wall_s=wall_s, eca_file=eca_file)
     summ = cl.summary()
     summ.pop("start_px", None)
     summ["roi_frames"] = rb.counts["roi"]
