@@ -326,11 +326,11 @@ def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca
     return _CACHE[key]
 
 
-
 def _eca_file(perc) -> str | None:
     """The ECA file of a fast-loop group's estimator (a run summary's ``eca_file``), or None."""
     eca = getattr(perc.est, "eca", None)
     return str(eca.path) if eca is not None and getattr(eca, "path", None) else None
+
 
 def _int8_session(det):
     key = ("int8", str(det.model_path))
