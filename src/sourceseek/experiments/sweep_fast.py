@@ -51,7 +51,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .sweep_lockstep import frame_estimate, in_gate_frame, run_camera
+from .sweep_lockstep import eca_file, frame_estimate, in_gate_frame, run_camera
 from .sweep_spec import ROI_DEFAULT_PX
 
 __all__ = ["RoiDetector", "LockstepPerception", "execute_fast", "int8_model", "FAST_DETECTORS"]
@@ -326,12 +326,6 @@ def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca
     return _CACHE[key]
 
 
-def _eca_file(perc) -> str | None:
-    """The ECA file of a fast-loop group's estimator (a run summary's ``eca_file``), or None."""
-    eca = getattr(perc.est, "eca", None)
-    return str(eca.path) if eca is not None and getattr(eca, "path", None) else None
-
-
 def _int8_session(det):
     key = ("int8", str(det.model_path))
     if key not in _CACHE:
@@ -546,7 +540,7 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
         res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0,
-                               eca_file=_eca_file(perc))
+                               eca_file=eca_file(perc))
         summ = res.summary()
         summ.pop("start_px", None)
         summ["roi_frames"] = counts["roi"]

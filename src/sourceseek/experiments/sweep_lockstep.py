@@ -46,7 +46,13 @@ import numpy as np
 
 from ..control.measurement import FRAME_STAGES
 
-__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "in_gate_frame", "run_camera"]
+__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "in_gate_frame", "run_camera", "eca_file"]
+
+
+def eca_file(perc) -> str | None:
+    """The ECA file of a lockstep group's estimator (``perc.est``; a run summary's ``eca_file``), or None."""
+    eca = getattr(perc.est, "eca", None)
+    return str(eca.path) if eca is not None and getattr(eca, "path", None) else None
 
 
 def frame_estimate(r: dict, t_render_ms: float):
@@ -137,7 +143,6 @@ def run_lockstep(runs: Sequence, perc) -> list[dict]:
     becomes an error row; an error inside the shared loop makes every run of the group an error row."""
     import traceback
 
-    from .sweep_fast import _eca_file
     from .sweep_rows import params_row
 
     t_start = time.perf_counter()
@@ -156,7 +161,7 @@ def run_lockstep(runs: Sequence, perc) -> list[dict]:
             results = _advance([s for _, s in setups], perc)
             wall = time.perf_counter() - t_start
             for (k, s), res in zip(setups, results):
-                rows[k] = _row(runs[k], s, res, wall / len(setups), eca_file=_eca_file(perc))
+                rows[k] = _row(runs[k], s, res, wall / len(setups), eca_file=eca_file(perc))
         except Exception as exc:
             msg = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
             for k, _ in setups:
