@@ -153,6 +153,25 @@ def test_the_hybrids_eca_option_runs_in_the_fast_loop_with_gate_score(monkeypatc
     assert [r["status"] for r in rows] == ["error", "error"] and "would not load" in rows[0]["error"]
 
 
+def test_the_motion_gate_reset_in_the_fast_loop_gives_the_standard_loops_runs():
+    """``gate_reset = "motion"`` (the decoy-rejecting reset, with its bounds) as an option: each run's own Measurement
+    decides on the per-robot path, so the fast loop gives the standard loop's runs (no fallback)."""
+    # a tight gate with a quick reset (0.5 px, 2 rejections) under the odometry error, so the reset acts in 2 s
+    runs = _runs("yolo", "grassland", STARTS[:2], t_final=2.0, gate_reset="motion", gate_reset_tol_px=2.5,
+                 gate_px=0.5, gate_reset_frames=2)
+    std = [execute_one(r) for r in runs]
+    fast = execute_runs([r.to_dict() for r in runs])
+    resets = ("measurement.gate_resets_refused", "measurement.gate_reacquisitions")
+    assert sum(r["frames_gated"] for r in std) > 0 and sum(r[k] for r in std for k in resets) > 0  # the reset acts
+    for a, b in zip(std, fast):
+        assert b["status"] == "ok" and "fast.fallback" not in b, b.get("fast.fallback")
+        assert a["measurement.loop.gate_reset"] == b["measurement.loop.gate_reset"] == "motion"
+        for k in (*SAME, *resets):
+            assert a[k] == b[k], (k, a[k], b[k])
+        for k in NEAR:
+            assert b[k] == pytest.approx(a[k], abs=1e-6), k
+
+
 def test_gate_score_is_no_longer_sent_to_the_standard_loop():
     import dataclasses
 
@@ -163,7 +182,8 @@ def test_gate_score_is_no_longer_sent_to_the_standard_loop():
     opts = dataclasses.asdict(LoopOptions())
     sc = paper_scenario().to_dict()
     for extra in ({"gate_score": 0.5}, {"gate_score": 0.5, "gate_score_motion": True},
-                  {"loop": {"preset": "robust", "gate_score": 0.5}}, {"gate_score": 0.5, "eca": "tracked"}):
+                  {"loop": {"preset": "robust", "gate_score": 0.5}}, {"gate_score": 0.5, "eca": "tracked"},
+                  {"gate_reset": "motion", "gate_reset_tol_px": 3.0}):
         assert sweep_fast._unsupported_options({**opts, "detector": "hybrid", **extra}, sc) == [], extra
     # what the fast loop still does not implement keeps its fallback
     assert sweep_fast._unsupported_options({**opts, "detector": "hybrid", "gate_score": 0.5,

@@ -564,7 +564,10 @@ FAST_OPTION_FIELDS = frozenset({"detector", "camera_rate_hz", "loop", "between_f
                                 "seed", "threads", "models_dir", "gate_px", "gate_reset_frames", "odometry_scale",
                                 "odometry_heading_error_deg", "latency_ms", "noise_px", "dropout_prob",
                                 "outlier_prob", "outlier_px", "eca_interval", "gate_score", "gate_score_motion",
-                                "eca"})
+                                "eca", "gate_reset", "gate_reset_tol_px", "gate_reset_scale_bound",
+                                "gate_reset_heading_bound_deg"})
+# (the gate reset's settings, like the in-gate score's, are decided by each run's own Measurement on the per-robot
+# path; VectorFrames.applies stands aside for any reset but "any")
 
 
 # Scenario sections the fast loop reads as run_closed_loop does; a section added later (e.g. a [loop] table)
