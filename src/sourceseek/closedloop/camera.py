@@ -25,8 +25,8 @@ Everything is in map pixels; the controller's own conversion to units lives in
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -197,10 +197,9 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
     from ..perception import load_estimator
     from ..world import Camera
 
-    extra = {"eca_path": options.eca_choice} if options.eca_choice is not None else {}
     est = estimator if estimator is not None else load_estimator(
         options.detector, models_dir=options.models_dir, threads=options.threads,
-        map_size_px=(scenario.map.width, scenario.map.height), **extra)
+        map_size_px=(scenario.map.width, scenario.map.height), eca_path=options.eca_choice)
     check_map_fits_models(scenario, est, options.detector)
     scen = options.camera_scenario(scenario)
     sched = scen.degrade.camera_schedule
@@ -269,8 +268,6 @@ def make_measurement(scenario: Scenario, options: LoopOptions, *,
                             label_delay_fn=None if sched is None else cam.label_delay_at,
                             second_opinion_fn=second_fn if loop.second_opinion != "off" else None,
                             in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
-    eca = getattr(est, "eca", None)
-    m.eca_file = str(getattr(eca, "path", "")) or None if eca is not None else None  # the summary names it
     return m, cam
 
 
@@ -317,8 +314,6 @@ class ClosedLoopResult:
     options: LoopOptions
     camera: Any = None
     wall_s: float = 0.0
-    eca_file: str | None = None
-    """The hybrid's ECA file as run (None for other position sources)."""
 
     @property
     def scenario(self) -> Scenario:
@@ -416,9 +411,10 @@ class ClosedLoopResult:
         s = self.sim.summary()
         s["detector"] = self.options.detector
         if self.options.detector == "hybrid":  # which ECA chose (the loop's default depends on its in-gate score)
+            from ..perception.estimators import _eca_path
+
             s["eca"] = self.options.eca_choice or ("models_dir" if self.options.models_dir else "shipped")
-            if self.eca_file:
-                s["eca_file"] = Path(self.eca_file).name
+            s["eca_file"] = Path(_eca_path(self.options.models_dir, self.options.eca_choice)).name
         s["camera_rate_hz"] = self.options.camera_rate_hz
         s["between_frames"] = self.options.loop_config.between_frames
         s["background"] = (self.options.background or self.scenario.world.background)
@@ -510,5 +506,4 @@ def run_closed_loop(
     meas, cam = make_measurement(scenario, options, estimator=estimator)
     sim = simulate(scenario, measurement=meas, baseline=baseline, progress=progress, start_px=start_px,
                    t_final=t_final, stop=stop, lost_px=lost_px)
-    return ClosedLoopResult(sim=sim, options=options, camera=cam, wall_s=time.perf_counter() - t0,
-                            eca_file=getattr(meas, "eca_file", None))
+    return ClosedLoopResult(sim=sim, options=options, camera=cam, wall_s=time.perf_counter() - t0)

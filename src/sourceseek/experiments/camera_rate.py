@@ -192,9 +192,8 @@ def _run_task(mode: RateMode, rate: float, start, scenario_toml: str, t_final: f
         if key not in _EST_CACHE:
             from ..perception import load_estimator
 
-            extra = {"eca_path": eca} if eca is not None else {}
             _EST_CACHE[key] = load_estimator(mode.detector, models_dir=models_dir, threads=1,
-                                             map_size_px=(sc.map.width, sc.map.height), **extra)
+                                             map_size_px=(sc.map.width, sc.map.height), eca_path=eca)
         est = _EST_CACHE[key]
     t0, c0 = time.perf_counter(), time.process_time()
     s = run_closed_loop(sc, options=opts, start_px=tuple(start), t_final=t_final, lost_px=lost_px,

@@ -51,7 +51,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .sweep_lockstep import eca_file, frame_estimate, in_gate_frame, run_camera
+from .sweep_lockstep import frame_estimate, in_gate_frame, run_camera
 from .sweep_spec import ROI_DEFAULT_PX
 
 __all__ = ["RoiDetector", "LockstepPerception", "execute_fast", "int8_model", "FAST_DETECTORS"]
@@ -321,8 +321,8 @@ def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca
     eca = eca if kind == "hybrid" else None  # the option is the hybrid's only (the standard loop ignores it elsewhere)
     key = (kind, models_dir, int(threads), tuple(map_size_px), eca)
     if key not in _CACHE:
-        extra = {"eca_path": eca} if eca is not None else {}
-        _CACHE[key] = load_estimator(kind, models_dir=models_dir, threads=threads, map_size_px=map_size_px, **extra)
+        _CACHE[key] = load_estimator(kind, models_dir=models_dir, threads=threads, map_size_px=map_size_px,
+                                     eca_path=eca)
     return _CACHE[key]
 
 
@@ -539,8 +539,7 @@ def _fast_run(run, perc: LockstepPerception, slot: int, rows: list, errors: list
                                 in_gate_fn=in_gate_fn if loop.gate_score is not None else None)
         holder["m"] = m
         sim = simulate(sc, measurement=m, baseline=run.baseline, t_final=run.t_final)
-        res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0,
-                               eca_file=eca_file(perc))
+        res = ClosedLoopResult(sim=sim, options=opts, camera=cam, wall_s=time.perf_counter() - t0)
         summ = res.summary()
         summ.pop("start_px", None)
         summ["roi_frames"] = counts["roi"]

@@ -46,13 +46,7 @@ import numpy as np
 
 from ..control.measurement import FRAME_STAGES
 
-__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "in_gate_frame", "run_camera", "eca_file"]
-
-
-def eca_file(perc) -> str | None:
-    """The ECA file of a lockstep group's estimator (``perc.est``; a run summary's ``eca_file``), or None."""
-    eca = getattr(perc.est, "eca", None)
-    return str(eca.path) if eca is not None and getattr(eca, "path", None) else None
+__all__ = ["run_lockstep", "lockstep_key", "vectorisable", "frame_estimate", "in_gate_frame", "run_camera"]
 
 
 def frame_estimate(r: dict, t_render_ms: float):
@@ -161,7 +155,7 @@ def run_lockstep(runs: Sequence, perc) -> list[dict]:
             results = _advance([s for _, s in setups], perc)
             wall = time.perf_counter() - t_start
             for (k, s), res in zip(setups, results):
-                rows[k] = _row(runs[k], s, res, wall / len(setups), eca_file=eca_file(perc))
+                rows[k] = _row(runs[k], s, res, wall / len(setups))
         except Exception as exc:
             msg = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
             for k, _ in setups:
@@ -621,7 +615,7 @@ class VectorFrames:
             rb.meas._rejected_in_row = int(self.rejected[i])
 
 
-def _row(run, rb: _Robot, res: dict, wall_s: float, *, eca_file: str | None = None) -> dict:
+def _row(run, rb: _Robot, res: dict, wall_s: float) -> dict:
     from ..closedloop.camera import ClosedLoopResult
     from ..closedloop.simulate import SimulationResult
     from ..control import SeekerStats
@@ -641,7 +635,7 @@ def _row(run, rb: _Robot, res: dict, wall_s: float, *, eca_file: str | None = No
                            stats=SeekerStats(v_saturated=res["v_saturated"]), measurement=rb.meas,
                            start_px=rb.start_px, wall_s=wall_s, frames=rb.meas.log,
                            extra={"dt": res["dt"], "mu_angle": rb.mu_angle, "stop": "reach"})
-    cl = ClosedLoopResult(sim=sim, options=rb.opts, camera=rb.cam, wall_s=wall_s, eca_file=eca_file)
+    cl = ClosedLoopResult(sim=sim, options=rb.opts, camera=rb.cam, wall_s=wall_s)
     summ = cl.summary()
     summ.pop("start_px", None)
     summ["roi_frames"] = rb.counts["roi"]
