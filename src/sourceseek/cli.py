@@ -345,6 +345,7 @@ _TRAIN_OPTIONS = {
     "epochs": ("epochs", "epochs"), "time_hours": ("time_hours", "time_hours"), "batch": ("batch", "batch_size"),
     "imgsz": ("imgsz", None), "frames": (None, "n_frames"), "models_dir": (None, "models_dir"),
     "threads": ("threads", "threads"), "seed": ("seed", "seed"), "init": ("init_weights", None),
+    "arch": ("arch", None), "device": ("device", None), "workers": ("workers", None),
 }
 
 
@@ -374,6 +375,9 @@ def train_cmd(
     no_resume: bool = typer.Option(False, "--no-resume", help="Refuse to continue an existing run in --out."),
     ship: bool = typer.Option(False, "--ship", help="Copy the exported model into the package's models/."),
     init: Optional[Path] = typer.Option(None, "--init", help=_train_help("init")),
+    arch: Optional[str] = typer.Option(None, "--arch", help=_train_help("arch")),
+    device: Optional[str] = typer.Option(None, "--device", help=_train_help("device")),
+    workers: Optional[int] = typer.Option(None, "--workers", help=_train_help("workers")),
     labels: Optional[str] = typer.Option(None, "--labels", help="eca only: condition (RT-DETR's expected benefit "
                                          "over the frame's camera condition, the default) | frame (each frame's own "
                                          "benefit)"),
@@ -393,12 +397,14 @@ def train_cmd(
     tracked_prior_px: Optional[float] = typer.Option(None, "--tracked-prior-px", help="eca only, with "
                                                      "--tracked-score: the prior's spread, px per axis (default 1.0)"),
 ) -> None:
-    """Train a detector (YOLOv10n, RT-DETR-tiny; ultralytics, offline, CPU) or the ECA; export to ONNX; resumable."""
+    """Train a detector (YOLOv10n, RT-DETR-tiny or --arch r18 | l; ultralytics, offline, CPU or --device 0) or the
+    ECA; export to ONNX; resumable."""
     from sourceseek.errors import ConfigError
     from sourceseek.perception.train_options import build_options
 
     given = {"epochs": epochs, "time_hours": time_hours, "batch": batch, "imgsz": imgsz, "frames": frames,
-             "models_dir": models_dir, "threads": threads, "seed": seed, "init": init}
+             "models_dir": models_dir, "threads": threads, "seed": seed, "init": init, "arch": arch,
+             "device": device, "workers": workers}
     try:
         col = 1 if kind == "eca" else 0
         fields = {}

@@ -20,17 +20,55 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, Mapping, Union
 
 from sourceseek.config import DETECTOR_KINDS
-from sourceseek.errors import ConfigError
+from sourceseek.errors import ConfigError, SourceseekError
 from sourceseek.limits import check_threads
 
 if TYPE_CHECKING:  # annotations only: the rule and the architecture live with the ECA (they import numpy)
     from sourceseek.perception.eca import EcaArch
     from sourceseek.perception.eca_training import OracleRule
 
-__all__ = ["DetectorRecipe", "RECIPES", "DetectorTrainOptions", "EcaTrainOptions", "TRAIN_KINDS",
-           "options_class", "build_options", "option_help"]
+__all__ = ["DetectorRecipe", "RECIPES", "RTDETR_ARCHS", "DetectorTrainOptions", "EcaTrainOptions", "TRAIN_KINDS",
+           "TrainError", "TrainOptionError", "options_class", "build_options", "option_help", "rtdetr_config",
+           "is_gpu_device", "default_workers"]
 
 TRAIN_KINDS = DETECTOR_KINDS + ("eca",)
+
+
+class TrainError(SourceseekError, RuntimeError):
+    """Training or export cannot proceed. The message names the problem and the fix (and, where an option is
+    the cause, its field). Re-exported by :mod:`sourceseek.perception.training`, where it is raised."""
+
+
+class TrainOptionError(ConfigError, TrainError):
+    """A training option's value that no trainer can use (an unknown RT-DETR architecture or device): a
+    :class:`ConfigError` naming the field, and a :class:`TrainError`."""
+
+
+# --------------------------------------------------------------------------- RT-DETR architectures
+
+# RT-DETR architecture -> its ultralytics model config in perception/configs/. All take the same letterboxed
+# 128 x 160 input (RECIPES["rtdetr"]) and train from scratch (pretrained=False: no hub weights here).
+RTDETR_ARCHS: dict[str, str] = {
+    "tiny": "rtdetr-tiny.yaml",  # the shipped RT-DETR-tiny: YOLOv8n-like backbone, 128-wide neck/decoder (3.6 M)
+    "r18": "rtdetr-r18.yaml",  # ResNet-18-class backbone ([2, 2, 2, 2] basic blocks, 64-512), 256-wide neck
+    "l": "rtdetr-l.yaml",  # ultralytics' bundled rtdetr-l (HGNetv2 backbone), nc = 1
+}
+DEFAULT_RTDETR_ARCH = "tiny"
+
+
+def rtdetr_config(arch: str | None) -> str:
+    """The model config (a file name in ``perception/configs/``) of an RT-DETR architecture (None: tiny)."""
+    return RTDETR_ARCHS[_check("arch", "rtdetr_arch?", arch) or DEFAULT_RTDETR_ARCH]
+
+
+def is_gpu_device(device: str) -> bool:
+    """Whether a (checked) ``device`` option names a CUDA GPU."""
+    return device != "cpu"
+
+
+def default_workers(device: str, cpu_count: int | None = None) -> int:
+    """Dataloader workers when the option is None: 0 on the CPU (the machine's cores train), min(8, cores) on a GPU."""
+    return min(8, int(cpu_count or os.cpu_count() or 1)) if is_gpu_device(device) else 0
 
 
 # --------------------------------------------------------------------------- detector recipes
@@ -181,6 +219,22 @@ def _check(name: str, check: str, v: Any) -> Any:
         if x is None or not 0.0 <= x <= 1.0:
             raise ConfigError(name, f"must be \"auto\" or a number in [0, 1], got {v!r}", fix)
         return x
+    if check == "rtdetr_arch":
+        if v not in RTDETR_ARCHS:
+            raise TrainOptionError(name, f"unknown RT-DETR architecture {v!r}",
+                                   f"use one of {', '.join(RTDETR_ARCHS)} (--arch; tiny is the shipped one), "
+                                   "or leave it out")
+        return v
+    if check == "device":
+        fix = 'use "cpu", or a CUDA GPU as "0" or "cuda:0" (one GPU)'
+        text = str(v).strip().lower() if isinstance(v, (str, int)) and not isinstance(v, bool) else None
+        if text in ("cuda", "gpu"):
+            text = "0"
+        if text is not None and text.startswith("cuda:"):
+            text = text[len("cuda:"):]
+        if text != "cpu" and not (text is not None and text.isdigit()):
+            raise TrainOptionError(name, f"unknown torch device {v!r}", fix)
+        return text if text == "cpu" else str(int(text))
     if check in ("rule", "arch"):
         # checked by interface, not by class: the ECA modules import this one, so it imports neither
         cls, attrs, home = {"rule": ("OracleRule", ("margin_px", "with_extra_ms", "describe"), "eca_training"),
@@ -248,6 +302,14 @@ class DetectorTrainOptions(_Options):
     init_weights: str | os.PathLike | None = _opt(None, "a local ultralytics checkpoint (.pt) whose weights start a "
                                                         "fresh run (None: the random initialisation of "
                                                         "configs/*.yaml)", "path?")
+    arch: str | None = _opt(None, "the RT-DETR's architecture (YOLOv10 has one): tiny (configs/rtdetr-tiny.yaml, the shipped "
+                                  "one), r18 (a ResNet-18-class backbone, configs/rtdetr-r18.yaml) or l "
+                                  "(ultralytics' rtdetr-l, configs/rtdetr-l.yaml); all on the same letterboxed "
+                                  "input (None: tiny)", "rtdetr_arch?")
+    device: str = _opt("cpu", "torch device to train on: cpu, or a CUDA GPU as 0 or cuda:0 (refused when "
+                              "torch.cuda.is_available() is false)", "device")
+    workers: int | None = _opt(None, "dataloader worker processes (None: 0 on the CPU, min(8, CPU cores) on a GPU)",
+                               "int>=0?")
 
 
 # --------------------------------------------------------------------------- ECA options

@@ -9,8 +9,10 @@ Entry point :func:`train` dispatches ``"yolo" | "rtdetr" | "eca"`` (the ECA live
 1. configures ultralytics for offline use (:func:`configure_ultralytics`: ``YOLO_OFFLINE``,
    ``YOLO_AUTOINSTALL=False``, our own ``YOLO_CONFIG_DIR``, a local font so the Arial check
    never touches the network, ``sync=False``);
-2. builds the model from our ``configs/*.yaml`` with ``pretrained=False`` (no ``*.pt`` name is
-   ever passed unless it is a local checkpoint), ``plots=False``, ``amp=False``, on CPU;
+2. builds the model from our ``configs/*.yaml`` (RT-DETR: the ``arch`` option picks tiny, r18 or l,
+   :data:`~sourceseek.perception.train_options.RTDETR_ARCHS`) with ``pretrained=False`` (no ``*.pt`` name
+   is ever passed unless it is a local checkpoint), ``plots=False``, ``amp=False``, on the CPU by default
+   (``device``: a CUDA GPU where torch sees one, :func:`check_device`);
 3. trains, or resumes from ``<out>/<kind>/weights/last.pt`` when it exists (``resume=True``);
 4. exports ``best.pt`` to ONNX (:func:`export_onnx`) with the sourceseek metadata the
    torch-free detector needs, and with ``ship=True`` copies it to ``perception/models/``.
@@ -22,7 +24,7 @@ Flips (both axes) are valid: the sprite is point-symmetric and the scene is top-
 
 from __future__ import annotations
 
-from sourceseek.errors import ConfigError, SourceseekError
+from sourceseek.errors import ConfigError
 
 import dataclasses
 import json
@@ -46,7 +48,18 @@ from sourceseek.perception.detectors import (
     MODELS_DIR,
     DetectorGeometry,
 )
-from sourceseek.perception.train_options import RECIPES, TRAIN_KINDS, DetectorTrainOptions, build_options
+from sourceseek.perception.train_options import (
+    DEFAULT_RTDETR_ARCH,
+    RECIPES,
+    RTDETR_ARCHS,
+    TRAIN_KINDS,
+    DetectorTrainOptions,
+    TrainError,
+    build_options,
+    default_workers,
+    is_gpu_device,
+    rtdetr_config,
+)
 
 __all__ = [
     "TrainError",
@@ -62,10 +75,6 @@ __all__ = [
 ]
 
 CONFIGS_DIR = Path(__file__).resolve().parent / "configs"
-
-
-class TrainError(SourceseekError, RuntimeError):
-    """Training or export cannot proceed. The message names the problem and the fix."""
 
 
 @dataclass(frozen=True)
@@ -371,6 +380,59 @@ def _model_class(kind: str):
     return RTDETR
 
 
+def check_device(device: str) -> str:
+    """Refuse a GPU ``device`` (a checked option: "cpu" or a CUDA index such as "0") that torch cannot see;
+    returns what the run records (``cpu`` or ``cuda:N <GPU name>``)."""
+    if not is_gpu_device(device):
+        return "cpu"
+    import torch
+
+    if not torch.cuda.is_available():
+        raise TrainError(f"GPU {device!r} requested, but torch.cuda.is_available() is False on this machine (torch "
+                         f"{torch.__version__}, CUDA build {torch.version.cuda})", field="device",
+                         fix="train on the CPU with device='cpu' (--device cpu, the default), or run on a machine "
+                             "whose torch sees a CUDA GPU")
+    n = torch.cuda.device_count()
+    if int(device) >= n:
+        raise TrainError(f"GPU {device!r} requested, but torch sees {n} GPU(s) (0..{n - 1})", field="device",
+                         fix=f"use device='0'{'' if n < 2 else f' .. {n - 1!r}'}")
+    return f"cuda:{device} {torch.cuda.get_device_name(int(device))}"
+
+
+def checkpoint_rtdetr_arch(path: str | os.PathLike) -> str | None:
+    """The RT-DETR architecture (a key of RTDETR_ARCHS) a local ultralytics checkpoint was built from, read from
+    the model's yaml file name; None where it names none of ours."""
+    import torch
+
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    model = ck.get("ema") or ck.get("model")
+    yaml_file = Path(str((getattr(model, "yaml", None) or {}).get("yaml_file", ""))).name
+    return next((a for a, cfg in RTDETR_ARCHS.items() if cfg == yaml_file), None)
+
+
+def _resolve_arch(kind: str, arch: str | None, state: dict, init_weights) -> str | None:
+    """The run's RT-DETR architecture (None for YOLO): the option's, checked against a run being resumed and a
+    checkpoint it starts from."""
+    if kind != "rtdetr":
+        if arch is not None:
+            raise TrainError(f"arch {arch!r} is an RT-DETR option; YOLOv10 has one architecture", field="arch",
+                             fix="leave arch (--arch) out for yolo")
+        return None
+    if state.get("imgsz") is not None:  # a run in this folder: it keeps its architecture (older runs: tiny)
+        done = state.get("arch") or DEFAULT_RTDETR_ARCH
+        if arch is not None and arch != done:
+            raise TrainError(f"the run in this folder is RT-DETR {done!r}, not {arch!r}", field="arch",
+                             fix=f"pass arch={done!r} (--arch {done}) to continue it, or choose another --out")
+        return done
+    if init_weights is not None and Path(init_weights).is_file():
+        start = checkpoint_rtdetr_arch(init_weights)
+        if start is not None and arch is not None and arch != start:
+            raise TrainError(f"init_weights {init_weights} is an RT-DETR {start!r} checkpoint, not {arch!r}",
+                             field="arch", fix=f"pass arch={start!r} (--arch {start}), or a {arch} checkpoint")
+        return arch or start or DEFAULT_RTDETR_ARCH
+    return arch or DEFAULT_RTDETR_ARCH
+
+
 def require_dataset(kind: str, data: str | os.PathLike | None) -> None:
     """A detector trains on a dataset: ``data`` may be None only for the ECA (which renders its frames)."""
     if data is None and kind != "eca":
@@ -380,7 +442,8 @@ def require_dataset(kind: str, data: str | os.PathLike | None) -> None:
 
 def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.PathLike,
                    options: DetectorTrainOptions | None = None, **keywords: Any) -> TrainOutcome:
-    """Train one detector with ultralytics on CPU; resumable; export to ONNX; optionally ship.
+    """Train one detector with ultralytics (on the CPU, or a GPU with ``device``); resumable; export to ONNX;
+    optionally ship.
 
     ``data``: a dataset folder made by ``sourceseek dataset`` (its ``data.yaml``). ``out``: run folder;
     ultralytics writes ``<out>/<kind>/`` (weights/last.pt, best.pt, results.csv). ``options``: a
@@ -396,7 +459,11 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
     and store its correction in the model (:func:`calibrate_center_offset`). ``init_weights``: a local
     ultralytics checkpoint (e.g. the shipped ``perception/models/rtdetr.pt``) whose weights start a fresh
     run instead of the random initialisation of ``configs/*.yaml``; its own training budget is recorded
-    in the run state as ``init_from``.
+    in the run state as ``init_from``. ``arch`` (RT-DETR only): tiny (default), r18 or l
+    (:data:`~sourceseek.perception.train_options.RTDETR_ARCHS`), all trained letterboxed on the same input;
+    a resumed run keeps its own. ``device``: "cpu" (default) or a CUDA GPU ("0"), refused where torch sees
+    none (:func:`check_device`); ``workers``: dataloader workers (None: 0 on the CPU, up to 8 on a GPU).
+    Architecture, device and workers are recorded in the run state and the exported model's ``train_info``.
     """
     if kind not in DETECTOR_KINDS:
         raise TrainError(f"unknown detector {kind!r}. Fix: use one of {', '.join(DETECTOR_KINDS)}")
@@ -408,6 +475,9 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
     phase_frames = o.phase_frames
     recipe = RECIPES[kind]
     geo = dataset_geometry(data)
+    device = o.device
+    device_name = check_device(device)
+    workers = default_workers(device) if o.workers is None else int(o.workers)
     configure_ultralytics(config_dir)
     import torch
 
@@ -418,6 +488,8 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
     last = run_dir / "weights" / "last.pt"
     best = run_dir / "weights" / "best.pt"
     state = _load_state(run_dir)
+    arch = _resolve_arch(kind, o.arch, state, init_weights)
+    config = recipe.config if arch is None else rtdetr_config(arch)
     cls = _model_class(kind)
     imgsz = int(imgsz or state.get("imgsz") or recipe.imgsz)
     epochs = int(epochs or recipe.epochs)
@@ -440,7 +512,7 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
             model = cls(str(last))
             if pin_threads is not None:
                 model.add_callback("on_pretrain_routine_end", pin_threads)
-            model.train(resume=str(last), workers=0, device="cpu", plots=False, trainer=trainer)
+            model.train(resume=str(last), workers=workers, device=device, plots=False, trainer=trainer)
         else:
             if init_weights is not None:
                 init = Path(init_weights).resolve()
@@ -450,12 +522,12 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
                 model = cls(str(init))
                 state["init_from"] = {"weights": str(init), "train_info": _checkpoint_train_info(init)}
             else:
-                model = cls(str(CONFIGS_DIR / recipe.config))
+                model = cls(str(CONFIGS_DIR / config))
             if kind == "yolo" and init_weights is None:
                 model.add_callback("on_pretrain_routine_end", _apply_small_box_prior)
             if pin_threads is not None:
                 model.add_callback("on_pretrain_routine_end", pin_threads)
-            args = dict(data=geo["data_yaml"], epochs=epochs, imgsz=imgsz, batch=batch, device="cpu", workers=0,
+            args = dict(data=geo["data_yaml"], epochs=epochs, imgsz=imgsz, batch=batch, device=device, workers=workers,
                         cache="ram", plots=False, amp=False, pretrained=False, project=str(out), name=kind,
                         exist_ok=True, seed=int(seed), deterministic=True, val=val, patience=int(patience),
                         fraction=float(fraction), optimizer="auto", verbose=True, save_period=-1)
@@ -466,13 +538,17 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
             args.update(recipe.hyper)
             if hyper:
                 args.update(hyper)
-            state.update(imgsz=imgsz, batch=batch, epochs_requested=epochs, time_hours=time_hours,
+            state.update(imgsz=imgsz, batch=batch, epochs_requested=epochs, time_hours=time_hours, arch=arch,
+                         config=config,
                          dataset=geo, started_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                          hyper={k: v for k, v in args.items() if k not in ("project", "data")})
             _write_json_atomic(_state_path(run_dir), state)
             model.train(**args, trainer=trainer)
     wall = time.time() - t0
     state["wall_s"] = float(state.get("wall_s", 0.0)) + wall
+    if not finished:  # the machine of each session (a run may resume elsewhere)
+        state["devices"] = list(state.get("devices", [])) + [{"device": device_name, "workers": workers,
+                                                               "wall_s": round(wall, 1)}]
     state["sessions"] = int(state.get("sessions", 0)) + (0 if finished else 1)
     _, epochs_done = _checkpoint_finished(last) if last.is_file() else (True, 0)
     state["epochs_done"] = epochs_done
@@ -521,9 +597,13 @@ def _train_info(kind: str, geo: dict, state: dict, imgsz: int) -> dict:
     import torch
     import ultralytics
 
+    sessions = state.get("devices") or [{"device": "cpu"}]
+    arch = state.get("arch") or (DEFAULT_RTDETR_ARCH if kind == "rtdetr" else None)
     return {
         "kind": kind,
-        "config": RECIPES[kind].config,
+        "arch": arch,
+        "config": state.get("config") or (RECIPES[kind].config if arch is None else rtdetr_config(arch)),
+        "device": ", ".join(dict.fromkeys(str(d.get("device")) for d in sessions)),
         "imgsz": imgsz,
         "batch": state.get("batch"),
         "epochs_done": state.get("epochs_done"),
@@ -801,7 +881,22 @@ _ARCH = {
                "P3-P5), AIFI transformer layer on P5, RepC3 CCFM neck at 128 channels, RTDETRDecoder with "
                "hidden dim 128, 100 queries, 4 heads, 4 sampling points, 3 decoder layers, FFN 512. "
                "Trained here (no hub weights); see Training for the phases."),
+    "rtdetr-r18": ("RT-DETR-R18 class (`configs/rtdetr-r18.yaml`): ResNet-18-class backbone (7x7 stem + max-pool, "
+                   "[2, 2, 2, 2] basic residual blocks at 64-512 channels, a 3x3 stride-2 conv into each stage "
+                   "after the first), AIFI on P5, RepC3 CCFM neck at 256 channels, RTDETRDecoder with hidden dim "
+                   "256, 300 queries, 8 heads, 4 sampling points, 3 decoder layers, FFN 1024. Trained here from "
+                   "scratch (no hub weights)."),
+    "rtdetr-l": ("RT-DETR-l (`configs/rtdetr-l.yaml`, ultralytics' bundled `rtdetr-l.yaml` with nc = 1): HGNetv2 "
+                 "backbone, AIFI, RepC3 CCFM neck at 256 channels, RTDETRDecoder with hidden dim 256, 300 queries, "
+                 "6 decoder layers. Trained here from scratch (no hub weights)."),
 }
+_TITLES = {"yolo": "YOLOv10n", "rtdetr": "RT-DETR-tiny", "rtdetr-r18": "RT-DETR-R18", "rtdetr-l": "RT-DETR-l"}
+
+
+def _card_key(kind: str, info: dict) -> str:
+    """The architecture text and title of a model card: ``kind``, or ``rtdetr-<arch>`` beyond the tiny one."""
+    arch = info.get("arch")
+    return f"rtdetr-{arch}" if kind == "rtdetr" and arch not in (None, DEFAULT_RTDETR_ARCH) else kind
 
 
 def _dataset_recipe_text(data_yaml) -> str:
@@ -845,11 +940,11 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
     info = json.loads(meta.get("train_info") or "{}")
     lm = info.get("last_metrics", {})
     size_mb = Path(onnx_path).stat().st_size / 2**20
-    title = {"yolo": "YOLOv10n", "rtdetr": "RT-DETR-tiny"}[kind]
+    card = _card_key(kind, info)
     lines = [
-        f"# {title} robot detector (`{kind}.onnx`)",
+        f"# {_TITLES[card]} robot detector (`{kind}.onnx`)",
         "",
-        f"**Architecture.** {_ARCH[kind]}",
+        f"**Architecture.** {_ARCH[card]}",
         "",
         "| | |",
         "|---|---|",
@@ -873,7 +968,9 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         "",
         "**Training.**",
         f"`sourceseek train {kind} --data DATA --out RUN` (ultralytics {info.get('ultralytics')}, torch "
-        f"{info.get('torch')}, CPU, offline, `plots=False`, `amp=False`, `pretrained=False`).",
+        f"{info.get('torch')}, {'CPU' if (info.get('device') or 'cpu') == 'cpu' else info['device']}, offline, "
+        "`plots=False`, `amp=False`, "
+        "`pretrained=False`).",
         f"Data: `{info.get('dataset')}` — {info.get('n_train_images')} training images made with "
         f"{_dataset_recipe_text(info.get('dataset'))}.",
         f"imgsz {info.get('imgsz')}, batch {info.get('batch')}, epochs {info.get('epochs_done')} "
