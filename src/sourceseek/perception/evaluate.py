@@ -234,7 +234,8 @@ def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: i
     pos = free_map_positions(scen, int(n_frames), rng)
     # spread the frame indices so that the occlusion bubbles and the noise differ from frame to frame
     frame_idx = rng.integers(0, 100_000, n_frames)
-    frames = np.stack([cam.render(p, frame_index=int(k)) for p, k in zip(pos, frame_idx)])
+    # one batch (Camera.render_many: the same pixels as frame-by-frame render, tested byte for byte)
+    frames = cam.render_many([(float(x), float(y)) for x, y in pos], [int(k) for k in frame_idx])
     return frames, pos
 
 
