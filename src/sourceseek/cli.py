@@ -966,6 +966,32 @@ def sweep_report_cmd(
     except (ValueError, OSError, RuntimeError) as exc:
         _fail(exc)
     Console().print(f"report: {page}  (and {md})")
+
+
+@app.command("sweep-compare")
+def sweep_compare_cmd(
+    a: Path = typer.Argument(..., help="sweep A's --out folder (with runs.parquet)"),
+    b: Path = typer.Argument(..., help="sweep B's --out folder: the same runs (seed and axes) with a setting changed"),
+    out: Optional[Path] = typer.Option(None, "--out", help="report folder (default: A/compare-<B's folder name>)"),
+    labels: Optional[str] = typer.Option(None, "--labels", help="the two sweeps' names in the tables, e.g. new,old "
+                                         "(default: their folder names)"),
+) -> None:
+    """Two sweeps of the same runs compared run for run: reach and collisions (exact McNemar), time (Wilcoxon)."""
+    from rich.console import Console
+
+    from sourceseek.experiments.sweep_compare import sweep_compare
+
+    names = None
+    if labels is not None:
+        names = tuple(x.strip() for x in labels.split(","))
+        if len(names) != 2:
+            _fail(ValueError(f"--labels: expected two names separated by a comma, got {labels!r}. "
+                             f"Fix: pass e.g. --labels new,old"))
+    try:
+        md, page = sweep_compare(a, b, out=out, labels=names)
+    except (ValueError, OSError, RuntimeError) as exc:
+        _fail(exc)
+    Console().print(f"report: {page}  (and {md})")
 # <<< end sweeps >>>
 
 
