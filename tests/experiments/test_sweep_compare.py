@@ -18,7 +18,8 @@ from sourceseek.experiments.sweep_spec import SweepSpecError
 def _row(bg, i, *, reached, collided=False, t=None, score="off", status="ok"):
     return {"run_id": f"{bg}-{i}", "status": status, "axis.background": bg, "axis.start_x_px": 10.0 + i,
             "axis.start_y_px": 5.0, "reached": reached, "collided": collided,
-            "time_to_source_s": t if reached else None, "options.gate_score": score, "options.detector": "hybrid"}
+            "time_to_source_s": t if reached else None, "options.gate_score": score, "options.detector": "hybrid",
+            "mean_ms_per_frame": 4.0 if score == "off" else 6.0}
 
 
 def _write(folder, rows):
@@ -51,6 +52,8 @@ def test_pairs_count_discordant_runs_and_test_them_exactly(tmp_path):
     d = [0.5] * 10 + [-0.2] * 4
     assert s["median_time_b_minus_a_s"] == pytest.approx(0.5)
     assert s["time_wilcoxon_p"] == pytest.approx(wilcoxon(d).pvalue)
+    assert (s["ms_per_frame_median_a"], s["ms_per_frame_median_b"]) == (6.0, 4.0)
+    assert s["ms_per_frame_ratio_b_over_a_median"] == pytest.approx(4.0 / 6.0)
 
     md, page = sweep_compare(fa, fb, labels=("new", "old"))
     assert md.parent == fa / "compare-old" and page.is_file()

@@ -11,6 +11,8 @@ independent samples throws that pairing away; this report keeps it:
 - **time to the source** over the pairs where both reached: how many A was faster / slower in, the median of
   ``t_B - t_A`` (s), and the two-sided **Wilcoxon signed-rank** test of those differences
   (``scipy.stats.wilcoxon``, ties left out);
+- **perception cost**: the median over runs of each run's ``mean_ms_per_frame`` (wall-clock ms, so compare it only
+  between sweeps run on the same machine at a similar load) and the median per-pair ratio B / A;
 
 overall and per group of the shared categorical axes (as ``sweep-report`` groups). The settings that differ
 between the two sweeps (their ``options.*`` and ``scenario.*`` columns) are listed at the top, so the report says
@@ -111,8 +113,14 @@ def paired_stats(pairs: Sequence[tuple[dict, dict]]) -> dict[str, Any]:
         from scipy.stats import wilcoxon
 
         wilcoxon_p = float(wilcoxon(nz).pvalue)
+    ms = [(a.get("mean_ms_per_frame"), b.get("mean_ms_per_frame")) for a, b in ok]
+    ms = np.array([(float(x), float(y)) for x, y in ms if x is not None and y is not None and x > 0 and y > 0],
+                  dtype=float).reshape(-1, 2)
     return {
         "pairs": len(pairs), "pairs_ok": len(ok), "pairs_skipped": len(pairs) - len(ok),
+        "ms_per_frame_median_a": float(np.median(ms[:, 0])) if len(ms) else None,
+        "ms_per_frame_median_b": float(np.median(ms[:, 1])) if len(ms) else None,
+        "ms_per_frame_ratio_b_over_a_median": float(np.median(ms[:, 1] / ms[:, 0])) if len(ms) else None,
         "reached_a": reach_a, "reached_b": reach_b, "a_won": a_won, "b_won": b_won,
         "reach_mcnemar_p": _sign_p(a_won, a_won + b_won),
         "collided_a": col_a, "collided_b": col_b, "collided_only_a": col_only_a, "collided_only_b": col_only_b,
@@ -146,13 +154,18 @@ def _row(label: Sequence[str], s: dict, la: str, lb: str) -> list:
     return [*label, s["pairs_ok"], f"{s['reached_a']} / {s['reached_b']}", f"{s['a_won']} / {s['b_won']}",
             _fmt_p(s["reach_mcnemar_p"]), f"{s['collided_a']} / {s['collided_b']}", _fmt_p(s["collision_mcnemar_p"]),
             s["both_reached"], f"{s['a_faster']} / {s['a_slower']}", "–" if t is None else f"{t:+.2f}",
-            _fmt_p(s["time_wilcoxon_p"])]
+            _fmt_p(s["time_wilcoxon_p"]), _ms(s["ms_per_frame_median_a"], s["ms_per_frame_median_b"],
+                                              s["ms_per_frame_ratio_b_over_a_median"])]
+
+
+def _ms(a: float | None, b: float | None, ratio: float | None) -> str:
+    return "–" if a is None or b is None else f"{a:.2f} / {b:.2f} ({ratio:.2f}x)"
 
 
 def _header(la: str, lb: str) -> list[str]:
     return ["pairs", f"reached {la} / {lb}", f"only {la} / only {lb} reached", "McNemar p",
             f"collided {la} / {lb}", "McNemar p (collisions)", "both reached", f"{la} faster / slower",
-            f"median t({lb}) - t({la}) s", "Wilcoxon p"]
+            f"median t({lb}) - t({la}) s", "Wilcoxon p", f"perception ms/frame {la} / {lb} (median of {lb}/{la})"]
 
 
 def _paired_keys(pairs: Sequence[tuple[dict, dict]], keys: Sequence[str]) -> list[str]:
