@@ -941,6 +941,7 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
     lm = info.get("last_metrics", {})
     size_mb = Path(onnx_path).stat().st_size / 2**20
     card = _card_key(kind, info)
+    cmd = f"sourceseek train {kind}" + (f" --arch {info['arch']}" if card != kind else "")
     lines = [
         f"# {_TITLES[card]} robot detector (`{kind}.onnx`)",
         "",
@@ -967,7 +968,7 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         f"`{kind}.pt` = the ultralytics checkpoint it was exported from |",
         "",
         "**Training.**",
-        f"`sourceseek train {kind} --data DATA --out RUN` (ultralytics {info.get('ultralytics')}, torch "
+        f"`{cmd} --data DATA --out RUN` (ultralytics {info.get('ultralytics')}, torch "
         f"{info.get('torch')}, {'CPU' if (info.get('device') or 'cpu') == 'cpu' else info['device']}, offline, "
         "`plots=False`, `amp=False`, "
         "`pretrained=False`).",
@@ -1030,6 +1031,6 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
         for reg, a in bench["regimes"].items():
             lines.append(f"| {reg} | {a['rmse_px']:.3f} | {a['miss_rate']:.3f} | {a['gross_rate']:.3f} | "
                          f"{a['fail_rate']:.3f} |")
-    lines += ["", f"Rebuild: `sourceseek dataset --out DATA ...` then `sourceseek train {kind} --data DATA --out RUN "
+    lines += ["", f"Rebuild: `sourceseek dataset --out DATA ...` then `{cmd} --data DATA --out RUN "
               "--ship` (copies `RUN/<kind>/<kind>.onnx` into `perception/models/`).", ""]
     return "\n".join(lines)
