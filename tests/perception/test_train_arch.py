@@ -154,6 +154,7 @@ def test_trainer_builds_the_arch_on_the_device_and_records_both(one_image_datase
     state = json.loads((tmp_path / "run" / "rtdetr" / "sourceseek_train.json").read_text())
     assert state["arch"] == (arch or "tiny") and state["config"] == want
     assert state["devices"][-1]["device"] == ("cuda:0 Stand-in GPU" if gpu else "cpu")
+    assert state["devices"][-1]["torch"] == torch.__version__  # the device machine's torch is not our pinned one
     info = training._train_info("rtdetr", {}, state, 160)
     assert info["arch"] == (arch or "tiny") and info["config"] == want and info["device"] == state["devices"][0]["device"]
     # the run keeps its architecture: another one in the same folder is refused, naming the field

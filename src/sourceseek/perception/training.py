@@ -548,7 +548,7 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
     state["wall_s"] = float(state.get("wall_s", 0.0)) + wall
     if not finished:  # the machine of each session (a run may resume elsewhere)
         state["devices"] = list(state.get("devices", [])) + [{"device": device_name, "workers": workers,
-                                                               "wall_s": round(wall, 1)}]
+                                                               "torch": torch.__version__, "wall_s": round(wall, 1)}]
     state["sessions"] = int(state.get("sessions", 0)) + (0 if finished else 1)
     _, epochs_done = _checkpoint_finished(last) if last.is_file() else (True, 0)
     state["epochs_done"] = epochs_done
