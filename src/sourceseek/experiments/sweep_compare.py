@@ -12,7 +12,8 @@ independent samples throws that pairing away; this report keeps it:
   ``t_B - t_A`` (s), and the two-sided **Wilcoxon signed-rank** test of those differences
   (``scipy.stats.wilcoxon``, ties left out);
 - **perception cost**: the median over runs of each run's ``mean_ms_per_frame`` (wall-clock ms, so compare it only
-  between sweeps run on the same machine at a similar load) and the median per-pair ratio B / A;
+  between sweeps run on the same machine at a similar load; in the fast loop a run's figure is its lockstep batch's
+  average, which may mix groups such as backgrounds) and the median per-pair ratio B / A;
 
 overall and per group of the shared categorical axes (as ``sweep-report`` groups). The settings that differ
 between the two sweeps (their ``options.*`` and ``scenario.*`` columns) are listed at the top, so the report says
@@ -204,7 +205,9 @@ def sweep_compare(folder_a: str | Path, folder_b: str | Path, *, out: str | Path
                   f"({', '.join(_short(c) for c in keys)}); {un_a} runs of {la} and {un_b} of {lb} have no twin; "
                   f"{total['pairs_skipped']} pairs left out because a run raised an error. McNemar: exact two-sided "
                   f"binomial test of the discordant pairs; Wilcoxon: two-sided signed-rank test of the time "
-                  f"differences over the pairs where both reached (ties left out).")
+                  f"differences over the pairs where both reached (ties left out). Perception ms: each run's "
+                  f"mean_ms_per_frame, wall-clock (compare sweeps run on the same machine at a similar load; in the "
+                  f"fast loop it is the run's lockstep batch's average, over runs of possibly several groups).")
     if diff:
         rep.heading("What differs")
         shown = lambda v: "not set (the default)" if v is None else json.dumps(v, default=str)  # noqa: E731
