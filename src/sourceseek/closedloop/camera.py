@@ -37,12 +37,9 @@ from ..control import (CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig,
 from ..errors import ConfigError
 from ..limits import check_threads
 from ..loopconfig import LOOP_PRESETS
+from ..perception.eca import TRACKED_ECA
 from ..world.scenario import Scenario, ScenarioError
 from .simulate import SimulationResult, simulate
-
-TRACKED_ECA = "tracked"
-"""The ECA variant a hybrid run gets by default where its loop uses the in-gate score (:attr:`LoopOptions.eca_choice`;
-:data:`sourceseek.perception.eca.ECA_VARIANTS`)."""
 
 __all__ = ["DETECTORS", "LoopOptions", "ClosedLoopResult", "make_measurement", "run_closed_loop", "LOOP_OVERRIDES",
            "DEAD_RECKONING_WARN_SHARE", "dead_reckoning_warning"]

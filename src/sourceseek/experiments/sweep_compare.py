@@ -26,7 +26,6 @@ folder name>``).
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -150,7 +149,7 @@ def _fmt_p(p: float | None) -> str:
     return "–" if p is None else (f"{p:.2g}" if p < 0.001 else f"{p:.3f}")
 
 
-def _row(label: Sequence[str], s: dict, la: str, lb: str) -> list:
+def _row(label: Sequence[str], s: dict) -> list:
     t = s["median_time_b_minus_a_s"]
     return [*label, s["pairs_ok"], f"{s['reached_a']} / {s['reached_b']}", f"{s['a_won']} / {s['b_won']}",
             _fmt_p(s["reach_mcnemar_p"]), f"{s['collided_a']} / {s['collided_b']}", _fmt_p(s["collision_mcnemar_p"]),
@@ -216,7 +215,7 @@ def sweep_compare(folder_a: str | Path, folder_b: str | Path, *, out: str | Path
         rep.paragraph("No option or scenario setting differs between the two sweeps' rows (the code or the models "
                       "may: check the runs' model fingerprints).")
     rep.heading("All pairs")
-    rep.table(["group", *_header(la, lb)], [_row(["all"], total, la, lb)])
+    rep.table(["group", *_header(la, lb)], [_row(["all"], total)])
     summary: dict[str, Any] = {"a": str(folder_a), "b": str(folder_b), "labels": [la, lb], "paired_on": keys,
                                "unpaired_a": un_a, "unpaired_b": un_b,
                                "differs": {c: [va, vb] for c, (va, vb) in diff.items()}, "all": total,
@@ -225,19 +224,9 @@ def sweep_compare(folder_a: str | Path, folder_b: str | Path, *, out: str | Path
         by = _groups([{"_pair": p, k: p[0].get(k)} for p in pairs], [k])
         rep.heading(f"Per {_short(k)}")
         rep.table([_short(k), *_header(la, lb)],
-                  [_row([str(v[0])], paired_stats([g["_pair"] for g in gs]), la, lb) for v, gs in by.items()])
+                  [_row([str(v[0])], paired_stats([g["_pair"] for g in gs])) for v, gs in by.items()])
         summary["by_axis"][k] = {_key_value(v[0]): paired_stats([g["_pair"] for g in gs]) for v, gs in by.items()}
     md, page = rep.write(dest)
-    atomic_write_json(dest / "summary.json", _finite(summary))
+    atomic_write_json(dest / "summary.json", summary)
     return md, page
 
-
-def _finite(obj):
-    """JSON-safe copy: NaN / inf floats as None."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

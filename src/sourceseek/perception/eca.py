@@ -269,7 +269,10 @@ def default_eca_path() -> Path:
     return Path(__file__).resolve().parent / "models" / "eca.onnx"
 
 
-ECA_VARIANTS: dict[str, str] = {"shipped": "eca.onnx", "tracked": "eca_tracked.onnx"}
+TRACKED_ECA = "tracked"
+"""The ECA variant trained on the detectors' errors under the loop's in-gate rule (the robust loop's default
+where it uses the in-gate score: :attr:`sourceseek.closedloop.LoopOptions.eca_choice`)."""
+ECA_VARIANTS: dict[str, str] = {"shipped": "eca.onnx", TRACKED_ECA: "eca_tracked.onnx"}
 """The ECA files shipped in ``sourceseek/perception/models/``, by name: ``shipped`` (the default; labels from each
 frame's error alone, prior-free) and ``tracked`` (labels from the errors under the closed loop's in-gate rule,
 ``OracleRule.tracked_score`` 0.5: for a loop run with ``--gate-score``; its card ``eca_tracked.md``)."""

@@ -59,6 +59,7 @@ from sourceseek.limits import check_threads
 from sourceseek.perception.eca_training import (TRACKED_GATE_PX, TRACKED_IN_GATE, TRACKED_NONE, TRACKED_NORMAL,
                                                 OracleRule, make_camera, oracle_labels, position_errors_px,
                                                 tracked_estimate, tracked_priors)
+from sourceseek.perception.eca import TRACKED_ECA
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
@@ -235,7 +236,7 @@ def render_condition(bg: str, regime: str, *, n_frames: int, scale: int, seed: i
     # spread the frame indices so that the occlusion bubbles and the noise differ from frame to frame
     frame_idx = rng.integers(0, 100_000, n_frames)
     # one batch (Camera.render_many: the same pixels as frame-by-frame render, tested byte for byte)
-    frames = cam.render_many([(float(x), float(y)) for x, y in pos], [int(k) for k in frame_idx])
+    frames = cam.render_many(pos, frame_idx)
     return frames, pos
 
 
@@ -573,11 +574,9 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
     ests = {}
     for name in config.estimators:
         kind = "hybrid" if name.startswith("hybrid") else name
-        extra = {"eca_path": config.eca} if kind == "hybrid" and config.eca is not None else {}
-        if name == "hybrid_tracked":
-            extra = {"eca_path": "tracked"}
+        eca = TRACKED_ECA if name == "hybrid_tracked" else (config.eca if kind == "hybrid" else None)
         ests[name] = load_estimator(kind, models_dir=config.models_dir, threads=config.threads,
-                                    fallback_on_miss=(name == "hybrid_fallback"), **extra)
+                                    fallback_on_miss=(name == "hybrid_fallback"), eca_path=eca)
     scale = ests["yolo"].render_scale
     rule = OracleRule(extra_ms=6.0)
     eca_info: dict[str, Any] = {}
