@@ -34,7 +34,10 @@ def main() -> None:
     ap.add_argument("--degrade", default="harsh")
     ap.add_argument("--odometry", default="1.2,10", help="scale,heading error in deg")
     a = ap.parse_args()
-    scale, heading = (float(x) for x in a.odometry.split(","))
+    try:
+        scale, heading = (float(x) for x in a.odometry.split(","))
+    except ValueError:
+        ap.error(f"--odometry: expected SCALE,HEADING_DEG such as 1.2,10, got {a.odometry!r}")
     sc = paper_scenario()
     sc = sc.replace(degrade=sc.degrade.with_text(a.degrade))
     estimators: dict = {}
