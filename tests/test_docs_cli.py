@@ -167,7 +167,8 @@ def script_invocations(snippet: Snippet) -> list[tuple[Path, list[str]]]:
     out = []
     words = _tokens(snippet.text)
     for i, w in enumerate(words):
-        if not w.endswith(".py") or "/" in w and not re.match(rf"^(?:\./)?(?:{'|'.join(REPO_DIRS)})/", w):
+        if (not w.endswith(".py") or PLACEHOLDER.match(Path(w).stem)  # benchmarks/X.py: a placeholder
+                or "/" in w and not re.match(rf"^(?:\./)?(?:{'|'.join(REPO_DIRS)})/", w)):
             continue
         if "/" in w:
             if i == 0 or not re.match(r"^(.*/)?python[0-9.]*$", words[i - 1]):
