@@ -43,11 +43,7 @@ OTHER_TOOLS_FLAGS = {"--nworkers", "--nthreads",  # `dask worker` (docs/sweeps.m
                      "--option"}  # a table heading's placeholder (docs/closedloop.md)
 # (file, flag) that a message names though no command has it; reported in /work/notes/OWNERS.md (2026-12-21).
 # Remove an entry when its message is fixed (the test below says so).
-KNOWN_STALE_MESSAGES = {
-    # TrainError's fix says "pass resume=True (--resume)"; `sourceseek train` has only --no-resume (resuming
-    # is its default), so the CLI user's fix is to leave --no-resume out.
-    ("src/sourceseek/perception/training.py", "--resume"),
-}
+KNOWN_STALE_MESSAGES: set[tuple[str, str]] = set()  # (file, flag) pairs a message may name though no command has it
 
 
 # ------------------------------------------------------------------------------------------ extraction

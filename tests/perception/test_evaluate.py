@@ -254,6 +254,94 @@ def test_routing_bound_routes_the_frames_that_pay_within_the_budget():
     assert routing_bound(runs, truth, budget_of_rtdetr=0.2)["share_rtdetr"] == 0.0  # nothing fits
 
 
+def test_routing_bound_turns_a_yolo_gross_error_into_a_miss_where_rtdetr_misses():
+    from sourceseek.perception.evaluate import routing_bound
+
+    n = 10
+    truth = np.zeros((n, 2))
+    # YOLOv10: a 30 px gross error on frame 0 (RT-DETR misses it) and a 0.5 px error on frame 1 (RT-DETR misses
+    # it too), 0.1 px elsewhere; RT-DETR: 0.1 px where it detects
+    yx = np.array([30.0, 0.5] + [0.1] * 8)
+    rx = np.array([np.nan, np.nan] + [0.1] * 8)
+    runs = {"yolo": _run(np.c_[yx, np.zeros(n)], ["yolo"] * n, [2.0] * n),
+            "rtdetr": _run(np.c_[rx, np.zeros(n)], ["rtdetr"] * n, [8.0] * n)}
+    b = routing_bound(runs, truth)
+    assert b["share_rtdetr"] == pytest.approx(0.1)  # the gross error only: the 0.5 px estimate is kept
+    assert b["gross_rate"] == 0.0 and b["miss_rate"] == pytest.approx(0.1)
+    assert b["rmse_px"] == pytest.approx(np.sqrt((0.25 + 8 * 0.01) / 9))
+
+
+def _condition_runs(per_condition):
+    """Runs and keys from {key: [(yolo err px or nan, rtdetr err px or nan), ...]}; YOLOv10 2 ms, RT-DETR 8 ms."""
+    ey, er, keys = [], [], []
+    for k, pairs in per_condition.items():
+        for a, b in pairs:
+            ey.append(a)
+            er.append(b)
+            keys.append(k)
+    n = len(keys)
+    z = np.zeros(n)
+    runs = {"yolo": _run(np.c_[ey, z], ["yolo"] * n, [2.0] * n),
+            "rtdetr": _run(np.c_[er, z], ["rtdetr"] * n, [8.0] * n)}
+    return runs, np.zeros((n, 2)), keys
+
+
+def test_condition_routing_bound_routes_whole_conditions_by_benefit_within_the_budget():
+    from sourceseek.perception.evaluate import condition_routing_bound
+
+    # A: RT-DETR far better; B: a little better; C: worse. 12 frames; the budget 0.6 x 8 = 4.8 ms a frame
+    # -> (4.8 - 2) / 6 = 47 % of the frames fit: A (33 %), not A and B (67 %)
+    runs, truth, keys = _condition_runs({"A": [(1.0, 0.1)] * 4, "B": [(0.3, 0.2)] * 4, "C": [(0.1, 0.2)] * 4})
+    b = condition_routing_bound(runs, truth, keys)
+    assert b["budget_ms"] == pytest.approx(4.8) and b["n_conditions"] == 3
+    for ver in ("in_sample_", "cross_fit_"):  # every fold ranks the conditions alike here
+        assert b[ver + "share_rtdetr"] == pytest.approx(1 / 3)
+        assert b[ver + "rmse_px"] == pytest.approx(np.sqrt((4 * 0.01 + 4 * 0.09 + 4 * 0.01) / 12))
+        assert b[ver + "ms_estimated"] == pytest.approx(2 + 6 / 3)
+    # with no budget to speak of, B goes too; C (RT-DETR worse) never does
+    w = condition_routing_bound(runs, truth, keys, budget_of_rtdetr=1.0)
+    assert w["in_sample_share_rtdetr"] == pytest.approx(2 / 3)
+    # nothing fits a budget below YOLOv10's own time
+    assert condition_routing_bound(runs, truth, keys, budget_of_rtdetr=0.2)["cross_fit_share_rtdetr"] == 0.0
+
+
+def test_condition_routing_bound_cross_fitting_exposes_a_condition_picked_by_luck():
+    from sourceseek.perception.evaluate import condition_routing_bound
+
+    # D pays on its even frames (fold 0) and costs on its odd ones (fold 1): in-sample its mean benefit
+    # (0.505 - 0.13 px^2) routes it; cross-fitted, fold 0 is judged by fold 1 (not routed) and fold 1 by fold 0
+    # (routed, where RT-DETR is worse)
+    runs, truth, keys = _condition_runs({"D": [(1.0, 0.1), (0.1, 0.5)] * 2, "E": [(0.1, 0.1)] * 4})
+    b = condition_routing_bound(runs, truth, keys, budget_of_rtdetr=1.0)
+    assert b["in_sample_share_rtdetr"] == pytest.approx(0.5)
+    assert b["in_sample_rmse_px"] == pytest.approx(np.sqrt((2 * 0.01 + 2 * 0.25 + 4 * 0.01) / 8))
+    assert b["cross_fit_share_rtdetr"] == pytest.approx(0.25)
+    assert b["cross_fit_rmse_px"] == pytest.approx(np.sqrt((2 * 1.0 + 2 * 0.25 + 4 * 0.01) / 8))
+    assert b["cross_fit_rmse_px"] > b["in_sample_rmse_px"]
+
+
+def test_condition_routing_bound_misses_and_bad_input():
+    from sourceseek.perception.evaluate import condition_routing_bound
+
+    nan = float("nan")
+    # F: YOLOv10 never detects, RT-DETR does (0.3 px); G: YOLOv10 5 px off (gross), RT-DETR never detects.
+    # Routing G first would leave 4 misses of 8, more than either detector alone (2): not allowed. F first (its
+    # misses become 0.3 px estimates), then G (its gross errors become misses: 2 misses, as either detector alone)
+    runs, truth, keys = _condition_runs({"F": [(nan, 0.3)] * 2, "G": [(5.0, nan)] * 2, "H": [(0.1, 0.1)] * 4})
+    b = condition_routing_bound(runs, truth, keys, budget_of_rtdetr=1.0)
+    assert b["in_sample_share_rtdetr"] == pytest.approx(0.5)
+    assert b["in_sample_gross_rate"] == 0.0 and b["in_sample_miss_rate"] == pytest.approx(0.25)
+    assert b["in_sample_rmse_px"] == pytest.approx(np.sqrt((2 * 0.09 + 4 * 0.01) / 6))
+    # a budget for one condition only (2 of 8 frames: 2 + 6 x 2 / 8 = 3.5 ms = 0.44 x 8): F, whose gain needs
+    # no extra misses; G alone would double the misses
+    o = condition_routing_bound(runs, truth, keys, budget_of_rtdetr=0.44)
+    assert o["in_sample_share_rtdetr"] == pytest.approx(0.25) and o["in_sample_gross_rate"] == pytest.approx(2 / 8)
+    with pytest.raises(ValueError, match="keys for 8 frames"):
+        condition_routing_bound(runs, truth, keys[:-1])
+    with pytest.raises(ValueError, match="folds must be >= 2"):
+        condition_routing_bound(runs, truth, keys, folds=1)
+
+
 def test_error_by_confidence_bins_both_detectors_by_yolo_score():
     from sourceseek.perception.evaluate import error_by_confidence
 

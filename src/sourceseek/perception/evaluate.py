@@ -64,7 +64,8 @@ from sourceseek.perception.regimes import default_regimes, is_degraded, parse_re
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
            "render_condition", "condition_seed", "GROSS_PX", "DEGRADED_SET", "check_targets", "TRACKED_GATE_PX",
-           "TRACKED_SCORE", "TRACKED_PRIOR_PX", "tracked_estimate", "tracked_priors", "tracked_summary"]
+           "TRACKED_SCORE", "TRACKED_PRIOR_PX", "tracked_estimate", "tracked_priors", "tracked_summary",
+           "routing_bound", "condition_routing_bound"]
 
 PAPER_TABLE1 = {
     "yolo": {"rmse_px": 0.53, "ms_mean": 14.33},
@@ -446,7 +447,9 @@ def routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarra
     with this detector pair, and so whether a missed target is the selector's failure or the pair's.
 
     Frames are sent to RT-DETR greedily by their benefit (a YOLOv10 miss RT-DETR finds first, then the largest
-    squared-error reduction e_yolo^2 - e_rtdetr^2; never a frame RT-DETR misses or one it makes worse) while the
+    squared-error reduction e_yolo^2 - e_rtdetr^2, a YOLOv10 gross error (> ``GROSS_PX``) that RT-DETR misses
+    counting as e_yolo^2, since routing it turns the gross error into a miss; never another frame RT-DETR misses,
+    nor one it makes worse) while the
     mean ms (the hybrid's mean ECA time + the picked model's measured time per frame) stays at or below
     ``budget_of_rtdetr`` x RT-DETR's mean ms. Returns the budget (ms), the share routed, RMSE (px, over
     estimates), miss rate and the estimated ms; ``frame_oracle_*``: the same routing with no budget (every
@@ -463,6 +466,10 @@ def routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarra
     with np.errstate(invalid="ignore"):
         gain = np.where(hit_y & hit_r, ey ** 2 - er ** 2, -np.inf)
     gain = np.where(~hit_y & hit_r, np.inf, gain)  # a miss RT-DETR finds: first
+    # a YOLOv10 gross error where RT-DETR misses: routing it turns the gross error into a miss (its whole squared
+    # error leaves the RMSE, and the gross-error rate drops)
+    ey0 = np.where(hit_y, ey, 0.0)
+    gain = np.where(hit_y & ~hit_r & (ey0 > GROSS_PX), ey0 ** 2, gain)
     order = np.argsort(-gain, kind="stable")
     useful = gain[order] > 0
     budget = budget_of_rtdetr * float(np.mean(ms_r))
@@ -482,6 +489,99 @@ def routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarra
     out = {"budget_ms": budget, "budget_of_rtdetr": float(budget_of_rtdetr)}
     out.update(routed(k))
     out.update({f"frame_oracle_{kk}": v for kk, v in routed(int(useful.sum())).items()})
+    return out
+
+
+CROSS_FIT_FOLDS = 2
+"""Folds of :func:`condition_routing_bound`'s cross-fitting (each frame routed by a rule fitted on the others)."""
+
+
+def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray,
+                            keys: Sequence[str], *, budget_of_rtdetr: float = BUDGET_OF_RTDETR,
+                            folds: int = CROSS_FIT_FOLDS) -> dict[str, float]:
+    """What a selector that knows each frame's condition exactly reaches inside the time budget: the best an ECA
+    that recognises the camera condition (or background and condition) could do with this detector pair.
+
+    ``keys``: the frame's condition (one string per frame, e.g. its regime ``"noise@2"`` or its background and
+    regime). Whole conditions go to RT-DETR greedily on the RMSE target itself: each step routes the condition
+    that lowers the RMSE (px, over the frames with an estimate) of the fitting frames most, among those that keep
+    the estimated mean ms (the hybrid's mean ECA time + the picked model's measured time per frame) within
+    ``budget_of_rtdetr`` x RT-DETR's mean ms and the misses at or below the worse single model's (so estimates
+    are not traded for misses beyond what a detector alone would lose; a YOLOv10 gross error in a condition
+    where RT-DETR misses may become a miss); it stops when no condition lowers the RMSE.
+
+    Two versions: ``in_sample_*`` fits the benefits on the very frames it is scored on (optimistic: the
+    per-condition luck of these frames picks the conditions), and ``cross_fit_*`` routes each frame by benefits
+    fitted on the other ``folds - 1`` folds only (a frame's fold: its index among its condition's frames, modulo
+    ``folds``), which is what a rule learnt from other frames can expect. Returns, for each version, the share
+    routed, RMSE (px, over estimates), miss and gross-error rates and the estimated ms; and the budget (ms)."""
+    keys = np.asarray(keys, dtype=str)
+    n = len(truth)
+    if keys.shape != (n,):
+        raise ValueError(f"condition_routing_bound: {keys.shape} keys for {n} frames")
+    if int(folds) < 2:
+        raise ValueError(f"condition_routing_bound: folds must be >= 2, got {folds!r}")
+    ey = position_errors_px(runs["yolo"]["pos"], truth)
+    er = position_errors_px(runs["rtdetr"]["pos"], truth)
+    ms_y = np.asarray(runs["yolo"]["ms_total"], float)
+    ms_r = np.asarray(runs["rtdetr"]["ms_total"], float)
+    t_eca = float(np.mean(runs["hybrid"]["ms_eca"])) if "hybrid" in runs else 0.0
+    budget = budget_of_rtdetr * float(np.mean(ms_r))
+    names = sorted(set(keys.tolist()))
+    fold = np.zeros(n, dtype=int)
+    for k in names:
+        idx = np.flatnonzero(keys == k)
+        fold[idx] = np.arange(len(idx)) % int(folds)
+
+    hy_all, hr_all = np.isfinite(ey), np.isfinite(er)
+    sq_y, sq_r = np.where(hy_all, ey, 0.0) ** 2, np.where(hr_all, er, 0.0) ** 2
+
+    def chosen(fit: np.ndarray) -> set[str]:
+        n_fit = int(fit.sum())
+        if n_fit == 0:
+            return set()
+        cells = {}
+        for k in names:
+            m = fit & (keys == k)
+            if m.any():
+                cells[k] = (float(sq_y[m].sum()), int(hy_all[m].sum()), float(sq_r[m].sum()), int(hr_all[m].sum()),
+                            float((ms_r - ms_y)[m].sum()))
+        sse, n_est = float(sq_y[fit].sum()), int(hy_all[fit].sum())
+        max_miss = n_fit - min(int(hy_all[fit].sum()), int(hr_all[fit].sum()))  # the worse single model's misses
+        ms = t_eca + float(ms_y[fit].mean())
+        route: set[str] = set()
+        while True:
+            best = None
+            cur = np.sqrt(sse / n_est) if n_est else np.inf
+            for k, (sy, ny, sr, nr, dms) in cells.items():
+                if k in route:
+                    continue
+                s2, n2, ms2 = sse - sy + sr, n_est - ny + nr, ms + dms / n_fit
+                if n2 == 0 or ms2 > budget or n_fit - n2 > max_miss:
+                    continue
+                r2 = np.sqrt(s2 / n2)
+                if r2 < cur and (best is None or r2 < best[0]):
+                    best = (r2, k, s2, n2, ms2)
+            if best is None:
+                return route
+            _, k, sse, n_est, ms = best
+            route.add(k)
+
+    def scored(pick: np.ndarray, prefix: str) -> dict[str, float]:
+        st = _err_stats(np.where(pick[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"]), truth)
+        return {f"{prefix}share_rtdetr": float(pick.mean()), f"{prefix}rmse_px": st["rmse_px"],
+                f"{prefix}miss_rate": st["miss_rate"], f"{prefix}gross_rate": st["gross_rate"],
+                f"{prefix}ms_estimated": t_eca + float(np.mean(np.where(pick, ms_r, ms_y)))}
+
+    everything = np.ones(n, dtype=bool)
+    out = {"budget_ms": budget, "budget_of_rtdetr": float(budget_of_rtdetr), "folds": int(folds),
+           "n_conditions": len(names)}
+    out.update(scored(np.isin(keys, sorted(chosen(everything))), "in_sample_"))
+    cross = np.zeros(n, dtype=bool)
+    for f in range(int(folds)):
+        held = fold == f
+        cross[held] = np.isin(keys[held], sorted(chosen(~held)))
+    out.update(scored(cross, "cross_fit_"))
     return out
 
 
@@ -650,7 +750,13 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
             if "threshold" in per_cond[names[0]]["runs"][k]:
                 runs[k]["threshold"] = per_cond[names[0]]["runs"][k]["threshold"]
         trk = {"tracked": tracked_summary(runs, truth)} if config.tracked_score is not None else {}
+        if sweep:
+            by = {"camera condition": [per_cond[n]["regime"] for n in names],
+                  "background and camera condition": names}
+            routers = {what: condition_routing_bound(runs, truth, np.repeat(
+                np.asarray(k, dtype=str), [len(per_cond[n]["truth"]) for n in names])) for what, k in by.items()}
         return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule), **trk,
+                "condition_routing": routers if sweep else {},
                 "threshold_sweep": threshold_sweep(runs, truth) if sweep else [],
                 "cascade_sweep": cascade_sweep(runs, truth, rule) if sweep else [],
                 "routing_bound": routing_bound(runs, truth) if sweep else {},
@@ -967,7 +1073,8 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
     if rb:
         L += [f"## What any selector could reach ({DEGRADED_SET})", "",
               "Truth-based routing (a reference, not deployable): frames go to RT-DETR in order of their benefit "
-              "(a YOLOv10 miss RT-DETR finds, then the largest squared-error reduction) while the estimated mean ms "
+              "(a YOLOv10 miss RT-DETR finds, then the largest squared-error reduction, a YOLOv10 gross error RT-DETR "
+              "misses counting as its whole squared error) while the estimated mean ms "
               f"stays within {rb['budget_of_rtdetr']:g}x RT-DETR's ({rb['budget_ms']:.2f} ms); the frame oracle "
               "routes every frame it helps, with no budget. If it meets a target the hybrid misses, the selector "
               "fails; if it does not, the detector pair does.", "",
@@ -976,7 +1083,23 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
               f"{_pct(rb['miss_rate'])} | {_pct(rb['gross_rate'])} | {rb['ms_estimated']:.2f} |",
               f"| frame oracle, no budget | {_pct(rb['frame_oracle_share_rtdetr'])} | "
               f"{_fmt(rb['frame_oracle_rmse_px'])} | {_pct(rb['frame_oracle_miss_rate'])} | "
-              f"{_pct(rb['frame_oracle_gross_rate'])} | {rb['frame_oracle_ms_estimated']:.2f} |", ""]
+              f"{_pct(rb['frame_oracle_gross_rate'])} | {rb['frame_oracle_ms_estimated']:.2f} |"]
+        cr = aggs.get(DEGRADED_SET, {}).get("condition_routing") or {}
+        for what, c in cr.items():
+            for ver, label in (("in_sample_", "fitted on these frames"),
+                               ("cross_fit_", f"cross-fitted, {c['folds']} folds")):
+                L.append(f"| {what} known, {label} | {_pct(c[ver + 'share_rtdetr'])} | {_fmt(c[ver + 'rmse_px'])} | "
+                         f"{_pct(c[ver + 'miss_rate'])} | {_pct(c[ver + 'gross_rate'])} | "
+                         f"{c[ver + 'ms_estimated']:.2f} |")
+        L += [""]
+        if cr:
+            L += ["The condition rows route whole conditions, as an ECA that recognises them perfectly would: "
+                  "in order of YOLOv10's mean squared error minus RT-DETR's over a condition's frames, within the "
+                  "same budget (`condition_routing_bound`). Fitted on these frames, the conditions' luck on them "
+                  "picks the conditions; cross-fitted, each frame is routed by the benefits of the other folds' "
+                  "frames (a frame's fold: its index among its condition's frames), which is what a rule learnt "
+                  "from other frames can expect. If the cross-fitted rows miss the RMSE target too, no ECA that "
+                  "routes by camera condition meets it with this detector pair.", ""]
     bc = aggs.get(DEGRADED_SET, {}).get("error_by_confidence")
     if bc:
         L += [f"## Does YOLOv10's score tell where RT-DETR pays? ({DEGRADED_SET})", "",
@@ -991,9 +1114,11 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
         L += ["## Targets", "", "| target | measured | pass |", "|---|---|---|"]
         for k, v in results["targets"].items():
             meas = v["measured"]
-            meas_s = ", ".join(_fmt(x) for x in meas) if isinstance(meas, list) else _fmt(meas)
+            # rates as percentages with two decimals: one gross error in thousands of frames must not read 0.000
+            f = (lambda x: f"{100 * x:.2f} %") if "rate" in k else _fmt  # noqa: E731
+            meas_s = ", ".join(f(x) for x in meas) if isinstance(meas, list) else f(meas)
             if "best_single" in v:
-                meas_s += f" (better single: {_fmt(v['best_single'])})"
+                meas_s += f" (better single: {f(v['best_single'])})"
             L.append(f"| {k} | {meas_s} | {'yes' if v['pass'] else '**no**'} |")
         L += [""]
     if results.get("throughput"):

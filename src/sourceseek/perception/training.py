@@ -499,8 +499,8 @@ def train_detector(kind: str, *, data: str | os.PathLike | None, out: str | os.P
     if last.is_file() and resume:
         finished, done = _checkpoint_finished(last)
     elif last.is_file() and not resume:
-        raise TrainError(f"{run_dir} already holds a training run. Fix: pass resume=True (--resume) to continue "
-                         f"it, or choose another --out")
+        raise TrainError(f"{run_dir} already holds a training run. Fix: pass resume=True (on the command line: "
+                         f"leave --no-resume out) to continue it, or choose another --out")
     trainer = _trainer_class(kind)
     t0 = time.time()
     pin_threads = None
