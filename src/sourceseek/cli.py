@@ -156,7 +156,7 @@ _FORCE_HELP = ("write into an --out that holds files this command does not write
 
 
 def _controller_help() -> str:
-    return ("controller gains as KEY=VALUE items, comma-separated, applied on top of the scenario's controller table "
+    return ("controller gains as KEY=VALUE items, comma-separated, applied on top of the scenario's [controller] "
             "table (e.g. k=0.1,omega=60); keys (default): " + _cfg.ControllerConfig.help())
 
 
