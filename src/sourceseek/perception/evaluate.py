@@ -518,54 +518,47 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
     keys = np.asarray(keys, dtype=str)
     n = len(truth)
     if keys.shape != (n,):
-        raise ValueError(f"condition_routing_bound: {keys.shape} keys for {n} frames")
+        raise ValueError(f"condition_routing_bound: {keys.shape} keys for {n} frames. Fix: pass one condition key "
+                         f"per frame")
     if int(folds) < 2:
-        raise ValueError(f"condition_routing_bound: folds must be >= 2, got {folds!r}")
+        raise ValueError(f"condition_routing_bound: folds must be >= 2, got {folds!r}. Fix: e.g. folds=2")
     ey = position_errors_px(runs["yolo"]["pos"], truth)
     er = position_errors_px(runs["rtdetr"]["pos"], truth)
     ms_y = np.asarray(runs["yolo"]["ms_total"], float)
     ms_r = np.asarray(runs["rtdetr"]["ms_total"], float)
     t_eca = float(np.mean(runs["hybrid"]["ms_eca"])) if "hybrid" in runs else 0.0
     budget = budget_of_rtdetr * float(np.mean(ms_r))
-    names = sorted(set(keys.tolist()))
-    fold = np.zeros(n, dtype=int)
-    for k in names:
-        idx = np.flatnonzero(keys == k)
-        fold[idx] = np.arange(len(idx)) % int(folds)
+    names, cond = np.unique(keys, return_inverse=True)
+    n_cond = len(names)
+    order = np.argsort(cond, kind="stable")  # each condition's frames in frame order
+    rank = np.empty(n, dtype=int)
+    rank[order] = np.arange(n) - np.searchsorted(cond[order], cond[order])
+    fold = rank % int(folds)  # a frame's index among its condition's frames, modulo folds
+    hit_y, hit_r = np.isfinite(ey), np.isfinite(er)
+    per_frame = np.stack([np.where(hit_y, ey, 0.0) ** 2, hit_y, np.where(hit_r, er, 0.0) ** 2, hit_r, ms_r - ms_y])
 
-    hy_all, hr_all = np.isfinite(ey), np.isfinite(er)
-    sq_y, sq_r = np.where(hy_all, ey, 0.0) ** 2, np.where(hr_all, er, 0.0) ** 2
-
-    def chosen(fit: np.ndarray) -> set[str]:
+    def chosen(fit: np.ndarray) -> np.ndarray:
+        """The conditions (a mask over ``names``) routed by the greedy rule fitted on the frames ``fit``."""
+        route = np.zeros(n_cond, dtype=bool)
         n_fit = int(fit.sum())
         if n_fit == 0:
-            return set()
-        cells = {}
-        for k in names:
-            m = fit & (keys == k)
-            if m.any():
-                cells[k] = (float(sq_y[m].sum()), int(hy_all[m].sum()), float(sq_r[m].sum()), int(hr_all[m].sum()),
-                            float((ms_r - ms_y)[m].sum()))
-        sse, n_est = float(sq_y[fit].sum()), int(hy_all[fit].sum())
-        max_miss = n_fit - min(int(hy_all[fit].sum()), int(hr_all[fit].sum()))  # the worse single model's misses
+            return route
+        # per condition: YOLOv10's squared errors and estimates, RT-DETR's, and the extra ms of routing it
+        sy, ny, sr, nr, dms = (np.bincount(cond[fit], weights=w[fit], minlength=n_cond) for w in per_frame)
+        sse, n_est = float(sy.sum()), float(ny.sum())
+        max_miss = n_fit - min(ny.sum(), nr.sum())  # the worse single model's misses
         ms = t_eca + float(ms_y[fit].mean())
-        route: set[str] = set()
         while True:
-            best = None
-            cur = np.sqrt(sse / n_est) if n_est else np.inf
-            for k, (sy, ny, sr, nr, dms) in cells.items():
-                if k in route:
-                    continue
-                s2, n2, ms2 = sse - sy + sr, n_est - ny + nr, ms + dms / n_fit
-                if n2 == 0 or ms2 > budget or n_fit - n2 > max_miss:
-                    continue
+            s2, n2, ms2 = sse - sy + sr, n_est - ny + nr, ms + dms / n_fit
+            with np.errstate(divide="ignore", invalid="ignore"):
                 r2 = np.sqrt(s2 / n2)
-                if r2 < cur and (best is None or r2 < best[0]):
-                    best = (r2, k, s2, n2, ms2)
-            if best is None:
+            ok = ~route & (n2 > 0) & (ms2 <= budget) & (n_fit - n2 <= max_miss)
+            ok &= r2 < (np.sqrt(sse / n_est) if n_est else np.inf)
+            if not ok.any():
                 return route
-            _, k, sse, n_est, ms = best
-            route.add(k)
+            k = int(np.flatnonzero(ok)[np.argmin(r2[ok])])
+            route[k] = True
+            sse, n_est, ms = float(s2[k]), float(n2[k]), float(ms2[k])
 
     def scored(pick: np.ndarray, prefix: str) -> dict[str, float]:
         st = _err_stats(np.where(pick[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"]), truth)
@@ -576,11 +569,11 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
     everything = np.ones(n, dtype=bool)
     out = {"budget_ms": budget, "budget_of_rtdetr": float(budget_of_rtdetr), "folds": int(folds),
            "n_conditions": len(names)}
-    out.update(scored(np.isin(keys, sorted(chosen(everything))), "in_sample_"))
+    out.update(scored(chosen(everything)[cond], "in_sample_"))
     cross = np.zeros(n, dtype=bool)
     for f in range(int(folds)):
         held = fold == f
-        cross[held] = np.isin(keys[held], sorted(chosen(~held)))
+        cross[held] = chosen(~held)[cond[held]]
     out.update(scored(cross, "cross_fit_"))
     return out
 
@@ -1094,9 +1087,10 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
         L += [""]
         if cr:
             L += ["The condition rows route whole conditions, as an ECA that recognises them perfectly would: "
-                  "in order of YOLOv10's mean squared error minus RT-DETR's over a condition's frames, within the "
-                  "same budget (`condition_routing_bound`). Fitted on these frames, the conditions' luck on them "
-                  "picks the conditions; cross-fitted, each frame is routed by the benefits of the other folds' "
+                  "greedily, each step the condition that lowers the RMSE most, within the same budget and no more "
+                  "misses than the worse single model (`condition_routing_bound`). Fitted on these frames, the "
+                  "conditions' luck on them picks the conditions; cross-fitted, each frame is routed by the other "
+                  "folds' "
                   "frames (a frame's fold: its index among its condition's frames), which is what a rule learnt "
                   "from other frames can expect. If the cross-fitted rows miss the RMSE target too, no ECA that "
                   "routes by camera condition meets it with this detector pair.", ""]
