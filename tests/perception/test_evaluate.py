@@ -360,3 +360,27 @@ def test_error_by_confidence_bins_both_detectors_by_yolo_score():
     assert all(r["rtdetr_rmse_px"] == pytest.approx(0.1) for r in rows)
     del runs["yolo"]["conf"]
     assert error_by_confidence(runs, truth) == []
+
+
+def test_condition_cache_keys_model_files_by_content_not_folder_or_mtime(tmp_path):
+    """evaluate's condition cache: the same model bytes in another folder (a worktree, a copied models folder) with
+    another modification time have the same id, so they resume; one changed byte gives a new id, so they recompute."""
+    import os
+
+    from sourceseek.perception.evaluate import model_file_id
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    data = bytes(range(256)) * 64
+    (a / "yolo.onnx").write_bytes(data)
+    (b / "yolo.onnx").write_bytes(data)
+    os.utime(b / "yolo.onnx", (1_000_000, 1_000_000))
+    assert model_file_id(a / "yolo.onnx") == model_file_id(b / "yolo.onnx")
+    assert model_file_id(a / "yolo.onnx").startswith(f"yolo.onnx:{len(data)}:")
+    changed = bytearray(data)
+    changed[100] ^= 1
+    (b / "yolo.onnx").write_bytes(bytes(changed))
+    assert model_file_id(a / "yolo.onnx") != model_file_id(b / "yolo.onnx")
+    (b / "rtdetr.onnx").write_bytes(data)  # the same bytes under another name: another model
+    assert model_file_id(a / "yolo.onnx") != model_file_id(b / "rtdetr.onnx")

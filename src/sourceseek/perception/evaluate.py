@@ -61,6 +61,7 @@ from sourceseek.perception.eca_training import (TRACKED_GATE_PX, TRACKED_IN_GATE
                                                 tracked_estimate, tracked_priors)
 from sourceseek.perception.eca import TRACKED_ECA
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
+from sourceseek.perception.thresholds import model_sha256
 
 __all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
            "render_condition", "condition_seed", "GROSS_PX", "DEGRADED_SET", "check_targets", "TRACKED_GATE_PX",
@@ -827,13 +828,23 @@ def _mixed_frames(config: EvalConfig, scale: int, n: int) -> np.ndarray:
     return np.concatenate(frames)
 
 
+def model_file_id(path: str | Path) -> str:
+    """A model file's identity for the condition cache: its name, size (bytes) and the first 16 hex digits of its
+    SHA-256. The content, not the folder or the modification time: the same models run from another checkout (a
+    worktree, a copied models folder) resume the cache, and a retrained file of the same name does not."""
+    p = Path(path)
+    return f"{p.name}:{p.stat().st_size}:{model_sha256(p)[:16]}"
+
+
 def _model_ids(ests) -> dict[str, str]:
+    """Per estimator, the ids (:func:`model_file_id`) of the model files it runs: the ECA's first, then the
+    detectors'."""
     ids = {}
     for k, est in ests.items():
         paths = [est.detector.model_path] if hasattr(est, "detector") else []
         if hasattr(est, "eca"):
             paths = [est.eca.path] + [d.model_path for d in est.detectors.values()]
-        ids[k] = ";".join(f"{Path(p)}:{Path(p).stat().st_size}:{int(Path(p).stat().st_mtime)}" for p in paths)
+        ids[k] = ";".join(model_file_id(p) for p in paths)
     return ids
 
 
