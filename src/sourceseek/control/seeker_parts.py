@@ -179,7 +179,12 @@ class _FrameSampler:
     at the frame (the gate's prior) and, when the frame's label is ``meas.label_delay_s`` old (motion
     blur: the mid-exposure position), the robot's velocity from ``velocity(x)`` (units/s, see
     :func:`velocity_fn`), and refers a dead-reckoned estimate to the dead-reckoned estimate of
-    t - delay (p_hat - G u delay) on arrival (:mod:`sourceseek.control.measurement`)."""
+    t - delay (p_hat - G u delay) on arrival (:mod:`sourceseek.control.measurement`).
+
+    With dead reckoning, "the dead-reckoned displacement since capture" is the odometry's alone: when a latency
+    longer than the frame period keeps several frames in flight, the corrections that the earlier ones make to
+    p_hat on their arrival (``corr``, their running sum) are not part of a later frame's displacement, else each
+    arrival would add its predecessor's innovation again (the estimate diverged, session 13)."""
 
     def __init__(self, meas: Measurement, *, t0: float, dt: float, ih: int = 5, velocity=None):
         self.ih = int(ih)
@@ -195,7 +200,8 @@ class _FrameSampler:
         self.eps = 1e-9 * max(1.0, dt)
         self.k = 0
         self.next_t = self.t0
-        self.pending: list[tuple[float, float, float, float, float]] = []  # (t_use, mx, my, phx, phy)
+        self.pending: list[tuple[float, ...]] = []  # (t_use, mx, my, phx, phy, cx, cy)
+        self.corr = [0.0, 0.0]  # the sum of the corrections arrivals made to p_hat (units; dead reckoning)
 
     def __call__(self, x, t, j):
         if t >= self.next_t - self.eps:
@@ -204,9 +210,14 @@ class _FrameSampler:
             x = list(x)
             a, b = self.ih, self.ih + 1
             while self.pending and self.pending[0][0] <= t + self.eps:
-                _, mx, my, phx, phy = self.pending.pop(0)
-                if self.dr:  # the measurement plus the dead-reckoned displacement since capture
-                    x[a], x[b] = mx + (x[a] - phx), my + (x[b] - phy)
+                _, mx, my, phx, phy, cx, cy = self.pending.pop(0)
+                if self.dr:  # the measurement plus the dead-reckoned displacement since capture (less the
+                    # corrections other frames made since then)
+                    nx = mx + (x[a] - phx) - (self.corr[0] - cx)
+                    ny = my + (x[b] - phy) - (self.corr[1] - cy)
+                    self.corr[0] += nx - x[a]
+                    self.corr[1] += ny - x[b]
+                    x[a], x[b] = nx, ny
                 else:
                     x[a], x[b] = mx, my
         return x
@@ -242,7 +253,7 @@ class _FrameSampler:
         if latency > 0.0:
             # keep arrival order: a late frame never overwrites a newer one that arrived first
             t_use = max(t + latency, self.pending[-1][0]) if self.pending else t + latency
-            self.pending.append((t_use, mx, my, phx, phy))
+            self.pending.append((t_use, mx, my, phx, phy, self.corr[0], self.corr[1]))
             return x
         if self.pending:  # a zero-latency frame supersedes every frame still in flight
             self.pending.clear()
@@ -251,4 +262,7 @@ class _FrameSampler:
             y[a], y[b] = mx + (x[a] - phx), my + (x[b] - phy)
         else:
             y[a], y[b] = mx, my
+        if self.dr:
+            self.corr[0] += y[a] - x[a]
+            self.corr[1] += y[b] - x[b]
         return y

@@ -1,0 +1,41 @@
+"""The measurement seam at its edges: frames in flight, the frame clock at rate boundaries, the gate radius."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sourceseek.control import CallbackMeasurement, Covering, HybridESParams, HybridSourceSeeker, QuadraticField
+from sourceseek.hybrid import solve
+
+COV = Covering.around_disc((0.5, 0.3), 0.05, 0.01)
+FIELD = QuadraticField((0.9, 0.3))
+
+
+def run(measurement, *, start=(0.25, 0.05), t=1.0, dt=1e-3):
+    sk = HybridSourceSeeker(HybridESParams(), COV, FIELD)
+    h = sk.build(measurement, dt=dt)
+    return solve(h.system, h.initial_state(start, mu_angle=0.3), t_span=(0, t), dt=dt, j_max=10_000,
+                 priority=sk.params.priority, zeno_rate=None)
+
+
+def offset(k):
+    """Frame k's perception error, px: 0.5 px in a direction that turns with k."""
+    return 0.5 * np.array([math.cos(1.3 * k), math.sin(1.3 * k)])
+
+
+@pytest.mark.parametrize("latency_s", [0.01, 0.03, 0.05, 0.09])
+def test_dead_reckoning_with_frames_in_flight_keeps_each_frame_error_once(latency_s):
+    # 50 Hz camera, latency up to 4.5 frame periods: several frames are in flight at once. With perfect odometry
+    # p_hat and p integrate the same u, so after an arrival p_hat - p is that frame's error, whatever arrived
+    # in between: each arrival must not add the corrections of the frames that arrived since its capture (it did,
+    # and the estimate diverged: 4e11 px after 4 s at 50 ms).
+    m = CallbackMeasurement(lambda p, t, k: p + offset(k), rate_hz=50.0, between_frames="dead_reckoning",
+                            latency_s=latency_s)
+    sol = run(m)
+    err = (sol.x[:, 5:7] - sol.x[:, 0:2]) * 100.0
+    k_arrived = np.floor((sol.t - latency_s) * 50.0 + 1e-9).astype(int)  # the latest frame that has arrived
+    after = k_arrived >= 0
+    expect = np.array([offset(k) for k in k_arrived[after]])
+    np.testing.assert_allclose(err[after], expect, atol=1e-9)
+    np.testing.assert_allclose(err[~after], 0.0, atol=1e-12)  # before the first arrival: the known start
