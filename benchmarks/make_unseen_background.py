@@ -1,7 +1,7 @@
 """A background never used in training (a user's own file): shaded relief of matplotlib's sample DEM.
 
     python benchmarks/make_unseen_background.py [OUT.png]     # default: unseen_terrain.png
-    sourceseek evaluate --frames 40 --background unseen_terrain.png --regime clean --regime mild --regime harsh \\
+    sourceseek evaluate --frames 40 --backgrounds unseen_terrain.png --regime clean --regime mild --regime harsh \\
         --regime low_light@2 --regime defocus@2 --regime motion_blur@1 --regime occluded --out runs/unseen
 
 The result on 2026-12-20 is benchmarks/perception_table1_unseen.md.

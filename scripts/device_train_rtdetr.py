@@ -173,7 +173,7 @@ def _dataset_cmd(out: Path, n: int, seed: int) -> list[str]:
     opts = list(DATASETS[2][1])  # --n 3000 --seed 1 --degrade-mix random
     opts[opts.index("--n") + 1] = str(int(n))
     opts[opts.index("--seed") + 1] = str(int(seed))
-    return [sys.executable, "-m", "sourceseek.cli", "dataset", "--out", str(out), *opts, "-b", BACKGROUNDS, "--quiet"]
+    return [sys.executable, "-m", "sourceseek.cli", "dataset", "--out", str(out), *opts, "-b", BACKGROUNDS, "--no-progress"]
 
 
 def render_dataset(data: Path, n: int, procs: int, t0: float) -> dict:

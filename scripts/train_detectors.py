@@ -61,7 +61,7 @@ def main(argv=None) -> int:
         name, opts = DATASETS[ph]
         data = a.root / name
         subprocess.run([sys.executable, "-m", "sourceseek.cli", "dataset", "--out", str(data), *opts, "-b", BACKGROUNDS,
-                        "--quiet"], check=True)
+                        "--no-progress"], check=True)
         procs = []
         for kind in HOURS[ph]:  # one process per detector, one torch thread each, side by side
             init = None if ph == 1 else a.runs / f"phase{INIT_PHASE[ph]}" / kind / kind / "weights" / "best.pt"

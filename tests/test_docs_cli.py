@@ -28,7 +28,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from sourceseek.cli import app
+from sourceseek.cli import OLD_SPELLINGS, app
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "examples" / "sweeps" / "README.md"]
@@ -404,6 +404,10 @@ def _walk(cmd, path, args, where, problems, value_checks):
         if tok.startswith("-") and len(tok) > 1 and not re.match(r"^-\d", tok):
             flag, eq, inline_value = tok.partition("=")
             for f in flag.split("|"):
+                old = OLD_SPELLINGS.get(path[-1], {})
+                if f in old and f not in opts:  # it still works, but the docs show the canonical spelling
+                    problems.append(f"{where}: {f} is the old spelling of {old[f]} in `{name}`: write {old[f]}")
+                    continue
                 if f not in opts:
                     problems.append(f"{where}: `{name}` has no option {f}{_closest(f, opts)}")
                     continue
@@ -636,9 +640,16 @@ def test_documented_python_names_exist(doc):
     assert not problems, "\n  ".join(problems)
 
 
+def _old_spellings() -> set[str]:
+    """The old spellings the CLI still accepts (sourceseek.cli.OLD_SPELLINGS): a help text or the docs' note on
+    spellings may name them."""
+    return {old for table in OLD_SPELLINGS.values() for old in table}
+
+
 def _known_flags() -> set[str]:
-    """Every option of a sourceseek command and of a script in benchmarks/, scripts/, examples/."""
-    known = {o for _, cmd in _commands() for o in _opts(cmd)} | OTHER_TOOLS_FLAGS
+    """Every option of a sourceseek command (old spellings included) and of a script in benchmarks/, scripts/,
+    examples/."""
+    known = {o for _, cmd in _commands() for o in _opts(cmd)} | OTHER_TOOLS_FLAGS | _old_spellings()
     for d in ("benchmarks", "scripts", "examples"):
         for script in (ROOT / d).rglob("*.py"):
             known |= set(re.findall(r"[\"'](--[a-z][a-z0-9-]*)[\"']", script.read_text(encoding="utf-8")))
@@ -676,13 +687,15 @@ def test_flags_named_in_messages_exist():
 
 
 def test_the_check_catches_a_stale_command(tmp_path):
-    """A broken flag, subcommand, value, kind and file are each reported with doc, line and a hint."""
+    """A broken flag, subcommand, value, kind and file, and an old spelling, are each reported with doc, line and
+    a hint."""
     md = tmp_path / "x.md"
     md.write_text("Run `sourceseek run --detecter yolo` first.\n\n```bash\n$ sourceseek sweep \\\n"
                   "    examples/sweeps/nope.toml --out d --fast\nsourceseek simulte --out r\n"
                   "sourceseek run --loop papr --degrade harsh,jpeg=50   # comment --bogus\n"
                   "sourceseek train yolo --extra-ms 5\n.venv/bin/sourceseek evaluate --regime bogus@1\n"
-                  "sourceseek run --gate-px of --t-final 60\nsourceseek train eca --frames many\n```\n"
+                  "sourceseek run --gate-px of --t-final 60\nsourceseek train eca --frames many\n"
+                  "sourceseek dataset --out d --quiet\n```\n"
                   "`python -m sourceseek run`, `sourceseek --debug CMD`, `import sourceseek as ss`\n")
     found = [p for sn in snippets(md) for inv in invocations(sn) for p in check_invocation(inv)]
     text = "\n".join(found)
@@ -697,7 +710,9 @@ def test_the_check_catches_a_stale_command(tmp_path):
     assert "x.md:10: `sourceseek run --gate-px of --t-final 60`: the loop options are refused: loop.gate_px" in text
     assert "x.md:11:" in text and "the CLI refuses it" in text and "'--frames'" in text, text
     assert "--bogus" not in text and "camera model" not in text and "CMD" not in text, text
-    assert len(found) == 9, text
+    assert ("x.md:12: `sourceseek dataset --out d --quiet`: --quiet is the old spelling of --no-progress in "
+            "`sourceseek dataset`: write --no-progress") in text, text
+    assert len(found) == 10, text
 
 
 @pytest.mark.parametrize("path", [p for p, _ in _commands()], ids=lambda p: " ".join(p) or "sourceseek")
@@ -714,7 +729,7 @@ def test_help_exits_0_and_every_option_has_help(path):
 def test_flags_named_in_help_texts_exist():
     """A help text that names a flag (``--out``, ``--models-dir``) names one the CLI has; a doc it names
     (``docs/world.md``) is there."""
-    every = {o for _, cmd in _commands() for o in _opts(cmd)}
+    every = {o for _, cmd in _commands() for o in _opts(cmd)} | _old_spellings()
     problems = []
     for path, cmd in _commands():
         texts = [(f"sourceseek {' '.join(path)}", cmd.help or "")]

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from typer.core import TyperGroup, TyperOption
+from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from sourceseek import config as _cfg  # defaults shared with the library (light: no numpy)
 from sourceseek.errors import RunInterrupted, SourceseekError
@@ -130,6 +130,50 @@ class _Group(TyperGroup):
             raise typer.Exit(code=1) from None
 
 
+# ---- old spellings -----------------------------------------------------------------------------
+# One spelling per idea across commands (docs/reliability.md, "CLI spellings"); a plural name takes several
+# values (repeat it or comma-separate), a singular one one. A command's old spellings still parse, to the same
+# option with the same meaning, and print one notice on stderr naming the canonical flag. They are not options
+# of their own: click's token_normalize_func (which it applies to option names only, never to values) maps each
+# to its canonical flag while the command parses, so --help lists the canonical flag, whose help names the old one.
+OLD_SPELLINGS: dict[str, dict[str, str]] = {  # command -> {old spelling: canonical flag}
+    "dataset": {"--quiet": "--no-progress"},
+    "evaluate": {"--background": "--backgrounds"},
+    "calibrate": {"--background": "--backgrounds"},
+    "reproduce": {"--animations": "--animation", "--no-animations": "--no-animation"},
+}
+
+
+class _Command(TyperCommand):
+    """A command that accepts its OLD_SPELLINGS: each parses as its canonical flag, with one notice on stderr."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        old = OLD_SPELLINGS.get(self.name or "", {})
+        for p in self.params:  # the canonical flag's help names its old spellings
+            names = (*getattr(p, "opts", ()), *getattr(p, "secondary_opts", ()))
+            marks = [f"{o}: old spelling of {new}" for o, new in old.items() if new in names]
+            if marks:
+                p.help = f"{p.help or ''} ({'; '.join(marks)})".strip()
+
+    def parse_args(self, ctx, args):
+        old = OLD_SPELLINGS.get(self.name or "", {})
+        used: dict[str, str] = {}
+
+        def canonical(name: str) -> str:  # an option name without its dashes ("quiet" for --quiet)
+            new = old.get("--" + name)
+            if new is None:
+                return name
+            used["--" + name] = new
+            return new[2:]
+
+        ctx.token_normalize_func = canonical if old else ctx.token_normalize_func
+        rest = super().parse_args(ctx, args)
+        for o, new in used.items():
+            _say(f"note: {o} is the old spelling of {new}; it still works, but write {new}", err=True)
+        return rest
+
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_Group,
                   help="Perception-in-the-loop source seeking with a hybrid extremum-seeking controller.")
 
@@ -173,6 +217,14 @@ def _parse_start(start: Optional[str]):
     return (x, y)
 
 
+def _split_names(values: Optional[List[str]]) -> Optional[List[str]]:
+    """A plural option's values (``--backgrounds a,b --backgrounds c``: repeated and/or comma-separated) as one
+    list; None when none is given."""
+    if not values:
+        return None
+    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+
+
 # ---- commands are registered below by section; keep each one thin ----
 
 # <<< control commands (simulate) >>>
@@ -214,17 +266,11 @@ def simulate_cmd(
 # <<< end control >>>
 
 # <<< world commands (dataset, backgrounds) >>>
-def _split_names(values: Optional[List[str]]) -> Optional[List[str]]:
-    if not values:
-        return None
-    return [v.strip() for item in values for v in item.split(",") if v.strip()]
-
-
-@app.command("dataset")
+@app.command("dataset", cls=_Command)
 def dataset_cmd(
     out: Path = typer.Option(..., "--out", help="output folder (created; an existing one with the same settings is resumed)"),
     backgrounds: Optional[List[str]] = typer.Option(
-        None, "--backgrounds", "-b", help="shipped name or image file; repeat or comma-separate "
+        None, "--backgrounds", "-b", help="shipped names or image files; repeat or comma-separate "
         f"(default: {', '.join(_cfg.PAPER_BACKGROUNDS)})"),
     n: int = typer.Option(2000, "--n", help="number of images"),
     scale: int = typer.Option(2, "--scale", help="render scale (render px per map px)"),
@@ -236,7 +282,8 @@ def dataset_cmd(
     occlusion_speed: float = typer.Option(0.3, "--occlusion-speed", help="bubble drift (map px per frame)"),
     noise: Optional[str] = typer.Option(None, "--noise", help="'mild' (random mild camera noise per image; the "
                                         "default without --degrade) or 'none'"),
-    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP),
+    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP + "; default: the scenario's "
+                                          "[degrade] alone (the paper's scene has none: then --noise applies)"),
     degrade_mix: Optional[str] = typer.Option(
         None, "--degrade-mix", help="a camera model per image, seeded: 'random' / 'random:MAX' / 'random:MAX:P_CLEAN' "
         "(one effect or all at a random level up to MAX in 0..2, clean with P_CLEAN = 0.25) or choices 'A|B|C' "
@@ -246,7 +293,7 @@ def dataset_cmd(
     trajectory_fraction: float = typer.Option(0.3, "--trajectory-fraction", help="share of positions along trajectories"),
     trajectory_points: Optional[Path] = typer.Option(None, "--trajectory-points", help=".npy or .csv of (x, y) px points, e.g. from closed-loop runs"),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario TOML (default: the paper's scene)"),
-    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ):
     """Render a YOLO-format training dataset (images, labels, data.yaml, manifest.csv)."""
@@ -294,7 +341,7 @@ def dataset_cmd(
                    else np.loadtxt(trajectory_points, delimiter=",", ndmin=2))
         summary = export_dataset(out, n=n, backgrounds=_split_names(backgrounds), scale=scale, occlusion=occ,
                                  noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
-                                 trajectory_points=pts, scenario=sc, progress=not quiet,
+                                 trajectory_points=pts, scenario=sc, progress=progress,
                                  degrade=mix if mix is not None else None if model.is_identity else model,
                                  force=force, negatives=negatives)
     except (ValueError, OSError) as exc:
@@ -388,12 +435,12 @@ def train_cmd(
                                              "over YOLOv10 (ms) for the labels' margin (default: measured while "
                                              "labelling, wall clock, which a loaded machine inflates; pin it to an "
                                              "idle measurement, e.g. benchmarks/bench_detectors.py)"),
-    tracked_score: Optional[float] = typer.Option(None, "--tracked-score", help="eca only: label from each "
+    tracked_score: Optional[str] = typer.Option(None, "--tracked-score", help="eca only: label from each "
                                                   "detector's error under the closed loop's in-gate rule (a prior "
                                                   "near the truth, the robust loop's 4 px gate, boxes reaching this "
                                                   "fraction of the detector's calibrated threshold inside it; as "
                                                   "evaluate's tracked block) instead of the prior-free error "
-                                                  "(default: off), e.g. 0.5"),
+                                                  "(off, the default), e.g. 0.5"),
     tracked_prior_px: Optional[float] = typer.Option(None, "--tracked-prior-px", help="eca only, with "
                                                      "--tracked-score: the prior's spread, px per axis (default 1.0)"),
 ) -> None:
@@ -402,6 +449,7 @@ def train_cmd(
     from sourceseek.errors import ConfigError
     from sourceseek.perception.train_options import build_options
 
+    tracked_score = _cli_score(tracked_score)
     given = {"epochs": epochs, "time_hours": time_hours, "batch": batch, "imgsz": imgsz, "frames": frames,
              "models_dir": models_dir, "threads": threads, "seed": seed, "init": init, "arch": arch,
              "device": device, "workers": workers}
@@ -447,11 +495,11 @@ def train_cmd(
     _say(result)
 
 
-@app.command("evaluate")
+@app.command("evaluate", cls=_Command)
 def evaluate_cmd(
     out: Path = typer.Option(..., "--out", help="Folder for table1.md, table1.json, per_frame.csv, the plot."),
-    background: Optional[List[str]] = typer.Option(None, "--background", help="Shipped name or image file "
-                                                   "(repeatable; default: the paper's four backgrounds)."),
+    background: Optional[List[str]] = typer.Option(None, "--backgrounds", "-b", help="Shipped names or image files; "
+                                                   "repeat or comma-separate (default: the paper's four)."),
     regime: Optional[List[str]] = typer.Option(None, "--regime", help="clean | occluded | mild | harsh | NAME@LEVEL "
                                                "(NAME a camera-model effect such as defocus, motion_blur, noise, "
                                                "low_light, jpeg; LEVEL 1 = its mild-preset value, 2 = harsh) | any "
@@ -468,7 +516,8 @@ def evaluate_cmd(
     seed: int = typer.Option(_cfg.EVAL_SEED, "--seed", help="Test-set seed."),
     no_resume: bool = typer.Option(False, "--no-resume", help="Recompute cached conditions."),
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
-        "; applied on top of the scenario's [degrade]", "")),
+        "; applied on top of the scenario's [degrade]", "") + "; under every regime (each regime's effects on top "
+        "of it); default clean, the paper's scene's camera, so that each regime shows its own camera condition"),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
     tracked_score: str = typer.Option("0.5", "--tracked-score", help="the tracked block (beside the prior-free "
                                       "table): the closed loop's in-gate rule with a prior near the truth; as the "
@@ -493,7 +542,7 @@ def evaluate_cmd(
     try:
         from sourceseek.perception.regimes import default_regimes
 
-        cfg = EvalConfig(backgrounds=tuple(background) if background else PAPER_BACKGROUNDS,
+        cfg = EvalConfig(backgrounds=tuple(_split_names(background) or PAPER_BACKGROUNDS),
                          regimes=tuple(regime) if regime else default_regimes(), n_frames=frames, seed=seed,
                          threads=threads, models_dir=str(models_dir) if models_dir else None, batch_size=batch,
                          degrade=degrade, tracked_score=tracked_score, tracked_prior_px=tracked_prior_px,
@@ -505,16 +554,16 @@ def evaluate_cmd(
     console.print((out / "table1.md").read_text(encoding="utf-8").split("## Per condition")[0], markup=False)
 
 
-@app.command("calibrate")
+@app.command("calibrate", cls=_Command)
 def calibrate_cmd(
     models_dir: Optional[Path] = typer.Option(None, "--models-dir", help="folder with yolo.onnx and rtdetr.onnx "
                                               "(default: the shipped models)"),
     target_fpr: float = typer.Option(0.01, "--target-fpr", help="false positives allowed on robot-free frames"),
     max_miss_rate: float = typer.Option(0.01, "--max-miss-rate", help="robot frames the threshold may lose"),
     seed: int = typer.Option(0, "--seed", help="seed of the calibration frames"),
-    background: Optional[list[str]] = typer.Option(None, "--background", help="scene mode: calibrate for this "
-                                                   "background (your own image file or a shipped name; repeat for "
-                                                   "several) on labelled robot frames; needs --out"),
+    background: Optional[List[str]] = typer.Option(None, "--backgrounds", "-b", help="scene mode: calibrate for "
+                                                   "these backgrounds (your own image files or shipped names; "
+                                                   "repeat or comma-separate) on labelled robot frames; needs --out"),
     degrade: str = typer.Option("harsh", "--degrade", help="scene mode: also calibrate under this camera model "
                                 "(preset or NAME=LEVEL items; default harsh: the bound on wrong estimates holds only "
                                 "for the conditions calibrated on, so calibrate for the worst camera you expect)"),
@@ -534,7 +583,7 @@ def calibrate_cmd(
                                                   "paper's Table 1 trade)"),
 ) -> None:
     """Calibrate the detectors' score thresholds: on robot-free frames (stored beside the models), or for your
-    own scene (--background FILE --out DIR) on labelled robot frames of it."""
+    own scene (--backgrounds FILE --out DIR) on labelled robot frames of it."""
     import json
 
     from sourceseek.perception.calibration import (calibrate_scene_threshold, calibrate_score_threshold,
@@ -542,9 +591,10 @@ def calibrate_cmd(
     from sourceseek.perception.detectors import default_model_path
     from sourceseek.perception.estimators import detector_model_path
 
+    background = _split_names(background)
     if background:
         if out is None:
-            _fail(ValueError("--out: scene mode (--background) writes a models folder. Fix: pass --out DIR, then "
+            _fail(ValueError("--out: scene mode (--backgrounds) writes a models folder. Fix: pass --out DIR, then "
                              "use --models-dir DIR with run / evaluate / sweep"))
         if eca and eca_frames < 40:  # checked before any work
             _fail(ValueError(f"--eca-frames: {eca_frames} is too few to train and hold out frames. Fix: e.g. "
@@ -611,6 +661,14 @@ def _cli_number(value: Optional[str]):
         return float(value)
     except ValueError:
         return value
+
+
+def _cli_score(value: Optional[str]):
+    """An in-gate score from the command line, as evaluate's --tracked-score takes it: "off" (or "none") is None,
+    other text as :func:`_cli_number` (the library checks the number, naming its field)."""
+    if value is not None and value.strip().lower() in ("off", "none"):
+        return None
+    return _cli_number(value)
 
 
 def _rate(value: Optional[str]) -> Optional[float]:
@@ -683,7 +741,9 @@ def run_cmd(
                                      "(1 = every frame, the paper's; the chosen detector is held in between)"),
     animation: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
-    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP + _SCHEDULE_HELP),
+    degrade: Optional[str] = typer.Option(None, "--degrade", help=_DEGRADE_HELP + _SCHEDULE_HELP + "; default: "
+                                          "the scenario's [degrade] alone (the paper's scene has none: a clean "
+                                          "camera)"),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """The main job: the hybrid controller steered by camera-based estimates; writes summary, figures, animation."""
@@ -756,7 +816,7 @@ def _odometry_pairs(text: str) -> tuple:
     return tuple(pairs)
 
 
-@app.command("reproduce")
+@app.command("reproduce", cls=_Command)
 def reproduce_cmd(
     out: Path = typer.Option(Path("runs/reproduce"), "--out", help="output folder (rerun with the same folder "
                              "to resume: finished runs are not recomputed)"),
@@ -784,10 +844,11 @@ def reproduce_cmd(
     eval_frames: int = typer.Option(20, "--eval-frames", help="Table-1 frames per background and regime"),
     workers: Optional[int] = typer.Option(None, "--workers", help="parallel processes (default: one per core)"),
     seed: int = typer.Option(0, "--seed", help="seed of the renderer and occlusions"),
-    animations: bool = typer.Option(True, "--animations/--no-animations", help="write camera.gif for the hybrid run"),
+    animations: bool = typer.Option(True, "--animation/--no-animation", help="write camera.gif for the hybrid run"),
     degrade: str = typer.Option("clean", "--degrade", help=_DEGRADE_HELP.replace(
         "the scenario's [degrade]", "the paper's scene") + "; every closed-loop run and Table 1" + _SCHEDULE_HELP
-        + " (closed-loop runs; Table 1 takes the camera from 0 s)"),
+        + " (closed-loop runs; Table 1 takes the camera from 0 s); default clean, the paper's scene's camera (the "
+        "degraded-camera runs take mild and harsh themselves, Table 1 its regimes)"),
     backgrounds: Optional[List[str]] = typer.Option(None, "--backgrounds", "-b", help="shipped names or image "
                                                     "files; repeat or comma-separate (default: the paper's four)"),
     detectors: Optional[List[str]] = typer.Option(None, "--detectors", help="position sources of the closed-loop "
@@ -877,7 +938,9 @@ def sweep_cmd(
     detector: Optional[str] = typer.Option(None, "--detector", help=" | ".join(_cfg.POSITION_SOURCES)),
     background: Optional[str] = typer.Option(None, "--background", help="shipped background name or image file"),
     occlusion: Optional[bool] = typer.Option(None, "--occlusion/--no-occlusion", help="test-time occlusion bubbles"),
-    camera_rate: Optional[float] = typer.Option(None, "--camera-rate", help="camera frames per second"),
+    camera_rate: Optional[str] = typer.Option(None, "--camera-rate", help="camera frames per second (0 = a frame "
+                                              "every integration step; default: the scenario's, "
+                                              f"{_cfg.CAMERA_RATE_HZ:g})"),
     t_final: Optional[float] = typer.Option(None, "--t-final", help="horizon of each run (s)"),
     seed: int = typer.Option(0, "--seed", help="seed of every random axis (flags mode)"),
     fast: bool = typer.Option(False, "--fast/--no-fast", help="flags mode: the fast loop (region-of-interest "
@@ -912,7 +975,8 @@ def sweep_cmd(
             sw = load_spec(spec)
         else:
             sw = spec_from_flags(scenario=scenario, starts=starts, detector=detector, background=background,
-                                 occlusion=occlusion, seed=seed, t_final=t_final, camera_rate_hz=camera_rate, fast=fast)
+                                 occlusion=occlusion, seed=seed, t_final=t_final, camera_rate_hz=_rate(camera_rate),
+                                 fast=fast)
         if dry_run:
             runs = plan_runs(sw)
             console.print(f"{sw.name}: {len(runs)} runs; axes: "

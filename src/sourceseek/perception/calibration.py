@@ -13,7 +13,7 @@ threshold is therefore a **stored, calibrated parameter** of each model file, no
   their best boxes (and above the uncalibrated 0.25); the other half measures the
   false-positive rate honestly, and the robot frames measure what it costs (missed robots).
 * :func:`calibrate_scene_threshold` calibrates for **a user's own scene** instead (``sourceseek calibrate
-  --background FILE --out DIR``): a background the detectors never saw can score the robot lower than any
+  --backgrounds FILE --out DIR``): a background the detectors never saw can score the robot lower than any
   training background did (on the shaded relief of ``benchmarks/make_unseen_background.py`` the shipped
   RT-DETR threshold, 0.879, drops 18 % of clean frames and 68 % under ``mild``). Since the world renders the
   robot at known positions, the threshold is chosen on labelled frames of that scene: the smallest score
@@ -291,7 +291,7 @@ def calibrate_scene_threshold(kind: str, *, backgrounds, model_path: str | Path 
 
     if isinstance(backgrounds, str) or not backgrounds:
         raise ConfigError("backgrounds", f"need one or more backgrounds (names or image files), got {backgrounds!r}",
-                          "pass --background FILE (repeat for several)")
+                          "pass --backgrounds FILE (repeat or comma-separate for several)")
     if not 0.0 <= float(max_gross_rate) < 1.0:
         raise ConfigError("max_gross_rate", f"must be in [0, 1), got {max_gross_rate!r}", "use e.g. 0.01")
     if isinstance(n_per_condition, bool) or int(n_per_condition) != n_per_condition or n_per_condition < 4:
@@ -379,7 +379,7 @@ def train_scene_eca(out: str | Path, *, backgrounds, n_frames: int = 4000, seed:
     out = Path(out)
     if not (out / THRESHOLDS_FILE).is_file():
         raise ConfigError("out", f"{out} has no {THRESHOLDS_FILE}: not a scene models folder",
-                          f"write it first (write_scene_models, or `sourceseek calibrate --background FILE --out {out}`)")
+                          f"write it first (write_scene_models, or `sourceseek calibrate --backgrounds FILE --out {out}`)")
     res = train_eca(out=out / SCENE_ECA_FOLDER, models_dir=out, backgrounds=tuple(str(b) for b in backgrounds),
                     n_frames=int(n_frames), seed=int(seed), epochs=int(epochs), progress=progress, log=log,
                     rule=OracleRule(extra_ms=extra_ms, **({} if px_per_ms is None else {"px_per_ms": px_per_ms})))
