@@ -130,7 +130,7 @@ needs_all = pytest.mark.skipif(
 
 @needs_all
 @pytest.mark.slow
-def test_small_evaluation_end_to_end(tmp_path):
+def test_small_evaluation_end_to_end(tmp_path, capsys):
     regimes = ("clean", "harsh", "occluded")
     cfg = EvalConfig(backgrounds=("grassland",), regimes=regimes, n_frames=6, batch_size=4, warmup=1,
                      models_dir=MODELS_DIR)
@@ -178,6 +178,23 @@ def test_small_evaluation_end_to_end(tmp_path):
     logs.clear()
     run_evaluation(cfg, out=tmp_path, log=logs.append)
     assert sum("resumed" in line for line in logs) == 3
+    # benchmarks/routing_what_if.py reads the recorded degraded conditions (here harsh only) and routes them
+    import runpy
+    import sys
+    from pathlib import Path
+
+    what_if = runpy.run_path(str(Path(__file__).parents[2] / "benchmarks" / "routing_what_if.py"))
+    wruns, wtruth, reg, keys, seed = what_if["load_degraded"](tmp_path)
+    assert len(wtruth) == 6 and set(reg) == {"harsh"} and set(keys) == {"grassland+harsh"} and seed == cfg.seed
+    assert {"yolo", "rtdetr", "fused"} <= set(wruns) and wruns["yolo"]["pos"].shape == (6, 2)
+    old_argv = sys.argv
+    try:
+        sys.argv = ["routing_what_if.py", str(tmp_path), "--yolo-ms-scale", "1,0.5"]
+        what_if["main"]()
+    finally:
+        sys.argv = old_argv
+    printed = capsys.readouterr().out
+    assert "6 degraded frames" in printed and "| rtdetr | 0.5 |" in printed and "| fused | 1 |" in printed
 
 
 def test_cascade_sweep_recomposes_from_recorded_runs():
@@ -303,6 +320,27 @@ def test_condition_routing_bound_routes_whole_conditions_by_benefit_within_the_b
     assert w["in_sample_share_rtdetr"] == pytest.approx(2 / 3)
     # nothing fits a budget below YOLOv10's own time
     assert condition_routing_bound(runs, truth, keys, budget_of_rtdetr=0.2)["cross_fit_share_rtdetr"] == 0.0
+
+
+def test_condition_routing_bound_routes_to_an_alternative_run_within_rtdetrs_budget():
+    from sourceseek.perception.evaluate import condition_routing_bound
+
+    # the routed frames get the "fused" run (10 ms a frame: both detectors), the budget stays 0.6 x RT-DETR's 8 ms
+    # = 4.8 ms: (4.8 - 2) / 8 = 35 % of the frames fit, so A (33 %) only, with fused's errors
+    runs, truth, keys = _condition_runs({"A": [(1.0, 0.1)] * 4, "B": [(0.3, 0.2)] * 4, "C": [(0.1, 0.2)] * 4})
+    fused_err = [0.05] * 4 + [0.1] * 4 + [0.3] * 4
+    runs["fused"] = _run(np.c_[fused_err, np.zeros(12)], ["fused"] * 12, [10.0] * 12)
+    b = condition_routing_bound(runs, truth, keys, alternative="fused")
+    assert b["budget_ms"] == pytest.approx(4.8)
+    for ver in ("in_sample_", "cross_fit_"):
+        assert b[ver + "share_rtdetr"] == pytest.approx(1 / 3)
+        assert b[ver + "rmse_px"] == pytest.approx(np.sqrt((4 * 0.05 ** 2 + 4 * 0.09 + 4 * 0.01) / 12))
+        assert b[ver + "ms_estimated"] == pytest.approx(2 + 8 / 3)
+    # the default alternative is RT-DETR itself
+    assert condition_routing_bound(runs, truth, keys)["in_sample_rmse_px"] == pytest.approx(
+        np.sqrt((4 * 0.01 + 4 * 0.09 + 4 * 0.01) / 12))
+    with pytest.raises(ValueError, match="alternative 'cascade' has no recorded run.*Fix: use one of rtdetr, fused"):
+        condition_routing_bound(runs, truth, keys, alternative="cascade")
 
 
 def test_condition_routing_bound_cross_fitting_exposes_a_condition_picked_by_luck():

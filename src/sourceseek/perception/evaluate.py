@@ -152,7 +152,7 @@ class EvalConfig:
         if int(self.n_frames) < 2:
             raise ValueError(f"n_frames: need at least 2 frames per condition, got {self.n_frames}")
         if not self.backgrounds:
-            raise ValueError("backgrounds: empty. Fix: pass at least one --background NAME|FILE")
+            raise ValueError("backgrounds: empty. Fix: pass at least one --backgrounds NAME|FILE")
         if not self.regimes:
             raise ValueError("regimes: empty. Fix: pass at least one --regime (clean, occluded or NAME@LEVEL)")
         regimes = tuple(parse_regime(r).name for r in self.regimes)  # raises a clear error for a bad one
@@ -499,7 +499,7 @@ CROSS_FIT_FOLDS = 2
 
 def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth: np.ndarray,
                             keys: Sequence[str], *, budget_of_rtdetr: float = BUDGET_OF_RTDETR,
-                            folds: int = CROSS_FIT_FOLDS) -> dict[str, float]:
+                            folds: int = CROSS_FIT_FOLDS, alternative: str = "rtdetr") -> dict[str, float]:
     """What a selector that knows each frame's condition exactly reaches inside the time budget: the best an ECA
     that recognises the camera condition (or background and condition) could do with this detector pair.
 
@@ -515,7 +515,11 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
     per-condition luck of these frames picks the conditions), and ``cross_fit_*`` routes each frame by benefits
     fitted on the other ``folds - 1`` folds only (a frame's fold: its index among its condition's frames, modulo
     ``folds``), which is what a rule learnt from other frames can expect. Returns, for each version, the share
-    routed, RMSE (px, over estimates), miss and gross-error rates and the estimated ms; and the budget (ms)."""
+    routed, RMSE (px, over estimates), miss and gross-error rates and the estimated ms; and the budget (ms).
+
+    ``alternative``: the run a routed frame gets, "rtdetr" (the ECA's choice) or another recorded one with
+    ``pos`` and ``ms_total``, e.g. "fused" (both detectors run and averaged where RT-DETR is paid for); the
+    budget and the miss limit stay those of the two single detectors."""
     keys = np.asarray(keys, dtype=str)
     n = len(truth)
     if keys.shape != (n,):
@@ -523,12 +527,16 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
                          f"per frame")
     if int(folds) < 2:
         raise ValueError(f"condition_routing_bound: folds must be >= 2, got {folds!r}. Fix: e.g. folds=2")
+    if alternative not in runs or not {"pos", "ms_total"} <= set(runs[alternative]):
+        raise ValueError(f"condition_routing_bound: alternative {alternative!r} has no recorded run (pos and "
+                         f"ms_total). Fix: use one of {', '.join(k for k in runs if k != 'yolo')}")
     ey = position_errors_px(runs["yolo"]["pos"], truth)
-    er = position_errors_px(runs["rtdetr"]["pos"], truth)
+    er = position_errors_px(runs[alternative]["pos"], truth)
+    hit_rtdetr = np.isfinite(position_errors_px(runs["rtdetr"]["pos"], truth))
     ms_y = np.asarray(runs["yolo"]["ms_total"], float)
-    ms_r = np.asarray(runs["rtdetr"]["ms_total"], float)
+    ms_r = np.asarray(runs[alternative]["ms_total"], float)
     t_eca = float(np.mean(runs["hybrid"]["ms_eca"])) if "hybrid" in runs else 0.0
-    budget = budget_of_rtdetr * float(np.mean(ms_r))
+    budget = budget_of_rtdetr * float(np.mean(runs["rtdetr"]["ms_total"]))
     names, cond = np.unique(keys, return_inverse=True)
     n_cond = len(names)
     order = np.argsort(cond, kind="stable")  # each condition's frames in frame order
@@ -547,7 +555,7 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
         # per condition: YOLOv10's squared errors and estimates, RT-DETR's, and the extra ms of routing it
         sy, ny, sr, nr, dms = (np.bincount(cond[fit], weights=w[fit], minlength=n_cond) for w in per_frame)
         sse, n_est = float(sy.sum()), float(ny.sum())
-        max_miss = n_fit - min(ny.sum(), nr.sum())  # the worse single model's misses
+        max_miss = n_fit - min(ny.sum(), hit_rtdetr[fit].sum())  # the worse single model's misses
         ms = t_eca + float(ms_y[fit].mean())
         while True:
             s2, n2, ms2 = sse - sy + sr, n_est - ny + nr, ms + dms / n_fit
@@ -562,7 +570,7 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
             sse, n_est, ms = float(s2[k]), float(n2[k]), float(ms2[k])
 
     def scored(pick: np.ndarray, prefix: str) -> dict[str, float]:
-        st = _err_stats(np.where(pick[:, None], runs["rtdetr"]["pos"], runs["yolo"]["pos"]), truth)
+        st = _err_stats(np.where(pick[:, None], runs[alternative]["pos"], runs["yolo"]["pos"]), truth)
         return {f"{prefix}share_rtdetr": float(pick.mean()), f"{prefix}rmse_px": st["rmse_px"],
                 f"{prefix}miss_rate": st["miss_rate"], f"{prefix}gross_rate": st["gross_rate"],
                 f"{prefix}ms_estimated": t_eca + float(np.mean(np.where(pick, ms_r, ms_y)))}
