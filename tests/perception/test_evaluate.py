@@ -154,6 +154,14 @@ def test_small_evaluation_end_to_end(tmp_path, capsys):
                                                                                  rel=1e-3)
     md = (tmp_path / "table1.md").read_text()
     assert "Regimes side by side" in md and "harsh" in md and "RMSE px (x / y)" in md
+    # the degraded target carries the paired bootstrap interval of the hybrid's RMSE minus the better single's
+    tgt = res["targets"]["degraded: hybrid RMSE <= the better single model's"]
+    ci = tgt["difference_ci"]
+    assert ci["level"] == 0.95 and ci["n_boot"] == 2000
+    assert ci["diff"] == pytest.approx(tgt["measured"] - tgt["best_single"], abs=1e-9, nan_ok=True)
+    if np.isfinite(ci["diff"]):  # (6 harsh frames: a detector may find none)
+        assert ci["lo"] <= ci["diff"] <= ci["hi"]
+    assert "% CI" in md and "Paired RMSE differences" in md
     assert res["throughput"]["hybrid"]["frames_per_s_batched"] > 0
     # the cascade ran, and its escalate-below sweep (recomputed from the single models' recorded results) gives,
     # at the cascade's own threshold, exactly the cascade's measured accuracy and routing
@@ -422,3 +430,39 @@ def test_condition_cache_keys_model_files_by_content_not_folder_or_mtime(tmp_pat
     assert model_file_id(a / "yolo.onnx") != model_file_id(b / "yolo.onnx")
     (b / "rtdetr.onnx").write_bytes(data)  # the same bytes under another name: another model
     assert model_file_id(a / "yolo.onnx") != model_file_id(b / "rtdetr.onnx")
+
+
+def test_bootstrap_rmse_intervals_cover_the_true_rmse_and_pair_exactly():
+    from sourceseek.perception.evaluate import bootstrap_rmse
+
+    rng = np.random.default_rng(5)
+    # coverage: 2-D Gaussian errors with sigma 0.1 px per axis have RMSE 0.1 * sqrt(2); 95 % intervals from 120
+    # test sets of 150 frames (3 conditions) should hold it about 95 % of the time (binomial sd ~1.1 % over 400 sets;
+    # a 90 % interval would hold it about 90 % of the time)
+    true = 0.1 * np.sqrt(2)
+    keys = np.repeat(["a", "b", "c"], 50)
+    held = 0
+    for _ in range(400):
+        e = np.hypot(*rng.normal(0, 0.1, (2, 150)))
+        lo, hi = bootstrap_rmse({"m": e}, keys, n_boot=400, seed=int(rng.integers(1 << 30)))["rmse"]["m"]
+        held += lo <= true <= hi
+    assert 0.915 <= held / 400 <= 0.985
+    # pairing: errors exactly twice another run's, so RMSE_a - RMSE_b = RMSE_b in every resample
+    e = np.hypot(*rng.normal(0, 0.1, (2, 150)))
+    b = bootstrap_rmse({"a": 2 * e, "b": e}, keys, pairs=[("a", "b")], n_boot=300, seed=1)
+    assert b["diff"]["a-b"]["lo"] == pytest.approx(b["rmse"]["b"][0])
+    assert b["diff"]["a-b"]["hi"] == pytest.approx(b["rmse"]["b"][1])
+    assert b["diff"]["a-b"]["diff"] == pytest.approx(np.sqrt(np.mean(e ** 2)))
+    # resampling stays within each condition: a condition of 1 px errors and one of 0 px errors keep their
+    # counts, so every resample has the same RMSE and the interval has no width
+    flat = bootstrap_rmse({"m": np.r_[np.ones(20), np.zeros(20)]}, np.repeat(["x", "y"], 20), n_boot=200)
+    assert flat["rmse"]["m"] == pytest.approx([np.sqrt(0.5)] * 2)
+    # misses (NaN, inf) are left out of the RMSE, as in Table 1
+    m = bootstrap_rmse({"m": np.r_[np.full(10, 0.2), np.full(5, np.nan), np.full(5, np.inf)]}, ["k"] * 20, n_boot=50)
+    assert m["rmse"]["m"] == pytest.approx([0.2, 0.2])
+    with pytest.raises(ValueError, match="one error per frame"):
+        bootstrap_rmse({"m": np.zeros(3)}, ["k"] * 4)
+    with pytest.raises(ValueError, match="pair .* names a run without errors"):
+        bootstrap_rmse({"m": np.zeros(4)}, ["k"] * 4, pairs=[("m", "q")])
+    with pytest.raises(ValueError, match="0 < level < 1"):
+        bootstrap_rmse({"m": np.zeros(4)}, ["k"] * 4, level=95)

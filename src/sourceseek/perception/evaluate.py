@@ -63,7 +63,7 @@ from sourceseek.perception.eca import TRACKED_ECA
 from sourceseek.perception.regimes import default_regimes, is_degraded, parse_regime, regime_camera_kwargs
 from sourceseek.perception.thresholds import model_sha256
 
-__all__ = ["EvalConfig", "run_evaluation", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
+__all__ = ["EvalConfig", "run_evaluation", "bootstrap_rmse", "PAPER_TABLE1", "table1_markdown", "summarize", "threshold_sweep",
            "render_condition", "condition_seed", "GROSS_PX", "DEGRADED_SET", "check_targets", "TRACKED_GATE_PX",
            "TRACKED_SCORE", "TRACKED_PRIOR_PX", "tracked_estimate", "tracked_priors", "tracked_summary",
            "routing_bound", "condition_routing_bound"]
@@ -587,6 +587,67 @@ def condition_routing_bound(runs: Mapping[str, Mapping[str, np.ndarray]], truth:
     return out
 
 
+BOOTSTRAP_RESAMPLES = 2000
+"""Resamples of :func:`bootstrap_rmse` (Table 1's confidence intervals)."""
+BOOTSTRAP_LEVEL = 0.95
+
+
+def bootstrap_rmse(errors: Mapping[str, np.ndarray], strata: Sequence[str], *, pairs: Sequence[tuple[str, str]] = (),
+                   n_boot: int = BOOTSTRAP_RESAMPLES, level: float = BOOTSTRAP_LEVEL, seed: int = 0) -> dict[str, Any]:
+    """Percentile bootstrap confidence intervals of RMSEs (px, over each run's estimates) and of paired RMSE
+    differences, resampling frames with replacement within each stratum (a test condition: the set's mix of
+    conditions is fixed by design, the frames drawn in each are the sample).
+
+    ``errors``: per run, the Euclidean error (px) of each frame, NaN or inf for a miss; every run has the same
+    frames.
+    ``strata``: one key per frame. ``pairs``: (a, b) runs whose difference RMSE_a - RMSE_b is taken on the same
+    resampled frames (paired). Returns ``{"n_boot", "level", "rmse": {run: [lo, hi]}, "diff": {"a-b": {"diff",
+    "lo", "hi"}}}``; a resample in which a run has no estimate is left out of that run's interval."""
+    strata = np.asarray(strata, dtype=str)
+    names = list(errors)
+    n = len(strata)
+    if not names or any(np.shape(errors[k]) != (n,) for k in names):
+        raise ValueError(f"bootstrap_rmse: every run needs one error per frame ({n} strata keys). Fix: pass "
+                         f"errors of shape ({n},), NaN for a miss")
+    for a, b in pairs:
+        if a not in errors or b not in errors:
+            raise ValueError(f"bootstrap_rmse: pair ({a!r}, {b!r}) names a run without errors. Fix: use runs of "
+                             f"{', '.join(names)}")
+    if not 0.0 < float(level) < 1.0 or int(n_boot) < 10:
+        raise ValueError(f"bootstrap_rmse: need 0 < level < 1 and n_boot >= 10, got {level!r}, {n_boot!r}")
+    rng = np.random.default_rng(seed)
+    _, cond = np.unique(strata, return_inverse=True)
+    order = np.argsort(cond, kind="stable")
+    starts = np.searchsorted(cond[order], np.arange(cond.max() + 1))
+    sizes = np.diff(np.append(starts, n))
+    offs, span = np.repeat(starts, sizes), np.repeat(sizes, sizes)
+    sq = {k: np.where(np.isfinite(e := np.asarray(errors[k], float)), e, 0.0) ** 2 for k in names}
+    hit = {k: np.isfinite(np.asarray(errors[k], float)).astype(float) for k in names}
+    boot = {k: np.empty(int(n_boot)) for k in names}
+    step = max(1, 2_000_000 // max(n, 1))  # resamples per chunk: about 16 MB of indices
+    for b0 in range(0, int(n_boot), step):
+        m = min(step, int(n_boot) - b0)
+        # (m, n) frame indices: each stratum's frames drawn from itself
+        idx = order[offs + (rng.random((m, n)) * span).astype(np.intp)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for k in names:
+                boot[k][b0:b0 + m] = np.sqrt(sq[k][idx].sum(axis=1) / hit[k][idx].sum(axis=1))
+    q = (100 * (1 - level) / 2, 100 * (1 + level) / 2)
+
+    def interval(v: np.ndarray) -> list[float]:
+        v = v[np.isfinite(v)]
+        return [float(x) for x in np.percentile(v, q)] if v.size else [float("nan")] * 2
+
+    out: dict[str, Any] = {"n_boot": int(n_boot), "level": float(level), "rmse": {k: interval(boot[k]) for k in names},
+                           "diff": {}}
+    for a, b in pairs:
+        point = (np.sqrt(sq[a].sum() / hit[a].sum()) - np.sqrt(sq[b].sum() / hit[b].sum())
+                 if hit[a].any() and hit[b].any() else float("nan"))
+        lo, hi = interval(boot[a] - boot[b])
+        out["diff"][f"{a}-{b}"] = {"diff": float(point), "lo": lo, "hi": hi}
+    return out
+
+
 CONF_BINS = 10
 
 
@@ -757,7 +818,15 @@ def _run_evaluation(config: EvalConfig, out: Path, resume: bool, log, t_start: f
                   "background and camera condition": names}
             routers = {what: condition_routing_bound(runs, truth, np.repeat(
                 np.asarray(k, dtype=str), [len(per_cond[n]["truth"]) for n in names])) for what, k in by.items()}
+        boot = {}
+        if sweep:
+            keys = np.repeat(np.asarray(names, dtype=str), [len(per_cond[n]["truth"]) for n in names])
+            errs = {k: position_errors_px(runs[k]["pos"], truth) for k in runs}
+            singles = [k for k in ("yolo", "rtdetr") if k in errs]
+            pairs = [(k, s1) for k in errs if k not in singles for s1 in singles]
+            boot = bootstrap_rmse(errs, keys, pairs=pairs + ([("yolo", "rtdetr")] if len(singles) == 2 else []))
         return {"conditions": names, "n_frames": int(len(truth)), "metrics": summarize(runs, truth, rule), **trk,
+                "bootstrap": boot,
                 "condition_routing": routers if sweep else {},
                 "threshold_sweep": threshold_sweep(runs, truth) if sweep else [],
                 "cascade_sweep": cascade_sweep(runs, truth, rule) if sweep else [],
@@ -902,9 +971,15 @@ def _targets_for(aggregates: Mapping[str, Any], k: str) -> dict[str, Any]:
     if d is not None and k in d["metrics"]:
         m = d["metrics"]
         h, y, r = m[k], m["yolo"], m["rtdetr"]
-        best = min(y["rmse_px"], r["rmse_px"])
+        # the better single model: the lower RMSE; one without an estimate (NaN) is never the better one
+        better = min((("yolo", y), ("rtdetr", r)), key=lambda km: (not np.isfinite(km[1]["rmse_px"]), km[1]["rmse_px"]))
+        best = better[1]["rmse_px"]
         t["degraded: hybrid RMSE <= the better single model's"] = {
             "measured": h["rmse_px"], "best_single": best, "pass": bool(h["rmse_px"] <= best)}
+        diff = (d.get("bootstrap") or {}).get("diff", {}).get(f"{k}-{better[0]}")
+        if diff is not None:
+            t["degraded: hybrid RMSE <= the better single model's"]["difference_ci"] = {
+                **diff, "level": d["bootstrap"]["level"], "n_boot": d["bootstrap"]["n_boot"]}
         gbest = min(y["gross_rate"], r["gross_rate"])
         t["degraded: hybrid gross-error rate <= the better single model's"] = {
             "measured": h["gross_rate"], "best_single": gbest, "pass": bool(h["gross_rate"] <= gbest)}
@@ -931,6 +1006,10 @@ def _fmt(v, nd=3) -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "n/a"
     return f"{v:.{nd}f}"
+
+
+def _signed(v, nd=3) -> str:
+    return "n/a" if v is None or not np.isfinite(v) else f"{v:+.{nd}f}"
 
 
 def _pct(v) -> str:
@@ -1026,6 +1105,23 @@ def _tracked_markdown(results: Mapping[str, Any], estimators: Sequence[str]) -> 
     return L
 
 
+def _bootstrap_markdown(b: Mapping[str, Any] | None) -> list[str]:
+    """The RMSE confidence intervals of an aggregate (:func:`bootstrap_rmse`) as a paragraph under its table."""
+    if not b or not b.get("rmse"):
+        return []
+    lvl = f"{100 * b['level']:.0f} %"
+    cis = "; ".join(f"{ESTIMATOR_LABELS.get(k, k)} {_fmt(lo)}-{_fmt(hi)}" for k, (lo, hi) in b["rmse"].items())
+    out = [f"RMSE {lvl} confidence intervals (percentile bootstrap, {b['n_boot']} resamples of the frames within each "
+           f"condition): {cis}."]
+    if b.get("diff"):
+        ds = "; ".join(f"{ESTIMATOR_LABELS.get(a, a)} - {ESTIMATOR_LABELS.get(c, c)} {_signed(v['diff'])} "
+                       f"({_signed(v['lo'])} to {_signed(v['hi'])})"
+                       for key, v in b["diff"].items() for a, c in [key.split("-", 1)])
+        out.append(f"Paired RMSE differences, px, on the same resampled frames ({lvl} CI in brackets; an interval "
+                   f"that holds 0 does not tell the two apart on this set): {ds}.")
+    return [" ".join(out), ""]
+
+
 def table1_markdown(results: Mapping[str, Any]) -> str:
     """The Table-1 layout (Markdown) from :func:`run_evaluation`'s results."""
     cfg = results["config"]
@@ -1049,6 +1145,7 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
     for name in (CLEAN_GRASS, DEGRADED_SET, "all clean", "all frames"):
         if name in aggs:
             L += [f"## {name} ({aggs[name]['n_frames']} frames)", ""] + _table(aggs[name]["metrics"], est) + [""]
+            L += _bootstrap_markdown(aggs[name].get("bootstrap"))
     for name in (DEGRADED_SET, "all clean"):
         sw = aggs.get(name, {}).get("threshold_sweep")
         if sw:
@@ -1131,7 +1228,10 @@ def table1_markdown(results: Mapping[str, Any]) -> str:
             f = (lambda x: f"{100 * x:.2f} %") if "rate" in k else _fmt  # noqa: E731
             meas_s = ", ".join(f(x) for x in meas) if isinstance(meas, list) else f(meas)
             if "best_single" in v:
-                meas_s += f" (better single: {f(v['best_single'])})"
+                ci = v.get("difference_ci")
+                ci_s = (f"; difference {_signed(ci['diff'])} px, {100 * ci['level']:.0f} % CI {_signed(ci['lo'])} to "
+                        f"{_signed(ci['hi'])}" if ci else "")
+                meas_s += f" (better single: {f(v['best_single'])}{ci_s})"
             L.append(f"| {k} | {meas_s} | {'yes' if v['pass'] else '**no**'} |")
         L += [""]
     if results.get("throughput"):
