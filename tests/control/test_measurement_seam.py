@@ -39,3 +39,27 @@ def test_dead_reckoning_with_frames_in_flight_keeps_each_frame_error_once(latenc
     expect = np.array([offset(k) for k in k_arrived[after]])
     np.testing.assert_allclose(err[after], expect, atol=1e-9)
     np.testing.assert_allclose(err[~after], 0.0, atol=1e-12)  # before the first arrival: the known start
+
+
+def test_reset_starts_the_in_gate_motion_check_afresh():
+    # A measurement reused for a second run (build() calls reset()) must give the same run: the in-gate score's
+    # motion check (InGateTrack: its boxes, odometry displacement and refusal count) is part of the run's state,
+    # like the frame log and the gate.
+    from sourceseek.control import LoopConfig
+
+    def fn(p, t, k):  # no estimate on every third frame: the in-gate score is asked about those
+        return None if k % 3 == 0 else p + offset(k)
+
+    def weak(prior, radius, score):  # a weak box inside the gate, 1.5 px to one side or the other of the prior
+        return prior + (1.5 if int(prior[0] * 10.0) % 2 else -1.5)
+
+    loop = LoopConfig(gate_px=4.0, gate_score=0.5, gate_score_motion=True)
+    m = CallbackMeasurement(fn, rate_hz=50.0, loop=loop, in_gate_fn=weak)
+    first = run(m, t=2.0)
+    d1, log1 = m.describe(), m.log.arrays()
+    assert d1["in_gate_frames"] > 0 and d1["in_gate_refused_by_motion"] > 0  # both paths ran
+    second = run(m, t=2.0)
+    d2, log2 = m.describe(), m.log.arrays()
+    np.testing.assert_array_equal(second.x, first.x)
+    np.testing.assert_array_equal(log2["in_gate"], log1["in_gate"])
+    assert d2 == d1

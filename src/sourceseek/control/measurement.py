@@ -509,9 +509,11 @@ class Measurement:
         self.gate.rejected_in_row = int(n)
 
     def reset(self) -> None:
-        """Start a new run: empty the frame log and the gate's state (subclasses may reset theirs)."""
+        """Start a new run: empty the frame log, the gate's state and the in-gate score's motion track (subclasses
+        may reset theirs)."""
         self.log = FrameLog()
         self.gate = InnovationGate(self.loop)
+        self.track = InGateTrack(self.loop)
 
     def estimate(self, true_px: np.ndarray, t: float, frame_index: int):
         raise NotImplementedError
