@@ -66,6 +66,7 @@ def test_issue_example_loads_as_the_paper_scene(tmp_path):
     ("t_final = 60", "t_final = nan", "sim.t_final"),
     ("width = 100", "width = inf", "map.width"),
     ("omega = 80", "omegaa = 80", "controller.omegaa"),                  # typo: unknown key
+    ("dt = 0.001", "dt = 0.001\nmax_jumps = 0", "sim.max_jumps"),         # a run that ends at t = 0
 ])
 def test_bad_input_names_the_field(tmp_path, old, new, field):
     with pytest.raises(ScenarioError) as err:

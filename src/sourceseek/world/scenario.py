@@ -44,6 +44,7 @@ from .. import config
 from ..errors import ConfigError, LimitError
 from ..io import read_toml_file
 from ..loopconfig import LoopConfig
+from ..units import units_to_px
 
 __all__ = [
     "ScenarioError",
@@ -220,6 +221,10 @@ class SimSpec:
                              f"steps, more than the limit of {_max_steps():,} (sourceseek.limits.MAX_STEPS)",
                              "use a larger dt (1e-3 s works for the paper's gains) or a shorter t_final")
         object.__setattr__(self, "max_jumps", _integer("sim.max_jumps", self.max_jumps, minimum=0))
+        if self.max_jumps == 0:  # the jump horizon j_max = 0 is reached before the first step (HyEQ's JSPAN)
+            raise ScenarioError("sim.max_jumps", "0 ends every run at t = 0, before its first step (the solver "
+                                "stops when j reaches max_jumps), also the smooth baseline's, which never jumps",
+                                "use 1 or more (the default 10000 is a bound against chattering, not a target)")
         object.__setattr__(self, "seed", _integer("sim.seed", self.seed, minimum=0, maximum=2**63 - 1))
 
 
@@ -566,7 +571,7 @@ class Scenario:
         A scene that violates them usually still works (the robot switches to the mode whose
         set contains the source), but that is not covered by the theory; measure it.
         """
-        act_px = math.sqrt(self.controller.rho_b) * 100.0  # the barrier acts within sqrt(rho_b) units
+        act_px = float(units_to_px(math.sqrt(self.controller.rho_b)))  # the barrier acts within sqrt(rho_b) units
         beside, clear = [], []
         for i, o in enumerate(self.obstacles):
             d = point_to_cones_distance_px(self.source.center, o.center, self.covering_radius_px(i))
