@@ -517,6 +517,8 @@ def _free_starts(sc: Scenario, n: int, seed: int, ax: Axis) -> list[tuple[float,
     try:
         pts = random_starts(sc, n, seed=seed, min_gap_px=float(ax.draw.get("min_gap_px", 5.0)),
                             border_px=float(ax.draw.get("border_px", 2.0)))
+    except ConfigError as exc:  # an option random_starts refuses, named as the spec's key
+        raise SweepSpecError(f"axes.start.{exc.field}", exc.problem, exc.fix) from None
     except ValueError as exc:
         raise SweepSpecError("axes.start", str(exc), "lower axes.start.min_gap_px / border_px") from None
     return [(float(x), float(y)) for x, y in pts]

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from .. import config
 from .render import SpriteGeometry
 from .scenario import Scenario, ScenarioError, point_to_diamond_distance_px
 
@@ -167,17 +168,22 @@ def random_starts(scenario: Scenario, n: int, *, seed: int = 0, min_gap_px: floa
                   border_px: float = 0.0, max_tries: int = 1000) -> np.ndarray:
     """``n`` uniform random starts (px, (n, 2)) on the map, each at least ``min_gap_px``
     outside every covering diamond and outside the source region (and ``border_px`` from
-    the map's edge)."""
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n!r}")
-    rng = np.random.default_rng(seed)
+    the map's edge). Bad options raise :class:`~sourceseek.errors.ConfigError` (also a ValueError) naming them."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ScenarioError("n", f"must be an integer >= 1, got {n!r}", "ask for at least one start")
+    min_gap_px = config.check_nonneg("min_gap_px", min_gap_px)  # NaN or < 0 let starts into the obstacles
+    border_px = config.check_nonneg("border_px", border_px)
     m = scenario.map
+    if 2.0 * border_px >= min(m.width, m.height):
+        raise ScenarioError("border_px", f"{border_px:g} px from every edge leaves no room on the {m.width:g} x "
+                            f"{m.height:g} px map", f"use a border below {min(m.width, m.height) / 2:g} px")
+    rng = np.random.default_rng(seed)
     out: list[tuple[float, float]] = []
     for _ in range(max_tries):
         cand = rng.uniform([border_px, border_px], [m.width - border_px, m.height - border_px], size=(4 * n, 2))
         for x, y in cand:
-            if any(point_to_diamond_distance_px((x, y), o.center, scenario.covering_radius_px(i)) < min_gap_px
-                   for i, o in enumerate(scenario.obstacles)):
+            if any((d := point_to_diamond_distance_px((x, y), o.center, scenario.covering_radius_px(i))) < min_gap_px
+                   or d <= 0.0 for i, o in enumerate(scenario.obstacles)):  # (0: inside; a start is never there)
                 continue
             if math.hypot(x - scenario.source.center[0], y - scenario.source.center[1]) < scenario.source.radius + min_gap_px:
                 continue
