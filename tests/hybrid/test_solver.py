@@ -147,6 +147,21 @@ def test_bad_arguments():
         solve(ball(), [1, 0], t_span=(1, 0), dt=0.1)
     with pytest.raises(ValueError, match="flow_map"):
         HybridSystem(flow_map=None, jump_map=lambda *a: 0, flow_set=lambda *a: 1, jump_set=lambda *a: 0)
+    for bad in (math.nan, None, "5", 2.5, -1, True):  # a clear ValueError, not an OverflowError or a TypeError
+        with pytest.raises(ValueError, match="j_max must be a non-negative integer"):
+            solve(ball(), [1, 0], t_span=(0, 1), dt=0.1, j_max=bad)
+
+
+def test_no_jump_horizon_and_numpy_steps():
+    # j_max = math.inf: no jump horizon (it was an OverflowError); the bouncing ball then runs to t_end
+    sol = solve(ball(), [1.0, 0.0], t_span=(0, 2), dt=1e-3, j_max=math.inf, zeno_rate=None)
+    assert sol.termination is Termination.T_HORIZON and sol.n_jumps == 3 and sol.t_final == 2.0
+    b = solve_batch(ball_batch(), np.array([[1.0, 0.0]]), t_span=(0, 2), dt=1e-3, j_max=math.inf, zeno_rate=None)
+    assert b.terminations == [Termination.T_HORIZON] and b.j_final.tolist() == [3]
+    # a numpy float step (np.float32 was refused as "not a finite number > 0") is the same step as a float
+    ref = solve(ball(), [1.0, 0.0], t_span=(0, 1), dt=0.0625, zeno_rate=None)
+    for dt in (np.float32(0.0625), np.float64(0.0625)):
+        np.testing.assert_array_equal(solve(ball(), [1.0, 0.0], t_span=(0, 1), dt=dt, zeno_rate=None).x, ref.x)
 
 
 # ---------------------------------------------------------------- HyEQ semantics, case by case

@@ -34,6 +34,7 @@ grid instead of an ODE solver with event location. Where we differ it is said he
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
@@ -55,19 +56,21 @@ def rk4_step(f, x: np.ndarray, t: float, j, h: float) -> np.ndarray:
 
 
 def _check_common(t_span, dt, priority, j_max):
+    """The checked (t0, t_end, dt, j_max): times as floats, ``j_max`` an int or ``math.inf`` (no jump horizon)."""
     try:
         t0, t1 = (float(v) for v in t_span)
     except (TypeError, ValueError):
         raise ValueError(f"t_span must be (t0, t_end), got {t_span!r}") from None
     if not (math.isfinite(t0) and math.isfinite(t1)) or t1 < t0:
         raise ValueError(f"t_span must be finite with t_end >= t0, got {t_span!r}")
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if priority not in ("jump", "flow"):
         raise ValueError(f"priority must be 'jump' or 'flow', got {priority!r}")
-    if int(j_max) != j_max or j_max < 0:
-        raise ValueError(f"j_max must be a non-negative integer, got {j_max!r}")
-    return t0, t1
+    if isinstance(j_max, bool) or not isinstance(j_max, numbers.Real) or math.isnan(j_max) or j_max < 0 or (
+            j_max != math.inf and int(j_max) != j_max):
+        raise ValueError(f"j_max must be a non-negative integer (or math.inf: no jump horizon), got {j_max!r}")
+    return t0, t1, float(dt), (math.inf if j_max == math.inf else int(j_max))
 
 
 def _events(events) -> list[Event]:
@@ -111,7 +114,8 @@ def solve(
         Fixed flow step (same time unit as ``t``).
     j_max:
         Jump horizon: the solution ends (J_HORIZON) as soon as ``j`` reaches it, right
-        after that jump (HyEQ's ``JSPAN(end)``).
+        after that jump (HyEQ's ``JSPAN(end)``); ``math.inf``: none (``max_steps`` then
+        bounds a Zeno solution).
     priority:
         ``"jump"`` (jump whenever in D, HyEQ ``rule = 1``) or ``"flow"`` (jump only
         from D \\ C, ``rule = 2``).
@@ -133,7 +137,7 @@ def solve(
     progress:
         Called as ``progress(t)`` every ``progress_every`` steps (for progress bars).
     """
-    t0, t_end = _check_common(t_span, dt, priority, j_max)
+    t0, t_end, dt, j_max = _check_common(t_span, dt, priority, j_max)
     if record_every < 1:
         raise ValueError(f"record_every must be >= 1, got {record_every!r}")
     evs = _events(events)
@@ -161,7 +165,7 @@ def solve(
     jump_first = priority == "jump"
     eps_t = 1e-12 * max(1.0, abs(t_end))
     if max_steps is None:
-        max_steps = int(math.ceil((t_end - t0) / dt)) * 2 + 4 * int(j_max) + 16
+        max_steps = int(math.ceil((t_end - t0) / dt)) * 2 + (4 * j_max if j_max != math.inf else 0) + 16
     t, j = t0, int(j0)
     t_base, k_grid = t0, 0
     sets = system.sets
@@ -384,7 +388,7 @@ def solve_batch(
     :class:`BatchSolution`). There is no ``locate_jumps`` here: jumps are taken on the
     grid (see the module docstring).
     """
-    t0, t_end = _check_common(t_span, dt, priority, j_max)
+    t0, t_end, dt, j_max = _check_common(t_span, dt, priority, j_max)
     X0 = np.array(x0, dtype=float)
     if X0.ndim != 2:
         raise ValueError(f"solve_batch needs x0 of shape (N, n), got {X0.shape}")
