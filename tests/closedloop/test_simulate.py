@@ -43,6 +43,7 @@ def test_paper_scene_reaches_without_collision(tmp_path):
         assert on_disk[key] == s[key]
     arc = np.load(paths["arc"])
     np.testing.assert_allclose(arc["position_px"], res.position_px)
+    assert str(arc["termination"]) == s["termination"] and str(arc["termination_message"]) == s["termination_message"]
     assert paths["trajectory"].stat().st_size > 10_000
     header = (tmp_path / "out" / "arc.csv").read_text().splitlines()[0]
     assert header.startswith("t,j,px,py,mu1,mu2,q") and "x_px" in header

@@ -6,7 +6,8 @@ positions, or any measurement from Python) or a :class:`~sourceseek.closedloop.c
 
 ==================  ==========================================================================
 ``arc.npz``         the hybrid arc: t, j, x (controller units), state_names, position_px, q,
-                    jump_times, and p_hat_px when the controller held an estimate
+                    jump_times, termination and termination_message (why the arc ended, as in the
+                    summary), and p_hat_px when the controller held an estimate
 ``arc.csv``         the same arc as a table: t, j, the state, x_px, y_px (, phat_x_px, phat_y_px)
 ``frames.npz``      one row per camera frame (:class:`sourceseek.control.FrameLog`), if there were frames
 ``trajectory.png``  ``result.plot()``: the path by mode q (simulate), Fig. 4 (the camera loop)
@@ -55,7 +56,9 @@ def write_outputs(result: "Union[SimulationResult, ClosedLoopResult]", out_dir: 
     sol = sim.solution
     P = sim.position_px
     arrays: dict[str, Any] = dict(t=sol.t, j=sol.j, x=sol.x, state_names=np.array(sol.names()), position_px=P,
-                                  q=sim.q, jump_times=sol.jump_times)
+                                  q=sim.q, jump_times=sol.jump_times,
+                                  termination=np.array(sol.event or sol.termination.value),
+                                  termination_message=np.array(sol.message))
     extra = {"x_px": P[:, 0], "y_px": P[:, 1]}
     if sim.p_hat_px is not None:
         arrays["p_hat_px"] = sim.p_hat_px
