@@ -161,7 +161,7 @@ def test_small_evaluation_end_to_end(tmp_path, capsys):
     assert ci["diff"] == pytest.approx(tgt["measured"] - tgt["best_single"], abs=1e-9, nan_ok=True)
     if np.isfinite(ci["diff"]):  # (6 harsh frames: a detector may find none)
         assert ci["lo"] <= ci["diff"] <= ci["hi"]
-    assert "% CI" in md and "Paired RMSE differences" in md
+    assert "% CI" in md and "| model | RMSE 95 % CI | minus YOLOv10's | minus RT-DETR's |" in md
     assert res["throughput"]["hybrid"]["frames_per_s_batched"] > 0
     # the cascade ran, and its escalate-below sweep (recomputed from the single models' recorded results) gives,
     # at the cascade's own threshold, exactly the cascade's measured accuracy and routing

@@ -1106,20 +1106,24 @@ def _tracked_markdown(results: Mapping[str, Any], estimators: Sequence[str]) -> 
 
 
 def _bootstrap_markdown(b: Mapping[str, Any] | None) -> list[str]:
-    """The RMSE confidence intervals of an aggregate (:func:`bootstrap_rmse`) as a paragraph under its table."""
+    """The RMSE confidence intervals of an aggregate (:func:`bootstrap_rmse`) as a table under its table: each
+    run's interval, and its paired RMSE difference to each single model on the same resampled frames."""
     if not b or not b.get("rmse"):
         return []
     lvl = f"{100 * b['level']:.0f} %"
-    cis = "; ".join(f"{ESTIMATOR_LABELS.get(k, k)} {_fmt(lo)}-{_fmt(hi)}" for k, (lo, hi) in b["rmse"].items())
-    out = [f"RMSE {lvl} confidence intervals (percentile bootstrap, {b['n_boot']} resamples of the frames within each "
-           f"condition): {cis}."]
-    if b.get("diff"):
-        ds = "; ".join(f"{ESTIMATOR_LABELS.get(a, a)} - {ESTIMATOR_LABELS.get(c, c)} {_signed(v['diff'])} "
-                       f"({_signed(v['lo'])} to {_signed(v['hi'])})"
-                       for key, v in b["diff"].items() for a, c in [key.split("-", 1)])
-        out.append(f"Paired RMSE differences, px, on the same resampled frames ({lvl} CI in brackets; an interval "
-                   f"that holds 0 does not tell the two apart on this set): {ds}.")
-    return [" ".join(out), ""]
+    diff = b.get("diff") or {}
+
+    def cell(a: str, c: str) -> str:
+        v = diff.get(f"{a}-{c}")
+        return "—" if v is None else f"{_signed(v['diff'])} ({_signed(v['lo'])} to {_signed(v['hi'])})"
+
+    L = [f"RMSE {lvl} confidence intervals (percentile bootstrap, {b['n_boot']} resamples of the frames within each "
+         f"condition) and paired RMSE differences to each single model on the same resampled frames (px; an interval "
+         f"that holds 0 does not tell the two apart on this set):", "",
+         f"| model | RMSE {lvl} CI | minus YOLOv10's | minus RT-DETR's |", "|---|---|---|---|"]
+    for k, (lo, hi) in b["rmse"].items():
+        L.append(f"| {ESTIMATOR_LABELS.get(k, k)} | {_fmt(lo)}-{_fmt(hi)} | {cell(k, 'yolo')} | {cell(k, 'rtdetr')} |")
+    return L + [""]
 
 
 def table1_markdown(results: Mapping[str, Any]) -> str:
