@@ -92,3 +92,16 @@ def test_controller_extra_keys_validated(tmp_path):
         with pytest.raises(ScenarioError) as err:
             load(tmp_path, edit(EXAMPLE, old, new))
         assert err.value.field_name == field
+
+
+def test_a_camera_between_frames_that_contradicts_the_loop_is_refused_in_python_too():
+    # [camera] between_frames sets [loop] between_frames when a TOML file is read; a Scenario built in Python with
+    # only the camera's set ran the loop's mode (dead reckoning) silently, and its to_toml() could not be read back
+    from sourceseek.loopconfig import LoopConfig
+    from sourceseek.world.scenario import CameraSpec
+
+    with pytest.raises(ScenarioError) as err:
+        paper_scenario().replace(camera=CameraSpec(between_frames="zoh"))
+    assert err.value.field_name == "camera.between_frames" and "loop" in err.value.fix
+    sc = paper_scenario().replace(camera=CameraSpec(between_frames="zoh"), loop=LoopConfig.from_preset("paper"))
+    assert Scenario.from_dict(__import__("tomllib").loads(sc.to_toml())) == sc

@@ -484,6 +484,13 @@ class Scenario:
                 raise ScenarioError(self.obstacle_name(i, len(obs)), f"expected a disc, got {o!r}",
                                     "give center = [x, y] and radius in pixels")
         object.__setattr__(self, "obstacles", obs)
+        cam_bf = self.camera.between_frames
+        if cam_bf is not None and cam_bf != self.loop.between_frames:  # (from_dict has already moved it into the loop)
+            raise ScenarioError("camera.between_frames", f"{cam_bf!r} contradicts loop.between_frames = "
+                                f"{self.loop.between_frames!r}, which is what the loop runs",
+                                f"set the mode in the loop, e.g. loop=LoopConfig.from_preset(\"robust\", "
+                                f"between_frames={cam_bf!r}), and leave camera.between_frames out (kept for older "
+                                "files)")
         self.validate_start(self.robot.start, "robot.start")
         if not self.map.contains(self.source.center):
             raise ScenarioError("source.center", f"{self.source.center} is outside the "
