@@ -111,3 +111,14 @@ def test_gaussian_plume_field_reaches_and_progress_callback():
     s = res.summary()
     assert s["reached"] and not s["collided"] and s["jumps"] >= 1
     assert seen and seen[-1] == pytest.approx(s["time_to_source_s"]) and seen == sorted(seen)
+
+
+@pytest.mark.parametrize("kw,field", [(dict(mu_angle=float("nan")), "mu_angle"),  # ended at t0 as "non_finite"
+                                      (dict(lost_px=float("nan")), "lost_px"),    # never stopped the run
+                                      (dict(lost_px=-1.0), "lost_px")])       # stopped it on the map
+def test_bad_run_options_name_the_option(kw, field):
+    from sourceseek.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        simulate(SC, t_final=0.1, **kw)
+    assert err.value.field == field and "Fix:" in str(err.value)

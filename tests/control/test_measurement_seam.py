@@ -63,3 +63,15 @@ def test_reset_starts_the_in_gate_motion_check_afresh():
     np.testing.assert_array_equal(second.x, first.x)
     np.testing.assert_array_equal(log2["in_gate"], log1["in_gate"])
     assert d2 == d1
+
+
+def test_an_initial_mode_outside_the_controllers_modes_is_refused():
+    # q = 3 flowed as mode 2 and jumped to 0, 3, 0, ...: q left {1, 2}
+    from sourceseek.errors import ConfigError
+
+    h = HybridSourceSeeker(HybridESParams(), COV, FIELD).build(None, dt=1e-3)
+    for q in (3, 0, (1, 2), 1.5):
+        with pytest.raises(ConfigError) as err:
+            h.initial_state((0.25, 0.05), q=q)
+        assert err.value.field == "q"
+    assert h.initial_state((0.25, 0.05), q=2)[4] == 2.0

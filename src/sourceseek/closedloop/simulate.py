@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..config import check_nonneg
 from ..control import Measurement, SeekerStats
 from ..control.measurement import FrameLog
 from ..hybrid import HybridSolution, solve
@@ -351,6 +352,8 @@ def simulate(
     """
     if stop not in STOPS:
         raise ScenarioError("stop", f"unknown stop rule {stop!r}", 'use "reach" or "never"')
+    if lost_px is not None:  # NaN never stopped a run (every comparison false), a negative one stopped it on the map
+        lost_px = check_nonneg("lost_px", lost_px)
     if start_px is not None:
         start_px = scenario.validate_start(start_px, "start_px")
     else:

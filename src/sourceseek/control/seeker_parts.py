@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..hybrid import HybridSystem
 from ..units import PX_PER_UNIT
 from .measurement import Measurement
@@ -71,6 +72,16 @@ class SeekerHDS:
         p - a mu0."""
         P = np.atleast_2d(np.asarray(p, dtype=float))
         angles = np.broadcast_to(np.asarray(mu_angle, dtype=float), (P.shape[0],))
+        if not np.all(np.isfinite(angles)):  # a NaN dither ends the run at t0 as "non_finite", with the wrong advice
+            raise ConfigError("mu_angle", f"must be a finite angle in radians, got {mu_angle!r}",
+                              "give the initial dither direction in radians, or leave it out (outward from the map)")
+        if q is not None:
+            modes = (1, 2) if self.seeker.hybrid else (0,)
+            qs = np.atleast_1d(np.asarray(q, dtype=float))
+            if qs.size != self.n_modes or not all(v in modes for v in qs):
+                raise ConfigError("q", f"expected {self.n_modes} mode(s), each one of {modes}, got {q!r}",
+                                  "leave q out (the mode follows from the start) or give "
+                                  + ("1 or 2" if self.seeker.hybrid else "0") + " per obstacle")
         rows = []
         for (x, y), ang in zip(P, angles):
             qq = self.seeker.initial_mode(x, y) if q is None else q
