@@ -75,3 +75,24 @@ def test_an_initial_mode_outside_the_controllers_modes_is_refused():
             h.initial_state((0.25, 0.05), q=q)
         assert err.value.field == "q"
     assert h.initial_state((0.25, 0.05), q=2)[4] == 2.0
+
+
+@pytest.mark.parametrize("kw", [dict(noise_px=-1.0), dict(dropout_prob=math.nan), dict(outlier_prob=2.0),
+                                dict(outlier_px=math.inf)])
+def test_the_noisy_oracles_options_are_refused_up_front_naming_them(kw):
+    # they were plain ValueErrors (no SourceseekError: a traceback on the command line), raised only when the run
+    # built its measurement, so a sweep spec with such [options] was planned and failed in every run
+    from sourceseek.closedloop.camera import LoopOptions
+    from sourceseek.control import NoisyMeasurement
+    from sourceseek.errors import ConfigError
+    from sourceseek.experiments.sweep_spec import SweepSpecError, build_spec
+
+    (name, _), = kw.items()
+    with pytest.raises(ConfigError) as err:
+        NoisyMeasurement(**kw)
+    assert err.value.field == name
+    with pytest.raises(ConfigError) as err:
+        LoopOptions(detector="noisy", **kw)
+    assert err.value.field == f"loop.{name}"
+    with pytest.raises(SweepSpecError, match=f"loop.{name}"):
+        build_spec({"sweep": {"name": "x"}, "options": {"detector": "noisy", **kw}})

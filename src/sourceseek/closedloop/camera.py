@@ -34,6 +34,7 @@ import numpy as np
 from .. import config
 from ..control import (CallbackMeasurement, FrameEstimate, FrameLog, LoopConfig, Measurement, NoisyMeasurement,
                        OdometryOnlyMeasurement)
+from ..control.measurement import check_noisy_options
 from ..errors import ConfigError
 from ..limits import check_threads
 from ..loopconfig import LOOP_PRESETS
@@ -111,6 +112,9 @@ class LoopOptions:
                               f"decisions), got {v!r}", "use 1 (every frame, the paper's) or e.g. 5")
         object.__setattr__(self, "eca_interval", int(v))
         object.__setattr__(self, "camera_rate_hz", config.check_rate_hz(self.camera_rate_hz, "loop.camera_rate_hz"))
+        # the noisy oracle's options, refused here (a sweep spec's [options] up front), not at its first run
+        check_noisy_options(prefix="loop.", noise_px=self.noise_px, dropout_prob=self.dropout_prob,
+                            outlier_prob=self.outlier_prob, outlier_px=self.outlier_px)
         check_threads("loop.threads", self.threads)
         object.__setattr__(self, "_loop", self._resolve_loop())
 

@@ -783,12 +783,8 @@ class NoisyMeasurement(Measurement):
                  rate_hz: float | None = None, between_frames: str | None = None, latency_s: float | None = None,
                  loop: LoopConfig | None = None):
         super().__init__(rate_hz=rate_hz, between_frames=between_frames, latency_s=latency_s, loop=loop)
-        for name, v in (("noise_px", noise_px), ("outlier_px", outlier_px)):
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"NoisyMeasurement.{name} must be >= 0, got {v!r}")
-        for name, v in (("dropout_prob", dropout_prob), ("outlier_prob", outlier_prob)):
-            if not (0.0 <= v <= 1.0):
-                raise ValueError(f"NoisyMeasurement.{name} must be in [0, 1], got {v!r}")
+        check_noisy_options(noise_px=noise_px, dropout_prob=dropout_prob, outlier_prob=outlier_prob,
+                            outlier_px=outlier_px)
         self.noise_px, self.dropout_prob = float(noise_px), float(dropout_prob)
         self.outlier_prob, self.outlier_px = float(outlier_prob), float(outlier_px)
         self.seed = seed
@@ -817,6 +813,16 @@ class NoisyMeasurement(Measurement):
         d.update(noise_px=self.noise_px, dropout_prob=self.dropout_prob, outlier_prob=self.outlier_prob,
                  outlier_px=self.outlier_px, seed=self.seed)
         return d
+
+
+def check_noisy_options(*, prefix: str = "", **values) -> None:
+    """The noisy oracle's options (:class:`NoisyMeasurement`): ``noise_px`` and ``outlier_px`` finite and >= 0 px,
+    ``dropout_prob`` and ``outlier_prob`` in [0, 1]; a :class:`~sourceseek.errors.ConfigError` naming
+    ``prefix + name`` otherwise (also a ValueError)."""
+    for name, v in values.items():
+        v = config.check_nonneg(prefix + name, v)
+        if name.endswith("_prob") and v > 1.0:
+            raise ConfigError(prefix + name, f"must be a probability in [0, 1], got {v:g}", "use e.g. 0.1")
 
 
 ERROR_KINDS = ("random", "toward_obstacle", "away_from_source")
