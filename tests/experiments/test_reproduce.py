@@ -170,3 +170,43 @@ def test_bad_degraded_odometry_is_refused_naming_the_field():
         ReproduceConfig(degraded_odometry=((-1.0, 0.0),))
     r = CliRunner().invoke(app, ["reproduce", "--degraded-odometry", "1.2;x", "--out", "/nonexistent/never-created"])
     assert r.exit_code == 2 and "--degraded-odometry" in r.output and "SCALE,HEADING_DEG" in r.output, r.output
+
+
+def test_a_finished_run_of_other_model_files_is_computed_again_not_reused(tmp_path):
+    # reproduce resumes a run whose done.json records its spec; the spec names the models folder, and now also the
+    # model files' contents: after a retrained rtdetr.onnx lands in that folder, its runs (and Table 1) are computed
+    # again instead of being reported beside runs of the new file, while runs without models stay done
+    import shutil
+
+    from sourceseek.errors import ModelFileError
+    from sourceseek.experiments.reproduce import run_loop_job
+    from sourceseek.experiments.runner import is_done, job_spec
+    from sourceseek.io import atomic_write_json
+    from sourceseek.perception.detectors import MODELS_DIR
+
+    models = tmp_path / "models"
+    models.mkdir()
+    for name in ("yolo.onnx", "rtdetr.onnx", "eca.onnx"):
+        shutil.copyfile(MODELS_DIR / name, models / name)
+    cfg = ReproduceConfig(backgrounds=("grassland",), detectors=("yolo", "rtdetr", "hybrid", "exact"),
+                          degraded_loops=(), random_starts=0, priorities=("flow",), models_dir=str(models))
+    root = tmp_path / "runs"
+
+    def finish(jobs):  # what the runner records for a finished job
+        for job in jobs:
+            atomic_write_json(root / job.name / "done.json", {"status": "ok", "spec": job_spec(job), "result": {}})
+
+    ev, loops = plan_jobs(cfg)
+    finish([ev, *loops])
+    assert all(is_done(j, root) for j in [ev, *loops])
+    assert "models" not in job_spec(next(j for j in loops if j.detector == "exact"))  # as before: runs stay done
+    with open(models / "rtdetr.onnx", "ab") as fh:  # another RT-DETR in the same folder
+        fh.write(b"retrained")
+    ev2, loops2 = plan_jobs(cfg)
+    redo = {j.name for j in [ev2, *loops2] if not is_done(j, root)}
+    assert redo == {j.name for j in loops2 if j.detector in ("rtdetr", "hybrid")} | {"table1"}
+    assert any(j.detector == "yolo" for j in loops2) and not redo & {j.name for j in loops2 if j.detector == "yolo"}
+    # a job planned with the old files whose files change before it runs fails, naming the change
+    old = next(j for j in loops if j.detector == "rtdetr")
+    with pytest.raises(ModelFileError, match="changed after reproduce planned"):
+        run_loop_job(old, tmp_path / "x")

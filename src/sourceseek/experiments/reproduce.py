@@ -24,7 +24,9 @@ paper's loop (eq. 12: the latest estimate held, no gate), side by side, at the s
 
 Each run is a job of :mod:`sourceseek.experiments.runner`: it has its own folder under
 ``<out>/runs/``, is skipped when its ``done.json`` records the same spec (an interrupted
-``reproduce`` resumes without recomputing finished runs), and writes every file atomically. Runs
+``reproduce`` resumes without recomputing finished runs; the spec includes the fingerprint of the model files the
+run loads, so a run of other model files is computed again, never reported beside runs of the current ones),
+and writes every file atomically. Runs
 execute in parallel worker processes, one per core. The report (``report.md`` and a
 self-contained ``report.html``) is rebuilt from the runs' files at the end.
 """
@@ -34,7 +36,7 @@ from __future__ import annotations
 import os
 import time
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -75,6 +77,9 @@ class LoopJob:
     loop: str = "robust"
     loop_overrides: tuple = ()  # ((setting, value), ...) on top of the preset
     priority: str | None = None  # None = the scenario's
+    models: str | None = field(default=None, metadata={"omit_if_none": True})
+    """:func:`~sourceseek.experiments.sweep_spec.models_fingerprint` of the model files the run uses (None: a
+    source without models), so that a run computed with other model files is computed again, never reused."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,7 @@ class EvalJob:
     models_dir: str | None = None
     degrade: str = "clean"
     regimes: tuple[str, ...] | None = None  # None: sourceseek.perception.regimes.default_regimes()
+    models: str | None = field(default=None, metadata={"omit_if_none": True})  # the model files' fingerprint
 
 
 @dataclass(frozen=True)
@@ -186,12 +192,14 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
 
     def job(name, det, bg, occ, *, start_px=start, baseline=None, animation=False, snapshots=0, loop="robust",
             priority=None, scen_toml=None, extra_over=()):
+        overrides = over + tuple(extra_over)
         return LoopJob(name=name + loop_suffix(loop) + (f"__{priority}_priority" if priority else ""),
                        scenario_toml=scen_toml or toml, detector=det, background=bg, occlusion=occ,
                        start_px=tuple(start_px), baseline=baseline, camera_rate_hz=float(config.camera_rate_hz),
                        seed=int(config.seed), t_final=float(config.t_final),
                        animation=animation, snapshots=snapshots, models_dir=config.models_dir, loop=loop,
-                       loop_overrides=over + tuple(extra_over), priority=priority)
+                       loop_overrides=overrides, priority=priority,
+                       models=loop_job_models(det, loop, overrides, config.models_dir))
 
     main_loop = config.loops[0]
     for loop in config.loops:
@@ -256,8 +264,34 @@ def plan_jobs(config: ReproduceConfig, scenario: Scenario | None = None, *,
                                 start_px=(float(p[0]), float(p[1]))))
     ev = EvalJob(name="table1", backgrounds=tuple(config.backgrounds), n_frames=int(config.eval_frames),
                  seed=_config.EVAL_SEED, models_dir=config.models_dir, degrade=sc.degrade.base_model.to_text(),
-                 regimes=tuple(config.eval_regimes) if config.eval_regimes else None)
+                 regimes=tuple(config.eval_regimes) if config.eval_regimes else None,
+                 models=eval_job_models(config.models_dir))
     return ev, jobs
+
+
+def loop_job_models(detector: str, loop: str, loop_overrides: tuple, models_dir: str | None) -> str | None:
+    """The fingerprint of the model files a closed-loop run of ``detector`` loads (the detectors, and the ECA the
+    loop options pick for the hybrid: :attr:`~sourceseek.closedloop.camera.LoopOptions.eca_choice`); None for a
+    source without models. Part of the job's spec, so a finished run of other model files (retrained, shipped
+    or copied into ``models_dir`` since) is not reused."""
+    from ..closedloop.camera import LoopOptions
+    from ..loopconfig import LoopConfig
+    from .sweep_spec import models_fingerprint
+
+    eca = None
+    if detector == "hybrid":
+        eca = LoopOptions(detector=detector, loop=LoopConfig.from_preset(loop, **dict(loop_overrides)),
+                          models_dir=models_dir).eca_choice
+    return models_fingerprint(detector, models_dir, eca)
+
+
+def eval_job_models(models_dir: str | None) -> str:
+    """The fingerprint of every model file Table 1's evaluation reads (both detectors, the ECA of ``models_dir``
+    or the shipped one, and the shipped tracked ECA), part of the evaluation job's spec."""
+    from ..perception.eca import TRACKED_ECA
+    from .sweep_spec import models_fingerprint
+
+    return "+".join(str(models_fingerprint("hybrid", models_dir, eca)) for eca in (None, TRACKED_ECA))
 
 
 def odometry_tag(odo: tuple[float, float]) -> str:
@@ -309,8 +343,18 @@ def _limit_threads() -> None:
 
 
 def run_loop_job(job: LoopJob, folder: Path) -> dict:
-    """Execute one :class:`LoopJob` into ``folder``; returns its summary."""
+    """Execute one :class:`LoopJob` into ``folder``; returns its summary. A job whose model files changed since it
+    was planned (``job.models``) fails with a message saying so, rather than recording other models' results."""
     _limit_threads()
+    now = loop_job_models(job.detector, job.loop, job.loop_overrides, job.models_dir)
+    if job.models is not None and now != job.models:
+        from ..errors import ModelFileError
+        from ..perception.detectors import MODELS_DIR
+
+        raise ModelFileError(job.models_dir or MODELS_DIR, f"the model files of {job.detector!r} changed after "
+                             f"reproduce planned this run (fingerprint {job.models}, now {now})",
+                             "run the same reproduce command again: it plans with the current files and computes "
+                             "the runs of the old ones again")
     from ..closedloop.camera import LoopOptions, run_closed_loop
     from ..closedloop.outputs import write_outputs
 

@@ -35,9 +35,15 @@ __all__ = ["JobOutcome", "job_spec", "is_done", "run_jobs"]
 
 
 def job_spec(job: Any) -> dict:
-    """The JSON-able description of a job (its dataclass fields)."""
+    """The JSON-able description of a job (its dataclass fields). A field added to a job later with
+    ``metadata={"omit_if_none": True}`` is left out while it is None, so the jobs it does not concern keep the
+    spec their ``done.json`` records (and are not recomputed)."""
     if dataclasses.is_dataclass(job):
-        return json.loads(json.dumps(dataclasses.asdict(job), default=str))
+        spec = dataclasses.asdict(job)
+        for f in dataclasses.fields(job):
+            if f.metadata.get("omit_if_none") and spec.get(f.name) is None:
+                spec.pop(f.name, None)
+        return json.loads(json.dumps(spec, default=str))
     raise TypeError(f"a job must be a dataclass instance, got {type(job).__name__}")
 
 
