@@ -98,12 +98,26 @@ def test_killed_worker_loses_no_row(tmp_path):
     ({"camera_rate_hz": {"values": [50, -1]}}, "axes.camera_rate_hz.values[1]"),
     ({"controller.k": {"random": 3, "uniform": [0.1, 0.01]}}, "axes.controller.k.uniform"),
     ({"scene": {"random": 2, "obstacle_radius_px": [20, 25], "obstacle_x_px": 80, "max_redraws": 50}}, "axes.scene"),
+    # a fixed scene value is checked as a range is (NaN was an OverflowError, a negative radius 1001 redraws)
+    ({"scene": {"random": 2, "obstacle_x_px": math.nan}}, "axes.scene.obstacle_x_px"),
+    ({"scene": {"random": 2, "source_radius_px": -2.0}}, "axes.scene.source_radius_px"),
+    # the values a random axis draws are checked up front, naming the axis (was: the loop's field, mid-planning)
+    ({"camera_rate_hz": {"random": 3, "uniform": [-10, -1]}}, "axes.camera_rate_hz.uniform"),
+    ({"controller.k": {"random": 3, "uniform": [-0.1, -0.01]}}, "axes.controller.k.uniform"),
+    ({"detector": {"random": 2, "choice": ["nope"]}}, "axes.detector.choice"),
 ])
 def test_spec_errors_name_the_field(axes, field):
     with pytest.raises(ConfigError) as err:
         spec = build_spec({"sweep": {"seed": 0}, "axes": axes})
         plan_runs(spec)
     assert err.value.field == field, str(err.value)
+
+
+def test_sweep_t_final_is_a_number_not_a_boolean():
+    # TOML types are strict (docs/reliability.md): t_final = true was taken as a 1 s horizon
+    with pytest.raises(ConfigError) as err:
+        build_spec({"sweep": {"t_final": True}})
+    assert err.value.field == "sweep.t_final"
 
 
 def test_random_scenes_are_valid_and_redraws_recorded():

@@ -42,8 +42,8 @@ schedule ``"clean;8s=harsh;16s=clean"``: the run's camera changes along it, see 
 :class:`sourceseek.closedloop.camera.LoopOptions` (``detector``, ``background``, ``occlusion``,
 ``camera_rate_hz``, ``seed``, ... and whatever options later issues add there, e.g. a loop
 preset), and every key of the scenario TOML as ``section.key`` (controller gains, world and
-camera keys). Unknown axes, empty axes and scenes that can never be drawn are errors naming the
-field.
+camera keys). Unknown axes, empty axes, bad values (a grid's, the values a random axis draws, a scene axis's
+fixed numbers) and scenes that can never be drawn are errors naming the field, raised before any run.
 
 Each run is a plain JSON-able dict (:class:`RunSpec`): the full scenario (as its TOML dict), the
 full loop options, the axis values and a stable ``run_id`` (hash of everything that determines
@@ -252,7 +252,12 @@ def _check_axis(name: str, table: Any, sc: Scenario) -> Axis:
         for k in SCENE_KEYS:
             if k in draw:
                 v = draw[k]
-                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                if isinstance(v, (int, float)) and not isinstance(v, bool):  # one fixed value
+                    if not math.isfinite(v):
+                        raise SweepSpecError(f"{where}.{k}", f"must be a finite number of px, got {v!r}",
+                                             f"write a number or a range [lo, hi], e.g. {k} = [3, 8]")
+                    if k.endswith("radius_px") and v <= 0:
+                        raise SweepSpecError(f"{where}.{k}", f"must be > 0 px, got {v!r}", "use a positive radius")
                     continue
                 _range(f"{where}.{k}", v, positive=k.endswith("radius_px"))
         mr = draw.get("max_redraws", 1000)
@@ -336,7 +341,8 @@ def build_spec(data: Mapping[str, Any], *, origin: str = "<dict>", base_dir: Pat
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise SweepSpecError("sweep.seed", f"expected an integer, got {seed!r}", "write seed = 0")
     t_final = sw.get("t_final")
-    if t_final is not None and not (isinstance(t_final, (int, float)) and math.isfinite(t_final) and t_final > 0):
+    if t_final is not None and (isinstance(t_final, bool) or not (isinstance(t_final, (int, float))
+                                                                   and math.isfinite(t_final) and t_final > 0)):
         raise SweepSpecError("sweep.t_final", f"must be > 0 s, got {t_final!r}", "write t_final = 60.0")
     baseline = sw.get("baseline")
     if baseline not in (None, "smooth"):
@@ -394,10 +400,17 @@ def _check_values(spec: SweepSpec) -> None:
     except (ScenarioError, TypeError, ValueError) as exc:
         raise SweepSpecError("options", str(exc), "fix the [options] table") from None
     for ax in spec.axes:
-        if ax.values is None or ax.name in ("start", "scene"):
+        if ax.name in ("start", "scene"):
             continue
-        for i, v in enumerate(ax.values):
-            where = f"axes.{ax.name}.values[{i}]"
+        if ax.values is not None:
+            items = [(f"axes.{ax.name}.values[{i}]", v) for i, v in enumerate(ax.values)]
+        else:  # a random axis: the values its runs will draw (the same seed), each distinct one once
+            kind = next(k for k in _RANDOM_KINDS if k in ax.draw)
+            seen: dict[str, Any] = {}
+            for v in _draw_values(ax, spec.seed):
+                seen.setdefault(repr(v), v)
+            items = [(f"axes.{ax.name}.{kind}", v) for v in seen.values()]
+        for where, v in items:
             try:
                 if ax.name == "baseline":
                     if v not in ("hybrid", "smooth"):
@@ -407,7 +420,9 @@ def _check_values(spec: SweepSpec) -> None:
                 else:
                     _apply_overrides(spec.scenario, {ax.name: v}, "axes")
             except (ScenarioError, TypeError, ValueError) as exc:
-                raise SweepSpecError(where, f"{v!r} is not valid ({exc})", f"fix or remove this value of axes.{ax.name}") from None
+                fix = (f"fix or remove this value of axes.{ax.name}" if ax.values is not None else
+                       f"draw only valid values: change axes.{ax.name}.{where.rsplit('.', 1)[1]}")
+                raise SweepSpecError(where, f"{v!r} is not valid ({exc})", fix) from None
     for ax in spec.axes:
         if ax.name == "start" and ax.values is not None and not any(a.name == "scene" for a in spec.axes):
             for i, v in enumerate(ax.values):
