@@ -140,3 +140,31 @@ def test_calibrate_cli_scene_mode_needs_out():
     assert res.exit_code == 2 and "--eca-extra-ms" in res.output and "Fix" in res.output
     res = CliRunner().invoke(app, ["calibrate", "--background", "grassland", "--out", "x", "--eca-px-per-ms", "nan"])
     assert res.exit_code == 2 and "--eca-px-per-ms" in res.output
+
+
+def test_a_stale_threshold_entry_warns_and_names_the_fix(tmp_path):
+    # a retrained yolo.onnx beside the score_thresholds.json of its predecessor (what `train --ship` or a copied
+    # models folder leaves): it runs at the uncalibrated 0.25 (a false-positive rate several times the calibrated
+    # one's), and says so instead of falling back silently; a calibrated or an uncalibrated file does not warn
+    import json
+    import warnings
+
+    from sourceseek.perception.thresholds import THRESHOLDS_FILE, StaleThresholdWarning
+
+    folder = tmp_path / "models"
+    folder.mkdir()
+    copy = folder / "yolo.onnx"
+    shutil.copy(default_model_path("yolo"), copy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert stored_threshold(copy) is None  # no thresholds file: uncalibrated, nothing to warn about
+    table = json.loads((default_model_path("yolo").parent / THRESHOLDS_FILE).read_text())
+    (folder / THRESHOLDS_FILE).write_text(json.dumps(table))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert stored_threshold(copy) == table["yolo.onnx"]["threshold"]  # the same file: calibrated
+    table["yolo.onnx"]["sha256"] = "0" * 64  # ... another version of it
+    (folder / THRESHOLDS_FILE).write_text(json.dumps(table))
+    with pytest.warns(StaleThresholdWarning, match=f"calibrate --models-dir {folder}"):
+        det = load_detector("yolo", model_path=copy)
+    assert det.conf_threshold == UNCALIBRATED_THRESHOLD

@@ -2,16 +2,24 @@
 
 Calibrated offline by :mod:`sourceseek.perception.calibration` (``sourceseek calibrate``) and kept
 in ``score_thresholds.json`` next to the model files, keyed by file name with the file's SHA-256 and
-size: a retrained (changed) file has no stored threshold and uses :data:`UNCALIBRATED_THRESHOLD`.
+size: a retrained (changed) file has no stored threshold and uses :data:`UNCALIBRATED_THRESHOLD`, with a
+:class:`StaleThresholdWarning` where the file holds an entry for that name (a calibration of another version of it).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from pathlib import Path
 
-__all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "model_sha256", "stored_threshold", "read_thresholds"]
+__all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "model_sha256", "stored_threshold", "read_thresholds",
+           "StaleThresholdWarning"]
+
+
+class StaleThresholdWarning(UserWarning):
+    """``score_thresholds.json`` calibrates another version of a model file (retrained or replaced since): the file
+    runs at :data:`UNCALIBRATED_THRESHOLD`, whose false-positive rate is several times the calibrated one's."""
 
 UNCALIBRATED_THRESHOLD = 0.25
 """The score threshold of a model file without a calibration (ultralytics' usual default)."""
@@ -35,9 +43,17 @@ def stored_threshold(model_path: str | Path) -> float | None:
         return None
     try:
         st = path.stat()
-        if entry.get("size") != st.st_size or entry.get("sha256") != model_sha256(path):
-            return None
+        stale = entry.get("size") != st.st_size or entry.get("sha256") != model_sha256(path)
     except OSError:
+        return None
+    if stale:
+        calibrate = "sourceseek calibrate" + ("" if path.parent == Path(__file__).resolve().parent / "models"
+                                              else f" --models-dir {path.parent}")
+        warnings.warn(f"{path}: {THRESHOLDS_FILE} holds the score threshold of another version of {path.name} "
+                      f"(calibrated {entry.get('calibrated', '?')}; the file was retrained or replaced since), so it "
+                      f"runs at the uncalibrated {UNCALIBRATED_THRESHOLD:g} and gives more false positives. Fix: "
+                      f"`{calibrate}` calibrates this file (or pass conf_threshold)", StaleThresholdWarning,
+                      stacklevel=3)
         return None
     return float(entry["threshold"])
 
