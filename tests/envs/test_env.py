@@ -215,3 +215,35 @@ def test_the_fused_source_gives_the_fused_estimate_of_the_frame():
             assert np.hypot(*(est.position_px - info["true_position_px"])) < 0.5
             seen += 1
     assert seen >= 2
+
+
+def test_step_before_reset_or_after_the_episode_ended_asks_for_a_reset():
+    # the raw env (no gym.make wrapper): step() before reset() was a KeyError; after a collision the robot went on
+    # moving inside the obstacle and paid the penalty again on every step; after t_final it went on with reward 0
+    from gymnasium.error import ResetNeeded as GymResetNeeded
+
+    from sourceseek.envs import ResetNeeded
+    from sourceseek.errors import SourceseekError
+
+    env = SourceSeekEnv(collision_penalty=2.0)
+    with pytest.raises(ResetNeeded, match="reset"):
+        env.step(np.zeros(2))
+    env.reset(seed=0, options={"start": (30.0, 30.0)})
+    while True:
+        _, _, te, tr, info = env.step(np.array([500.0, 0.0]))
+        if te or tr:
+            break
+    assert te and info["collided"]
+    with pytest.raises(ResetNeeded, match="terminated: the robot collided") as err:
+        env.step(np.array([500.0, 0.0]))
+    assert isinstance(err.value, SourceseekError) and isinstance(err.value, GymResetNeeded)
+    assert "Fix:" in str(err.value) and info["true_position_px"][0] == env._p[0]  # the robot did not move on
+    env = SourceSeekEnv(t_final=0.003)
+    env.reset(seed=0)
+    for _ in range(3):
+        _, _, te, tr, _ = env.step(np.zeros(2))
+    assert tr and not te
+    with pytest.raises(ResetNeeded, match="truncated"):
+        env.step(np.zeros(2))
+    env.reset(seed=1)  # a reset starts the next episode
+    env.step(np.zeros(2))

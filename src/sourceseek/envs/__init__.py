@@ -22,7 +22,7 @@ try:
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise ImportError("sourceseek.envs needs gymnasium: pip install 'sourceseek[gym]'") from exc
 
-from .source_seek import OBSERVATIONS, POSITION_SOURCES, SourceSeekEnv
+from .source_seek import OBSERVATIONS, POSITION_SOURCES, ResetNeeded, SourceSeekEnv
 
 ENV_ID = "sourceseek/SourceSeek-v0"
 
@@ -30,4 +30,4 @@ if ENV_ID not in _gym.registry:
     _gym.register(id=ENV_ID, entry_point="sourceseek.envs.source_seek:SourceSeekEnv",
                   disable_env_checker=False)
 
-__all__ = ["SourceSeekEnv", "HybridESPolicy", "ENV_ID", "OBSERVATIONS", "POSITION_SOURCES"]
+__all__ = ["SourceSeekEnv", "HybridESPolicy", "ENV_ID", "OBSERVATIONS", "POSITION_SOURCES", "ResetNeeded"]

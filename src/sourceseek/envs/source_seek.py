@@ -39,7 +39,9 @@ make a degradation event matter.
 therefore J(p_T) - J(p_0) minus the penalty if it collided: about +0.49 from the paper's start.
 
 **Termination.** ``terminated`` when the true position enters the source region or an obstacle
-disc; ``truncated`` when t reaches ``t_final`` (default ``sim.t_final``). ``reset(seed=...)`` seeds
+disc; ``truncated`` when t reaches ``t_final`` (default ``sim.t_final``). ``step`` before the first ``reset`` or
+after either raises :class:`ResetNeeded` (a :class:`gymnasium.error.ResetNeeded`): an ended episode is not
+continued (the robot would move on inside the obstacle, paying the penalty again). ``reset(seed=...)`` seeds
 everything random (the start if ``start="random"``, the noisy estimate, the camera's occlusion
 bubbles and noise); ``options={"start": (x, y)}`` sets the start of one episode. ``render()``
 returns the camera frame at the true position (uint8 RGB, ``render_mode="rgb_array"``).
@@ -76,15 +78,20 @@ import numpy as np
 from gymnasium import spaces
 
 from ..closedloop.adapter import build_controller
-from ..errors import ConfigError
+from ..errors import ConfigError, SourceseekError
 from ..units import PX_PER_UNIT
 from ..world.scenario import Scenario, ScenarioError, paper_scenario
 
-__all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES"]
+__all__ = ["SourceSeekEnv", "OBSERVATIONS", "POSITION_SOURCES", "ResetNeeded"]
 
 OBSERVATIONS = ("position", "image", "both")
 POSITION_SOURCES = ("exact", "noisy", "yolo", "rtdetr", "hybrid", "cascade", "fused", "odometry")
 _BOUNDARY_TOL_S = 1e-9  # a schedule boundary this close after a step's t = k * dt is reached at that step
+
+
+class ResetNeeded(SourceseekError, gym.error.ResetNeeded):
+    """``step`` called before the first ``reset`` or after the episode ended (``terminated`` or ``truncated``):
+    the message says which; the fix is ``env.reset()``. Also a :class:`gymnasium.error.ResetNeeded`."""
 
 
 class SourceSeekEnv(gym.Env):
@@ -190,6 +197,7 @@ class SourceSeekEnv(gym.Env):
         self._frame_segment = 0
         self._next_frame_t = 0.0
         self._counters: dict[str, int] = {}
+        self._ended: str | None = "no episode has started (reset() was not called)"  # why step() needs a reset
 
     # ------------------------------------------------------------------ helpers
     def _use_camera_of(self, scenario: Scenario) -> None:
@@ -342,9 +350,13 @@ class SourceSeekEnv(gym.Env):
         self._t, self._k, self._frame, self._next_frame_t, self._frame_segment = 0.0, 0, 0, 0.0, 0
         self._counters = {"frames": 0, "frames_without_estimate": 0, "frames_out_of_view": 0, "actions_clipped": 0}
         self._camera_frame()
+        self._ended = None
         return self._obs(), self._info()
 
     def step(self, action):
+        if self._ended is not None:
+            raise ResetNeeded(f"step() called but {self._ended}", field="step",
+                              fix="call env.reset() to start an episode (after terminated or truncated, always)")
         try:
             u = np.asarray(action, dtype=float)
         except (TypeError, ValueError):
@@ -373,6 +385,10 @@ class SourceSeekEnv(gym.Env):
         truncated = (not terminated) and self._t >= self.t_final - 1e-12
         if not terminated and self._t >= self._next_frame_t - 1e-12:
             self._camera_frame()
+        if terminated or truncated:
+            why = "collided with an obstacle" if collided else ("reached the source" if reached else
+                                                                f"reached t_final = {self.t_final:g} s")
+            self._ended = f"the episode has ended ({'terminated' if terminated else 'truncated'}: the robot {why})"
         return self._obs(), float(reward), terminated, truncated, self._info(reached=reached, collided=collided)
 
     def render(self):
