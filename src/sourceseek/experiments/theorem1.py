@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
 
+from ..units import units_to_px
 from ..world.scenario import Scenario, paper_scenario
 
 __all__ = ["check_run", "EpsResult", "epsilon_star_study", "eps_table_markdown", "a_omega_sweep",
@@ -250,7 +251,7 @@ def a_omega_table_markdown(res: dict[str, Any]) -> str:
     lines = ["| a (px) | " + " | ".join(f"omega {w:g}" for w in omegas) + " | omega* |",
              "|---|" + "---|" * (len(omegas) + 1)]
     for a in a_values:
-        row = [f"{a * 100:g}"]
+        row = [f"{float(units_to_px(a)):g}"]  # a in controller units, the table in px
         for w in omegas:
             c = next(c for c in cells if c["a"] == a and c["omega"] == w)
             row.append(("OK" if c["ok"] else "fail") + f" {c['reached']}/{c['n']}" +
