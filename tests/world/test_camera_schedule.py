@@ -185,3 +185,21 @@ def test_a_ramp_steps_from_the_previous_camera_to_the_target():
     assert all(g.model.jpeg.quality == 50 for g in both.camera_schedule.segments)
     assert both.camera_schedule.segments[3].model.defocus.radius_px == pytest.approx(0.3)
 
+
+
+def test_segments_whose_models_differ_beyond_their_text_get_cameras_of_their_own():
+    # segments with the same text but other models (occlusion bubbles of another opacity: the text form carries
+    # the bubble count only) shared the first one's camera: the second segment rendered the first one's bubbles
+    from sourceseek.world import CameraModel, OcclusionSpec
+    from sourceseek.world.camera_schedule import ScheduleSegment
+    from sourceseek.world.scheduled_camera import camera_for_model
+
+    faint, dense = (CameraModel(occlusion=OcclusionSpec(count=3, opacity=o)) for o in (0.3, 0.9))
+    assert faint.to_text() == dense.to_text() and faint != dense
+    sched = CameraSchedule((ScheduleSegment(0.0, "faint", faint), ScheduleSegment(1.0, "dense", dense),
+                            ScheduleSegment(2.0, "faint again", faint)))
+    cam = ScheduledCamera.from_scenario(SCENE, sched, scale=2, seed=5)
+    assert cam.cameras[0] is cam.cameras[2]  # equal models still share one camera
+    for t, model in ((0.5, faint), (1.5, dense)):
+        np.testing.assert_array_equal(cam.render((30.3, 12.7), 40, t=t),
+                                      camera_for_model(SCENE, model, scale=2, seed=5).render((30.3, 12.7), 40))

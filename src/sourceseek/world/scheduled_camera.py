@@ -31,14 +31,14 @@ class ScheduledCamera:
     @classmethod
     def from_scenario(cls, scenario, schedule: CameraSchedule, *, scale: int = 2, seed: int | None = None,
                       background=None) -> "ScheduledCamera":
-        """Cameras as :meth:`Camera.from_scenario` builds them, one per segment's model."""
-        built: dict[str, Any] = {}
+        """Cameras as :meth:`Camera.from_scenario` builds them, one per segment's model (segments with equal
+        models share one; equal text is not enough, the text leaves out parameters and rounds levels)."""
+        built: dict[CameraModel, Any] = {}
         cams = []
         for s in schedule.segments:
-            key = s.model.to_text()
-            if key not in built:
-                built[key] = camera_for_model(scenario, s.model, scale=scale, seed=seed, background=background)
-            cams.append(built[key])
+            if s.model not in built:
+                built[s.model] = camera_for_model(scenario, s.model, scale=scale, seed=seed, background=background)
+            cams.append(built[s.model])
         return cls(cams, schedule)
 
     def segment_at(self, t: float) -> int:
