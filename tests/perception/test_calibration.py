@@ -168,3 +168,29 @@ def test_a_stale_threshold_entry_warns_and_names_the_fix(tmp_path):
     with pytest.warns(StaleThresholdWarning, match=f"calibrate --models-dir {folder}"):
         det = load_detector("yolo", model_path=copy)
     assert det.conf_threshold == UNCALIBRATED_THRESHOLD
+
+
+@pytest.mark.parametrize("text, words", [
+    ('{"yolo.onnx": {"threshold": 0.6', "is not valid JSON"),        # cut short
+    ("<<<<<<< HEAD\n{}\n=======\n{}\n>>>>>>> b\n", "is not valid JSON"),  # a merge conflict's markers
+    ("[]", "holds a JSON list"),
+    ('{"yolo.onnx": 0.6}', "no score threshold"),
+    ('{"yolo.onnx": {"threshold": "high"}}', "no score threshold"),
+    ('{"yolo.onnx": {"threshold": 1.5}}', "no score threshold"),
+])
+def test_a_damaged_thresholds_file_is_refused_naming_it(tmp_path, text, words):
+    # a score_thresholds.json that cannot be read as a table was taken as empty: every model in the folder ran at
+    # the uncalibrated 0.25 without a word (and the next calibration wrote a file with the other entries dropped);
+    # an entry without a usable threshold was a KeyError, TypeError or the detector's conf_threshold error
+    from sourceseek.errors import ModelFileError
+    from sourceseek.perception.thresholds import THRESHOLDS_FILE
+
+    folder = tmp_path / "models"
+    folder.mkdir()
+    copy = folder / "yolo.onnx"
+    shutil.copy(default_model_path("yolo"), copy)
+    (folder / THRESHOLDS_FILE).write_text(text)
+    with pytest.raises(ModelFileError, match=words) as e:
+        load_detector("yolo", model_path=copy)
+    assert str(folder / THRESHOLDS_FILE) in str(e.value)
+    assert f"calibrate --models-dir {folder}" in str(e.value)

@@ -13,6 +13,8 @@ import json
 import warnings
 from pathlib import Path
 
+from sourceseek.errors import ModelFileError
+
 __all__ = ["UNCALIBRATED_THRESHOLD", "THRESHOLDS_FILE", "model_sha256", "stored_threshold", "read_thresholds",
            "StaleThresholdWarning"]
 
@@ -41,6 +43,10 @@ def stored_threshold(model_path: str | Path) -> float | None:
     entry = table.get(path.name)
     if not entry:
         return None
+    threshold = entry.get("threshold") if isinstance(entry, dict) else None
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0.0 <= threshold <= 1.0:
+        raise ModelFileError(path.parent / THRESHOLDS_FILE, f"the entry of {path.name} holds no score threshold in "
+                             f"[0, 1] (got {entry!r:.80})", _RECALIBRATE.format(folder=path.parent))
     try:
         st = path.stat()
         stale = entry.get("size") != st.st_size or entry.get("sha256") != model_sha256(path)
@@ -58,8 +64,28 @@ def stored_threshold(model_path: str | Path) -> float | None:
     return float(entry["threshold"])
 
 
+_RECALIBRATE = ("fix the file, or remove it and run `sourceseek calibrate --models-dir {folder}` (the models then "
+                "run at the uncalibrated 0.25 until calibrated)")
+
+
 def read_thresholds(p: Path) -> dict:
+    """The table of a ``score_thresholds.json`` (empty where there is none). A file that is not a JSON object
+    (damaged, cut short, a merge conflict's markers) raises :class:`~sourceseek.errors.ModelFileError` naming it:
+    read as empty, every model in the folder would run uncalibrated without a word, and the next calibration
+    would drop the other models' entries."""
+    p = Path(p)
     try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
         return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ModelFileError(p, f"cannot be read ({type(exc).__name__}: {exc})",
+                             _RECALIBRATE.format(folder=p.parent)) from None
+    try:
+        table = json.loads(text)
+    except ValueError as exc:
+        raise ModelFileError(p, f"is not valid JSON ({exc})", _RECALIBRATE.format(folder=p.parent)) from None
+    if not isinstance(table, dict):
+        raise ModelFileError(p, f"holds a JSON {type(table).__name__}, not an object keyed by model file",
+                             _RECALIBRATE.format(folder=p.parent))
+    return table
