@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sourceseek.world import (Camera, NoiseSpec, OcclusionSpec, ScenarioError, frame_complexity, load_scenario,
-                              paper_scenario)
+from sourceseek.world import (Camera, CameraModel, NoiseSpec, OcclusionSpec, ScenarioError, frame_complexity,
+                              load_scenario, paper_scenario, sample_positions)
 from sourceseek.world.disturbances import BubbleTrack, NoiseRange, bubbles_at
 
 SC = paper_scenario()
@@ -174,3 +174,22 @@ def test_scenario_world_keys(tmp_path):
     toml.write_text('[world]\nocclusion_radius_px = -3\n')
     with pytest.raises(ScenarioError, match="world.occlusion_radius_px"):
         load_scenario(toml)
+
+
+@pytest.mark.parametrize("build, field", [
+    (lambda: OcclusionSpec(count=math.nan), "occlusion.count"),
+    (lambda: OcclusionSpec(count=math.inf), "occlusion.count"),
+    (lambda: OcclusionSpec(count=None), "occlusion.count"),
+    (lambda: CameraModel(pool_size=math.nan), "camera_model.pool_size"),
+    (lambda: Camera(SC, background=BG, scale=math.nan), "scale"),
+    (lambda: Camera(SC, background=BG, seed=math.inf), "seed"),
+    (lambda: Camera(SC, background=BG, seed=None), "seed"),
+    (lambda: sample_positions(SC, math.nan), "n"),
+])
+def test_a_whole_number_option_given_nan_inf_or_none_is_a_config_error_naming_it(build, field):
+    # the checks int(v) != v raised ValueError / OverflowError / TypeError tracebacks (cannot convert float NaN to
+    # integer) that named no option
+    with pytest.raises(ScenarioError) as e:
+        build()
+    assert e.value.field == field
+    assert OcclusionSpec(count=2.0).count == 2 and Camera(SC, background=BG, scale=2.0, seed=3.0).seed == 3

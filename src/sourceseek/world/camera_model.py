@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-from .disturbances import OcclusionSpec
+from .disturbances import OcclusionSpec, is_whole_number
 from ..errors import ConfigError as ScenarioError  # the same class; importing scenario would close a circle
 
 __all__ = [
@@ -298,7 +298,7 @@ class CameraModel:
         if self.occlusion is not None and not isinstance(self.occlusion, OcclusionSpec):
             raise ScenarioError("camera_model.occlusion", f"expected an OcclusionSpec or None, got {self.occlusion!r}",
                                 "pass OcclusionSpec(count=...)")
-        if isinstance(self.pool_size, bool) or int(self.pool_size) != self.pool_size or not 1 <= self.pool_size <= 4096:
+        if not is_whole_number(self.pool_size) or not 1 <= self.pool_size <= 4096:
             raise ScenarioError("camera_model.pool_size", f"must be an integer in 1..4096, got {self.pool_size!r}",
                                 "use e.g. 64")
         object.__setattr__(self, "pool_size", int(self.pool_size))

@@ -38,6 +38,17 @@ def _num(field: str, value, *, lo=None, hi=None, lo_open=False) -> float:
     return v
 
 
+def is_whole_number(value) -> bool:
+    """Whether ``value`` is a finite real number with an integer value (3, 3.0, np.int64(3); not True, "3", None,
+    NaN or inf), so that ``int(value)`` neither raises nor rounds."""
+    if isinstance(value, (bool, str, bytes)):
+        return False
+    try:
+        return math.isfinite(float(value)) and int(value) == value
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
 @dataclass(frozen=True, kw_only=True)
 class NoiseSpec:
     """Per-frame camera disturbances, applied after occlusions in this order:
@@ -102,7 +113,7 @@ class OcclusionSpec:
     duty: float = 0.8
 
     def __post_init__(self):
-        if isinstance(self.count, bool) or int(self.count) != self.count or self.count < 0:
+        if not is_whole_number(self.count) or self.count < 0:
             raise ScenarioError("occlusion.count", f"must be a non-negative integer, got {self.count!r}",
                                 "use 0, 1, 2, ...")
         from ..limits import MAX_OCCLUSION_BUBBLES

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .background import load_background
-from .disturbances import Bubble, NoiseSpec, OcclusionSpec, apply_noise, bubbles_at, noise_rng
+from .disturbances import Bubble, NoiseSpec, OcclusionSpec, apply_noise, bubbles_at, is_whole_number, noise_rng
 from .scenario import Scenario, ScenarioError
 from ..units import PX_PER_UNIT
 
@@ -109,7 +109,7 @@ class Camera:
         if not isinstance(scenario, Scenario):
             raise ScenarioError("scenario", f"expected a Scenario, got {type(scenario).__name__}",
                                 "pass sourceseek.world.paper_scenario() or load_scenario(path)")
-        if isinstance(scale, bool) or int(scale) != scale or not 1 <= int(scale) <= 16:
+        if not is_whole_number(scale) or not 1 <= int(scale) <= 16:
             raise ScenarioError("scale", f"must be an integer in 1..16, got {scale!r}", "use 1, 2, 3 or 4")
         if occlusion is not None and not isinstance(occlusion, OcclusionSpec):
             raise ScenarioError("occlusion", f"expected an OcclusionSpec or None, got {occlusion!r}",
@@ -117,7 +117,7 @@ class Camera:
         if noise is not None and not isinstance(noise, NoiseSpec):
             raise ScenarioError("noise", f"expected a NoiseSpec or None, got {noise!r}",
                                 "pass NoiseSpec(gaussian_std=...)")
-        if isinstance(seed, bool) or int(seed) != seed:
+        if not is_whole_number(seed):
             raise ScenarioError("seed", f"must be an integer, got {seed!r}", "pass an integer seed")
         if degrade is not None and not isinstance(degrade, CameraModel):
             raise ScenarioError("degrade", f"expected a CameraModel or None, got {degrade!r}",

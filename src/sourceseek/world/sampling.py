@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from .. import config
+from .disturbances import is_whole_number
 from .render import SpriteGeometry
 from .scenario import Scenario, ScenarioError, point_to_diamond_distance_px
 
@@ -136,7 +137,7 @@ def sample_positions(scenario: Scenario, n: int, *, seed: int = 0, trajectory_fr
     ``round(n * trajectory_fraction)`` come from trajectories: drawn (with replacement) from
     ``trajectory_points`` when given (points that are not free are dropped; an error if none
     is left), else from :func:`random_trajectories`; the rest are uniform on the free map."""
-    if isinstance(n, bool) or int(n) != n or n < 1:
+    if not is_whole_number(n) or n < 1:
         raise ScenarioError("n", f"must be a positive integer, got {n!r}", "ask for at least one position")
     f = float(trajectory_fraction)
     if not (0.0 <= f <= 1.0) or not math.isfinite(f):
