@@ -114,6 +114,12 @@ def test_bad_inputs(tmp_path):
         export_dataset(tmp_path / "z", n=5, backgrounds=["nope"], progress=False)
     with pytest.raises(ScenarioError, match="splits"):
         export_dataset(tmp_path / "z", n=5, splits=(0.5, 0.1, 0.1), progress=False)
+    # frame indices are drawn from [0, frame_index_range): 0, a negative or a fractional range gave frame 0 on every
+    # image without a word (no variety of bubbles and noise), NaN a ValueError traceback
+    for bad in (0, -5, 2.5, float("nan")):
+        with pytest.raises(ScenarioError, match=r"\[0, frame_index_range\)") as e:
+            export_dataset(tmp_path / "z", n=5, frame_index_range=bad, progress=False)
+        assert e.value.field == "frame_index_range"
     assert not (tmp_path / "z").exists()
 
 

@@ -42,7 +42,7 @@ from sourceseek.limits import check_disk, check_memory
 from .camera_levels import DegradeMix
 from .camera_model import CameraModel, parse_degrade
 from .complexity import frame_complexity
-from .disturbances import NoiseRange, NoiseSpec, OcclusionSpec, apply_noise
+from .disturbances import NoiseRange, NoiseSpec, OcclusionSpec, apply_noise, is_whole_number
 from .render import Camera
 from .sampling import sample_positions
 from .scenario import Scenario, ScenarioError, paper_scenario
@@ -188,6 +188,11 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         raise ScenarioError("negatives", f"the number of robot-free images must be an integer >= 0, got {negatives!r}",
                             "ask for e.g. --negatives 300 (or 0)")
     negatives = int(negatives)
+    if not is_whole_number(frame_index_range) or frame_index_range < 1:
+        raise ScenarioError("frame_index_range", f"the frame indices are drawn from [0, frame_index_range), which "
+                            f"needs an integer >= 1, got {frame_index_range!r}",
+                            "use e.g. 100000 (the default), or 1 for frame index 0 on every image")
+    frame_index_range = int(frame_index_range)
     splits = _check_splits(splits)
     scenario = paper_scenario() if scenario is None else scenario
     bgs = list(PAPER_BACKGROUNDS if backgrounds is None else backgrounds)
@@ -291,12 +296,12 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
     plan_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xDA7A])
     split_of = _split_of(n, splits, plan_rng)
     bg_of = plan_rng.permutation(np.arange(n) % len(cams))
-    frame_of = plan_rng.integers(0, max(1, int(frame_index_range)), n)
+    frame_of = plan_rng.integers(0, frame_index_range, n)
     if negatives:  # robot-free images: their own plan, so that the first n images do not change
         neg_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x4E6A])
         split_of = np.concatenate([split_of, _split_of(negatives, splits, neg_rng)])
         bg_of = np.concatenate([bg_of, neg_rng.permutation(np.arange(negatives) % len(cams))])
-        frame_of = np.concatenate([frame_of, neg_rng.integers(0, max(1, int(frame_index_range)), negatives)])
+        frame_of = np.concatenate([frame_of, neg_rng.integers(0, frame_index_range, negatives)])
         positions = np.concatenate([positions, np.full((negatives, 2), np.nan)])
         kinds = np.concatenate([np.asarray(kinds, dtype=object), np.array(["none"] * negatives, dtype=object)])
     n_pos, n = n, n + negatives
