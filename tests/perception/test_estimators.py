@@ -437,3 +437,19 @@ def test_shipped_fused_matches_its_parts():
             np.testing.assert_allclose(e.position_px, want, atol=1e-6)
             np.testing.assert_allclose(fb.position_px, want, atol=1e-3)
     assert n_fused >= len(frames) // 2
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), "high", True, None])
+def test_hybrid_refuses_a_threshold_that_is_no_finite_number(bad):
+    # the hybrid took any threshold: NaN sent every frame to YOLOv10 without a word (p >= NaN is never true), a text
+    # or None was a ValueError/TypeError traceback; 0 (every frame to RT-DETR) and 1.01 (none) stay valid
+    from sourceseek.perception.eca import check_eca_threshold
+
+    d = FixedDetector([[10, 10, 14, 12]], [0.9])
+    if bad is not None:
+        with pytest.raises(EcaError, match="threshold must be a finite number"):
+            HybridEstimator(FixedEca(0.7), {"yolo": d, "rtdetr": d}, threshold=bad)
+    with pytest.raises(EcaError, match="the threshold stored in"):
+        check_eca_threshold(bad, "the threshold stored in eca.onnx")
+    for ok, want in ((0.0, "rtdetr"), (1.01, "yolo")):
+        assert HybridEstimator(FixedEca(0.7), {"yolo": d, "rtdetr": d}, threshold=ok).estimate(_frame()).model == want

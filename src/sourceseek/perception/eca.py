@@ -30,6 +30,7 @@ model card) is :mod:`sourceseek.perception.eca_training`.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -286,6 +287,21 @@ def eca_variant_path(name: str) -> Path:
     return default_eca_path().with_name(ECA_VARIANTS[name])
 
 
+def check_eca_threshold(value, what: str = "threshold") -> float:
+    """The ECA's decision threshold on p_rtdetr as a float (a frame goes to RT-DETR where p_rtdetr >= it: 0 sends
+    every frame there, anything above 1 none); NaN (which sent none without a word), inf, a bool or text is an
+    :class:`EcaError` naming ``what``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if isinstance(value, bool) or not math.isfinite(v):
+        raise EcaError(f"ECA: {what} must be a finite number (frames with p_rtdetr >= it go to RT-DETR), got "
+                       f"{value!r}. Fix: leave it out for the ECA's stored threshold, or give e.g. 0.5 (0: every "
+                       f"frame to RT-DETR, 1.01: none)")
+    return v
+
+
 class EcaModel:
     """The ECA served with onnxruntime (no torch). ``prob_rtdetr(frame)`` is the softmax output
     for RT-DETR; ``choose(frame)`` applies the threshold stored in the model file."""
@@ -312,7 +328,8 @@ class EcaModel:
         info = json.loads(meta["sourceseek_eca"])
         self.info: dict[str, Any] = info
         self.arch = EcaArch.from_dict(info["arch"])
-        self.threshold = float(info.get("threshold", 0.5) if threshold is None else threshold)
+        self.threshold = (check_eca_threshold(info.get("threshold", 0.5), f"the threshold stored in {self.path}")
+                          if threshold is None else check_eca_threshold(threshold))
         self.classes = tuple(info.get("classes", ECA_CLASSES))
         self._input_name = self._session.get_inputs()[0].name
 

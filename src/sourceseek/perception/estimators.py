@@ -321,7 +321,7 @@ class HybridEstimator(_Base):
 
     def __init__(self, eca, detectors: Mapping[str, Any], *, map_size_px: tuple[float, float] = (100.0, 60.0),
                  threshold: float | None = None, fallback_on_miss: bool = False):
-        from sourceseek.perception.eca import EcaError
+        from sourceseek.perception.eca import EcaError, check_eca_threshold
 
         shape = _pair_frame_shape(detectors, "hybrid")
         if tuple(eca.input_shape) != shape:
@@ -329,7 +329,7 @@ class HybridEstimator(_Base):
                            f"{shape}. Fix: retrain the ECA with these detectors (`sourceseek train eca`)")
         self.eca = eca
         self.detectors = dict(detectors)
-        self.threshold = float(eca.threshold if threshold is None else threshold)
+        self.threshold = float(eca.threshold) if threshold is None else check_eca_threshold(threshold)
         self.fallback_on_miss = bool(fallback_on_miss)
         super().__init__(input_shape=shape, render_scale=detectors["yolo"].render_scale, map_size_px=map_size_px)
 
