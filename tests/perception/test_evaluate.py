@@ -104,6 +104,16 @@ def test_regime_strings():
     assert all(parse_regime(r) for r in regs) and len(regs) == len(set(regs))
 
 
+def test_the_degraded_set_is_decided_by_the_camera_model_not_the_regimes_spelling():
+    # a regime in camera-model text counted as degraded whatever it held: occlusion=3 (the occluded regime) and
+    # jpeg=off (the clean camera) went into Table 1's degraded aggregate, while occluded and clean did not
+    from sourceseek.perception.regimes import default_regimes, is_degraded
+
+    assert not any(is_degraded(r) for r in ("clean", "occluded", "occlusion=3", "occlusion=5", "jpeg=off"))
+    assert all(is_degraded(r) for r in ("harsh,occlusion=3", "jpeg=30,defocus=0.5", "mild", "defocus@1"))
+    assert [r for r in default_regimes() if not is_degraded(r)] == ["clean", "occluded"]
+
+
 def test_regimes_render_what_they_name():
     from sourceseek.perception.evaluate import render_condition
 
