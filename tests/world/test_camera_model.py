@@ -300,3 +300,19 @@ def test_glare_and_haze_and_contrast_are_what_they_say():
     cam = Camera(SC, background=bg, scale=1, degrade=parse_degrade("contrast=0.5"))
     img = cam.render(None).astype(float)
     assert img[5:55, 60:].mean() - img[5:55, 5:40].mean() == pytest.approx(100, abs=3)
+
+
+def test_each_8_row_band_of_the_background_takes_one_precomputed_noise_realisation():
+    # what CameraModel.pool_size and the pipeline's docstring now say (they said each 8 x 8 block takes one): every
+    # block of a band comes from the same realisation, chosen per band from (seed, frame)
+    cam = Camera(paper_scenario(), scale=2, seed=3, degrade=parse_degrade("noise=10"))
+    pool = cam.pipeline().pool  # (realisation, band, 8 rows, width, 3)
+    img = cam.render(None, 7)
+    picks = []
+    for b in range(img.shape[0] // 8):
+        band = img[8 * b:8 * b + 8]
+        per_block = {tuple(m for m in range(len(pool)) if np.array_equal(pool[m, b, :, j:j + 8], band[:, j:j + 8]))
+                     for j in range(0, img.shape[1] - 7, 8)}
+        assert len(per_block) == 1 and len(next(iter(per_block))) == 1, b
+        picks.append(next(iter(per_block))[0])
+    assert len(set(picks)) > 1  # the bands do not all take the same one

@@ -271,9 +271,9 @@ class CameraModel:
     """Every effect of the camera model (see the module doc); the default is the identity
     (``clean``: byte-identical to a camera without a model). ``occlusion`` is the world's
     :class:`OcclusionSpec` (or None). ``pool_size``: per camera, the sensor noise (and JPEG) of
-    the static scene is precomputed in this many realisations and each 8 x 8 block of a frame
-    takes one of them, chosen from (seed, frame); the blocks the robot or a bubble touches get
-    fresh noise. Build with :func:`parse_degrade` or :data:`PRESETS`."""
+    the static scene is precomputed in this many realisations and each 8-row band of a frame
+    (a row of 8 x 8 blocks) takes one of them, chosen from (seed, frame); the blocks the robot or
+    a bubble touches get fresh noise. Build with :func:`parse_degrade` or :data:`PRESETS`."""
 
     motion_blur: MotionBlur = field(default_factory=MotionBlur)
     defocus: Defocus = field(default_factory=Defocus)

@@ -10,8 +10,8 @@ done once per camera.
   re-blurred, from the unblurred scene over a window one kernel radius wider (exact: the
   blurred frame differs from the blurred static layer only there).
 * Sensor noise and JPEG: the static layer is noised, quantised and JPEG-compressed in
-  ``pool_size`` realisations; each 8 x 8 block of a frame takes one realisation, chosen from
-  (seed, frame). The blocks that the robot or a bubble touches are noised afresh (from a seeded
+  ``pool_size`` realisations; each 8-row band of a frame (a row of 8 x 8 blocks) takes one
+  realisation, chosen from (seed, frame). The blocks that the robot or a bubble touches are noised afresh (from a seeded
   table of normals at a per-frame offset), quantised and JPEG-compressed together (packed side
   by side into one small image: with 4:4:4 chroma JPEG blocks are independent, so this is the
   same as compressing the whole frame).
