@@ -227,6 +227,19 @@ def test_unknown_kind_and_bad_threads():
         _load_detector("yolo", model_path=SHIPPED["yolo"], threads=0)
 
 
+@pytest.mark.parametrize("kw, match", [
+    ({"threads": 1.5}, "threads must be an integer"), ({"threads": "2"}, "threads must be an integer"),
+    ({"conf_threshold": "0.3"}, "conf_threshold must be a score"), ({"conf_threshold": True}, "conf_threshold must"),
+])
+def test_bad_threads_and_score_threshold_name_the_option(kw, match):
+    # threads = 1.5 ran silently on 1 thread and conf_threshold = True at a threshold of 1; a text was a TypeError
+    # traceback; a min_score in text was a ValueError traceback
+    with pytest.raises(DetectorError, match=match):
+        _load_detector("yolo", model_path=SHIPPED["yolo"], **kw)
+    with pytest.raises(DetectorError, match="min_score must be in"):
+        _load_detector("yolo", model_path=SHIPPED["yolo"]).candidates("high")
+
+
 def test_missing_and_corrupt_model_files_name_file_and_rebuild_command(tmp_path):
     missing = tmp_path / "yolo.onnx"
     with pytest.raises(ModelFileError, match="not found") as err:

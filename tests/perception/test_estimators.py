@@ -453,3 +453,11 @@ def test_hybrid_refuses_a_threshold_that_is_no_finite_number(bad):
         check_eca_threshold(bad, "the threshold stored in eca.onnx")
     for ok, want in ((0.0, "rtdetr"), (1.01, "yolo")):
         assert HybridEstimator(FixedEca(0.7), {"yolo": d, "rtdetr": d}, threshold=ok).estimate(_frame()).model == want
+
+
+@pytest.mark.parametrize("bad", [(float("nan"), 60.0), (100.0,), (100.0, -60.0), None, "100x60"])
+def test_a_bad_map_size_is_refused_naming_it(bad):
+    # map_size_px = (nan, 60) was taken: no estimate is on such a map, so every frame counted as off_map with no
+    # estimate, without a word; a pair of the wrong length was an IndexError traceback
+    with pytest.raises(EstimatorError, match="map_size_px must be the map's"):
+        DetectorEstimator(FixedDetector([[10, 10, 14, 12]], [0.9]), "yolo", map_size_px=bad)

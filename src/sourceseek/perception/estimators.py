@@ -181,7 +181,15 @@ class _Base:
                  map_size_px: tuple[float, float]):
         self.input_shape = tuple(int(v) for v in input_shape)
         self.render_scale = render_scale
-        self.map_size_px = (float(map_size_px[0]), float(map_size_px[1]))
+        try:
+            w, h = (float(v) for v in map_size_px)
+        except (TypeError, ValueError):
+            w = h = math.nan
+        if not (math.isfinite(w) and math.isfinite(h) and w > 0 and h > 0):
+            raise EstimatorError(f"{self.kind} estimator: map_size_px must be the map's (width, height) in px, two "
+                                 f"finite numbers > 0, got {map_size_px!r}. Fix: leave it out for the map the "
+                                 f"detectors were exported for (100 x 60), or give e.g. (100, 60)")
+        self.map_size_px = (w, h)
         self.last_ran: tuple[str, ...] = ()  # the detectors the last per-frame estimate ran (in_gate_estimate)
         self.counters: dict[str, int] = {"frames": 0, "no_detection": 0, "off_map": 0, "yolo": 0, "rtdetr": 0,
                                          "fused": 0, "fallback": 0, "escalated": 0}
