@@ -67,3 +67,19 @@ def test_fail_fast_stops_a_failing_rung_at_its_first_failure():
                             starts=((25.0, 5.0), (8.0, 30.0), (60.0, 50.0)), full_grid=lambda m: False)
     (pt,) = res[0].points
     assert not pt.success and pt.n_starts == 1 and res[0].threshold_hz is None
+
+
+def test_a_cached_rung_that_stopped_early_is_not_reused_by_a_study_that_runs_every_start(tmp_path):
+    # the cache gave a fail-fast rung (1 of 3 starts run) to a later study without fail-fast, which then reported
+    # that rung as 0 of 1 reached instead of running the other two starts
+    cache = tmp_path / "rungs.jsonl"
+    kw = dict(modes=[RateMode("paper", "noisy")], ladder=(1.0,), workers=1, t_final=20.0, cache=cache,
+              starts=((25.0, 5.0), (8.0, 30.0), (60.0, 50.0)), full_grid=lambda m: False)
+    assert camera_rate_study(**kw)[0].points[0].n_starts == 1
+    assert camera_rate_study(**kw)[0].points[0].n_starts == 1  # a fail-fast study takes it from the cache
+    (pt,) = camera_rate_study(**kw, fail_fast=False)[0].points
+    assert pt.n_starts == 3 and not pt.success
+    lines = cache.read_text().splitlines()
+    assert len(lines) == 2  # the rung with every start is stored too, and serves every later study
+    assert camera_rate_study(**{**kw, "full_grid": lambda m: True})[0].points[0] == pt
+    assert camera_rate_study(**kw)[0].points[0] == pt and cache.read_text().splitlines() == lines

@@ -252,7 +252,7 @@ def camera_rate_study(*, scenario: Scenario | None = None, modes: Sequence[RateM
 
     def finish(mi, i, outs, wall, pt=None):
         pt = pt or point(ladder[i], [o for o in outs if o is not None], wall)
-        if cache is not None and cache_key(mi, i) not in cached:
+        if cache is not None and outs is not None:  # computed here (not taken from the cache): the last line wins
             with open(cache, "a", encoding="utf-8") as fh:  # one line per rung, appended when it completes
                 fh.write(json.dumps({"settings": settings, "mode": asdict(modes[mi]), "rate_hz": ladder[i],
                                      "point": asdict(pt)}) + "\n")
@@ -264,7 +264,9 @@ def camera_rate_study(*, scenario: Scenario | None = None, modes: Sequence[RateM
 
     def from_cache(mi, i) -> bool:
         got = cached.get(cache_key(mi, i))
-        if got is None:
+        # a rung that fail-fast stopped early ran only some of the starts: it stands for the rung only in a study
+        # that would stop there too, not in one that runs every start (fail_fast=False, or a full-grid mode)
+        if got is None or (got["n_starts"] < len(starts) and not (fail_fast and not searches[mi].full)):
             return False
         finish(mi, i, None, got["wall_s"], pt=RatePoint(**got))
         return True
