@@ -105,3 +105,23 @@ def test_a_camera_between_frames_that_contradicts_the_loop_is_refused_in_python_
     assert err.value.field_name == "camera.between_frames" and "loop" in err.value.fix
     sc = paper_scenario().replace(camera=CameraSpec(between_frames="zoh"), loop=LoopConfig.from_preset("paper"))
     assert Scenario.from_dict(__import__("tomllib").loads(sc.to_toml())) == sc
+
+
+@pytest.mark.parametrize("name", ["o'brien", 'a"b', "back\\slash", "tab\tand\x7fdel", "ünï"])
+def test_to_toml_writes_any_string_so_that_it_reads_back(tmp_path, name):
+    # to_toml wrote a string as its Python repr with ' turned into ": a background path with an apostrophe or a
+    # quote (/home/o'brien/bg.png) came out as "/home/o"brien/bg.png", which no TOML reader takes (the workers of a
+    # sweep or a camera-rate study get the scenario as to_toml's text)
+    import dataclasses
+    import shutil
+    import tomllib
+
+    from sourceseek.world.background import background_path
+
+    folder = tmp_path / name
+    folder.mkdir()
+    shutil.copy(background_path("gravel"), folder / "bg.png")
+    sc = paper_scenario()
+    sc = sc.replace(world=dataclasses.replace(sc.world, background=str(folder / "bg.png")))
+    assert Scenario.from_dict(tomllib.loads(sc.to_toml())) == sc
+    assert 'background = "grassland"' in paper_scenario().to_toml()  # plain strings are written as before

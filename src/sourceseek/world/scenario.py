@@ -32,6 +32,7 @@ obstacle, see :meth:`Scenario.guarantee_report`) are reported, not refused.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, fields
 from dataclasses import field as dc_field
@@ -695,13 +696,19 @@ def _toml_table(section: str, values: Mapping[str, Any], *, array: bool) -> list
         if isinstance(v, bool):
             lines.append(f"{k} = {'true' if v else 'false'}")
         elif isinstance(v, str):
-            lines.append(f"{k} = {v!r}".replace("'", '"'))
+            lines.append(f"{k} = {_toml_string(v)}")
         elif isinstance(v, list):
             lines.append(f"{k} = [{', '.join(repr(float(x)) for x in v)}]")
         else:
             lines.append(f"{k} = {v!r}")
     lines.append("")
     return lines
+
+
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: JSON's escapes (quote, backslash, control characters) are TOML's too, and
+    DEL, which JSON leaves as it is and TOML does not allow raw, is escaped as well."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def _obstacles_from(values: Any, origin: str) -> tuple[DiscSpec, ...]:
