@@ -89,6 +89,20 @@ def test_eval_config_validates():
     assert "hybrid_tracked" not in EvalConfig(models_dir="my_models").estimators
 
 
+def test_backgrounds_whose_conditions_would_share_a_name_are_refused(tmp_path):
+    # conditions are named by the background's stem: a/bg.png and b/bg.png (or one name listed twice) made one
+    # condition "bg", the second overwrote the first's results and its cache file, and a resumed run gave the second
+    # background the first one's cached frames, without a word
+    from sourceseek.errors import ConfigError
+
+    for bgs in ((str(tmp_path / "a" / "bg.png"), str(tmp_path / "b" / "bg.png")), ("grassland", "grassland"),
+                ("ocean1", str(tmp_path / "ocean1.jpg"))):
+        with pytest.raises(ConfigError, match="both name the test conditions") as e:
+            EvalConfig(backgrounds=bgs)
+        assert e.value.field == "backgrounds"
+    assert EvalConfig(backgrounds=("grassland", str(tmp_path / "bg.png"))).backgrounds[1].endswith("bg.png")
+
+
 def test_regime_strings():
     from sourceseek.perception.regimes import default_regimes, parse_regime, regime_model
 

@@ -167,6 +167,14 @@ class EvalConfig:
             ests = tuple(e for e in ests if e != "hybrid_tracked")
         object.__setattr__(self, "estimators", ests)
         object.__setattr__(self, "backgrounds", tuple(str(b) for b in self.backgrounds))
+        stems: dict[str, str] = {}
+        for bg in self.backgrounds:  # a condition (and its cache file) is named by the background's stem
+            if _stem(bg) in stems:
+                raise ConfigError("backgrounds", f"{stems[_stem(bg)]!r} and {bg!r} both name the test conditions "
+                                  f"{_stem(bg)!r} (a background's conditions are named by its file name without "
+                                  f"the folder and suffix)", "list each background once, and give image files "
+                                  "of the same name different names")
+            stems[_stem(bg)] = bg
         object.__setattr__(self, "regimes", regimes)
         object.__setattr__(self, "n_frames", int(self.n_frames))
         if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 0:
