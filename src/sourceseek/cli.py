@@ -337,8 +337,13 @@ def dataset_cmd(
         if trajectory_points is not None:
             if not trajectory_points.is_file():
                 raise ScenarioError("--trajectory-points", f"no such file: {trajectory_points}", "pass a .npy or .csv file")
-            pts = (np.load(trajectory_points) if trajectory_points.suffix == ".npy"
-                   else np.loadtxt(trajectory_points, delimiter=",", ndmin=2))
+            try:
+                pts = (np.load(trajectory_points, allow_pickle=False) if trajectory_points.suffix == ".npy"
+                       else np.loadtxt(trajectory_points, delimiter=",", ndmin=2))
+            except (ValueError, OSError) as exc:  # a header line, a non-number, a file that is not .npy
+                raise ScenarioError("--trajectory-points", f"cannot read {trajectory_points} as (x, y) positions "
+                                    f"({str(exc).rstrip('.')})", "write one x,y pair of map px per line, without a header, or save "
+                                    "an (N, 2) array with numpy.save as a .npy file") from None
         summary = export_dataset(out, n=n, backgrounds=_split_names(backgrounds), scale=scale, occlusion=occ,
                                  noise=nz, seed=seed, trajectory_fraction=trajectory_fraction,
                                  trajectory_points=pts, scenario=sc, progress=progress,

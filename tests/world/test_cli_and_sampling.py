@@ -26,6 +26,19 @@ def test_cli_dataset_and_errors(tmp_path):
         assert r.exit_code == 2 and msg in r.output.replace("\n", " "), r.output
 
 
+def test_cli_dataset_names_trajectory_points_it_cannot_read(tmp_path):
+    # a CSV with a header line (or a file that is not .npy) printed numpy's own message alone ("could not convert
+    # string 'x' to float64 at row 0, column 1."), naming neither the option nor what to write
+    (tmp_path / "track.csv").write_text("x,y\n30,20\n")
+    (tmp_path / "track.npy").write_text("not an array")
+    for f in ("track.csv", "track.npy"):
+        r = CliRunner().invoke(app, ["dataset", "--out", str(tmp_path / "e"), "--quiet", "--n", "4",
+                                     "--trajectory-points", str(tmp_path / f)])
+        out = " ".join(r.output.split())
+        assert r.exit_code == 2 and "--trajectory-points" in out and "without a header" in out, r.output
+    assert not (tmp_path / "e").exists()
+
+
 def test_cli_backgrounds_lists_names():
     r = CliRunner().invoke(app, ["backgrounds"])
     assert r.exit_code == 0
