@@ -203,3 +203,14 @@ def test_segments_whose_models_differ_beyond_their_text_get_cameras_of_their_own
     for t, model in ((0.5, faint), (1.5, dense)):
         np.testing.assert_array_equal(cam.render((30.3, 12.7), 40, t=t),
                                       camera_for_model(SCENE, model, scale=2, seed=5).render((30.3, 12.7), 40))
+
+
+@pytest.mark.parametrize("steps", [0, -1, 2.5, None])
+def test_a_ramp_needs_at_least_one_step(steps):
+    # ramp_steps = 0 or -1 dropped the ramp and its target camera (clean;1s..2s=harsh;3s=jpeg=30 stayed clean until
+    # 3 s), 2.5 made steps at 1.5 s and 2 s, None was a TypeError traceback
+    with pytest.raises(ScheduleError) as e:
+        parse_schedule("clean;1s..2s=harsh;3s=jpeg=30", ramp_steps=steps)
+    assert e.value.field == "ramp_steps"
+    one = parse_schedule("clean;1s..2s=harsh", ramp_steps=1)
+    assert [g.start_s for g in one.segments] == [0.0, 2.0] and one.segments[1].model == PRESETS["harsh"]

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .camera_model import CameraModel, parse_degrade
+from .disturbances import is_whole_number
 
 __all__ = ["ScheduleError", "ScheduleSegment", "CameraSchedule", "parse_schedule", "is_schedule_text",
            "blend_models", "MAX_SEGMENTS", "RAMP_STEPS"]
@@ -252,6 +253,9 @@ def parse_schedule(text: str, *, base: CameraModel | None = None, field_name: st
     if not isinstance(text, str) or not text.strip():
         raise ScheduleError(f"{field_name}.schedule", f"expected schedule text such as {_EXAMPLE!r}, got {text!r}",
                             "write segments TIME=CAMERA separated by ';', times in seconds with a unit")
+    if not is_whole_number(ramp_steps) or ramp_steps < 1:
+        raise ScheduleError("ramp_steps", f"a ramp moves in ramp_steps equal steps, got {ramp_steps!r}",
+                            f"use an integer >= 1 (default {RAMP_STEPS}; 1 switches at the ramp's end)")
     pre = field_name if field_name.rsplit(".", 1)[-1] == "schedule" else f"{field_name}.schedule"
     raws = text.split(";")
     if len(raws) > MAX_SEGMENTS:
