@@ -193,3 +193,17 @@ def test_a_whole_number_option_given_nan_inf_or_none_is_a_config_error_naming_it
         build()
     assert e.value.field == field
     assert OcclusionSpec(count=2.0).count == 2 and Camera(SC, background=BG, scale=2.0, seed=3.0).seed == 3
+
+
+@pytest.mark.parametrize("build, field", [
+    (lambda: NoiseSpec(gaussian_std=True), "noise.gaussian_std"),
+    (lambda: NoiseSpec(contrast=False), "noise.contrast"),
+    (lambda: OcclusionSpec(opacity=True), "occlusion.opacity"),
+    (lambda: NoiseRange(brightness=(False, True)), "noise.brightness"),
+])
+def test_a_bool_is_no_disturbance_level(build, field):
+    # NoiseSpec(gaussian_std=True) ran with a noise std of 1 and OcclusionSpec(opacity=True) with opaque bubbles
+    # (float(True) is 1.0); the camera model's levels and the scenario's TOML keys already refused a bool
+    with pytest.raises(ScenarioError, match="expected a number") as e:
+        build()
+    assert e.value.field == field

@@ -24,6 +24,8 @@ __all__ = ["NoiseSpec", "NoiseRange", "OcclusionSpec", "Bubble", "bubbles_at", "
 
 
 def _num(field: str, value, *, lo=None, hi=None, lo_open=False) -> float:
+    if isinstance(value, bool):  # float(True) is 1.0: a level of 1 nobody wrote
+        raise ScenarioError(field, f"expected a number, got {value!r}", "write a plain number")
     try:
         v = float(value)
     except (TypeError, ValueError):
