@@ -42,7 +42,7 @@ import numpy as np
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz", "atomic_write_with",
            "read_json_or_none", "output_folder", "check_output_folder", "remove_outputs", "LOCK_NAME",
-           "INCOMPLETE_NAME", "read_toml_file"]
+           "INCOMPLETE_NAME", "read_toml_file", "new_figure", "atomic_save_figure"]
 
 
 def read_toml_file(path: str | Path, *, field: str, what: str, error: type | None = None) -> dict:
@@ -137,6 +137,30 @@ def atomic_save_npz(path: str | Path, **arrays: np.ndarray) -> Path:
             np.savez_compressed(fh, **arrays)
 
     return atomic_write_with(path, write)
+
+
+def new_figure(figsize: tuple[float, float], **kwargs: Any):
+    """A bare ``matplotlib.figure.Figure`` with an Agg canvas of its own, for the code that writes figure
+    files: pyplot is not used and no backend is set, so a user's backend (a Jupyter session's inline one)
+    stays as it was. ``kwargs`` go to ``Figure`` (``constrained_layout=True``, ...)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, **kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def atomic_save_figure(fig, path: str | Path, *, dpi: int = 110) -> Path:
+    """Save ``fig`` to ``path`` atomically (format from the suffix, PNG without one) and release it: a
+    figure pyplot holds is closed there (a bare :func:`new_figure` has nothing to release)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    out = atomic_write_with(path, lambda p: fig.savefig(p, dpi=dpi, format=fmt))
+    plt = sys.modules.get("matplotlib.pyplot")  # only when pyplot is in use already: importing it picks a backend
+    if plt is not None:
+        plt.close(fig)
+    return out
 
 
 def read_json_or_none(path: str | Path):

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..io import atomic_write_bytes
+from ..io import atomic_save_figure, atomic_write_bytes, new_figure
 
 if TYPE_CHECKING:  # annotations only: the results' .plot() import this module
     from ..world.scenario import Scenario
@@ -37,21 +37,20 @@ MODEL_COLOURS = {"yolo": "tab:blue", "rtdetr": "tab:green", "fused": "tab:cyan",
 """Perceived-path colours by the model that produced each estimate (the paper's Fig. 4: blue YOLOv10, green RT-DETR)."""
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+def _figure(figsize: tuple[float, float], pyplot: bool):
+    """A new Figure: pyplot's (shown by the user's backend, which is left as it is) or, with ``pyplot=False``,
+    a bare one that touches no backend (:func:`sourceseek.io.new_figure`: what the file writers draw on)."""
+    if not pyplot:
+        return new_figure(figsize)
     import matplotlib.pyplot as plt
 
-    return plt
+    return plt.figure(figsize=figsize)
 
 
 def save_figure(fig, path: Path, dpi: int = 130) -> Path:
-    """Save ``fig`` to ``path`` atomically (format from the suffix) and close it."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", dpi=dpi)
-    _plt().close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    """Save ``fig`` to ``path`` atomically (format from the suffix) and close it
+    (:func:`sourceseek.io.atomic_save_figure`)."""
+    return atomic_save_figure(fig, path, dpi=dpi)
 
 
 def _frame_models(result: ClosedLoopResult) -> np.ndarray:
@@ -83,12 +82,11 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     estimates the innovation gate rejected are drawn as faint dots, not joined into the path (default: whenever
     the gate rejected any, and always under a camera-condition schedule; the controller never used them, so the
     dashed path is what it was given)."""
-    plt = _plt()
     from matplotlib.patches import Circle
 
     sc = result.scenario
     if ax is None:
-        _, ax = plt.subplots(figsize=(7.5, 4.8))
+        ax = _figure((7.5, 4.8), pyplot=True).subplots()
     if result.camera is not None:
         ax.imshow(result.camera.static_layer, extent=(0, sc.map.width, sc.map.height, 0), interpolation="bilinear")
     else:
@@ -138,11 +136,12 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     return ax
 
 
-def plot_xy_vs_time(result: "ClosedLoopResult | SimulationResult"):
+def plot_xy_vs_time(result: "ClosedLoopResult | SimulationResult", *, pyplot: bool = True):
     """Fig. 2: perceived vs true x(t) and y(t) (px), each with a zoomed inset. Takes a closed-loop
-    run or a simulated one with a sampled measurement."""
-    plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
+    run or a simulated one with a sampled measurement. Returns a new pyplot Figure, or with ``pyplot=False``
+    a bare one that touches no matplotlib backend (for writing it to a file)."""
+    fig = _figure((7.5, 5.5), pyplot)
+    axes = fig.subplots(2, 1, sharex=True)
     sim = getattr(result, "sim", result)
     t = sim.t
     P = sim.position_px
@@ -210,18 +209,19 @@ def _rerender(cam, fa, i: int, p):
                       velocity_px_s=v if np.all(np.isfinite(v)) and cam.label_delay_s > 0 else None)
 
 
-def plot_camera_snapshots(result: ClosedLoopResult, n: int):
+def plot_camera_snapshots(result: ClosedLoopResult, n: int, *, pyplot: bool = True):
     """Fig. 5: the camera view (with the occlusion bubbles of that frame) at ``n`` instants, with the
-    true position (white circle) and the estimate (cross, coloured by model); None without a camera."""
+    true position (white circle) and the estimate (cross, coloured by model); None without a camera.
+    A new pyplot Figure, or with ``pyplot=False`` a bare one that touches no matplotlib backend."""
     if result.camera is None or result.sim.frames is None or result.sim.frames.n_frames == 0:
         return None
-    plt = _plt()
     fa = result.sim.frames.arrays()
     models = _frame_models(result)
     k = fa["t"].size
     idx = np.linspace(0, k - 1, n + 2).astype(int)[1:-1]
     sc = result.scenario
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.4))
+    fig = _figure((3.2 * n, 2.4), pyplot)
+    axes = fig.subplots(1, n)
     for ax, i in zip(np.atleast_1d(axes), idx):
         ax.imshow(_rerender(result.camera, fa, i, fa["true_px"][i]), extent=(0, sc.map.width, sc.map.height, 0))
         ax.plot(*fa["true_px"][i], "o", mfc="none", mec="w", ms=8)
@@ -309,7 +309,7 @@ def plot_trajectory(result: "SimulationResult", ax=None, *, title: str | None = 
     """The run on the map (px, y down): obstacle, covering diamond, source region,
     start, and the path coloured by mode q (grey for the smooth baseline)."""
     if ax is None:
-        _, ax = _plt().subplots(figsize=(7.5, 4.8))
+        ax = _figure((7.5, 4.8), pyplot=True).subplots()
     from matplotlib.collections import LineCollection
     from matplotlib.patches import Circle
 

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
 
-from ..io import atomic_save_npz, atomic_write_json, atomic_write_with, remove_outputs
+from ..io import atomic_save_npz, atomic_write_json, atomic_write_with, new_figure, remove_outputs
 from .figures import plot_xy_vs_time, save_figure, write_animation
 
 if TYPE_CHECKING:
@@ -46,8 +46,6 @@ def write_outputs(result: "Union[SimulationResult, ClosedLoopResult]", out_dir: 
                   animation: bool = True) -> dict[str, Path]:
     """Write the run's files (see the module doc) into ``out_dir``; returns their paths by name
     (``arc``, ``arc_csv``, ``frames``, ``trajectory``, ``xy_vs_time``, ``animation``, ``summary``)."""
-    from .figures import _plt
-
     sim = getattr(result, "sim", result)  # a ClosedLoopResult wraps the simulator's result
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -72,12 +70,12 @@ def write_outputs(result: "Union[SimulationResult, ClosedLoopResult]", out_dir: 
         sim.frames.arrays() if sim.frames is not None else {})
     if frames:
         paths["frames"] = atomic_save_npz(out / "frames.npz", **frames)
-    fig, ax = _plt().subplots(figsize=(7.5, 4.8))
-    result.plot(ax=ax)
+    fig = new_figure((7.5, 4.8))  # bare figures: writing the files touches no matplotlib backend
+    result.plot(ax=fig.subplots())
     fig.tight_layout()
     paths["trajectory"] = save_figure(fig, out / "trajectory.png")
     if sim.frames is not None:
-        paths["xy_vs_time"] = save_figure(plot_xy_vs_time(result), out / "xy_vs_time.png")
+        paths["xy_vs_time"] = save_figure(plot_xy_vs_time(result, pyplot=False), out / "xy_vs_time.png")
     if animation and getattr(result, "camera", None) is not None:
         gif = write_animation(result, out / "camera.gif")
         if gif is not None:

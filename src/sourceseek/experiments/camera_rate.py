@@ -354,14 +354,10 @@ def rate_table_markdown(results: Sequence[ModeThreshold]) -> str:
 def plot_success_vs_rate(results: Sequence[ModeThreshold], path: str | Path) -> Path:
     """The figure: success rate (share of the starts that ran which reached with no collision) against
     camera rate, one line per mode (solid: paper loop, dashed: robust loop; offset by up to +-0.03)."""
-    import matplotlib
+    from ..io import atomic_save_figure, new_figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from ..io import atomic_write_bytes
-
-    fig, ax = plt.subplots(figsize=(8.5, 4.8))
+    fig = new_figure((8.5, 4.8))  # a bare figure: writing it touches no matplotlib backend
+    ax = fig.subplots()
     colours = {"noisy": "0.3", "yolo": "tab:blue", "rtdetr": "tab:red", "hybrid": "tab:green"}
     n = len(results)
     for idx, r in enumerate(results):
@@ -384,9 +380,4 @@ def plot_success_vs_rate(results: Sequence[ModeThreshold], path: str | Path) -> 
     ax.set_title("Camera rate: solid = paper loop (eq. 12), dashed = robust loop (lines offset by up to 0.03)",
                  fontsize=9)
     fig.tight_layout()
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    plt.close(fig)
-    return atomic_write_bytes(Path(path), buf.getvalue())
+    return atomic_save_figure(fig, Path(path), dpi=120)

@@ -379,7 +379,7 @@ def _write_snapshots(result, path: Path, n: int) -> Path | None:
     """Fig. 5 (:func:`sourceseek.closedloop.figures.plot_camera_snapshots`) into ``path``, atomically."""
     from ..closedloop.figures import plot_camera_snapshots, save_figure
 
-    fig = plot_camera_snapshots(result, n)
+    fig = plot_camera_snapshots(result, n, pyplot=False)
     return None if fig is None else save_figure(fig, path, dpi=120)
 
 

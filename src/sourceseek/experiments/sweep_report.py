@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..io import atomic_write_json, atomic_write_with, read_json_or_none
+from ..io import atomic_save_figure, atomic_write_json, new_figure, read_json_or_none
 from .report import Report
 
 __all__ = ["clopper_pearson", "upper_bound_one_sided", "load_rows", "group_stats", "sweep_report",
@@ -156,13 +156,9 @@ def _short(c: str) -> str:
 
 
 def _fig_distributions(rows, keys, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
     groups = _groups(rows, keys) if keys else {("all",): list(rows)}
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    fig = new_figure((11, 3.8))
+    axes = fig.subplots(1, 2)
     for label, rs in groups.items():
         name = ", ".join(f"{_short(k)}={v}" for k, v in zip(keys, label)) if keys else "all runs"
         ok = [r for r in rs if r.get("status") == "ok"]
@@ -180,21 +176,16 @@ def _fig_distributions(rows, keys, path: Path) -> Path:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     fig.tight_layout()
-    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110, format="png"))
-    plt.close(fig)
-    return path
+    return atomic_save_figure(fig, path)
 
 
 def _fig_starts(rows, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon
 
     from ..world.scenario import diamond_vertices_px
 
-    fig, ax = plt.subplots(figsize=(8, 5))
+    ax = new_figure((8, 5)).subplots()
+    fig = ax.figure
     r0 = rows[0]
     W, H = r0.get("scenario.map.width", 100.0), r0.get("scenario.map.height", 60.0)
     prefixes = ["scenario.obstacle."] if "scenario.obstacle.center_x" in r0 else sorted(
@@ -233,9 +224,7 @@ def _fig_starts(rows, path: Path) -> Path:
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
-    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110, format="png"))
-    plt.close(fig)
-    return path
+    return atomic_save_figure(fig, path)
 
 
 def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[Path, Path]:

@@ -54,7 +54,8 @@ import numpy as np
 
 from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS
 from sourceseek.errors import ConfigError
-from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with, check_output_folder
+from sourceseek.io import (atomic_save_figure, atomic_save_npz, atomic_write_json, atomic_write_text,
+                           check_output_folder, new_figure)
 from sourceseek.limits import check_threads
 from sourceseek.perception.eca_training import (TRACKED_GATE_PX, TRACKED_IN_GATE, TRACKED_NONE, TRACKED_NORMAL,
                                                 OracleRule, make_camera, oracle_labels, position_errors_px,
@@ -1284,22 +1285,12 @@ def _write_per_frame(path: Path, per_cond: Mapping[str, Any], estimators: Sequen
     atomic_write_text(path, buf.getvalue())
 
 
-def _savefig(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    atomic_write_with(path, lambda p: fig.savefig(p, dpi=110, format="png"))
-    plt.close(fig)
-
-
 def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarray, estimators: Sequence[str]):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
     ks = [k for k in estimators if k in runs]
-    fig, axes = plt.subplots(len(ks), 1, figsize=(7, 2.6 * len(ks)), sharex=True, constrained_layout=True)
+    fig = new_figure((7, 2.6 * len(ks)), constrained_layout=True)  # bare: no matplotlib backend is touched
+    axes = fig.subplots(len(ks), 1, sharex=True)
     axes = np.atleast_1d(axes)
     norm = LogNorm(vmin=0.02, vmax=5.0)
     sc = None
@@ -1319,21 +1310,17 @@ def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarr
     axes[-1].set_xlabel("x (px)")
     if sc is not None:
         fig.colorbar(sc, ax=list(axes), label="position error (px, log)")
-    _savefig(fig, path)
+    atomic_save_figure(fig, path)
 
 
 def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
     """The accuracy/time plane: the single models, the hybrid, its threshold sweep and random routing, the
     cascade and its escalate-below sweep."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     sets = [n for n in (DEGRADED_SET, "all clean") if aggs.get(n, {}).get("threshold_sweep")]
     if not sets:
         return
-    fig, axes = plt.subplots(2, len(sets), figsize=(5.2 * len(sets), 7), squeeze=False, constrained_layout=True)
+    fig = new_figure((5.2 * len(sets), 7), constrained_layout=True)  # bare: no matplotlib backend is touched
+    axes = fig.subplots(2, len(sets), squeeze=False)
     for j, name in enumerate(sets):
         m, sw = aggs[name]["metrics"], aggs[name]["threshold_sweep"]
         ms = [r["ms_estimated"] for r in sw]
@@ -1359,4 +1346,4 @@ def _plot_accuracy_vs_time(path: Path, aggs: Mapping[str, Any]) -> None:
             ax.grid(alpha=0.3)
             if i == 0 and j == 0:
                 ax.legend(fontsize=7)
-    _savefig(fig, path)
+    atomic_save_figure(fig, path)
