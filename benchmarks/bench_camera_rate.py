@@ -6,8 +6,8 @@ RT-DETR, hybrid x measured / paper latency), by bisection, from 6 starts (two be
 
 Writes ``camera_rate.json``, ``camera_rate.md`` (the table) and ``success_vs_rate.png`` (the figure) to
 --out and prints the table and the wall time. Finished rungs are appended to ``--out/rungs.jsonl`` as they
-complete; rerunning the same command resumes (the wall time printed is then that of the rerun; the CPU
-time sums every rung's runs).
+complete; rerunning the same command resumes (rungs of model files retrained since are computed again; the
+wall time printed is then that of the rerun; the CPU time sums every rung's runs).
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ start) run is one task for a pool of worker processes; the modes' bisections adv
 With ``fail_fast`` (default for the bisected modes) a rung stops at its first failing start: the runs of
 that rung not yet started are cancelled (the rung fails either way), so its success rate counts only the
 starts that ran. With ``cache`` (a JSON-lines file) every finished rung is appended as it completes and
-reused by a rerun with the same settings: an interrupted study resumes.
+reused by a rerun with the same settings and the same model files (a cached rung records the fingerprint of the
+files its mode loads, :func:`~sourceseek.experiments.reproduce.loop_job_models`; a retrained model computes its
+modes' rungs again): an interrupted study resumes.
 """
 
 from __future__ import annotations
@@ -187,8 +189,11 @@ def _run_task(mode: RateMode, rate: float, start, scenario_toml: str, t_final: f
     opts = LoopOptions(detector=mode.detector, camera_rate_hz=rate, loop=mode.loop, latency_ms=mode.latency_ms,
                        seed=seed, models_dir=models_dir, threads=1)
     if mode.detector in ("yolo", "rtdetr", "hybrid", "oracle"):
+        from .sweep_spec import estimator_fingerprint
+
         eca = opts.eca_choice  # the hybrid's ECA as the loop would pick it (tracked in the robust loop)
-        key = (mode.detector, models_dir, eca)
+        # keyed on the files' content too: a model retrained (or calibrated again) in this process is loaded again
+        key = (mode.detector, models_dir, eca, estimator_fingerprint(mode.detector, models_dir, eca))
         if key not in _EST_CACHE:
             from ..perception import load_estimator
 
@@ -224,7 +229,12 @@ def camera_rate_study(*, scenario: Scenario | None = None, modes: Sequence[RateM
     results = [ModeThreshold(m) for m in modes]
     settings = {"scenario": toml, "starts": [list(map(float, st)) for st in starts], "t_final": float(t_final),
                 "seed": int(seed), "models_dir": models_dir, "lost_px": float(lost_px)}
+    from .reproduce import loop_job_models
+
+    # the fingerprint of the model files each mode loads (None: the noisy oracle): part of a cached rung's key
+    fingerprints = [loop_job_models(m.detector, m.loop, (), models_dir) for m in modes]
     cached: dict = {}
+    other_models: set = set()  # (mode, rate) cached for other model files only (or by a study before fingerprints)
     if cache is not None:
         cache = Path(cache)
         if cache.is_file():
@@ -234,10 +244,12 @@ def camera_rate_study(*, scenario: Scenario | None = None, modes: Sequence[RateM
                 except ValueError:
                     continue  # a line cut short by an interruption
                 if rec.get("settings") == settings:
-                    cached[(json.dumps(rec["mode"], sort_keys=True), float(rec["rate_hz"]))] = rec["point"]
+                    key = (json.dumps(rec["mode"], sort_keys=True), float(rec["rate_hz"]))
+                    cached[(*key, rec.get("models"))] = rec["point"]
+                    other_models.add(key)
 
     def cache_key(mi, i):
-        return (json.dumps(asdict(modes[mi]), sort_keys=True), float(ladder[i]))
+        return (json.dumps(asdict(modes[mi]), sort_keys=True), float(ladder[i]), fingerprints[mi])
     n_workers = workers or os.cpu_count() or 1
     args = dict(scenario_toml=toml, t_final=float(t_final), seed=int(seed), models_dir=models_dir,
                 lost_px=float(lost_px))
@@ -255,7 +267,7 @@ def camera_rate_study(*, scenario: Scenario | None = None, modes: Sequence[RateM
         if cache is not None and outs is not None:  # computed here (not taken from the cache): the last line wins
             with open(cache, "a", encoding="utf-8") as fh:  # one line per rung, appended when it completes
                 fh.write(json.dumps({"settings": settings, "mode": asdict(modes[mi]), "rate_hz": ladder[i],
-                                     "point": asdict(pt)}) + "\n")
+                                     "models": fingerprints[mi], "point": asdict(pt)}) + "\n")
         results[mi].points.append(pt)
         searches[mi].record(i, pt.success)
         if log:
@@ -263,7 +275,11 @@ def camera_rate_study(*, scenario: Scenario | None = None, modes: Sequence[RateM
                 f"{pt.lost} lost ({wall:.1f} s)")
 
     def from_cache(mi, i) -> bool:
-        got = cached.get(cache_key(mi, i))
+        key = cache_key(mi, i)
+        got = cached.get(key)
+        if got is None and key[:2] in other_models and log:
+            log(f"{modes[mi].name} @ {ladder[i]:g} Hz: the cache holds this rung for other model files (retrained "
+                f"or replaced since, or cached before the cache recorded them): computed again")
         # a rung that fail-fast stopped early ran only some of the starts: it stands for the rung only in a study
         # that would stop there too, not in one that runs every start (fail_fast=False, or a full-grid mode)
         if got is None or (got["n_starts"] < len(starts) and not (fail_fast and not searches[mi].full)):

@@ -314,12 +314,14 @@ def int8_model(det, *, cache_dir: str | os.PathLike | None = None, n_calibration
 
 
 def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca: str | None = None):
-    """The group's estimator (cached per process): ``eca`` is the hybrid's ECA option (a shipped variant's name or an
-    ``eca.onnx`` file; None: ``models_dir``'s, else the shipped one), as ``make_measurement`` loads it."""
+    """The group's estimator (cached per process, keyed also on the content of the files it loads: a model retrained
+    or calibrated again in this process is loaded again): ``eca`` is the hybrid's ECA option (a shipped variant's
+    name or an ``eca.onnx`` file; None: ``models_dir``'s, else the shipped one), as ``make_measurement`` loads it."""
     from ..perception import load_estimator
+    from .sweep_spec import estimator_fingerprint
 
     eca = eca if kind == "hybrid" else None  # the option is the hybrid's only (the standard loop ignores it elsewhere)
-    key = (kind, models_dir, int(threads), tuple(map_size_px), eca)
+    key = (kind, models_dir, int(threads), tuple(map_size_px), eca, estimator_fingerprint(kind, models_dir, eca))
     if key not in _CACHE:
         _CACHE[key] = load_estimator(kind, models_dir=models_dir, threads=threads, map_size_px=map_size_px,
                                      eca_path=eca)
@@ -327,7 +329,9 @@ def _estimator(kind: str, models_dir: str | None, threads: int, map_size_px, eca
 
 
 def _int8_session(det):
-    key = ("int8", str(det.model_path))
+    from .sweep_spec import content_sha256
+
+    key = ("int8", str(det.model_path), content_sha256(Path(det.model_path)))  # a retrained fp32 file: a new session
     if key not in _CACHE:
         import onnxruntime as ort
 

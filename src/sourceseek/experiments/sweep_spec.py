@@ -541,6 +541,20 @@ def _free_starts(sc: Scenario, n: int, seed: int, ax: Axis) -> list[tuple[float,
 
 _FINGERPRINTS: dict[tuple, str] = {}
 
+_MODEL_FILES = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rtdetr", "eca"),
+                "cascade": ("yolo", "rtdetr"), "fused": ("yolo", "rtdetr"), "oracle": ("yolo", "rtdetr")}
+"""The model files each position source loads (as ``load_estimator`` builds it); a source not listed loads none."""
+
+
+def content_sha256(p: Path) -> str:
+    """The SHA-256 (hex) of a file's content, hashed again only when its size or modification time changes
+    (``OSError`` where it cannot be read)."""
+    st = p.stat()
+    key = (str(p), st.st_size, st.st_mtime_ns)
+    if key not in _FINGERPRINTS:
+        _FINGERPRINTS[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return _FINGERPRINTS[key]
+
 
 def models_fingerprint(detector: str, models_dir: str | None, eca: str | None = None) -> str | None:
     """sha256 (16 hex) of the model files a detector uses (``eca``: the hybrid's ECA option, a variant's name or a
@@ -548,23 +562,38 @@ def models_fingerprint(detector: str, models_dir: str | None, eca: str | None = 
     for sources without models."""
     from ..perception.estimators import _eca_path, detector_model_path
 
-    kinds = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rtdetr", "eca"),
-             "cascade": ("yolo", "rtdetr"), "fused": ("yolo", "rtdetr"), "oracle": ("yolo", "rtdetr")}.get(detector)
+    kinds = _MODEL_FILES.get(detector)
     if not kinds:
         return None
     paths = [(_eca_path(models_dir, eca) if k == "eca" else detector_model_path(k, models_dir)) for k in kinds]
     h = hashlib.sha256()
     for p in paths:
         try:
-            st = Path(p).stat()
+            h.update(content_sha256(Path(p)).encode())
         except OSError:
             h.update(f"missing:{p}".encode())
-            continue
-        key = (str(p), st.st_size, st.st_mtime_ns)
-        if key not in _FINGERPRINTS:
-            _FINGERPRINTS[key] = hashlib.sha256(Path(p).read_bytes()).hexdigest()
-        h.update(_FINGERPRINTS[key].encode())
     return h.hexdigest()[:16]
+
+
+def estimator_fingerprint(detector: str, models_dir: str | None, eca: str | None = None) -> str | None:
+    """What a process's cache of loaded estimators is keyed on beside their options (the fast sweep's, the
+    camera-rate study's workers'): :func:`models_fingerprint` and the content of the ``score_thresholds.json`` the
+    detectors read their calibrated score threshold from, so that a model retrained or calibrated again in the same
+    Python session is loaded again instead of served from the cache. None for sources without models."""
+    from ..perception.estimators import detector_model_path
+    from ..perception.thresholds import THRESHOLDS_FILE
+
+    fp = models_fingerprint(detector, models_dir, eca)
+    if fp is None:
+        return None
+    tables = dict.fromkeys(detector_model_path(k, models_dir).parent / THRESHOLDS_FILE
+                           for k in _MODEL_FILES[detector] if k != "eca")
+    for p in tables:
+        try:
+            fp += ":" + content_sha256(p)[:16]
+        except OSError:
+            fp += ":none"
+    return fp
 
 
 def check_models_unchanged(run: RunSpec) -> str | None:
