@@ -196,3 +196,27 @@ def test_negatives_are_robot_free_and_leave_the_positives_unchanged(tmp_path):
         assert np.array_equal(got, cam.render(None, r["frame_index"]))
     with pytest.raises(ScenarioError, match="robot-free"):
         export_dataset(tmp_path / "c", negatives=-1, **kw)
+
+
+def test_complexity_columns_are_not_computed_under_a_degrading_camera_model(tmp_path):
+    """The noise settings and complexity_score describe the legacy NoiseSpec only: under a camera model that
+    degrades the image (blur, noise, JPEG, ...) they are NaN (not computed), not the 0 of no legacy noise; clean
+    images of the mixture and an occlusion-only camera model keep them."""
+    from sourceseek.world import frame_complexity
+    from sourceseek.world.camera_levels import parse_degrade_mix
+    from sourceseek.world.camera_model import parse_degrade
+
+    export_dataset(tmp_path / "a", n=12, backgrounds=["grassland"], noise=None, seed=2, progress=False,
+                   degrade=parse_degrade_mix("clean|harsh|occlusion=3"))
+    rows = read_manifest(tmp_path / "a")
+    cols = ("noise_gaussian_std", "noise_salt_pepper", "noise_blur_sigma_px", "noise_brightness", "noise_contrast",
+            "complexity_score")
+    assert {r["camera_model"] for r in rows} == {"clean", "harsh", "occlusion=3"}
+    for r in rows:
+        if r["camera_model"] == "harsh":
+            assert all(np.isnan(r[c]) for c in cols), r
+        else:
+            assert r["noise_gaussian_std"] == 0.0 and r["noise_contrast"] == 1.0 and 0.0 <= r["complexity_score"] < 1
+        assert np.isfinite(r["occluded_fraction"]) and np.isfinite(r["texture_energy_local"])
+    cx = frame_complexity(Camera(SC, background="grassland", scale=2, degrade=parse_degrade("defocus=1")), (20.0, 10))
+    assert np.isnan(cx.score) and np.isnan(cx.blur_sigma_px) and np.isfinite(cx.robot_contrast)

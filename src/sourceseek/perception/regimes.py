@@ -118,9 +118,7 @@ def default_regimes(levels=DEFAULT_LEVELS) -> tuple[str, ...]:
 def is_degraded(regime: str) -> bool:
     """A regime with a camera degradation other than occlusion bubbles alone (decided by its camera model, so that
     camera-model text means what its named form means: ``occlusion=3`` is ``occluded``, ``jpeg=off`` clean)."""
-    from dataclasses import replace
-
-    return not replace(regime_model(regime), occlusion=None).is_identity
+    return regime_model(regime).has_image_effects
 
 
 def regime_model(regime: str | Regime, *, base: str | None = "clean", pool_size: int | None = None):

@@ -308,10 +308,15 @@ class CameraModel:
         return self.occlusion is not None and self.occlusion.is_active
 
     @property
+    def has_image_effects(self) -> bool:
+        """An effect other than the occlusion bubbles (motion blur, defocus, sensor noise, lighting, haze, glare,
+        JPEG, regions): what makes a camera degraded rather than clean or occluded."""
+        return (self.motion_blur.active or self.defocus.active or self.noise.active or self.lighting.active
+                or self.haze.active or self.glare.active or self.jpeg.active or self.regions.active)
+
+    @property
     def is_identity(self) -> bool:
-        return not (self.motion_blur.active or self.defocus.active or self.noise.active or self.lighting.active
-                    or self.haze.active or self.glare.active or self.jpeg.active or self.regions.active
-                    or self.occlusion_active)
+        return not (self.has_image_effects or self.occlusion_active)
 
     @property
     def label_delay_s(self) -> float:

@@ -5,7 +5,10 @@ be trained and checked against them. All are computed from the renderer's own la
 detector involved):
 
 * ``noise_std``, ``salt_pepper``, ``blur_sigma_px``, ``brightness``, ``contrast``: the
-  disturbance settings of the frame (:class:`NoiseSpec` units);
+  disturbance settings of the frame (:class:`NoiseSpec` units, the legacy noise); NaN when the
+  camera has a camera model with an effect other than occlusion bubbles
+  (:attr:`~sourceseek.world.camera_model.CameraModel.has_image_effects`): its blur, noise, light, haze, glare
+  and JPEG are not described in these units, and a camera model excludes the legacy noise;
 * ``occluded_fraction``: coverage-weighted mean occlusion opacity over the robot's
   footprint, sum(c * a_occ) / sum(c), 0 (clear) .. 1 (behind fully opaque bubbles);
 * ``n_bubbles``: occlusion bubbles visible in the frame;
@@ -17,7 +20,8 @@ detector involved):
   static layer over the robot footprint, divided by 255 * sqrt(3) (0..1);
 * ``score``: a single heuristic in [0, 1): 1 - exp(-(noise_std / 20 + 10 salt_pepper +
   blur_sigma_px + 3 occluded_fraction + 20 texture_energy_local + |brightness| / 100 +
-  |ln contrast|)). It is a documented convenience, not a measured difficulty.
+  |ln contrast|)). It is a documented convenience, not a measured difficulty; NaN (not computed)
+  under a camera model with effects other than occlusion bubbles, whose degradations it cannot count.
 """
 
 from __future__ import annotations
@@ -87,7 +91,8 @@ def frame_complexity(camera: Camera, p_px, frame_index: int = 0, *, noise: Noise
     """Complexity measures of the frame ``camera.render(p_px, frame_index)``.
 
     ``noise`` overrides the camera's noise spec (the dataset exporter applies per-image
-    noise itself); ``clean_image`` may pass the already rendered noise-free frame."""
+    noise itself); ``clean_image`` may pass the already rendered noise-free frame. Under a camera model with
+    effects other than occlusion bubbles the noise settings and the score are NaN (see the module doc)."""
     x, y = camera._check_p(p_px)
     nz = noise if noise is not None else (camera.noise or NoiseSpec())
     cov = camera.robot_coverage((x, y))
@@ -101,9 +106,13 @@ def frame_complexity(camera: Camera, p_px, frame_index: int = 0, *, noise: Noise
         clean_image = camera.render((x, y), frame_index, disturbed=False)
     diff = np.sqrt(((clean_image.astype(np.float64) - camera.static_layer.astype(np.float64)) ** 2).sum(axis=2))
     contrast = 0.0 if csum == 0 else float((diff * cov).sum() / csum / (255.0 * math.sqrt(3.0)))
-    z = (nz.gaussian_std / 20.0 + 10.0 * nz.salt_pepper + nz.blur_sigma_px + 3.0 * occluded
-         + 20.0 * tex_local + abs(nz.brightness) / 100.0 + abs(math.log(nz.contrast)))
-    return FrameComplexity(noise_std=nz.gaussian_std, salt_pepper=nz.salt_pepper, blur_sigma_px=nz.blur_sigma_px,
-                           brightness=nz.brightness, contrast=nz.contrast, occluded_fraction=occluded,
-                           n_bubbles=n_bub, texture_energy_local=tex_local, texture_energy_global=tex_global,
-                           robot_contrast=contrast, score=1.0 - math.exp(-z))
+    if camera.degrade is not None and camera.degrade.has_image_effects:  # not computed: see the module doc
+        settings, score = dict.fromkeys(("noise_std", "salt_pepper", "blur_sigma_px", "brightness", "contrast"),
+                                        math.nan), math.nan
+    else:
+        settings = dict(noise_std=nz.gaussian_std, salt_pepper=nz.salt_pepper, blur_sigma_px=nz.blur_sigma_px,
+                        brightness=nz.brightness, contrast=nz.contrast)
+        score = 1.0 - math.exp(-(nz.gaussian_std / 20.0 + 10.0 * nz.salt_pepper + nz.blur_sigma_px + 3.0 * occluded
+                                 + 20.0 * tex_local + abs(nz.brightness) / 100.0 + abs(math.log(nz.contrast))))
+    return FrameComplexity(**settings, occluded_fraction=occluded, n_bubbles=n_bub, texture_energy_local=tex_local,
+                           texture_energy_global=tex_global, robot_contrast=contrast, score=score)

@@ -370,14 +370,18 @@ def _render_all(out: Path, *, n, cams, bg_names, shape, box_wh, scenario, positi
                 written += 1
             per_split[split] += 1
             occ = cam.occlusion
+            # the legacy noise's settings; NaN under a camera model that degrades the image (it excludes the legacy
+            # noise, and its effects are not in these units: see the camera_model column)
+            nzc = (dict.fromkeys(("gaussian_std", "salt_pepper", "blur_sigma_px", "brightness", "contrast"), math.nan)
+                   if cam.degrade is not None and cam.degrade.has_image_effects else asdict(nz))
             rows[i] = ({
                 "index": i, "file": img_rel, "label_file": lab_rel, "split": split,
                 "x_px": _fmt(p[0] if robot else math.nan), "y_px": _fmt(p[1] if robot else math.nan), "box_w_px": _fmt(box_w), "box_h_px": _fmt(box_h),
                 "position_kind": str(kinds[i]), "background": bg_names[int(bg_of[i])], "scale": cam.scale,
                 "image_width": shape[1], "image_height": shape[0], "frame_index": fi,
-                "noise_gaussian_std": _fmt(nz.gaussian_std), "noise_salt_pepper": _fmt(nz.salt_pepper),
-                "noise_blur_sigma_px": _fmt(nz.blur_sigma_px), "noise_brightness": _fmt(nz.brightness),
-                "noise_contrast": _fmt(nz.contrast),
+                "noise_gaussian_std": _fmt(nzc["gaussian_std"]), "noise_salt_pepper": _fmt(nzc["salt_pepper"]),
+                "noise_blur_sigma_px": _fmt(nzc["blur_sigma_px"]), "noise_brightness": _fmt(nzc["brightness"]),
+                "noise_contrast": _fmt(nzc["contrast"]),
                 "occlusion": "on" if occ is not None else "off",
                 "occlusion_count": occ.count if occ else 0,
                 "occlusion_radius_px": _fmt(occ.radius_px if occ else 0.0),
