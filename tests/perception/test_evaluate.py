@@ -89,6 +89,19 @@ def test_eval_config_validates():
     assert "hybrid_tracked" not in EvalConfig(models_dir="my_models").estimators
 
 
+@pytest.mark.parametrize("field, value", [("n_frames", float("nan")), ("n_frames", 2.5), ("n_frames", 1),
+                                          ("n_frames", True), ("n_frames", "100"), ("n_frames", None),
+                                          ("batch_size", float("nan")), ("warmup", float("inf"))])
+def test_eval_config_refuses_a_count_that_is_no_whole_number(field, value):
+    """NaN was a ValueError naming no option (cannot convert float NaN to integer), 2.5 ran 2 frames silently."""
+    from sourceseek.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="must be an integer") as e:
+        EvalConfig(**{field: value})
+    assert e.value.field == field
+    assert EvalConfig(n_frames=2.0).n_frames == 2
+
+
 def test_backgrounds_whose_conditions_would_share_a_name_are_refused(tmp_path):
     # conditions are named by the background's stem: a/bg.png and b/bg.png (or one name listed twice) made one
     # condition "bg", the second overwrote the first's results and its cache file, and a resumed run gave the second

@@ -141,6 +141,7 @@ class EvalConfig:
 
     def __post_init__(self):
         from sourceseek.world.camera_model import parse_degrade
+        from sourceseek.world.disturbances import is_whole_number
 
         object.__setattr__(self, "tracked_score", _check_tracked_score(self.tracked_score))
         object.__setattr__(self, "tracked_prior_px", _check_tracked_prior(self.tracked_prior_px))
@@ -150,8 +151,9 @@ class EvalConfig:
         object.__setattr__(self, "tracked_relative", bool(self.tracked_relative))
 
         object.__setattr__(self, "degrade", parse_degrade(self.degrade).to_text())
-        if int(self.n_frames) < 2:
-            raise ValueError(f"n_frames: need at least 2 frames per condition, got {self.n_frames}")
+        if not is_whole_number(self.n_frames) or self.n_frames < 2:
+            raise ConfigError("n_frames", f"must be an integer >= 2 (frames per condition), got {self.n_frames!r}",
+                              "use e.g. 100")
         if not self.backgrounds:
             raise ValueError("backgrounds: empty. Fix: pass at least one --backgrounds NAME|FILE")
         if not self.regimes:
@@ -178,10 +180,10 @@ class EvalConfig:
             stems[_stem(bg)] = bg
         object.__setattr__(self, "regimes", regimes)
         object.__setattr__(self, "n_frames", int(self.n_frames))
-        if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 0:
+        if not is_whole_number(self.batch_size) or self.batch_size < 0:
             raise ConfigError("batch_size", f"must be an integer >= 0, got {self.batch_size!r}",
                               "use e.g. 16, or 0 to skip the throughput measurement")
-        if isinstance(self.warmup, bool) or int(self.warmup) != self.warmup or self.warmup < 0:
+        if not is_whole_number(self.warmup) or self.warmup < 0:
             raise ConfigError("warmup", f"must be an integer >= 0, got {self.warmup!r}", "use e.g. 10")
         check_threads("threads", self.threads)
 
