@@ -75,3 +75,23 @@ def test_user_trajectory_points_and_errors():
         sample_positions(SC, 5, trajectory_fraction=1.0, trajectory_points=np.array([[500.0, 500.0]]))
     with pytest.raises(ScenarioError, match="n:"):
         sample_positions(SC, 0)
+
+
+@pytest.mark.parametrize("fraction", [True, False, "0.3", None, float("nan")])
+def test_sample_positions_refuses_a_trajectory_fraction_that_is_no_number(fraction):
+    """True was taken as 1 (every position from trajectories), False as 0; a text or None was a traceback."""
+    with pytest.raises(ScenarioError) as e:
+        sample_positions(SC, 10, trajectory_fraction=fraction)
+    assert e.value.field == "trajectory_fraction"
+
+
+def test_trajectory_points_that_would_not_be_used_are_refused():
+    """With trajectory_fraction 0 the points were ignored without a word (and a bad array was not checked)."""
+    track = np.column_stack([np.linspace(10, 80, 50), np.full(50, 12.0)])
+    with pytest.raises(ScenarioError, match="trajectory_fraction 0") as e:
+        sample_positions(SC, 20, trajectory_fraction=0.0, trajectory_points=track)
+    assert e.value.field == "trajectory_points"
+    with pytest.raises(ScenarioError, match=r"\(N, 2\)"):  # checked even when rounding leaves no trajectory position
+        sample_positions(SC, 1, trajectory_fraction=0.3, trajectory_points=np.zeros(3))
+    pos, kinds = sample_positions(SC, 1, trajectory_fraction=0.3, trajectory_points=track)  # round(0.3) = 0
+    assert list(kinds) == ["free"]

@@ -228,6 +228,13 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
     box_w, box_h = cams[0].label_box_wh_px
     W, H = scenario.map.width, scenario.map.height
 
+    # ---- every option is checked before anything is written: a refused call leaves the folder as it was
+    if progress and n >= 100_000:
+        print(f"dataset: planning {n:,} positions ...", file=sys.stderr, flush=True)
+    check_memory("n", (n + negatives) * _ROW_BYTES, f"the manifest of {n:,} images", "lower n, or export in several folders")
+    positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
+                                        trajectory_points=trajectory_points)
+    # (after sample_positions, which checks the trajectory options this reads)
     config = {
         "format": "sourceseek-dataset-1", "n": n, "backgrounds": bg_names, "scale": int(scale), "seed": int(seed),
         "occlusion": None if occlusion is None else asdict(occlusion), "noise": _noise_label(noise),
@@ -241,12 +248,6 @@ def export_dataset(out_dir: str | Path, *, n: int = 2000, backgrounds: Sequence 
         "scene": {**{k: v for k, v in scenario.to_dict().items() if k in ("map", "obstacle", "source")},
                   "robot_size_px": scenario.robot.size_px}, "frame_index_range": int(frame_index_range),
     }
-    # ---- every option is checked before anything is written: a refused call leaves the folder as it was
-    if progress and n >= 100_000:
-        print(f"dataset: planning {n:,} positions ...", file=sys.stderr, flush=True)
-    check_memory("n", (n + negatives) * _ROW_BYTES, f"the manifest of {n:,} images", "lower n, or export in several folders")
-    positions, kinds = sample_positions(scenario, n, seed=seed, trajectory_fraction=trajectory_fraction,
-                                        trajectory_points=trajectory_points)
     png = len(_png_bytes(cams[0].render((float(positions[0, 0]), float(positions[0, 1])), 0)))
     check_disk("n", out, (n + negatives) * (png + 600), f"{n:,} images of about {png / 1024:.0f} KB",
                "lower n or free disk space")

@@ -136,25 +136,37 @@ def sample_positions(scenario: Scenario, n: int, *, seed: int = 0, trajectory_fr
 
     ``round(n * trajectory_fraction)`` come from trajectories: drawn (with replacement) from
     ``trajectory_points`` when given (points that are not free are dropped; an error if none
-    is left), else from :func:`random_trajectories`; the rest are uniform on the free map."""
+    is left), else from :func:`random_trajectories`; the rest are uniform on the free map.
+    ``trajectory_points`` with ``trajectory_fraction`` 0 are refused (none would be used); with a
+    fraction > 0 and so small an ``n`` that ``round(n * trajectory_fraction)`` is 0, none is drawn."""
     if not is_whole_number(n) or n < 1:
         raise ScenarioError("n", f"must be a positive integer, got {n!r}", "ask for at least one position")
-    f = float(trajectory_fraction)
-    if not (0.0 <= f <= 1.0) or not math.isfinite(f):
+    f = config.check_number("trajectory_fraction", trajectory_fraction)  # a bool or a text is no share
+    if not 0.0 <= f <= 1.0:
         raise ScenarioError("trajectory_fraction", f"must be in [0, 1], got {trajectory_fraction!r}",
                             "use e.g. 0.3")
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5A4D])
     n = int(n)
     n_traj = int(round(n * f))
-    if n_traj and trajectory_points is not None:
-        tp = np.asarray(trajectory_points, dtype=float)
+    tp = None
+    if trajectory_points is not None:  # checked whenever given, used where positions come from trajectories
+        try:
+            tp = np.asarray(trajectory_points, dtype=float)
+            got = f"shape {tp.shape}"
+        except (TypeError, ValueError):
+            tp, got = np.empty(0), f"{trajectory_points!r:.60}"
         if tp.ndim != 2 or tp.shape[1] != 2:
-            raise ScenarioError("trajectory_points", f"expected an (N, 2) array of px positions, got shape {tp.shape}",
+            raise ScenarioError("trajectory_points", f"expected an (N, 2) array of px positions, got {got}",
                                 "pass positions as rows (x, y)")
+        if f == 0.0:
+            raise ScenarioError("trajectory_points", "given with trajectory_fraction 0, so no position would be "
+                                "drawn from them", "give a trajectory_fraction > 0 (e.g. 0.3) to use them, or leave "
+                                "the trajectory points out")
         tp = tp[is_free(scenario, tp)]
         if len(tp) == 0:
             raise ScenarioError("trajectory_points", "no point is inside the free map",
                                 "pass trajectory points in map pixels, inside the map and off the obstacle")
+    if n_traj and tp is not None:
         traj = tp[rng.integers(0, len(tp), n_traj)]
     else:
         traj = random_trajectories(scenario, n_traj, rng)
