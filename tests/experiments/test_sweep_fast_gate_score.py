@@ -132,7 +132,7 @@ def test_the_hybrids_eca_option_runs_in_the_fast_loop_with_gate_score(monkeypatc
     shipped = _runs("hybrid", "ocean2", STARTS[1:2], t_final=1.5, eca="shipped")  # (unset: tracked, the default)
     rows = execute_runs([r.to_dict() for r in runs + shipped])
     std = [execute_one(r) for r in runs]
-    ecas = {k[4]: Path(v.eca.path).name for k, v in sweep_fast._CACHE.items() if len(k) == 5 and k[0] == "hybrid"}
+    ecas = {k[4]: Path(v.eca.path).name for k, v in sweep_fast._CACHE.items() if len(k) == 6 and k[0] == "hybrid"}
     assert ecas == {"tracked": "eca_tracked.onnx", "shipped": "eca.onnx"}
     assert sum(r.get("frames_per_model.rtdetr", 0) for r in std) > 0  # the tracked ECA sends harsh ocean2 to RT-DETR
     for a, b in zip(std, rows):
