@@ -122,3 +122,31 @@ def test_bad_run_options_name_the_option(kw, field):
     with pytest.raises(ConfigError) as err:
         simulate(SC, t_final=0.1, **kw)
     assert err.value.field == field and "Fix:" in str(err.value)
+
+
+# Starts 3-5 px from the obstacle disc at angles where the map-centre rule alone (the paper map's centre is the
+# obstacle's) started the first dither circle into the obstacle and the run collided with exact positions.
+NEAR_STARTS = [(50 + 8 * np.cos(np.radians(d)), 30 + 8 * np.sin(np.radians(d))) for d in (60, 150, 240, 330)] + \
+              [(50 + 9 * np.cos(np.radians(d)), 30 + 9 * np.sin(np.radians(d))) for d in (120, 210, 270)]
+
+
+def test_default_dither_direction_turns_the_first_circle_away_from_a_near_obstacle():
+    from sourceseek.closedloop.adapter import outward_mu_angle
+    from sourceseek.units import units_to_px
+
+    a = float(units_to_px(SC.controller.a))
+    (o,) = SC.obstacles
+    angs = outward_mu_angle(SC, np.array(NEAR_STARTS))
+    for p, ang in zip(NEAR_STARTS, angs):
+        c = np.array(p) - a * np.array([np.cos(ang), np.sin(ang)])  # the first circle's centre
+        assert np.hypot(*(c - o.center)) - a - o.radius > 0, p  # the whole circle stays outside the disc
+        assert outward_mu_angle(SC, p) == pytest.approx(ang)  # scalar and batched agree
+    # far from every obstacle the outward direction (map centre -> start) is kept, so existing runs are unchanged
+    for p in [(25.0, 5.0), (8.0, 30.0), (60.0, 50.0), (85.0, 10.0)]:
+        assert outward_mu_angle(SC, p) == pytest.approx(np.arctan2(p[1] - 30, p[0] - 50))
+
+
+@pytest.mark.parametrize("start", NEAR_STARTS[:4])
+def test_starts_near_the_obstacle_reach_without_collision(start):
+    res = simulate(SC, start_px=start, t_final=40)
+    assert res.reached and not res.collided, (start, res.summary()["termination"])

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..control import Covering, ExtremumSeeker, GaussianPlume, HybridSourceSeeker, QuadraticField, SmoothSourceSeeker
 from ..hybrid import Event
-from ..units import PX_PER_UNIT, px_to_units
+from ..units import PX_PER_UNIT, px_to_units, units_to_px
 from ..world.scenario import Scenario, ScenarioError
 
 __all__ = ["BASELINES", "STOPS", "build_controller", "outward_mu_angle", "scene_events"]
@@ -41,13 +41,46 @@ def build_controller(scenario: Scenario, *, baseline: str | None = None) -> Extr
     return klass(scenario.controller, cov, fld)  # [controller] is the controller's own ControllerConfig
 
 
+_N_DIRECTIONS = 360
+"""Candidate initial dither directions searched when the outward one would start near an obstacle."""
+
+
 def outward_mu_angle(scenario: Scenario, start_px) -> np.ndarray | float:
-    """The default initial dither direction: mu0 points from the map centre to the start,
-    so that the first dither circle (radius a, centred at start - a mu0) lies on the map's
-    inner side of the start and the robot stays in the camera's view. Radians; one per
-    start for an (N, 2) array."""
+    """The default initial dither direction (radians; one per start for an (N, 2) array).
+
+    The first dither circle has radius a (``[controller] a``, in px via :mod:`sourceseek.units`) and is
+    centred at start - a mu0. By default mu0 points from the map centre to the start, so that circle
+    lies on the map's inner side of the start and the robot stays in the camera's view. Where that
+    circle would come within a of an obstacle disc (on the paper's map, whose centre is the obstacle's,
+    from any start within 3a of the disc), mu0 is instead the direction, among 360, whose first circle
+    keeps the largest clearance to the obstacles and the map's edges (ties: the one nearest the
+    outward direction). Before, such starts began by dithering into the obstacle: with exact positions
+    the paper scene collided from 18 of 100 starts 2-15 px from the disc (all of them 2-6 px away),
+    and with this rule from none."""
     P = np.asarray(start_px, dtype=float)
     ang = np.arctan2(P[..., 1] - scenario.map.height / 2, P[..., 0] - scenario.map.width / 2)
+    if scenario.obstacles:
+        a = float(units_to_px(scenario.controller.a))
+        flat = np.atleast_1d(ang).astype(float).copy()
+        pts = P.reshape(-1, 2)
+        obs = np.array([(o.center[0], o.center[1], o.radius) for o in scenario.obstacles], dtype=float)
+
+        def obstacle_clearance(centres):  # (..., 2) circle centres -> min clearance of the circle to every disc, px
+            d = np.hypot(centres[..., None, 0] - obs[:, 0], centres[..., None, 1] - obs[:, 1]) - obs[:, 2] - a
+            return d.min(axis=-1)
+
+        c0 = pts - a * np.stack([np.cos(flat), np.sin(flat)], axis=-1)
+        near = obstacle_clearance(c0) < a
+        if near.any():
+            th = np.linspace(0.0, 2 * np.pi, _N_DIRECTIONS, endpoint=False)
+            cand = pts[near, None, :] - a * np.stack([np.cos(th), np.sin(th)], axis=-1)[None]  # (M, K, 2)
+            w, h = float(scenario.map.width), float(scenario.map.height)
+            edge = np.minimum.reduce([cand[..., 0] - a, w - cand[..., 0] - a, cand[..., 1] - a, h - cand[..., 1] - a])
+            score = np.minimum(obstacle_clearance(cand), edge)
+            best = score >= score.max(axis=1, keepdims=True) - 1e-9
+            turn = np.abs(np.angle(np.exp(1j * (th[None, :] - flat[near, None]))))  # angular distance to outward
+            flat[near] = th[np.argmin(np.where(best, turn, np.inf), axis=1)]
+        ang = flat.reshape(np.shape(ang))
     return float(ang) if np.ndim(ang) == 0 else ang
 
 
