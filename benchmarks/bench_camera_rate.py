@@ -3,6 +3,13 @@ RT-DETR, hybrid x measured / paper latency), by bisection, from 6 starts (two be
 
     python benchmarks/bench_camera_rate.py --out runs/camera_rate              # the full study
     python benchmarks/bench_camera_rate.py --detectors noisy --out runs/cr     # no models needed
+    python benchmarks/bench_camera_rate.py --loops robust --detectors yolo,rtdetr,hybrid --latency paper \
+        --ladder 0.5,10,50,100 --full-grid all --out runs/cr_robust   # every rung, not bisected
+
+``--full-grid noisy`` (the default) evaluates every rung for the noisy oracle and bisects the detectors'
+modes (lowest rung first: a mode that succeeds there is not run at higher rates, which assumes success is
+monotone in the rate); ``--full-grid all`` evaluates every rung for every mode. ``--latency`` keeps only the
+modes with the measured latency, the paper's Table-1 latency, or both (the default).
 
 Writes ``camera_rate.json``, ``camera_rate.md`` (the table) and ``success_vs_rate.png`` (the figure) to
 --out and prints the table and the wall time. Finished rungs are appended to ``--out/rungs.jsonl`` as they
@@ -33,16 +40,22 @@ def main() -> None:
     ap.add_argument("--t-final", type=float, default=60.0)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--models-dir", default=None)
+    ap.add_argument("--full-grid", choices=("noisy", "all"), default="noisy",
+                    help="modes evaluated on every rung (the rest are bisected)")
+    ap.add_argument("--latency", choices=("both", "measured", "paper"), default="both")
     ap.add_argument("--no-fail-fast", action="store_true", help="run every start of a failing rung")
     a = ap.parse_args()
     modes = default_modes(tuple(a.detectors.split(",")), tuple(a.loops.split(",")))
+    if a.latency != "both":
+        modes = [m for m in modes if (m.latency_ms == "measured") == (a.latency == "measured")]
+    full_grid = (lambda m: True) if a.full_grid == "all" else (lambda m: m.detector == "noisy")
     starts = [tuple(float(v) for v in s.split(",")) for s in a.starts.split(";")]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     res = camera_rate_study(modes=modes, ladder=[float(r) for r in a.ladder.split(",")], starts=starts,
                             t_final=a.t_final, workers=a.workers, models_dir=a.models_dir,
-                            fail_fast=not a.no_fail_fast, cache=out / "rungs.jsonl",
+                            full_grid=full_grid, fail_fast=not a.no_fail_fast, cache=out / "rungs.jsonl",
                             log=lambda m: print(m, flush=True))
     wall = time.perf_counter() - t0
     table = rate_table_markdown(res)
