@@ -172,35 +172,61 @@ def test_degrade_must_be_text():
     assert "clean;8s=harsh;16s=clean" in str(err.value)          # the fix shows a schedule, not only a preset
 
 
-def _digest(text, source, seed=4):
+def _digest(text, source, seed=4, *, positions=True):
+    """A 0.2 s episode's digest; with ``positions=False`` it leaves out the position observations and
+    returns them as an (n, 2) array beside it."""
     sc = SCENE if text is None else _alone(text)
     env = SourceSeekEnv(scenario=sc, observation="both", position_source=source, start="random", t_final=0.2)
     env.action_space.seed(seed)
     obs, info = env.reset(seed=seed)
     assert (info["camera_segment"], info["frame_segment"]) == (0, 0) and env.camera_schedule is None
-    h = hashlib.sha256()
+    h, pos = hashlib.sha256(), [obs["position"].copy()]
     h.update(obs["image"].tobytes())
-    h.update(obs["position"].tobytes())
+    if positions:
+        h.update(obs["position"].tobytes())
     while True:
         obs, r, te, tr, info = env.step(env.action_space.sample())
-        for k in ("image", "position", "signal"):
+        pos.append(obs["position"].copy())
+        for k in ("image", "position", "signal") if positions else ("image", "signal"):
             h.update(obs[k].tobytes())
         h.update(np.float64(r).tobytes())
         if te or tr:
             break
     h.update(env.render().tobytes())
-    return h.hexdigest()[:16], info["frames"], info["camera"]
+    if positions:
+        return h.hexdigest()[:16], info["frames"], info["camera"]
+    return h.hexdigest()[:16], info["frames"], info["camera"], np.array(pos)
+
+
+# YOLOv10's perceived positions in the episode below (px; the env reports them as its position observation).
+# An exact digest of them, taken at bd1ac32, fails on an AVX2-only EPYC host with bd1ac32's own code, while
+# the noisy-oracle digests (no network) still match there: the network's output differs in its last bits
+# between hosts (most likely onnxruntime's kernels, chosen by the CPU's instruction set). Taken on that host
+# with main at 72ad266; bd1ac32's code gives the same positions there to 4 decimals.
+YOLO_MILD_OCCLUDED_POSITIONS = np.array([  # every 20th step (0, 20 ms, ..., 200 ms)
+    [30.1714, 39.9478], [36.4753, 41.2488], [37.801, 42.2045], [35.2357, 41.8793],
+    [37.4492, 47.4223], [41.8774, 46.5213], [44.1522, 52.0579], [42.6201, 56.4354],
+    [46.8865, 57.6344], [45.7578, 57.564], [43.778, 57.9804],
+])
 
 
 def test_a_plain_camera_is_unchanged():
     # digests of 0.2 s episodes (11 frames, random actions, random start) taken at bd1ac32, before the env
-    # followed schedules: clean, a motion-blurred harsh camera (label delay), YOLOv10 on a mild occluded camera
-    want = {(None, "noisy"): "9794ad163293d7d8", ("harsh", "noisy"): "81f330ac57466bed",
-            ("mild,occlusion=3", "yolo"): "5f452b0da863291d"}
+    # followed schedules: clean and a motion-blurred harsh camera (label delay), with the noisy oracle
+    want = {(None, "noisy"): "9794ad163293d7d8", ("harsh", "noisy"): "81f330ac57466bed"}
     for (text, source), digest in want.items():
         got, frames, camera = _digest(text, source)
         assert (got, frames) == (digest, 11), (text, source)
         assert camera == (_alone(text) if text else SCENE).degrade.model.to_text()
+    # YOLOv10 on a mild occluded camera: the images, signals and rewards do not depend on the position source,
+    # and the perceived positions match the recorded ones to well within a pixel
+    text = "mild,occlusion=3"
+    got, frames, camera, pos = _digest(text, "yolo", positions=False)
+    ref, ref_frames, _, _ = _digest(text, "noisy", positions=False)
+    assert (got, frames) == (ref, ref_frames) == (got, 11)
+    assert camera == _alone(text).degrade.model.to_text()
+    assert len(pos) == 201
+    np.testing.assert_allclose(pos[::20], YOLO_MILD_OCCLUDED_POSITIONS, atol=0.05)
     # degrade= with one camera model is that camera: the same episode as the scenario's [degrade]
     env = SourceSeekEnv(observation="image", degrade="harsh")
     assert env.camera_schedule is None and env.scenario.degrade.model == _alone("harsh").degrade.model
