@@ -522,10 +522,43 @@ def _progress_bar(enabled: bool):
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
 
 
+_LEGACY_NOISE_COLUMNS = ("noise_gaussian_std", "noise_salt_pepper", "noise_blur_sigma_px")
+
+
+def _manifest_row_noisy(row: Mapping[str, str], manifest: Path) -> bool:
+    """Whether a ``manifest.csv`` row's image is degraded: its ``camera_model`` (the frame's camera-model text,
+    ``none`` for none) has an effect other than occlusion bubbles (``CameraModel.has_image_effects``, the rule of
+    ``regimes.is_degraded``), or a legacy ``noise_*`` setting is > 0. A noise column that is NaN was not computed
+    because a camera model degraded the image (``world.dataset``), so it counts as degraded, not as 0."""
+    from sourceseek.errors import ConfigError
+    from sourceseek.world.camera_model import parse_degrade
+
+    cam = (row.get("camera_model") or "none").strip()
+    if cam not in ("", "none"):
+        try:
+            if parse_degrade(cam, field_name="camera_model").has_image_effects:
+                return True
+        except ConfigError as exc:
+            raise EcaError(f"{manifest}: camera_model {cam!r} of {row.get('file')!r} is no camera-model text "
+                           f"({exc.problem}). Fix: re-export the dataset with `sourceseek dataset`") from None
+    for k in _LEGACY_NOISE_COLUMNS:
+        v = (row.get(k) or "").strip()
+        if not v:
+            continue
+        try:
+            f = float(v)
+        except ValueError:
+            raise EcaError(f"{manifest}: {k} {v!r} of {row.get('file')!r} is not a number. "
+                           f"Fix: re-export the dataset with `sourceseek dataset`") from None
+        if math.isnan(f) or f > 0:
+            return True
+    return False
+
+
 def _load_dataset_dir(dataset_dir: Path, max_frames: int | None,
                       splits: Sequence[str] = ("val", "test")) -> EcaFrames:
     """Frames from a ``sourceseek dataset`` export (``manifest.csv``: file, split, x_px, y_px, background,
-    noise_*, n_bubbles). Only the rows of ``splits`` are used (default: the val/test images, which the
+    camera_model, noise_*, n_bubbles; a frame is degraded, "dataset_noise", by :func:`_manifest_row_noisy`). Only the rows of ``splits`` are used (default: the val/test images, which the
     detectors did not train on, so their errors are honest)."""
     import csv
 
@@ -557,8 +590,7 @@ def _load_dataset_dir(dataset_dir: Path, max_frames: int | None,
             frames.append(np.asarray(im.convert("RGB"), dtype=np.uint8))
         pos.append((float(r["x_px"]), float(r["y_px"])))
         bgs.append(r.get("background", ""))
-        noisy.append(any(float(r.get(k) or 0) > 0 for k in ("noise_gaussian_std", "noise_salt_pepper",
-                                                             "noise_blur_sigma_px")))
+        noisy.append(_manifest_row_noisy(r, manifest))
         occl.append(float(r.get("n_bubbles") or 0) > 0)
     noisy = np.array(noisy)
     return EcaFrames(np.stack(frames), np.array(pos), np.array(bgs), np.where(noisy, "dataset_noise", ""),
