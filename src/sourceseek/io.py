@@ -42,7 +42,14 @@ import numpy as np
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz", "atomic_write_with",
            "read_json_or_none", "output_folder", "check_output_folder", "remove_outputs", "LOCK_NAME",
-           "INCOMPLETE_NAME", "read_toml_file", "new_figure", "atomic_save_figure"]
+           "INCOMPLETE_NAME", "read_toml_file", "new_figure", "atomic_save_figure", "md_cell"]
+
+
+def md_cell(value: object) -> str:
+    """``value`` as the text of a Markdown table cell: ``|`` written ``\\|`` (GitHub Markdown's escape; the
+    HTML report, ``experiments.report``, reads it back) and line breaks as spaces, so a name, path or regime
+    (a background file ``a|b.png``) stays one cell of its row. The one home of that escape."""
+    return str(value).replace("|", "\\|").replace("\r\n", " ").replace("\n", " ").replace("\r", " ")
 
 
 def read_toml_file(path: str | Path, *, field: str, what: str, error: type | None = None) -> dict:

@@ -10,11 +10,12 @@ from __future__ import annotations
 import base64
 import html
 import mimetypes
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from sourceseek.io import atomic_write_text
+from sourceseek.io import atomic_write_text, md_cell
 
 __all__ = ["Report"]
 
@@ -99,9 +100,9 @@ class Report:
             elif isinstance(b, _Table):
                 if b.caption:
                     out += [f"*{b.caption}*", ""]
-                out.append("| " + " | ".join(b.header) + " |")
+                out.append("| " + " | ".join(md_cell(h) for h in b.header) + " |")
                 out.append("|" + "|".join("---" for _ in b.header) + "|")
-                out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in b.rows]
+                out += ["| " + " | ".join(md_cell(_cell(c)) for c in row) + " |" for row in b.rows]
                 out.append("")
             elif isinstance(b, _Markdown):
                 for line in b.text.splitlines():
@@ -159,9 +160,20 @@ class Report:
         return md, page
 
 
+_CELL_SEP = re.compile(r"(?<!\\)\|")  # a | not escaped as \| (io.md_cell)
+
+
+def _row_cells(line: str) -> list[str]:
+    """The cells of a pipe-table row; ``\\|`` is a ``|`` inside a cell."""
+    s = line.strip()
+    s = s[1:] if s.startswith("|") else s
+    s = s[:-1] if s.endswith("|") and not s.endswith("\\|") else s
+    return [c.strip().replace("\\|", "|") for c in _CELL_SEP.split(s)]
+
+
 def _markdown_to_html(text: str, shift: int) -> str:
-    """The subset of Markdown our commands write: ATX headings, "- " bullets, pipe tables, paragraphs.
-    Inline markup (``**bold**``) is shown as written."""
+    """The subset of Markdown our commands write: ATX headings, "- " bullets, pipe tables (``\\|`` a ``|`` in a
+    cell), paragraphs. Inline markup (``**bold**``) is shown as written."""
     out: list[str] = []
     lines = text.splitlines()
     i = 0
@@ -176,7 +188,7 @@ def _markdown_to_html(text: str, shift: int) -> str:
         elif line.lstrip().startswith("|"):
             rows = []
             while i < len(lines) and lines[i].lstrip().startswith("|"):
-                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                rows.append(_row_cells(lines[i]))
                 i += 1
             body = [r for r in rows[1:] if not all(set(c) <= set("-: ") for c in r)]
             head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])

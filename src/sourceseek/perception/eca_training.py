@@ -43,7 +43,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from sourceseek.config import PAPER_BACKGROUNDS
-from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with
+from sourceseek.io import atomic_save_npz, atomic_write_json, atomic_write_text, atomic_write_with, md_cell
 from sourceseek.perception.eca import (ECA_CLASSES, N_FRAME_STATS, EcaArch, EcaError, EcaModel, build_torch_eca,
                                        default_eca_arch, default_eca_path)
 from sourceseek.perception.train_options import EcaTrainOptions, build_options
@@ -1141,13 +1141,13 @@ def eca_model_card(metrics: Mapping[str, Any]) -> str:
               "| frames | n | label RT-DETR share | ECA RT-DETR share | precision | recall | accuracy |",
               "|---|---|---|---|---|---|---|"]
     for g, v in metrics.get("degradations_val", {}).items():
-        lines.append(f"| {g} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
+        lines.append(f"| {md_cell(g)} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
                      f"{v['precision']:.3f} | {v['recall']:.3f} | {v['accuracy']:.3f} |")
     lines += ["", "Per background (held out):", "",
               "| background | n | label RT-DETR share | ECA RT-DETR share | precision | recall | accuracy |",
               "|---|---|---|---|---|---|---|"]
     for g, v in metrics["backgrounds_val"].items():
-        lines.append(f"| {g} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
+        lines.append(f"| {md_cell(g)} | {v['n']} | {v['oracle_rtdetr_share']:.3f} | {v['eca_rtdetr_share']:.3f} | "
                      f"{v['precision']:.3f} | {v['recall']:.3f} | {v['accuracy']:.3f} |")
     if metrics.get("threshold_sweep"):
         given = metrics.get("extra_ms_source") == "given"

@@ -55,7 +55,7 @@ import numpy as np
 from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS
 from sourceseek.errors import ConfigError
 from sourceseek.io import (atomic_save_figure, atomic_save_npz, atomic_write_json, atomic_write_text,
-                           check_output_folder, new_figure)
+                           check_output_folder, md_cell, new_figure)
 from sourceseek.limits import check_threads
 from sourceseek.perception.eca_training import (TRACKED_GATE_PX, TRACKED_IN_GATE, TRACKED_NONE, TRACKED_NORMAL,
                                                 OracleRule, make_camera, oracle_labels, position_errors_px,
@@ -1072,7 +1072,7 @@ def _side_by_side(aggs: Mapping[str, Any], estimators: Sequence[str], block: str
     cols = [k for k in aggs if k.startswith("regime ") and block in aggs[k]]
     if not cols:
         return []
-    head = "| model | " + " | ".join(c.replace("regime ", "") for c in cols) + " |"
+    head = "| model | " + " | ".join(md_cell(c.replace("regime ", "")) for c in cols) + " |"
     rows = [head, "|---|" + "---|" * len(cols)]
     for k in estimators:
         cells = []

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from sourceseek.io import atomic_write_text, atomic_write_with
+from sourceseek.io import atomic_write_text, atomic_write_with, md_cell
 from sourceseek.perception.detectors import (
     DETECTOR_KINDS,
     FORMAT_VERSION,
@@ -1029,7 +1029,7 @@ def model_card_markdown(kind: str, onnx_path: str | os.PathLike, bench: dict | N
                   "of sourceseek.perception.regimes):", "",
                   "| regime | RMSE px | miss | > 2 px | miss or > 2 px |", "|---|---|---|---|---|"]
         for reg, a in bench["regimes"].items():
-            lines.append(f"| {reg} | {a['rmse_px']:.3f} | {a['miss_rate']:.3f} | {a['gross_rate']:.3f} | "
+            lines.append(f"| {md_cell(reg)} | {a['rmse_px']:.3f} | {a['miss_rate']:.3f} | {a['gross_rate']:.3f} | "
                          f"{a['fail_rate']:.3f} |")
     lines += ["", f"Rebuild: `sourceseek dataset --out DATA ...` then `{cmd} --data DATA --out RUN "
               "--ship` (copies `RUN/<kind>/<kind>.onnx` into `perception/models/`).", ""]
