@@ -547,12 +547,15 @@ _MODEL_FILES = {"yolo": ("yolo",), "rtdetr": ("rtdetr",), "hybrid": ("yolo", "rt
 
 
 def content_sha256(p: Path) -> str:
-    """The SHA-256 (hex) of a file's content, hashed again only when its size or modification time changes
-    (``OSError`` where it cannot be read)."""
+    """The SHA-256 (hex) of a file's content (``perception.thresholds.model_sha256``, the one file hash: the value
+    ``score_thresholds.json`` and the evaluation cache's ``model_file_id`` hold), hashed again only when its size or
+    modification time changes (``OSError`` where it cannot be read)."""
+    from ..perception.thresholds import model_sha256
+
     st = p.stat()
     key = (str(p), st.st_size, st.st_mtime_ns)
     if key not in _FINGERPRINTS:
-        _FINGERPRINTS[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+        _FINGERPRINTS[key] = model_sha256(p)
     return _FINGERPRINTS[key]
 
 
