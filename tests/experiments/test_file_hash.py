@@ -40,3 +40,22 @@ def test_content_sha256_hashes_with_model_sha256_once_per_version(tmp_path, monk
     f.write_bytes(b"one")
     assert content_sha256(f) == content_sha256(f) == "x" * 64
     assert calls == [f]  # the one home hashed it, once: the size + mtime cache answers the second call
+
+
+def test_the_int8_cache_file_keeps_its_name(tmp_path, monkeypatch):
+    """The fast sweep's int8 twin is cached as <16 hex of the fp32 file's SHA-256>-int8.onnx, hashed by the one home."""
+    from types import SimpleNamespace
+
+    from sourceseek.experiments.sweep_fast import int8_model
+
+    f = tmp_path / "yolo.onnx"
+    f.write_bytes(CONTENT)
+    cached = tmp_path / "cache" / f"{SHA[:16]}-int8.onnx"
+    cached.parent.mkdir()
+    cached.write_bytes(b"int8")
+    calls = []
+    real = thresholds.model_sha256
+    monkeypatch.setattr(thresholds, "model_sha256", lambda p: calls.append(Path(p)) or real(p))
+    monkeypatch.setattr(sweep_spec, "_FINGERPRINTS", {})
+    assert int8_model(SimpleNamespace(model_path=str(f)), cache_dir=tmp_path / "cache") == cached
+    assert calls == [f]

@@ -254,10 +254,10 @@ def int8_model(det, *, cache_dir: str | os.PathLike | None = None, n_calibration
     quantising it too moved the box centres (RMSE 0.11 -> 0.27 px on clean grassland). Cached as
     ``<cache_dir>/<sha256 of the fp32 file>-int8.onnx`` (default ``$SOURCESEEK_CACHE`` or
     ``~/.cache/sourceseek``); needs the ``onnx`` package (``pip install onnx``, part of ``[train]``)."""
-    import hashlib
+    from .sweep_spec import content_sha256
 
     src = Path(det.model_path)
-    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:16]
+    digest = content_sha256(src)[:16]
     cache = Path(cache_dir or os.environ.get("SOURCESEEK_CACHE") or Path.home() / ".cache" / "sourceseek")
     dest = cache / f"{digest}-int8.onnx"
     if dest.is_file():
