@@ -126,7 +126,7 @@ class Report:
             if isinstance(b, _Heading):
                 parts.append(f"<h{b.level}>{html.escape(b.text)}</h{b.level}>")
             elif isinstance(b, _Paragraph):
-                parts.append(f"<p>{html.escape(b.text)}</p>")
+                parts.append(f"<p>{_inline(b.text)}</p>")
             elif isinstance(b, _Table):
                 rows = "".join(
                     "<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in row) + "</tr>" for row in b.rows
@@ -171,9 +171,28 @@ def _row_cells(line: str) -> list[str]:
     return [c.strip().replace("\\|", "|") for c in _CELL_SEP.split(s)]
 
 
+_CODE = re.compile(r"`([^`]+)`")
+_BOLD = re.compile(r"\*\*(?=\S)(.+?)(?<=\S)\*\*")
+
+
+def _inline(text: str) -> str:
+    """Escaped HTML of one line of prose with the inline Markdown our commands write: `` `code` `` and ``**bold**``
+    (a code span's text is shown as written)."""
+    out, pos = [], 0
+    for m in _CODE.finditer(text):
+        out += [_bold(text[pos:m.start()]), f"<code>{html.escape(m.group(1))}</code>"]
+        pos = m.end()
+    out.append(_bold(text[pos:]))
+    return "".join(out)
+
+
+def _bold(text: str) -> str:
+    return _BOLD.sub(lambda m: f"<strong>{m.group(1)}</strong>", html.escape(text))
+
+
 def _markdown_to_html(text: str, shift: int) -> str:
     """The subset of Markdown our commands write: ATX headings, "- " bullets, pipe tables (``\\|`` a ``|`` in a
-    cell), paragraphs. Inline markup (``**bold**``) is shown as written."""
+    cell), paragraphs, and inline `` `code` `` and ``**bold**`` (:func:`_inline`)."""
     out: list[str] = []
     lines = text.splitlines()
     i = 0
@@ -183,7 +202,7 @@ def _markdown_to_html(text: str, shift: int) -> str:
             i += 1
         elif line.startswith("#"):
             level = min(6, len(line) - len(line.lstrip("#")) + shift)
-            out.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+            out.append(f"<h{level}>{_inline(line.lstrip('#').strip())}</h{level}>")
             i += 1
         elif line.lstrip().startswith("|"):
             rows = []
@@ -191,13 +210,13 @@ def _markdown_to_html(text: str, shift: int) -> str:
                 rows.append(_row_cells(lines[i]))
                 i += 1
             body = [r for r in rows[1:] if not all(set(c) <= set("-: ") for c in r)]
-            head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])
-            trs = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+            head = "".join(f"<th>{_inline(c)}</th>" for c in rows[0])
+            trs = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in body)
             out.append(f"<table><tr>{head}</tr>{trs}</table>")
         elif line.lstrip().startswith("- "):
             items = []
             while i < len(lines) and lines[i].lstrip().startswith("- "):
-                items.append(f"<li>{html.escape(lines[i].lstrip()[2:])}</li>")
+                items.append(f"<li>{_inline(lines[i].lstrip()[2:])}</li>")
                 i += 1
             out.append("<ul>" + "".join(items) + "</ul>")
         else:
@@ -205,5 +224,5 @@ def _markdown_to_html(text: str, shift: int) -> str:
             while i < len(lines) and lines[i].strip() and not lines[i].lstrip().startswith(("#", "|", "- ")):
                 para.append(lines[i].strip())
                 i += 1
-            out.append(f"<p>{html.escape(' '.join(para))}</p>")
+            out.append(f"<p>{_inline(' '.join(para))}</p>")
     return "\n".join(out)
