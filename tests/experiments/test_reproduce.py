@@ -210,3 +210,17 @@ def test_a_finished_run_of_other_model_files_is_computed_again_not_reused(tmp_pa
     old = next(j for j in loops if j.detector == "rtdetr")
     with pytest.raises(ModelFileError, match="changed after reproduce planned"):
         run_loop_job(old, tmp_path / "x")
+
+
+def test_the_report_names_the_backgrounds_that_were_run_not_the_papers(tmp_path):
+    from sourceseek.experiments.reproduce import build_report
+
+    hyb = tmp_path / "runs" / "coral_sea__hybrid"
+    hyb.mkdir(parents=True)
+    (hyb / "xy_vs_time.png").write_bytes(b"\x89PNG\r\n\x1a\n")  # any file: the report embeds it as it is
+    cfg = ReproduceConfig(backgrounds=("coral_sea",), detectors=("hybrid",), saddle_comparison=False)
+    md = build_report(tmp_path, cfg, [], wall_s=0.0, failed=[])[0].read_text()
+    assert "## Fig. 4 and Table 1 (closed loop): coral_sea" in md and "four backgrounds" not in md
+    assert "(hybrid, coral_sea, robust loop)" in md and "grassland" not in md.split("## Fig. 4", 1)[1]
+    md = build_report(tmp_path, ReproduceConfig(saddle_comparison=False), [], wall_s=0.0, failed=[])[0].read_text()
+    assert "## Fig. 4 and Table 1 (closed loop): the four backgrounds" in md

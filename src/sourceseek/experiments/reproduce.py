@@ -635,9 +635,10 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
         "loop adds dead reckoning and an innovation gate, which can hide what the perception does wrong. "
         "Perception RMSE is the Euclidean error along the path over all frames with an estimate (what the "
         "detector said) / over the accepted frames (what reached the controller).")
+    bgs_text = "the four backgrounds" if tuple(config.backgrounds) == PAPER_BACKGROUNDS else ", ".join(config.backgrounds)
     for occ in (False, True):
         rep.heading("Fig. 5: closed loop with occlusion bubbles" if occ else
-                    "Fig. 4 and Table 1 (closed loop): the four backgrounds")
+                    f"Fig. 4 and Table 1 (closed loop): {bgs_text}")
         for bg in config.backgrounds:
             rows = []
             for det in config.detectors:
@@ -659,7 +660,7 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
             if not occ and bg == config.backgrounds[0]:
                 xy = out / "runs" / hyb / "xy_vs_time.png"
                 if xy.is_file():
-                    rep.figure(xy.relative_to(out), f"Fig. 2: perceived vs true x(t), y(t) (hybrid, grassland, "
+                    rep.figure(xy.relative_to(out), f"Fig. 2: perceived vs true x(t), y(t) (hybrid, {bg}, "
                                f"{main_loop} loop)")
                 gif = out / "runs" / hyb / "camera.gif"
                 if gif.is_file():
