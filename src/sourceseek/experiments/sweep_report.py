@@ -136,6 +136,13 @@ def _ci(ci) -> str:
     return "–" if math.isnan(lo) else f"[{100 * lo:.2f}, {100 * hi:.2f}] %"
 
 
+def _termination(r: dict) -> str:
+    """How a run ended: its termination, or for a run that raised the first line of its error (80 characters)."""
+    if r.get("status") != "ok":
+        return ((r.get("error") or "error").strip().splitlines() or ["error"])[0][:80]
+    return r.get("termination") or ""
+
+
 def _num(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
@@ -296,7 +303,7 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
         rep.table(["run_id", "outcome", "start (px)", "termination", "min clearance (px)", "guarantee conditions met",
                    *[_short(k) for k in keys]],
                   [[r["run_id"], _outcome(r), f"({r['start_x_px']:.2f}, {r['start_y_px']:.2f})",
-                    r.get("termination", (r.get("error") or "")[:80]), _num(r.get("min_clearance_px")),
+                    _termination(r), _num(r.get("min_clearance_px")),
                     {True: "yes", False: "no"}.get(r.get("scene.guarantee_met"), "–"),
                     *[r.get(k) for k in keys]] for r in fails])
     md, page = rep.write(dest)
