@@ -64,3 +64,35 @@ def test_text_without_markup_and_lone_stars_are_unchanged(tmp_path):
     page = _parse(rep.to_html(tmp_path))
     assert "V_q > chi * V_{3-q} and 2 * 3 = 6; a lone ` tick" in "".join(page.text)
     assert page.elements == {"code": [], "strong": []}
+
+
+class _Parents(HTMLParser):
+    """The open elements (tag, class) around each <table>."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stack: list[tuple[str, str]] = []
+        self.tables: list[list[tuple[str, str]]] = []
+
+    def handle_starttag(self, tag, attrs):
+        if tag in ("meta", "img", "br"):
+            return
+        if tag == "table":
+            self.tables.append(list(self.stack))
+        self.stack.append((tag, dict(attrs).get("class") or ""))
+
+    def handle_endtag(self, tag):
+        assert self.stack and self.stack[-1][0] == tag, (self.stack, tag)
+        self.stack.pop()
+
+
+def test_every_table_scrolls_in_a_box_of_its_own_not_the_page(tmp_path):
+    wide = ["model", *[f"regime {i}" for i in range(25)]]
+    rep = Report("t").table(wide, [["yolo", *[0.1] * 25]], caption="c")
+    rep.markdown("| a | b |\n|---|---|\n| 1 | 2 |\n")
+    page = rep.to_html(tmp_path)
+    p = _Parents()
+    p.feed(page)
+    assert len(p.tables) == 2
+    assert all(around[-1] == ("div", "wide") for around in p.tables), p.tables
+    assert ".wide{overflow-x:auto}" in page

@@ -118,7 +118,8 @@ class Report:
             f"<title>{html.escape(self.title)}</title>",
             "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.45}"
             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;"
-            "text-align:right}th{background:#eee}img{max-width:100%}figcaption{font-style:italic}</style>",
+            "text-align:right}th{background:#eee}img{max-width:100%}figcaption{font-style:italic}"
+            ".wide{overflow-x:auto}</style>",
             "</head><body>",
             f"<h1>{html.escape(self.title)}</h1>",
         ]
@@ -133,7 +134,7 @@ class Report:
                 )
                 head = "".join(f"<th>{html.escape(h)}</th>" for h in b.header)
                 cap = f"<caption>{html.escape(b.caption)}</caption>" if b.caption else ""
-                parts.append(f"<table>{cap}<tr>{head}</tr>{rows}</table>")
+                parts.append(_scrolled(f"<table>{cap}<tr>{head}</tr>{rows}</table>"))
             elif isinstance(b, _Markdown):
                 parts.append(_markdown_to_html(b.text, b.shift))
             elif isinstance(b, _Figure):
@@ -169,6 +170,12 @@ def _row_cells(line: str) -> list[str]:
     s = s[1:] if s.startswith("|") else s
     s = s[:-1] if s.endswith("|") and not s.endswith("\\|") else s
     return [c.strip().replace("\\|", "|") for c in _CELL_SEP.split(s)]
+
+
+def _scrolled(table: str) -> str:
+    """A table in a box that scrolls sideways when it is wider than the page's text column (Table 1's 25 regime
+    columns), so that the page itself does not."""
+    return f"<div class='wide'>{table}</div>"
 
 
 _CODE = re.compile(r"`([^`]+)`")
@@ -212,7 +219,7 @@ def _markdown_to_html(text: str, shift: int) -> str:
             body = [r for r in rows[1:] if not all(set(c) <= set("-: ") for c in r)]
             head = "".join(f"<th>{_inline(c)}</th>" for c in rows[0])
             trs = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in body)
-            out.append(f"<table><tr>{head}</tr>{trs}</table>")
+            out.append(_scrolled(f"<table><tr>{head}</tr>{trs}</table>"))
         elif line.lstrip().startswith("- "):
             items = []
             while i < len(lines) and lines[i].lstrip().startswith("- "):
