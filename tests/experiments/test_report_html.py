@@ -96,3 +96,12 @@ def test_every_table_scrolls_in_a_box_of_its_own_not_the_page(tmp_path):
     assert len(p.tables) == 2
     assert all(around[-1] == ("div", "wide") for around in p.tables), p.tables
     assert ".wide{overflow-x:auto}" in page
+
+
+def test_a_percent_sign_stays_on_the_line_of_its_figure_in_table_cells(tmp_path):
+    rep = Report("t").table(["reached", "reach 95 % CI"], [["1 (25.00 %)", "[0.63, 80.59] %"]])
+    rep.markdown("| gated | note |\n|---|---|\n| 2.50 % | 5 % of the frames |\n")
+    page = _parse(rep.to_html(tmp_path))
+    cells = [t for t in page.text if "%" in t and t.strip()]
+    assert {"1 (25.00\xa0%)", "[0.63, 80.59]\xa0%", "2.50\xa0%", "5\xa0% of the frames"} <= set(cells), cells
+    assert "reach 95 % CI" in cells  # headers wrap as before

@@ -129,9 +129,8 @@ class Report:
             elif isinstance(b, _Paragraph):
                 parts.append(f"<p>{_inline(b.text)}</p>")
             elif isinstance(b, _Table):
-                rows = "".join(
-                    "<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in row) + "</tr>" for row in b.rows
-                )
+                rows = "".join("<tr>" + "".join(f"<td>{_keep_units(html.escape(_cell(c)))}</td>" for c in row)
+                               + "</tr>" for row in b.rows)
                 head = "".join(f"<th>{html.escape(h)}</th>" for h in b.header)
                 cap = f"<caption>{html.escape(b.caption)}</caption>" if b.caption else ""
                 parts.append(_scrolled(f"<table>{cap}<tr>{head}</tr>{rows}</table>"))
@@ -178,6 +177,15 @@ def _scrolled(table: str) -> str:
     return f"<div class='wide'>{table}</div>"
 
 
+_BEFORE_PERCENT = re.compile(r"(?<=[0-9\])]) (?=%)")
+
+
+def _keep_units(cell_html: str) -> str:
+    """A table cell's HTML with a no-break space between a figure and its ``%`` (``2.50 %``, ``[0.00, 60.24] %``),
+    so that a narrow column does not wrap the ``%`` onto a line of its own."""
+    return _BEFORE_PERCENT.sub("&nbsp;", cell_html)
+
+
 _CODE = re.compile(r"`([^`]+)`")
 _BOLD = re.compile(r"\*\*(?=\S)(.+?)(?<=\S)\*\*")
 
@@ -218,7 +226,7 @@ def _markdown_to_html(text: str, shift: int) -> str:
                 i += 1
             body = [r for r in rows[1:] if not all(set(c) <= set("-: ") for c in r)]
             head = "".join(f"<th>{_inline(c)}</th>" for c in rows[0])
-            trs = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in body)
+            trs = "".join("<tr>" + "".join(f"<td>{_keep_units(_inline(c))}</td>" for c in r) + "</tr>" for r in body)
             out.append(_scrolled(f"<table><tr>{head}</tr>{trs}</table>"))
         elif line.lstrip().startswith("- "):
             items = []
