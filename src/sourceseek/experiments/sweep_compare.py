@@ -33,7 +33,7 @@ import numpy as np
 
 from ..io import atomic_write_json
 from .report import Report
-from .sweep_report import _NOT_GROUPED, MAX_LEVELS, _groups, _short, load_rows
+from .sweep_report import _NOT_GROUPED, MAX_LEVELS, _groups, _label, _short, load_rows
 
 __all__ = ["paired_stats", "pair_runs", "sweep_compare"]
 
@@ -224,7 +224,7 @@ def sweep_compare(folder_a: str | Path, folder_b: str | Path, *, out: str | Path
         by = _groups([{"_pair": p, k: p[0].get(k)} for p in pairs], [k])
         rep.heading(f"Per {_short(k)}")
         rep.table([_short(k), *_header(la, lb)],
-                  [_row([str(v[0])], paired_stats([g["_pair"] for g in gs])) for v, gs in by.items()])
+                  [_row([_label(v[0])], paired_stats([g["_pair"] for g in gs])) for v, gs in by.items()])
         summary["by_axis"][k] = {_key_value(v[0]): paired_stats([g["_pair"] for g in gs]) for v, gs in by.items()}
     md, page = rep.write(dest)
     atomic_write_json(dest / "summary.json", summary)

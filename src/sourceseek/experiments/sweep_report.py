@@ -143,6 +143,12 @@ def _termination(r: dict) -> str:
     return r.get("termination") or ""
 
 
+def _label(value) -> str:
+    """A group's axis value in a table: yes / no for a bool (as the table of runs that did not reach writes it), else
+    as written (str: distinct levels stay distinct, 1.0005 and 1.001 too)."""
+    return ("yes" if value else "no") if isinstance(value, bool) else str(value)
+
+
 def _num(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
@@ -263,7 +269,7 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
     rep.table(["group", *_HEADER], [_stat_row(["all"], total)])
     summary: dict[str, Any] = {"all": total, "by_axis": {}, "groups": []}
     for k in keys:
-        rows_k = [_stat_row([str(v[0])], group_stats(rs)) for v, rs in _groups(rows, [k]).items()]
+        rows_k = [_stat_row([_label(v[0])], group_stats(rs)) for v, rs in _groups(rows, [k]).items()]
         rep.heading(f"Per {_short(k)}")
         rep.table([_short(k), *_HEADER], rows_k)
         summary["by_axis"][k] = {json.dumps(v[0], default=str): group_stats(rs) for v, rs in _groups(rows, [k]).items()}
@@ -286,7 +292,7 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
         g_rows = []
         for label, rs in _groups(rows, keys).items():
             s = group_stats(rs)
-            g_rows.append(_stat_row([str(v) for v in label], s))
+            g_rows.append(_stat_row([_label(v) for v in label], s))
             summary["groups"].append({"group": dict(zip(keys, label)), **s})
         rep.table([*[_short(k) for k in keys], *_HEADER], g_rows)
     fig_keys = keys[:1] if keys else []
