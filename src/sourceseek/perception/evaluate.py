@@ -1302,7 +1302,8 @@ def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarr
         sc = ax.scatter(truth[ok, 0], truth[ok, 1], c=np.clip(err[ok], 0.02, 5.0), s=6, cmap="viridis", norm=norm)
         ax.scatter(truth[~ok, 0], truth[~ok, 1], marker="x", c="red", s=14, label=f"miss ({(~ok).sum()})")
         rmse = np.sqrt(np.mean(err[ok] ** 2)) if ok.any() else float("nan")
-        ax.set_title(f"{ESTIMATOR_LABELS[k]}: RMSE {rmse:.3f} px over {ok.sum()} estimates", fontsize=9)
+        # two lines: on one, the longest labels ran past the axes into the colour bar
+        ax.set_title(f"{ESTIMATOR_LABELS[k]}\nRMSE {rmse:.3f} px over {ok.sum()} estimates", fontsize=9)
         ax.set_xlim(0, 100)
         ax.set_ylim(60, 0)
         ax.set_aspect("equal")
@@ -1311,7 +1312,8 @@ def _plot_error_vs_position(path: Path, runs: Mapping[str, Any], truth: np.ndarr
             ax.legend(loc="upper right", fontsize=7)
     axes[-1].set_xlabel("x (px)")
     if sc is not None:
-        fig.colorbar(sc, ax=list(axes), label="position error (px, log)")
+        # a bar about 0.2 in wide whatever the panel count (matplotlib's aspect 20 made it 0.8 in beside 6 panels)
+        fig.colorbar(sc, ax=list(axes), label="position error (px, log)", aspect=12 * len(ks))
     atomic_save_figure(fig, path)
 
 
