@@ -224,3 +224,21 @@ def test_the_report_names_the_backgrounds_that_were_run_not_the_papers(tmp_path)
     assert "(hybrid, coral_sea, robust loop)" in md and "grassland" not in md.split("## Fig. 4", 1)[1]
     md = build_report(tmp_path, ReproduceConfig(saddle_comparison=False), [], wall_s=0.0, failed=[])[0].read_text()
     assert "## Fig. 4 and Table 1 (closed loop): the four backgrounds" in md
+
+
+def test_an_unknown_background_is_refused_before_any_run(tmp_path):
+    from typer.testing import CliRunner
+
+    from sourceseek.cli import app
+    from sourceseek.world.scenario import ScenarioError
+
+    for kw, field in [(dict(backgrounds=("grassland", "nosuchbg")), "backgrounds"),
+                      (dict(backgrounds=()), "backgrounds"),
+                      (dict(schedule="clean;2s=harsh", schedule_background="nosuchbg"), "schedule_background")]:
+        with pytest.raises(ScenarioError, match=field):
+            ReproduceConfig(**kw)
+    ReproduceConfig(backgrounds=("coral_sea",))  # a shipped name that is not the paper's
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(app, ["reproduce", "--backgrounds", "nosuchbg", "--out", str(out)])
+    assert r.exit_code == 2 and "backgrounds (--backgrounds)" in r.output and "nosuchbg" in r.output, r.output
+    assert not (out / "report.html").exists()  # before, every run failed on it and a report of failures was written

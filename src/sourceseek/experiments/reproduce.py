@@ -156,6 +156,17 @@ class ReproduceConfig:
                 raise ScenarioError("schedule", f"{self.schedule!r} is one camera model, not a schedule",
                                     "write segments TIME=CAMERA separated by ';', e.g. clean;6s=harsh;12s=clean")
             parse_schedule(self.schedule, field_name="schedule")
+        from ..world.background import background_path
+
+        if not self.backgrounds:
+            raise ScenarioError("backgrounds", "no background to run", "use e.g. grassland")
+        for name, value in [*(("backgrounds", bg) for bg in self.backgrounds),
+                            *((("schedule_background", self.schedule_background),) if self.schedule_background
+                              else ())]:
+            try:
+                background_path(value)  # before any run: each one would fail on it
+            except ScenarioError as exc:
+                raise ScenarioError(name, exc.problem, exc.fix) from None
         if not self.loops:
             raise ScenarioError("loops", "no loop to run", 'use "robust", "paper" or both')
         for lp in self.loops:
