@@ -242,3 +242,17 @@ def test_an_unknown_background_is_refused_before_any_run(tmp_path):
     r = CliRunner().invoke(app, ["reproduce", "--backgrounds", "nosuchbg", "--out", str(out)])
     assert r.exit_code == 2 and "backgrounds (--backgrounds)" in r.output and "nosuchbg" in r.output, r.output
     assert not (out / "report.html").exists()  # before, every run failed on it and a report of failures was written
+
+
+def test_the_comparison_starts_are_written_alike_in_the_caption_and_the_figures(tmp_path):
+    from sourceseek.experiments.reproduce import build_report
+
+    cfg = ReproduceConfig(backgrounds=("grassland",), detectors=("exact",), random_starts=0, priorities=("flow",))
+    _, loops = plan_jobs(cfg, stalling_start_px=(10.0, 26.401234567891))
+    for tag in ("behind", "saddle"):
+        run = tmp_path / "runs" / f"{tag}__hybrid__smooth"
+        run.mkdir(parents=True)
+        (run / "trajectory.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    md = build_report(tmp_path, cfg, loops, wall_s=0.0, failed=[])[0].read_text()
+    assert "*start (10.00, 30.00) px*" in md and "smooth from (10.00, 30.00), hybrid perception" in md
+    assert "*start (10.00, 26.4012345679) px*" in md and "smooth from (10.00, 26.4012345679), hybrid" in md

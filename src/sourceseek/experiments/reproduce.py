@@ -603,6 +603,12 @@ def _schedule_section(rep: Report, out: Path, config: ReproduceConfig, jobs: lis
                 rep.figure(snap.relative_to(out), "camera view at several instants under the schedule")
 
 
+def _start_text(start) -> str:
+    """A comparison's start, "(10.00, 30.00)": each coordinate to 2 decimals, or to 12 significant digits where it
+    has more (the saddle's y, found by bisection, so that the run can be repeated from it)."""
+    return "(" + ", ".join(f"{v:.2f}" if abs(v - round(v, 2)) < 1e-9 else f"{v:.12g}" for v in start) + ")"
+
+
 def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wall_s: float,
                  failed: list[JobOutcome]) -> tuple[Path, Path]:
     """Assemble ``report.md`` / ``report.html`` from the runs' files."""
@@ -744,13 +750,13 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                                           [_summary(out, n) if n else None for n in names]))
         if not rows:
             continue
-        rep.table(_pair_header(config.loops), rows, caption=f"start ({start[0]:.2f}, {start[1]:.12g}) px")
+        rep.table(_pair_header(config.loops), rows, caption=f"start {_start_text(start)} px")
         for lp in config.loops:
             for key in ("hybrid_controller", "smooth"):
                 fig = out / "runs" / (f"{tag}__hybrid__{key}" + loop_suffix(lp)) / "trajectory.png"
                 if fig.is_file():
-                    rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from ({start[0]:.2f}, "
-                               f"{start[1]:.4f}), hybrid perception, {lp} loop")
+                    rep.figure(fig.relative_to(out), f"{key.replace('_', ' ')} from {_start_text(start)}, "
+                               f"hybrid perception, {lp} loop")
 
     prs = [p_ for p_ in config.priorities]
     pri_jobs = [j for j in loops if j.priority]
