@@ -253,3 +253,16 @@ def test_a_camera_run_carried_by_perfect_dead_reckoning_is_flagged():
     for no_camera in ("exact", "noisy", "odometry"):
         assert dead_reckoning_warning(LoopOptions(detector=no_camera), 906, 906) is None
     assert dead_reckoning_warning(LoopOptions(detector="yolo"), 0, 0) is None
+
+
+def test_the_camera_loop_takes_the_initial_dither_direction():
+    # mu_angle goes through to the simulator (it had no such option: the camera loop always started outward)
+    from sourceseek.closedloop.simulate import outward_mu_angle
+
+    start = (54.0, 36.93)  # 3 px from the disc: the default turns the first dither circle away from it
+    opts = LoopOptions(detector="oracle", camera_rate_hz=50, loop="paper", seed=0)
+    r = run_closed_loop(SCENE, options=opts, start_px=start, t_final=0.05, mu_angle=1.25)
+    assert r.sim.extra["mu_angle"] == pytest.approx(1.25)
+    assert r.sim.mu[0] == pytest.approx([np.cos(1.25), np.sin(1.25)])
+    d = run_closed_loop(SCENE, options=opts, start_px=start, t_final=0.05)
+    assert d.sim.extra["mu_angle"] == pytest.approx(outward_mu_angle(SCENE, start))

@@ -499,12 +499,14 @@ def run_closed_loop(
     stop: str = "reach",
     lost_px: float | None = None,
     estimator: Any = None,
+    mu_angle: float | None = None,
 ) -> ClosedLoopResult:
     """Run the scenario with the controller in the loop with the perception of ``options``.
-    ``stop``, ``lost_px``: see :func:`sourceseek.closedloop.simulate.simulate`."""
+    ``stop``, ``lost_px``, ``mu_angle`` (the initial dither direction, radians; None = the default,
+    :func:`sourceseek.closedloop.simulate.outward_mu_angle`): see :func:`sourceseek.closedloop.simulate.simulate`."""
     options = options or LoopOptions.from_scenario(scenario)
     t0 = time.perf_counter()
     meas, cam = make_measurement(scenario, options, estimator=estimator)
     sim = simulate(scenario, measurement=meas, baseline=baseline, progress=progress, start_px=start_px,
-                   t_final=t_final, stop=stop, lost_px=lost_px)
+                   t_final=t_final, stop=stop, lost_px=lost_px, mu_angle=mu_angle)
     return ClosedLoopResult(sim=sim, options=options, camera=cam, wall_s=time.perf_counter() - t0)
