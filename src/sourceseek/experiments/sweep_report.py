@@ -149,6 +149,11 @@ def _label(value) -> str:
     return ("yes" if value else "no") if isinstance(value, bool) else str(value)
 
 
+def _count(n, noun: str) -> str:
+    """``n noun``, the noun singular for 1 (1 worker, 2 workers; a missing count is written as it is)."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def _num(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
@@ -260,8 +265,8 @@ def sweep_report(folder: str | Path, *, out: str | Path | None = None) -> tuple[
                   f"Rates over the {total['ok']} runs that completed.")
     if meta.get("runs_per_hour"):
         rep.paragraph(f"Throughput of the last invocation: {meta['runs_per_hour']:.0f} runs/hour "
-                      f"({meta.get('computed_now')} runs in {meta.get('compute_wall_s', 0):.0f} s, "
-                      f"{meta.get('workers')} workers, scheduler {meta.get('scheduler')}).")
+                      f"({_count(meta.get('computed_now'), 'run')} in {meta.get('compute_wall_s', 0):.0f} s, "
+                      f"{_count(meta.get('workers'), 'worker')}, scheduler {meta.get('scheduler')}).")
     if meta.get("scene_redraws_total"):
         rep.paragraph(f"Random scenes: {meta['scene_redraws_total']} invalid draws were rejected by the scenario "
                       f"checks and redrawn.")
