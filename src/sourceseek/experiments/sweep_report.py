@@ -217,14 +217,18 @@ def _fig_starts(rows, path: Path) -> Path:
         sx, sy, srad = (r0.get("scenario.source.center_x"), r0.get("scenario.source.center_y"),
                         r0.get("scenario.source.radius"))
         margin = r0.get("scenario.controller.covering_margin_px", 0.0) or 0.0
-        for ox, oy, orad in obstacles(r0):
-            if None in (ox, oy, orad):
-                continue
+        drawn = [(ox, oy, orad) for ox, oy, orad in obstacles(r0) if None not in (ox, oy, orad)]
+        for ox, oy, orad in drawn:
             ax.add_patch(Circle((ox, oy), orad, color="0.3", zorder=1))
             ax.add_patch(Polygon(diamond_vertices_px((ox, oy), orad * math.sqrt(2) + margin), closed=True,
                                  fill=False, ls="--", ec="k", lw=0.8))
-        ax.add_patch(Circle((sx, sy), srad, color="gold", alpha=0.5, zorder=1))
-        title = "starts coloured by outcome"
+        unknown = [] if drawn else ["obstacle"]
+        if None in (sx, sy, srad):  # rows without the scene's columns (a hand-made runs.parquet): not drawn
+            unknown.insert(0, "source")
+        else:
+            ax.add_patch(Circle((sx, sy), srad, color="gold", alpha=0.5, zorder=1))
+        title = "starts coloured by outcome" + (f" ({' and '.join(unknown)} not in runs.parquet: not drawn)"
+                                                if unknown else "")
     else:
         title = f"starts coloured by outcome ({len(scenes)} random scenes: obstacles not drawn)"
     colours = {"reached": "tab:green", "not reached": "tab:orange", "collided": "tab:red", "error": "k"}
