@@ -256,3 +256,27 @@ def test_the_comparison_starts_are_written_alike_in_the_caption_and_the_figures(
     md = build_report(tmp_path, cfg, loops, wall_s=0.0, failed=[])[0].read_text()
     assert "*start (10.00, 30.00) px*" in md and "smooth from (10.00, 30.00), hybrid perception" in md
     assert "*start (10.00, 26.4012345679) px*" in md and "smooth from (10.00, 26.4012345679), hybrid" in md
+
+
+def test_the_camera_animation_is_shown_from_its_relative_path_not_as_a_bare_path(tmp_path):
+    import re
+    import shutil
+
+    from sourceseek.experiments.reproduce import build_report
+
+    hyb = tmp_path / "rep" / "runs" / "grassland__hybrid"
+    hyb.mkdir(parents=True)
+    gif = b"GIF89a" + bytes(2000)  # any file: the page refers to it (a real one is about 10 MB, 120 frames)
+    (hyb / "camera.gif").write_bytes(gif)
+    (hyb / "xy_vs_time.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    cfg = ReproduceConfig(backgrounds=("grassland",), detectors=("hybrid",), saddle_comparison=False)
+    md, page = build_report(tmp_path / "rep", cfg, [], wall_s=0.0, failed=[])
+    assert "![Animation of the camera view (hybrid, grassland, robust loop)" in md.read_text()
+    assert "](runs/grassland__hybrid/camera.gif)" in md.read_text()
+    text = page.read_text()
+    assert "data:image/gif" not in text and "data:image/png" in text  # the PNG is embedded as before
+    assert re.search(r"<figure><a href='runs/grassland__hybrid/camera\.gif'><img src='runs/grassland__hybrid/"
+                     r"camera\.gif' alt='Animation of the camera view", text)
+    shutil.move(tmp_path / "rep", tmp_path / "moved")  # the relative path resolves wherever the folder goes
+    src = re.search(r"<img src='([^']+\.gif)'", (tmp_path / "moved" / "report.html").read_text()).group(1)
+    assert ((tmp_path / "moved") / src).read_bytes() == gif

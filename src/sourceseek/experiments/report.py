@@ -2,7 +2,8 @@
 
 The report is a list of blocks (headings, paragraphs, tables, figures). Markdown refers to
 figures by relative path; the HTML page embeds them as base64 data URIs so that it can be
-mailed or archived as a single file. Both files are written atomically.
+mailed or archived as a single file (a figure added with ``embed=False``, too large for that, is shown
+from its relative path: the page then needs the folder). Both files are written atomically.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
+from urllib.parse import quote
 
 from sourceseek.io import atomic_write_text, md_cell
 
@@ -51,6 +53,7 @@ class _Markdown:
 class _Figure:
     path: Path  # relative to the report's folder
     caption: str
+    embed: bool = True  # False: the HTML page refers to the file by its relative path (a large GIF)
 
 
 def _cell(value: object) -> str:
@@ -85,8 +88,11 @@ class Report:
         self.blocks.append(_Markdown(text, shift))
         return self
 
-    def figure(self, path: str | Path, caption: str) -> "Report":
-        self.blocks.append(_Figure(Path(path), caption))
+    def figure(self, path: str | Path, caption: str, *, embed: bool = True) -> "Report":
+        """A figure file (``path`` relative to the report's folder); ``embed=False``: the HTML page shows and links
+        it by that relative path instead of a data: URI (a file too large to embed, e.g. a camera GIF), so the
+        page then needs the file beside it (it resolves wherever the folder is moved)."""
+        self.blocks.append(_Figure(Path(path), caption, embed))
         return self
 
     # ------------------------------------------------------------------ rendering
@@ -138,7 +144,13 @@ class Report:
                 parts.append(_markdown_to_html(b.text, b.shift))
             elif isinstance(b, _Figure):
                 file = folder / b.path
-                if file.is_file():
+                if file.is_file() and not b.embed:
+                    src = html.escape(quote(b.path.as_posix()))
+                    parts.append(
+                        f"<figure><a href='{src}'><img src='{src}' alt='{html.escape(b.caption)}'></a>"
+                        f"<figcaption>{html.escape(b.caption)}</figcaption></figure>"
+                    )
+                elif file.is_file():
                     mime = mimetypes.guess_type(file.name)[0] or "application/octet-stream"
                     data = base64.b64encode(file.read_bytes()).decode("ascii")
                     parts.append(

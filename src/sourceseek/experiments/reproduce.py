@@ -680,8 +680,10 @@ def build_report(out: Path, config: ReproduceConfig, loops: list[LoopJob], *, wa
                     rep.figure(xy.relative_to(out), f"Fig. 2: perceived vs true x(t), y(t) (hybrid, {bg}, "
                                f"{main_loop} loop)")
                 gif = out / "runs" / hyb / "camera.gif"
-                if gif.is_file():
-                    rep.paragraph(f"Animation of the camera view: {gif.relative_to(out).as_posix()}")
+                if gif.is_file():  # about 10 MB (120 frames): shown from beside the page
+                    rep.figure(gif.relative_to(out), f"Animation of the camera view (hybrid, {bg}, {main_loop} "
+                               f"loop): {gif.relative_to(out).as_posix()}, {gif.stat().st_size / 1e6:.1f} MB, "
+                               "beside this report (not embedded)", embed=False)
 
     if config.degraded_loops:
         from ..world.camera_model import PRESET_TEXT, parse_degrade
