@@ -75,6 +75,46 @@ def _dither_average(result: ClosedLoopResult) -> np.ndarray | None:
     return (c[n:] - c[:-n]) / n
 
 
+def _short(text: str, most: int = 48) -> str:
+    return text if len(text) <= most else text[:most - 1] + "…"
+
+
+def camera_condition(result: ClosedLoopResult) -> str:
+    """The run's camera in a few words: "no camera" (exact, noisy, odometry), "camera " and a preset's name
+    ("camera clean", "camera harsh") or else the camera model's text, or under a schedule its segments by name
+    ("camera schedule clean;8s=harsh;16s=clean"); cut to 48 characters after "camera "."""
+    if result.camera is None:
+        return "no camera"
+    from ..world.camera_model import PRESETS
+
+    def name(model, fallback: str) -> str:
+        text = model.to_text()
+        return next((k for k, m in PRESETS.items() if m.to_text() == text), fallback or text)
+
+    deg = result.scenario.degrade
+    sched = deg.camera_schedule
+    if sched is None:
+        return "camera " + _short(name(deg.base_model, ""))
+    segs = [name(g.model, g.label) if i == 0 else f"{g.start_s:g}s={name(g.model, g.label)}"
+            for i, g in enumerate(sched.segments)]
+    return "camera schedule " + _short(";".join(segs))
+
+
+def trajectory_title(result: ClosedLoopResult) -> str:
+    """Fig. 4's title, two lines: the controller, the loop's preset, the position source and its rate, the background
+    and the occlusion bubbles; then the camera (:func:`camera_condition`), the loop settings given over the preset
+    (odometry_scale=1.2, ...) and the outcome. The robust and the paper's loop, and degraded cameras, are told apart
+    by it; each line fits the figure's width (about 100 characters)."""
+    s = result.summary()
+    loop = s["loop"]
+    over = [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in loop["overrides"].items()]
+    outcome = "collided" if s["collided"] else "reached" if s["reached"] else "not reached"
+    jumps = f"{s['jumps']} jump{'' if s['jumps'] == 1 else 's'}"
+    return (f"{s['controller']} controller, {loop['preset']} loop, {s['detector']} perception @ "
+            f"{s['camera_rate_hz']:g} Hz on {s['background']}{' + occlusion' if s['occlusion'] else ''}\n"
+            f"{_short(', '.join([camera_condition(result), *over]), 72)}: {outcome}, {jumps}")
+
+
 def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | None = None,
                           gated_as_dots: bool | None = None):
     """Fig. 4: background, obstacle, source region, true path (solid), perceived path
@@ -127,11 +167,7 @@ def plot_paper_trajectory(result: ClosedLoopResult, ax=None, *, title: str | Non
     ax.plot(*result.sim.start_px, "w^", mec="k", ms=7, zorder=6, label="start")
     _mark_segments(ax, result)
     map_axes(ax, sc)
-    s = result.summary()
-    ax.set_title(title or (f"{s['controller']} controller, {s['detector']} perception @ {s['camera_rate_hz']:g} Hz "
-                           f"on {s['background']}"
-                           f"{' + occlusion' if s['occlusion'] else ''}: reached={s['reached']}, "
-                           f"collided={s['collided']}, jumps={s['jumps']}"), fontsize=9)
+    ax.set_title(title or trajectory_title(result), fontsize=9)
     ax.legend(loc="lower left", fontsize=7, ncol=2, framealpha=0.8)
     return ax
 
