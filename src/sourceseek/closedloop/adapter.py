@@ -63,11 +63,9 @@ def outward_mu_angle(scenario: Scenario, start_px) -> np.ndarray | float:
         a = float(units_to_px(scenario.controller.a))
         flat = np.atleast_1d(ang).astype(float).copy()
         pts = P.reshape(-1, 2)
-        obs = np.array([(o.center[0], o.center[1], o.radius) for o in scenario.obstacles], dtype=float)
 
-        def obstacle_clearance(centres):  # (..., 2) circle centres -> min clearance of the circle to every disc, px
-            d = np.hypot(centres[..., None, 0] - obs[:, 0], centres[..., None, 1] - obs[:, 1]) - obs[:, 2] - a
-            return d.min(axis=-1)
+        def obstacle_clearance(centres):  # (..., 2) circle centres -> the circle's clearance to the nearest disc, px
+            return scenario.clearance_px(centres.reshape(-1, 2)).reshape(centres.shape[:-1]) - a
 
         c0 = pts - a * np.stack([np.cos(flat), np.sin(flat)], axis=-1)
         near = obstacle_clearance(c0) < a
