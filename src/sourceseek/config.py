@@ -144,6 +144,17 @@ def is_number_text(text: str) -> bool:
         return False
 
 
+def is_whole_number(value) -> bool:
+    """Whether ``value`` is a finite real number with an integer value (3, 3.0, np.int64(3); not True, "3", None,
+    NaN or inf), so that ``int(value)`` neither raises nor rounds."""
+    if isinstance(value, (bool, str, bytes)):
+        return False
+    try:
+        return math.isfinite(float(value)) and int(value) == value
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
 def check_number(field: str, value: Any) -> float:
     """A finite float. Strict: a boolean (``true``) or a string (``"5"``) is not a number (numpy
     scalars are). Raises :class:`~sourceseek.errors.ConfigError` naming ``field``."""

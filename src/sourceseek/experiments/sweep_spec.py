@@ -78,6 +78,7 @@ import numpy as np
 
 from ..world.scenario import Scenario, ScenarioError, load_scenario, paper_scenario
 
+from .. import config
 from ..errors import ConfigError
 from ..io import read_toml_file
 from ..loopconfig import drop_inactive_additions
@@ -341,9 +342,11 @@ def build_spec(data: Mapping[str, Any], *, origin: str = "<dict>", base_dir: Pat
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise SweepSpecError("sweep.seed", f"expected an integer, got {seed!r}", "write seed = 0")
     t_final = sw.get("t_final")
-    if t_final is not None and (isinstance(t_final, bool) or not (isinstance(t_final, (int, float))
-                                                                   and math.isfinite(t_final) and t_final > 0)):
-        raise SweepSpecError("sweep.t_final", f"must be > 0 s, got {t_final!r}", "write t_final = 60.0")
+    if t_final is not None:
+        try:
+            config.check_positive("sweep.t_final", t_final)
+        except ConfigError:
+            raise SweepSpecError("sweep.t_final", f"must be > 0 s, got {t_final!r}", "write t_final = 60.0") from None
     baseline = sw.get("baseline")
     if baseline not in (None, "smooth"):
         raise SweepSpecError("sweep.baseline", f"unknown baseline {baseline!r}", 'use "smooth" or leave it out')

@@ -40,6 +40,7 @@ import numpy as np
 
 from sourceseek.config import DETECTOR_KINDS
 from sourceseek.perception.detections import DetectionResult, Detections
+from sourceseek.perception.thresholds import is_score
 
 __all__ = [
     "DetectorError",
@@ -277,7 +278,7 @@ class OnnxDetector:
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
             raise DetectorError(f"threads must be an integer >= 1, got {threads!r}. Fix: pass threads=1 (or the cores "
                                 f"to use)")
-        if not _is_score(conf_threshold, low_open=False):
+        if not is_score(conf_threshold, low_open=False):
             raise DetectorError(f"conf_threshold must be a score in [0, 1], got {conf_threshold!r}. Fix: leave it out "
                                 f"for the model file's calibrated threshold, or give e.g. 0.5")
         hint_kind = kind or path.stem
@@ -681,19 +682,8 @@ class OnnxDetector:
         return results
 
 
-def _is_score(value, *, low_open: bool) -> bool:
-    """Whether ``value`` is a real number (not a bool or text) in [0, 1] (``low_open``: in (0, 1])."""
-    if isinstance(value, (bool, str, bytes)):
-        return False
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return False
-    return (0.0 < v if low_open else 0.0 <= v) and v <= 1.0
-
-
 def _check_min_score(min_score) -> None:
-    if not _is_score(min_score, low_open=True):
+    if not is_score(min_score, low_open=True):
         raise DetectorError(f"min_score must be in (0, 1], got {min_score!r}. Fix: give a score such as 0.3")
 
 

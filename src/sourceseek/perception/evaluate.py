@@ -52,7 +52,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS
+from sourceseek.config import EVAL_SEED, PAPER_BACKGROUNDS, is_whole_number
 from sourceseek.errors import ConfigError
 from sourceseek.io import (atomic_save_figure, atomic_save_npz, atomic_write_json, atomic_write_text,
                            check_output_folder, md_cell, new_figure)
@@ -141,7 +141,6 @@ class EvalConfig:
 
     def __post_init__(self):
         from sourceseek.world.camera_model import parse_degrade
-        from sourceseek.world.disturbances import is_whole_number
 
         object.__setattr__(self, "tracked_score", _check_tracked_score(self.tracked_score))
         object.__setattr__(self, "tracked_prior_px", _check_tracked_prior(self.tracked_prior_px))

@@ -36,6 +36,17 @@ def model_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def is_score(value, *, low_open: bool = False) -> bool:
+    """Whether ``value`` is a real number (not a bool or text) in [0, 1] (``low_open``: in (0, 1])."""
+    if isinstance(value, (bool, str, bytes)):
+        return False
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return False
+    return (0.0 < v if low_open else 0.0 <= v) and v <= 1.0
+
+
 def stored_threshold(model_path: str | Path) -> float | None:
     """The calibrated threshold stored for this exact model file (same SHA-256), or None."""
     path = Path(model_path)
@@ -44,7 +55,7 @@ def stored_threshold(model_path: str | Path) -> float | None:
     if not entry:
         return None
     threshold = entry.get("threshold") if isinstance(entry, dict) else None
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0.0 <= threshold <= 1.0:
+    if not is_score(threshold):
         raise ModelFileError(path.parent / THRESHOLDS_FILE, f"the entry of {path.name} holds no score threshold in "
                              f"[0, 1] (got {entry!r:.80})", _RECALIBRATE.format(folder=path.parent))
     try:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import is_whole_number  # noqa: F401 (the world's modules import it from here)
 from ..errors import ConfigError as ScenarioError  # the same class; importing scenario would close a circle
 from ..errors import LimitError
 
@@ -38,17 +39,6 @@ def _num(field: str, value, *, lo=None, hi=None, lo_open=False) -> float:
     if hi is not None and v > hi:
         raise ScenarioError(field, f"must be <= {hi:g}, got {v:g}", f"use a value <= {hi:g}")
     return v
-
-
-def is_whole_number(value) -> bool:
-    """Whether ``value`` is a finite real number with an integer value (3, 3.0, np.int64(3); not True, "3", None,
-    NaN or inf), so that ``int(value)`` neither raises nor rounds."""
-    if isinstance(value, (bool, str, bytes)):
-        return False
-    try:
-        return math.isfinite(float(value)) and int(value) == value
-    except (TypeError, ValueError, OverflowError):
-        return False
 
 
 @dataclass(frozen=True, kw_only=True)

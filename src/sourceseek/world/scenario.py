@@ -85,8 +85,7 @@ _nonneg = config.check_nonneg
 
 def _integer(name: str, value: Any, *, minimum: int | None = None, maximum: int | None = None) -> int:
     """An integer (``3`` or ``3.0``); a boolean, a string or ``3.5`` is refused."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or \
-            not math.isfinite(float(value)) or int(value) != value:
+    if not config.is_whole_number(value):
         raise ScenarioError(name, f"must be an integer, got {_type_name(value)}",
                             "write a whole number without quotes, e.g. 3")
     v = int(value)
