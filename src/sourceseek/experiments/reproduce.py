@@ -160,9 +160,10 @@ class ReproduceConfig:
 
         if not self.backgrounds:
             raise ScenarioError("backgrounds", "no background to run", "use e.g. grassland")
-        for name, value in [*(("backgrounds", bg) for bg in self.backgrounds),
-                            *((("schedule_background", self.schedule_background),) if self.schedule_background
-                              else ())]:
+        checks = [("backgrounds", bg) for bg in self.backgrounds]
+        if self.schedule_background:
+            checks.append(("schedule_background", self.schedule_background))
+        for name, value in checks:
             try:
                 background_path(value)  # before any run: each one would fail on it
             except ScenarioError as exc:
@@ -357,8 +358,8 @@ def run_loop_job(job: LoopJob, folder: Path) -> dict:
     """Execute one :class:`LoopJob` into ``folder``; returns its summary. A job whose model files changed since it
     was planned (``job.models``) fails with a message saying so, rather than recording other models' results."""
     _limit_threads()
-    now = loop_job_models(job.detector, job.loop, job.loop_overrides, job.models_dir)
-    if job.models is not None and now != job.models:
+    now = None if job.models is None else loop_job_models(job.detector, job.loop, job.loop_overrides, job.models_dir)
+    if now != job.models:
         from ..errors import ModelFileError
         from ..perception.detectors import MODELS_DIR
 

@@ -32,6 +32,7 @@ Torch is imported only inside the training and export functions (the ``[train]``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -525,18 +526,26 @@ def _progress_bar(enabled: bool):
 _LEGACY_NOISE_COLUMNS = ("noise_gaussian_std", "noise_salt_pepper", "noise_blur_sigma_px")
 
 
+@functools.lru_cache(maxsize=256)
+def _camera_text_degrades(text: str) -> bool:
+    """Whether the camera-model ``text`` has an image effect (parsed once per distinct text: a dataset holds few;
+    a ConfigError for bad text is raised again on each call, not cached)."""
+    from sourceseek.world.camera_model import parse_degrade
+
+    return parse_degrade(text, field_name="camera_model").has_image_effects
+
+
 def _manifest_row_noisy(row: Mapping[str, str], manifest: Path) -> bool:
     """Whether a ``manifest.csv`` row's image is degraded: its ``camera_model`` (the frame's camera-model text,
     ``none`` for none) has an effect other than occlusion bubbles (``CameraModel.has_image_effects``, the rule of
     ``regimes.is_degraded``), or a legacy ``noise_*`` setting is > 0. A noise column that is NaN was not computed
     because a camera model degraded the image (``world.dataset``), so it counts as degraded, not as 0."""
     from sourceseek.errors import ConfigError
-    from sourceseek.world.camera_model import parse_degrade
 
     cam = (row.get("camera_model") or "none").strip()
     if cam not in ("", "none"):
         try:
-            if parse_degrade(cam, field_name="camera_model").has_image_effects:
+            if _camera_text_degrades(cam):
                 return True
         except ConfigError as exc:
             raise EcaError(f"{manifest}: camera_model {cam!r} of {row.get('file')!r} is no camera-model text "
